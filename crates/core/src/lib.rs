@@ -1,0 +1,29 @@
+//! # softctl-core
+//!
+//! The pure mathematics of softctl, the Rust implementation of Kumar & Barth,
+//! "Control-Oriented Learning for Dynamic Tracking and Stability Analysis of Soft
+//! Pneumatic Actuators". Nothing in this crate reads the clock or the filesystem: time and
+//! data are passed in, so the simulator, an external plant and a real rig run the same code.
+//!
+//! Units (DESIGN.md): pressure in kPa gauge, position in mm, time in s. The actuator frame
+//! {X_A, Y_A, Z_A} is defined by the three base markers.
+//!
+//! | module | block of the paper's Fig. 3 |
+//! |---|---|
+//! | [`plant`] | the plant interface: a pressure command in, a measurement out |
+//! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
+//! | [`excitation`] | the staircase pressure excitation of Section III-A |
+//! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
+
+pub mod dataset;
+pub mod excitation;
+pub mod plant;
+pub mod static_map;
+
+pub use plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+
+/// Upper pressure limit of every chamber, kPa gauge (35 psi, paper Section III-A).
+pub const P_MAX_KPA: f64 = 241.0;
+
+/// Control and measurement period, s (50 Hz, paper Section II-B).
+pub const DT: f64 = 0.02;

@@ -1,0 +1,185 @@
+//! The plant interface: apply a pressure command for one sample period, get a measurement.
+//!
+//! Every plant — the built-in simulator, an `exec:` process speaking the JSON-lines protocol,
+//! a real valve box with motion capture — implements [`Plant`]. The timing convention is the
+//! dataset's (DESIGN.md): the measurement returned by [`Plant::step`] is the one taken at
+//! `t_{k+1}`, after the command has acted for one period `dt`.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// A pressure command for the three chambers, kPa gauge, finite and within `[0, p_max]`.
+///
+/// The only ways to build one check or enforce the bounds, so a command that leaves the
+/// library is always valid (DESIGN.md: "Pressure commands leave the library within
+/// [0, P_max], always").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PressureCommand(Vector3<f64>);
+
+impl PressureCommand {
+    /// All chambers vented (0 kPa).
+    pub const ZERO: Self = Self(Vector3::new(0.0, 0.0, 0.0));
+
+    /// Saturates `p` (kPa) to `[0, p_max]`.
+    ///
+    /// Returns [`PlantError::NonFiniteCommand`] if any entry is NaN or infinite: a NaN is a
+    /// bug upstream, and sending 0 or `p_max` in its place would hide it.
+    ///
+    /// ```
+    /// use softctl_core::PressureCommand;
+    /// let c = PressureCommand::saturate([-5.0, 120.0, 300.0], 241.0).unwrap();
+    /// assert_eq!(c.kpa(), [0.0, 120.0, 241.0]);
+    /// assert!(PressureCommand::saturate([f64::NAN, 0.0, 0.0], 241.0).is_err());
+    /// ```
+    pub fn saturate(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+        if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+            return Err(PlantError::NonFiniteCommand { channel: i + 1, value: p[i] });
+        }
+        Ok(Self(Vector3::from(p.map(|v| v.clamp(0.0, p_max)))))
+    }
+
+    /// Accepts `p` (kPa) only if it is finite and within `[0, p_max]`.
+    pub fn checked(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+        let c = Self::saturate(p, p_max)?;
+        if let Some(i) = (0..3).find(|&i| c.0[i] != p[i]) {
+            return Err(PlantError::CommandOutOfRange { channel: i + 1, value: p[i], p_max });
+        }
+        Ok(c)
+    }
+
+    /// The command in kPa gauge.
+    pub fn kpa(&self) -> [f64; 3] {
+        [self.0[0], self.0[1], self.0[2]]
+    }
+
+    /// The command as a vector, kPa gauge.
+    pub fn as_vector(&self) -> Vector3<f64> {
+        self.0
+    }
+}
+
+/// One sample of the plant's outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Time of the sample, s since the plant started.
+    pub t: f64,
+    /// Tip position in the actuator frame, mm; `None` when the motion capture lost a marker.
+    pub tip: Option<Vector3<f64>>,
+    /// Measured chamber pressures, kPa gauge.
+    pub pressure: Vector3<f64>,
+}
+
+/// What a plant tells about itself when it starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantInfo {
+    /// Sample period, s.
+    pub dt: f64,
+    /// Largest pressure the plant accepts, kPa gauge.
+    pub p_max: f64,
+    /// The measurement at `t = 0`, before any command.
+    pub initial: Measurement,
+    /// A human-readable description ("sim unit 0", "exec: python3 rig.py").
+    pub description: String,
+}
+
+/// Why a plant could not take a step.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// A command entry was NaN or infinite.
+    #[error("pressure command for chamber {channel} is not finite ({value})")]
+    NonFiniteCommand {
+        /// Chamber, 1-based.
+        channel: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A command entry was outside `[0, p_max]`.
+    #[error("pressure command for chamber {channel} is {value} kPa, outside [0, {p_max}]")]
+    CommandOutOfRange {
+        /// Chamber, 1-based.
+        channel: usize,
+        /// The offending value, kPa.
+        value: f64,
+        /// The limit, kPa.
+        p_max: f64,
+    },
+    /// The plant did not answer in time.
+    #[error("plant did not answer within {seconds} s ({context})")]
+    Timeout {
+        /// The time limit, s.
+        seconds: f64,
+        /// What we were waiting for.
+        context: String,
+    },
+    /// The plant broke the protocol; the message names the line.
+    #[error("{0}")]
+    Protocol(String),
+    /// The plant process ended or its pipe broke.
+    #[error("{0}")]
+    Disconnected(String),
+    /// The plant's physics or state went bad (a simulator diverged, a rig reported a fault).
+    #[error("{0}")]
+    Fault(String),
+}
+
+/// A plant: something that takes a pressure command for one period and returns a
+/// measurement.
+///
+/// One required method advances and measures; [`Plant::info`] is what the plant said when
+/// it started.
+pub trait Plant {
+    /// Static facts about the plant and its first measurement.
+    fn info(&self) -> &PlantInfo;
+
+    /// Holds `command` for one period `dt` and returns the measurement taken at the end of
+    /// it.
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError>;
+
+    /// Sample period, s.
+    fn dt(&self) -> f64 {
+        self.info().dt
+    }
+
+    /// Pressure limit, kPa gauge.
+    fn p_max(&self) -> f64 {
+        self.info().p_max
+    }
+
+    /// Ends the session cleanly (an external plant is told to stop). Safe to call twice.
+    fn stop(&mut self) -> Result<(), PlantError> {
+        Ok(())
+    }
+}
+
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn info(&self) -> &PlantInfo {
+        (**self).info()
+    }
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        (**self).step(command)
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        (**self).stop()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn saturate_clamps_and_rejects_nan() {
+        let c = PressureCommand::saturate([-1.0, 100.0, 1e9], 241.0).unwrap();
+        assert_eq!(c.kpa(), [0.0, 100.0, 241.0]);
+        let e = PressureCommand::saturate([0.0, f64::INFINITY, 0.0], 241.0).unwrap_err();
+        assert!(matches!(e, PlantError::NonFiniteCommand { channel: 2, .. }));
+    }
+
+    #[test]
+    fn checked_refuses_out_of_range() {
+        assert!(PressureCommand::checked([0.0, 241.0, 12.5], 241.0).is_ok());
+        let e = PressureCommand::checked([0.0, 241.5, 12.5], 241.0).unwrap_err();
+        assert!(matches!(e, PlantError::CommandOutOfRange { channel: 2, .. }));
+        assert!(PressureCommand::checked([-0.1, 0.0, 0.0], 241.0).is_err());
+    }
+}

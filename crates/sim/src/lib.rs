@@ -1,0 +1,27 @@
+//! # softctl-sim
+//!
+//! A physically grounded simulator of the three-bellows TPU soft pneumatic actuator of
+//! Kumar & Barth, following `shared/SIMULATOR.md` (its numpy prototype `sim/proto.py` is the
+//! numerical reference). It implements [`softctl_core::Plant`], so every tool of softctl
+//! runs on it without hardware.
+//!
+//! | module | SIMULATOR.md | what |
+//! |---|---|---|
+//! | [`params`] | §5, §7 | parameters, per-unit fabrication, drift, validation |
+//! | [`kinematics`] | §1 | constant-curvature kinematics, tip pose |
+//! | [`bellows`] | §2 | bellow tension: backbone, Prony creep, Bouc-Wen hysteresis |
+//! | [`pneumatics`] | §3 | ISO 6358 valve flow |
+//! | [`dynamics`] | §2, §3, §6 | the coupled right-hand side and RK4 |
+//! | [`mocap`] | §4 | markers, frame, noise, dropouts |
+//! | [`simulator`] | §0, §3, §6 | the 1 kHz inner loop and the 50 Hz plant |
+
+pub mod bellows;
+pub mod dynamics;
+pub mod kinematics;
+pub mod mocap;
+pub mod params;
+pub mod pneumatics;
+pub mod simulator;
+
+pub use params::{InvalidParam, SimParams};
+pub use simulator::Simulator;

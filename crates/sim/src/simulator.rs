@@ -1,0 +1,329 @@
+//! The simulated actuator as a [`Plant`]: 1 kHz inner pressure loop (sensor → PI → spool →
+//! tube delay → valve flow → chamber), RK4 at h = 1 ms, 50 Hz motion capture with latency
+//! (SIMULATOR.md §0, §3, §4, §6).
+//!
+//! Timing. Sample k of the plant is at `t_k = k · 20 ms`. [`Plant::step`] holds the command
+//! as the inner loop's set-point for 20 steps of 1 ms and returns the measurement at
+//! `t_{k+1}`: the sensor reading the inner loop uses at that instant and the latest
+//! *delivered* camera frame. Cameras expose at every `t_k`; a frame is delivered
+//! `latency` (8 ms) later, so with the default latency the frame seen at `t_{k+1}` is the
+//! one exposed at `t_k` (zero-order hold of the latest delivered sample, SIMULATOR.md §4).
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+
+use crate::dynamics::{Model, N_STATE, P, Q, State};
+use crate::mocap::MocapRig;
+use crate::params::{InvalidParam, P_ATM, SimParams};
+
+/// Integration step and inner-loop period, s.
+pub const H: f64 = 1e-3;
+/// Inner steps per 50 Hz sample.
+pub const STEPS_PER_SAMPLE: u64 = 20;
+/// Seconds simulated at zero command before `t = 0`, so the plant starts at its rest pose.
+pub const DEFAULT_PREROLL: f64 = 1.0;
+
+/// A fixed-length delay line of three-channel values.
+#[derive(Debug, Clone)]
+struct DelayLine {
+    buf: Vec<[f64; 3]>,
+    head: usize,
+}
+
+impl DelayLine {
+    fn new(delay: usize, fill: [f64; 3]) -> Self {
+        Self { buf: vec![fill; delay + 1], head: 0 }
+    }
+    fn push(&mut self, v: [f64; 3]) {
+        self.head = (self.head + 1) % self.buf.len();
+        self.buf[self.head] = v;
+    }
+    /// The value pushed `buf.len() − 1` pushes ago.
+    fn oldest(&self) -> [f64; 3] {
+        self.buf[(self.head + 1) % self.buf.len()]
+    }
+}
+
+/// The simulated three-bellows actuator.
+///
+/// ```
+/// use softctl_core::{Plant, PressureCommand};
+/// use softctl_sim::{SimParams, Simulator};
+/// let mut sim = Simulator::new(SimParams::default(), 1).unwrap();
+/// let rest = sim.info().initial.tip.unwrap();
+/// assert!((rest.z - 202.0).abs() < 1.0); // 196 mm actuator + 6 mm markers, hanging
+/// let cmd = PressureCommand::saturate([120.0, 0.0, 0.0], 241.0).unwrap();
+/// for _ in 0..50 {
+///     sim.step(cmd).unwrap();
+/// }
+/// assert!(sim.step(cmd).unwrap().pressure.x > 100.0);
+/// ```
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    params: SimParams,
+    model: Model,
+    x: State,
+    spool: [f64; 3],
+    integral: [f64; 3],
+    spool_line: DelayLine,
+    pressure_line: DelayLine,
+    /// Sensor reading (Pa gauge) the inner PI uses at its next step.
+    reading: [f64; 3],
+    alpha_v: f64,
+    rng: ChaCha8Rng,
+    /// Inner steps taken, including the pre-roll.
+    k: u64,
+    /// Inner step at which t = 0.
+    k0: u64,
+    rig: MocapRig,
+    latency_steps: u64,
+    in_flight: VecDeque<(u64, Option<Vector3<f64>>)>,
+    delivered: Option<Vector3<f64>>,
+    wander: [f64; 3],
+    info: PlantInfo,
+}
+
+impl Simulator {
+    /// A simulator of the actuator `params`, with noise stream `seed`, started at its rest
+    /// pose after [`DEFAULT_PREROLL`] s at zero command.
+    pub fn new(params: SimParams, seed: u64) -> Result<Self, InvalidParam> {
+        Self::with_preroll(params, seed, DEFAULT_PREROLL)
+    }
+
+    /// As [`Simulator::new`] with an explicit pre-roll, s (0: start straight and
+    /// unpressurised at q = 0, as the prototype does).
+    pub fn with_preroll(params: SimParams, seed: u64, preroll: f64) -> Result<Self, InvalidParam> {
+        params.validate()?;
+        if !(preroll.is_finite() && preroll >= 0.0) {
+            return Err(InvalidParam { name: "preroll".into(), value: preroll, reason: "must be zero or positive" });
+        }
+        let model = Model::new(&params, H);
+        let x = model.rest_state();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let rig = MocapRig::new(&params.mocap);
+        let mut sim = Self {
+            alpha_v: 1.0 - (-H / params.pneumatics.tau_v).exp(),
+            spool_line: DelayLine::new(model.n_delay, [0.0; 3]),
+            pressure_line: DelayLine::new(model.n_delay, [P_ATM; 3]),
+            reading: [0.0; 3],
+            latency_steps: (params.mocap.latency / H).round() as u64,
+            x,
+            spool: [0.0; 3],
+            integral: [0.0; 3],
+            k: 0,
+            k0: 0,
+            in_flight: VecDeque::new(),
+            delivered: None,
+            wander: [0.0; 3],
+            info: PlantInfo {
+                dt: softctl_core::DT,
+                p_max: softctl_core::P_MAX_KPA,
+                initial: Measurement { t: 0.0, tip: None, pressure: Vector3::zeros() },
+                description: String::new(),
+            },
+            rng: ChaCha8Rng::seed_from_u64(0),
+            rig,
+            model,
+            params,
+        };
+        sim.reading = sim.sense(&mut rng);
+        sim.rng = rng;
+        // a frame of the initial pose, as if the cameras had been running before t = 0
+        let frame = sim.expose();
+        sim.delivered = frame;
+        let preroll_steps = (preroll / H).round() as u64;
+        let preroll_steps = preroll_steps.div_ceil(STEPS_PER_SAMPLE) * STEPS_PER_SAMPLE;
+        for _ in 0..preroll_steps {
+            sim.step_inner([0.0; 3]);
+        }
+        sim.deliver();
+        sim.k0 = sim.k;
+        sim.info.initial = sim.measurement();
+        sim.info.description = "softctl built-in simulator".into();
+        Ok(sim)
+    }
+
+    /// Names the plant in its [`PlantInfo`] (e.g. "sim unit 3, seed 1").
+    pub fn with_description(mut self, description: impl Into<String>) -> Self {
+        self.info.description = description.into();
+        self
+    }
+
+    /// The parameters of this unit.
+    pub fn params(&self) -> &SimParams {
+        &self.params
+    }
+
+    /// Simulated time since t = 0, s.
+    pub fn time(&self) -> f64 {
+        (self.k as f64 - self.k0 as f64) * H
+    }
+
+    /// True chamber pressures, kPa gauge.
+    pub fn chamber_pressure_kpa(&self) -> Vector3<f64> {
+        Vector3::new(self.x[P] - P_ATM, self.x[P + 1] - P_ATM, self.x[P + 2] - P_ATM) / 1e3
+    }
+
+    /// The pressure sensors' current readings, kPa gauge.
+    pub fn sensor_reading_kpa(&self) -> Vector3<f64> {
+        Vector3::from(self.reading) / 1e3
+    }
+
+    /// Configuration q = (s in m, θx, θy in rad).
+    pub fn configuration(&self) -> [f64; 3] {
+        [self.x[Q], self.x[Q + 1], self.x[Q + 2]]
+    }
+
+    /// The full continuous state (layout in [`crate::dynamics`]).
+    pub fn state(&self) -> &State {
+        &self.x
+    }
+
+    /// True pose of the tip plate: the centre of its top face, mm, and its rotation.
+    pub fn tip_plate_pose(&self) -> (Vector3<f64>, Matrix3<f64>) {
+        let (p, r) = self.model.geometry.tip_pose(&self.configuration());
+        (p * 1e3, r)
+    }
+
+    /// What a perfect motion capture would report now: the tip-marker centroid in the
+    /// frame of the base markers, mm, without noise, dropout or latency.
+    pub fn ideal_tip_mm(&self) -> Vector3<f64> {
+        let (p, r) = self.model.geometry.tip_pose(&self.configuration());
+        self.rig.ideal(&p, &r) * 1e3
+    }
+
+    /// One 1 kHz step of the inner loop with pressure set-point `p_ref` (kPa gauge per
+    /// chamber); returns the sensor reading the PI used, kPa gauge.
+    pub fn step_inner_kpa(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
+        self.step_inner(p_ref.map(|p| p * 1e3)).map(|p| p / 1e3)
+    }
+
+    fn step_inner(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
+        let loop_ = &self.params.pressure_loop;
+        let used = self.reading;
+        for i in 0..3 {
+            // PI on the sensor reading, with conditional-integration anti-windup
+            let err = p_ref[i] - used[i];
+            let u = loop_.kp * err + self.integral[i] + self.params.pneumatics.null_off[i];
+            let u_sat = u.clamp(-1.0, 1.0);
+            let winding = u != u_sat && sign(err) == sign(u);
+            if !winding {
+                self.integral[i] += loop_.ki * err * H;
+            }
+            // first-order spool, exact discretisation
+            self.spool[i] += self.alpha_v * (u_sat - self.spool[i]);
+        }
+        // spool → chamber transport delay of the tube
+        self.spool_line.push(self.spool);
+        let spool_at_chamber = self.spool_line.oldest();
+        self.x = self.model.rk4(&self.x, &spool_at_chamber, H);
+        self.pressure_line.push([self.x[P], self.x[P + 1], self.x[P + 2]]);
+        self.k += 1;
+        if self.k % 1000 == 0 {
+            self.drift();
+        }
+        let mut rng = std::mem::replace(&mut self.rng, ChaCha8Rng::seed_from_u64(0));
+        self.reading = self.sense(&mut rng);
+        self.rng = rng;
+        if self.k % STEPS_PER_SAMPLE == 0 {
+            let frame = self.expose();
+            self.in_flight.push_back((self.k + self.latency_steps, frame));
+        }
+        used
+    }
+
+    /// SDE5-like sensor at the valve end: `(1 + ε_g)(P(t − τ_d) − P_atm) + b_s + N(0, σ_p²)`.
+    fn sense(&self, rng: &mut ChaCha8Rng) -> [f64; 3] {
+        let s = &self.params.pressure_loop;
+        let delayed = self.pressure_line.oldest();
+        std::array::from_fn(|i| {
+            let noise = if s.sens_sigma > 0.0 {
+                let n: f64 = StandardNormal.sample(rng);
+                s.sens_sigma * n
+            } else {
+                0.0
+            };
+            s.sens_gain[i] * (delayed[i] - P_ATM) + s.sens_off[i] + noise
+        })
+    }
+
+    fn expose(&mut self) -> Option<Vector3<f64>> {
+        let (p, r) = self.model.geometry.tip_pose(&self.configuration());
+        self.rig.expose(&p, &r, &mut self.rng).map(|y| y * 1e3)
+    }
+
+    fn deliver(&mut self) {
+        while let Some(&(at, frame)) = self.in_flight.front() {
+            if at > self.k {
+                break;
+            }
+            self.delivered = frame;
+            self.in_flight.pop_front();
+        }
+    }
+
+    /// Aging of k0 and Ornstein-Uhlenbeck wander of the rest lengths, updated at 1 Hz.
+    fn drift(&mut self) {
+        let d = &self.params.drift;
+        if d.a_age > 0.0 {
+            let t = self.k as f64 * H;
+            let f = 1.0 - d.a_age * (1.0 + t / d.t_age).ln();
+            for i in 0..3 {
+                self.model.backbone[i].k0 = self.model.k0_nominal[i] * f;
+            }
+        }
+        if d.wander_sigma > 0.0 {
+            let a = (-1.0 / d.wander_tau).exp();
+            for i in 0..3 {
+                let n: f64 = StandardNormal.sample(&mut self.rng);
+                self.wander[i] = a * self.wander[i] + (1.0 - a * a).sqrt() * d.wander_sigma * n;
+            }
+            self.model.e_off = self.wander;
+        }
+    }
+
+    fn measurement(&self) -> Measurement {
+        Measurement { t: self.time(), tip: self.delivered, pressure: self.sensor_reading_kpa() }
+    }
+}
+
+fn sign(x: f64) -> i8 {
+    if x > 0.0 {
+        1
+    } else if x < 0.0 {
+        -1
+    } else {
+        0
+    }
+}
+
+impl Plant for Simulator {
+    fn info(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        let p_ref = command.kpa().map(|p| p * 1e3);
+        for _ in 0..STEPS_PER_SAMPLE {
+            self.step_inner(p_ref);
+        }
+        self.deliver();
+        let p_max_abs = 2.0 * self.params.pneumatics.p_supply;
+        let sane = self.x.iter().all(|v| v.is_finite())
+            && (0..3).all(|i| self.x[P + i] > 0.0 && self.x[P + i] < p_max_abs)
+            && self.x[Q] > -self.params.mechanics.l0;
+        if !sane {
+            return Err(PlantError::Fault(format!(
+                "simulator diverged at t = {:.3} s (state {:?}); check the parameters",
+                self.time(),
+                &self.x[..N_STATE]
+            )));
+        }
+        Ok(self.measurement())
+    }
+}
