@@ -95,11 +95,21 @@ mod tests {
 
     #[test]
     fn rows_format_as_design_says() {
-        let m = Measurement { t: 0.02, tip: Some(Vector3::new(1.5, -2.0, 190.25)), pressure: Vector3::new(1.0, 2.0, 3.0) };
+        let m = Measurement {
+            t: 0.02,
+            tip: Some(Vector3::new(1.5, -2.0, 190.25)),
+            pressure: Vector3::new(1.0, 2.0, 3.0),
+        };
         let c = PressureCommand::saturate([10.0, 20.0, 30.0], 241.0).unwrap();
         let line = Sample::new(&m, c).to_csv_line();
-        assert_eq!(line, "0.020000,10.000,20.000,30.000,1.000,2.000,3.000,1.5000,-2.0000,190.2500\n");
-        let dropped = Sample { tip: None, ..Sample::new(&m, c) };
+        assert_eq!(
+            line,
+            "0.020000,10.000,20.000,30.000,1.000,2.000,3.000,1.5000,-2.0000,190.2500\n"
+        );
+        let dropped = Sample {
+            tip: None,
+            ..Sample::new(&m, c)
+        };
         assert!(dropped.to_csv_line().ends_with(",3.000,,,\n"));
         assert_eq!(dropped.to_csv_line().split(',').count(), 10);
     }
@@ -107,7 +117,11 @@ mod tests {
     #[test]
     fn writer_puts_header_first() {
         let mut w = DatasetWriter::new(Vec::new()).unwrap();
-        let m = Measurement { t: 0.0, tip: None, pressure: Vector3::zeros() };
+        let m = Measurement {
+            t: 0.0,
+            tip: None,
+            pressure: Vector3::zeros(),
+        };
         w.push(&Sample::new(&m, PressureCommand::ZERO)).unwrap();
         let text = String::from_utf8(w.finish().unwrap()).unwrap();
         assert!(text.starts_with("t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z\n0.000000,"));

@@ -23,7 +23,13 @@ pub struct StaircaseConfig {
 
 impl Default for StaircaseConfig {
     fn default() -> Self {
-        Self { seconds: 500.0, hold: 3.0, p_min: 0.0, p_max: crate::P_MAX_KPA, seed: 0 }
+        Self {
+            seconds: 500.0,
+            hold: 3.0,
+            p_min: 0.0,
+            p_max: crate::P_MAX_KPA,
+            seed: 0,
+        }
     }
 }
 
@@ -66,13 +72,26 @@ impl StaircaseConfig {
             return Err(ExcitationError::BadDuration(self.seconds));
         }
         if !(self.hold.is_finite() && self.hold >= dt * (1.0 - 1e-9)) {
-            return Err(ExcitationError::BadHold { hold: self.hold, dt });
+            return Err(ExcitationError::BadHold {
+                hold: self.hold,
+                dt,
+            });
         }
         if self.hold > self.seconds {
-            return Err(ExcitationError::HoldLongerThanRun { hold: self.hold, seconds: self.seconds });
+            return Err(ExcitationError::HoldLongerThanRun {
+                hold: self.hold,
+                seconds: self.seconds,
+            });
         }
-        if !(self.p_min.is_finite() && self.p_max.is_finite() && self.p_min >= 0.0 && self.p_min <= self.p_max) {
-            return Err(ExcitationError::BadRange { p_min: self.p_min, p_max: self.p_max });
+        if !(self.p_min.is_finite()
+            && self.p_max.is_finite()
+            && self.p_min >= 0.0
+            && self.p_min <= self.p_max)
+        {
+            return Err(ExcitationError::BadRange {
+                p_min: self.p_min,
+                p_max: self.p_max,
+            });
         }
         Ok(())
     }
@@ -108,7 +127,11 @@ impl Staircase {
         let levels = (0..n_levels)
             .map(|_| [0; 3].map(|_| config.p_min + span * rng.random::<f64>()))
             .collect();
-        Ok(Self { levels, hold_samples, samples })
+        Ok(Self {
+            levels,
+            hold_samples,
+            samples,
+        })
     }
 
     /// Number of samples in the record.
@@ -143,7 +166,12 @@ mod tests {
 
     #[test]
     fn levels_are_uniform_in_range() {
-        let cfg = StaircaseConfig { seconds: 3000.0, hold: 3.0, seed: 11, ..Default::default() };
+        let cfg = StaircaseConfig {
+            seconds: 3000.0,
+            hold: 3.0,
+            seed: 11,
+            ..Default::default()
+        };
         let s = Staircase::new(&cfg, 0.02).unwrap();
         assert_eq!(s.levels().len(), 1000);
         let all: Vec<f64> = s.levels().iter().flatten().copied().collect();
@@ -161,7 +189,10 @@ mod tests {
 
     #[test]
     fn same_seed_same_levels_other_seed_other_levels() {
-        let cfg = StaircaseConfig { seconds: 30.0, ..Default::default() };
+        let cfg = StaircaseConfig {
+            seconds: 30.0,
+            ..Default::default()
+        };
         let a = Staircase::new(&cfg, 0.02).unwrap();
         let b = Staircase::new(&cfg, 0.02).unwrap();
         let c = Staircase::new(&StaircaseConfig { seed: 1, ..cfg }, 0.02).unwrap();
@@ -173,13 +204,41 @@ mod tests {
     fn refuses_nonsense() {
         let ok = StaircaseConfig::default();
         let bad = |c: StaircaseConfig| c.validate(0.02).unwrap_err();
-        assert!(matches!(bad(StaircaseConfig { seconds: -1.0, ..ok.clone() }), ExcitationError::BadDuration(_)));
-        assert!(matches!(bad(StaircaseConfig { seconds: f64::NAN, ..ok.clone() }), ExcitationError::BadDuration(_)));
-        assert!(matches!(bad(StaircaseConfig { hold: 0.0, ..ok.clone() }), ExcitationError::BadHold { .. }));
         assert!(matches!(
-            bad(StaircaseConfig { hold: 600.0, ..ok.clone() }),
+            bad(StaircaseConfig {
+                seconds: -1.0,
+                ..ok.clone()
+            }),
+            ExcitationError::BadDuration(_)
+        ));
+        assert!(matches!(
+            bad(StaircaseConfig {
+                seconds: f64::NAN,
+                ..ok.clone()
+            }),
+            ExcitationError::BadDuration(_)
+        ));
+        assert!(matches!(
+            bad(StaircaseConfig {
+                hold: 0.0,
+                ..ok.clone()
+            }),
+            ExcitationError::BadHold { .. }
+        ));
+        assert!(matches!(
+            bad(StaircaseConfig {
+                hold: 600.0,
+                ..ok.clone()
+            }),
             ExcitationError::HoldLongerThanRun { .. }
         ));
-        assert!(matches!(bad(StaircaseConfig { p_min: 10.0, p_max: 5.0, ..ok }), ExcitationError::BadRange { .. }));
+        assert!(matches!(
+            bad(StaircaseConfig {
+                p_min: 10.0,
+                p_max: 5.0,
+                ..ok
+            }),
+            ExcitationError::BadRange { .. }
+        ));
     }
 }

@@ -33,7 +33,10 @@ impl PressureCommand {
     /// ```
     pub fn saturate(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
         if let Some(i) = p.iter().position(|v| !v.is_finite()) {
-            return Err(PlantError::NonFiniteCommand { channel: i + 1, value: p[i] });
+            return Err(PlantError::NonFiniteCommand {
+                channel: i + 1,
+                value: p[i],
+            });
         }
         Ok(Self(Vector3::from(p.map(|v| v.clamp(0.0, p_max)))))
     }
@@ -41,8 +44,14 @@ impl PressureCommand {
     /// Accepts `p` (kPa) only if it is finite and within `[0, p_max]`.
     pub fn checked(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
         let c = Self::saturate(p, p_max)?;
+        // exact comparison on purpose: any change by the clamp means out of range
+        #[allow(clippy::float_cmp)]
         if let Some(i) = (0..3).find(|&i| c.0[i] != p[i]) {
-            return Err(PlantError::CommandOutOfRange { channel: i + 1, value: p[i], p_max });
+            return Err(PlantError::CommandOutOfRange {
+                channel: i + 1,
+                value: p[i],
+                p_max,
+            });
         }
         Ok(c)
     }
@@ -179,7 +188,10 @@ mod tests {
     fn checked_refuses_out_of_range() {
         assert!(PressureCommand::checked([0.0, 241.0, 12.5], 241.0).is_ok());
         let e = PressureCommand::checked([0.0, 241.5, 12.5], 241.0).unwrap_err();
-        assert!(matches!(e, PlantError::CommandOutOfRange { channel: 2, .. }));
+        assert!(matches!(
+            e,
+            PlantError::CommandOutOfRange { channel: 2, .. }
+        ));
         assert!(PressureCommand::checked([-0.1, 0.0, 0.0], 241.0).is_err());
     }
 }

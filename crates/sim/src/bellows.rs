@@ -38,7 +38,9 @@ impl Backbone {
     /// `f(e) = k0 e + k0 ℓ_e ψ((e − e_ke)/ℓ_e) − k0 ℓ_c ψ((−e − e_kc)/ℓ_c)`, N.
     #[inline]
     pub fn force(&self, e: f64) -> f64 {
-        self.k0 * (e + self.l_e * knee((e - self.e_ke) / self.l_e) - self.l_c * knee((-e - self.e_kc) / self.l_c))
+        self.k0
+            * (e + self.l_e * knee((e - self.e_ke) / self.l_e)
+                - self.l_c * knee((-e - self.e_kc) / self.l_c))
     }
 
     /// Tangent stiffness k_t = f′(e), N/m.
@@ -69,7 +71,13 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    const B: Backbone = Backbone { k0: 1881.0, e_ke: 0.03, l_e: 0.008, e_kc: 0.03, l_c: 0.008 };
+    const B: Backbone = Backbone {
+        k0: 1881.0,
+        e_ke: 0.03,
+        l_e: 0.008,
+        e_kc: 0.03,
+        l_c: 0.008,
+    };
 
     #[test]
     fn linear_inside_the_knees() {
@@ -96,10 +104,18 @@ mod tests {
         let (mut lo, mut hi) = (0.0, 0.1);
         for _ in 0..100 {
             let mid = 0.5 * (lo + hi);
-            if B.force(mid) < force { lo = mid } else { hi = mid }
+            if B.force(mid) < force {
+                lo = mid
+            } else {
+                hi = mid
+            }
         }
         assert!((lo - 0.044).abs() < 1.5e-3, "extension {lo}");
-        assert!((B.stiffness(lo) - 10.9e3).abs() < 0.1 * 10.9e3, "stiffness {}", B.stiffness(lo));
+        assert!(
+            (B.stiffness(lo) - 10.9e3).abs() < 0.1 * 10.9e3,
+            "stiffness {}",
+            B.stiffness(lo)
+        );
     }
 
     #[test]
@@ -120,6 +136,10 @@ mod tests {
         for _ in 0..n {
             w += bouc_wen_rate(w, de, 0.0015);
         }
-        assert_relative_eq!(w, 1.0 - (-(n as f64) * de / 0.0015f64).exp(), epsilon = 1e-4);
+        assert_relative_eq!(
+            w,
+            1.0 - (-(n as f64) * de / 0.0015f64).exp(),
+            epsilon = 1e-4
+        );
     }
 }

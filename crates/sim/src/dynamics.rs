@@ -189,7 +189,8 @@ impl Model {
             let vd = self.a_eff[i] * ed;
             let c_in = self.c_max[i] * port_opening(xv[i], self.lap) + self.c_leak[i];
             let c_out = self.c_max[i] * port_opening(-xv[i], self.lap) + self.c_leak[i];
-            let mdot = iso6358(c_in, self.b_crit[i], self.p_supply, p_i) - iso6358(c_out, self.b_crit[i], p_i, P_ATM);
+            let mdot = iso6358(c_in, self.b_crit[i], self.p_supply, p_i)
+                - iso6358(c_out, self.b_crit[i], p_i, P_ATM);
             dx[P + i] = self.n_poly * R_AIR * T_AIR / v * mdot - self.n_poly * p_i / v * vd;
         }
         // bellow bending energy U_b = (3/2) EI θ² / l
@@ -285,7 +286,12 @@ mod tests {
             qp[k] += h;
             qm[k] -= h;
             let grad = (potential(&m, &qp, &pg) - potential(&m, &qm, &pg)) / (2.0 * h);
-            assert_relative_eq!(dx[QD + k] * inertia[k], -grad, max_relative = 1e-5, epsilon = 1e-6);
+            assert_relative_eq!(
+                dx[QD + k] * inertia[k],
+                -grad,
+                max_relative = 1e-5,
+                epsilon = 1e-6
+            );
         }
     }
 
@@ -304,7 +310,11 @@ mod tests {
         let v = m.v_dead[0] + m.a_eff[0] * e[0];
         let dx = m.rhs(&x, &xv);
         // d/dt(P V^n) = 0  →  Ṗ = −n P V̇ / V
-        assert_relative_eq!(dx[P], -m.n_poly * x[P] * m.a_eff[0] * ed[0] / v, max_relative = 1e-12);
+        assert_relative_eq!(
+            dx[P],
+            -m.n_poly * x[P] * m.a_eff[0] * ed[0] / v,
+            max_relative = 1e-12
+        );
     }
 
     #[test]

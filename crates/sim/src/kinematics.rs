@@ -15,12 +15,20 @@ use nalgebra::{Matrix3, Vector3};
 
 /// S(θ) = sin θ / θ, with its Taylor series below 1e-3.
 pub fn sinc(th: f64) -> f64 {
-    if th < 1e-3 { 1.0 - th * th / 6.0 + th.powi(4) / 120.0 } else { th.sin() / th }
+    if th < 1e-3 {
+        1.0 - th * th / 6.0 + th.powi(4) / 120.0
+    } else {
+        th.sin() / th
+    }
 }
 
 /// C(θ) = (1 − cos θ) / θ², with its Taylor series below 1e-3.
 pub fn cosc(th: f64) -> f64 {
-    if th < 1e-3 { 0.5 - th * th / 24.0 + th.powi(4) / 720.0 } else { (1.0 - th.cos()) / (th * th) }
+    if th < 1e-3 {
+        0.5 - th * th / 24.0 + th.powi(4) / 720.0
+    } else {
+        (1.0 - th.cos()) / (th * th)
+    }
 }
 
 /// S′(θ)/θ = (θ cos θ − sin θ)/θ³, with its Taylor series below 1e-2.
@@ -83,7 +91,11 @@ impl Geometry {
 /// (−sin φ, cos φ, 0), equal to Rz(φ) Ry(θ) Rz(−φ) (no twist).
 pub fn rotation(tx: f64, ty: f64) -> Matrix3<f64> {
     let th = (tx * tx + ty * ty).sqrt();
-    let (kx, ky) = if th > 1e-9 { (-ty / th, tx / th) } else { (0.0, 1.0) };
+    let (kx, ky) = if th > 1e-9 {
+        (-ty / th, tx / th)
+    } else {
+        (0.0, 1.0)
+    };
     let (c, s) = (th.cos(), th.sin());
     let v = 1.0 - c;
     Matrix3::new(
@@ -106,7 +118,14 @@ mod tests {
 
     fn geometry() -> Geometry {
         let phi = [90f64, 210.0, 330.0].map(f64::to_radians);
-        Geometry { l0: 0.176, h_base: 0.01, h_tip: 0.01, d: 0.02, cos_phi: phi.map(f64::cos), sin_phi: phi.map(f64::sin) }
+        Geometry {
+            l0: 0.176,
+            h_base: 0.01,
+            h_tip: 0.01,
+            d: 0.02,
+            cos_phi: phi.map(f64::cos),
+            sin_phi: phi.map(f64::sin),
+        }
     }
 
     #[test]
@@ -127,7 +146,9 @@ mod tests {
         let q = [0.02, 0.3, -0.5];
         let l = g.elongations(&q).map(|e| g.l0 + e);
         let sum = l[0] + l[1] + l[2];
-        let kappa = 2.0 * (l[0] * l[0] + l[1] * l[1] + l[2] * l[2] - l[0] * l[1] - l[0] * l[2] - l[1] * l[2]).sqrt()
+        let kappa = 2.0
+            * (l[0] * l[0] + l[1] * l[1] + l[2] * l[2] - l[0] * l[1] - l[0] * l[2] - l[1] * l[2])
+                .sqrt()
             / (g.d * sum);
         let theta = kappa * sum / 3.0;
         assert_relative_eq!(theta, (q[1] * q[1] + q[2] * q[2]).sqrt(), epsilon = 1e-12);
@@ -141,23 +162,50 @@ mod tests {
         let (tx, ty): (f64, f64) = (0.3, -0.8);
         let th = (tx * tx + ty * ty).sqrt();
         let phi = ty.atan2(tx);
-        let rz = |a: f64| Matrix3::new(a.cos(), -a.sin(), 0.0, a.sin(), a.cos(), 0.0, 0.0, 0.0, 1.0);
-        let ry = Matrix3::new(th.cos(), 0.0, th.sin(), 0.0, 1.0, 0.0, -th.sin(), 0.0, th.cos());
+        let rz =
+            |a: f64| Matrix3::new(a.cos(), -a.sin(), 0.0, a.sin(), a.cos(), 0.0, 0.0, 0.0, 1.0);
+        let ry = Matrix3::new(
+            th.cos(),
+            0.0,
+            th.sin(),
+            0.0,
+            1.0,
+            0.0,
+            -th.sin(),
+            0.0,
+            th.cos(),
+        );
         let expect = rz(phi) * ry * rz(-phi);
         assert_relative_eq!(rotation(tx, ty), expect, epsilon = 1e-12);
-        assert_relative_eq!(rotation(tx, ty) * rotation(tx, ty).transpose(), Matrix3::identity(), epsilon = 1e-12);
+        assert_relative_eq!(
+            rotation(tx, ty) * rotation(tx, ty).transpose(),
+            Matrix3::identity(),
+            epsilon = 1e-12
+        );
     }
 
     #[test]
     fn arc_end_is_on_a_circle_tangent_to_z() {
         // A planar arc of length l and angle θ in the x-z plane ends at (l/θ)(1 − cos θ, 0, sin θ).
-        let g = Geometry { h_base: 0.0, h_tip: 0.0, ..geometry() };
+        let g = Geometry {
+            h_base: 0.0,
+            h_tip: 0.0,
+            ..geometry()
+        };
         let th = 0.9;
         let (p, r) = g.tip_pose(&[0.0, th, 0.0]);
         let rad = g.l0 / th;
-        assert_relative_eq!(p, Vector3::new(rad * (1.0 - th.cos()), 0.0, rad * th.sin()), epsilon = 1e-12);
+        assert_relative_eq!(
+            p,
+            Vector3::new(rad * (1.0 - th.cos()), 0.0, rad * th.sin()),
+            epsilon = 1e-12
+        );
         // the tip tangent R e_z is the arc tangent (sin θ, 0, cos θ)
-        assert_relative_eq!(r.column(2).into_owned(), Vector3::new(th.sin(), 0.0, th.cos()), epsilon = 1e-12);
+        assert_relative_eq!(
+            r.column(2).into_owned(),
+            Vector3::new(th.sin(), 0.0, th.cos()),
+            epsilon = 1e-12
+        );
         // straight: tip at L0 + plates
         let (p0, _) = geometry().tip_pose(&[0.0, 0.0, 0.0]);
         assert_relative_eq!(p0.z, 0.196, epsilon = 1e-15);
@@ -170,6 +218,10 @@ mod tests {
             assert_relative_eq!(cosc(th), (1.0 - th.cos()) / (th * th), epsilon = 1e-9);
         }
         let th = 0.00999;
-        assert_relative_eq!(dsinc_over_th(th), (th * th.cos() - th.sin()) / th.powi(3), epsilon = 1e-8);
+        assert_relative_eq!(
+            dsinc_over_th(th),
+            (th * th.cos() - th.sin()) / th.powi(3),
+            epsilon = 1e-8
+        );
     }
 }

@@ -34,7 +34,11 @@ impl MocapRig {
     pub fn new(p: &Mocap) -> Self {
         let at = |k: usize, z: f64, err: &[f64; 3]| {
             let a = (120.0 * k as f64).to_radians();
-            Vector3::new(p.r_marker * a.cos() + err[0], p.r_marker * a.sin() + err[1], z + err[2])
+            Vector3::new(
+                p.r_marker * a.cos() + err[0],
+                p.r_marker * a.sin() + err[1],
+                z + err[2],
+            )
         };
         Self {
             base: std::array::from_fn(|k| at(k, 0.0, &p.base_marker_error[k])),
@@ -49,7 +53,12 @@ impl MocapRig {
 
     /// One camera frame: the tip position in the actuator frame, m, or `None` when a marker
     /// is missing (dropout or occlusion burst). `tip` and `r` are the tip plate's pose.
-    pub fn expose<R: Rng>(&mut self, tip: &Vector3<f64>, r: &Matrix3<f64>, rng: &mut R) -> Option<Vector3<f64>> {
+    pub fn expose<R: Rng>(
+        &mut self,
+        tip: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        rng: &mut R,
+    ) -> Option<Vector3<f64>> {
         let mut noise = || -> Vector3<f64> {
             if self.sigma > 0.0 {
                 let n: [f64; 3] = std::array::from_fn(|_| rng.sample(StandardNormal));
@@ -67,7 +76,11 @@ impl MocapRig {
         }
         for k in 0..3 {
             let u: f64 = rng.random();
-            self.occluded[k] = if self.occluded[k] { u >= self.p_stop } else { u < self.p_start };
+            self.occluded[k] = if self.occluded[k] {
+                u >= self.p_stop
+            } else {
+                u < self.p_start
+            };
             missing |= self.occluded[k];
         }
         (!missing).then_some(y)
@@ -103,14 +116,26 @@ mod tests {
         let rig = MocapRig::new(&SimParams::default().mocap);
         let r = crate::kinematics::rotation(0.4, -0.1);
         let tip = Vector3::new(0.01, -0.02, 0.18);
-        assert_relative_eq!(rig.ideal(&tip, &r), tip + r.column(2) * 0.006, epsilon = 1e-15);
+        assert_relative_eq!(
+            rig.ideal(&tip, &r),
+            tip + r.column(2) * 0.006,
+            epsilon = 1e-15
+        );
     }
 
     #[test]
     fn frame_is_invariant_to_moving_the_whole_rig() {
         // rotate and translate every marker rigidly: the measured tip must not change
-        let beta = [Vector3::new(0.035, 0.001, 0.0), Vector3::new(-0.017, 0.03, 0.0005), Vector3::new(-0.018, -0.031, -0.0003)];
-        let tau = [Vector3::new(0.05, 0.0, 0.19), Vector3::new(0.0, 0.04, 0.2), Vector3::new(0.01, -0.03, 0.195)];
+        let beta = [
+            Vector3::new(0.035, 0.001, 0.0),
+            Vector3::new(-0.017, 0.03, 0.0005),
+            Vector3::new(-0.018, -0.031, -0.0003),
+        ];
+        let tau = [
+            Vector3::new(0.05, 0.0, 0.19),
+            Vector3::new(0.0, 0.04, 0.2),
+            Vector3::new(0.01, -0.03, 0.195),
+        ];
         let y = frame_position(&beta, &tau);
         let rot = crate::kinematics::rotation(0.7, 1.1);
         let shift = Vector3::new(1.0, -2.0, 0.5);
@@ -127,9 +152,15 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let (tip, r) = (Vector3::new(0.0, 0.0, 0.2), Matrix3::identity());
         let n = 200_000;
-        let valid = (0..n).filter(|_| rig.expose(&tip, &r, &mut rng).is_some()).count() as f64 / n as f64;
+        let valid = (0..n)
+            .filter(|_| rig.expose(&tip, &r, &mut rng).is_some())
+            .count() as f64
+            / n as f64;
         let expect = (1.0f64 - 0.002).powi(6) * (1.0 - 3.0 / 1200.0);
-        assert!((valid - expect).abs() < 0.002, "valid {valid} expected {expect}");
+        assert!(
+            (valid - expect).abs() < 0.002,
+            "valid {valid} expected {expect}"
+        );
     }
 
     #[test]
@@ -142,10 +173,15 @@ mod tests {
         let mut rig = MocapRig::new(&p);
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let (tip, r) = (Vector3::new(0.0, 0.0, -0.006), Matrix3::identity());
-        let xs: Vec<f64> = (0..20_000).map(|_| rig.expose(&tip, &r, &mut rng).unwrap().x).collect();
+        let xs: Vec<f64> = (0..20_000)
+            .map(|_| rig.expose(&tip, &r, &mut rng).unwrap().x)
+            .collect();
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let sd = (xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64).sqrt();
         let expect = 0.15e-3 * (2.0f64 / 3.0).sqrt();
-        assert!((sd - expect).abs() < 0.1 * expect, "sd {sd} expected about {expect}");
+        assert!(
+            (sd - expect).abs() < 0.1 * expect,
+            "sd {sd} expected about {expect}"
+        );
     }
 }

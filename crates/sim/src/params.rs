@@ -246,7 +246,12 @@ impl Default for SimParams {
                 base_marker_error: [[0.0; 3]; 3],
                 tip_marker_error: [[0.0; 3]; 3],
             },
-            drift: Drift { a_age: 0.0, t_age: 600.0, wander_sigma: 0.0, wander_tau: 120.0 },
+            drift: Drift {
+                a_age: 0.0,
+                t_age: 600.0,
+                wander_sigma: 0.0,
+                wander_tau: 120.0,
+            },
         }
     }
 }
@@ -276,16 +281,18 @@ impl SimParams {
         if n == 0 {
             return p;
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_0f_a11_u64 ^ n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(0x5eed_0f_a11_u64 ^ n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let mut normal = move || -> f64 { StandardNormal.sample(&mut rng) };
         let mul = |sigma: f64, normal: &mut dyn FnMut() -> f64| (sigma * normal()).exp();
         let m = &mut p.mechanics;
-        let global_and_each = |v: &mut [f64; 3], sg: f64, sb: f64, normal: &mut dyn FnMut() -> f64| {
-            let g = (sg * normal()).exp();
-            for x in v.iter_mut() {
-                *x *= g * if sb > 0.0 { (sb * normal()).exp() } else { 1.0 };
-            }
-        };
+        let global_and_each =
+            |v: &mut [f64; 3], sg: f64, sb: f64, normal: &mut dyn FnMut() -> f64| {
+                let g = (sg * normal()).exp();
+                for x in v.iter_mut() {
+                    *x *= g * if sb > 0.0 { (sb * normal()).exp() } else { 1.0 };
+                }
+            };
         global_and_each(&mut m.k0, 0.12, 0.06, &mut normal);
         global_and_each(&mut m.e_knee_ext, 0.10, 0.04, &mut normal);
         global_and_each(&mut m.es_ext, 0.10, 0.0, &mut normal);
@@ -321,7 +328,11 @@ impl SimParams {
             s.sens_gain[i] *= 1.0 + 0.01 * normal();
         }
         let mc = &mut p.mocap;
-        for e in mc.base_marker_error.iter_mut().chain(mc.tip_marker_error.iter_mut()) {
+        for e in mc
+            .base_marker_error
+            .iter_mut()
+            .chain(mc.tip_marker_error.iter_mut())
+        {
             for x in e.iter_mut() {
                 *x = 0.5e-3 * normal();
             }
@@ -348,11 +359,20 @@ impl SimParams {
         let s = &self.pressure_loop;
         let c = &self.mocap;
         let d = &self.drift;
-        fn check(name: &str, value: f64, ok: bool, reason: &'static str) -> Result<(), InvalidParam> {
+        fn check(
+            name: &str,
+            value: f64,
+            ok: bool,
+            reason: &'static str,
+        ) -> Result<(), InvalidParam> {
             if value.is_finite() && ok {
                 Ok(())
             } else {
-                Err(InvalidParam { name: name.to_owned(), value, reason })
+                Err(InvalidParam {
+                    name: name.to_owned(),
+                    value,
+                    reason,
+                })
             }
         }
         let pos = |name: &str, v: f64| check(name, v, v > 0.0, "must be positive");
@@ -368,12 +388,25 @@ impl SimParams {
         nonneg("mechanics.h_tip", m.h_tip)?;
         pos("mechanics.d", m.d)?;
         for (i, &x) in m.phi_deg.iter().enumerate() {
-            check(&format!("mechanics.phi_deg[{i}]"), x, (-360.0..=720.0).contains(&x), "must be an angle in degrees")?;
+            check(
+                &format!("mechanics.phi_deg[{i}]"),
+                x,
+                (-360.0..=720.0).contains(&x),
+                "must be an angle in degrees",
+            )?;
         }
         // three bellows must not be (nearly) collinear: the bending map needs them spread
-        let (ci, si) = (m.phi_deg.map(|a| a.to_radians().cos()), m.phi_deg.map(|a| a.to_radians().sin()));
+        let (ci, si) = (
+            m.phi_deg.map(|a| a.to_radians().cos()),
+            m.phi_deg.map(|a| a.to_radians().sin()),
+        );
         let spread = ((ci[1] - ci[0]) * (si[2] - si[0]) - (ci[2] - ci[0]) * (si[1] - si[0])).abs();
-        check("mechanics.phi_deg", spread, spread > 0.5, "bellows must be spread around the axis")?;
+        check(
+            "mechanics.phi_deg",
+            spread,
+            spread > 0.5,
+            "bellows must be spread around the axis",
+        )?;
         pos3("mechanics.a_eff", &m.a_eff)?;
         pos3("mechanics.k0", &m.k0)?;
         pos3("mechanics.e_knee_ext", &m.e_knee_ext)?;
@@ -385,50 +418,125 @@ impl SimParams {
             nonneg(&format!("mechanics.g[{i}]"), x)?;
         }
         pos3("mechanics.tau", &m.tau)?;
-        check("mechanics.alpha_h", m.alpha_h, (0.0..1.0).contains(&m.alpha_h), "must be in [0, 1)")?;
+        check(
+            "mechanics.alpha_h",
+            m.alpha_h,
+            (0.0..1.0).contains(&m.alpha_h),
+            "must be in [0, 1)",
+        )?;
         pos("mechanics.delta_h", m.delta_h)?;
         pos("mechanics.m_ax", m.m_ax)?;
         pos("mechanics.m_th", m.m_th)?;
         nonneg("mechanics.zeta", m.zeta)?;
         nonneg("mechanics.eta", m.eta)?;
         nonneg("mechanics.m_g", m.m_g)?;
-        check("mechanics.g_sign", m.g_sign, m.g_sign.abs() <= 1.0, "must be in [-1, 1]")?;
-        check("pneumatics.n_poly", q.n_poly, (1.0..=1.4).contains(&q.n_poly), "must be in [1, 1.4]")?;
-        check("pneumatics.p_supply", q.p_supply, q.p_supply > P_ATM + 241e3, "must exceed atmosphere + 241 kPa")?;
+        check(
+            "mechanics.g_sign",
+            m.g_sign,
+            m.g_sign.abs() <= 1.0,
+            "must be in [-1, 1]",
+        )?;
+        check(
+            "pneumatics.n_poly",
+            q.n_poly,
+            (1.0..=1.4).contains(&q.n_poly),
+            "must be in [1, 1.4]",
+        )?;
+        check(
+            "pneumatics.p_supply",
+            q.p_supply,
+            q.p_supply > P_ATM + 241e3,
+            "must exceed atmosphere + 241 kPa",
+        )?;
         pos3("pneumatics.v0", &q.v0)?;
         pos("pneumatics.l_tube", q.l_tube)?;
         pos("pneumatics.d_tube", q.d_tube)?;
         nonneg("pneumatics.v_fit", q.v_fit)?;
         pos3("pneumatics.c_max", &q.c_max)?;
         for (i, &b) in q.b_crit.iter().enumerate() {
-            check(&format!("pneumatics.b_crit[{i}]"), b, b > 0.0 && b < 0.99, "must be in (0, 0.99)")?;
+            check(
+                &format!("pneumatics.b_crit[{i}]"),
+                b,
+                b > 0.0 && b < 0.99,
+                "must be in (0, 0.99)",
+            )?;
         }
-        check("pneumatics.c_leak_rel", q.c_leak_rel, (0.0..1.0).contains(&q.c_leak_rel), "must be in [0, 1)")?;
-        check("pneumatics.lap", q.lap, (0.0..0.5).contains(&q.lap), "must be in [0, 0.5)")?;
+        check(
+            "pneumatics.c_leak_rel",
+            q.c_leak_rel,
+            (0.0..1.0).contains(&q.c_leak_rel),
+            "must be in [0, 1)",
+        )?;
+        check(
+            "pneumatics.lap",
+            q.lap,
+            (0.0..0.5).contains(&q.lap),
+            "must be in [0, 0.5)",
+        )?;
         pos("pneumatics.tau_v", q.tau_v)?;
         for (i, &x) in q.null_off.iter().enumerate() {
-            check(&format!("pneumatics.null_off[{i}]"), x, x.abs() < 0.5, "must be in (-0.5, 0.5)")?;
+            check(
+                &format!("pneumatics.null_off[{i}]"),
+                x,
+                x.abs() < 0.5,
+                "must be in (-0.5, 0.5)",
+            )?;
         }
         nonneg("pressure_loop.sens_sigma", s.sens_sigma)?;
         for i in 0..3 {
-            check(&format!("pressure_loop.sens_off[{i}]"), s.sens_off[i], s.sens_off[i].abs() < 50e3, "must be below 50 kPa")?;
+            check(
+                &format!("pressure_loop.sens_off[{i}]"),
+                s.sens_off[i],
+                s.sens_off[i].abs() < 50e3,
+                "must be below 50 kPa",
+            )?;
             pos(&format!("pressure_loop.sens_gain[{i}]"), s.sens_gain[i])?;
         }
         pos("pressure_loop.kp", s.kp)?;
         nonneg("pressure_loop.ki", s.ki)?;
         nonneg("mocap.sigma", c.sigma)?;
-        check("mocap.latency", c.latency, (0.0..1.0).contains(&c.latency), "must be in [0, 1) s")?;
-        check("mocap.drop", c.drop, (0.0..=1.0).contains(&c.drop), "must be a probability")?;
+        check(
+            "mocap.latency",
+            c.latency,
+            (0.0..1.0).contains(&c.latency),
+            "must be in [0, 1) s",
+        )?;
+        check(
+            "mocap.drop",
+            c.drop,
+            (0.0..=1.0).contains(&c.drop),
+            "must be a probability",
+        )?;
         nonneg("mocap.occ_rate", c.occ_rate)?;
-        check("mocap.occ_len", c.occ_len, c.occ_len >= 0.02, "must be at least one frame (0.02 s)")?;
+        check(
+            "mocap.occ_len",
+            c.occ_len,
+            c.occ_len >= 0.02,
+            "must be at least one frame (0.02 s)",
+        )?;
         pos("mocap.r_marker", c.r_marker)?;
         nonneg("mocap.tip_marker_height", c.tip_marker_height)?;
-        for (i, e) in c.base_marker_error.iter().chain(c.tip_marker_error.iter()).enumerate() {
+        for (i, e) in c
+            .base_marker_error
+            .iter()
+            .chain(c.tip_marker_error.iter())
+            .enumerate()
+        {
             for &x in e {
-                check(&format!("mocap.marker_error[{i}]"), x, x.abs() < 0.5 * c.r_marker, "must be small against the marker radius")?;
+                check(
+                    &format!("mocap.marker_error[{i}]"),
+                    x,
+                    x.abs() < 0.5 * c.r_marker,
+                    "must be small against the marker radius",
+                )?;
             }
         }
-        check("drift.a_age", d.a_age, (0.0..0.5).contains(&d.a_age), "must be in [0, 0.5)")?;
+        check(
+            "drift.a_age",
+            d.a_age,
+            (0.0..0.5).contains(&d.a_age),
+            "must be in [0, 0.5)",
+        )?;
         pos("drift.t_age", d.t_age)?;
         nonneg("drift.wander_sigma", d.wander_sigma)?;
         pos("drift.wander_tau", d.wander_tau)?;
@@ -444,7 +552,9 @@ mod tests {
     fn nominal_is_valid_and_units_are_valid() {
         SimParams::default().validate().unwrap();
         for n in 1..40 {
-            SimParams::unit(n).validate().unwrap_or_else(|e| panic!("unit {n}: {e}"));
+            SimParams::unit(n)
+                .validate()
+                .unwrap_or_else(|e| panic!("unit {n}: {e}"));
         }
     }
 

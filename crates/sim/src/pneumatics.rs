@@ -21,7 +21,11 @@ pub const R_LAMINAR: f64 = 0.999;
 /// and linear to zero above.
 #[inline]
 pub fn iso6358(c: f64, b: f64, p_u: f64, p_d: f64) -> f64 {
-    let (sgn, up, dn) = if p_u >= p_d { (1.0, p_u, p_d) } else { (-1.0, p_d, p_u) };
+    let (sgn, up, dn) = if p_u >= p_d {
+        (1.0, p_u, p_d)
+    } else {
+        (-1.0, p_d, p_u)
+    };
     let r = dn / up;
     let psi = if r <= b {
         1.0
@@ -67,7 +71,11 @@ mod tests {
     #[test]
     fn flow_is_antisymmetric_and_continuous() {
         let (c, b) = (3.8e-9, 0.35);
-        assert_relative_eq!(iso6358(c, b, 3e5, 2e5), -iso6358(c, b, 2e5, 3e5), epsilon = 1e-18);
+        assert_relative_eq!(
+            iso6358(c, b, 3e5, 2e5),
+            -iso6358(c, b, 2e5, 3e5),
+            epsilon = 1e-18
+        );
         assert_eq!(iso6358(c, b, 2e5, 2e5), 0.0);
         // continuous at r = b and at the laminar switch
         for r in [0.35, R_LAMINAR] {

@@ -37,7 +37,10 @@ struct DelayLine {
 
 impl DelayLine {
     fn new(delay: usize, fill: [f64; 3]) -> Self {
-        Self { buf: vec![fill; delay + 1], head: 0 }
+        Self {
+            buf: vec![fill; delay + 1],
+            head: 0,
+        }
     }
     fn push(&mut self, v: [f64; 3]) {
         self.head = (self.head + 1) % self.buf.len();
@@ -100,7 +103,11 @@ impl Simulator {
     pub fn with_preroll(params: SimParams, seed: u64, preroll: f64) -> Result<Self, InvalidParam> {
         params.validate()?;
         if !(preroll.is_finite() && preroll >= 0.0) {
-            return Err(InvalidParam { name: "preroll".into(), value: preroll, reason: "must be zero or positive" });
+            return Err(InvalidParam {
+                name: "preroll".into(),
+                value: preroll,
+                reason: "must be zero or positive",
+            });
         }
         let model = Model::new(&params, H);
         let x = model.rest_state();
@@ -123,7 +130,11 @@ impl Simulator {
             info: PlantInfo {
                 dt: softctl_core::DT,
                 p_max: softctl_core::P_MAX_KPA,
-                initial: Measurement { t: 0.0, tip: None, pressure: Vector3::zeros() },
+                initial: Measurement {
+                    t: 0.0,
+                    tip: None,
+                    pressure: Vector3::zeros(),
+                },
                 description: String::new(),
             },
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -166,7 +177,11 @@ impl Simulator {
 
     /// True chamber pressures, kPa gauge.
     pub fn chamber_pressure_kpa(&self) -> Vector3<f64> {
-        Vector3::new(self.x[P] - P_ATM, self.x[P + 1] - P_ATM, self.x[P + 2] - P_ATM) / 1e3
+        Vector3::new(
+            self.x[P] - P_ATM,
+            self.x[P + 1] - P_ATM,
+            self.x[P + 2] - P_ATM,
+        ) / 1e3
     }
 
     /// The pressure sensors' current readings, kPa gauge.
@@ -222,7 +237,8 @@ impl Simulator {
         self.spool_line.push(self.spool);
         let spool_at_chamber = self.spool_line.oldest();
         self.x = self.model.rk4(&self.x, &spool_at_chamber, H);
-        self.pressure_line.push([self.x[P], self.x[P + 1], self.x[P + 2]]);
+        self.pressure_line
+            .push([self.x[P], self.x[P + 1], self.x[P + 2]]);
         self.k += 1;
         if self.k % 1000 == 0 {
             self.drift();
@@ -232,7 +248,8 @@ impl Simulator {
         self.rng = rng;
         if self.k % STEPS_PER_SAMPLE == 0 {
             let frame = self.expose();
-            self.in_flight.push_back((self.k + self.latency_steps, frame));
+            self.in_flight
+                .push_back((self.k + self.latency_steps, frame));
         }
         used
     }
@@ -288,7 +305,11 @@ impl Simulator {
     }
 
     fn measurement(&self) -> Measurement {
-        Measurement { t: self.time(), tip: self.delivered, pressure: self.sensor_reading_kpa() }
+        Measurement {
+            t: self.time(),
+            tip: self.delivered,
+            pressure: self.sensor_reading_kpa(),
+        }
     }
 }
 

@@ -19,7 +19,10 @@ struct Row {
 fn fixture() -> Vec<Row> {
     let text = include_str!("fixtures/proto_steps.csv");
     let mut lines = text.lines();
-    assert_eq!(lines.next().unwrap(), "t,P1_ref,P2_ref,P3_ref,P1_sensor,P2_sensor,P3_sensor,P1,P2,P3,x,y,z");
+    assert_eq!(
+        lines.next().unwrap(),
+        "t,P1_ref,P2_ref,P3_ref,P1_sensor,P2_sensor,P3_sensor,P1,P2,P3,x,y,z"
+    );
     lines
         .map(|l| {
             let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
@@ -48,11 +51,18 @@ fn pressures_and_tip_match_the_prototype_over_four_seconds_of_steps() {
         while sim.time() < row.t - 1e-9 {
             used = sim.step_inner_kpa(row.p_ref);
         }
-        assert!((sim.time() - row.t).abs() < 1e-9, "time {} vs {}", sim.time(), row.t);
+        assert!(
+            (sim.time() - row.t).abs() < 1e-9,
+            "time {} vs {}",
+            sim.time(),
+            row.t
+        );
         let chamber = sim.chamber_pressure_kpa();
         let tip = sim.ideal_tip_mm();
         for i in 0..3 {
-            worst_p = worst_p.max((chamber[i] - row.chamber[i]).abs()).max((used[i] - row.sensor[i]).abs());
+            worst_p = worst_p
+                .max((chamber[i] - row.chamber[i]).abs())
+                .max((used[i] - row.sensor[i]).abs());
             worst_tip = worst_tip.max((tip[i] - row.tip[i]).abs());
         }
     }

@@ -1,0 +1,239 @@
+//! `softctl collect`: the staircase excitation of Section III-A on any plant, written as the
+//! dataset CSV of DESIGN.md and its `<file>.meta.json` sidecar.
+
+use std::fs::File;
+use std::io::LineWriter;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use anyhow::{Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use softctl_core::dataset::{DatasetWriter, HEADER, Sample};
+use softctl_core::excitation::{Staircase, StaircaseConfig};
+use softctl_core::{Plant, PressureCommand};
+
+use crate::plant_spec::{self, PlantArgs, PlantRecord};
+
+/// Arguments of `softctl collect`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Seed of the staircase levels (and of the simulator's measurement noise).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Length of the record, s.
+    #[arg(long, default_value_t = 500.0, allow_negative_numbers = true)]
+    pub seconds: f64,
+    /// Hold time of each pressure level, s.
+    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    pub hold: f64,
+    /// Highest pressure level, kPa (the lowest is 0).
+    #[arg(long, default_value_t = softctl_core::P_MAX_KPA)]
+    pub p_max: f64,
+    /// Output dataset CSV; the metadata goes to `<out>.meta.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The sidecar `<file>.meta.json`.
+#[derive(Debug, Serialize)]
+pub struct Meta {
+    /// Always "softctl-dataset".
+    pub format: &'static str,
+    /// Version of this metadata layout.
+    pub version: u32,
+    /// The CSV header.
+    pub columns: &'static str,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Rows written.
+    pub rows: usize,
+    /// Whether the whole planned record was measured.
+    pub complete: bool,
+    /// Why the record ended early, if it did.
+    pub stopped: Option<String>,
+    /// The seed given on the command line.
+    pub seed: u64,
+    /// The plant.
+    pub plant: PlantRecord,
+    /// The excitation.
+    pub excitation: Excitation,
+    /// The softctl version that wrote the file.
+    pub softctl_version: &'static str,
+}
+
+/// The excitation in the metadata.
+#[derive(Debug, Serialize)]
+pub struct Excitation {
+    /// Always "staircase".
+    pub kind: &'static str,
+    /// The staircase settings.
+    #[serde(flatten)]
+    pub config: StaircaseConfig,
+    /// Number of levels drawn.
+    pub levels: usize,
+}
+
+/// Summary of a finished collection, for `reproduce`.
+#[derive(Debug)]
+pub struct Collected {
+    /// The rows as measured.
+    pub samples: Vec<Sample>,
+    /// The metadata as written.
+    pub meta: Meta,
+}
+
+/// Path of the sidecar of `csv`: `<csv>.meta.json`.
+pub fn meta_path(csv: &Path) -> PathBuf {
+    let mut s = csv.as_os_str().to_owned();
+    s.push(".meta.json");
+    PathBuf::from(s)
+}
+
+static INTERRUPTED: OnceLock<&'static AtomicBool> = OnceLock::new();
+
+/// A flag that turns true on Ctrl-C (installed once per process).
+pub fn interrupt_flag() -> &'static AtomicBool {
+    INTERRUPTED.get_or_init(|| {
+        let flag: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+        // if a handler cannot be installed, Ctrl-C simply ends the process as usual
+        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+        flag
+    })
+}
+
+fn write_meta(path: &Path, meta: &Meta) -> Result<()> {
+    let text = serde_json::to_string_pretty(meta)?;
+    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Staircase noise seed for the simulator, derived from the collection seed so the level
+/// draw and the measurement noise are independent streams.
+pub fn noise_seed(seed: u64) -> u64 {
+    seed ^ 0x6e6f_6973_6521_u64
+}
+
+/// Runs the collection; on an interruption or a plant failure the CSV holds every row
+/// measured so far, the metadata says why it stopped, and the error is returned.
+pub fn collect(args: &Args) -> Result<Collected> {
+    let config = StaircaseConfig {
+        seconds: args.seconds,
+        hold: args.hold,
+        p_min: 0.0,
+        p_max: args.p_max,
+        seed: args.seed,
+    };
+    let staircase = Staircase::new(&config, softctl_core::DT).context("bad staircase")?;
+    // open the output before starting anything, so an unwritable path fails at once
+    let file =
+        File::create(&args.out).with_context(|| format!("cannot write {}", args.out.display()))?;
+    let meta_file = meta_path(&args.out);
+    let (mut plant, record) = plant_spec::open(&args.plant, noise_seed(args.seed))?;
+    let dt = plant.dt();
+    let mut meta = Meta {
+        format: "softctl-dataset",
+        version: 1,
+        columns: HEADER,
+        dt,
+        rows: 0,
+        complete: false,
+        stopped: Some("collection in progress".into()),
+        seed: args.seed,
+        plant: record,
+        excitation: Excitation {
+            kind: "staircase",
+            config: config.clone(),
+            levels: staircase.levels().len(),
+        },
+        softctl_version: env!("CARGO_PKG_VERSION"),
+    };
+    write_meta(&meta_file, &meta)?;
+    let mut writer = DatasetWriter::new(LineWriter::new(file))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(staircase.len() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {pos}/{len} samples, {elapsed} elapsed, eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_message(format!("collect {}", args.out.display()));
+    let interrupted = interrupt_flag();
+    let mut samples = Vec::with_capacity(staircase.len());
+    let mut measurement = plant.info().initial;
+    let p_max = plant.p_max().min(args.p_max);
+    let mut failure: Option<anyhow::Error> = None;
+    for k in 0..staircase.len() {
+        if interrupted.load(Ordering::SeqCst) {
+            failure = Some(anyhow::anyhow!(
+                "interrupted after {} of {} samples",
+                k,
+                staircase.len()
+            ));
+            break;
+        }
+        let command = PressureCommand::saturate(staircase.command(k), p_max)?;
+        let sample = Sample::new(&measurement, command);
+        writer
+            .push(&sample)
+            .with_context(|| format!("cannot write {}", args.out.display()))?;
+        samples.push(sample);
+        match plant.step(command) {
+            Ok(m) => measurement = m,
+            Err(e) => {
+                failure = Some(
+                    anyhow::Error::new(e)
+                        .context(format!("plant failed at t = {:.2} s", measurement.t)),
+                );
+                break;
+            }
+        }
+        if k % 250 == 0 {
+            bar.set_position(k as u64);
+        }
+    }
+    bar.finish_and_clear();
+    let _ = plant.stop();
+    writer
+        .finish()
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    meta.rows = samples.len();
+    meta.complete = failure.is_none();
+    meta.stopped = failure.as_ref().map(|e| format!("{e:#}"));
+    write_meta(&meta_file, &meta)?;
+    match failure {
+        None => Ok(Collected { samples, meta }),
+        Some(e) => Err(e.context(format!(
+            "{} holds the {} rows measured before the stop",
+            args.out.display(),
+            meta.rows
+        ))),
+    }
+}
+
+/// `softctl collect`.
+pub fn run(args: Args) -> Result<()> {
+    let done = collect(&args)?;
+    let valid = done.samples.iter().filter(|s| s.tip.is_some()).count();
+    eprintln!(
+        "wrote {} ({} rows, {:.1} s, {} levels, {:.2} % tip samples missing) and {}",
+        args.out.display(),
+        done.meta.rows,
+        done.meta.rows as f64 * done.meta.dt,
+        done.meta.excitation.levels,
+        100.0 * (done.meta.rows - valid) as f64 / done.meta.rows.max(1) as f64,
+        meta_path(&args.out).display()
+    );
+    Ok(())
+}

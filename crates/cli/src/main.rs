@@ -1,0 +1,72 @@
+//! `softctl`: learn, control and analyse a soft pneumatic actuator, after Kumar & Barth,
+//! "Control-Oriented Learning for Dynamic Tracking and Stability Analysis of Soft Pneumatic
+//! Actuators". See the README for the workflow and DESIGN.md for the conventions.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod bench;
+mod characterize;
+mod collect;
+mod plant_spec;
+mod plot;
+mod reproduce;
+mod serve_plant;
+
+/// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
+#[derive(Debug, Parser)]
+#[command(name = "softctl", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Record a staircase excitation dataset (paper Section III-A, Fig. 4).
+    Collect(collect::Args),
+    /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
+    ServePlant(serve_plant::Args),
+    /// Step responses and the hysteresis loop of a simulated unit, with figures.
+    Characterize(characterize::Args),
+    /// Run the paper's experiments on the simulator and write the report.
+    Reproduce(reproduce::Args),
+    /// Measure the speed of the simulator (and, later, the controller).
+    Bench(bench::Args),
+}
+
+/// A failure that has already been reported and only needs an exit code.
+#[derive(Debug)]
+pub struct Exit(pub u8);
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "exit {}", self.0)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Collect(a) => collect::run(a),
+        Command::ServePlant(a) => serve_plant::run(a),
+        Command::Characterize(a) => characterize::run(a),
+        Command::Reproduce(a) => reproduce::run(a),
+        Command::Bench(a) => bench::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if let Some(Exit(code)) = e.downcast_ref::<Exit>() {
+                return ExitCode::from(*code);
+            }
+            // one line: the context chain joined, as a lab user reads it
+            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+            eprintln!("softctl: error: {}", chain.join(": "));
+            ExitCode::from(1)
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! `--plant sim|exec:COMMAND`: which plant a command talks to.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use softctl_core::Plant;
+use softctl_hw::{ExecConfig, ExecPlant};
+use softctl_sim::{SimParams, Simulator};
+
+/// The plant options every plant-driving command shares.
+#[derive(Debug, Clone, clap::Args)]
+pub struct PlantArgs {
+    /// `sim` (the built-in simulator) or `exec:COMMAND` (any process speaking the
+    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`).
+    #[arg(long, default_value = "sim")]
+    pub plant: String,
+    /// Simulated unit: 0 is the nominal actuator, any other number a differently
+    /// fabricated one within SIMULATOR.md's tolerances (sim only).
+    #[arg(long, default_value_t = 0)]
+    pub unit: u64,
+    /// Simulator parameters as JSON (the layout `softctl characterize --dump-params` writes);
+    /// overrides `--unit` (sim only).
+    #[arg(long, value_name = "FILE.json")]
+    pub sim_params: Option<PathBuf>,
+    /// Seconds to wait for an exec plant's hello line.
+    #[arg(long, default_value_t = 10.0)]
+    pub hello_timeout: f64,
+    /// Seconds to wait for an exec plant's answer to each step.
+    #[arg(long, default_value_t = 2.0)]
+    pub step_timeout: f64,
+}
+
+/// What the metadata records about the plant.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum PlantRecord {
+    /// The built-in simulator.
+    Sim {
+        /// Unit number (0 = nominal).
+        unit: u64,
+        /// Seed of the measurement-noise stream.
+        noise_seed: u64,
+        /// Every parameter of the simulated unit.
+        params: Box<SimParams>,
+    },
+    /// An external process.
+    Exec {
+        /// The command line.
+        command: String,
+    },
+}
+
+/// Loads simulator parameters for `args`.
+pub fn sim_params(args: &PlantArgs) -> Result<SimParams> {
+    let params = match &args.sim_params {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            serde_json::from_str::<SimParams>(&text)
+                .with_context(|| format!("{} is not a simulator parameter file", path.display()))?
+        }
+        None => SimParams::unit(args.unit),
+    };
+    params
+        .validate()
+        .with_context(|| "invalid simulator parameters".to_string())?;
+    Ok(params)
+}
+
+fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
+    if !(v.is_finite() && v > 0.0) {
+        bail!("--{name} must be a positive number of seconds, got {v}");
+    }
+    Ok(std::time::Duration::from_secs_f64(v))
+}
+
+/// Opens the plant; `noise_seed` seeds the simulator's measurement noise.
+pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
+    if args.plant == "sim" {
+        let params = sim_params(args)?;
+        let sim = Simulator::new(params.clone(), noise_seed)?
+            .with_description(format!("sim unit {}, noise seed {noise_seed}", args.unit));
+        return Ok((
+            Box::new(sim),
+            PlantRecord::Sim {
+                unit: args.unit,
+                noise_seed,
+                params: Box::new(params),
+            },
+        ));
+    }
+    if let Some(command) = args.plant.strip_prefix("exec:") {
+        if command.trim().is_empty() {
+            bail!("--plant exec: needs a command, e.g. --plant 'exec:python3 rig.py'");
+        }
+        let config = ExecConfig {
+            hello_timeout: seconds("hello-timeout", args.hello_timeout)?,
+            step_timeout: seconds("step-timeout", args.step_timeout)?,
+            ..ExecConfig::default()
+        };
+        let plant = ExecPlant::spawn(command, config)?;
+        return Ok((
+            Box::new(plant),
+            PlantRecord::Exec {
+                command: command.to_owned(),
+            },
+        ));
+    }
+    bail!(
+        "unknown plant `{}`: use `sim` or `exec:COMMAND`",
+        args.plant
+    )
+}

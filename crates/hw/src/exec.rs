@@ -1,0 +1,603 @@
+//! [`ExecPlant`]: a plant that is another process speaking the JSON-lines protocol
+//! (`--plant exec:COMMAND`).
+//!
+//! The command runs under `sh -c` with its stdin, stdout and stderr piped. Three threads
+//! keep the controller from ever blocking on the plant: one forwards stdout lines through a
+//! channel (so every read has a deadline), one writes the commands to stdin (so a plant that
+//! stops reading cannot stall a step), and one keeps the last [`STDERR_TAIL_LINES`] lines of
+//! stderr so that errors can show them.
+//!
+//! Every line the plant writes is validated ([`crate::protocol`]); the first violation ends
+//! the session with a one-line error naming the line. After any error the plant is unusable:
+//! later steps fail at once, quoting the first error.
+
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Child, ChildStderr, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+
+use crate::protocol::{
+    self, Hello, Message, Origin, Problem, ProtocolError, Step, expect_hello, expect_measurement,
+};
+
+/// Lines of the plant's stderr kept for error messages.
+pub const STDERR_TAIL_LINES: usize = 20;
+
+/// Longest line accepted from the plant's stdout, bytes.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Longest stderr line kept, characters.
+const STDERR_LINE_CHARS: usize = 200;
+
+/// How an [`ExecPlant`] talks to its process.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExecConfig {
+    /// How long to wait for the hello after starting the process. Default 10 s.
+    pub hello_timeout: Duration,
+    /// How long to wait for the measurement answering a step. Default 2 s.
+    pub step_timeout: Duration,
+    /// How long [`Plant::stop`] (and drop) waits for the process to exit before killing it.
+    /// Default 1 s.
+    pub stop_timeout: Duration,
+    /// The sample period the plant's hello must announce, s; `None` accepts any positive
+    /// `dt`. Default `Some(0.02)` ([`softctl_core::DT`]).
+    pub expected_dt: Option<f64>,
+    /// Tolerance on `dt` against `expected_dt`, s. Default 1e-9.
+    pub dt_tolerance: f64,
+    /// Upper bound on the pressure limit: the plant's `p_max_kpa` is clamped to it, kPa.
+    /// Default 241 ([`softctl_core::P_MAX_KPA`]).
+    pub p_max_limit: f64,
+}
+
+impl Default for ExecConfig {
+    fn default() -> Self {
+        ExecConfig {
+            hello_timeout: Duration::from_secs(10),
+            step_timeout: Duration::from_secs(2),
+            stop_timeout: Duration::from_secs(1),
+            expected_dt: Some(softctl_core::DT),
+            dt_tolerance: 1e-9,
+            p_max_limit: softctl_core::P_MAX_KPA,
+        }
+    }
+}
+
+/// What the stdout reader thread sends.
+#[derive(Debug)]
+enum Event {
+    /// A line, without its line terminator.
+    Line(String),
+    /// A line that is not UTF-8 (lossily decoded).
+    NotUtf8(String),
+    /// A line longer than [`MAX_LINE_BYTES`] (its start); the reader stops.
+    TooLong(String),
+    /// A read error; the reader stops.
+    Error(String),
+}
+
+/// The last lines of the plant's stderr, and whether stderr has been closed.
+#[derive(Debug, Default)]
+struct StderrTail {
+    state: Mutex<(VecDeque<String>, bool)>,
+    closed: Condvar,
+}
+
+impl StderrTail {
+    fn push(&self, line: String) {
+        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if s.0.len() == STDERR_TAIL_LINES {
+            s.0.pop_front();
+        }
+        s.0.push_back(line);
+    }
+
+    fn close(&self) {
+        self.state.lock().unwrap_or_else(|e| e.into_inner()).1 = true;
+        self.closed.notify_all();
+    }
+
+    /// `"; its stderr ended with: a | b"`, or `""` if stderr was empty, after waiting up to
+    /// `wait` for stderr to close (so that a dying plant's last words are in).
+    fn summary(&self, wait: Duration) -> String {
+        let guard = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let (guard, _) = self
+            .closed
+            .wait_timeout_while(guard, wait, |s| !s.1)
+            .unwrap_or_else(|e| e.into_inner());
+        if guard.0.is_empty() {
+            String::new()
+        } else {
+            let lines: Vec<&str> = guard.0.iter().map(String::as_str).collect();
+            format!("; its stderr ended with: {}", lines.join(" | "))
+        }
+    }
+}
+
+fn strip_newline(buf: &mut Vec<u8>) {
+    if buf.last() == Some(&b'\n') {
+        buf.pop();
+        if buf.last() == Some(&b'\r') {
+            buf.pop();
+        }
+    }
+}
+
+fn read_stdout(stdout: ChildStdout, tx: SyncSender<Event>) {
+    let mut reader = BufReader::new(stdout);
+    loop {
+        let mut buf = Vec::new();
+        let read = (&mut reader)
+            .take(MAX_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut buf);
+        let event = match read {
+            Ok(0) => return, // EOF: dropping `tx` tells the receiver.
+            Ok(_) if buf.len() > MAX_LINE_BYTES && buf.last() != Some(&b'\n') => {
+                buf.truncate(protocol::EXCERPT_CHARS);
+                Event::TooLong(String::from_utf8_lossy(&buf).into_owned())
+            }
+            Ok(_) => {
+                strip_newline(&mut buf);
+                match String::from_utf8(buf) {
+                    Ok(s) => Event::Line(s),
+                    Err(e) => Event::NotUtf8(String::from_utf8_lossy(e.as_bytes()).into_owned()),
+                }
+            }
+            Err(e) => Event::Error(e.to_string()),
+        };
+        let last = matches!(event, Event::TooLong(_) | Event::Error(_));
+        if tx.send(event).is_err() || last {
+            return;
+        }
+    }
+}
+
+fn read_stderr(stderr: ChildStderr, tail: Arc<StderrTail>) {
+    let mut reader = BufReader::new(stderr);
+    let mut buf = Vec::new();
+    loop {
+        buf.clear();
+        match reader.read_until(b'\n', &mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(_) => {
+                strip_newline(&mut buf);
+                let line = String::from_utf8_lossy(&buf);
+                if !line.trim().is_empty() {
+                    let mut kept: String = line.chars().take(STDERR_LINE_CHARS).collect();
+                    if kept.len() < line.len() {
+                        kept.push('…');
+                    }
+                    tail.push(kept);
+                }
+            }
+        }
+    }
+    tail.close();
+}
+
+fn write_stdin(mut stdin: ChildStdin, rx: Receiver<String>, error: Arc<Mutex<Option<String>>>) {
+    for line in rx {
+        let r = stdin
+            .write_all(line.as_bytes())
+            .and_then(|()| stdin.write_all(b"\n"))
+            .and_then(|()| stdin.flush());
+        if let Err(e) = r {
+            *error.lock().unwrap_or_else(|e| e.into_inner()) = Some(e.to_string());
+            return;
+        }
+    }
+    // The channel closed: dropping `stdin` gives the plant end of input.
+}
+
+fn describe(status: ExitStatus) -> String {
+    match status.code() {
+        Some(c) => format!("status {c}"),
+        None => status.to_string(),
+    }
+}
+
+fn wait_timeout(child: &mut Child, timeout: Duration) -> Option<ExitStatus> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        match child.try_wait() {
+            Ok(Some(status)) => return Some(status),
+            Ok(None) if Instant::now() < deadline => thread::sleep(Duration::from_millis(5)),
+            _ => return None,
+        }
+    }
+}
+
+/// The process and its pipes; kills the process when dropped.
+#[derive(Debug)]
+struct Session {
+    command: String,
+    config: ExecConfig,
+    child: Child,
+    lines: Receiver<Event>,
+    to_plant: Option<Sender<String>>,
+    write_error: Arc<Mutex<Option<String>>>,
+    stderr: Arc<StderrTail>,
+    /// Lines read from the plant's stdout so far.
+    line_no: usize,
+    /// The first error; after it every step fails.
+    failed: Option<String>,
+    /// `stop` has run.
+    finished: bool,
+}
+
+impl Session {
+    fn start(command: &str, config: ExecConfig) -> Result<Self, PlantError> {
+        let mut cmd = Command::new("sh");
+        cmd.arg("-c")
+            .arg(command)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        // Its own process group, so that a kill reaches the command's children too (dash
+        // does not `exec` the last command of `sh -c`).
+        #[cfg(unix)]
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        let mut child = cmd.spawn().map_err(|e| {
+            PlantError::Disconnected(format!("could not start `sh -c {command}`: {e}"))
+        })?;
+        let (Some(stdin), Some(stdout), Some(stderr)) =
+            (child.stdin.take(), child.stdout.take(), child.stderr.take())
+        else {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(PlantError::Disconnected(
+                "could not open the plant's pipes".into(),
+            ));
+        };
+        let (line_tx, lines) = mpsc::sync_channel(256);
+        let (to_plant, cmd_rx) = mpsc::channel();
+        let write_error = Arc::new(Mutex::new(None));
+        let tail = Arc::new(StderrTail::default());
+        let spawned = (|| {
+            thread::Builder::new()
+                .name("exec-plant-stdout".into())
+                .spawn(move || read_stdout(stdout, line_tx))?;
+            let t = Arc::clone(&tail);
+            thread::Builder::new()
+                .name("exec-plant-stderr".into())
+                .spawn(move || read_stderr(stderr, t))?;
+            let err = Arc::clone(&write_error);
+            thread::Builder::new()
+                .name("exec-plant-stdin".into())
+                .spawn(move || write_stdin(stdin, cmd_rx, err))?;
+            Ok::<_, std::io::Error>(())
+        })();
+        if let Err(e) = spawned {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(PlantError::Disconnected(format!(
+                "could not start a reader thread: {e}"
+            )));
+        }
+        Ok(Session {
+            command: command.to_string(),
+            config,
+            child,
+            lines,
+            to_plant: Some(to_plant),
+            write_error,
+            stderr: tail,
+            line_no: 0,
+            failed: None,
+            finished: false,
+        })
+    }
+
+    /// Records `e` as the session's first error and returns it.
+    fn fail(&mut self, e: PlantError) -> PlantError {
+        if self.failed.is_none() {
+            self.failed = Some(e.to_string());
+        }
+        e
+    }
+
+    /// Why the plant's output ended: exit status (waiting briefly for it) and stderr.
+    fn gone(&mut self, what: &str) -> PlantError {
+        let exit = match wait_timeout(&mut self.child, Duration::from_millis(500)) {
+            Some(status) => format!("plant exited with {}", describe(status)),
+            None => "plant closed its output (still running)".to_string(),
+        };
+        let stderr = self.stderr.summary(Duration::from_millis(200));
+        PlantError::Disconnected(format!("{exit} {what}{stderr}"))
+    }
+
+    fn send(&mut self, msg: &Message, what: &str) -> Result<(), PlantError> {
+        let line = msg
+            .to_line()
+            .map_err(|p| PlantError::Protocol(p.to_string()))?;
+        let sent = self
+            .to_plant
+            .as_ref()
+            .is_some_and(|tx| tx.send(line).is_ok());
+        if sent {
+            return Ok(());
+        }
+        let cause = self
+            .write_error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone()
+            .unwrap_or_else(|| "its input is closed".into());
+        match self.gone(what) {
+            PlantError::Disconnected(m) => Err(PlantError::Disconnected(format!(
+                "could not write to the plant ({cause}): {m}"
+            ))),
+            other => Err(other),
+        }
+    }
+
+    /// The next non-blank line of the plant's output and its number, within `timeout`.
+    /// `what` completes "plant exited with status 1 …" ("before answering step 3").
+    fn next_line(&mut self, timeout: Duration, what: &str) -> Result<(usize, String), PlantError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let event = match self.lines.recv_timeout(left) {
+                Ok(event) => event,
+                Err(RecvTimeoutError::Timeout) => {
+                    // The caller puts what it waited for in front of the stderr tail.
+                    return Err(PlantError::Timeout {
+                        seconds: timeout.as_secs_f64(),
+                        context: self.stderr.summary(Duration::ZERO),
+                    });
+                }
+                Err(RecvTimeoutError::Disconnected) => return Err(self.gone(what)),
+            };
+            self.line_no += 1;
+            let problem = match event {
+                Event::Line(line) if line.trim().is_empty() => continue,
+                Event::Line(line) => return Ok((self.line_no, line)),
+                Event::NotUtf8(line) => (Problem::NotUtf8, line),
+                Event::TooLong(start) => (Problem::TooLong(MAX_LINE_BYTES), start),
+                Event::Error(e) => {
+                    return Err(PlantError::Disconnected(format!(
+                        "could not read the plant's output {what}: {e}"
+                    )));
+                }
+            };
+            let e = ProtocolError::new(Origin::PlantOutput, self.line_no, &problem.1, problem.0);
+            return Err(PlantError::Protocol(e.to_string()));
+        }
+    }
+
+    /// Kills the plant's process group (the `sh` and everything it started), then reaps
+    /// the `sh`.
+    fn kill(&mut self) {
+        #[cfg(unix)]
+        {
+            // No libc here (and no unsafe): the shell's `kill` reaches a process group.
+            let group = format!("kill -s KILL -- -{}", self.child.id());
+            let _ = Command::new("sh")
+                .args(["-c", &group])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .status();
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    fn shutdown(&mut self) -> Result<(), PlantError> {
+        if self.finished {
+            return Ok(());
+        }
+        self.finished = true;
+        if let Some(tx) = self.to_plant.take() {
+            if let Ok(line) = Message::Stop.to_line() {
+                let _ = tx.send(line);
+            }
+            // Dropping `tx` makes the writer close the plant's stdin after the stop line.
+        }
+        let timeout = self.config.stop_timeout;
+        let result = match wait_timeout(&mut self.child, timeout) {
+            Some(status) if status.success() => Ok(()),
+            Some(status) => Err(PlantError::Disconnected(format!(
+                "plant exited with {} after stop{}",
+                describe(status),
+                self.stderr.summary(Duration::from_millis(200))
+            ))),
+            None => {
+                self.kill();
+                Err(PlantError::Timeout {
+                    seconds: timeout.as_secs_f64(),
+                    context: "waiting for the plant to exit after stop; it was killed".into(),
+                })
+            }
+        };
+        // A plant that already failed was reported then; its exit is no news.
+        if self.failed.is_some() {
+            Ok(())
+        } else {
+            result
+        }
+    }
+}
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        let _ = self.shutdown();
+    }
+}
+
+/// A plant that is another process speaking the JSON-lines protocol on stdin/stdout.
+///
+/// ```no_run
+/// use softctl_core::{Plant, PressureCommand};
+/// use softctl_hw::{ExecConfig, ExecPlant};
+/// let mut plant = ExecPlant::spawn("python3 my_plant.py", ExecConfig::default())?;
+/// let m = plant.step(PressureCommand::checked([50.0, 0.0, 0.0], plant.p_max())?)?;
+/// println!("t = {} s, tip = {:?} mm", m.t, m.tip);
+/// plant.stop()?;
+/// # Ok::<(), softctl_core::PlantError>(())
+/// ```
+#[derive(Debug)]
+pub struct ExecPlant {
+    session: Session,
+    hello: Hello,
+    info: PlantInfo,
+    /// Steps answered so far.
+    steps: usize,
+    /// Time of the last measurement (or of the hello), s.
+    last_t: f64,
+}
+
+impl ExecPlant {
+    /// Starts `sh -c command` and reads and checks its hello.
+    ///
+    /// The hello must arrive within `config.hello_timeout`, announce `channels = 3` and a
+    /// `dt` equal to `config.expected_dt` (within `config.dt_tolerance`). The plant's
+    /// `p_max_kpa` is clamped to `config.p_max_limit`. On any error the process is stopped
+    /// (then killed).
+    pub fn spawn(command: &str, config: ExecConfig) -> Result<Self, PlantError> {
+        let mut session = Session::start(command, config)?;
+        let hello = Self::read_hello(&mut session).map_err(|e| session.fail(e))?;
+        let config = &session.config;
+        let info = PlantInfo {
+            dt: hello.dt,
+            p_max: hello.p_max_kpa.min(config.p_max_limit),
+            initial: hello.initial(),
+            description: format!("exec: {command}"),
+        };
+        Ok(ExecPlant {
+            last_t: hello.t,
+            session,
+            hello,
+            info,
+            steps: 0,
+        })
+    }
+
+    fn read_hello(session: &mut Session) -> Result<Hello, PlantError> {
+        let timeout = session.config.hello_timeout;
+        let (line_no, line) = session
+            .next_line(timeout, "before sending its hello")
+            .map_err(|e| match e {
+                PlantError::Timeout { seconds, context } => PlantError::Timeout {
+                    seconds,
+                    context: format!("waiting for its hello{context}"),
+                },
+                e => e,
+            })?;
+        let protocol =
+            |e: ProtocolError| PlantError::Protocol(e.with_context(" (hello)").to_string());
+        let hello = expect_hello(line_no, &line).map_err(protocol)?;
+        if let Some(expected) = session.config.expected_dt {
+            let tolerance = session.config.dt_tolerance;
+            if (hello.dt - expected).abs() > tolerance {
+                let problem = Problem::DtMismatch {
+                    got: hello.dt,
+                    expected,
+                    tolerance,
+                };
+                return Err(protocol(ProtocolError::new(
+                    Origin::PlantOutput,
+                    line_no,
+                    &line,
+                    problem,
+                )));
+            }
+        }
+        Ok(hello)
+    }
+
+    /// The hello the plant sent (its `name`, the limit it announced before clamping, …).
+    pub fn hello(&self) -> &Hello {
+        &self.hello
+    }
+
+    /// The command line the plant runs.
+    pub fn command(&self) -> &str {
+        &self.session.command
+    }
+
+    /// The operating-system process id of the plant (`sh`, or the command it `exec`s).
+    pub fn id(&self) -> u32 {
+        self.session.child.id()
+    }
+
+    /// Steps answered so far.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    fn exchange(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        let step = self.steps + 1;
+        let what = format!("before answering step {step}");
+        let msg = Message::Step(Step {
+            pressure_cmd_kpa: command.kpa(),
+        });
+        self.session.send(&msg, &what)?;
+        let timeout = self.session.config.step_timeout;
+        let (line_no, line) = self
+            .session
+            .next_line(timeout, &what)
+            .map_err(|e| match e {
+                PlantError::Timeout { seconds, context } => PlantError::Timeout {
+                    seconds,
+                    context: format!("waiting for the answer to step {step}{context}"),
+                },
+                e => e,
+            })?;
+        let m = expect_measurement(line_no, &line, self.last_t, self.info.dt).map_err(|e| {
+            PlantError::Protocol(
+                e.with_context(format!(" (answer to step {step})"))
+                    .to_string(),
+            )
+        })?;
+        self.steps = step;
+        self.last_t = m.t;
+        Ok(m.to_measurement())
+    }
+}
+
+impl Plant for ExecPlant {
+    fn info(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    /// Sends `command` and returns the plant's validated answer.
+    ///
+    /// A command above the plant's `p_max` is refused with
+    /// [`PlantError::CommandOutOfRange`] before anything is sent (the session stays usable).
+    /// Every other error (timeout, protocol violation, the process ending) makes the plant
+    /// unusable; later steps fail at once with a [`PlantError::Disconnected`] quoting it.
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        if let Some(first) = &self.session.failed {
+            return Err(PlantError::Disconnected(format!(
+                "exec plant unusable after an earlier error: {first}"
+            )));
+        }
+        if self.session.finished {
+            return Err(PlantError::Disconnected("exec plant was stopped".into()));
+        }
+        let p_max = self.info.p_max;
+        if let Some((i, &value)) = command.kpa().iter().enumerate().find(|&(_, &v)| v > p_max) {
+            return Err(PlantError::CommandOutOfRange {
+                channel: i + 1,
+                value,
+                p_max,
+            });
+        }
+        self.exchange(command).map_err(|e| self.session.fail(e))
+    }
+
+    /// Sends `{"type":"stop"}`, closes the plant's input and waits up to
+    /// `config.stop_timeout` for it to exit, then kills it. Safe to call twice.
+    ///
+    /// The process is gone afterwards in every case. The result is an error if the plant
+    /// had to be killed or exited with a non-zero status (unless an earlier error already
+    /// ended the session).
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.session.shutdown()
+    }
+}

@@ -1,0 +1,28 @@
+//! # softctl-hw
+//!
+//! Plants outside the process, for softctl (Kumar & Barth, "Control-Oriented Learning for
+//! Dynamic Tracking and Stability Analysis of Soft Pneumatic Actuators").
+//!
+//! The external plant protocol (DESIGN.md; `docs/protocol.md` for lab users) lets any
+//! process that speaks JSON lines on stdin/stdout be a plant: another simulator, a lab's own
+//! real-time bridge to a valve box and motion capture. This crate holds both ends:
+//!
+//! | module | what |
+//! |---|---|
+//! | [`protocol`] | the messages (`hello`, `step`, `measurement`, `stop`) and their validation |
+//! | [`exec`] | [`ExecPlant`]: the controller's side, `--plant exec:COMMAND` |
+//! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
+//!
+//! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
+//! step is the one taken at the end of the held period `dt`, as for every
+//! [`softctl_core::Plant`].
+//!
+//! Every line either side reads is validated; a misbehaving peer gets a one-line error
+//! naming the line, quoting it and saying what is wrong, never a panic or a hang.
+
+pub mod exec;
+pub mod protocol;
+pub mod serve;
+
+pub use exec::{ExecConfig, ExecPlant};
+pub use serve::{ServeError, ServeSummary, serve};
