@@ -46,9 +46,9 @@ impl Backbone {
     /// Tangent stiffness k_t = f′(e), N/m.
     #[inline]
     pub fn stiffness(&self, e: f64) -> f64 {
-        let x_e = ((e - self.e_ke) / self.l_e).clamp(0.0, 30.0);
-        let x_c = ((-e - self.e_kc) / self.l_c).clamp(0.0, 30.0);
-        self.k0 * (x_e.exp() + x_c.exp() - 1.0)
+        // k0 (1 + ψ'(x_e) + ψ'(x_c)) with ψ'(x) = eˣ − 1 beyond each knee
+        let dpsi = |x: f64| if x > 0.0 { x.min(30.0).exp_m1() } else { 0.0 };
+        self.k0 * (1.0 + dpsi((e - self.e_ke) / self.l_e) + dpsi((-e - self.e_kc) / self.l_c))
     }
 }
 
