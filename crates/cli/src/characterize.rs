@@ -205,6 +205,7 @@ fn tip_step(
 /// Slow triangular ramps 0 → 241 → 0 kPa, two cycles, through the 50 Hz plant interface
 /// with the unit's normal measurement noise: returns (pressure, coordinate) on the second
 /// cycle's loading and unloading branches.
+#[allow(clippy::type_complexity)] // two branches of (kPa, mm) points
 fn ramp(
     params: &SimParams,
     chambers: [bool; 3],

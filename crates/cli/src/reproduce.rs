@@ -14,6 +14,7 @@ use softctl_core::static_map::{equilibria, fit_static_map, static_rmse};
 
 use crate::collect;
 use crate::plant_spec::PlantArgs;
+use crate::plot::{Chart, Series, chart};
 
 /// Arguments of `softctl reproduce`.
 #[derive(Debug, Clone, clap::Args)]
@@ -117,6 +118,38 @@ pub fn run(args: Args) -> Result<()> {
             paper_total: PAPER_TABLE_I[d - 1],
         });
     }
+    let fig_dir = args.out.join("figures");
+    std::fs::create_dir_all(&fig_dir)
+        .with_context(|| format!("cannot create {}", fig_dir.display()))?;
+    for (file, title, a, b, xl, yl) in [
+        (
+            "workspace_xy.svg",
+            "Equilibria of the staircase, X_A-Y_A footprint (cf. Fig. 2c)",
+            0,
+            1,
+            "x [mm]",
+            "y [mm]",
+        ),
+        (
+            "workspace_xz.svg",
+            "Equilibria of the staircase, X_A-Z_A height (cf. Fig. 2b)",
+            0,
+            2,
+            "x [mm]",
+            "z [mm]",
+        ),
+    ] {
+        let pts = eq.iter().map(|e| (e.tip[a], e.tip[b])).collect();
+        chart(
+            &fig_dir.join(file),
+            &Chart {
+                title,
+                x_label: xl,
+                y_label: yl,
+            },
+            &[Series::markers("equilibrium", pts)],
+        )?;
+    }
     let missing = samples.iter().filter(|s| s.tip.is_none()).count();
     let summary = Summary {
         dataset: "data/staircase.csv".into(),
@@ -152,6 +185,10 @@ pub fn run(args: Args) -> Result<()> {
         extent.x, extent.y, extent.z
     )?;
     writeln!(md, "| half-ellipsoid, paper | 195 mm | 200 mm | 63 mm |\n")?;
+    writeln!(
+        md,
+        "![footprint](figures/workspace_xy.svg) ![height](figures/workspace_xz.svg)\n"
+    )?;
     writeln!(
         md,
         "## Static map RMSE (Table I), ridge λ = 1e-4, in-sample\n"

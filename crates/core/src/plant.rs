@@ -173,6 +173,7 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // exact results of a clamp
 mod tests {
     use super::*;
 

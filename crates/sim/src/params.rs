@@ -282,7 +282,7 @@ impl SimParams {
             return p;
         }
         let mut rng =
-            ChaCha8Rng::seed_from_u64(0x5eed_0f_a11_u64 ^ n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+            ChaCha8Rng::seed_from_u64(0x5eed_0fa1_u64 ^ n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let mut normal = move || -> f64 { StandardNormal.sample(&mut rng) };
         let mul = |sigma: f64, normal: &mut dyn FnMut() -> f64| (sigma * normal()).exp();
         let m = &mut p.mechanics;

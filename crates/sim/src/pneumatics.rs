@@ -47,6 +47,7 @@ pub fn port_opening(x: f64, lap: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // exact zeros and ones of a clamp
 mod tests {
     use super::*;
     use approx::assert_relative_eq;

@@ -226,7 +226,8 @@ impl Simulator {
             let err = p_ref[i] - used[i];
             let u = loop_.kp * err + self.integral[i] + self.params.pneumatics.null_off[i];
             let u_sat = u.clamp(-1.0, 1.0);
-            let winding = u != u_sat && sign(err) == sign(u);
+            // saturated (the clamp changed u) and the error pushes further into saturation
+            let winding = u.abs() > 1.0 && sign(err) == sign(u);
             if !winding {
                 self.integral[i] += loop_.ki * err * H;
             }

@@ -31,9 +31,17 @@ fn zero_pressure_leaves_the_actuator_at_its_rest_pose() {
         assert!(q[1].hypot(q[2]) < tilt, "unit {unit}: bent at rest {q:?}");
         assert!(tip.x.hypot(tip.y) < lateral, "unit {unit}: tip {tip}");
         let free = (m.l0 + m.h_base + m.h_tip) * 1e3;
-        assert!((tip.z - free).abs() < 0.5, "unit {unit}: tip z {} vs free length {free}", tip.z);
+        assert!(
+            (tip.z - free).abs() < 0.5,
+            "unit {unit}: tip z {} vs free length {free}",
+            tip.z
+        );
         // the chambers sit at atmosphere (within the leak balance of the closed valve)
-        assert!(sim.chamber_pressure_kpa().abs().max() < 1.0, "{}", sim.chamber_pressure_kpa());
+        assert!(
+            sim.chamber_pressure_kpa().abs().max() < 1.0,
+            "{}",
+            sim.chamber_pressure_kpa()
+        );
     }
 }
 
@@ -48,12 +56,21 @@ fn sensor_offsets_of_a_fabricated_unit_bias_its_zero_pressure_pose_a_little() {
     let p = sim.chamber_pressure_kpa();
     for i in 0..3 {
         if offsets[i] < -500.0 {
-            assert!((p[i] + offsets[i] / 1e3).abs() < 1.0, "chamber {i}: {} kPa for offset {} Pa", p[i], offsets[i]);
+            assert!(
+                (p[i] + offsets[i] / 1e3).abs() < 1.0,
+                "chamber {i}: {} kPa for offset {} Pa",
+                p[i],
+                offsets[i]
+            );
         }
         assert!(p[i] < 6.0 && p[i] > -0.5);
     }
     let (tip, _) = sim.tip_plate_pose();
-    assert!(tip.x.hypot(tip.y) < 6.0, "lateral bias {} mm", tip.x.hypot(tip.y));
+    assert!(
+        tip.x.hypot(tip.y) < 6.0,
+        "lateral bias {} mm",
+        tip.x.hypot(tip.y)
+    );
 }
 
 #[test]
@@ -81,9 +98,18 @@ fn one_chamber_bends_away_from_itself() {
         let away = -Vector3::new(phi.to_radians().cos(), phi.to_radians().sin(), 0.0);
         let lateral = Vector3::new(d.x, d.y, 0.0);
         let angle = lateral.angle(&away).to_degrees();
-        assert!(angle < 0.01, "chamber {}: bends {angle}° off the direction away from it", i + 1);
+        assert!(
+            angle < 0.01,
+            "chamber {}: bends {angle}° off the direction away from it",
+            i + 1
+        );
         // SIMULATOR.md §8: about 81 mm lateral for 0 → 120 kPa on one chamber
-        assert!(lateral.norm() > 65.0 && lateral.norm() < 95.0, "chamber {}: {} mm", i + 1, lateral.norm());
+        assert!(
+            lateral.norm() > 65.0 && lateral.norm() < 95.0,
+            "chamber {}: {} mm",
+            i + 1,
+            lateral.norm()
+        );
     }
 }
 
@@ -98,7 +124,13 @@ fn long_term_extension_matches_the_static_force_balance() {
     let m = params.mechanics.clone();
     let mut sim = Simulator::with_preroll(params, 0, 0.0).unwrap();
     hold(&mut sim, [200.0; 3], 4.0);
-    let bb = Backbone { k0: m.k0[0], e_ke: m.e_knee_ext[0], l_e: m.es_ext[0], e_kc: m.e_knee_cmp[0], l_c: m.es_cmp[0] };
+    let bb = Backbone {
+        k0: m.k0[0],
+        e_ke: m.e_knee_ext[0],
+        l_e: m.es_ext[0],
+        e_kc: m.e_knee_cmp[0],
+        l_c: m.es_cmp[0],
+    };
     let target = m.a_eff[0] * 200e3 + m.m_g * 9.81 / 3.0;
     let (mut lo, mut hi) = (0.0, 0.1);
     for _ in 0..200 {
@@ -111,8 +143,15 @@ fn long_term_extension_matches_the_static_force_balance() {
     }
     let s = sim.configuration()[0];
     // the inner PI regulates the sensor reading, which equals the chamber pressure at steady state
-    assert!((sim.chamber_pressure_kpa().x - 200.0).abs() < 0.05, "{}", sim.chamber_pressure_kpa());
-    assert!((s - lo).abs() < 2e-5, "simulated {s} m vs force balance {lo} m");
+    assert!(
+        (sim.chamber_pressure_kpa().x - 200.0).abs() < 0.05,
+        "{}",
+        sim.chamber_pressure_kpa()
+    );
+    assert!(
+        (s - lo).abs() < 2e-5,
+        "simulated {s} m vs force balance {lo} m"
+    );
 }
 
 #[test]
@@ -129,7 +168,7 @@ fn same_seed_same_measurements_other_seed_other_noise() {
 #[test]
 fn measurements_follow_the_sampling_convention() {
     let mut sim = Simulator::new(SimParams::default(), 0).unwrap();
-    assert_eq!(sim.info().initial.t, 0.0);
+    assert!(sim.info().initial.t.abs() < 1e-12);
     let mut missing = 0;
     for k in 1..=5000 {
         let m = sim.step(PressureCommand::ZERO).unwrap();
@@ -155,6 +194,11 @@ fn latency_delays_the_tip_by_one_sample() {
         truth.push(sim.ideal_tip_mm());
     }
     for k in 0..30 {
-        assert!((seen[k] - truth[k]).norm() < 1e-9, "sample {k}: {} vs {}", seen[k], truth[k]);
+        assert!(
+            (seen[k] - truth[k]).norm() < 1e-9,
+            "sample {k}: {} vs {}",
+            seen[k],
+            truth[k]
+        );
     }
 }
