@@ -1,7 +1,7 @@
 //! `softctl collect`: the staircase excitation of Section III-A on any plant, written as the
 //! dataset CSV of DESIGN.md and its `<file>.meta.json` sidecar.
 
-use std::fs::File;
+use std::fs::OpenOptions;
 use std::io::LineWriter;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -130,11 +130,29 @@ pub fn collect(args: &Args) -> Result<Collected> {
         seed: args.seed,
     };
     let staircase = Staircase::new(&config, softctl_core::DT).context("bad staircase")?;
-    // open the output before starting anything, so an unwritable path fails at once
-    let file =
-        File::create(&args.out).with_context(|| format!("cannot write {}", args.out.display()))?;
+    // open the output before starting anything, so an unwritable path fails at once; but
+    // truncate it only once the plant is up, so a plant that fails to start neither leaves
+    // an empty file behind nor wipes an earlier dataset of the same name
+    let existed = args.out.exists();
+    let cannot_write = || format!("cannot write {}", args.out.display());
+    let file = OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&args.out)
+        .with_context(cannot_write)?;
     let meta_file = meta_path(&args.out);
-    let (mut plant, record) = plant_spec::open(&args.plant, noise_seed(args.seed))?;
+    let (mut plant, record) = match plant_spec::open(&args.plant, noise_seed(args.seed)) {
+        Ok(opened) => opened,
+        Err(e) => {
+            drop(file);
+            if !existed {
+                let _ = std::fs::remove_file(&args.out);
+            }
+            return Err(e);
+        }
+    };
+    file.set_len(0).with_context(cannot_write)?;
     let dt = plant.dt();
     let mut meta = Meta {
         format: "softctl-dataset",
@@ -153,6 +171,8 @@ pub fn collect(args: &Args) -> Result<Collected> {
         },
         softctl_version: env!("CARGO_PKG_VERSION"),
     };
+    // from here on Ctrl-C stops the loop cleanly instead of killing the process
+    let interrupted = interrupt_flag();
     write_meta(&meta_file, &meta)?;
     let mut writer = DatasetWriter::new(LineWriter::new(file))
         .with_context(|| format!("cannot write {}", args.out.display()))?;
@@ -169,7 +189,6 @@ pub fn collect(args: &Args) -> Result<Collected> {
         .progress_chars("=> "),
     );
     bar.set_message(format!("collect {}", args.out.display()));
-    let interrupted = interrupt_flag();
     let mut samples = Vec::with_capacity(staircase.len());
     let mut measurement = plant.info().initial;
     let p_max = plant.p_max().min(args.p_max);
