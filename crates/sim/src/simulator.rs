@@ -26,7 +26,7 @@ pub const H: f64 = 1e-3;
 /// Inner steps per 50 Hz sample.
 pub const STEPS_PER_SAMPLE: u64 = 20;
 /// Seconds simulated at zero command before `t = 0`, so the plant starts at its rest pose.
-pub const DEFAULT_PREROLL: f64 = 1.0;
+pub const DEFAULT_PREROLL: f64 = 5.0;
 
 /// A fixed-length delay line of three-channel values.
 #[derive(Debug, Clone)]
