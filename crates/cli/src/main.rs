@@ -9,6 +9,8 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod characterize;
 mod collect;
+mod identify;
+mod model_io;
 mod plant_spec;
 mod plot;
 mod reproduce;
@@ -26,6 +28,10 @@ struct Cli {
 enum Command {
     /// Record a staircase excitation dataset (paper Section III-A, Fig. 4).
     Collect(collect::Args),
+    /// Identify the static map, the EDMDc residual model and the workspace (Section III).
+    Identify(identify::Args),
+    /// Check a model file and print what it holds.
+    Inspect(identify::InspectArgs),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
     ServePlant(serve_plant::Args),
     /// Step responses and the hysteresis loop of a simulated unit, with figures.
@@ -52,6 +58,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),
+        Command::Identify(a) => identify::run(a),
+        Command::Inspect(a) => identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
         Command::Reproduce(a) => reproduce::run(a),
@@ -63,9 +71,16 @@ fn main() -> ExitCode {
             if let Some(Exit(code)) = e.downcast_ref::<Exit>() {
                 return ExitCode::from(*code);
             }
-            // one line: the context chain joined, as a lab user reads it
-            let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-            eprintln!("softctl: error: {}", chain.join(": "));
+            // one line: the context chain joined, as a lab user reads it; a cause whose text
+            // its parent already quotes (thiserror's "{0}" wrappers) is not repeated
+            let mut parts: Vec<String> = Vec::new();
+            for c in e.chain() {
+                let text = c.to_string();
+                if !parts.last().is_some_and(|p| p.ends_with(&text)) {
+                    parts.push(text);
+                }
+            }
+            eprintln!("softctl: error: {}", parts.join(": "));
             ExitCode::from(1)
         }
     }

@@ -1,18 +1,21 @@
 //! `softctl reproduce`: the paper's experiments on the built-in simulator, end to end.
 //!
-//! Today: the 500 s staircase training record (Section III-A, Fig. 4), its equilibria, the
-//! workspace extents (Fig. 2) and a first static-map fit for d = 1-4 (Table I). Later
-//! issues add identification, tracking (Tables II, III), stability and the figures.
+//! 1. the 500 s staircase training record (Section III-A, Fig. 4);
+//! 2. identification: Table I with cross-validation, ρ(A), the literal M, held-out
+//!    prediction errors and the workspace half-ellipsoid (Section III-B, Fig. 2).
+//!
+//! Later issues add tracking (Tables II, III), stability and interactive experiments.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use nalgebra::Vector3;
-use serde::Serialize;
-use softctl_core::static_map::{equilibria, fit_static_map, static_rmse};
+use softctl_core::dataset::Sample;
+use softctl_core::identify::Identification;
+use softctl_core::model::ModelFile;
 
 use crate::collect;
+use crate::identify;
 use crate::plant_spec::PlantArgs;
 use crate::plot::{Chart, Series, chart};
 
@@ -40,36 +43,264 @@ pub struct Args {
 pub const PAPER_TABLE_I: [f64; 4] = [21.71, 12.89, 10.63, 9.45];
 /// The paper's workspace half-ellipsoid, mm (x, y, z).
 pub const PAPER_WORKSPACE: [f64; 3] = [195.0, 200.0, 63.0];
+/// The paper's ρ(A).
+pub const PAPER_RHO_A: f64 = 0.954;
 
-#[derive(Debug, Serialize)]
-struct Summary {
-    dataset: String,
-    rows: usize,
-    missing_tip_pct: f64,
-    n_equilibria: usize,
-    workspace_extent_mm: [f64; 3],
-    paper_workspace_mm: [f64; 3],
-    static_rmse_mm: Vec<StaticRow>,
+fn figure_workspace(dir: &Path, id: &Identification) -> Result<()> {
+    let ws = &id.workspace;
+    let (c, s) = (ws.center, ws.semi_axes);
+    let ring: Vec<(f64, f64)> = (0..=180)
+        .map(|i| {
+            let t = i as f64 / 180.0 * std::f64::consts::TAU;
+            (c[0] + s[0] * t.cos(), c[1] + s[1] * t.sin())
+        })
+        .collect();
+    let dome = |a: usize| -> Vec<(f64, f64)> {
+        let mut v: Vec<(f64, f64)> = (0..=90)
+            .map(|i| {
+                let t = i as f64 / 90.0 * std::f64::consts::PI;
+                (c[a] + s[a] * t.cos(), c[2] + s[2] * t.sin())
+            })
+            .collect();
+        v.push(v[0]);
+        v
+    };
+    let pts = |a: usize, b: usize| {
+        id.equilibria
+            .iter()
+            .map(|e| (e.tip[a], e.tip[b]))
+            .collect::<Vec<_>>()
+    };
+    chart(
+        &dir.join("fig2_workspace_xy.svg"),
+        &Chart {
+            title: "Fig. 2(c): workspace footprint, X_A-Y_A",
+            x_label: "x [mm]",
+            y_label: "y [mm]",
+        },
+        &[
+            Series::markers("equilibria", pts(0, 1)),
+            Series::line("fitted half-ellipsoid", ring),
+        ],
+    )?;
+    chart(
+        &dir.join("fig2_workspace_xz.svg"),
+        &Chart {
+            title: "Fig. 2(b): workspace height, X_A-Z_A",
+            x_label: "x [mm]",
+            y_label: "z [mm]",
+        },
+        &[
+            Series::markers("equilibria", pts(0, 2)),
+            Series::line("fitted half-ellipsoid", dome(0)),
+        ],
+    )?;
+    chart(
+        &dir.join("fig2_workspace_yz.svg"),
+        &Chart {
+            title: "Workspace height, Y_A-Z_A",
+            x_label: "y [mm]",
+            y_label: "z [mm]",
+        },
+        &[
+            Series::markers("equilibria", pts(1, 2)),
+            Series::line("fitted half-ellipsoid", dome(1)),
+        ],
+    )?;
+    Ok(())
 }
 
-#[derive(Debug, Serialize)]
-struct StaticRow {
-    degree: usize,
-    x: f64,
-    y: f64,
-    z: f64,
-    total: f64,
-    paper_total: f64,
+fn figure_training(dir: &Path, samples: &[Sample], id: &Identification) -> Result<()> {
+    // a 50 s segment, as the paper's Fig. 4
+    let (t0, t1) = (50.0, 100.0);
+    let seg: Vec<&Sample> = samples.iter().filter(|s| s.t >= t0 && s.t < t1).collect();
+    let mut pressure = Vec::new();
+    for i in 0..3 {
+        pressure.push(Series::line(
+            format!("P{} command", i + 1),
+            seg.iter().map(|s| (s.t, s.command[i])).collect(),
+        ));
+    }
+    for i in 0..3 {
+        pressure.push(Series::line(
+            format!("P{} measured", i + 1),
+            seg.iter().map(|s| (s.t, s.pressure[i])).collect(),
+        ));
+    }
+    chart(
+        &dir.join("fig4_training_pressure.svg"),
+        &Chart {
+            title: "Fig. 4 (left): staircase pressures, 50 s of the training record",
+            x_label: "t [s]",
+            y_label: "pressure [kPa]",
+        },
+        &pressure,
+    )?;
+    let mut tip = Vec::new();
+    for (i, name) in ["x", "y", "z"].iter().enumerate() {
+        tip.push(Series::line(
+            *name,
+            seg.iter()
+                .filter_map(|s| s.tip.map(|p| (s.t, p[i])))
+                .collect(),
+        ));
+    }
+    for (i, name) in ["x", "y", "z"].iter().enumerate() {
+        let marks = id
+            .equilibria
+            .iter()
+            .filter_map(|e| {
+                // the equilibrium is the mean over the hold's last 0.5 s: mark its centre
+                let end =
+                    samples.get(e.first_row)?.t + hold_length(samples, e.first_row) as f64 * 0.02;
+                (end > t0 && end <= t1).then_some((end - 0.25, e.tip[i]))
+            })
+            .collect();
+        tip.push(Series::markers(format!("{name} equilibrium"), marks));
+    }
+    chart(
+        &dir.join("fig4_training_tip.svg"),
+        &Chart {
+            title: "Fig. 4 (right): tip position and hold equilibria",
+            x_label: "t [s]",
+            y_label: "tip [mm]",
+        },
+        &tip,
+    )?;
+    Ok(())
+}
+
+fn hold_length(samples: &[Sample], first: usize) -> usize {
+    let c = samples[first].command;
+    samples[first..]
+        .iter()
+        .take_while(|s| s.command == c)
+        .count()
+}
+
+fn report(
+    md: &mut String,
+    args: &Args,
+    rows: usize,
+    missing: usize,
+    file: &ModelFile,
+) -> Result<()> {
+    let r = &file.report;
+    writeln!(
+        md,
+        "# softctl reproduce: Kumar & Barth on the simulated actuator (unit {})\n",
+        args.unit
+    )?;
+    writeln!(
+        md,
+        "Training record `data/staircase.csv`: {rows} rows ({:.0} s at 50 Hz, 3 s holds uniform in [0, 241] kPa), {:.2} % of tip samples missing (marker dropouts), {} equilibria (paper: 161).\n",
+        rows as f64 * 0.02,
+        100.0 * missing as f64 / rows as f64,
+        r.n_equilibria
+    )?;
+    writeln!(
+        md,
+        "![pressures](figures/fig4_training_pressure.svg)\n![tip](figures/fig4_training_tip.svg)\n"
+    )?;
+    writeln!(md, "## Table I: static map RMSE, mm (ridge λ = 1e-4)\n")?;
+    writeln!(
+        md,
+        "| d | x | y | z | total | paper total | 5-fold CV total |\n|---|---|---|---|---|---|---|"
+    )?;
+    for (d, e) in &r.static_rmse {
+        let paper = d
+            .parse::<usize>()
+            .ok()
+            .and_then(|d| PAPER_TABLE_I.get(d - 1))
+            .copied()
+            .unwrap_or(f64::NAN);
+        let cv = r
+            .static_cv_rmse
+            .get(d)
+            .map_or("-".to_string(), |c| format!("{:.2}", c.total));
+        writeln!(
+            md,
+            "| {d} | {:.2} | {:.2} | {:.2} | **{:.2}** | {paper:.2} | {cv} |",
+            e.x, e.y, e.z, e.total
+        )?;
+    }
+    writeln!(
+        md,
+        "\nCross-validation shows what the in-sample column hides: beyond d = 3 the extra terms fit the hysteresis noise of the holds.\n"
+    )?;
+    writeln!(
+        md,
+        "## Residual model (EDMDc, t_r = {}, {} snapshot pairs)\n",
+        file.residual.history, file.residual.n_snapshots
+    )?;
+    writeln!(md, "ρ(A) = **{:.4}** (paper: {PAPER_RHO_A}).\n", r.rho_a)?;
+    let m = &file.feedback_map_paper;
+    writeln!(
+        md,
+        "Literal feedback map M = C S_z B S_u⁻¹ (mm/kPa):\n\n```"
+    )?;
+    for row in m {
+        writeln!(md, "[{:10.6} {:10.6} {:10.6}]", row[0], row[1], row[2])?;
+    }
+    writeln!(md, "```\n")?;
+    if let Some(h) = &r.holdout {
+        writeln!(
+            md,
+            "Prediction on the held-out last {} rows by a model fitted on the rest (RMSE, mm):\n",
+            h.rows
+        )?;
+        writeln!(
+            md,
+            "| predictor | x | y | z | total |\n|---|---|---|---|---|"
+        )?;
+        for (name, e) in [
+            ("static map alone", &h.static_only),
+            ("+ residual model, one step", &h.one_step),
+            ("+ residual model, open loop", &h.open_loop),
+        ] {
+            writeln!(
+                md,
+                "| {name} | {:.2} | {:.2} | {:.2} | **{:.2}** |",
+                e.x, e.y, e.z, e.total
+            )?;
+        }
+        writeln!(md)?;
+    }
+    let ws = &file.workspace;
+    writeln!(md, "## Fig. 2: workspace\n")?;
+    writeln!(md, "| | x | y | z |\n|---|---|---|---|")?;
+    writeln!(
+        md,
+        "| fitted half-ellipsoid | {:.0} mm | {:.0} mm | {:.0} mm |",
+        2.0 * ws.semi_axes[0],
+        2.0 * ws.semi_axes[1],
+        ws.semi_axes[2]
+    )?;
+    let [px, py, pz] = PAPER_WORKSPACE;
+    writeln!(md, "| paper | {px:.0} mm | {py:.0} mm | {pz:.0} mm |\n")?;
+    writeln!(
+        md,
+        "Centre of the base plane: ({:.1}, {:.1}, {:.1}) mm.\n",
+        ws.center[0], ws.center[1], ws.center[2]
+    )?;
+    writeln!(
+        md,
+        "![footprint](figures/fig2_workspace_xy.svg)\n![height](figures/fig2_workspace_xz.svg)\n"
+    )?;
+    writeln!(md, "Model file: `model.json` (schema: docs/model-file.md).")?;
+    Ok(())
 }
 
 /// `softctl reproduce`.
 pub fn run(args: Args) -> Result<()> {
     let data_dir = args.out.join("data");
-    std::fs::create_dir_all(&data_dir)
-        .with_context(|| format!("cannot create {}", data_dir.display()))?;
+    let fig_dir = args.out.join("figures");
+    for d in [&data_dir, &fig_dir] {
+        std::fs::create_dir_all(d).with_context(|| format!("cannot create {}", d.display()))?;
+    }
     let csv = data_dir.join("staircase.csv");
     eprintln!(
-        "[1/1] staircase training record, {} s on sim unit {} → {}",
+        "[1/2] staircase training record, {} s on sim unit {} → {}",
         args.seconds,
         args.unit,
         csv.display()
@@ -89,124 +320,29 @@ pub fn run(args: Args) -> Result<()> {
         out: csv.clone(),
         quiet: args.quiet,
     })?;
-    let samples = &collected.samples;
-    let eq = equilibria(samples, softctl_core::DT);
-    anyhow::ensure!(
-        eq.len() >= 40,
-        "only {} equilibria in {}: too short a record for Table I",
-        eq.len(),
-        csv.display()
-    );
-    let lo = eq
-        .iter()
-        .fold(Vector3::repeat(f64::INFINITY), |a, e| a.inf(&e.tip));
-    let hi = eq
-        .iter()
-        .fold(Vector3::repeat(f64::NEG_INFINITY), |a, e| a.sup(&e.tip));
-    let extent = hi - lo;
-    let mut rows = Vec::new();
-    for d in 1..=4 {
-        let map = fit_static_map(&eq, d, 1e-4, softctl_core::P_MAX_KPA)
-            .context("static-map fit failed")?;
-        let r = static_rmse(&map, &eq);
-        rows.push(StaticRow {
-            degree: d,
-            x: r.axis.x,
-            y: r.axis.y,
-            z: r.axis.z,
-            total: r.total,
-            paper_total: PAPER_TABLE_I[d - 1],
-        });
-    }
-    let fig_dir = args.out.join("figures");
-    std::fs::create_dir_all(&fig_dir)
-        .with_context(|| format!("cannot create {}", fig_dir.display()))?;
-    for (file, title, a, b, xl, yl) in [
-        (
-            "workspace_xy.svg",
-            "Equilibria of the staircase, X_A-Y_A footprint (cf. Fig. 2c)",
-            0,
-            1,
-            "x [mm]",
-            "y [mm]",
-        ),
-        (
-            "workspace_xz.svg",
-            "Equilibria of the staircase, X_A-Z_A height (cf. Fig. 2b)",
-            0,
-            2,
-            "x [mm]",
-            "z [mm]",
-        ),
-    ] {
-        let pts = eq.iter().map(|e| (e.tip[a], e.tip[b])).collect();
-        chart(
-            &fig_dir.join(file),
-            &Chart {
-                title,
-                x_label: xl,
-                y_label: yl,
-            },
-            &[Series::markers("equilibrium", pts)],
-        )?;
-    }
-    let missing = samples.iter().filter(|s| s.tip.is_none()).count();
-    let summary = Summary {
-        dataset: "data/staircase.csv".into(),
-        rows: samples.len(),
-        missing_tip_pct: 100.0 * missing as f64 / samples.len() as f64,
-        n_equilibria: eq.len(),
-        workspace_extent_mm: [extent.x, extent.y, extent.z],
-        paper_workspace_mm: PAPER_WORKSPACE,
-        static_rmse_mm: rows,
-    };
+    let model_path = args.out.join("model.json");
+    eprintln!("[2/2] identification → {}", model_path.display());
+    let (id, file) = identify::identify_file(&identify::Args {
+        data: csv,
+        out: model_path.clone(),
+        degree: 2,
+        history: 2,
+        lambda: 1e-4,
+        edmd_lambda: 1e-4,
+        holdout: 0.2,
+        folds: 5,
+        json: false,
+    })?;
+    figure_workspace(&fig_dir, &id)?;
+    figure_training(&fig_dir, &collected.samples, &id)?;
+    let rows = collected.samples.len();
+    let missing = collected.samples.iter().filter(|s| s.tip.is_none()).count();
     let mut md = String::new();
-    writeln!(
-        md,
-        "# softctl reproduce: Kumar & Barth on the simulated actuator (unit {})\n",
-        args.unit
-    )?;
-    writeln!(
-        md,
-        "Training record: `{}`, {} rows ({:.0} s at 50 Hz), {:.2} % of tip samples missing (dropouts), {} equilibria.\n",
-        summary.dataset,
-        summary.rows,
-        summary.rows as f64 * 0.02,
-        summary.missing_tip_pct,
-        summary.n_equilibria
-    )?;
-    writeln!(
-        md,
-        "## Workspace (Fig. 2)\n\n| | x | y | z |\n|---|---|---|---|"
-    )?;
-    writeln!(
-        md,
-        "| equilibria extent, sim | {:.0} mm | {:.0} mm | {:.0} mm |",
-        extent.x, extent.y, extent.z
-    )?;
-    writeln!(md, "| half-ellipsoid, paper | 195 mm | 200 mm | 63 mm |\n")?;
-    writeln!(
-        md,
-        "![footprint](figures/workspace_xy.svg) ![height](figures/workspace_xz.svg)\n"
-    )?;
-    writeln!(
-        md,
-        "## Static map RMSE (Table I), ridge λ = 1e-4, in-sample\n"
-    )?;
-    writeln!(
-        md,
-        "| d | x | y | z | total, sim | total, paper |\n|---|---|---|---|---|---|"
-    )?;
-    for r in &summary.static_rmse_mm {
-        writeln!(
-            md,
-            "| {} | {:.2} | {:.2} | {:.2} | **{:.2}** | {:.2} |",
-            r.degree, r.x, r.y, r.z, r.total, r.paper_total
-        )?;
-    }
-    let report = args.out.join("README.md");
-    std::fs::write(&report, &md).with_context(|| format!("cannot write {}", report.display()))?;
+    report(&mut md, &args, rows, missing, &file)?;
+    let path = args.out.join("README.md");
+    std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");
+    let summary = serde_json::json!({ "identify": identify::summary_json(&file, &model_path) });
     std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("cannot write {}", json.display()))?;
     println!("{md}");

@@ -10,6 +10,14 @@ use nalgebra::Vector3;
 
 use crate::plant::{Measurement, PressureCommand};
 
+/// The ten columns of a dataset, in order.
+pub const COLUMNS: [&str; 10] = [
+    "t", "P1_cmd", "P2_cmd", "P3_cmd", "P1", "P2", "P3", "x", "y", "z",
+];
+
+/// Largest deviation of a row spacing from the sample period, as a fraction of it.
+pub const PERIOD_TOLERANCE: f64 = 0.01;
+
 /// The dataset header, exactly as DESIGN.md fixes it.
 pub const HEADER: &str = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z";
 
@@ -89,6 +97,259 @@ impl<W: Write> DatasetWriter<W> {
     }
 }
 
+/// A dataset as read from CSV: the rows and where they came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dataset {
+    /// Name used in messages (usually the file path).
+    pub name: String,
+    /// The rows, in time order.
+    pub samples: Vec<Sample>,
+    /// Sample period, s.
+    pub dt: f64,
+}
+
+/// What is wrong with a dataset file. Every variant names the file, and the line and column
+/// where there is one (line 1 is the header).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DatasetError {
+    /// No header at all.
+    #[error("{file}: empty file, expected the header `{HEADER}`")]
+    Empty {
+        /// File name.
+        file: String,
+    },
+    /// A required column is absent from the header.
+    #[error("{file} line 1: missing column `{name}` (the header must be `{HEADER}`)")]
+    MissingColumn {
+        /// File name.
+        file: String,
+        /// The absent column.
+        name: &'static str,
+    },
+    /// The header names a column twice.
+    #[error("{file} line 1: column `{name}` appears twice")]
+    DuplicateColumn {
+        /// File name.
+        file: String,
+        /// The repeated column.
+        name: String,
+    },
+    /// A row with another number of fields than the header.
+    #[error("{file} line {line}: {found} fields, the header has {expected}")]
+    FieldCount {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Fields in the row.
+        found: usize,
+        /// Fields in the header.
+        expected: usize,
+    },
+    /// A field that does not parse as a number.
+    #[error("{file} line {line}, column {column}: `{value}` is not a number")]
+    NotANumber {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Column name.
+        column: &'static str,
+        /// The text found.
+        value: String,
+    },
+    /// NaN or infinity.
+    #[error("{file} line {line}, column {column}: {value} is not a finite number")]
+    NotFinite {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Column name.
+        column: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// An empty field where a value is required (only a whole tip, x, y and z together, may
+    /// be missing).
+    #[error(
+        "{file} line {line}, column {column}: empty field (only x, y and z may be empty, all three together, for a missing tip measurement)"
+    )]
+    MissingValue {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Column name.
+        column: &'static str,
+    },
+    /// Time does not increase.
+    #[error("{file} line {line}: t = {t} s does not increase (previous row {previous} s)")]
+    TimeNotIncreasing {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// This row's time, s.
+        t: f64,
+        /// The previous row's time, s.
+        previous: f64,
+    },
+    /// Rows not spaced by the sample period.
+    #[error("{file} line {line}: rows {spacing} s apart, expected the {expected} s period (50 Hz)")]
+    WrongPeriod {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Spacing found, s.
+        spacing: f64,
+        /// Expected period, s.
+        expected: f64,
+    },
+    /// A header and no data.
+    #[error("{file}: no data rows after the header")]
+    NoRows {
+        /// File name.
+        file: String,
+    },
+}
+
+impl Dataset {
+    /// Parses a dataset CSV (DESIGN.md layout) whose rows must be `dt` apart.
+    ///
+    /// The header must hold the ten columns of [`HEADER`] (in any order; further columns
+    /// are allowed and ignored); every row has as many fields as the header; every value
+    /// is a finite number; only the tip (x, y, z together) may be empty; time increases by
+    /// `dt` (within [`PERIOD_TOLERANCE`]). `name` is used in the error messages. Blank
+    /// lines are skipped.
+    ///
+    /// ```
+    /// use softctl_core::dataset::Dataset;
+    /// let text = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z\n0,1,2,3,0,0,0,,,\n0.02,1,2,3,1,1,1,0.5,0,200\n";
+    /// let d = Dataset::parse_csv("mem.csv", text, 0.02).unwrap();
+    /// assert_eq!(d.samples.len(), 2);
+    /// assert!(d.samples[0].tip.is_none());
+    /// let err = Dataset::parse_csv("mem.csv", "t,P1_cmd\n", 0.02).unwrap_err();
+    /// assert_eq!(err.to_string(), "mem.csv line 1: missing column `P2_cmd` (the header must be `t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z`)");
+    /// ```
+    pub fn parse_csv(name: &str, text: &str, dt: f64) -> Result<Self, DatasetError> {
+        let file = || name.to_owned();
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+        let header = loop {
+            match lines.next() {
+                None => return Err(DatasetError::Empty { file: file() }),
+                Some((_, l)) if l.trim().is_empty() => continue,
+                Some((_, l)) => break l,
+            }
+        };
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        for (i, n) in names.iter().enumerate() {
+            if names[..i].contains(n) {
+                return Err(DatasetError::DuplicateColumn {
+                    file: file(),
+                    name: (*n).to_owned(),
+                });
+            }
+        }
+        let mut index = [0usize; 10];
+        for (j, col) in COLUMNS.iter().enumerate() {
+            index[j] = names
+                .iter()
+                .position(|n| n == col)
+                .ok_or(DatasetError::MissingColumn {
+                    file: file(),
+                    name: col,
+                })?;
+        }
+        let mut samples = Vec::with_capacity(text.len() / 64);
+        let mut fields: Vec<&str> = Vec::with_capacity(names.len());
+        let mut values = [0.0f64; 10];
+        for (line, l) in lines {
+            if l.trim().is_empty() {
+                continue;
+            }
+            fields.clear();
+            fields.extend(l.split(','));
+            if fields.len() != names.len() {
+                return Err(DatasetError::FieldCount {
+                    file: file(),
+                    line,
+                    found: fields.len(),
+                    expected: names.len(),
+                });
+            }
+            let mut empty = [false; 10];
+            for j in 0..10 {
+                let raw = fields[index[j]].trim();
+                if raw.is_empty() {
+                    empty[j] = true;
+                    continue;
+                }
+                let v: f64 = raw.parse().map_err(|_| DatasetError::NotANumber {
+                    file: file(),
+                    line,
+                    column: COLUMNS[j],
+                    value: raw.chars().take(40).collect(),
+                })?;
+                if !v.is_finite() {
+                    return Err(DatasetError::NotFinite {
+                        file: file(),
+                        line,
+                        column: COLUMNS[j],
+                        value: v,
+                    });
+                }
+                values[j] = v;
+            }
+            let tip_missing = empty[7] && empty[8] && empty[9];
+            if let Some(j) = (0..10).find(|&j| empty[j] && !(j >= 7 && tip_missing)) {
+                return Err(DatasetError::MissingValue {
+                    file: file(),
+                    line,
+                    column: COLUMNS[j],
+                });
+            }
+            let t = values[0];
+            if let Some(prev) = samples.last().map(|s: &Sample| s.t) {
+                if t <= prev {
+                    return Err(DatasetError::TimeNotIncreasing {
+                        file: file(),
+                        line,
+                        t,
+                        previous: prev,
+                    });
+                }
+                if ((t - prev) - dt).abs() > PERIOD_TOLERANCE * dt {
+                    return Err(DatasetError::WrongPeriod {
+                        file: file(),
+                        line,
+                        spacing: t - prev,
+                        expected: dt,
+                    });
+                }
+            }
+            samples.push(Sample {
+                t,
+                command: Vector3::new(values[1], values[2], values[3]),
+                pressure: Vector3::new(values[4], values[5], values[6]),
+                tip: (!tip_missing).then(|| Vector3::new(values[7], values[8], values[9])),
+            });
+        }
+        if samples.is_empty() {
+            return Err(DatasetError::NoRows { file: file() });
+        }
+        Ok(Self {
+            name: name.to_owned(),
+            samples,
+            dt,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -112,6 +373,96 @@ mod tests {
         };
         assert!(dropped.to_csv_line().ends_with(",3.000,,,\n"));
         assert_eq!(dropped.to_csv_line().split(',').count(), 10);
+    }
+
+    const H: &str = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z\n";
+
+    fn parse(body: &str) -> Result<Dataset, DatasetError> {
+        Dataset::parse_csv("d.csv", &format!("{H}{body}"), 0.02)
+    }
+
+    #[test]
+    fn written_rows_read_back_exactly() {
+        let mut w = DatasetWriter::new(Vec::new()).unwrap();
+        for k in 0..5 {
+            let m = Measurement {
+                t: 0.02 * k as f64,
+                tip: (k != 2).then(|| Vector3::new(1.25, -3.5, 200.0 + k as f64)),
+                pressure: Vector3::new(1.0, 2.0, 3.0),
+            };
+            w.push(&Sample::new(
+                &m,
+                PressureCommand::saturate([10.5, 0.0, 241.0], 241.0).unwrap(),
+            ))
+            .unwrap();
+        }
+        let text = String::from_utf8(w.finish().unwrap()).unwrap();
+        let d = Dataset::parse_csv("w.csv", &text, 0.02).unwrap();
+        assert_eq!(d.samples.len(), 5);
+        assert!(d.samples[2].tip.is_none());
+        assert_eq!(d.samples[4].tip, Some(Vector3::new(1.25, -3.5, 204.0)));
+        assert_eq!(d.samples[1].command, Vector3::new(10.5, 0.0, 241.0));
+    }
+
+    #[test]
+    fn every_defect_is_named() {
+        let e = |body: &str| parse(body).unwrap_err().to_string();
+        assert_eq!(
+            Dataset::parse_csv("d.csv", "", 0.02).unwrap_err(),
+            DatasetError::Empty {
+                file: "d.csv".into()
+            }
+        );
+        assert!(matches!(
+            parse("").unwrap_err(),
+            DatasetError::NoRows { .. }
+        ));
+        assert_eq!(
+            e("0,1,2,3,0,0,0,1,2\n"),
+            "d.csv line 2: 9 fields, the header has 10"
+        );
+        assert_eq!(
+            e("0,1,abc,3,0,0,0,1,2,3\n"),
+            "d.csv line 2, column P2_cmd: `abc` is not a number"
+        );
+        assert_eq!(
+            e("0,1,2,3,0,NaN,0,1,2,3\n"),
+            "d.csv line 2, column P2: NaN is not a finite number"
+        );
+        assert_eq!(
+            e("0,1,2,3,0,0,0,1,2,inf\n"),
+            "d.csv line 2, column z: inf is not a finite number"
+        );
+        assert!(e("0,1,2,3,0,0,0,1,,3\n").starts_with("d.csv line 2, column y: empty field"));
+        assert!(e("0,,2,3,0,0,0,,,\n").starts_with("d.csv line 2, column P1_cmd: empty field"));
+        assert_eq!(
+            e("0.02,1,2,3,0,0,0,1,2,3\n0.02,1,2,3,0,0,0,1,2,3\n"),
+            "d.csv line 3: t = 0.02 s does not increase (previous row 0.02 s)"
+        );
+        assert_eq!(
+            e("0,1,2,3,0,0,0,1,2,3\n0.01,1,2,3,0,0,0,1,2,3\n"),
+            "d.csv line 3: rows 0.01 s apart, expected the 0.02 s period (50 Hz)"
+        );
+        let dup = Dataset::parse_csv("d.csv", "t,t,P1_cmd\n", 0.02).unwrap_err();
+        assert!(matches!(dup, DatasetError::DuplicateColumn { .. }));
+        let missing =
+            Dataset::parse_csv("d.csv", "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y\n", 0.02).unwrap_err();
+        assert_eq!(
+            missing,
+            DatasetError::MissingColumn {
+                file: "d.csv".into(),
+                name: "z"
+            }
+        );
+    }
+
+    #[test]
+    fn extra_columns_crlf_and_blank_lines_are_accepted() {
+        let text = "z,y,x,P3,P2,P1,P3_cmd,P2_cmd,P1_cmd,t,note\r\n3,2,1,0,0,0,9,8,7,0,a\r\n\r\n3,2,1,0,0,0,9,8,7,0.02,b\r\n";
+        let d = Dataset::parse_csv("d.csv", text, 0.02).unwrap();
+        assert_eq!(d.samples.len(), 2);
+        assert_eq!(d.samples[1].command, Vector3::new(7.0, 8.0, 9.0));
+        assert_eq!(d.samples[1].tip, Some(Vector3::new(1.0, 2.0, 3.0)));
     }
 
     #[test]

@@ -13,7 +13,7 @@
 //! maximal run of rows with identical command; its equilibrium is the mean tip position
 //! over its final 0.5 s; holds shorter than 1 s are skipped.
 
-use nalgebra::{DMatrix, DVector, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
 use crate::dataset::Sample;
 
@@ -78,6 +78,24 @@ impl Basis {
     pub fn eval_into(&self, u: &Vector3<f64>, out: &mut [f64]) {
         for (o, e) in out.iter_mut().zip(&self.exponents) {
             *o = u[0].powi(e[0] as i32) * u[1].powi(e[1] as i32) * u[2].powi(e[2] as i32);
+        }
+    }
+
+    /// The analytic Jacobian ∂Θ/∂u (q × 3) at scaled pressures `u`, written into `out`
+    /// (q rows of 3).
+    pub fn jacobian_into(&self, u: &Vector3<f64>, out: &mut [[f64; 3]]) {
+        for (row, e) in out.iter_mut().zip(&self.exponents) {
+            for (v, r) in row.iter_mut().enumerate() {
+                *r = if e[v] == 0 {
+                    0.0
+                } else {
+                    let mut x = e[v] as f64 * u[v].powi(e[v] as i32 - 1);
+                    for w in (0..3).filter(|&w| w != v) {
+                        x *= u[w].powi(e[w] as i32);
+                    }
+                    x
+                };
+            }
         }
     }
 
@@ -173,46 +191,187 @@ pub struct StaticMap {
 }
 
 impl StaticMap {
-    /// The predicted equilibrium tip position for pressures `p` (kPa), mm.
+    /// The predicted equilibrium tip position for pressures `p` (kPa), mm: eq. (1).
     pub fn predict(&self, p: &Vector3<f64>) -> Vector3<f64> {
         let theta = self.basis.eval(&(p / self.p_max));
         let y = self.w.tr_mul(&theta);
         Vector3::new(y[0], y[1], y[2])
     }
+
+    /// The Jacobian ∂p/∂P of eq. (1) at pressures `p` (kPa), mm/kPa:
+    /// `Wᵀ ∂Θ/∂u / P_max`.
+    pub fn jacobian(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        let mut d = vec![[0.0; 3]; self.basis.len()];
+        self.basis.jacobian_into(&(p / self.p_max), &mut d);
+        let mut j = Matrix3::zeros();
+        for (r, row) in d.iter().enumerate() {
+            for out in 0..3 {
+                for v in 0..3 {
+                    j[(out, v)] += self.w[(r, out)] * row[v];
+                }
+            }
+        }
+        j / self.p_max
+    }
 }
 
-/// Fits eq. (5), `W = (ΦᵀΦ + λI)⁻¹ΦᵀY`, without forming the normal matrix: the ridge
-/// problem is the least-squares problem `[Φ; √λ I] W = [Y; 0]`, solved by SVD, which stays
-/// accurate when Φ is ill-conditioned (high degree, clustered pressures).
-/// Returns `None` if there are no equilibria.
-pub fn fit_static_map(
-    eq: &[Equilibrium],
-    degree: usize,
-    lambda: f64,
-    p_max: f64,
-) -> Option<StaticMap> {
-    if eq.is_empty() {
-        return None;
-    }
-    let basis = Basis::new(degree);
+/// Why a static map cannot be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StaticMapError {
+    /// Fewer equilibria than basis functions (plus one, so the fit is not an interpolation).
+    #[error(
+        "{found} equilibria are too few for a degree-{degree} map ({needed} needed: one more than its {q} basis functions)"
+    )]
+    TooFewEquilibria {
+        /// Equilibria found.
+        found: usize,
+        /// Equilibria needed.
+        needed: usize,
+        /// Degree asked for.
+        degree: usize,
+        /// Basis size.
+        q: usize,
+    },
+    /// The equilibria do not excite every basis function (e.g. a constant pressure).
+    #[error(
+        "the equilibrium pressures span rank {rank} of the {needed} basis functions of degree {degree}: the excitation does not vary every chamber"
+    )]
+    RankDeficient {
+        /// Numerical rank of Φ.
+        rank: usize,
+        /// Basis size.
+        needed: usize,
+        /// Degree asked for.
+        degree: usize,
+    },
+    /// Degree outside 1-6.
+    #[error("degree {0} is not supported (1 to 6)")]
+    BadDegree(usize),
+    /// Ridge parameter negative or not finite.
+    #[error("ridge parameter {0} must be finite and ≥ 0")]
+    BadLambda(f64),
+}
+
+/// Relative singular-value threshold below which Φ is considered rank deficient.
+pub const RANK_TOLERANCE: f64 = 1e-10;
+
+fn design(eq: &[Equilibrium], basis: &Basis, p_max: f64) -> (DMatrix<f64>, DMatrix<f64>) {
     let (m, q) = (eq.len(), basis.len());
-    let mut a = DMatrix::zeros(m + q, q);
-    let mut y = DMatrix::zeros(m + q, 3);
+    let mut phi = DMatrix::zeros(m, q);
+    let mut y = DMatrix::zeros(m, 3);
     let mut row = vec![0.0; q];
     for (i, e) in eq.iter().enumerate() {
         basis.eval_into(&(e.command / p_max), &mut row);
         for j in 0..q {
-            a[(i, j)] = row[j];
+            phi[(i, j)] = row[j];
         }
         for k in 0..3 {
             y[(i, k)] = e.tip[k];
         }
     }
+    (phi, y)
+}
+
+fn ridge_solve(phi: &DMatrix<f64>, y: &DMatrix<f64>, lambda: f64) -> DMatrix<f64> {
+    let (m, q) = phi.shape();
+    let mut a = DMatrix::zeros(m + q, q);
+    a.view_mut((0, 0), (m, q)).copy_from(phi);
+    let mut b = DMatrix::zeros(m + q, 3);
+    b.view_mut((0, 0), (m, 3)).copy_from(y);
     for j in 0..q {
         a[(m + j, j)] = lambda.sqrt();
     }
-    let w = a.svd(true, true).solve(&y, 0.0).ok()?;
-    Some(StaticMap { basis, w, p_max })
+    // full-column-rank by construction for λ > 0; for λ = 0 the rank check ran first
+    a.svd(true, true)
+        .solve(&b, 0.0)
+        .unwrap_or_else(|_| DMatrix::zeros(q, 3))
+}
+
+/// Fits eq. (5), `W = (ΦᵀΦ + λI)⁻¹ΦᵀY`, without forming the normal matrix: the ridge
+/// problem is the least-squares problem `[Φ; √λ I] W = [Y; 0]`, solved by SVD, which stays
+/// accurate when Φ is ill-conditioned (high degree, clustered pressures).
+///
+/// Refuses a fit with no more equilibria than basis functions, and one whose equilibria
+/// do not excite every basis function (numerical rank of Φ below q; relative tolerance
+/// [`RANK_TOLERANCE`]), since the ridge would then return a meaningless, λ-driven map.
+pub fn fit_static_map(
+    eq: &[Equilibrium],
+    degree: usize,
+    lambda: f64,
+    p_max: f64,
+) -> Result<StaticMap, StaticMapError> {
+    if !(1..=6).contains(&degree) {
+        return Err(StaticMapError::BadDegree(degree));
+    }
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        return Err(StaticMapError::BadLambda(lambda));
+    }
+    let basis = Basis::new(degree);
+    let q = basis.len();
+    if eq.len() < q + 1 {
+        return Err(StaticMapError::TooFewEquilibria {
+            found: eq.len(),
+            needed: q + 1,
+            degree,
+            q,
+        });
+    }
+    let (phi, y) = design(eq, &basis, p_max);
+    let sv = phi.singular_values();
+    let rank = sv
+        .iter()
+        .filter(|&&s| s > RANK_TOLERANCE * sv.max())
+        .count();
+    if rank < q {
+        return Err(StaticMapError::RankDeficient {
+            rank,
+            needed: q,
+            degree,
+        });
+    }
+    let w = ridge_solve(&phi, &y, lambda);
+    Ok(StaticMap { basis, w, p_max })
+}
+
+/// k-fold cross-validated RMSE of the static map: equilibrium i belongs to fold `i % k`
+/// (the staircase levels are independent draws, so interleaved folds are as good as random
+/// ones and need no seed); each fold is predicted by the map fitted on the others.
+pub fn cross_validated_rmse(
+    eq: &[Equilibrium],
+    degree: usize,
+    lambda: f64,
+    p_max: f64,
+    k: usize,
+) -> Result<Rmse, StaticMapError> {
+    let k = k.max(2);
+    // every training set must itself be a valid fit
+    let train_min = eq.len() - eq.len().div_ceil(k);
+    let q = Basis::new(degree).len();
+    if train_min < q + 1 {
+        return Err(StaticMapError::TooFewEquilibria {
+            found: train_min,
+            needed: q + 1,
+            degree,
+            q,
+        });
+    }
+    let mut r = DMatrix::zeros(eq.len(), 3);
+    for f in 0..k {
+        let train: Vec<Equilibrium> = eq
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % k != f)
+            .map(|(_, e)| *e)
+            .collect();
+        let map = fit_static_map(&train, degree, lambda, p_max)?;
+        for (i, e) in eq.iter().enumerate().filter(|(i, _)| i % k == f) {
+            let d = e.tip - map.predict(&e.command);
+            for a in 0..3 {
+                r[(i, a)] = d[a];
+            }
+        }
+    }
+    Ok(Rmse::of(&r))
 }
 
 /// In-sample RMSE of a map over the equilibria it was fitted on (Table I).
@@ -311,6 +470,121 @@ mod tests {
             .collect();
         let map = fit_static_map(&eq, 2, 1e-12, 241.0).unwrap();
         assert!(static_rmse(&map, &eq).total < 1e-8);
+    }
+
+    #[test]
+    fn basis_jacobian_matches_finite_differences() {
+        let b = Basis::new(5);
+        let u = Vector3::new(0.3, 0.71, 0.52);
+        let mut jac = vec![[0.0; 3]; b.len()];
+        b.jacobian_into(&u, &mut jac);
+        for v in 0..3 {
+            let h = 1e-6;
+            let mut up = u;
+            let mut dn = u;
+            up[v] += h;
+            dn[v] -= h;
+            let fd = (b.eval(&up) - b.eval(&dn)) / (2.0 * h);
+            for r in 0..b.len() {
+                assert_relative_eq!(jac[r][v], fd[r], epsilon = 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn map_jacobian_matches_finite_differences() {
+        let eq = synthetic(80);
+        let map = fit_static_map(&eq, 3, 1e-4, 241.0).unwrap();
+        let p = Vector3::new(60.0, 170.0, 120.0);
+        let j = map.jacobian(&p);
+        for v in 0..3 {
+            let mut up = p;
+            let mut dn = p;
+            up[v] += 1e-4;
+            dn[v] -= 1e-4;
+            let fd = (map.predict(&up) - map.predict(&dn)) / 2e-4;
+            for o in 0..3 {
+                assert_relative_eq!(j[(o, v)], fd[o], epsilon = 1e-7, max_relative = 1e-6);
+            }
+        }
+    }
+
+    fn synthetic(n: usize) -> Vec<Equilibrium> {
+        (0..n)
+            .map(|i| {
+                let c = Vector3::new(
+                    (i * 37 % 241) as f64,
+                    (i * 91 % 241) as f64,
+                    (i * 53 % 241) as f64,
+                );
+                let tip = Vector3::new(
+                    c.x * 0.3 - c.y * 0.1,
+                    (c.y * c.z).sqrt(),
+                    190.0 + 0.001 * c.x * c.x,
+                );
+                Equilibrium {
+                    command: c,
+                    tip,
+                    first_row: 0,
+                    samples: 25,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn refuses_too_few_and_rank_deficient_equilibria() {
+        let eq = synthetic(10);
+        assert_eq!(
+            fit_static_map(&eq, 2, 1e-4, 241.0).unwrap_err(),
+            StaticMapError::TooFewEquilibria {
+                found: 10,
+                needed: 11,
+                degree: 2,
+                q: 10
+            }
+        );
+        // chamber 3 never moves: its basis functions are constant or copies of others
+        let flat: Vec<Equilibrium> = synthetic(40)
+            .into_iter()
+            .map(|mut e| {
+                e.command.z = 50.0;
+                e
+            })
+            .collect();
+        assert!(matches!(
+            fit_static_map(&flat, 2, 1e-4, 241.0),
+            Err(StaticMapError::RankDeficient { needed: 10, .. })
+        ));
+        assert!(matches!(
+            fit_static_map(&eq, 7, 1e-4, 241.0),
+            Err(StaticMapError::BadDegree(7))
+        ));
+    }
+
+    #[test]
+    fn cross_validation_is_worse_than_in_sample_and_flags_overfitting() {
+        let eq = synthetic(60);
+        let ins = static_rmse(&fit_static_map(&eq, 2, 1e-4, 241.0).unwrap(), &eq);
+        let cv = cross_validated_rmse(&eq, 2, 1e-4, 241.0, 5).unwrap();
+        assert!(cv.total >= ins.total);
+        // an exact quadratic is predicted out of sample as well as in sample
+        let f = |u: Vector3<f64>| {
+            Vector3::new(3.0 * u.x - u.y * u.z, 10.0 * u.y * u.y, 190.0 + u.x * u.z)
+        };
+        let exact: Vec<Equilibrium> = eq
+            .iter()
+            .map(|e| Equilibrium {
+                tip: f(e.command / 241.0),
+                ..*e
+            })
+            .collect();
+        assert!(
+            cross_validated_rmse(&exact, 2, 1e-12, 241.0, 5)
+                .unwrap()
+                .total
+                < 1e-6
+        );
     }
 
     #[test]

@@ -1,0 +1,244 @@
+//! `softctl identify`: the static map, the EDMDc residual model and the workspace from a
+//! staircase dataset (Section III-A, III-B, Table I, Fig. 2), written as a model file.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde_json::json;
+use softctl_core::identify::{Identification, IdentifySettings, identify};
+use softctl_core::model::{ModelFile, Provenance};
+
+use crate::collect::meta_path;
+use crate::model_io::{read_dataset, sha256_hex, write_model};
+
+/// Arguments of `softctl identify`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Staircase dataset CSV (DESIGN.md layout).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Model file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Degree d of the static map (1-6; paper: 2).
+    #[arg(long, default_value_t = 2)]
+    pub degree: usize,
+    /// Residual history t_r (0-10; paper: 2).
+    #[arg(long, default_value_t = 2)]
+    pub history: usize,
+    /// Ridge λ of the static map (scaled basis).
+    #[arg(long, default_value_t = 1e-4)]
+    pub lambda: f64,
+    /// Ridge λ of EDMDc (normalised coordinates).
+    #[arg(long, default_value_t = 1e-4)]
+    pub edmd_lambda: f64,
+    /// Fraction of the record, at its end, used to measure prediction errors (0: none).
+    #[arg(long, default_value_t = 0.2)]
+    pub holdout: f64,
+    /// Folds of the cross-validated static-map RMSE.
+    #[arg(long, default_value_t = 5)]
+    pub folds: usize,
+    /// Print one JSON summary on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Seed and plant from a dataset's sidecar, when it has one.
+fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
+    let Ok(text) = std::fs::read_to_string(meta_path(data)) else {
+        return (None, None);
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return (None, None);
+    };
+    let seed = v.get("seed").and_then(|s| s.as_u64());
+    let plant = v
+        .get("plant")
+        .map(|p| match p.get("kind").and_then(|k| k.as_str()) {
+            Some("sim") => format!(
+                "sim unit {}, noise seed {}",
+                p.get("unit").and_then(|u| u.as_u64()).unwrap_or(0),
+                p.get("noise_seed").and_then(|u| u.as_u64()).unwrap_or(0)
+            ),
+            Some("exec") => format!(
+                "exec: {}",
+                p.get("command").and_then(|c| c.as_str()).unwrap_or("?")
+            ),
+            _ => p.to_string(),
+        });
+    (seed, plant)
+}
+
+/// Runs identification on a dataset file and writes the model; returns both.
+pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
+    let (data, bytes) = read_dataset(&args.data)?;
+    let settings = IdentifySettings {
+        degree: args.degree,
+        history: args.history,
+        lambda_static: args.lambda,
+        lambda_edmd: args.edmd_lambda,
+        holdout: args.holdout,
+        folds: args.folds,
+        ..IdentifySettings::default()
+    };
+    let id = identify(&data, &settings)
+        .with_context(|| format!("cannot identify a model from {}", args.data.display()))?;
+    let (seed, plant) = provenance_from_meta(&args.data);
+    let provenance = Provenance {
+        dataset: args.data.display().to_string(),
+        dataset_sha256: sha256_hex(&bytes),
+        rows: data.samples.len(),
+        seed,
+        plant,
+        settings,
+        softctl_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let file = ModelFile::new(&id, data.dt, provenance);
+    write_model(&args.out, &file)?;
+    Ok((id, file))
+}
+
+/// The `--json` summary (DESIGN.md: `n_equilibria`, `static`, `rho_A`, `M`, and more).
+pub fn summary_json(file: &ModelFile, model_path: &Path) -> serde_json::Value {
+    let r = &file.report;
+    let ws = &file.workspace;
+    json!({
+        "model": model_path.display().to_string(),
+        "n_equilibria": r.n_equilibria,
+        "degree": file.static_map.degree,
+        "history": file.residual.history,
+        "static": r.static_rmse,
+        "static_cv": r.static_cv_rmse,
+        "rho_A": r.rho_a,
+        "eigenvalues": r.eigenvalues,
+        "M": file.feedback_map_paper,
+        "holdout": r.holdout,
+        "workspace": {
+            "center": ws.center,
+            "semi_axes": ws.semi_axes,
+            "extents": [2.0 * ws.semi_axes[0], 2.0 * ws.semi_axes[1], ws.semi_axes[2]],
+        },
+        "n_snapshots": file.residual.n_snapshots,
+    })
+}
+
+/// The human-readable report.
+pub fn summary_table(file: &ModelFile) -> String {
+    use std::fmt::Write;
+    let r = &file.report;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} equilibria, {} snapshot pairs (history t_r = {})\n",
+        r.n_equilibria, file.residual.n_snapshots, file.residual.history
+    );
+    let _ = writeln!(
+        s,
+        "Static map RMSE (Table I), mm        in-sample                        {}-fold CV",
+        file.provenance.settings.folds
+    );
+    let _ = writeln!(
+        s,
+        "  d      x      y      z   total    paper      x      y      z   total"
+    );
+    let paper = [21.71, 12.89, 10.63, 9.45];
+    for (d, e) in &r.static_rmse {
+        let p = d
+            .parse::<usize>()
+            .ok()
+            .and_then(|d| paper.get(d - 1))
+            .map_or("-".into(), |v| format!("{v:.2}"));
+        let _ = write!(
+            s,
+            "  {d} {:6.2} {:6.2} {:6.2} {:7.2} {:>8}",
+            e.x, e.y, e.z, e.total, p
+        );
+        match r.static_cv_rmse.get(d) {
+            Some(c) => {
+                let _ = writeln!(s, " {:6.2} {:6.2} {:6.2} {:7.2}", c.x, c.y, c.z, c.total);
+            }
+            None => s.push('\n'),
+        }
+    }
+    let _ = writeln!(s, "\nResidual model: ρ(A) = {:.4} (paper 0.9540)", r.rho_a);
+    let m = &file.feedback_map_paper;
+    let _ = writeln!(s, "Literal feedback map M = C S_z B S_u⁻¹ [mm/kPa]:");
+    for row in m {
+        let _ = writeln!(s, "  [{:10.6} {:10.6} {:10.6}]", row[0], row[1], row[2]);
+    }
+    if let Some(h) = &r.holdout {
+        let _ = writeln!(
+            s,
+            "\nPrediction on the held-out last {} rows (model fitted on the rest), RMSE mm:",
+            h.rows
+        );
+        let _ = writeln!(s, "  static map alone        {:6.2}", h.static_only.total);
+        let _ = writeln!(s, "  + residual, one step    {:6.2}", h.one_step.total);
+        let _ = writeln!(s, "  + residual, open loop   {:6.2}", h.open_loop.total);
+    }
+    let ws = &file.workspace;
+    let _ = writeln!(
+        s,
+        "\nWorkspace half-ellipsoid: centre ({:.1}, {:.1}, {:.1}) mm, dimensions {:.0} × {:.0} × {:.0} mm (paper 195 × 200 × 63)",
+        ws.center[0],
+        ws.center[1],
+        ws.center[2],
+        2.0 * ws.semi_axes[0],
+        2.0 * ws.semi_axes[1],
+        ws.semi_axes[2]
+    );
+    s
+}
+
+/// Arguments of `softctl inspect`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InspectArgs {
+    /// Model file written by `softctl identify`.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Print one JSON summary on stdout instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `softctl inspect`: validates a model file (format, version, every shape) and prints
+/// its summary.
+pub fn inspect(args: InspectArgs) -> Result<()> {
+    let (file, _) = crate::model_io::read_model(&args.model)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&summary_json(&file, &args.model))?
+        );
+    } else {
+        print!("{}", summary_table(&file));
+        let p = &file.provenance;
+        println!(
+            "\nTrained on {} ({} rows, sha256 {}…){}{}",
+            p.dataset,
+            p.rows,
+            &p.dataset_sha256[..12.min(p.dataset_sha256.len())],
+            p.plant
+                .as_deref()
+                .map(|s| format!(", plant {s}"))
+                .unwrap_or_default(),
+            p.seed.map(|s| format!(", seed {s}")).unwrap_or_default()
+        );
+    }
+    Ok(())
+}
+
+/// `softctl identify`.
+pub fn run(args: Args) -> Result<()> {
+    let (_, file) = identify_file(&args)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string(&summary_json(&file, &args.out))?
+        );
+    } else {
+        print!("{}", summary_table(&file));
+        eprintln!("wrote {}", args.out.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,206 @@
+//! Identification, end to end (Section III-A and III-B of Kumar & Barth): staircase record
+//! → equilibria → static map W (eq. 1-5, Table I) → residuals → EDMDc A, B (eq. 7-11) →
+//! literal M → workspace half-ellipsoid (Fig. 2), with held-out prediction errors.
+
+use nalgebra::{Complex, Matrix3};
+use serde::{Deserialize, Serialize};
+
+use crate::dataset::Dataset;
+use crate::residual::{
+    PredictionErrors, ResidualError, ResidualModel, fit_residual_model, prediction_errors,
+    residuals,
+};
+use crate::static_map::{
+    Equilibrium, Rmse, StaticMap, StaticMapError, cross_validated_rmse, equilibria, fit_static_map,
+    static_rmse,
+};
+use crate::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
+
+/// Settings of an identification (DESIGN.md defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentifySettings {
+    /// Degree d of the static map's basis (paper: 2).
+    pub degree: usize,
+    /// Residual history t_r (paper: 2).
+    pub history: usize,
+    /// Ridge λ of the static map, in the scaled basis (paper: 1e-4).
+    pub lambda_static: f64,
+    /// Ridge λ of EDMDc, in normalised coordinates (paper: 1e-4).
+    pub lambda_edmd: f64,
+    /// Fraction of the record, at its end, held out to measure prediction errors; the
+    /// returned model is fitted on the whole record regardless. 0 disables.
+    pub holdout: f64,
+    /// Folds of the static map's cross-validated RMSE.
+    pub folds: usize,
+    /// Pressure scale P_max of the basis, kPa.
+    pub p_max: f64,
+}
+
+impl Default for IdentifySettings {
+    fn default() -> Self {
+        Self {
+            degree: 2,
+            history: 2,
+            lambda_static: 1e-4,
+            lambda_edmd: 1e-4,
+            holdout: 0.2,
+            folds: 5,
+            p_max: crate::P_MAX_KPA,
+        }
+    }
+}
+
+/// Why identification failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IdentifyError {
+    /// The static map could not be fitted.
+    #[error("static map: {0}")]
+    StaticMap(#[from] StaticMapError),
+    /// The residual model could not be fitted.
+    #[error("residual model: {0}")]
+    Residual(#[from] ResidualError),
+    /// The workspace could not be fitted.
+    #[error("workspace: {0}")]
+    Workspace(#[from] WorkspaceError),
+    /// A setting out of range.
+    #[error("setting `{name}` = {value} is invalid: {reason}")]
+    BadSetting {
+        /// Name of the setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+}
+
+/// One row of Table I.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TableRow {
+    /// Degree d.
+    pub degree: usize,
+    /// In-sample RMSE (the paper's Table I), mm.
+    pub in_sample: Rmse,
+    /// k-fold cross-validated RMSE, mm (`None` if too few equilibria for the folds).
+    pub cross_validated: Option<Rmse>,
+}
+
+/// Everything identification produces.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    /// The static map of the chosen degree.
+    pub map: StaticMap,
+    /// The residual model.
+    pub residual: ResidualModel,
+    /// The reachable-workspace half-ellipsoid.
+    pub workspace: HalfEllipsoid,
+    /// The equilibria used.
+    pub equilibria: Vec<Equilibrium>,
+    /// Table I for d = 1-4 (degrees the equilibria cannot support are left out).
+    pub table: Vec<TableRow>,
+    /// Eigenvalues of A.
+    pub eigenvalues: Vec<Complex<f64>>,
+    /// ρ(A).
+    pub rho_a: f64,
+    /// The literal M = C S_z B S_u⁻¹, mm/kPa.
+    pub m_paper: Matrix3<f64>,
+    /// Prediction errors on the held-out end of the record, of a model fitted on the rest.
+    pub holdout: Option<PredictionErrors>,
+    /// Rows in the hold-out.
+    pub holdout_rows: usize,
+}
+
+fn check(
+    name: &'static str,
+    value: f64,
+    ok: bool,
+    reason: &'static str,
+) -> Result<(), IdentifyError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(IdentifyError::BadSetting {
+            name,
+            value,
+            reason,
+        })
+    }
+}
+
+/// Identifies the model of the paper from a staircase record.
+pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, IdentifyError> {
+    check(
+        "degree",
+        s.degree as f64,
+        (1..=6).contains(&s.degree),
+        "must be 1 to 6",
+    )?;
+    check(
+        "history",
+        s.history as f64,
+        s.history <= 10,
+        "must be 0 to 10",
+    )?;
+    check(
+        "holdout",
+        s.holdout,
+        (0.0..0.9).contains(&s.holdout),
+        "must be in [0, 0.9)",
+    )?;
+    check("folds", s.folds as f64, s.folds >= 2, "must be at least 2")?;
+    check("p_max", s.p_max, s.p_max > 0.0, "must be positive")?;
+    let samples = &data.samples;
+    let eq = equilibria(samples, data.dt);
+    let map = fit_static_map(&eq, s.degree, s.lambda_static, s.p_max)?;
+    let mut table = Vec::new();
+    for d in 1..=4 {
+        match fit_static_map(&eq, d, s.lambda_static, s.p_max) {
+            Ok(m) => table.push(TableRow {
+                degree: d,
+                in_sample: static_rmse(&m, &eq),
+                cross_validated: cross_validated_rmse(&eq, d, s.lambda_static, s.p_max, s.folds)
+                    .ok(),
+            }),
+            Err(StaticMapError::TooFewEquilibria { .. }) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let r = residuals(samples, &map);
+    let residual = fit_residual_model(samples, &r, 0..samples.len(), s.history, s.lambda_edmd)?;
+    let tips: Vec<_> = eq.iter().map(|e| e.tip).collect();
+    let workspace = fit_half_ellipsoid(&tips)?;
+    // held-out prediction: refit everything on the head of the record, test on its tail
+    let split = ((samples.len() as f64) * (1.0 - s.holdout)).round() as usize;
+    let (holdout, holdout_rows) = if s.holdout > 0.0 && split + 2 < samples.len() {
+        let head = &samples[..split];
+        let eq_head = equilibria(head, data.dt);
+        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)?;
+        let r_head = residuals(head, &map_head);
+        let model_head = fit_residual_model(head, &r_head, 0..split, s.history, s.lambda_edmd)?;
+        (
+            Some(prediction_errors(
+                samples,
+                &map_head,
+                &model_head,
+                split..samples.len(),
+            )),
+            samples.len() - split,
+        )
+    } else {
+        (None, 0)
+    };
+    let eigenvalues = residual.eigenvalues();
+    Ok(Identification {
+        rho_a: residual.spectral_radius(),
+        m_paper: residual.feedback_map_paper(),
+        eigenvalues,
+        map,
+        residual,
+        workspace,
+        equilibria: eq,
+        table,
+        holdout,
+        holdout_rows,
+    })
+}

@@ -1,0 +1,465 @@
+//! The model file: everything the controller and the stability analysis need, versioned,
+//! with the training provenance (schema: docs/model-file.md).
+//!
+//! The file is JSON written and read by the binary; this module holds its serde types,
+//! their validation (format, version, every shape and value) and the conversion to and
+//! from the runtime types. Matrices are stored row-major as arrays of rows.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{DMatrix, DVector, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::identify::{Identification, IdentifySettings};
+use crate::residual::ResidualModel;
+use crate::static_map::{Basis, Rmse, StaticMap};
+use crate::workspace::HalfEllipsoid;
+
+/// The `format` field of every model file.
+pub const MODEL_FORMAT: &str = "softctl-model";
+/// The version this build writes and reads.
+pub const MODEL_VERSION: u32 = 1;
+
+/// Why a model file cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModelError {
+    /// Not a softctl model.
+    #[error("not a softctl model file (format `{found}`, expected `{MODEL_FORMAT}`)")]
+    Format {
+        /// The format field found.
+        found: String,
+    },
+    /// Written by another version.
+    #[error(
+        "model file version {found} is not supported (this softctl reads version {supported}); re-run `softctl identify`"
+    )]
+    Version {
+        /// Version in the file.
+        found: u64,
+        /// Version supported.
+        supported: u32,
+    },
+    /// A matrix or vector of the wrong size.
+    #[error("model field `{field}` has shape {found}, expected {expected}")]
+    Shape {
+        /// Field path.
+        field: &'static str,
+        /// Shape found.
+        found: String,
+        /// Shape expected.
+        expected: String,
+    },
+    /// A value that is not finite or out of range.
+    #[error("model field `{field}` holds an invalid value ({value}): {reason}")]
+    BadValue {
+        /// Field path.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+}
+
+/// Per-axis and total RMSE, mm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RmseEntry {
+    /// Along X_A, mm.
+    pub x: f64,
+    /// Along Y_A, mm.
+    pub y: f64,
+    /// Along Z_A, mm.
+    pub z: f64,
+    /// √(x² + y² + z²), mm.
+    pub total: f64,
+}
+
+impl From<Rmse> for RmseEntry {
+    fn from(r: Rmse) -> Self {
+        Self {
+            x: r.axis.x,
+            y: r.axis.y,
+            z: r.axis.z,
+            total: r.total,
+        }
+    }
+}
+
+/// The static map (eq. 1-5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StaticMapSection {
+    /// Degree d.
+    pub degree: usize,
+    /// Pressure scale of the basis, kPa.
+    pub p_max: f64,
+    /// Ridge λ used.
+    pub lambda: f64,
+    /// Exponents of (P1, P2, P3)/P_max of each basis function, in order (q entries).
+    pub exponents: Vec<[u8; 3]>,
+    /// W, q rows of (x, y, z) coefficients, mm.
+    pub w: Vec<[f64; 3]>,
+}
+
+/// The residual model (eq. 7-11), normalised coordinates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ResidualSection {
+    /// History t_r; n_z = 3(t_r + 1).
+    pub history: usize,
+    /// Ridge λ used.
+    pub lambda: f64,
+    /// Snapshot pairs used.
+    pub n_snapshots: usize,
+    /// A, n_z rows of n_z.
+    pub a: Vec<Vec<f64>>,
+    /// B, n_z rows of 3.
+    pub b: Vec<[f64; 3]>,
+    /// μ_z, n_z, mm.
+    pub mu_z: Vec<f64>,
+    /// Mean of the Z₂ snapshots, n_z, mm.
+    pub mu_z_next: Vec<f64>,
+    /// Diagonal of S_z, n_z, mm.
+    pub s_z: Vec<f64>,
+    /// μ_u, kPa.
+    pub mu_u: [f64; 3],
+    /// Diagonal of S_u, kPa.
+    pub s_u: [f64; 3],
+}
+
+/// How well the model fits (for the reader; the controller does not use it).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitReport {
+    /// Equilibria used.
+    pub n_equilibria: usize,
+    /// Table I, in-sample, degree ("1".."4") → RMSE.
+    pub static_rmse: BTreeMap<String, RmseEntry>,
+    /// Table I, k-fold cross-validated.
+    pub static_cv_rmse: BTreeMap<String, RmseEntry>,
+    /// ρ(A).
+    pub rho_a: f64,
+    /// Eigenvalues of A as (re, im).
+    pub eigenvalues: Vec<[f64; 2]>,
+    /// Held-out prediction errors (static map alone, one step, open loop), if measured.
+    pub holdout: Option<HoldoutReport>,
+}
+
+/// Prediction errors on the held-out tail of the record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoldoutReport {
+    /// Rows held out.
+    pub rows: usize,
+    /// Static map alone.
+    pub static_only: RmseEntry,
+    /// One step ahead with the residual model.
+    pub one_step: RmseEntry,
+    /// Open-loop simulation of the residual model.
+    pub open_loop: RmseEntry,
+}
+
+/// Where the model came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// Dataset path as given.
+    pub dataset: String,
+    /// SHA-256 of the dataset file's bytes, hex.
+    pub dataset_sha256: String,
+    /// Rows in the dataset.
+    pub rows: usize,
+    /// The collection seed, from the dataset's `.meta.json` when present.
+    pub seed: Option<u64>,
+    /// The plant, from the dataset's `.meta.json` when present.
+    pub plant: Option<String>,
+    /// The identification settings.
+    pub settings: IdentifySettings,
+    /// The softctl version that wrote the file.
+    pub softctl_version: String,
+}
+
+/// A model file, version 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Always [`MODEL_FORMAT`].
+    pub format: String,
+    /// [`MODEL_VERSION`].
+    pub version: u32,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Pressure limit of the actuator, kPa.
+    pub p_max: f64,
+    /// eq. (1)-(5).
+    pub static_map: StaticMapSection,
+    /// eq. (7)-(11).
+    pub residual: ResidualSection,
+    /// The literal M = C S_z B S_u⁻¹, 3 rows of 3, mm/kPa.
+    pub feedback_map_paper: [[f64; 3]; 3],
+    /// The reachable-workspace half-ellipsoid (Fig. 2), mm.
+    pub workspace: HalfEllipsoid,
+    /// Fit quality.
+    pub report: FitReport,
+    /// Training provenance.
+    pub provenance: Provenance,
+}
+
+/// The runtime form of a model file.
+#[derive(Debug, Clone)]
+pub struct LearnedModel {
+    /// Static map.
+    pub map: StaticMap,
+    /// Residual model.
+    pub residual: ResidualModel,
+    /// Workspace.
+    pub workspace: HalfEllipsoid,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Pressure limit, kPa.
+    pub p_max: f64,
+}
+
+/// Checks the `format` and `version` fields before the rest is parsed, so a file of another
+/// version gets a version error rather than a confusing field error.
+pub fn check_header(format: Option<&str>, version: Option<u64>) -> Result<(), ModelError> {
+    match format {
+        Some(MODEL_FORMAT) => {}
+        other => {
+            return Err(ModelError::Format {
+                found: other.unwrap_or("<missing>").to_owned(),
+            });
+        }
+    }
+    match version {
+        Some(v) if v == MODEL_VERSION as u64 => Ok(()),
+        other => Err(ModelError::Version {
+            found: other.unwrap_or(0),
+            supported: MODEL_VERSION,
+        }),
+    }
+}
+
+fn shape(field: &'static str, found: usize, expected: usize, what: &str) -> Result<(), ModelError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(ModelError::Shape {
+            field,
+            found: format!("{found} {what}"),
+            expected: format!("{expected} {what}"),
+        })
+    }
+}
+
+fn finite<'a>(
+    field: &'static str,
+    values: impl IntoIterator<Item = &'a f64>,
+) -> Result<(), ModelError> {
+    match values.into_iter().find(|v| !v.is_finite()) {
+        Some(&v) => Err(ModelError::BadValue {
+            field,
+            value: v,
+            reason: "must be finite",
+        }),
+        None => Ok(()),
+    }
+}
+
+fn positive<'a>(
+    field: &'static str,
+    values: impl IntoIterator<Item = &'a f64>,
+) -> Result<(), ModelError> {
+    match values.into_iter().find(|v| !(v.is_finite() && **v > 0.0)) {
+        Some(&v) => Err(ModelError::BadValue {
+            field,
+            value: v,
+            reason: "must be positive",
+        }),
+        None => Ok(()),
+    }
+}
+
+impl ModelFile {
+    /// Builds the file of an identification.
+    pub fn new(id: &Identification, dt: f64, provenance: Provenance) -> Self {
+        let map = &id.map;
+        let res = &id.residual;
+        let nz = res.n_z();
+        let entry = |f: fn(&crate::identify::TableRow) -> Option<Rmse>| {
+            id.table
+                .iter()
+                .filter_map(|r| f(r).map(|v| (r.degree.to_string(), RmseEntry::from(v))))
+                .collect()
+        };
+        Self {
+            format: MODEL_FORMAT.into(),
+            version: MODEL_VERSION,
+            dt,
+            p_max: map.p_max,
+            static_map: StaticMapSection {
+                degree: map.basis.degree(),
+                p_max: map.p_max,
+                lambda: provenance.settings.lambda_static,
+                exponents: map.basis.exponents().to_vec(),
+                w: (0..map.w.nrows())
+                    .map(|i| [map.w[(i, 0)], map.w[(i, 1)], map.w[(i, 2)]])
+                    .collect(),
+            },
+            residual: ResidualSection {
+                history: res.history,
+                lambda: res.lambda,
+                n_snapshots: res.n_snapshots,
+                a: (0..nz)
+                    .map(|i| (0..nz).map(|j| res.a[(i, j)]).collect())
+                    .collect(),
+                b: (0..nz)
+                    .map(|i| [res.b[(i, 0)], res.b[(i, 1)], res.b[(i, 2)]])
+                    .collect(),
+                mu_z: res.mu_z.iter().copied().collect(),
+                mu_z_next: res.mu_z_next.iter().copied().collect(),
+                s_z: res.s_z.iter().copied().collect(),
+                mu_u: [res.mu_u.x, res.mu_u.y, res.mu_u.z],
+                s_u: [res.s_u.x, res.s_u.y, res.s_u.z],
+            },
+            feedback_map_paper: [0, 1, 2].map(|i| [0, 1, 2].map(|j| id.m_paper[(i, j)])),
+            workspace: id.workspace,
+            report: FitReport {
+                n_equilibria: id.equilibria.len(),
+                static_rmse: entry(|r| Some(r.in_sample)),
+                static_cv_rmse: entry(|r| r.cross_validated),
+                rho_a: id.rho_a,
+                eigenvalues: id.eigenvalues.iter().map(|l| [l.re, l.im]).collect(),
+                holdout: id.holdout.map(|h| HoldoutReport {
+                    rows: id.holdout_rows,
+                    static_only: h.static_only.into(),
+                    one_step: h.one_step.into(),
+                    open_loop: h.open_loop.into(),
+                }),
+            },
+            provenance,
+        }
+    }
+
+    /// Checks format, version, every shape and every value, and builds the runtime model.
+    pub fn to_runtime(&self) -> Result<LearnedModel, ModelError> {
+        check_header(Some(&self.format), Some(self.version as u64))?;
+        positive("dt", [&self.dt])?;
+        positive("p_max", [&self.p_max])?;
+        let sm = &self.static_map;
+        if !(1..=6).contains(&sm.degree) {
+            return Err(ModelError::BadValue {
+                field: "static_map.degree",
+                value: sm.degree as f64,
+                reason: "must be 1 to 6",
+            });
+        }
+        positive("static_map.p_max", [&sm.p_max])?;
+        let basis = Basis::new(sm.degree);
+        shape(
+            "static_map.exponents",
+            sm.exponents.len(),
+            basis.len(),
+            "basis functions",
+        )?;
+        if sm.exponents.as_slice() != basis.exponents() {
+            return Err(ModelError::Shape {
+                field: "static_map.exponents",
+                found: "another basis order".into(),
+                expected: format!("the graded order of degree {}", sm.degree),
+            });
+        }
+        shape("static_map.w", sm.w.len(), basis.len(), "rows")?;
+        finite("static_map.w", sm.w.iter().flatten())?;
+        let r = &self.residual;
+        if r.history > 10 {
+            return Err(ModelError::BadValue {
+                field: "residual.history",
+                value: r.history as f64,
+                reason: "must be 0 to 10",
+            });
+        }
+        let nz = 3 * (r.history + 1);
+        shape("residual.a", r.a.len(), nz, "rows")?;
+        for row in &r.a {
+            shape("residual.a", row.len(), nz, "columns")?;
+        }
+        finite("residual.a", r.a.iter().flatten())?;
+        shape("residual.b", r.b.len(), nz, "rows")?;
+        finite("residual.b", r.b.iter().flatten())?;
+        shape("residual.mu_z", r.mu_z.len(), nz, "entries")?;
+        shape("residual.mu_z_next", r.mu_z_next.len(), nz, "entries")?;
+        shape("residual.s_z", r.s_z.len(), nz, "entries")?;
+        finite(
+            "residual.mu_z",
+            r.mu_z.iter().chain(&r.mu_z_next).chain(&r.mu_u),
+        )?;
+        positive("residual.s_z", r.s_z.iter())?;
+        positive("residual.s_u", r.s_u.iter())?;
+        finite(
+            "feedback_map_paper",
+            self.feedback_map_paper.iter().flatten(),
+        )?;
+        let ws = HalfEllipsoid::new(
+            Vector3::from(self.workspace.center),
+            Vector3::from(self.workspace.semi_axes),
+        )
+        .map_err(|_| ModelError::BadValue {
+            field: "workspace",
+            value: self
+                .workspace
+                .semi_axes
+                .iter()
+                .copied()
+                .fold(f64::INFINITY, f64::min),
+            reason: "centre must be finite and semi-axes positive",
+        })?;
+        let w = DMatrix::from_fn(basis.len(), 3, |i, j| sm.w[i][j]);
+        Ok(LearnedModel {
+            map: StaticMap {
+                basis,
+                w,
+                p_max: sm.p_max,
+            },
+            residual: ResidualModel {
+                history: r.history,
+                a: DMatrix::from_fn(nz, nz, |i, j| r.a[i][j]),
+                b: DMatrix::from_fn(nz, 3, |i, j| r.b[i][j]),
+                mu_z: DVector::from_vec(r.mu_z.clone()),
+                mu_z_next: DVector::from_vec(r.mu_z_next.clone()),
+                s_z: DVector::from_vec(r.s_z.clone()),
+                mu_u: Vector3::from(r.mu_u),
+                s_u: Vector3::from(r.s_u),
+                lambda: r.lambda,
+                n_snapshots: r.n_snapshots,
+            },
+            workspace: ws,
+            dt: self.dt,
+            p_max: self.p_max,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_check_names_format_and_version() {
+        assert!(check_header(Some("softctl-model"), Some(1)).is_ok());
+        assert_eq!(
+            check_header(Some("x"), Some(1)).unwrap_err(),
+            ModelError::Format { found: "x".into() }
+        );
+        assert_eq!(
+            check_header(Some("softctl-model"), Some(7))
+                .unwrap_err()
+                .to_string(),
+            "model file version 7 is not supported (this softctl reads version 1); re-run `softctl identify`"
+        );
+        assert!(matches!(
+            check_header(None, None),
+            Err(ModelError::Format { .. })
+        ));
+    }
+}
