@@ -5,6 +5,10 @@ use std::time::Instant;
 
 use anyhow::Result;
 use serde::Serialize;
+use softctl_core::dataset::{Dataset, Sample};
+use softctl_core::excitation::{Staircase, StaircaseConfig};
+use softctl_core::residual::{fit_residual_model, residuals};
+use softctl_core::static_map::{equilibria, fit_static_map};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -25,6 +29,41 @@ struct Report {
     sim_realtime_factor: f64,
     /// Wall time per 50 Hz plant step, ns (median of 5 runs).
     sim_step_ns: f64,
+    /// Identification (equilibria, static map d = 2, residuals, EDMDc t_r = 2) of a
+    /// 25,000-sample staircase record, ns (median of 11).
+    identify_25k_ns: f64,
+    /// The same against record length: (samples, ns).
+    identify_scaling: Vec<(usize, f64)>,
+}
+
+/// A staircase record of `n` samples: a 500 s simulated record repeated end to end.
+fn record(n: usize) -> Result<Dataset> {
+    let stairs = Staircase::new(&StaircaseConfig::default(), 0.02)?;
+    let mut sim = Simulator::new(SimParams::default(), 0)?;
+    let mut m = sim.info().initial;
+    let mut base = Vec::with_capacity(stairs.len());
+    for k in 0..stairs.len() {
+        let cmd = PressureCommand::saturate(stairs.command(k), 241.0)?;
+        base.push(Sample::new(&m, cmd));
+        m = sim.step(cmd)?;
+    }
+    let samples = (0..n).map(|k| Sample { t: k as f64 * 0.02, ..base[k % base.len()] }).collect();
+    Ok(Dataset { name: "bench".into(), samples, dt: 0.02 })
+}
+
+/// Median wall time of the paper's identification on `data`, ns.
+fn identify_ns(data: &Dataset, runs: usize) -> Result<f64> {
+    let mut times = Vec::with_capacity(runs);
+    for _ in 0..runs {
+        let start = Instant::now();
+        let eq = equilibria(&data.samples, data.dt);
+        let map = fit_static_map(&eq, 2, 1e-4, 241.0)?;
+        let r = residuals(&data.samples, &map);
+        let model = fit_residual_model(&data.samples, &r, 0..data.samples.len(), 2, 1e-4)?;
+        std::hint::black_box(&model);
+        times.push(start.elapsed().as_secs_f64() * 1e9);
+    }
+    Ok(median(times))
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -60,9 +99,15 @@ pub fn run(args: Args) -> Result<()> {
         .map(|_| sim_realtime_factor(args.sim_seconds))
         .collect::<Result<_>>()?;
     let factor = median(runs);
+    let mut scaling = Vec::new();
+    for (n, runs) in [(25_000, 11), (100_000, 5), (1_000_000, 3)] {
+        scaling.push((n, identify_ns(&record(n)?, runs)?));
+    }
     let report = Report {
         sim_realtime_factor: factor,
         sim_step_ns: 0.02 / factor * 1e9,
+        identify_25k_ns: scaling[0].1,
+        identify_scaling: scaling,
     };
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
@@ -73,6 +118,11 @@ pub fn run(args: Args) -> Result<()> {
             report.sim_step_ns / 1e3
         );
         println!("  (500 s staircase in {:.2} s)", 500.0 / factor);
+        println!("identification (equilibria, static map d = 2, EDMDc t_r = 2):");
+        println!("  {:>9}  {:>9}  {:>12}", "samples", "time", "ns/sample");
+        for (n, ns) in &report.identify_scaling {
+            println!("  {n:>9}  {:>6.2} ms  {:>12.1}", ns / 1e6, ns / *n as f64);
+        }
     }
     Ok(())
 }

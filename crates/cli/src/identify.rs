@@ -27,13 +27,13 @@ pub struct Args {
     #[arg(long, default_value_t = 2)]
     pub history: usize,
     /// Ridge λ of the static map (scaled basis).
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
     pub lambda: f64,
     /// Ridge λ of EDMDc (normalised coordinates).
-    #[arg(long, default_value_t = 1e-4)]
+    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
     pub edmd_lambda: f64,
     /// Fraction of the record, at its end, used to measure prediction errors (0: none).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
     pub holdout: f64,
     /// Folds of the cross-validated static-map RMSE.
     #[arg(long, default_value_t = 5)]

@@ -63,6 +63,22 @@ pub enum IdentifyError {
     /// The workspace could not be fitted.
     #[error("workspace: {0}")]
     Workspace(#[from] WorkspaceError),
+    /// The head of the record kept for the hold-out check cannot be identified on its own
+    /// (the model of the whole record could be): too few holds before the split.
+    #[error(
+        "hold-out check (model refitted on the first {rows} of {total} rows; holdout = {fraction}, 0 skips the check): {source}"
+    )]
+    Holdout {
+        /// Rows of the head.
+        rows: usize,
+        /// Rows of the record.
+        total: usize,
+        /// The hold-out fraction.
+        fraction: f64,
+        /// Why the head could not be identified.
+        #[source]
+        source: Box<IdentifyError>,
+    },
     /// A setting out of range.
     #[error("setting `{name}` = {value} is invalid: {reason}")]
     BadSetting {
@@ -174,10 +190,18 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
     let split = ((samples.len() as f64) * (1.0 - s.holdout)).round() as usize;
     let (holdout, holdout_rows) = if s.holdout > 0.0 && split + 2 < samples.len() {
         let head = &samples[..split];
+        let in_head = |e: IdentifyError| IdentifyError::Holdout {
+            rows: split,
+            total: samples.len(),
+            fraction: s.holdout,
+            source: Box::new(e),
+        };
         let eq_head = equilibria(head, data.dt);
-        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)?;
+        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)
+            .map_err(|e| in_head(e.into()))?;
         let r_head = residuals(head, &map_head);
-        let model_head = fit_residual_model(head, &r_head, 0..split, s.history, s.lambda_edmd)?;
+        let model_head = fit_residual_model(head, &r_head, 0..split, s.history, s.lambda_edmd)
+            .map_err(|e| in_head(e.into()))?;
         (
             Some(prediction_errors(
                 samples,

@@ -39,6 +39,16 @@ pub enum ModelError {
         /// Version supported.
         supported: u32,
     },
+    /// The version field is missing or not a whole number.
+    #[error(
+        "model file has no usable version ({found}; this softctl reads version {supported}); re-run `softctl identify`"
+    )]
+    BadVersion {
+        /// What was found, e.g. ``no `version` field`` or ``"`version` is 1.5"``.
+        found: String,
+        /// Version supported.
+        supported: u32,
+    },
     /// A matrix or vector of the wrong size.
     #[error("model field `{field}` has shape {found}, expected {expected}")]
     Shape {
@@ -221,7 +231,9 @@ pub struct LearnedModel {
 }
 
 /// Checks the `format` and `version` fields before the rest is parsed, so a file of another
-/// version gets a version error rather than a confusing field error.
+/// version gets a version error rather than a confusing field error. `version` is `None`
+/// when the field is absent; a reader that finds a field which is not a whole number reports
+/// [`ModelError::BadVersion`] itself, with the text found.
 pub fn check_header(format: Option<&str>, version: Option<u64>) -> Result<(), ModelError> {
     match format {
         Some(MODEL_FORMAT) => {}
@@ -233,8 +245,12 @@ pub fn check_header(format: Option<&str>, version: Option<u64>) -> Result<(), Mo
     }
     match version {
         Some(v) if v == MODEL_VERSION as u64 => Ok(()),
-        other => Err(ModelError::Version {
-            found: other.unwrap_or(0),
+        Some(found) => Err(ModelError::Version {
+            found,
+            supported: MODEL_VERSION,
+        }),
+        None => Err(ModelError::BadVersion {
+            found: "no `version` field".into(),
             supported: MODEL_VERSION,
         }),
     }
@@ -461,5 +477,11 @@ mod tests {
             check_header(None, None),
             Err(ModelError::Format { .. })
         ));
+        assert_eq!(
+            check_header(Some("softctl-model"), None)
+                .unwrap_err()
+                .to_string(),
+            "model file has no usable version (no `version` field; this softctl reads version 1); re-run `softctl identify`"
+        );
     }
 }

@@ -156,21 +156,21 @@ pub fn fit_residual_model(
     let mut mean = DVector::<f64>::zeros(n);
     let mut m2 = DVector::<f64>::zeros(n);
     let mut mean_next = DVector::<f64>::zeros(nz);
-    let mut x = DVector::<f64>::zeros(n);
-    let mut x2 = DVector::<f64>::zeros(nz);
+    let mut x = vec![0.0; n];
+    let mut x2 = vec![0.0; nz];
     for k in snapshot_indices(&runs, history, range.clone()) {
-        delay_state(residuals, k, history, &mut x.as_mut_slice()[..nz]);
-        x.as_mut_slice()[nz..].copy_from_slice(samples[k].command.as_slice());
-        delay_state(residuals, k + 1, history, x2.as_mut_slice());
+        delay_state(residuals, k, history, &mut x[..nz]);
+        x[nz..].copy_from_slice(samples[k].command.as_slice());
+        delay_state(residuals, k + 1, history, &mut x2);
         count += 1;
-        let c = count as f64;
+        let inv_c = 1.0 / count as f64;
         for i in 0..n {
             let d = x[i] - mean[i];
-            mean[i] += d / c;
+            mean[i] += d * inv_c;
             m2[i] += d * (x[i] - mean[i]);
         }
         for i in 0..nz {
-            mean_next[i] += (x2[i] - mean_next[i]) / c;
+            mean_next[i] += (x2[i] - mean_next[i]) * inv_c;
         }
     }
     if count < needed {
@@ -192,25 +192,38 @@ pub fn fit_residual_model(
             return Err(ResidualError::ConstantSignal { what, std: std[i] });
         }
     }
-    // pass 2: Ω Ωᵀ and Z̃₂ Ωᵀ in normalised coordinates
-    let mut gram = DMatrix::<f64>::zeros(n, n);
-    let mut cross = DMatrix::<f64>::zeros(nz, n);
-    let mut omega = DVector::<f64>::zeros(n);
-    let mut z2 = DVector::<f64>::zeros(nz);
+    // pass 2: Ω Ωᵀ (lower triangle) and Z̃₂ Ωᵀ in normalised coordinates, on flat buffers
+    let inv_std: Vec<f64> = std.iter().map(|s| 1.0 / s).collect();
+    let mut gram_flat = vec![0.0; n * n];
+    let mut cross_flat = vec![0.0; nz * n];
+    let mut omega = vec![0.0; n];
+    let mut z2 = vec![0.0; nz];
     for k in snapshot_indices(&runs, history, range) {
-        delay_state(residuals, k, history, &mut omega.as_mut_slice()[..nz]);
-        omega.as_mut_slice()[nz..].copy_from_slice(samples[k].command.as_slice());
-        delay_state(residuals, k + 1, history, z2.as_mut_slice());
+        delay_state(residuals, k, history, &mut omega[..nz]);
+        omega[nz..].copy_from_slice(samples[k].command.as_slice());
+        delay_state(residuals, k + 1, history, &mut z2);
         for i in 0..n {
-            omega[i] = (omega[i] - mean[i]) / std[i];
+            omega[i] = (omega[i] - mean[i]) * inv_std[i];
         }
         for i in 0..nz {
-            z2[i] = (z2[i] - mean[i]) / std[i];
+            z2[i] = (z2[i] - mean[i]) * inv_std[i];
         }
-        gram.syger(1.0, &omega, &omega, 1.0);
-        cross.ger(1.0, &z2, &omega, 1.0);
+        for i in 0..n {
+            let oi = omega[i];
+            let row = &mut gram_flat[i * n..i * n + i + 1];
+            for (g, oj) in row.iter_mut().zip(&omega[..=i]) {
+                *g += oi * oj;
+            }
+        }
+        for i in 0..nz {
+            let zi = z2[i];
+            for (c, oj) in cross_flat[i * n..(i + 1) * n].iter_mut().zip(&omega) {
+                *c += zi * oj;
+            }
+        }
     }
-    gram.fill_upper_triangle_with_lower_triangle();
+    let mut gram = DMatrix::<f64>::from_fn(n, n, |i, j| if j <= i { gram_flat[i * n + j] } else { gram_flat[j * n + i] });
+    let cross = DMatrix::<f64>::from_fn(nz, n, |i, j| cross_flat[i * n + j]);
     for i in 0..n {
         gram[(i, i)] += lambda;
     }

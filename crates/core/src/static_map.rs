@@ -76,8 +76,15 @@ impl Basis {
 
     /// Θ(u) for scaled pressures `u`, written into `out` (length q).
     pub fn eval_into(&self, u: &Vector3<f64>, out: &mut [f64]) {
+        // powers u_v^0..=u_v^d once, then one product of three table entries per monomial
+        let mut pw = [[1.0f64; 7]; 3];
+        for (v, row) in pw.iter_mut().enumerate() {
+            for e in 1..=self.degree.min(6) {
+                row[e] = row[e - 1] * u[v];
+            }
+        }
         for (o, e) in out.iter_mut().zip(&self.exponents) {
-            *o = u[0].powi(e[0] as i32) * u[1].powi(e[1] as i32) * u[2].powi(e[2] as i32);
+            *o = pw[0][e[0] as usize] * pw[1][e[1] as usize] * pw[2][e[2] as usize];
         }
     }
 
@@ -179,6 +186,9 @@ pub fn equilibria(samples: &[Sample], dt: f64) -> Vec<Equilibrium> {
     out
 }
 
+/// Size of the largest basis (degree 6).
+pub const MAX_BASIS: usize = 84;
+
 /// A fitted static map `p = Wᵀ Θ(P / P_max)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaticMap {
@@ -193,9 +203,17 @@ pub struct StaticMap {
 impl StaticMap {
     /// The predicted equilibrium tip position for pressures `p` (kPa), mm: eq. (1).
     pub fn predict(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        let theta = self.basis.eval(&(p / self.p_max));
-        let y = self.w.tr_mul(&theta);
-        Vector3::new(y[0], y[1], y[2])
+        // no allocation: Θ of degree ≤ 6 has at most 84 entries
+        let mut theta = [0.0; MAX_BASIS];
+        let q = self.basis.len();
+        self.basis.eval_into(&(p / self.p_max), &mut theta[..q]);
+        let mut y = Vector3::zeros();
+        for (j, t) in theta[..q].iter().enumerate() {
+            for a in 0..3 {
+                y[a] += self.w[(j, a)] * t;
+            }
+        }
+        y
     }
 
     /// The Jacobian ∂p/∂P of eq. (1) at pressures `p` (kPa), mm/kPa:
