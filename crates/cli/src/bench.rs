@@ -47,8 +47,17 @@ fn record(n: usize) -> Result<Dataset> {
         base.push(Sample::new(&m, cmd));
         m = sim.step(cmd)?;
     }
-    let samples = (0..n).map(|k| Sample { t: k as f64 * 0.02, ..base[k % base.len()] }).collect();
-    Ok(Dataset { name: "bench".into(), samples, dt: 0.02 })
+    let samples = (0..n)
+        .map(|k| Sample {
+            t: k as f64 * 0.02,
+            ..base[k % base.len()]
+        })
+        .collect();
+    Ok(Dataset {
+        name: "bench".into(),
+        samples,
+        dt: 0.02,
+    })
 }
 
 /// Median wall time of the paper's identification on `data`, ns.

@@ -17,9 +17,16 @@ fn record(n: usize) -> Dataset {
     let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
     let base = Dataset::parse_csv("fixture", text, 0.02).unwrap().samples;
     let samples: Vec<Sample> = (0..n)
-        .map(|k| Sample { t: k as f64 * 0.02, ..base[k % base.len()] })
+        .map(|k| Sample {
+            t: k as f64 * 0.02,
+            ..base[k % base.len()]
+        })
         .collect();
-    Dataset { name: "bench".into(), samples, dt: 0.02 }
+    Dataset {
+        name: "bench".into(),
+        samples,
+        dt: 0.02,
+    }
 }
 
 /// The paper's identification: eq. (1)-(5) and (7)-(11).
@@ -37,7 +44,9 @@ fn bench(c: &mut Criterion) {
     for n in [25_000usize, 100_000, 1_000_000] {
         let d = record(n);
         g.throughput(Throughput::Elements(n as u64));
-        g.bench_with_input(BenchmarkId::new("fit_d2_tr2", n), &d, |b, d| b.iter(|| std::hint::black_box(fit(d))));
+        g.bench_with_input(BenchmarkId::new("fit_d2_tr2", n), &d, |b, d| {
+            b.iter(|| std::hint::black_box(fit(d)))
+        });
     }
     let d = record(25_000);
     g.bench_function("full_report_25000", |b| {

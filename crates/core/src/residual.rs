@@ -222,7 +222,13 @@ pub fn fit_residual_model(
             }
         }
     }
-    let mut gram = DMatrix::<f64>::from_fn(n, n, |i, j| if j <= i { gram_flat[i * n + j] } else { gram_flat[j * n + i] });
+    let mut gram = DMatrix::<f64>::from_fn(n, n, |i, j| {
+        if j <= i {
+            gram_flat[i * n + j]
+        } else {
+            gram_flat[j * n + i]
+        }
+    });
     let cross = DMatrix::<f64>::from_fn(nz, n, |i, j| cross_flat[i * n + j]);
     for i in 0..n {
         gram[(i, i)] += lambda;

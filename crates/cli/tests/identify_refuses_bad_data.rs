@@ -1,0 +1,438 @@
+//! `softctl identify` refuses defective datasets, and `softctl inspect` defective model
+//! files, with one line `softctl: error: …` that names the file (and the line and column
+//! where there is one), a non-zero exit, no panic, and no model file written.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{HEADER, Scratch, assert_no_panic, assert_one_error_line, run, show};
+
+/// A few valid rows, 0.02 s apart, as CSV lines (no header).
+fn rows(n: usize) -> String {
+    (0..n)
+        .map(|k| format!("{:.6},10,20,30,9,19,29,1.5,-2.5,190\n", 0.02 * k as f64))
+        .collect()
+}
+
+/// Writes `bytes` to `dir/name` and returns the path.
+fn write(dir: &Scratch, name: &str, bytes: impl AsRef<[u8]>) -> PathBuf {
+    let path = dir.join(name);
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+/// Runs `softctl identify --data data --out <dir>/model.json extra…`, expects a refusal
+/// whose one stderr line names `data` and every needle, and checks that no model (nor any
+/// other file) appeared in `dir`.
+fn identify_refuses(dir: &Scratch, data: &Path, extra: &[&str], needles: &[&str]) -> String {
+    let before = listing(dir.path());
+    let out = dir.join("model.json");
+    let mut args = vec![
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_no_panic(&stdout, &stderr);
+    assert!(!o.status.success(), "{args:?} was accepted: {}", show(&o));
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+    let mut all = vec![data.to_str().unwrap()];
+    all.extend_from_slice(needles);
+    let line = assert_one_error_line(&stderr, &all).to_owned();
+    assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    assert_eq!(listing(dir.path()), before, "{args:?} wrote files");
+    line
+}
+
+/// Runs `softctl inspect --model model` (and with `--json`), expects a refusal whose one
+/// stderr line names `model` and every needle, and nothing on stdout.
+fn inspect_refuses(model: &Path, needles: &[&str]) -> String {
+    let m = model.to_str().unwrap();
+    let mut first = None;
+    for args in [
+        vec!["inspect", "--model", m],
+        vec!["inspect", "--model", m, "--json"],
+    ] {
+        let o = run(&args);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_no_panic(&stdout, &stderr);
+        assert!(!o.status.success(), "{args:?} was accepted: {}", show(&o));
+        assert_eq!(o.status.code(), Some(1), "{}", show(&o));
+        assert!(
+            stdout.is_empty(),
+            "{args:?} printed on stdout: {}",
+            show(&o)
+        );
+        let mut all = vec![m];
+        all.extend_from_slice(needles);
+        let line = assert_one_error_line(&stderr, &all).to_owned();
+        first.get_or_insert(line);
+    }
+    first.unwrap()
+}
+
+/// The names in `dir`, sorted.
+fn listing(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// `softctl collect --plant sim --seconds <seconds>` into `dir/name`; returns the path.
+fn collect(dir: &Scratch, name: &str, seconds: u32) -> PathBuf {
+    let path = dir.join(name);
+    let secs = seconds.to_string();
+    let o = run([
+        "collect",
+        "--plant",
+        "sim",
+        "--seconds",
+        &secs,
+        "--out",
+        path.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "collect failed: {}", show(&o));
+    path
+}
+
+/// A good model identified from a 60 s collect, as pretty JSON at `dir/good.json`.
+fn good_model(dir: &Scratch) -> (PathBuf, serde_json::Value) {
+    let data = collect(dir, "train.csv", 60);
+    let model = dir.join("good.json");
+    let o = run([
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--holdout",
+        "0",
+        "--json",
+    ]);
+    assert!(o.status.success(), "identify failed: {}", show(&o));
+    let text = std::fs::read_to_string(&model).unwrap();
+    let value = serde_json::from_str(&text).unwrap();
+    (model, value)
+}
+
+/// Writes `value` as pretty JSON to `dir/name`.
+fn write_json(dir: &Scratch, name: &str, value: &serde_json::Value) -> PathBuf {
+    write(dir, name, serde_json::to_string_pretty(value).unwrap())
+}
+
+// ---------------------------------------------------------------- datasets
+
+#[test]
+fn empty_file() {
+    let dir = Scratch::new("identify_refuses_empty");
+    let data = write(&dir, "empty.csv", "");
+    identify_refuses(&dir, &data, &[], &["empty file", HEADER]);
+}
+
+#[test]
+fn header_missing_a_column() {
+    let dir = Scratch::new("identify_refuses_missing_column");
+    let data = write(
+        &dir,
+        "no_z.csv",
+        "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y\n0,1,2,3,0,0,0,1,2\n",
+    );
+    identify_refuses(&dir, &data, &[], &["line 1", "missing column `z`"]);
+}
+
+#[test]
+fn non_numeric_field() {
+    let dir = Scratch::new("identify_refuses_non_numeric");
+    let text = format!(
+        "{HEADER}\n{}0.040000,10,abc,30,9,19,29,1.5,-2.5,190\n",
+        rows(2)
+    );
+    let data = write(&dir, "abc.csv", text);
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 4", "column P2_cmd", "`abc` is not a number"],
+    );
+}
+
+#[test]
+fn nan_value() {
+    let dir = Scratch::new("identify_refuses_nan");
+    let text = format!(
+        "{HEADER}\n{}0.060000,10,20,30,9,NaN,29,1.5,-2.5,190\n",
+        rows(3)
+    );
+    let data = write(&dir, "nan.csv", text);
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 5", "column P2", "NaN", "not a finite number"],
+    );
+}
+
+#[test]
+fn infinite_value() {
+    let dir = Scratch::new("identify_refuses_inf");
+    let text = format!(
+        "{HEADER}\n{}0.020000,10,20,30,9,19,29,1.5,-2.5,inf\n",
+        rows(1)
+    );
+    let data = write(&dir, "inf.csv", text);
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 3", "column z", "inf", "not a finite number"],
+    );
+}
+
+#[test]
+fn time_not_increasing() {
+    let dir = Scratch::new("identify_refuses_time");
+    // rows at 0, 0.02, 0.04, then 0.04 again (line 5)
+    let text = format!(
+        "{HEADER}\n{}0.040000,10,20,30,9,19,29,1.5,-2.5,190\n",
+        rows(3)
+    );
+    let data = write(&dir, "time.csv", text);
+    identify_refuses(&dir, &data, &[], &["line 5", "does not increase"]);
+}
+
+#[test]
+fn wrong_sample_period() {
+    let dir = Scratch::new("identify_refuses_period");
+    let text: String = (0..5)
+        .map(|k| format!("{:.6},10,20,30,9,19,29,1.5,-2.5,190\n", 0.01 * k as f64))
+        .collect();
+    let data = write(&dir, "100hz.csv", format!("{HEADER}\n{text}"));
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 3", "0.01 s apart", "0.02 s period"],
+    );
+}
+
+#[test]
+fn too_few_equilibria_for_the_degree() {
+    let dir = Scratch::new("identify_refuses_few_equilibria");
+    // a valid 30 s staircase: 10 holds of 3 s; degree 4 has 35 basis functions
+    let data = collect(&dir, "short.csv", 30);
+    identify_refuses(
+        &dir,
+        &data,
+        &["--degree", "4"],
+        &["10 equilibria", "degree-4", "36 needed"],
+    );
+}
+
+#[test]
+fn constant_command_in_one_chamber() {
+    let dir = Scratch::new("identify_refuses_constant_input");
+    let good = collect(&dir, "good.csv", 60);
+    let text = std::fs::read_to_string(&good).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert_eq!(header, HEADER);
+    let p3 = HEADER.split(',').position(|c| c == "P3_cmd").unwrap();
+    let mut out = format!("{header}\n");
+    for l in lines {
+        let mut f: Vec<&str> = l.split(',').collect();
+        f[p3] = "50.000";
+        out.push_str(&f.join(","));
+        out.push('\n');
+    }
+    // the sidecar belongs to the original record; the rewritten one has none
+    let data = write(&dir, "p3_constant.csv", out);
+    identify_refuses(&dir, &data, &[], &["rank", "does not vary every chamber"]);
+}
+
+#[test]
+fn not_utf8() {
+    let dir = Scratch::new("identify_refuses_not_utf8");
+    // a Latin-1 degree sign in a field of line 3
+    let mut bytes = format!("{HEADER}\n{}", rows(1)).into_bytes();
+    bytes.extend_from_slice(b"0.020000,10,20,30,9,19,29,1.5,-2.5,190\xb0\n");
+    let data = write(&dir, "latin1.csv", bytes);
+    identify_refuses(&dir, &data, &[], &["line 3", "not UTF-8"]);
+}
+
+#[test]
+fn directory_as_data() {
+    let dir = Scratch::new("identify_refuses_directory");
+    let sub = dir.join("a_directory.csv");
+    std::fs::create_dir(&sub).unwrap();
+    identify_refuses(&dir, &sub, &[], &["cannot read"]);
+    assert!(sub.is_dir(), "the directory is gone");
+}
+
+#[test]
+fn missing_file() {
+    let dir = Scratch::new("identify_refuses_missing_file");
+    let data = dir.join("does_not_exist.csv");
+    identify_refuses(&dir, &data, &[], &["cannot read"]);
+}
+
+#[test]
+fn header_only() {
+    let dir = Scratch::new("identify_refuses_header_only");
+    let data = write(&dir, "header.csv", format!("{HEADER}\n"));
+    identify_refuses(&dir, &data, &[], &["no data rows"]);
+}
+
+#[test]
+fn holdout_too_large_for_the_record() {
+    let dir = Scratch::new("identify_refuses_holdout");
+    // the 60 s record (20 holds) supports degree 2, its first half (10 holds) does not:
+    // the error must say it is the hold-out refit that failed
+    let data = collect(&dir, "d.csv", 60);
+    identify_refuses(
+        &dir,
+        &data,
+        &["--holdout", "0.5"],
+        &["hold-out", "first 1500 of 3000 rows", "10 equilibria"],
+    );
+}
+
+#[test]
+fn negative_settings_get_one_line() {
+    let dir = Scratch::new("identify_refuses_negative");
+    let data = write(&dir, "d.csv", format!("{HEADER}\n{}", rows(3)));
+    // settings are checked before the data are used
+    identify_refuses(&dir, &data, &["--holdout", "-0.1"], &["holdout", "-0.1"]);
+    let data = collect(&dir, "s.csv", 60);
+    identify_refuses(&dir, &data, &["--lambda", "-1"], &["ridge", "-1"]);
+    identify_refuses(&dir, &data, &["--edmd-lambda", "-1"], &["ridge", "-1"]);
+}
+
+// ---------------------------------------------------------------- model files
+
+#[test]
+fn good_model_passes_inspect() {
+    let dir = Scratch::new("inspect_good_model");
+    let (model, value) = good_model(&dir);
+    assert_eq!(value["format"], "softctl-model");
+    assert_eq!(value["version"], 1);
+    let m = model.to_str().unwrap();
+    let o = run(["inspect", "--model", m]);
+    assert!(o.status.success(), "{}", show(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_no_panic(&stdout, &String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("equilibria"), "{}", show(&o));
+
+    let o = run(["inspect", "--model", m, "--json"]);
+    assert!(o.status.success(), "{}", show(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "want one JSON line: {}",
+        show(&o)
+    );
+    let j: serde_json::Value = serde_json::from_str(&stdout).expect("inspect --json is JSON");
+    for key in ["n_equilibria", "static", "rho_A", "M"] {
+        assert!(
+            j.get(key).is_some(),
+            "inspect --json lacks `{key}`: {stdout}"
+        );
+    }
+    assert_eq!(j["n_equilibria"], 20);
+    assert!(j["static"]["2"]["total"].as_f64().unwrap() > 0.0);
+    assert!(j["rho_A"].as_f64().unwrap() < 1.0);
+    let mm = j["M"].as_array().unwrap();
+    assert_eq!(mm.len(), 3);
+    assert!(mm.iter().all(|r| r.as_array().unwrap().len() == 3));
+}
+
+#[test]
+fn model_of_another_version() {
+    let dir = Scratch::new("inspect_version");
+    let (model, _) = good_model(&dir);
+    let text = std::fs::read_to_string(&model).unwrap();
+    assert!(text.contains("\"version\": 1,"), "{text}");
+    let v2 = write(
+        &dir,
+        "v2.json",
+        text.replacen("\"version\": 1,", "\"version\": 2,", 1),
+    );
+    inspect_refuses(&v2, &["version 2 is not supported", "reads version 1"]);
+}
+
+#[test]
+fn model_version_not_a_number() {
+    let dir = Scratch::new("inspect_version_text");
+    let (_, mut value) = good_model(&dir);
+    value["version"] = serde_json::json!(1.5);
+    let f = write_json(&dir, "v15.json", &value);
+    inspect_refuses(&f, &["version", "1.5", "reads version 1"]);
+    value.as_object_mut().unwrap().remove("version");
+    let f = write_json(&dir, "nov.json", &value);
+    inspect_refuses(&f, &["no `version` field"]);
+}
+
+#[test]
+fn model_of_another_format() {
+    let dir = Scratch::new("inspect_format");
+    let (_, mut value) = good_model(&dir);
+    value["format"] = "softctl-run".into();
+    let f = write_json(&dir, "fmt.json", &value);
+    inspect_refuses(&f, &["not a softctl model file", "softctl-run"]);
+}
+
+#[test]
+fn truncated_model() {
+    let dir = Scratch::new("inspect_truncated");
+    let (model, _) = good_model(&dir);
+    let text = std::fs::read_to_string(&model).unwrap();
+    let f = write(&dir, "truncated.json", &text[..text.len() / 2]);
+    inspect_refuses(&f, &["not JSON", "line"]);
+}
+
+#[test]
+fn garbage_model() {
+    let dir = Scratch::new("inspect_garbage");
+    let f = write(&dir, "garbage.json", "<html>not a model</html>\n");
+    inspect_refuses(&f, &["not JSON", "line 1 column 1"]);
+}
+
+#[test]
+fn model_with_a_missing_row() {
+    let dir = Scratch::new("inspect_shape");
+    let (_, mut value) = good_model(&dir);
+    let a = value["residual"]["a"].as_array_mut().unwrap();
+    assert_eq!(a.len(), 9, "history 2: n_z = 9");
+    a.pop();
+    let f = write_json(&dir, "shape.json", &value);
+    inspect_refuses(&f, &["residual.a", "8 rows", "9 rows"]);
+}
+
+#[test]
+fn model_with_an_invalid_value() {
+    let dir = Scratch::new("inspect_value");
+    let (_, mut value) = good_model(&dir);
+    value["residual"]["s_z"][4] = serde_json::json!(-1.0);
+    let f = write_json(&dir, "s_z.json", &value);
+    inspect_refuses(&f, &["residual.s_z", "-1", "must be positive"]);
+}
+
+#[test]
+fn model_file_missing_or_a_directory() {
+    let dir = Scratch::new("inspect_missing");
+    inspect_refuses(&dir.join("none.json"), &["cannot read"]);
+    let sub = dir.join("sub.json");
+    std::fs::create_dir(&sub).unwrap();
+    inspect_refuses(&sub, &["cannot read"]);
+}
