@@ -214,9 +214,9 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
     } else {
         (None, 0)
     };
-    let eigenvalues = residual.eigenvalues();
+    let eigenvalues = residual.eigenvalues()?;
     Ok(Identification {
-        rho_a: residual.spectral_radius(),
+        rho_a: eigenvalues.iter().map(|l| l.norm()).fold(0.0, f64::max),
         m_paper: residual.feedback_map_paper(),
         eigenvalues,
         map,

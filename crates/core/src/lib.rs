@@ -16,12 +16,14 @@
 //! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
 //! | [`workspace`] | Fig. 2, Section IV-B: half-ellipsoid workspace fit and projection of references |
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
+//! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
 
 pub mod dataset;
 pub mod excitation;
 pub mod identify;
+pub mod linalg;
 pub mod model;
 pub mod plant;
 pub mod residual;

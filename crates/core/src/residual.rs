@@ -54,6 +54,9 @@ pub enum ResidualError {
         /// Its size.
         n: usize,
     },
+    /// The eigenvalues of A did not converge.
+    #[error("{0}")]
+    Eigen(crate::linalg::EigenError),
     /// History outside 0-10.
     #[error("history t_r = {0} is not supported (0 to 10)")]
     BadHistory(usize),
@@ -261,17 +264,18 @@ impl ResidualModel {
         Matrix3::from_fn(|i, j| self.s_z[i] * self.b[(i, j)] / self.s_u[j])
     }
 
-    /// Eigenvalues of A.
-    pub fn eigenvalues(&self) -> Vec<Complex<f64>> {
-        self.a.complex_eigenvalues().iter().copied().collect()
+    /// Eigenvalues of A (bounded Schur iteration, [`crate::linalg::eigenvalues`]).
+    pub fn eigenvalues(&self) -> Result<Vec<Complex<f64>>, ResidualError> {
+        crate::linalg::eigenvalues(&self.a).map_err(ResidualError::Eigen)
     }
 
     /// Spectral radius ρ(A) (the paper reports 0.954 for its actuator).
-    pub fn spectral_radius(&self) -> f64 {
-        self.eigenvalues()
+    pub fn spectral_radius(&self) -> Result<f64, ResidualError> {
+        Ok(self
+            .eigenvalues()?
             .iter()
             .map(|l| l.norm())
-            .fold(0.0, f64::max)
+            .fold(0.0, f64::max))
     }
 
     /// One step of eq. (9) in physical units:
@@ -451,7 +455,7 @@ mod tests {
         let e = prediction_errors(&samples, &map, &m, 2000..3000);
         assert!(e.one_step.total < 1e-9 && e.open_loop.total < 1e-8, "{e:?}");
         assert!(e.static_only.total > 1.0);
-        assert!(m.spectral_radius() < 1.0);
+        assert!(m.spectral_radius().unwrap() < 1.0);
     }
 
     #[test]

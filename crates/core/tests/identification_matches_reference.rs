@@ -134,7 +134,7 @@ fn static_map_residual_model_and_table_one_match_numpy() {
     );
     close(
         "rho(A)",
-        m.spectral_radius(),
+        m.spectral_radius().unwrap(),
         reference["rho_A"].as_f64().unwrap(),
     );
 }
