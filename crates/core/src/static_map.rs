@@ -219,17 +219,31 @@ impl StaticMap {
     /// The Jacobian ∂p/∂P of eq. (1) at pressures `p` (kPa), mm/kPa:
     /// `Wᵀ ∂Θ/∂u / P_max`.
     pub fn jacobian(&self, p: &Vector3<f64>) -> Matrix3<f64> {
-        let mut d = vec![[0.0; 3]; self.basis.len()];
-        self.basis.jacobian_into(&(p / self.p_max), &mut d);
+        self.predict_with_jacobian(p).1 / self.p_max
+    }
+
+    /// The prediction and the Jacobian with respect to the *scaled* pressures u = P/P_max
+    /// (mm per unit of u), in one pass and without allocating: the kernel of the
+    /// real-time inversion.
+    pub fn predict_with_jacobian(&self, p: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+        let q = self.basis.len();
+        let u = p / self.p_max;
+        let mut theta = [0.0; MAX_BASIS];
+        let mut d = [[0.0; 3]; MAX_BASIS];
+        self.basis.eval_into(&u, &mut theta[..q]);
+        self.basis.jacobian_into(&u, &mut d[..q]);
+        let mut y = Vector3::zeros();
         let mut j = Matrix3::zeros();
-        for (r, row) in d.iter().enumerate() {
+        for r in 0..q {
             for out in 0..3 {
+                let w = self.w[(r, out)];
+                y[out] += w * theta[r];
                 for v in 0..3 {
-                    j[(out, v)] += self.w[(r, out)] * row[v];
+                    j[(out, v)] += w * d[r][v];
                 }
             }
         }
-        j / self.p_max
+        (y, j)
     }
 }
 
