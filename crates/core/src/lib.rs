@@ -11,17 +11,23 @@
 //! | module | block of the paper's Fig. 3 |
 //! |---|---|
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
+//! | [`closed_loop`] | the loop reference → controller → plant, its log and RMSE |
+//! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
 //! | [`excitation`] | the staircase pressure excitation of Section III-A |
 //! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
 //! | [`workspace`] | Fig. 2, Section IV-B: half-ellipsoid workspace fit and projection of references |
+//! | [`feedback`] | eq. (12)-(15): M⁺ and the task-space PI |
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
 
+pub mod closed_loop;
+pub mod controller;
 pub mod dataset;
 pub mod excitation;
+pub mod feedback;
 pub mod identify;
 pub mod linalg;
 pub mod model;

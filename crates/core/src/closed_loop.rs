@@ -1,0 +1,147 @@
+//! The closed loop: reference → controller → plant → measurement, one 50 Hz period at a
+//! time (Fig. 3 of Kumar & Barth). Time comes from the sample index, I/O from the caller's
+//! log sink, so the same loop runs on the simulator, an `exec:` plant or a rig.
+
+use nalgebra::Vector3;
+
+use crate::controller::{Controller, FeedforwardSolver};
+use crate::plant::{Plant, PlantError};
+use crate::workspace::HalfEllipsoid;
+
+/// One row of `run/log.csv` (DESIGN.md columns).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogRow {
+    /// Time of the measurement, s.
+    pub t: f64,
+    /// Reference handed to the controller (after projection), mm.
+    pub reference: Vector3<f64>,
+    /// Measured tip, mm, or `None` on a dropout.
+    pub tip: Option<Vector3<f64>>,
+    /// Feedforward pressure, kPa.
+    pub p_ff: Vector3<f64>,
+    /// Feedback pressure, kPa.
+    pub p_fb: Vector3<f64>,
+    /// Command sent, kPa.
+    pub command: Vector3<f64>,
+    /// Whether the command was saturated.
+    pub saturated: bool,
+}
+
+/// The log header (DESIGN.md).
+pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd";
+
+impl LogRow {
+    /// The row as one CSV line with its newline; a missing tip is three empty fields.
+    pub fn to_csv_line(&self) -> String {
+        let v = |x: &Vector3<f64>| format!("{:.4},{:.4},{:.4}", x[0], x[1], x[2]);
+        let tip = self.tip.map_or(",,".to_string(), |p| v(&p));
+        format!(
+            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            self.t,
+            v(&self.reference),
+            tip,
+            self.p_ff[0],
+            self.p_ff[1],
+            self.p_ff[2],
+            self.p_fb[0],
+            self.p_fb[1],
+            self.p_fb[2],
+            self.command[0],
+            self.command[1],
+            self.command[2]
+        )
+    }
+}
+
+/// Tracking quality of a run (DESIGN.md: RMS of ‖p_ref − p‖, plus per axis).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSummary {
+    /// Euclidean RMSE, mm.
+    pub rmse: f64,
+    /// Per-axis RMSE, mm.
+    pub rmse_axis: Vector3<f64>,
+    /// Largest Euclidean error, mm.
+    pub max_error: f64,
+    /// Time with a saturated command, s.
+    pub saturation_time: f64,
+    /// Samples scored.
+    pub samples: usize,
+    /// Samples without a tip measurement in the scored part.
+    pub missing: usize,
+    /// Periods run.
+    pub steps: usize,
+}
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError<E: std::error::Error + 'static> {
+    /// The plant failed.
+    #[error("plant failed at t = {t:.2} s: {source}")]
+    Plant {
+        /// Time, s.
+        t: f64,
+        /// The plant's error.
+        #[source]
+        source: PlantError,
+    },
+    /// The log sink failed.
+    #[error("log: {0}")]
+    Log(#[source] E),
+}
+
+/// Runs `steps` periods. `reference(t)` gives the reference at t (mm); it is projected onto
+/// `workspace` when given; errors are scored from `score_from` s on.
+pub fn run<P, S, E>(
+    plant: &mut P,
+    controller: &mut Controller<S>,
+    reference: &dyn Fn(f64) -> Vector3<f64>,
+    steps: usize,
+    score_from: f64,
+    workspace: Option<&HalfEllipsoid>,
+    sink: &mut dyn FnMut(&LogRow) -> Result<(), E>,
+) -> Result<RunSummary, RunError<E>>
+where
+    P: Plant + ?Sized,
+    S: FeedforwardSolver,
+    E: std::error::Error + 'static,
+{
+    let dt = plant.dt();
+    let mut m = plant.info().initial;
+    let (mut se, mut max_error, mut sat_time, mut scored, mut missing) = (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let mut r = reference(t);
+        if let Some(ws) = workspace {
+            r = ws.project(&r);
+        }
+        let out = controller.step(&r, m.tip.as_ref(), dt);
+        let row = LogRow { t: m.t, reference: r, tip: m.tip, p_ff: out.p_ff, p_fb: out.p_fb, command: out.command.as_vector(), saturated: out.saturated };
+        sink(&row).map_err(RunError::Log)?;
+        if t >= score_from - 1e-9 {
+            match m.tip {
+                Some(p) => {
+                    let e = r - p;
+                    se += e.component_mul(&e);
+                    max_error = max_error.max(e.norm());
+                    scored += 1;
+                }
+                None => missing += 1,
+            }
+        }
+        if out.saturated {
+            sat_time += dt;
+        }
+        m = plant.step(out.command).map_err(|source| RunError::Plant { t, source })?;
+    }
+    let n = scored.max(1) as f64;
+    let rmse_axis = (se / n).map(f64::sqrt);
+    Ok(RunSummary {
+        rmse: (se.sum() / n).sqrt(),
+        rmse_axis,
+        max_error,
+        saturation_time: sat_time,
+        samples: scored,
+        missing,
+        steps,
+    })
+}

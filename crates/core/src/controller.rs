@@ -1,0 +1,264 @@
+//! The learned control core as a pure struct (Fig. 3 of Kumar & Barth):
+//! `P = sat(P_FF + P_FB)` with `P_FF` from the inversion of the static map (eq. 6) and
+//! `P_FB` from the task-space PI through the regularised pseudo-inverse of M (eq. 12-15).
+//!
+//! `Controller::step(reference, measurement, dt) -> ControlOutput`: no clock, no I/O, no
+//! allocation. A missing measurement (marker dropout) is handled explicitly: the
+//! feedforward is kept, the integral is held, the proportional term is dropped (there is
+//! no error to act on), so the feedback pressure is `M⁺ K_I E` of the held integral.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::feedback::{ALPHA, FeedbackMap, Gains, TaskSpacePi, regularized_pinv};
+use crate::plant::PressureCommand;
+use crate::static_map::StaticMap;
+
+/// Which parts of the controller act (Table III ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Mode {
+    /// Feedforward only: `P = P_FF`.
+    #[serde(rename = "ff")]
+    Ff,
+    /// Feedback only: `P = sat(P_FB)`, linearised at the previous command.
+    #[serde(rename = "fb")]
+    Fb,
+    /// Both (the paper's controller).
+    #[serde(rename = "ff+fb")]
+    FfFb,
+}
+
+impl Mode {
+    /// Whether the feedforward acts.
+    pub fn has_ff(self) -> bool {
+        matches!(self, Mode::Ff | Mode::FfFb)
+    }
+    /// Whether the feedback acts.
+    pub fn has_fb(self) -> bool {
+        matches!(self, Mode::Fb | Mode::FfFb)
+    }
+}
+
+/// Anything that turns a tip reference into an equilibrium pressure (eq. 6).
+pub trait FeedforwardSolver {
+    /// The feedforward pressure for `reference` (mm), kPa in `[0, map.p_max]`, finite.
+    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64>;
+    /// Forgets any warm start.
+    fn reset(&mut self) {}
+}
+
+/// Settings of a [`Controller`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ControllerConfig {
+    /// Which parts act.
+    pub mode: Mode,
+    /// Which M the feedback inverts.
+    pub feedback_map: FeedbackMap,
+    /// PI gains.
+    pub gains: Gains,
+    /// Tikhonov α of M⁺.
+    pub alpha: f64,
+    /// Conditional integration on saturation (false: the paper's plain PI).
+    pub anti_windup: bool,
+    /// Pressure limit, kPa.
+    pub p_max: f64,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::FfFb,
+            feedback_map: FeedbackMap::Jacobian,
+            gains: Gains::paper(),
+            alpha: ALPHA,
+            anti_windup: true,
+            p_max: crate::P_MAX_KPA,
+        }
+    }
+}
+
+/// What one control step produced (the columns of the run log).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// Feedforward pressure, kPa.
+    pub p_ff: Vector3<f64>,
+    /// Feedback pressure, kPa.
+    pub p_fb: Vector3<f64>,
+    /// The saturated command sent to the plant.
+    pub command: PressureCommand,
+    /// Whether any chamber was saturated.
+    pub saturated: bool,
+}
+
+/// The paper's controller.
+#[derive(Debug, Clone)]
+pub struct Controller<S> {
+    /// Settings.
+    pub config: ControllerConfig,
+    map: StaticMap,
+    paper_pinv: Matrix3<f64>,
+    solver: S,
+    /// The PI and its integral state.
+    pub pi: TaskSpacePi,
+    /// The last command sent, kPa (the linearisation point of FB-only mode, and the safe
+    /// fallback if a computation ever went non-finite).
+    pub last_command: Vector3<f64>,
+}
+
+impl<S: FeedforwardSolver> Controller<S> {
+    /// A controller on the static map `map`, with the literal M of the residual model
+    /// `m_paper` (used when `config.feedback_map` is `Paper`).
+    pub fn new(config: ControllerConfig, map: StaticMap, m_paper: Matrix3<f64>, solver: S) -> Self {
+        Self {
+            paper_pinv: regularized_pinv(&m_paper, config.alpha),
+            pi: TaskSpacePi::new(config.gains, config.anti_windup),
+            config,
+            map,
+            solver,
+            last_command: Vector3::zeros(),
+        }
+    }
+
+    /// Clears the integral, the warm start and the last command.
+    pub fn reset(&mut self) {
+        self.pi.reset();
+        self.solver.reset();
+        self.last_command = Vector3::zeros();
+    }
+
+    /// The static map in use.
+    pub fn map(&self) -> &StaticMap {
+        &self.map
+    }
+
+    /// M⁺ at linearisation point `p` (kPa).
+    fn m_pinv(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        match self.config.feedback_map {
+            FeedbackMap::Paper => self.paper_pinv,
+            FeedbackMap::Jacobian => regularized_pinv(&self.map.jacobian(p), self.config.alpha),
+        }
+    }
+
+    /// One control period: reference (mm), the measured tip (mm) or `None` on a dropout.
+    pub fn step(&mut self, reference: &Vector3<f64>, measurement: Option<&Vector3<f64>>, dt: f64) -> ControlOutput {
+        let p_max = self.config.p_max;
+        let p_ff = if self.config.mode.has_ff() { self.solver.solve(&self.map, reference) } else { Vector3::zeros() };
+        let lin = if self.config.mode.has_ff() { p_ff } else { self.last_command };
+        let m_pinv = self.m_pinv(&lin);
+        let error = measurement.map(|p| reference - p);
+        let p_fb = if self.config.mode.has_fb() {
+            let correction = match &error {
+                Some(e) => self.pi.correction(e),
+                None => self.pi.gains.k_i * self.pi.integral,
+            };
+            m_pinv * correction
+        } else {
+            Vector3::zeros()
+        };
+        let unsaturated = p_ff + p_fb;
+        let command = PressureCommand::saturate([unsaturated.x, unsaturated.y, unsaturated.z], p_max)
+            .or_else(|_| PressureCommand::saturate([self.last_command.x, self.last_command.y, self.last_command.z], p_max))
+            .unwrap_or(PressureCommand::ZERO);
+        let saturated = command.as_vector() != unsaturated;
+        if let (true, Some(e)) = (self.config.mode.has_fb(), &error) {
+            if e.iter().all(|v| v.is_finite()) {
+                self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
+            }
+        }
+        self.last_command = command.as_vector();
+        ControlOutput { p_ff, p_fb, command, saturated }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::static_map::Basis;
+    use approx::assert_relative_eq;
+    use nalgebra::DMatrix;
+
+    /// A linear static map p = p0 + G P (degree 1), and its exact inverse as the solver.
+    fn linear() -> (StaticMap, Matrix3<f64>, Vector3<f64>) {
+        let g = Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07);
+        let p0 = Vector3::new(1.0, -2.0, 200.0);
+        // W rows: constant, u1, u2, u3 with u = P/241 → coefficient of u_j is 241·G[:, j]
+        let w = DMatrix::from_fn(4, 3, |r, c| if r == 0 { p0[c] } else { 241.0 * g[(c, r - 1)] });
+        (StaticMap { basis: Basis::new(1), w, p_max: 241.0 }, g, p0)
+    }
+
+    struct Exact(Matrix3<f64>, Vector3<f64>);
+    impl FeedforwardSolver for Exact {
+        fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
+            (self.0.try_inverse().unwrap() * (r - self.1)).map(|v| v.clamp(0.0, 241.0))
+        }
+    }
+
+    #[test]
+    fn jacobian_map_pinv_inverts_a_linear_plant_exactly() {
+        let (map, g, p0) = linear();
+        let cfg = ControllerConfig { mode: Mode::Fb, gains: Gains::diagonal(0.5, 2.0), ..Default::default() };
+        let mut c = Controller::new(cfg, map, Matrix3::zeros(), Exact(g, p0));
+        // a first-order plant p_{k+1} = p_k + 0.3 (p0 + G P_k − p_k): FB alone, from zero
+        // pressure, converges to the reference through the integral
+        let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
+        let mut p = p0;
+        for _ in 0..3000 {
+            let out = c.step(&reference, Some(&p), 0.02);
+            p += 0.3 * (p0 + g * out.command.as_vector() - p);
+        }
+        assert_relative_eq!(p, reference, epsilon = 1e-6);
+        // one step of pure P action moves the tip by exactly K_P e (M = G, M⁺ = G⁻¹ for α = 0)
+        let mut c2 = Controller::new(
+            ControllerConfig { mode: Mode::Fb, gains: Gains::diagonal(0.5, 0.0), alpha: 0.0, ..Default::default() },
+            linear().0,
+            Matrix3::zeros(),
+            Exact(g, p0),
+        );
+        c2.last_command = Vector3::repeat(100.0);
+        let p_now = p0 + g * Vector3::repeat(100.0);
+        let target = p_now + Vector3::new(2.0, -1.0, 1.5);
+        let out = c2.step(&target, Some(&p_now), 0.02);
+        assert_relative_eq!(g * out.p_fb, 0.5 * (target - p_now), epsilon = 1e-6);
+    }
+
+    #[test]
+    fn missing_measurement_keeps_feedforward_and_holds_the_integral() {
+        let (map, g, p0) = linear();
+        let mut c = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), Exact(g, p0));
+        let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
+        let off = reference - Vector3::new(1.0, 1.0, 1.0);
+        c.step(&reference, Some(&off), 0.02);
+        let e_before = c.pi.integral;
+        let out = c.step(&reference, None, 0.02);
+        assert_eq!(c.pi.integral, e_before);
+        assert_relative_eq!(out.p_ff, Vector3::new(100.0, 80.0, 120.0), epsilon = 1e-9);
+        let m_pinv = regularized_pinv(&g, ALPHA);
+        assert_relative_eq!(out.p_fb, m_pinv * (Gains::paper().k_i * e_before), epsilon = 1e-9);
+    }
+
+    #[test]
+    fn commands_stay_in_bounds_and_finite_for_wild_inputs() {
+        let (map, g, p0) = linear();
+        let mut c = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), Exact(g, p0));
+        for r in [Vector3::repeat(1e9), Vector3::repeat(-1e9), Vector3::new(f64::NAN, 0.0, 0.0)] {
+            let out = c.step(&r, Some(&Vector3::zeros()), 0.02);
+            let k = out.command.kpa();
+            assert!(k.iter().all(|v| v.is_finite() && (0.0..=241.0).contains(v)), "{k:?}");
+        }
+        // a NaN measurement neither poisons the integral nor the command
+        let out = c.step(&p0, Some(&Vector3::new(f64::NAN, 1.0, 1.0)), 0.02);
+        assert!(c.pi.integral.iter().all(|v| v.is_finite()));
+        assert!(out.command.kpa().iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn feedforward_only_ignores_the_measurement() {
+        let (map, g, p0) = linear();
+        let mut c = Controller::new(ControllerConfig { mode: Mode::Ff, ..Default::default() }, map, Matrix3::zeros(), Exact(g, p0));
+        let r = p0 + g * Vector3::new(10.0, 20.0, 30.0);
+        let a = c.step(&r, Some(&Vector3::zeros()), 0.02);
+        let b = c.step(&r, None, 0.02);
+        assert_eq!(a.command, b.command);
+        assert_eq!(a.p_fb, Vector3::zeros());
+    }
+}

@@ -1,0 +1,160 @@
+//! Task-space feedback, eq. (12)-(15) of Kumar & Barth:
+//! `P_FB = Mᵀ(MMᵀ + αI)⁻¹ (K_P e + K_I E)`, `E_{k+1} = E_k + dt·e_k`.
+//!
+//! | symbol | meaning | unit |
+//! |---|---|---|
+//! | `M` | pressure-to-tip sensitivity "Δr = M ΔP" (two formulations, [`FeedbackMap`]) | mm/kPa |
+//! | `M⁺` | regularised pseudo-inverse `Mᵀ(MMᵀ + αI)⁻¹`, α = 1e-4 | kPa/mm |
+//! | `e` | tracking error `p_ref − p` | mm |
+//! | `E` | integral of the error | mm·s |
+//! | `K_P`, `K_I` | 3 × 3 gains (paper: diag(2), diag(5)) | 1, 1/s |
+//!
+//! The two formulations of M (DESIGN.md, derivation in docs/feedback.md):
+//! - [`FeedbackMap::Paper`]: the text taken literally, `M = C S_z B S_u⁻¹` of the residual
+//!   model: the one-step sensitivity of the residual to the command.
+//! - [`FeedbackMap::Jacobian`] (default): the sensitivity of the *tip* to a sustained change
+//!   of the command, which is what "Δr = M ΔP" must mean for the loop to converge: at the
+//!   feedforward pressure the tip moves by `∂f/∂P · ΔP` once the residual transient has
+//!   decayed, so `M = ∂f/∂P (P_FF)`, the static map's analytic Jacobian.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// Tikhonov parameter α of the pseudo-inverse (paper: 1e-4).
+pub const ALPHA: f64 = 1e-4;
+
+/// Which M the feedback inverts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum FeedbackMap {
+    /// The static map's Jacobian at the feedforward pressure (default).
+    #[default]
+    Jacobian,
+    /// The literal `M = C S_z B S_u⁻¹`.
+    Paper,
+}
+
+/// Task-space PI gains, 3 × 3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Gains {
+    /// Proportional gain K_P, 1.
+    pub k_p: Matrix3<f64>,
+    /// Integral gain K_I, 1/s.
+    pub k_i: Matrix3<f64>,
+}
+
+impl Gains {
+    /// The paper's gains (Section IV): K_P = diag(2, 2, 2), K_I = diag(5, 5, 5).
+    pub fn paper() -> Self {
+        Self::diagonal(2.0, 5.0)
+    }
+
+    /// Diagonal gains `k_p I`, `k_i I`.
+    ///
+    /// ```
+    /// let g = softctl_core::feedback::Gains::diagonal(2.0, 5.0);
+    /// assert_eq!(g, softctl_core::feedback::Gains::paper());
+    /// ```
+    pub fn diagonal(k_p: f64, k_i: f64) -> Self {
+        Self { k_p: Matrix3::identity() * k_p, k_i: Matrix3::identity() * k_i }
+    }
+}
+
+/// `M⁺ = Mᵀ(MMᵀ + αI)⁻¹`. `MMᵀ + αI` is symmetric positive definite for α > 0, so the
+/// Cholesky factorisation always exists; for α = 0 and a singular M the result is zero
+/// rather than infinite.
+pub fn regularized_pinv(m: &Matrix3<f64>, alpha: f64) -> Matrix3<f64> {
+    let g = m * m.transpose() + Matrix3::identity() * alpha;
+    match g.cholesky() {
+        Some(c) => m.transpose() * c.inverse(),
+        None => Matrix3::zeros(),
+    }
+}
+
+/// The task-space PI of eq. (14), with its integral state.
+///
+/// Anti-windup (conditional integration): the integral is not updated in a step where the
+/// command is saturated and the update would push a saturated chamber further past its
+/// bound; otherwise `E_{k+1} = E_k + dt·e_k`. With `anti_windup = false` it is the paper's
+/// plain PI (for the ablation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskSpacePi {
+    /// Gains.
+    pub gains: Gains,
+    /// Conditional integration on saturation.
+    pub anti_windup: bool,
+    /// The integral E, mm·s.
+    pub integral: Vector3<f64>,
+}
+
+impl TaskSpacePi {
+    /// A PI with zero integral.
+    pub fn new(gains: Gains, anti_windup: bool) -> Self {
+        Self { gains, anti_windup, integral: Vector3::zeros() }
+    }
+
+    /// Clears the integral.
+    pub fn reset(&mut self) {
+        self.integral = Vector3::zeros();
+    }
+
+    /// The desired correction `K_P e + K_I E` for the current integral, mm.
+    pub fn correction(&self, e: &Vector3<f64>) -> Vector3<f64> {
+        self.gains.k_p * e + self.gains.k_i * self.integral
+    }
+
+    /// Advances the integral by `dt·e` unless anti-windup forbids it. `unsaturated` is the
+    /// command before saturation and `m_pinv` the map that turns the correction into
+    /// pressure, so the pressure change the update would cause can be checked against the
+    /// bounds `[0, p_max]`. Returns whether it integrated.
+    pub fn integrate(&mut self, e: &Vector3<f64>, dt: f64, unsaturated: &Vector3<f64>, m_pinv: &Matrix3<f64>, p_max: f64) -> bool {
+        if self.anti_windup {
+            let dp = m_pinv * (self.gains.k_i * e * dt);
+            let pushes_out = (0..3).any(|i| (unsaturated[i] >= p_max && dp[i] > 0.0) || (unsaturated[i] <= 0.0 && dp[i] < 0.0));
+            if pushes_out {
+                return false;
+            }
+        }
+        self.integral += e * dt;
+        true
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn pinv_is_the_inverse_for_a_well_conditioned_m_and_tikhonov_otherwise() {
+        let m = Matrix3::new(0.5, 0.1, -0.2, -0.3, 0.4, 0.1, 0.05, 0.07, 0.08);
+        let p = regularized_pinv(&m, 0.0);
+        assert_relative_eq!(p * m, Matrix3::identity(), epsilon = 1e-10);
+        // with α the SVD form: σ / (σ² + α) on each singular value
+        let svd = m.svd(true, true);
+        let alpha = 1e-2;
+        let s = Matrix3::from_diagonal(&svd.singular_values.map(|s| s / (s * s + alpha)));
+        let expect = svd.v_t.unwrap().transpose() * s * svd.u.unwrap().transpose();
+        assert_relative_eq!(regularized_pinv(&m, alpha), expect, epsilon = 1e-10);
+        assert_eq!(regularized_pinv(&Matrix3::zeros(), 0.0), Matrix3::zeros());
+    }
+
+    #[test]
+    fn integral_follows_dt_e_and_stops_when_pushing_into_saturation() {
+        let mut pi = TaskSpacePi::new(Gains::paper(), true);
+        let e = Vector3::new(1.0, -2.0, 0.5);
+        let m_pinv = Matrix3::identity();
+        assert!(pi.integrate(&e, 0.02, &Vector3::repeat(100.0), &m_pinv, 241.0));
+        assert_relative_eq!(pi.integral, e * 0.02, epsilon = 1e-15);
+        // chamber 1 above the limit and the error pushes it higher: hold
+        assert!(!pi.integrate(&e, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
+        assert_relative_eq!(pi.integral, e * 0.02, epsilon = 1e-15);
+        // saturated but the error pulls back inside: integrate
+        let back = Vector3::new(-1.0, 0.0, 0.0);
+        assert!(pi.integrate(&back, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
+        // plain PI integrates regardless
+        let mut plain = TaskSpacePi::new(Gains::paper(), false);
+        assert!(plain.integrate(&e, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
+        assert_relative_eq!(pi.correction(&Vector3::zeros()), Gains::paper().k_i * pi.integral);
+    }
+}
