@@ -15,6 +15,7 @@ mod plant_spec;
 mod plot;
 mod reproduce;
 mod serve_plant;
+mod track;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
 #[derive(Debug, Parser)]
@@ -30,6 +31,8 @@ enum Command {
     Collect(collect::Args),
     /// Identify the static map, the EDMDc residual model and the workspace (Section III).
     Identify(identify::Args),
+    /// Track a reference trajectory with the paper's controller (Section IV-A, Table II).
+    Track(track::Args),
     /// Check a model file and print what it holds.
     Inspect(identify::InspectArgs),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
@@ -59,6 +62,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),
         Command::Identify(a) => identify::run(a),
+        Command::Track(a) => track::run_cli(a),
         Command::Inspect(a) => identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),

@@ -28,7 +28,8 @@ pub struct LogRow {
 }
 
 /// The log header (DESIGN.md).
-pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd";
+pub const LOG_HEADER: &str =
+    "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd";
 
 impl LogRow {
     /// The row as one CSV line with its newline; a missing tip is three empty fields.
@@ -107,7 +108,8 @@ where
 {
     let dt = plant.dt();
     let mut m = plant.info().initial;
-    let (mut se, mut max_error, mut sat_time, mut scored, mut missing) = (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
+    let (mut se, mut max_error, mut sat_time, mut scored, mut missing) =
+        (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
     for k in 0..steps {
         let t = k as f64 * dt;
         let mut r = reference(t);
@@ -115,7 +117,15 @@ where
             r = ws.project(&r);
         }
         let out = controller.step(&r, m.tip.as_ref(), dt);
-        let row = LogRow { t: m.t, reference: r, tip: m.tip, p_ff: out.p_ff, p_fb: out.p_fb, command: out.command.as_vector(), saturated: out.saturated };
+        let row = LogRow {
+            t: m.t,
+            reference: r,
+            tip: m.tip,
+            p_ff: out.p_ff,
+            p_fb: out.p_fb,
+            command: out.command.as_vector(),
+            saturated: out.saturated,
+        };
         sink(&row).map_err(RunError::Log)?;
         if t >= score_from - 1e-9 {
             match m.tip {
@@ -131,7 +141,9 @@ where
         if out.saturated {
             sat_time += dt;
         }
-        m = plant.step(out.command).map_err(|source| RunError::Plant { t, source })?;
+        m = plant
+            .step(out.command)
+            .map_err(|source| RunError::Plant { t, source })?;
     }
     let n = scored.max(1) as f64;
     let rmse_axis = (se / n).map(f64::sqrt);

@@ -140,10 +140,23 @@ impl<S: FeedforwardSolver> Controller<S> {
     }
 
     /// One control period: reference (mm), the measured tip (mm) or `None` on a dropout.
-    pub fn step(&mut self, reference: &Vector3<f64>, measurement: Option<&Vector3<f64>>, dt: f64) -> ControlOutput {
+    pub fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
         let p_max = self.config.p_max;
-        let p_ff = if self.config.mode.has_ff() { self.solver.solve(&self.map, reference) } else { Vector3::zeros() };
-        let lin = if self.config.mode.has_ff() { p_ff } else { self.last_command };
+        let p_ff = if self.config.mode.has_ff() {
+            self.solver.solve(&self.map, reference)
+        } else {
+            Vector3::zeros()
+        };
+        let lin = if self.config.mode.has_ff() {
+            p_ff
+        } else {
+            self.last_command
+        };
         let m_pinv = self.m_pinv(&lin);
         let error = measurement.map(|p| reference - p);
         let p_fb = if self.config.mode.has_fb() {
@@ -156,9 +169,19 @@ impl<S: FeedforwardSolver> Controller<S> {
             Vector3::zeros()
         };
         let unsaturated = p_ff + p_fb;
-        let command = PressureCommand::saturate([unsaturated.x, unsaturated.y, unsaturated.z], p_max)
-            .or_else(|_| PressureCommand::saturate([self.last_command.x, self.last_command.y, self.last_command.z], p_max))
-            .unwrap_or(PressureCommand::ZERO);
+        let command =
+            PressureCommand::saturate([unsaturated.x, unsaturated.y, unsaturated.z], p_max)
+                .or_else(|_| {
+                    PressureCommand::saturate(
+                        [
+                            self.last_command.x,
+                            self.last_command.y,
+                            self.last_command.z,
+                        ],
+                        p_max,
+                    )
+                })
+                .unwrap_or(PressureCommand::ZERO);
         let saturated = command.as_vector() != unsaturated;
         if let (true, Some(e)) = (self.config.mode.has_fb(), &error) {
             if e.iter().all(|v| v.is_finite()) {
@@ -166,7 +189,12 @@ impl<S: FeedforwardSolver> Controller<S> {
             }
         }
         self.last_command = command.as_vector();
-        ControlOutput { p_ff, p_fb, command, saturated }
+        ControlOutput {
+            p_ff,
+            p_fb,
+            command,
+            saturated,
+        }
     }
 }
 
@@ -182,8 +210,20 @@ mod tests {
         let g = Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07);
         let p0 = Vector3::new(1.0, -2.0, 200.0);
         // W rows: constant, u1, u2, u3 with u = P/241 → coefficient of u_j is 241·G[:, j]
-        let w = DMatrix::from_fn(4, 3, |r, c| if r == 0 { p0[c] } else { 241.0 * g[(c, r - 1)] });
-        (StaticMap { basis: Basis::new(1), w, p_max: 241.0 }, g, p0)
+        let w = DMatrix::from_fn(
+            4,
+            3,
+            |r, c| if r == 0 { p0[c] } else { 241.0 * g[(c, r - 1)] },
+        );
+        (
+            StaticMap {
+                basis: Basis::new(1),
+                w,
+                p_max: 241.0,
+            },
+            g,
+            p0,
+        )
     }
 
     struct Exact(Matrix3<f64>, Vector3<f64>);
@@ -196,7 +236,11 @@ mod tests {
     #[test]
     fn jacobian_map_pinv_inverts_a_linear_plant_exactly() {
         let (map, g, p0) = linear();
-        let cfg = ControllerConfig { mode: Mode::Fb, gains: Gains::diagonal(0.5, 2.0), ..Default::default() };
+        let cfg = ControllerConfig {
+            mode: Mode::Fb,
+            gains: Gains::diagonal(0.5, 2.0),
+            ..Default::default()
+        };
         let mut c = Controller::new(cfg, map, Matrix3::zeros(), Exact(g, p0));
         // a first-order plant p_{k+1} = p_k + 0.3 (p0 + G P_k − p_k): FB alone, from zero
         // pressure, converges to the reference through the integral
@@ -209,7 +253,12 @@ mod tests {
         assert_relative_eq!(p, reference, epsilon = 1e-6);
         // one step of pure P action moves the tip by exactly K_P e (M = G, M⁺ = G⁻¹ for α = 0)
         let mut c2 = Controller::new(
-            ControllerConfig { mode: Mode::Fb, gains: Gains::diagonal(0.5, 0.0), alpha: 0.0, ..Default::default() },
+            ControllerConfig {
+                mode: Mode::Fb,
+                gains: Gains::diagonal(0.5, 0.0),
+                alpha: 0.0,
+                ..Default::default()
+            },
             linear().0,
             Matrix3::zeros(),
             Exact(g, p0),
@@ -224,7 +273,12 @@ mod tests {
     #[test]
     fn missing_measurement_keeps_feedforward_and_holds_the_integral() {
         let (map, g, p0) = linear();
-        let mut c = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), Exact(g, p0));
+        let mut c = Controller::new(
+            ControllerConfig::default(),
+            map,
+            Matrix3::zeros(),
+            Exact(g, p0),
+        );
         let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
         let off = reference - Vector3::new(1.0, 1.0, 1.0);
         c.step(&reference, Some(&off), 0.02);
@@ -233,17 +287,33 @@ mod tests {
         assert_eq!(c.pi.integral, e_before);
         assert_relative_eq!(out.p_ff, Vector3::new(100.0, 80.0, 120.0), epsilon = 1e-9);
         let m_pinv = regularized_pinv(&g, ALPHA);
-        assert_relative_eq!(out.p_fb, m_pinv * (Gains::paper().k_i * e_before), epsilon = 1e-9);
+        assert_relative_eq!(
+            out.p_fb,
+            m_pinv * (Gains::paper().k_i * e_before),
+            epsilon = 1e-9
+        );
     }
 
     #[test]
     fn commands_stay_in_bounds_and_finite_for_wild_inputs() {
         let (map, g, p0) = linear();
-        let mut c = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), Exact(g, p0));
-        for r in [Vector3::repeat(1e9), Vector3::repeat(-1e9), Vector3::new(f64::NAN, 0.0, 0.0)] {
+        let mut c = Controller::new(
+            ControllerConfig::default(),
+            map,
+            Matrix3::zeros(),
+            Exact(g, p0),
+        );
+        for r in [
+            Vector3::repeat(1e9),
+            Vector3::repeat(-1e9),
+            Vector3::new(f64::NAN, 0.0, 0.0),
+        ] {
             let out = c.step(&r, Some(&Vector3::zeros()), 0.02);
             let k = out.command.kpa();
-            assert!(k.iter().all(|v| v.is_finite() && (0.0..=241.0).contains(v)), "{k:?}");
+            assert!(
+                k.iter().all(|v| v.is_finite() && (0.0..=241.0).contains(v)),
+                "{k:?}"
+            );
         }
         // a NaN measurement neither poisons the integral nor the command
         let out = c.step(&p0, Some(&Vector3::new(f64::NAN, 1.0, 1.0)), 0.02);
@@ -254,7 +324,15 @@ mod tests {
     #[test]
     fn feedforward_only_ignores_the_measurement() {
         let (map, g, p0) = linear();
-        let mut c = Controller::new(ControllerConfig { mode: Mode::Ff, ..Default::default() }, map, Matrix3::zeros(), Exact(g, p0));
+        let mut c = Controller::new(
+            ControllerConfig {
+                mode: Mode::Ff,
+                ..Default::default()
+            },
+            map,
+            Matrix3::zeros(),
+            Exact(g, p0),
+        );
         let r = p0 + g * Vector3::new(10.0, 20.0, 30.0);
         let a = c.step(&r, Some(&Vector3::zeros()), 0.02);
         let b = c.step(&r, None, 0.02);

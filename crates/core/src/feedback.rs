@@ -56,7 +56,10 @@ impl Gains {
     /// assert_eq!(g, softctl_core::feedback::Gains::paper());
     /// ```
     pub fn diagonal(k_p: f64, k_i: f64) -> Self {
-        Self { k_p: Matrix3::identity() * k_p, k_i: Matrix3::identity() * k_i }
+        Self {
+            k_p: Matrix3::identity() * k_p,
+            k_i: Matrix3::identity() * k_i,
+        }
     }
 }
 
@@ -90,7 +93,11 @@ pub struct TaskSpacePi {
 impl TaskSpacePi {
     /// A PI with zero integral.
     pub fn new(gains: Gains, anti_windup: bool) -> Self {
-        Self { gains, anti_windup, integral: Vector3::zeros() }
+        Self {
+            gains,
+            anti_windup,
+            integral: Vector3::zeros(),
+        }
     }
 
     /// Clears the integral.
@@ -107,10 +114,19 @@ impl TaskSpacePi {
     /// command before saturation and `m_pinv` the map that turns the correction into
     /// pressure, so the pressure change the update would cause can be checked against the
     /// bounds `[0, p_max]`. Returns whether it integrated.
-    pub fn integrate(&mut self, e: &Vector3<f64>, dt: f64, unsaturated: &Vector3<f64>, m_pinv: &Matrix3<f64>, p_max: f64) -> bool {
+    pub fn integrate(
+        &mut self,
+        e: &Vector3<f64>,
+        dt: f64,
+        unsaturated: &Vector3<f64>,
+        m_pinv: &Matrix3<f64>,
+        p_max: f64,
+    ) -> bool {
         if self.anti_windup {
             let dp = m_pinv * (self.gains.k_i * e * dt);
-            let pushes_out = (0..3).any(|i| (unsaturated[i] >= p_max && dp[i] > 0.0) || (unsaturated[i] <= 0.0 && dp[i] < 0.0));
+            let pushes_out = (0..3).any(|i| {
+                (unsaturated[i] >= p_max && dp[i] > 0.0) || (unsaturated[i] <= 0.0 && dp[i] < 0.0)
+            });
             if pushes_out {
                 return false;
             }
@@ -151,10 +167,19 @@ mod tests {
         assert_relative_eq!(pi.integral, e * 0.02, epsilon = 1e-15);
         // saturated but the error pulls back inside: integrate
         let back = Vector3::new(-1.0, 0.0, 0.0);
-        assert!(pi.integrate(&back, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
+        assert!(pi.integrate(
+            &back,
+            0.02,
+            &Vector3::new(250.0, 100.0, 100.0),
+            &m_pinv,
+            241.0
+        ));
         // plain PI integrates regardless
         let mut plain = TaskSpacePi::new(Gains::paper(), false);
         assert!(plain.integrate(&e, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
-        assert_relative_eq!(pi.correction(&Vector3::zeros()), Gains::paper().k_i * pi.integral);
+        assert_relative_eq!(
+            pi.correction(&Vector3::zeros()),
+            Gains::paper().k_i * pi.integral
+        );
     }
 }

@@ -16,7 +16,9 @@
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
 //! | [`excitation`] | the staircase pressure excitation of Section III-A |
 //! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
+//! | [`inversion`] | eq. (6): bounded inversion of the static map, real-time Gauss-Newton and offline multi-start LM |
 //! | [`workspace`] | Fig. 2, Section IV-B: half-ellipsoid workspace fit and projection of references |
+//! | [`trajectory`] | Section IV-A, IV-B: reference trajectories (staircase, helix, lemniscate, circle, user path) in the reachable band |
 //! | [`feedback`] | eq. (12)-(15): M⁺ and the task-space PI |
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
@@ -29,11 +31,13 @@ pub mod dataset;
 pub mod excitation;
 pub mod feedback;
 pub mod identify;
+pub mod inversion;
 pub mod linalg;
 pub mod model;
 pub mod plant;
 pub mod residual;
 pub mod static_map;
+pub mod trajectory;
 pub mod workspace;
 
 pub use plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};

@@ -91,18 +91,22 @@ impl Basis {
     /// The analytic Jacobian ∂Θ/∂u (q × 3) at scaled pressures `u`, written into `out`
     /// (q rows of 3).
     pub fn jacobian_into(&self, u: &Vector3<f64>, out: &mut [[f64; 3]]) {
-        for (row, e) in out.iter_mut().zip(&self.exponents) {
-            for (v, r) in row.iter_mut().enumerate() {
-                *r = if e[v] == 0 {
-                    0.0
-                } else {
-                    let mut x = e[v] as f64 * u[v].powi(e[v] as i32 - 1);
-                    for w in (0..3).filter(|&w| w != v) {
-                        x *= u[w].powi(e[w] as i32);
-                    }
-                    x
-                };
+        // the power table of eval_into; dpw[v][e] = e·u_v^(e−1) is the derivative of u_v^e
+        let mut pw = [[1.0f64; 7]; 3];
+        let mut dpw = [[0.0f64; 7]; 3];
+        for v in 0..3 {
+            for e in 1..=self.degree.min(6) {
+                pw[v][e] = pw[v][e - 1] * u[v];
+                dpw[v][e] = e as f64 * pw[v][e - 1];
             }
+        }
+        for (row, e) in out.iter_mut().zip(&self.exponents) {
+            let (a, b, c) = (e[0] as usize, e[1] as usize, e[2] as usize);
+            *row = [
+                dpw[0][a] * pw[1][b] * pw[2][c],
+                pw[0][a] * dpw[1][b] * pw[2][c],
+                pw[0][a] * pw[1][b] * dpw[2][c],
+            ];
         }
     }
 

@@ -1,0 +1,332 @@
+//! `softctl track`: a reference trajectory on any plant with the paper's controller
+//! (Section IV-A, Fig. 7-8, Table II), writing `run/log.csv`, `run/summary.json` and figures.
+
+use std::fs::File;
+use std::io::{LineWriter, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use serde::Serialize;
+use softctl_core::closed_loop::{LOG_HEADER, LogRow, RunSummary, run};
+use softctl_core::controller::{Controller, ControllerConfig, Mode};
+use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::inversion::RealTimeInverter;
+use softctl_core::model::LearnedModel;
+use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
+
+use crate::model_io::read_model;
+use crate::plant_spec::{self, PlantArgs};
+use crate::plot::{Chart, Series, chart};
+
+/// Controller modes on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// Feedforward only.
+    #[value(name = "ff")]
+    Ff,
+    /// Feedback only.
+    #[value(name = "fb")]
+    Fb,
+    /// Both (the paper's controller).
+    #[value(name = "ff+fb")]
+    FfFb,
+}
+
+impl From<ModeArg> for Mode {
+    fn from(m: ModeArg) -> Self {
+        match m {
+            ModeArg::Ff => Mode::Ff,
+            ModeArg::Fb => Mode::Fb,
+            ModeArg::FfFb => Mode::FfFb,
+        }
+    }
+}
+
+/// Feedback maps on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum MapArg {
+    /// Static-map Jacobian at the feedforward pressure (default; docs/feedback.md).
+    Jacobian,
+    /// The literal M = C S_z B S_u⁻¹.
+    Paper,
+}
+
+/// Arguments of `softctl track`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Model file from `softctl identify`.
+    #[arg(long)]
+    pub model: PathBuf,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Noise seed of the simulated plant.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// staircase | helix | lemniscate | circle | path:FILE.csv (columns t,x,y,z in s, mm).
+    #[arg(long)]
+    pub trajectory: String,
+    /// Path speed, mm/s (circle: ignored, 0.1 Hz).
+    #[arg(long, default_value_t = 10.0)]
+    pub speed: f64,
+    /// Controller mode.
+    #[arg(long, value_enum, default_value = "ff+fb")]
+    pub mode: ModeArg,
+    /// Proportional gain (K_P = kp·I).
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub kp: f64,
+    /// Integral gain (K_I = ki·I), 1/s.
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    pub ki: f64,
+    /// Feedback map.
+    #[arg(long, value_enum, default_value = "jacobian")]
+    pub feedback_map: MapArg,
+    /// The paper's plain PI: integrate even while saturated (no anti-windup).
+    #[arg(long)]
+    pub plain_pi: bool,
+    /// Output folder for log.csv, summary.json and figures.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the summary as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `summary.json`.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// Euclidean RMSE over the tracked part, mm.
+    pub rmse_mm: f64,
+    /// Per-axis RMSE, mm.
+    pub rmse_axis_mm: serde_json::Value,
+    /// Largest error, mm.
+    pub max_error_mm: f64,
+    /// Time with a saturated command, s.
+    pub saturation_s: f64,
+    /// Scored samples.
+    pub samples: usize,
+    /// Scored samples without a tip measurement.
+    pub missing: usize,
+    /// Trajectory.
+    pub trajectory: String,
+    /// Path speed, mm/s.
+    pub speed_mm_s: Option<f64>,
+    /// Mode.
+    pub mode: String,
+    /// Feedback map.
+    pub feedback_map: String,
+    /// K_P (scalar × I).
+    pub kp: f64,
+    /// K_I (scalar × I).
+    pub ki: f64,
+    /// Seconds run.
+    pub duration_s: f64,
+    /// Time from which errors are scored, s.
+    pub scored_from_s: f64,
+}
+
+/// The trajectory named on the command line, sized for `model`'s workspace, starting at
+/// `rest` (the plant's measured rest pose: the static map is least accurate at the cube's
+/// zero corner, where it can be several mm off).
+pub fn trajectory(
+    spec: &str,
+    model: &LearnedModel,
+    rest: Option<Vector3<f64>>,
+    speed: f64,
+) -> Result<Trajectory> {
+    if let Some(path) = spec.strip_prefix("path:") {
+        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {path}"))?;
+        return Ok(Trajectory::from_path_csv(path, &text)?);
+    }
+    let kind = match spec {
+        "staircase" => Kind::Staircase,
+        "helix" => Kind::Helix,
+        "lemniscate" => Kind::Lemniscate,
+        "circle" => Kind::Circle,
+        other => bail!(
+            "unknown trajectory `{other}`: use staircase, helix, lemniscate, circle or path:FILE.csv"
+        ),
+    };
+    let rest = rest.unwrap_or_else(|| model.map.predict(&Vector3::zeros()));
+    let t = if kind == Kind::Circle {
+        Trajectory::circle(&model.workspace, rest, 0.1)?
+    } else {
+        Trajectory::generate(
+            kind,
+            &model.workspace,
+            rest,
+            speed,
+            &TrajectoryConfig::default(),
+        )?
+    };
+    Ok(t)
+}
+
+/// Runs one tracking experiment; returns the summary and the log rows.
+pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
+    let (_, model) = read_model(&args.model)?;
+    for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("--{name} must be a finite number ≥ 0, got {v}");
+        }
+    }
+    let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
+    let traj = trajectory(
+        &args.trajectory,
+        &model,
+        plant.info().initial.tip,
+        args.speed,
+    )?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let log_path = args.out.join("log.csv");
+    let mut log = LineWriter::new(
+        File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?,
+    );
+    writeln!(log, "{LOG_HEADER}")
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
+    let config = ControllerConfig {
+        mode: args.mode.into(),
+        feedback_map: match args.feedback_map {
+            MapArg::Jacobian => FeedbackMap::Jacobian,
+            MapArg::Paper => FeedbackMap::Paper,
+        },
+        gains: Gains::diagonal(args.kp, args.ki),
+        anti_windup: !args.plain_pi,
+        p_max: plant.p_max().min(model.p_max),
+        ..ControllerConfig::default()
+    };
+    let m_paper = model.residual.feedback_map_paper();
+    let mut controller = Controller::new(
+        config,
+        model.map.clone(),
+        m_paper,
+        RealTimeInverter::default(),
+    );
+    let steps = (traj.duration() / plant.dt()).ceil() as usize;
+    let mut rows = Vec::with_capacity(steps);
+    let reference = |t: f64| traj.position(t);
+    let summary: RunSummary = run(
+        &mut *plant,
+        &mut controller,
+        &reference,
+        steps,
+        traj.tracking_start(),
+        Some(&model.workspace),
+        &mut |row: &LogRow| -> std::io::Result<()> {
+            rows.push(*row);
+            log.write_all(row.to_csv_line().as_bytes())
+        },
+    )
+    .with_context(|| {
+        format!(
+            "{} holds what was measured before the stop",
+            log_path.display()
+        )
+    })?;
+    let _ = plant.stop();
+    log.flush()?;
+    let s = Summary {
+        rmse_mm: summary.rmse,
+        rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
+        max_error_mm: summary.max_error,
+        saturation_s: summary.saturation_time,
+        samples: summary.samples,
+        missing: summary.missing,
+        trajectory: args.trajectory.clone(),
+        speed_mm_s: traj.speed(),
+        mode: format!("{:?}", args.mode)
+            .to_lowercase()
+            .replace("fffb", "ff+fb"),
+        feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
+        kp: args.kp,
+        ki: args.ki,
+        duration_s: steps as f64 * plant.dt(),
+        scored_from_s: traj.tracking_start(),
+    };
+    let path = args.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    figures(&args.out, &rows, &args.trajectory)?;
+    Ok((s, rows))
+}
+
+/// Fig. 7 (path, desired vs measured, two projections) and Fig. 8 (x, y, z histories).
+pub fn figures(dir: &Path, rows: &[LogRow], name: &str) -> Result<()> {
+    type Points = Vec<(f64, f64)>;
+    let pick = |a: usize, b: usize| -> (Points, Points) {
+        (
+            rows.iter()
+                .map(|r| (r.reference[a], r.reference[b]))
+                .collect(),
+            rows.iter()
+                .filter_map(|r| r.tip.map(|p| (p[a], p[b])))
+                .collect(),
+        )
+    };
+    for (file, a, b, xl, yl) in [
+        ("path_xy.svg", 0, 1, "x [mm]", "y [mm]"),
+        ("path_xz.svg", 0, 2, "x [mm]", "z [mm]"),
+    ] {
+        let (d, m) = pick(a, b);
+        chart(
+            &dir.join(file),
+            &Chart {
+                title: &format!("{name}: desired vs measured (cf. Fig. 7)"),
+                x_label: xl,
+                y_label: yl,
+            },
+            &[Series::line("desired", d), Series::line("measured", m)],
+        )?;
+    }
+    let mut series = Vec::new();
+    for (i, axis) in ["x", "y", "z"].iter().enumerate() {
+        series.push(Series::line(
+            format!("{axis} desired"),
+            rows.iter().map(|r| (r.t, r.reference[i])).collect(),
+        ));
+        series.push(Series::line(
+            format!("{axis} measured"),
+            rows.iter()
+                .filter_map(|r| r.tip.map(|p| (r.t, p[i])))
+                .collect(),
+        ));
+    }
+    chart(
+        &dir.join("history.svg"),
+        &Chart {
+            title: &format!("{name}: x, y, z histories (cf. Fig. 8)"),
+            x_label: "t [s]",
+            y_label: "position [mm]",
+        },
+        &series,
+    )?;
+    Ok(())
+}
+
+/// `softctl track`.
+pub fn run_cli(args: Args) -> Result<()> {
+    let (s, _) = track(&args)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&s)?);
+    } else {
+        println!(
+            "{} at {} ({}, {} map, K_P {}, K_I {}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s",
+            s.trajectory,
+            s.speed_mm_s
+                .map_or("0.1 Hz".into(), |v| format!("{v} mm/s")),
+            s.mode,
+            s.feedback_map,
+            s.kp,
+            s.ki,
+            s.rmse_mm,
+            s.rmse_axis_mm["x"].as_f64().unwrap_or(f64::NAN),
+            s.rmse_axis_mm["y"].as_f64().unwrap_or(f64::NAN),
+            s.rmse_axis_mm["z"].as_f64().unwrap_or(f64::NAN),
+            s.max_error_mm,
+            s.saturation_s
+        );
+        eprintln!("log, summary and figures in {}", args.out.display());
+    }
+    Ok(())
+}

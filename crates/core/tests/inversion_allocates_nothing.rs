@@ -1,0 +1,117 @@
+//! The real-time inversion performs no heap allocation per call: a counting global
+//! allocator (this test binary only) sees zero allocations across warm-started tracking
+//! steps, cold starts, references far outside the workspace, and the error path.
+//!
+//! The workspace denies `unsafe_code`; this test binary alone allows it, because a counting
+//! allocator must implement the unsafe trait `GlobalAlloc` (it only forwards to `System`).
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Matrix3;
+use nalgebra::Vector3;
+use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
+use softctl_core::dataset::Dataset;
+use softctl_core::feedback::FeedbackMap;
+use softctl_core::inversion::{Inverter, RealTimeInverter};
+use softctl_core::static_map::{equilibria, fit_static_map};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// the only unsafe code of the test: forwarding to the system allocator
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
+    // construction may allocate (the fit, the map); the solves may not
+    let text = include_str!("fixtures/staircase_unit1_150s.csv");
+    let data = Dataset::parse_csv("staircase_unit1_150s.csv", text, 0.02).unwrap();
+    let map = fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, 241.0).unwrap();
+    let mut gn = RealTimeInverter::default();
+    let centre = map.predict(&Vector3::repeat(100.0));
+    let references: Vec<Vector3<f64>> = (0..500)
+        .map(|k| {
+            let th = 0.01 * k as f64;
+            centre + Vector3::new(30.0 * th.cos(), 30.0 * th.sin(), 5.0 * th.sin())
+        })
+        .chain([
+            Vector3::new(300.0, 0.0, 150.0),
+            Vector3::new(0.0, 0.0, 50.0),
+            Vector3::new(1e6, -1e6, 1e6),
+        ])
+        .collect();
+    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut checksum = 0.0;
+    for p_ref in &references {
+        checksum += gn.step(&map, p_ref).unwrap().cost;
+    }
+    Inverter::reset(&mut gn);
+    checksum += gn.step(&map, &references[0]).unwrap().cost;
+    checksum += FeedforwardSolver::solve(&mut gn, &map, &references[1]).x;
+    let error = gn.step(&map, &nan).is_err();
+    checksum += FeedforwardSolver::solve(&mut gn, &map, &nan).x;
+    let after = ALLOCATIONS.load(Ordering::SeqCst);
+
+    assert!(error && checksum.is_finite());
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations in {} solves",
+        after - before,
+        references.len() + 4
+    );
+
+    // the whole control step: inversion, Jacobian, M⁺, PI, saturation; with dropouts.
+    // (In the same test function: the counter is global and tests run in parallel.)
+    for map_kind in [FeedbackMap::Jacobian, FeedbackMap::Paper] {
+        let config = ControllerConfig {
+            feedback_map: map_kind,
+            ..ControllerConfig::default()
+        };
+        let m_paper = Matrix3::new(
+            0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007,
+        );
+        let mut controller =
+            Controller::new(config, map.clone(), m_paper, RealTimeInverter::default());
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut checksum = 0.0;
+        for (k, r) in references.iter().enumerate() {
+            let measured = (k % 17 != 3).then(|| r + Vector3::new(0.5, -0.3, 0.2));
+            checksum += controller.step(r, measured.as_ref(), 0.02).command.kpa()[0];
+        }
+        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        assert!(checksum.is_finite());
+        assert_eq!(
+            after - before,
+            0,
+            "{map_kind:?}: {} allocations in {} control steps",
+            after - before,
+            references.len()
+        );
+    }
+}
