@@ -20,7 +20,8 @@ pub enum Mode {
     /// Feedforward only: `P = P_FF`.
     #[serde(rename = "ff")]
     Ff,
-    /// Feedback only: `P = sat(P_FB)`, linearised at the previous command.
+    /// Feedback only: `P = sat(P_FB)`, with M the Jacobian at the centre of the pressure
+    /// cube (there is no feedforward pressure to linearise at).
     #[serde(rename = "fb")]
     Fb,
     /// Both (the paper's controller).
@@ -100,8 +101,8 @@ pub struct Controller<S> {
     solver: S,
     /// The PI and its integral state.
     pub pi: TaskSpacePi,
-    /// The last command sent, kPa (the linearisation point of FB-only mode, and the safe
-    /// fallback if a computation ever went non-finite).
+    /// The last command sent, kPa (the safe fallback if a computation ever went
+    /// non-finite).
     pub last_command: Vector3<f64>,
 }
 
@@ -152,10 +153,13 @@ impl<S: FeedforwardSolver> Controller<S> {
         } else {
             Vector3::zeros()
         };
+        // FB only has no feedforward pressure to linearise at; a moving linearisation point
+        // would make the same integral mean another pressure at every step, so it uses the
+        // Jacobian at the centre of the pressure cube: a constant M, as in the paper
         let lin = if self.config.mode.has_ff() {
             p_ff
         } else {
-            self.last_command
+            Vector3::repeat(0.5 * p_max)
         };
         let m_pinv = self.m_pinv(&lin);
         let error = measurement.map(|p| reference - p);

@@ -110,10 +110,15 @@ impl TaskSpacePi {
         self.gains.k_p * e + self.gains.k_i * self.integral
     }
 
-    /// Advances the integral by `dt·e` unless anti-windup forbids it. `unsaturated` is the
-    /// command before saturation and `m_pinv` the map that turns the correction into
-    /// pressure, so the pressure change the update would cause can be checked against the
-    /// bounds `[0, p_max]`. Returns whether it integrated.
+    /// Advances the integral by `dt·e`, or with anti-windup by the part of it that does not
+    /// push a saturated chamber further past its bound. `unsaturated` is the command before
+    /// saturation and `m_pinv` the map that turns the correction into pressure, so the
+    /// pressure change the update would cause, `dP = M⁺ K_I e dt`, can be checked against
+    /// `[0, p_max]`. If some saturated chamber would be pushed further, those entries of
+    /// `dP` are zeroed and the integral moves by the least-squares preimage of the rest,
+    /// `(M⁺ K_I)⁺ dP`: integration stops for the saturated chamber only, so one chamber at
+    /// 0 kPa cannot freeze the correction of the others. Returns whether the update was
+    /// the full `dt·e`.
     pub fn integrate(
         &mut self,
         e: &Vector3<f64>,
@@ -122,16 +127,26 @@ impl TaskSpacePi {
         m_pinv: &Matrix3<f64>,
         p_max: f64,
     ) -> bool {
+        let de = e * dt;
         if self.anti_windup {
-            let dp = m_pinv * (self.gains.k_i * e * dt);
-            let pushes_out = (0..3).any(|i| {
-                (unsaturated[i] >= p_max && dp[i] > 0.0) || (unsaturated[i] <= 0.0 && dp[i] < 0.0)
-            });
-            if pushes_out {
+            let gain = m_pinv * self.gains.k_i;
+            let mut dp = gain * de;
+            let mut clipped = false;
+            for i in 0..3 {
+                if (unsaturated[i] >= p_max && dp[i] > 0.0)
+                    || (unsaturated[i] <= 0.0 && dp[i] < 0.0)
+                {
+                    dp[i] = 0.0;
+                    clipped = true;
+                }
+            }
+            if clipped {
+                self.integral +=
+                    regularized_pinv(&gain, 1e-12 * gain.norm_squared().max(1e-300)) * dp;
                 return false;
             }
         }
-        self.integral += e * dt;
+        self.integral += de;
         true
     }
 }
@@ -162,9 +177,14 @@ mod tests {
         let m_pinv = Matrix3::identity();
         assert!(pi.integrate(&e, 0.02, &Vector3::repeat(100.0), &m_pinv, 241.0));
         assert_relative_eq!(pi.integral, e * 0.02, epsilon = 1e-15);
-        // chamber 1 above the limit and the error pushes it higher: hold
+        // chamber 1 above the limit and the error pushes it higher: chamber 1's part of the
+        // update is dropped, the others integrate (M⁺ K_I is diagonal here)
         assert!(!pi.integrate(&e, 0.02, &Vector3::new(250.0, 100.0, 100.0), &m_pinv, 241.0));
-        assert_relative_eq!(pi.integral, e * 0.02, epsilon = 1e-15);
+        assert_relative_eq!(
+            pi.integral,
+            e * 0.02 + Vector3::new(0.0, e.y, e.z) * 0.02,
+            epsilon = 1e-12
+        );
         // saturated but the error pulls back inside: integrate
         let back = Vector3::new(-1.0, 0.0, 0.0);
         assert!(pi.integrate(
