@@ -18,6 +18,7 @@ use crate::collect;
 use crate::identify;
 use crate::plant_spec::PlantArgs;
 use crate::plot::{Chart, Series, chart};
+use crate::track::{self, MapArg, ModeArg};
 
 /// Arguments of `softctl reproduce`.
 #[derive(Debug, Clone, clap::Args)]
@@ -45,6 +46,179 @@ pub const PAPER_TABLE_I: [f64; 4] = [21.71, 12.89, 10.63, 9.45];
 pub const PAPER_WORKSPACE: [f64; 3] = [195.0, 200.0, 63.0];
 /// The paper's ρ(A).
 pub const PAPER_RHO_A: f64 = 0.954;
+
+/// Table II of the paper: trajectory, speed (mm/s), average RMSE (mm) over three trials.
+pub const PAPER_TABLE_II: [(&str, f64, f64); 5] = [
+    ("helix", 10.0, 1.09),
+    ("helix", 100.0, 9.47),
+    ("lemniscate", 10.0, 1.36),
+    ("lemniscate", 100.0, 6.60),
+    ("staircase", 6.5, 1.79),
+];
+
+/// Table III of the paper: trajectory, speed, RMSE (mm) for FF only, FB only, FF+FB.
+pub const PAPER_TABLE_III: [(&str, f64, [f64; 3]); 3] = [
+    ("helix", 25.0, [18.43, 7.14, 2.14]),
+    ("lemniscate", 25.0, [19.81, 6.57, 2.37]),
+    ("staircase", 6.5, [20.67, 5.14, 1.94]),
+];
+
+/// Noise seeds of the three trials of every table row.
+pub const TRIAL_SEEDS: [u64; 3] = [1, 2, 3];
+
+/// One tracking run for a table; the log and figures of trial 1 are kept under `keep`.
+fn table_run(
+    model: &Path,
+    unit: u64,
+    name: &str,
+    speed: f64,
+    mode: ModeArg,
+    map: MapArg,
+    seed: u64,
+    out: &Path,
+) -> Result<f64> {
+    let args = track::Args {
+        model: model.to_path_buf(),
+        plant: PlantArgs {
+            plant: "sim".into(),
+            unit,
+            sim_params: None,
+            hello_timeout: 10.0,
+            step_timeout: 2.0,
+        },
+        seed,
+        trajectory: name.into(),
+        speed,
+        mode,
+        kp: 2.0,
+        ki: 5.0,
+        feedback_map: map,
+        plain_pi: false,
+        out: out.to_path_buf(),
+        json: false,
+    };
+    let (s, _) = track::track(&args)?;
+    Ok(s.rmse_mm)
+}
+
+/// Mean RMSE over the trials; trial 1's run folder is kept as `dir`, the others removed.
+fn trials(
+    model: &Path,
+    unit: u64,
+    name: &str,
+    speed: f64,
+    mode: ModeArg,
+    map: MapArg,
+    dir: &Path,
+) -> Result<(f64, [f64; 3])> {
+    let mut r = [0.0; 3];
+    for (i, &seed) in TRIAL_SEEDS.iter().enumerate() {
+        let out = if i == 0 {
+            dir.to_path_buf()
+        } else {
+            dir.with_extension(format!("trial{}", i + 1))
+        };
+        r[i] = table_run(model, unit, name, speed, mode, map, seed, &out)?;
+        if i > 0 {
+            let _ = std::fs::remove_dir_all(&out);
+        }
+    }
+    Ok((r.iter().sum::<f64>() / 3.0, r))
+}
+
+fn tables(
+    md: &mut String,
+    model: &Path,
+    unit: u64,
+    runs: &Path,
+    rows: &mut serde_json::Map<String, serde_json::Value>,
+) -> Result<()> {
+    writeln!(
+        md,
+        "## Table II: reference tracking, RMSE (mm), mean of 3 trials (noise seeds 1-3), K_P = 2, K_I = 5\n"
+    )?;
+    writeln!(
+        md,
+        "| trajectory | speed (mm/s) | default map (Jacobian) | trials | literal `paper` map | paper |\n|---|---|---|---|---|---|"
+    )?;
+    let mut t2 = Vec::new();
+    for (name, speed, paper) in PAPER_TABLE_II {
+        let tag = format!("{name}_{speed}");
+        eprintln!("    Table II: {name} at {speed} mm/s");
+        let (mean, r) = trials(
+            model,
+            unit,
+            name,
+            speed,
+            ModeArg::FfFb,
+            MapArg::Jacobian,
+            &runs.join(format!("table2_{tag}")),
+        )?;
+        let (mean_p, _) = trials(
+            model,
+            unit,
+            name,
+            speed,
+            ModeArg::FfFb,
+            MapArg::Paper,
+            &runs.join(format!("table2_paper_{tag}")),
+        )?;
+        writeln!(
+            md,
+            "| {name} | {speed} | **{mean:.2}** | {:.2} / {:.2} / {:.2} | {mean_p:.2} | {paper:.2} |",
+            r[0], r[1], r[2]
+        )?;
+        t2.push(serde_json::json!({"trajectory": name, "speed": speed, "rmse_mm": mean, "trials": r, "rmse_paper_map_mm": mean_p, "paper": paper}));
+    }
+    writeln!(
+        md,
+        "\nThe measured tip carries the simulated motion capture's noise, about 0.8 mm per axis in x and y (the base-marker frame is recomputed every frame and its tilt noise is amplified by the 200 mm lever arm, SIMULATOR.md §4): about 1.1 mm of any RMSE at low speed is measurement noise. Run logs and figures (Fig. 7-8) of trial 1: `runs/`.\n"
+    )?;
+    writeln!(md, "## Table III: ablation, RMSE (mm), mean of 3 trials\n")?;
+    writeln!(
+        md,
+        "| trajectory | speed (mm/s) | FF only | FB only | FF+FB | paper FF / FB / FF+FB |\n|---|---|---|---|---|---|"
+    )?;
+    let mut t3 = Vec::new();
+    for (name, speed, paper) in PAPER_TABLE_III {
+        let mut m = [0.0; 3];
+        for (i, (mode, tag)) in [
+            (ModeArg::Ff, "ff"),
+            (ModeArg::Fb, "fb"),
+            (ModeArg::FfFb, "fffb"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            eprintln!("    Table III: {name} at {speed} mm/s, {tag}");
+            m[i] = trials(
+                model,
+                unit,
+                name,
+                speed,
+                mode,
+                MapArg::Jacobian,
+                &runs.join(format!("table3_{name}_{speed}_{tag}")),
+            )?
+            .0;
+        }
+        let order = if m[2] < m[1] && m[1] < m[0] {
+            ""
+        } else {
+            " (order differs)"
+        };
+        writeln!(
+            md,
+            "| {name} | {speed} | {:.2} | {:.2} | **{:.2}**{order} | {:.2} / {:.2} / {:.2} |",
+            m[0], m[1], m[2], paper[0], paper[1], paper[2]
+        )?;
+        t3.push(serde_json::json!({"trajectory": name, "speed": speed, "ff": m[0], "fb": m[1], "ff_fb": m[2], "paper": paper}));
+    }
+    writeln!(md)?;
+    rows.insert("table2".into(), serde_json::Value::Array(t2));
+    rows.insert("table3".into(), serde_json::Value::Array(t3));
+    Ok(())
+}
 
 fn figure_workspace(dir: &Path, id: &Identification) -> Result<()> {
     let ws = &id.workspace;
@@ -321,7 +495,7 @@ pub fn run(args: Args) -> Result<()> {
         quiet: args.quiet,
     })?;
     let model_path = args.out.join("model.json");
-    eprintln!("[2/2] identification → {}", model_path.display());
+    eprintln!("[2/3] identification → {}", model_path.display());
     let (id, file) = identify::identify_file(&identify::Args {
         data: csv,
         out: model_path.clone(),
@@ -339,10 +513,20 @@ pub fn run(args: Args) -> Result<()> {
     let missing = collected.samples.iter().filter(|s| s.tip.is_none()).count();
     let mut md = String::new();
     report(&mut md, &args, rows, missing, &file)?;
+    eprintln!("[3/3] tracking: Tables II and III");
+    let runs = args.out.join("runs");
+    std::fs::create_dir_all(&runs).with_context(|| format!("cannot create {}", runs.display()))?;
+    let mut extra = serde_json::Map::new();
+    tables(&mut md, &model_path, args.unit, &runs, &mut extra)?;
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");
-    let summary = serde_json::json!({ "identify": identify::summary_json(&file, &model_path) });
+    let mut summary = serde_json::Map::new();
+    summary.insert(
+        "identify".into(),
+        identify::summary_json(&file, &model_path),
+    );
+    summary.extend(extra);
     std::fs::write(&json, serde_json::to_string_pretty(&summary)? + "\n")
         .with_context(|| format!("cannot write {}", json.display()))?;
     println!("{md}");
