@@ -34,6 +34,10 @@ struct Report {
     identify_25k_ns: f64,
     /// The same against record length: (samples, ns).
     identify_scaling: Vec<(usize, f64)>,
+    /// One full control step (GN inversion + feedback), ns (median of 100-step batches).
+    control_step_ns: f64,
+    /// One offline (multi-start) inversion, ns (median).
+    inversion_offline_ns: f64,
 }
 
 /// A staircase record of `n` samples: a 500 s simulated record repeated end to end.
@@ -58,6 +62,55 @@ fn record(n: usize) -> Result<Dataset> {
         samples,
         dt: 0.02,
     })
+}
+
+/// Median wall time of one full control step (real-time inversion, Jacobian, M⁺, PI,
+/// saturation) along a circle reference, and of one offline inversion, ns.
+fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
+    use nalgebra::Vector3;
+    use softctl_core::controller::{Controller, ControllerConfig};
+    use softctl_core::identify::{IdentifySettings, identify};
+    use softctl_core::inversion::{Inverter, OfflineInverter, RealTimeInverter};
+    let id = identify(
+        data,
+        &IdentifySettings {
+            holdout: 0.0,
+            ..IdentifySettings::default()
+        },
+    )?;
+    let mut c = Controller::new(
+        ControllerConfig::default(),
+        id.map.clone(),
+        id.m_paper,
+        RealTimeInverter::default(),
+    );
+    let centre = Vector3::new(0.0, 0.0, 216.0);
+    let refs: Vec<Vector3<f64>> = (0..2000)
+        .map(|k| {
+            let th = k as f64 * 0.02 * 0.2 * std::f64::consts::PI;
+            centre + Vector3::new(40.0 * th.cos(), 40.0 * th.sin(), 0.0)
+        })
+        .collect();
+    // warm up, then time batches of 100 steps
+    for r in &refs[..200] {
+        std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+    }
+    let mut batches = Vec::new();
+    for chunk in refs.chunks(100) {
+        let start = Instant::now();
+        for r in chunk {
+            std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+        }
+        batches.push(start.elapsed().as_secs_f64() * 1e9 / chunk.len() as f64);
+    }
+    let off = OfflineInverter::default();
+    let mut offline = Vec::new();
+    for r in refs.iter().step_by(40) {
+        let start = Instant::now();
+        std::hint::black_box(off.invert(&id.map, r, &Vector3::repeat(100.0))?);
+        offline.push(start.elapsed().as_secs_f64() * 1e9);
+    }
+    Ok((median(batches), median(offline)))
 }
 
 /// Median wall time of the paper's identification on `data`, ns.
@@ -112,7 +165,10 @@ pub fn run(args: Args) -> Result<()> {
     for (n, runs) in [(25_000, 11), (100_000, 5), (1_000_000, 3)] {
         scaling.push((n, identify_ns(&record(n)?, runs)?));
     }
+    let (control_step_ns, inversion_offline_ns) = control_ns(&record(25_000)?)?;
     let report = Report {
+        control_step_ns,
+        inversion_offline_ns,
         sim_realtime_factor: factor,
         sim_step_ns: 0.02 / factor * 1e9,
         identify_25k_ns: scaling[0].1,
@@ -127,6 +183,11 @@ pub fn run(args: Args) -> Result<()> {
             report.sim_step_ns / 1e3
         );
         println!("  (500 s staircase in {:.2} s)", 500.0 / factor);
+        println!(
+            "control step (GN inversion + feedback): {:.2} µs; offline inversion: {:.1} µs",
+            report.control_step_ns / 1e3,
+            report.inversion_offline_ns / 1e3
+        );
         println!("identification (equilibria, static map d = 2, EDMDc t_r = 2):");
         println!("  {:>9}  {:>9}  {:>12}", "samples", "time", "ns/sample");
         for (n, ns) in &report.identify_scaling {
