@@ -66,18 +66,16 @@ pub const PAPER_TABLE_III: [(&str, f64, [f64; 3]); 3] = [
 /// Noise seeds of the three trials of every table row.
 pub const TRIAL_SEEDS: [u64; 3] = [1, 2, 3];
 
-/// One tracking run for a table; the log and figures of trial 1 are kept under `keep`.
-fn table_run(
+/// The tracking run of a table row, before its seed and output folder are set.
+fn row_args(
     model: &Path,
     unit: u64,
     name: &str,
     speed: f64,
     mode: ModeArg,
     map: MapArg,
-    seed: u64,
-    out: &Path,
-) -> Result<f64> {
-    let args = track::Args {
+) -> track::Args {
+    track::Args {
         model: model.to_path_buf(),
         plant: PlantArgs {
             plant: "sim".into(),
@@ -86,7 +84,7 @@ fn table_run(
             hello_timeout: 10.0,
             step_timeout: 2.0,
         },
-        seed,
+        seed: 0,
         trajectory: name.into(),
         speed,
         mode,
@@ -94,23 +92,13 @@ fn table_run(
         ki: 5.0,
         feedback_map: map,
         plain_pi: false,
-        out: out.to_path_buf(),
+        out: PathBuf::new(),
         json: false,
-    };
-    let (s, _) = track::track(&args)?;
-    Ok(s.rmse_mm)
+    }
 }
 
 /// Mean RMSE over the trials; trial 1's run folder is kept as `dir`, the others removed.
-fn trials(
-    model: &Path,
-    unit: u64,
-    name: &str,
-    speed: f64,
-    mode: ModeArg,
-    map: MapArg,
-    dir: &Path,
-) -> Result<(f64, [f64; 3])> {
+fn trials(row: &track::Args, dir: &Path) -> Result<(f64, [f64; 3])> {
     let mut r = [0.0; 3];
     for (i, &seed) in TRIAL_SEEDS.iter().enumerate() {
         let out = if i == 0 {
@@ -118,7 +106,12 @@ fn trials(
         } else {
             dir.with_extension(format!("trial{}", i + 1))
         };
-        r[i] = table_run(model, unit, name, speed, mode, map, seed, &out)?;
+        let args = track::Args {
+            seed,
+            out: out.clone(),
+            ..row.clone()
+        };
+        r[i] = track::track(&args)?.0.rmse_mm;
         if i > 0 {
             let _ = std::fs::remove_dir_all(&out);
         }
@@ -146,21 +139,11 @@ fn tables(
         let tag = format!("{name}_{speed}");
         eprintln!("    Table II: {name} at {speed} mm/s");
         let (mean, r) = trials(
-            model,
-            unit,
-            name,
-            speed,
-            ModeArg::FfFb,
-            MapArg::Jacobian,
+            &row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Jacobian),
             &runs.join(format!("table2_{tag}")),
         )?;
         let (mean_p, _) = trials(
-            model,
-            unit,
-            name,
-            speed,
-            ModeArg::FfFb,
-            MapArg::Paper,
+            &row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Paper),
             &runs.join(format!("table2_paper_{tag}")),
         )?;
         writeln!(
@@ -192,12 +175,7 @@ fn tables(
         {
             eprintln!("    Table III: {name} at {speed} mm/s, {tag}");
             m[i] = trials(
-                model,
-                unit,
-                name,
-                speed,
-                mode,
-                MapArg::Jacobian,
+                &row_args(model, unit, name, speed, mode, MapArg::Jacobian),
                 &runs.join(format!("table3_{name}_{speed}_{tag}")),
             )?
             .0;
