@@ -344,3 +344,52 @@ mod tests {
         assert_eq!(a.p_fb, Vector3::zeros());
     }
 }
+
+#[cfg(test)]
+mod properties {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::inversion::RealTimeInverter;
+    use crate::static_map::{equilibria, fit_static_map};
+    use proptest::prelude::*;
+
+    fn fixture_map() -> StaticMap {
+        let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
+        let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
+        fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Every command is finite and in [0, 241] kPa, whatever finite references and
+        /// measurements (or dropouts) arrive, in every mode and with both feedback maps.
+        #[test]
+        fn commands_are_always_finite_and_bounded(
+            seq in proptest::collection::vec((
+                proptest::array::uniform3(-1e4f64..1e4),
+                proptest::option::of(proptest::array::uniform3(-1e4f64..1e4)),
+            ), 1..40),
+            mode in prop_oneof![Just(Mode::Ff), Just(Mode::Fb), Just(Mode::FfFb)],
+            paper in any::<bool>(),
+            kp in 0.0f64..50.0,
+            ki in 0.0f64..50.0,
+        ) {
+            let map = fixture_map();
+            let config = ControllerConfig {
+                mode,
+                feedback_map: if paper { FeedbackMap::Paper } else { FeedbackMap::Jacobian },
+                gains: Gains::diagonal(kp, ki),
+                ..ControllerConfig::default()
+            };
+            let m_paper = Matrix3::new(0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007);
+            let mut c = Controller::new(config, map, m_paper, RealTimeInverter::default());
+            for (r, m) in seq {
+                let out = c.step(&Vector3::from(r), m.map(Vector3::from).as_ref(), 0.02);
+                for v in out.command.kpa() {
+                    prop_assert!(v.is_finite() && (0.0..=241.0).contains(&v), "command {v}");
+                }
+                prop_assert!(c.pi.integral.iter().all(|v| v.is_finite()));
+            }
+        }
+    }
+}
