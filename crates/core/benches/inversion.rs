@@ -16,7 +16,8 @@
 //! under it.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
+use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::Dataset;
 use softctl_core::inversion::{Inverter, OfflineInverter, RealTimeInverter};
 use softctl_core::static_map::{StaticMap, equilibria, fit_static_map};
@@ -79,6 +80,23 @@ fn bench(c: &mut Criterion) {
             k = (k + 1) % steps.len();
             let (p_ref, prev) = &steps[k];
             black_box(lm.invert(&map, black_box(p_ref), prev).unwrap().cost)
+        })
+    });
+    g.finish();
+    // the whole control step the loop runs at 50 Hz: inversion, Jacobian, M⁺, PI, saturation
+    let mut g = c.benchmark_group("control");
+    let mut controller = Controller::new(
+        ControllerConfig::default(),
+        map.clone(),
+        Matrix3::identity() * 0.004,
+        RealTimeInverter::default(),
+    );
+    g.bench_function("step_ff+fb_jacobian", |b| {
+        b.iter(|| {
+            k = (k + 1) % steps.len();
+            let r = &steps[k].0;
+            let measured = r + Vector3::new(0.4, -0.3, 0.2);
+            black_box(controller.step(black_box(r), Some(&measured), 0.02).command)
         })
     });
     g.finish();
