@@ -99,6 +99,9 @@ pub struct Summary {
     pub rmse_mm: f64,
     /// Per-axis RMSE, mm.
     pub rmse_axis_mm: serde_json::Value,
+    /// Euclidean RMSE against the noise-free tip (simulated plants only): the tracking
+    /// error without the motion capture's noise, mm.
+    pub rmse_true_mm: Option<f64>,
     /// Largest error, mm.
     pub max_error_mm: f64,
     /// Time with a saturated command, s.
@@ -229,6 +232,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     let s = Summary {
         rmse_mm: summary.rmse,
         rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
+        rmse_true_mm: summary.rmse_true,
         max_error_mm: summary.max_error,
         saturation_s: summary.saturation_time,
         samples: summary.samples,

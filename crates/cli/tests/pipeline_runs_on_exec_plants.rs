@@ -57,12 +57,18 @@ fn pipeline(plant: &str, tag: &str, bound_mm: f64) {
     eprintln!("{tag}: helix 25 mm/s RMSE {rmse:.2} mm");
     assert!(rmse < bound_mm, "{tag}: RMSE {rmse} mm");
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    // DESIGN.md's columns first; "more may follow": the noise-free tip, empty on exec plants
     assert!(log.starts_with(
-        "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd\n"
+        "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,"
     ));
+    let columns = log.lines().next().unwrap().split(',').count();
     for line in log.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!(f.len(), 16);
+        assert_eq!(f.len(), columns);
+        assert!(
+            f[16..].iter().all(|v| v.is_empty()),
+            "an exec plant has no ground truth"
+        );
         for c in &f[13..16] {
             let p: f64 = c.parse().unwrap();
             assert!((0.0..=241.0).contains(&p), "command {p} out of range");

@@ -25,19 +25,24 @@ pub struct LogRow {
     pub command: Vector3<f64>,
     /// Whether the command was saturated.
     pub saturated: bool,
+    /// The noise-free tip behind `tip`, mm, when the plant knows it (diagnostics).
+    pub truth: Option<Vector3<f64>>,
 }
 
 /// The log header (DESIGN.md).
-pub const LOG_HEADER: &str =
-    "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd";
+///
+/// The columns `x_true,y_true,z_true` that follow DESIGN.md's are the noise-free tip when
+/// the plant knows it (the simulator), empty otherwise.
+pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true";
 
 impl LogRow {
     /// The row as one CSV line with its newline; a missing tip is three empty fields.
     pub fn to_csv_line(&self) -> String {
         let v = |x: &Vector3<f64>| format!("{:.4},{:.4},{:.4}", x[0], x[1], x[2]);
         let tip = self.tip.map_or(",,".to_string(), |p| v(&p));
+        let truth = self.truth.map_or(",,".to_string(), |p| v(&p));
         format!(
-            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}\n",
             self.t,
             v(&self.reference),
             tip,
@@ -49,7 +54,8 @@ impl LogRow {
             self.p_fb[2],
             self.command[0],
             self.command[1],
-            self.command[2]
+            self.command[2],
+            truth
         )
     }
 }
@@ -71,6 +77,9 @@ pub struct RunSummary {
     pub missing: usize,
     /// Periods run.
     pub steps: usize,
+    /// Euclidean RMSE against the noise-free tip, mm, when the plant knows it: the error
+    /// without the measurement noise.
+    pub rmse_true: Option<f64>,
 }
 
 /// Why a run stopped.
@@ -110,6 +119,8 @@ where
     let mut m = plant.info().initial;
     let (mut se, mut max_error, mut sat_time, mut scored, mut missing) =
         (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
+    let (mut se_true, mut n_true) = (0.0, 0usize);
+    let mut truth = plant.ground_truth();
     for k in 0..steps {
         let t = k as f64 * dt;
         let mut r = reference(t);
@@ -125,6 +136,7 @@ where
             p_fb: out.p_fb,
             command: out.command.as_vector(),
             saturated: out.saturated,
+            truth,
         };
         sink(&row).map_err(RunError::Log)?;
         if t >= score_from - 1e-9 {
@@ -138,12 +150,17 @@ where
                 None => missing += 1,
             }
         }
+        if let (true, Some(p)) = (t >= score_from - 1e-9, truth) {
+            se_true += (r - p).norm_squared();
+            n_true += 1;
+        }
         if out.saturated {
             sat_time += dt;
         }
         m = plant
             .step(out.command)
             .map_err(|source| RunError::Plant { t, source })?;
+        truth = plant.ground_truth();
     }
     let n = scored.max(1) as f64;
     let rmse_axis = (se / n).map(f64::sqrt);
@@ -155,5 +172,6 @@ where
         samples: scored,
         missing,
         steps,
+        rmse_true: (n_true > 0).then(|| (se_true / n_true as f64).sqrt()),
     })
 }

@@ -154,6 +154,13 @@ pub trait Plant {
         self.info().p_max
     }
 
+    /// The noise-free tip behind the last returned measurement, mm, when the plant knows it
+    /// (a simulator). For diagnostics only — how much of a tracking error is measurement
+    /// noise — never for control.
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        None
+    }
+
     /// Ends the session cleanly (an external plant is told to stop). Safe to call twice.
     fn stop(&mut self) -> Result<(), PlantError> {
         Ok(())
@@ -169,6 +176,9 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
     }
     fn stop(&mut self) -> Result<(), PlantError> {
         (**self).stop()
+    }
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        (**self).ground_truth()
     }
 }
 

@@ -85,8 +85,10 @@ pub struct Simulator {
     k0: u64,
     rig: MocapRig,
     latency_steps: u64,
-    in_flight: VecDeque<(u64, Option<Vector3<f64>>)>,
+    /// Frames on their way: (delivery step, measured tip, noise-free tip of the same exposure).
+    in_flight: VecDeque<(u64, Option<Vector3<f64>>, Vector3<f64>)>,
     delivered: Option<Vector3<f64>>,
+    delivered_truth: Vector3<f64>,
     wander: [f64; 3],
     info: PlantInfo,
 }
@@ -126,6 +128,7 @@ impl Simulator {
             k0: 0,
             in_flight: VecDeque::new(),
             delivered: None,
+            delivered_truth: Vector3::zeros(),
             wander: [0.0; 3],
             info: PlantInfo {
                 dt: softctl_core::DT,
@@ -145,8 +148,9 @@ impl Simulator {
         sim.reading = sim.sense(&mut rng);
         sim.rng = rng;
         // a frame of the initial pose, as if the cameras had been running before t = 0
-        let frame = sim.expose();
+        let (frame, truth) = sim.expose();
         sim.delivered = frame;
+        sim.delivered_truth = truth;
         let preroll_steps = (preroll / H).round() as u64;
         let preroll_steps = preroll_steps.div_ceil(STEPS_PER_SAMPLE) * STEPS_PER_SAMPLE;
         for _ in 0..preroll_steps {
@@ -248,9 +252,9 @@ impl Simulator {
         self.reading = self.sense(&mut rng);
         self.rng = rng;
         if self.k % STEPS_PER_SAMPLE == 0 {
-            let frame = self.expose();
+            let (frame, truth) = self.expose();
             self.in_flight
-                .push_back((self.k + self.latency_steps, frame));
+                .push_back((self.k + self.latency_steps, frame, truth));
         }
         used
     }
@@ -270,17 +274,24 @@ impl Simulator {
         })
     }
 
-    fn expose(&mut self) -> Option<Vector3<f64>> {
+    /// One camera frame: the measured tip (or a dropout) and the noise-free tip of the
+    /// same exposure, mm.
+    fn expose(&mut self) -> (Option<Vector3<f64>>, Vector3<f64>) {
         let (p, r) = self.model.geometry.tip_pose(&self.configuration());
-        self.rig.expose(&p, &r, &mut self.rng).map(|y| y * 1e3)
+        let truth = self.rig.ideal(&p, &r) * 1e3;
+        (
+            self.rig.expose(&p, &r, &mut self.rng).map(|y| y * 1e3),
+            truth,
+        )
     }
 
     fn deliver(&mut self) {
-        while let Some(&(at, frame)) = self.in_flight.front() {
+        while let Some(&(at, frame, truth)) = self.in_flight.front() {
             if at > self.k {
                 break;
             }
             self.delivered = frame;
+            self.delivered_truth = truth;
             self.in_flight.pop_front();
         }
     }
@@ -327,6 +338,12 @@ fn sign(x: f64) -> i8 {
 impl Plant for Simulator {
     fn info(&self) -> &PlantInfo {
         &self.info
+    }
+
+    /// What a perfect motion capture would have reported for the frame behind the last
+    /// measurement: same exposure, no marker noise, no dropout.
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        Some(self.delivered_truth)
     }
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {

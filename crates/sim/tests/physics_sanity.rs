@@ -202,3 +202,22 @@ fn latency_delays_the_tip_by_one_sample() {
         );
     }
 }
+
+#[test]
+fn ground_truth_is_the_noise_free_measurement_of_the_same_frame() {
+    let cmd = PressureCommand::saturate([200.0, 20.0, 90.0], 241.0).unwrap();
+    let mut quiet = Simulator::new(SimParams::default().noiseless(), 4).unwrap();
+    let mut noisy = Simulator::new(SimParams::default(), 4).unwrap();
+    let mut worst = 0.0f64;
+    for _ in 0..100 {
+        let m = quiet.step(cmd).unwrap();
+        assert!((m.tip.unwrap() - quiet.ground_truth().unwrap()).norm() < 1e-9);
+        let n = noisy.step(cmd).unwrap();
+        if let Some(tip) = n.tip {
+            worst = worst.max((tip - noisy.ground_truth().unwrap()).norm());
+        }
+    }
+    // the noisy plant's measurement differs from its truth by the marker noise (~1 mm), not
+    // by the tip's motion over a sample (~20 mm here)
+    assert!(worst > 0.1 && worst < 6.0, "{worst}");
+}
