@@ -91,6 +91,7 @@ fn row_args(
         kp: 2.0,
         ki: 5.0,
         feedback_map: map,
+        inversion: track::InversionArg::Offline,
         plain_pi: false,
         out: PathBuf::new(),
         json: false,

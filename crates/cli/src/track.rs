@@ -9,9 +9,10 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::closed_loop::{LOG_HEADER, LogRow, RunSummary, run};
+use softctl_core::controller::FeedforwardSolver;
 use softctl_core::controller::{Controller, ControllerConfig, Mode};
 use softctl_core::feedback::{FeedbackMap, Gains};
-use softctl_core::inversion::RealTimeInverter;
+use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
 use softctl_core::model::LearnedModel;
 use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
@@ -52,6 +53,44 @@ pub enum MapArg {
     Paper,
 }
 
+/// Feedforward solvers on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum InversionArg {
+    /// Multi-start bounded Levenberg-Marquardt per point (the paper used fmincon for
+    /// precomputed trajectories).
+    Offline,
+    /// Warm-started projected Gauss-Newton (the paper's real-time solver).
+    Realtime,
+}
+
+/// The feedforward solver chosen with `--inversion`.
+#[derive(Debug, Clone)]
+pub enum Solver {
+    /// Multi-start LM.
+    Offline(OfflineInverter),
+    /// Warm-started GN.
+    Realtime(RealTimeInverter),
+}
+
+impl FeedforwardSolver for Solver {
+    fn solve(
+        &mut self,
+        map: &softctl_core::static_map::StaticMap,
+        reference: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        match self {
+            Solver::Offline(s) => s.solve(map, reference),
+            Solver::Realtime(s) => s.solve(map, reference),
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            Solver::Offline(s) => FeedforwardSolver::reset(s),
+            Solver::Realtime(s) => FeedforwardSolver::reset(s),
+        }
+    }
+}
+
 /// Arguments of `softctl track`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
@@ -81,6 +120,9 @@ pub struct Args {
     /// Feedback map.
     #[arg(long, value_enum, default_value = "jacobian")]
     pub feedback_map: MapArg,
+    /// Feedforward inversion of eq. (6).
+    #[arg(long, value_enum, default_value = "offline")]
+    pub inversion: InversionArg,
     /// The paper's plain PI: integrate even while saturated (no anti-windup).
     #[arg(long)]
     pub plain_pi: bool,
@@ -200,12 +242,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         ..ControllerConfig::default()
     };
     let m_paper = model.residual.feedback_map_paper();
-    let mut controller = Controller::new(
-        config,
-        model.map.clone(),
-        m_paper,
-        RealTimeInverter::default(),
-    );
+    let solver = match args.inversion {
+        InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
+        InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
+    };
+    let mut controller = Controller::new(config, model.map.clone(), m_paper, solver);
     let steps = (traj.duration() / plant.dt()).ceil() as usize;
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
