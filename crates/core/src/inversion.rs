@@ -746,12 +746,13 @@ impl Inverter for RealTimeInverter {
     }
 }
 
-impl FeedforwardSolver for RealTimeInverter {
-    /// [`Inverter::step`]; on an error (non-finite reference) the previous command is held.
+/// Every inverter is a feedforward solver for the controller: [`Inverter::step`], and on
+/// an error (non-finite reference) the previous command is held.
+impl<T: Inverter> FeedforwardSolver for T {
     fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
         match self.step(map, reference) {
             Ok(sol) => sol.pressure,
-            Err(_) => held(&self.previous, map.p_max),
+            Err(_) => held(&self.previous(), map.p_max),
         }
     }
 
@@ -912,20 +913,6 @@ impl Inverter for OfflineInverter {
 
     fn set_previous(&mut self, previous: Vector3<f64>) {
         self.previous = previous;
-    }
-}
-
-impl FeedforwardSolver for OfflineInverter {
-    /// [`Inverter::step`]; on an error (non-finite reference) the previous command is held.
-    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
-        match self.step(map, reference) {
-            Ok(sol) => sol.pressure,
-            Err(_) => held(&self.previous, map.p_max),
-        }
-    }
-
-    fn reset(&mut self) {
-        Inverter::reset(self);
     }
 }
 
