@@ -15,6 +15,7 @@
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
 //! | [`excitation`] | the staircase pressure excitation of Section III-A |
+//! | [`stability`] | appendix: A_aug and ρ(A_aug) (the `paper` formulation) |
 //! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
 //! | [`inversion`] | eq. (6): bounded inversion of the static map, real-time Gauss-Newton and offline multi-start LM |
 //! | [`workspace`] | Fig. 2, Section IV-B: half-ellipsoid workspace fit and projection of references |
@@ -36,6 +37,7 @@ pub mod linalg;
 pub mod model;
 pub mod plant;
 pub mod residual;
+pub mod stability;
 pub mod static_map;
 pub mod trajectory;
 pub mod workspace;

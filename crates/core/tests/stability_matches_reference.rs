@@ -1,0 +1,70 @@
+//! ρ(A_aug) of the `paper` formulation against an independent numpy computation.
+//!
+//! `fixtures/stability_paper.json` was made by `python3 reference/stability.py` from the
+//! A, B, S_z, S_u that `reference/identify.py` identified on the committed fixture
+//! (`fixtures/reference_unit1_150s.json`): 13 gain sets, diagonal ones at the paper's
+//! magnitudes (K_P ~ 2, K_I ~ 10; 5, 5; 10, 1) and full 3 × 3 ones. softctl assembles A_aug
+//! from the same A, B, S_z, S_u and must agree to 1e-9.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use serde_json::Value;
+use softctl_core::feedback::Gains;
+use softctl_core::residual::ResidualModel;
+use softctl_core::stability::{augmented_matrix_paper, spectral_radius_paper};
+
+fn matrix(v: &Value) -> DMatrix<f64> {
+    let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();
+    DMatrix::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+}
+
+#[test]
+fn rho_of_the_augmented_matrix_matches_numpy() {
+    let r: Value =
+        serde_json::from_str(include_str!("fixtures/reference_unit1_150s.json")).unwrap();
+    let cases: Value = serde_json::from_str(include_str!("fixtures/stability_paper.json")).unwrap();
+    let a = matrix(&r["A"]);
+    let nz = a.nrows();
+    let vec = |k: &str| -> Vec<f64> { serde_json::from_value(r[k].clone()).unwrap() };
+    let su = vec("s_u");
+    let model = ResidualModel {
+        history: nz / 3 - 1,
+        a,
+        b: matrix(&r["B"]),
+        mu_z: DVector::from_vec(vec("mu_z")),
+        mu_z_next: DVector::from_vec(vec("mu_z")),
+        s_z: DVector::from_vec(vec("s_z")),
+        mu_u: Vector3::from_vec(vec("mu_u")),
+        s_u: Vector3::new(su[0], su[1], su[2]),
+        lambda: 1e-4,
+        n_snapshots: 0,
+    };
+    let cases = cases["cases"].as_array().unwrap();
+    assert_eq!(cases.len(), 13);
+    for (i, c) in cases.iter().enumerate() {
+        let g = |k: &str| Matrix3::from_fn(|r, col| c[k][r][col].as_f64().unwrap());
+        let gains = Gains {
+            k_p: g("kp"),
+            k_i: g("ki"),
+        };
+        let aug = augmented_matrix_paper(&model, &gains, 0.02, 1e-4);
+        for (what, got, want) in [
+            ("A_aug[0,0]", aug[(0, 0)], c["a_aug_00"].as_f64().unwrap()),
+            (
+                "A_aug[0,n_z]",
+                aug[(0, nz)],
+                c["a_aug_0_nz"].as_f64().unwrap(),
+            ),
+        ] {
+            assert!(
+                (got - want).abs() <= 1e-9 * want.abs().max(1.0),
+                "case {i} {what}: {got} vs {want}"
+            );
+        }
+        let rho = spectral_radius_paper(&model, &gains, 0.02, 1e-4).unwrap();
+        let want = c["rho"].as_f64().unwrap();
+        assert!(
+            (rho - want).abs() <= 1e-9 * want.max(1e-3),
+            "case {i}: rho {rho} vs numpy {want}"
+        );
+    }
+}
