@@ -107,7 +107,7 @@ fn trials(row: &track::Args, dir: &Path) -> Result<(f64, [f64; 3], f64)> {
         let out = if i == 0 {
             dir.to_path_buf()
         } else {
-            dir.with_extension(format!("trial{}", i + 1))
+            PathBuf::from(format!("{}.trial{}", dir.display(), i + 1))
         };
         let args = track::Args {
             seed,
