@@ -8,6 +8,7 @@ use std::io::Write;
 
 use nalgebra::Vector3;
 
+use crate::csv::{self, CsvError};
 use crate::plant::{Measurement, PressureCommand};
 
 /// The ten columns of a dataset, in order.
@@ -112,64 +113,10 @@ pub struct Dataset {
 /// where there is one (line 1 is the header).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DatasetError {
-    /// No header at all.
-    #[error("{file}: empty file, expected the header `{HEADER}`")]
-    Empty {
-        /// File name.
-        file: String,
-    },
-    /// A required column is absent from the header.
-    #[error("{file} line 1: missing column `{name}` (the header must be `{HEADER}`)")]
-    MissingColumn {
-        /// File name.
-        file: String,
-        /// The absent column.
-        name: &'static str,
-    },
-    /// The header names a column twice.
-    #[error("{file} line 1: column `{name}` appears twice")]
-    DuplicateColumn {
-        /// File name.
-        file: String,
-        /// The repeated column.
-        name: String,
-    },
-    /// A row with another number of fields than the header.
-    #[error("{file} line {line}: {found} fields, the header has {expected}")]
-    FieldCount {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Fields in the row.
-        found: usize,
-        /// Fields in the header.
-        expected: usize,
-    },
-    /// A field that does not parse as a number.
-    #[error("{file} line {line}, column {column}: `{value}` is not a number")]
-    NotANumber {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Column name.
-        column: &'static str,
-        /// The text found.
-        value: String,
-    },
-    /// NaN or infinity.
-    #[error("{file} line {line}, column {column}: {value} is not a finite number")]
-    NotFinite {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Column name.
-        column: &'static str,
-        /// The value.
-        value: f64,
-    },
+    /// The file's shape or a number is wrong (header, field count, non-numeric or
+    /// non-finite value).
+    #[error(transparent)]
+    Csv(#[from] CsvError),
     /// An empty field where a value is required (only a whole tip, x, y and z together, may
     /// be missing).
     #[error(
@@ -235,75 +182,19 @@ impl Dataset {
     /// ```
     pub fn parse_csv(name: &str, text: &str, dt: f64) -> Result<Self, DatasetError> {
         let file = || name.to_owned();
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-        let header = loop {
-            match lines.next() {
-                None => return Err(DatasetError::Empty { file: file() }),
-                Some((_, l)) if l.trim().is_empty() => continue,
-                Some((_, l)) => break l,
-            }
-        };
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
-        for (i, n) in names.iter().enumerate() {
-            if names[..i].contains(n) {
-                return Err(DatasetError::DuplicateColumn {
-                    file: file(),
-                    name: (*n).to_owned(),
-                });
-            }
-        }
-        let mut index = [0usize; 10];
-        for (j, col) in COLUMNS.iter().enumerate() {
-            index[j] = names
-                .iter()
-                .position(|n| n == col)
-                .ok_or(DatasetError::MissingColumn {
-                    file: file(),
-                    name: col,
-                })?;
-        }
+        let mut lines = csv::lines(text);
+        let header = csv::header(name, lines.next(), &COLUMNS, HEADER)?;
         let mut samples = Vec::with_capacity(text.len() / 64);
-        let mut fields: Vec<&str> = Vec::with_capacity(names.len());
+        let mut fields: Vec<&str> = Vec::with_capacity(header.fields);
         let mut values = [0.0f64; 10];
         for (line, l) in lines {
-            if l.trim().is_empty() {
-                continue;
-            }
-            fields.clear();
-            fields.extend(l.split(','));
-            if fields.len() != names.len() {
-                return Err(DatasetError::FieldCount {
-                    file: file(),
-                    line,
-                    found: fields.len(),
-                    expected: names.len(),
-                });
-            }
+            csv::split(name, line, l, &header, &mut fields)?;
             let mut empty = [false; 10];
             for j in 0..10 {
-                let raw = fields[index[j]].trim();
-                if raw.is_empty() {
-                    empty[j] = true;
-                    continue;
+                match csv::number(name, line, COLUMNS[j], fields[header.index[j]])? {
+                    Some(v) => values[j] = v,
+                    None => empty[j] = true,
                 }
-                let v: f64 = raw.parse().map_err(|_| DatasetError::NotANumber {
-                    file: file(),
-                    line,
-                    column: COLUMNS[j],
-                    value: raw.chars().take(40).collect(),
-                })?;
-                if !v.is_finite() {
-                    return Err(DatasetError::NotFinite {
-                        file: file(),
-                        line,
-                        column: COLUMNS[j],
-                        value: v,
-                    });
-                }
-                values[j] = v;
             }
             let tip_missing = empty[7] && empty[8] && empty[9];
             if let Some(j) = (0..10).find(|&j| empty[j] && !(j >= 7 && tip_missing)) {
@@ -408,10 +299,10 @@ mod tests {
     fn every_defect_is_named() {
         let e = |body: &str| parse(body).unwrap_err().to_string();
         assert_eq!(
-            Dataset::parse_csv("d.csv", "", 0.02).unwrap_err(),
-            DatasetError::Empty {
-                file: "d.csv".into()
-            }
+            Dataset::parse_csv("d.csv", "", 0.02)
+                .unwrap_err()
+                .to_string(),
+            "d.csv: empty file, expected the header `t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z`"
         );
         assert!(matches!(
             parse("").unwrap_err(),
@@ -444,15 +335,19 @@ mod tests {
             "d.csv line 3: rows 0.01 s apart, expected the 0.02 s period (50 Hz)"
         );
         let dup = Dataset::parse_csv("d.csv", "t,t,P1_cmd\n", 0.02).unwrap_err();
-        assert!(matches!(dup, DatasetError::DuplicateColumn { .. }));
+        assert!(matches!(
+            dup,
+            DatasetError::Csv(CsvError::DuplicateColumn { .. })
+        ));
         let missing =
             Dataset::parse_csv("d.csv", "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y\n", 0.02).unwrap_err();
         assert_eq!(
             missing,
-            DatasetError::MissingColumn {
+            DatasetError::Csv(CsvError::MissingColumn {
                 file: "d.csv".into(),
-                name: "z"
-            }
+                name: "z",
+                header: HEADER,
+            })
         );
     }
 

@@ -13,6 +13,7 @@
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
 //! | [`closed_loop`] | the loop reference → controller → plant, its log and RMSE |
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
+//! | [`csv`] | the strict CSV reading shared by datasets and path files |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
 //! | [`excitation`] | the staircase pressure excitation of Section III-A |
 //! | [`stability`] | appendix: A_aug and ρ(A_aug) (the `paper` formulation) |
@@ -28,6 +29,7 @@
 
 pub mod closed_loop;
 pub mod controller;
+pub mod csv;
 pub mod dataset;
 pub mod excitation;
 pub mod feedback;

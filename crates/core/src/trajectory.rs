@@ -103,6 +103,7 @@
 
 use nalgebra::Vector3;
 
+use crate::csv::{self, CsvError};
 use crate::workspace::HalfEllipsoid;
 
 /// Floor of the reachable band above the rest pose's height, mm.
@@ -199,6 +200,9 @@ impl std::fmt::Display for Kind {
 /// The three columns of a path file besides `t`, and `t`, in the order of the header.
 pub const PATH_COLUMNS: [&str; 4] = ["t", "x", "y", "z"];
 
+/// The header of a path file.
+pub const PATH_HEADER: &str = "t,x,y,z";
+
 /// What is wrong with a trajectory request or a path file. Path-file variants name the
 /// file, and the line and column where there is one (line 1 is the header).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -254,40 +258,10 @@ pub enum TrajectoryError {
     /// [`Trajectory::generate`] was asked for [`Kind::Path`].
     #[error("path trajectories are read from a file (Trajectory::from_path_csv), not generated")]
     NotGenerated,
-    /// No header at all.
-    #[error("{file}: empty file, expected the header `t,x,y,z`")]
-    Empty {
-        /// File name.
-        file: String,
-    },
-    /// A required column is absent from the header.
-    #[error("{file} line 1: missing column `{name}` (the header must be `t,x,y,z`)")]
-    MissingColumn {
-        /// File name.
-        file: String,
-        /// The absent column.
-        name: &'static str,
-    },
-    /// The header names a column twice.
-    #[error("{file} line 1: column `{name}` appears twice")]
-    DuplicateColumn {
-        /// File name.
-        file: String,
-        /// The repeated column.
-        name: String,
-    },
-    /// A row with another number of fields than the header.
-    #[error("{file} line {line}: {found} fields, the header has {expected}")]
-    FieldCount {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Fields in the row.
-        found: usize,
-        /// Fields in the header.
-        expected: usize,
-    },
+    /// The file's shape or a number is wrong (header, field count, non-numeric or
+    /// non-finite value).
+    #[error(transparent)]
+    Csv(#[from] CsvError),
     /// An empty field.
     #[error("{file} line {line}, column {column}: empty field")]
     MissingValue {
@@ -297,30 +271,6 @@ pub enum TrajectoryError {
         line: usize,
         /// Column name.
         column: &'static str,
-    },
-    /// A field that does not parse as a number.
-    #[error("{file} line {line}, column {column}: `{value}` is not a number")]
-    NotANumber {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Column name.
-        column: &'static str,
-        /// The text found.
-        value: String,
-    },
-    /// NaN or infinity.
-    #[error("{file} line {line}, column {column}: {value} is not a finite number")]
-    NotFinite {
-        /// File name.
-        file: String,
-        /// 1-based line.
-        line: usize,
-        /// Column name.
-        column: &'static str,
-        /// The value.
-        value: f64,
     },
     /// A negative time (the loop starts at t = 0).
     #[error("{file} line {line}, column t: t = {t} s is negative (paths start at t ≥ 0)")]
@@ -1118,70 +1068,21 @@ impl Trajectory {
     /// ```
     pub fn from_path_csv(name: &str, text: &str) -> Result<Self, TrajectoryError> {
         let file = || name.to_owned();
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
-            .filter(|(_, l)| !l.trim().is_empty());
-        let Some((_, header)) = lines.next() else {
-            return Err(TrajectoryError::Empty { file: file() });
-        };
-        let names: Vec<&str> = header.split(',').map(str::trim).collect();
-        for (i, n) in names.iter().enumerate() {
-            if names[..i].contains(n) {
-                return Err(TrajectoryError::DuplicateColumn {
-                    file: file(),
-                    name: (*n).to_owned(),
-                });
-            }
-        }
-        let mut index = [0usize; 4];
-        for (k, column) in PATH_COLUMNS.iter().enumerate() {
-            index[k] =
-                names
-                    .iter()
-                    .position(|n| n == column)
-                    .ok_or(TrajectoryError::MissingColumn {
-                        file: file(),
-                        name: column,
-                    })?;
-        }
+        let mut lines = csv::lines(text);
+        let header = csv::header(name, lines.next(), &PATH_COLUMNS, PATH_HEADER)?;
         let mut samples: Vec<(f64, Vector3<f64>)> = Vec::new();
+        let mut fields: Vec<&str> = Vec::with_capacity(header.fields);
         for (line, row) in lines {
-            let fields: Vec<&str> = row.split(',').map(str::trim).collect();
-            if fields.len() != names.len() {
-                return Err(TrajectoryError::FieldCount {
-                    file: file(),
-                    line,
-                    found: fields.len(),
-                    expected: names.len(),
-                });
-            }
+            csv::split(name, line, row, &header, &mut fields)?;
             let mut values = [0.0; 4];
             for (k, column) in PATH_COLUMNS.iter().enumerate() {
-                let text = fields[index[k]];
-                if text.is_empty() {
-                    return Err(TrajectoryError::MissingValue {
+                values[k] = csv::number(name, line, column, fields[header.index[k]])?.ok_or(
+                    TrajectoryError::MissingValue {
                         file: file(),
                         line,
                         column,
-                    });
-                }
-                let value: f64 = text.parse().map_err(|_| TrajectoryError::NotANumber {
-                    file: file(),
-                    line,
-                    column,
-                    value: text.to_owned(),
-                })?;
-                if !value.is_finite() {
-                    return Err(TrajectoryError::NotFinite {
-                        file: file(),
-                        line,
-                        column,
-                        value,
-                    });
-                }
-                values[k] = value;
+                    },
+                )?;
             }
             let t = values[0];
             if t < 0.0 {
