@@ -13,8 +13,10 @@ mod identify;
 mod model_io;
 mod plant_spec;
 mod plot;
+mod progress;
 mod reproduce;
 mod serve_plant;
+mod stability;
 mod track;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -39,6 +41,9 @@ enum Command {
     ServePlant(serve_plant::Args),
     /// Step responses and the hysteresis loop of a simulated unit, with figures.
     Characterize(characterize::Args),
+    /// ρ(A_aug) of the learned closed loop: check gains, screen random ones, validate on
+    /// the plant (Section IV-C, Fig. 11, appendix).
+    Stability(stability::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
     /// Measure the speed of the simulator (and, later, the controller).
@@ -66,6 +71,7 @@ fn main() -> ExitCode {
         Command::Inspect(a) => identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
+        Command::Stability(a) => stability::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
     };

@@ -88,8 +88,8 @@ fn row_args(
         trajectory: name.into(),
         speed,
         mode,
-        kp: 2.0,
-        ki: 5.0,
+        kp: softctl_core::feedback::DEFAULT_KP,
+        ki: softctl_core::feedback::DEFAULT_KI,
         feedback_map: map,
         inversion: track::InversionArg::Offline,
         plain_pi: false,
@@ -133,11 +133,13 @@ fn tables(
 ) -> Result<()> {
     writeln!(
         md,
-        "## Table II: reference tracking, RMSE (mm), mean of 3 trials (noise seeds 1-3), K_P = 2, K_I = 5\n"
+        "## Table II: reference tracking, RMSE (mm), mean of 3 trials (noise seeds 1-3), K_P = {}, K_I = {} (softctl's default, chosen by least predicted ρ(A_aug); the paper's K_P = 2, K_I = 5 beside it)\n",
+        softctl_core::feedback::DEFAULT_KP,
+        softctl_core::feedback::DEFAULT_KI
     )?;
     writeln!(
         md,
-        "| trajectory | speed (mm/s) | default map (Jacobian) | trials | vs noise-free tip | literal `paper` map | paper |\n|---|---|---|---|---|---|---|"
+        "| trajectory | speed (mm/s) | default map (Jacobian) | trials | vs noise-free tip | paper's gains (2, 5) | literal `paper` map | paper |\n|---|---|---|---|---|---|---|---|"
     )?;
     let mut t2 = Vec::new();
     for (name, speed, paper) in PAPER_TABLE_II {
@@ -151,12 +153,20 @@ fn tables(
             &row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Paper),
             &runs.join(format!("table2_paper_{tag}")),
         )?;
+        let (mean_g, _, _) = trials(
+            &track::Args {
+                kp: 2.0,
+                ki: 5.0,
+                ..row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Jacobian)
+            },
+            &runs.join(format!("table2_gains25_{tag}")),
+        )?;
         writeln!(
             md,
-            "| {name} | {speed} | **{mean:.2}** | {:.2} / {:.2} / {:.2} | {truth:.2} | {mean_p:.2} | {paper:.2} |",
+            "| {name} | {speed} | **{mean:.2}** | {:.2} / {:.2} / {:.2} | {truth:.2} | {mean_g:.2} | {mean_p:.2} | {paper:.2} |",
             r[0], r[1], r[2]
         )?;
-        t2.push(serde_json::json!({"trajectory": name, "speed": speed, "rmse_mm": mean, "trials": r, "rmse_true_mm": truth, "rmse_paper_map_mm": mean_p, "paper": paper}));
+        t2.push(serde_json::json!({"trajectory": name, "speed": speed, "rmse_mm": mean, "trials": r, "rmse_true_mm": truth, "rmse_paper_gains_mm": mean_g, "rmse_paper_map_mm": mean_p, "paper": paper}));
     }
     writeln!(
         md,

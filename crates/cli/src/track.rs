@@ -111,11 +111,11 @@ pub struct Args {
     /// Controller mode.
     #[arg(long, value_enum, default_value = "ff+fb")]
     pub mode: ModeArg,
-    /// Proportional gain (K_P = kp·I).
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    /// Proportional gain (K_P = kp·I; default: least predicted ρ(A_aug), docs/stability.md).
+    #[arg(long, default_value_t = softctl_core::feedback::DEFAULT_KP, allow_negative_numbers = true)]
     pub kp: f64,
-    /// Integral gain (K_I = ki·I), 1/s.
-    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    /// Integral gain (K_I = ki·I), 1/s (the paper's tracking runs used 5).
+    #[arg(long, default_value_t = softctl_core::feedback::DEFAULT_KI, allow_negative_numbers = true)]
     pub ki: f64,
     /// Feedback map.
     #[arg(long, value_enum, default_value = "jacobian")]

@@ -70,7 +70,7 @@ impl Default for ControllerConfig {
         Self {
             mode: Mode::FfFb,
             feedback_map: FeedbackMap::Jacobian,
-            gains: Gains::paper(),
+            gains: Gains::default_jacobian(),
             alpha: ALPHA,
             anti_windup: true,
             p_max: crate::P_MAX_KPA,
@@ -293,7 +293,7 @@ mod tests {
         let m_pinv = regularized_pinv(&g, ALPHA);
         assert_relative_eq!(
             out.p_fb,
-            m_pinv * (Gains::paper().k_i * e_before),
+            m_pinv * (c.config.gains.k_i * e_before),
             epsilon = 1e-9
         );
     }

@@ -20,6 +20,11 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+/// The default proportional gain (see [`Gains::default_jacobian`]).
+pub const DEFAULT_KP: f64 = 2.0;
+/// The default integral gain, 1/s (see [`Gains::default_jacobian`]).
+pub const DEFAULT_KI: f64 = 10.0;
+
 /// Tikhonov parameter α of the pseudo-inverse (paper: 1e-4).
 pub const ALPHA: f64 = 1e-4;
 
@@ -47,6 +52,15 @@ impl Gains {
     /// The paper's gains (Section IV): K_P = diag(2, 2, 2), K_I = diag(5, 5, 5).
     pub fn paper() -> Self {
         Self::diagonal(2.0, 5.0)
+    }
+
+    /// softctl's default for the default (Jacobian) feedback map: K_P = diag(2),
+    /// K_I = diag(10), the diagonal gains of least predicted ρ(A_aug) on the default
+    /// simulated unit (0.899, against 0.960 for the paper's), chosen with
+    /// `softctl stability --grid` (docs/stability.md). The paper reports the same pair as
+    /// its representative stable magnitudes (Fig. 11a).
+    pub fn default_jacobian() -> Self {
+        Self::diagonal(DEFAULT_KP, DEFAULT_KI)
     }
 
     /// Diagonal gains `k_p I`, `k_i I`.

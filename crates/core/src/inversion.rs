@@ -761,6 +761,56 @@ impl<T: Inverter> FeedforwardSolver for T {
     }
 }
 
+/// Feedforward pressures solved once, in order, for a known reference sequence (the paper
+/// precomputed its trajectories with `fmincon`), then replayed: runs that share a reference
+/// (trials with other noise seeds, gain screening) solve eq. (6) only once.
+///
+/// [`FeedforwardSolver::solve`] returns the stored pressure when `reference` is exactly the
+/// next stored reference; once a reference departs from the sequence (a user's marker, a
+/// reset-free restart) it asks the fallback solver from then on, so the answer is always
+/// that of a real solve.
+#[derive(Debug, Clone)]
+pub struct Precomputed<S> {
+    table: std::sync::Arc<[(Vector3<f64>, Vector3<f64>)]>,
+    next: usize,
+    fallback: S,
+}
+
+impl<S: FeedforwardSolver + Clone> Precomputed<S> {
+    /// Solves `references` in order with a copy of `solver` (so warm starts chain exactly
+    /// as they would online) and keeps `solver` itself as the fallback.
+    pub fn new(map: &StaticMap, references: &[Vector3<f64>], solver: S) -> Self {
+        let mut online = solver.clone();
+        let table = references
+            .iter()
+            .map(|r| (*r, online.solve(map, r)))
+            .collect();
+        Self {
+            table,
+            next: 0,
+            fallback: solver,
+        }
+    }
+}
+
+impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
+    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
+        if let Some((r, p)) = self.table.get(self.next) {
+            if r == reference {
+                self.next += 1;
+                return *p;
+            }
+        }
+        self.next = usize::MAX;
+        self.fallback.solve(map, reference)
+    }
+
+    fn reset(&mut self) {
+        self.next = 0;
+        self.fallback.reset();
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // The offline solver.
 
@@ -1140,5 +1190,33 @@ mod tests {
         assert!(solve_free(&h, &g, &[true; 3], 0.0).x < 0.0);
         let s = active_set_step(&h, &g, &u, 0.0);
         assert!(s.x.abs() < 1e-300 && s.z > 0.0, "{s:?}");
+    }
+
+    #[test]
+    fn precomputed_replays_the_online_sequence_and_falls_back_when_it_departs() {
+        let map = map();
+        let refs: Vec<Vector3<f64>> = (0..20)
+            .map(|k| {
+                map.predict(&Vector3::new(
+                    40.0 + 5.0 * k as f64,
+                    100.0,
+                    150.0 - 3.0 * k as f64,
+                ))
+            })
+            .collect();
+        let mut online = OfflineInverter::default();
+        let want: Vec<Vector3<f64>> = refs.iter().map(|r| online.solve(&map, r)).collect();
+        let mut pre = Precomputed::new(&map, &refs, OfflineInverter::default());
+        for _ in 0..2 {
+            for (r, w) in refs.iter().zip(&want) {
+                assert_eq!(pre.solve(&map, r), *w);
+            }
+            FeedforwardSolver::reset(&mut pre);
+        }
+        // a reference off the sequence gets a real solve, and so does everything after it
+        let off = map.predict(&Vector3::new(10.0, 20.0, 30.0));
+        let mut fresh = OfflineInverter::default();
+        assert_eq!(pre.solve(&map, &off), fresh.solve(&map, &off));
+        assert_eq!(pre.solve(&map, &refs[1]), fresh.solve(&map, &refs[1]));
     }
 }

@@ -42,6 +42,7 @@ pub mod residual;
 pub mod stability;
 pub mod static_map;
 pub mod trajectory;
+pub mod validation;
 pub mod workspace;
 
 pub use plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};

@@ -20,12 +20,30 @@
 //! | `C` | `[I₃ 0]` | 3 × n_z |
 //! | `K_P, K_I` | task-space gains (full 3 × 3) | 3 × 3 |
 //!
-//! The default (Jacobian) formulation gets its own A_aug in issue 5.
+//! `jacobian` formulation (the default; derivation in docs/stability.md), state
+//! (δz_k, δP_k, δE_{k+1}) about an equilibrium at pressure P*, with J = ∂f/∂P(P*) the
+//! static map's Jacobian, `A_p = S_z A S_z⁻¹`, `B_p = S_z B S_u⁻¹` the model in mm and kPa,
+//! and `M⁺` the pseudo-inverse of the Jacobian the controller inverts:
+//!
+//! ```text
+//! δp_{k+1}   = J δP_k + C (A_p δz_k + B_p δP_k)          tip: static part + residual
+//! δP_{k+1}   = M⁺ (−K_P δp_{k+1} + K_I δE_{k+1})          the controller's command
+//! δE_{k+2}   = δE_{k+1} − dt δp_{k+1}                     its integral, e = −δp
+//! δz_{k+1}   = [δp_{k+1} − J δP_{k+1}; δz_k shifted]      the residual history (eq. 7)
+//! ```
+//!
+//! The residual model is read as what it learned from the staircase record: within a
+//! hold `P_{k+1} = P_k`, so its one-step prediction is the residual of the next
+//! measurement against the *current* command, `p_{k+1} − f(P_k)`. That makes the loop
+//! causal (the measurement that the next command reacts to does not depend on it).
 
-use nalgebra::{DMatrix, Matrix3};
+use nalgebra::{DMatrix, Matrix3, Vector3};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
 
-use crate::feedback::{Gains, regularized_pinv};
+use crate::feedback::{FeedbackMap, Gains, regularized_pinv};
 use crate::linalg::{EigenError, spectral_radius};
+use crate::model::LearnedModel;
 use crate::residual::ResidualModel;
 
 /// The `paper` formulation's A_aug for gains `gains`, sample period `dt` (s) and the
@@ -62,6 +80,211 @@ pub fn spectral_radius_paper(
     alpha: f64,
 ) -> Result<f64, EigenError> {
     spectral_radius(&augmented_matrix_paper(model, gains, dt, alpha))
+}
+
+/// The default (`jacobian`) formulation's A_aug, size n_z + 6, for the plant's static-map
+/// Jacobian `j` at the operating pressure, the Jacobian `m` the controller inverts (the
+/// same `j` with feedforward; the pressure-cube centre's in FB-only mode), gains `gains`,
+/// period `dt` (s) and Tikhonov α. State order (δz, δP, δE).
+pub fn augmented_matrix_jacobian(
+    model: &ResidualModel,
+    j: &Matrix3<f64>,
+    m: &Matrix3<f64>,
+    gains: &Gains,
+    dt: f64,
+    alpha: f64,
+) -> DMatrix<f64> {
+    let nz = model.n_z();
+    let n = nz + 6;
+    let m_pinv = regularized_pinv(m, alpha);
+    let kp = m_pinv * gains.k_p;
+    let ki = m_pinv * gains.k_i;
+    // δp_{k+1} = y_z δz + y_u δP: C A_p (3 × n_z) and J + C B_p (3 × 3)
+    let y_z = DMatrix::from_fn(3, nz, |i, c| model.s_z[i] * model.a[(i, c)] / model.s_z[c]);
+    let y_u = j + Matrix3::from_fn(|i, c| model.s_z[i] * model.b[(i, c)] / model.s_u[c]);
+    let to_d = |m: &Matrix3<f64>| DMatrix::from_fn(3, 3, |i, c| m[(i, c)]);
+    // the row block of δp_{k+1} over the whole state
+    let mut y = DMatrix::zeros(3, n);
+    y.view_mut((0, 0), (3, nz)).copy_from(&y_z);
+    y.view_mut((0, nz), (3, 3)).copy_from(&to_d(&y_u));
+    // δP_{k+1} = −M⁺K_P δp_{k+1} + M⁺K_I δE_{k+1}
+    let mut u = -to_d(&kp) * &y;
+    let mut ki_part = u.view_mut((0, nz + 3), (3, 3));
+    ki_part += to_d(&ki);
+    // δE_{k+2} = δE_{k+1} − dt δp_{k+1}
+    let mut e = -dt * &y;
+    let mut e_part = e.view_mut((0, nz + 3), (3, 3));
+    e_part += DMatrix::identity(3, 3);
+    // newest residual δp_{k+1} − J δP_{k+1}
+    let r = &y - to_d(j) * &u;
+    let mut a = DMatrix::zeros(n, n);
+    a.view_mut((0, 0), (3, n)).copy_from(&r);
+    for i in 3..nz {
+        a[(i, i - 3)] = 1.0;
+    }
+    a.view_mut((nz, 0), (3, n)).copy_from(&u);
+    a.view_mut((nz + 3, 0), (3, n)).copy_from(&e);
+    a
+}
+
+/// ρ(A_aug) of the `jacobian` formulation (arguments as [`augmented_matrix_jacobian`]).
+pub fn spectral_radius_jacobian(
+    model: &ResidualModel,
+    j: &Matrix3<f64>,
+    m: &Matrix3<f64>,
+    gains: &Gains,
+    dt: f64,
+    alpha: f64,
+) -> Result<f64, EigenError> {
+    spectral_radius(&augmented_matrix_jacobian(model, j, m, gains, dt, alpha))
+}
+
+/// Where and how a closed loop is linearised: everything A_aug needs besides the gains.
+#[derive(Debug, Clone)]
+pub struct LoopPoint<'a> {
+    /// The residual model.
+    pub model: &'a ResidualModel,
+    /// Which M the controller inverts.
+    pub formulation: FeedbackMap,
+    /// The static map's Jacobian at the operating pressure, mm/kPa.
+    pub j: Matrix3<f64>,
+    /// The Jacobian the controller inverts (the same `j` in FF+FB mode).
+    pub m: Matrix3<f64>,
+    /// Sample period, s.
+    pub dt: f64,
+    /// Tikhonov α of M⁺.
+    pub alpha: f64,
+}
+
+impl<'a> LoopPoint<'a> {
+    /// The FF+FB loop of `model` at the operating pressure `p` (kPa): M = J(p).
+    pub fn at_pressure(
+        model: &'a LearnedModel,
+        formulation: FeedbackMap,
+        p: &Vector3<f64>,
+    ) -> Self {
+        let j = model.map.jacobian(p);
+        Self {
+            model: &model.residual,
+            formulation,
+            j,
+            m: j,
+            dt: model.dt,
+            alpha: crate::feedback::ALPHA,
+        }
+    }
+
+    /// A_aug for `gains`.
+    pub fn matrix(&self, gains: &Gains) -> DMatrix<f64> {
+        match self.formulation {
+            FeedbackMap::Jacobian => {
+                augmented_matrix_jacobian(self.model, &self.j, &self.m, gains, self.dt, self.alpha)
+            }
+            FeedbackMap::Paper => augmented_matrix_paper(self.model, gains, self.dt, self.alpha),
+        }
+    }
+
+    /// ρ(A_aug) for `gains`.
+    pub fn rho(&self, gains: &Gains) -> Result<f64, EigenError> {
+        spectral_radius(&self.matrix(gains))
+    }
+
+    /// ρ for many gain sets, split over `threads` scoped threads (the screening of
+    /// Section IV-C). The order of the results is the order of `gains`.
+    pub fn rho_many(&self, gains: &[Gains], threads: usize) -> Vec<Result<f64, EigenError>> {
+        let threads = threads.clamp(1, gains.len().max(1));
+        let chunk = gains.len().div_ceil(threads).max(1);
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = gains
+                .chunks(chunk)
+                .map(|part| {
+                    scope.spawn(move || part.iter().map(|g| self.rho(g)).collect::<Vec<_>>())
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| match h.join() {
+                    Ok(v) => v,
+                    Err(p) => std::panic::resume_unwind(p),
+                })
+                .collect()
+        })
+    }
+
+    /// The gain margin: the largest factor `s` such that `s·gains` keeps ρ(A_aug) < 1 for
+    /// every factor in (0, s]. Searched on a geometric grid from 1/1024 to 1024 (eighth
+    /// octaves) and refined by bisection to 1e-6 relative; `None` if ρ < 1 up to 1024
+    /// (no bound found), `Some(0.0)` if already the smallest factor is not stable.
+    pub fn gain_margin(&self, gains: &Gains) -> Result<Option<f64>, EigenError> {
+        let scaled = |s: f64| Gains {
+            k_p: gains.k_p * s,
+            k_i: gains.k_i * s,
+        };
+        let stable = |s: f64| -> Result<bool, EigenError> { Ok(self.rho(&scaled(s))? < 1.0) };
+        let mut last_stable = None;
+        for i in -80..=80 {
+            let s = 2f64.powf(f64::from(i) / 8.0);
+            if stable(s)? {
+                last_stable = Some(s);
+                continue;
+            }
+            let Some(mut lo) = last_stable else {
+                return Ok(Some(0.0));
+            };
+            let mut hi = s;
+            while hi - lo > 1e-6 * hi {
+                let mid = 0.5 * (lo + hi);
+                if stable(mid)? {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            return Ok(Some(lo));
+        }
+        Ok(None)
+    }
+}
+
+/// How a gain set is predicted to behave: ρ below `1 − band` stable, above `1 + band`
+/// unstable, in between marginal (the paper's three regimes, Fig. 11).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Regime {
+    /// ρ < 1 − band.
+    Stable,
+    /// |ρ − 1| ≤ band.
+    Marginal,
+    /// ρ > 1 + band.
+    Unstable,
+}
+
+impl Regime {
+    /// The regime ρ predicts with a marginal band of half-width `band`.
+    pub fn predict(rho: f64, band: f64) -> Self {
+        if rho < 1.0 - band {
+            Regime::Stable
+        } else if rho > 1.0 + band {
+            Regime::Unstable
+        } else {
+            Regime::Marginal
+        }
+    }
+}
+
+/// Random gain sets as in Section IV-C: every entry of K_P and K_I perturbed with standard
+/// normal draws around dominant magnitudes, `K = k (I + σ N)` with N a 3 × 3 matrix of
+/// independent N(0, 1) draws and σ the relative spread.
+pub fn draw_gains<R: Rng + ?Sized>(rng: &mut R, k_p: f64, k_i: f64, spread: f64) -> Gains {
+    let mut perturbed = |k: f64| {
+        Matrix3::from_fn(|i, j| {
+            let n: f64 = StandardNormal.sample(rng);
+            k * (if i == j { 1.0 } else { 0.0 } + spread * n)
+        })
+    };
+    let k_p = perturbed(k_p);
+    let k_i = perturbed(k_i);
+    Gains { k_p, k_i }
 }
 
 #[cfg(test)]
@@ -122,5 +345,115 @@ mod tests {
         };
         let rho = spectral_radius(&a).unwrap();
         assert!((rho - rho_closed).abs() < 1e-9, "{rho} vs {rho_closed}");
+    }
+
+    fn model_point(m: &ResidualModel) -> LoopPoint<'_> {
+        LoopPoint {
+            model: m,
+            formulation: FeedbackMap::Jacobian,
+            j: Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07),
+            m: Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07),
+            dt: 0.02,
+            alpha: 1e-4,
+        }
+    }
+
+    #[test]
+    fn gain_margin_is_where_rho_crosses_one() {
+        let m = model(2);
+        let lp = model_point(&m);
+        let g = Gains::diagonal(0.3, 2.0);
+        let margin = lp.gain_margin(&g).unwrap().unwrap();
+        assert!(margin > 0.0);
+        let at = |s: f64| {
+            lp.rho(&Gains {
+                k_p: g.k_p * s,
+                k_i: g.k_i * s,
+            })
+            .unwrap()
+        };
+        assert!(
+            at(margin * (1.0 - 1e-5)) < 1.0,
+            "{}",
+            at(margin * (1.0 - 1e-5))
+        );
+        assert!(
+            at(margin * (1.0 + 1e-4)) >= 1.0,
+            "{}",
+            at(margin * (1.0 + 1e-4))
+        );
+        // every smaller factor on the grid is stable
+        for i in 1..50 {
+            assert!(at(margin * f64::from(i) / 50.0) < 1.0);
+        }
+    }
+
+    #[test]
+    fn screening_in_parallel_equals_one_by_one() {
+        let m = model(2);
+        let lp = model_point(&m);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
+        let sets: Vec<Gains> = (0..37)
+            .map(|_| draw_gains(&mut rng, 0.5, 3.0, 0.3))
+            .collect();
+        let serial: Vec<f64> = sets.iter().map(|g| lp.rho(g).unwrap()).collect();
+        for threads in [1, 2, 5, 64] {
+            let par: Vec<f64> = lp
+                .rho_many(&sets, threads)
+                .into_iter()
+                .map(|r| r.unwrap())
+                .collect();
+            assert_eq!(par, serial, "{threads} threads");
+        }
+        assert!(lp.rho_many(&[], 2).is_empty());
+    }
+
+    #[test]
+    fn drawn_gains_have_the_stated_distribution() {
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(9);
+        let n = 4000;
+        let (mut sum, mut sq) = (Matrix3::zeros(), Matrix3::zeros());
+        for _ in 0..n {
+            let g = draw_gains(&mut rng, 2.0, 10.0, 0.25);
+            sum += g.k_p;
+            sq += g.k_p.component_mul(&g.k_p);
+        }
+        let mean = sum / f64::from(n);
+        let var = sq / f64::from(n) - mean.component_mul(&mean);
+        // K = 2 (I + 0.25 N): mean 2 I, standard deviation 0.5 in every entry
+        for i in 0..3 {
+            for j in 0..3 {
+                let want = if i == j { 2.0 } else { 0.0 };
+                assert!(
+                    (mean[(i, j)] - want).abs() < 0.03,
+                    "mean[{i},{j}] {}",
+                    mean[(i, j)]
+                );
+                assert!(
+                    (var[(i, j)].sqrt() - 0.5).abs() < 0.02,
+                    "std[{i},{j}] {}",
+                    var[(i, j)].sqrt()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn regimes_follow_the_band() {
+        assert_eq!(Regime::predict(0.97, 0.02), Regime::Stable);
+        assert_eq!(Regime::predict(0.99, 0.02), Regime::Marginal);
+        assert_eq!(Regime::predict(1.02, 0.02), Regime::Marginal);
+        assert_eq!(Regime::predict(1.03, 0.02), Regime::Unstable);
+        assert_eq!(Regime::predict(f64::NAN, 0.02), Regime::Marginal);
+    }
+
+    #[test]
+    fn zero_gains_jacobian_formulation_is_the_open_loop_and_the_integrator() {
+        let m = model(1);
+        let lp = model_point(&m);
+        // with K = 0 the command never moves: the eigenvalues are those of the residual
+        // history chain and the held command and integral (1)
+        let rho = lp.rho(&Gains::diagonal(0.0, 0.0)).unwrap();
+        assert!((rho - 1.0).abs() < 1e-9, "{rho}");
     }
 }

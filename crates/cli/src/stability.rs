@@ -1,0 +1,891 @@
+//! `softctl stability`: ρ(A_aug) of the learned closed loop for given gains, its
+//! eigenvalues and gain margin; random gain screening; and the validation of the
+//! predictions on the plant (Section IV-C, Fig. 11, the appendix of Kumar & Barth).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use anyhow::{Context, Result, bail};
+use nalgebra::{Matrix3, Vector3};
+use plotters::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
+use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
+use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::inversion::{OfflineInverter, Precomputed};
+use softctl_core::model::LearnedModel;
+use softctl_core::stability::{LoopPoint, Regime, draw_gains};
+use softctl_core::trajectory::Trajectory;
+use softctl_core::validation::{Observation, Observed, observe};
+
+use crate::model_io::read_model;
+use crate::plant_spec::{self, PlantArgs};
+use crate::plot::{Chart, Series, chart};
+use crate::track::MapArg;
+
+/// Arguments of `softctl stability`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Model file from `softctl identify`.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Proportional gain (K_P = kp·I); with --screen, the dominant magnitude.
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    pub kp: f64,
+    /// Integral gain (K_I = ki·I), 1/s; with --screen, the dominant magnitude.
+    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
+    pub ki: f64,
+    /// Full 3 × 3 gains from a JSON file `{"kp": [[…],[…],[…]], "ki": [[…],[…],[…]]}`
+    /// (rows), instead of --kp/--ki.
+    #[arg(long, conflicts_with_all = ["kp", "ki"])]
+    pub gains: Option<PathBuf>,
+    /// Feedback map of the loop analysed.
+    #[arg(long, value_enum, default_value = "jacobian")]
+    pub feedback_map: MapArg,
+    /// Operating point: a tip position `x,y,z` (mm), linearised at its feedforward
+    /// pressure. Default: the worst of 12 points along the 0.1 Hz circle of Section IV-C.
+    #[arg(long)]
+    pub at: Option<String>,
+    /// Half-width of the marginal band around ρ = 1.
+    #[arg(long, default_value_t = 0.02)]
+    pub band: f64,
+    /// Screen this many random gain sets `K = k (I + σN)` (Section IV-C).
+    #[arg(long)]
+    pub screen: Option<usize>,
+    /// Dominant magnitudes drawn log-uniformly over `lo:hi` for K_P (default: --kp only).
+    #[arg(long)]
+    pub kp_range: Option<String>,
+    /// Dominant magnitudes drawn log-uniformly over `lo:hi` for K_I (default: --ki only).
+    #[arg(long)]
+    pub ki_range: Option<String>,
+    /// Relative spread σ of the random perturbation.
+    #[arg(long, default_value_t = 0.25)]
+    pub spread: f64,
+    /// Seed of the gain draws (and the first plant noise seed with --validate).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run every screened set on the plant (0.1 Hz circle) and compare.
+    #[arg(long, requires = "screen")]
+    pub validate: bool,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Seconds each validation run lasts (diverging runs stop early).
+    #[arg(long, default_value_t = 30.0)]
+    pub duration: f64,
+    /// Output folder for screening/validation results and figures.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Gains as a file holds them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsFile {
+    /// K_P rows.
+    pub kp: [[f64; 3]; 3],
+    /// K_I rows, 1/s.
+    pub ki: [[f64; 3]; 3],
+}
+
+impl From<&Gains> for GainsFile {
+    fn from(g: &Gains) -> Self {
+        let rows = |m: &Matrix3<f64>| std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
+        Self {
+            kp: rows(&g.k_p),
+            ki: rows(&g.k_i),
+        }
+    }
+}
+
+impl GainsFile {
+    fn to_gains(&self) -> Gains {
+        Gains {
+            k_p: Matrix3::from_fn(|i, j| self.kp[i][j]),
+            k_i: Matrix3::from_fn(|i, j| self.ki[i][j]),
+        }
+    }
+}
+
+fn read_gains(path: &Path) -> Result<Gains> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let f: GainsFile = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a gains file", path.display()))?;
+    for (name, m) in [("kp", f.kp), ("ki", f.ki)] {
+        for (i, row) in m.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    bail!("{}: {name}[{i}][{j}] is not finite", path.display());
+                }
+            }
+        }
+    }
+    Ok(f.to_gains())
+}
+
+fn parse_point(s: &str) -> Result<Vector3<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("--at `{s}`: expected x,y,z in mm"))?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        bail!("--at `{s}`: expected three finite numbers x,y,z in mm");
+    }
+    Ok(Vector3::new(v[0], v[1], v[2]))
+}
+
+fn parse_range(s: &str, name: &str) -> Result<(f64, f64)> {
+    let (a, b) = s
+        .split_once(':')
+        .with_context(|| format!("--{name} `{s}`: expected lo:hi"))?;
+    let (lo, hi): (f64, f64) = (
+        a.trim()
+            .parse()
+            .with_context(|| format!("--{name} `{s}`: lo is not a number"))?,
+        b.trim()
+            .parse()
+            .with_context(|| format!("--{name} `{s}`: hi is not a number"))?,
+    );
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && hi >= lo) {
+        bail!("--{name} `{s}`: need 0 < lo ≤ hi");
+    }
+    Ok((lo, hi))
+}
+
+/// An operating point: a tip position and its feedforward pressure.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Operating {
+    /// Tip, mm.
+    pub tip: [f64; 3],
+    /// Feedforward pressure, kPa.
+    pub pressure: [f64; 3],
+}
+
+/// The 0.1 Hz circle of the validation, sized for `model`, from `rest`.
+pub fn validation_circle(model: &LearnedModel, rest: Vector3<f64>) -> Result<Trajectory> {
+    Ok(Trajectory::circle(&model.workspace, rest, 0.1)?)
+}
+
+/// Operating points: `at` alone, or 12 points along one turn of the validation circle.
+pub fn operating_points(model: &LearnedModel, at: Option<Vector3<f64>>) -> Result<Vec<Operating>> {
+    let tips: Vec<Vector3<f64>> = match at {
+        Some(p) => vec![p],
+        None => {
+            let rest = model.map.predict(&Vector3::zeros());
+            let c = validation_circle(model, rest)?;
+            (0..12)
+                .map(|i| c.position(c.tracking_start() + f64::from(i) * 10.0 / 12.0))
+                .collect()
+        }
+    };
+    let mut solver = OfflineInverter::default();
+    Ok(tips
+        .iter()
+        .map(|t| {
+            let p = solver.solve(&model.map, t);
+            Operating {
+                tip: [t.x, t.y, t.z],
+                pressure: [p.x, p.y, p.z],
+            }
+        })
+        .collect())
+}
+
+/// The analysis of one gain set over the operating points: the worst one decides.
+#[derive(Debug, Clone, Serialize)]
+pub struct Analysis {
+    /// ρ(A_aug) at the worst operating point.
+    pub rho_a_aug: f64,
+    /// Regime predicted.
+    pub regime: Regime,
+    /// ρ at every operating point, in order.
+    pub rho_per_point: Vec<f64>,
+    /// The worst point.
+    pub worst: Operating,
+    /// Gain margin: the largest factor on both gains keeping ρ < 1 at every point
+    /// (`null`: none found up to 1024).
+    pub gain_margin: Option<f64>,
+}
+
+fn loop_point<'a>(model: &'a LearnedModel, map: FeedbackMap, op: &Operating) -> LoopPoint<'a> {
+    LoopPoint::at_pressure(model, map, &Vector3::from(op.pressure))
+}
+
+/// ρ of `gains` at every point; the worst decides.
+pub fn analyse(
+    model: &LearnedModel,
+    map: FeedbackMap,
+    points: &[Operating],
+    gains: &Gains,
+    band: f64,
+    with_margin: bool,
+) -> Result<Analysis> {
+    let mut rho = Vec::with_capacity(points.len());
+    for op in points {
+        rho.push(loop_point(model, map, op).rho(gains)?);
+    }
+    let (worst_i, &worst) = rho
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.total_cmp(b.1))
+        .context("no operating point")?;
+    let gain_margin = if with_margin {
+        let mut m: Option<f64> = None;
+        for op in points {
+            if let Some(g) = loop_point(model, map, op).gain_margin(gains)? {
+                m = Some(m.map_or(g, |x| x.min(g)));
+            }
+        }
+        m
+    } else {
+        None
+    };
+    Ok(Analysis {
+        rho_a_aug: worst,
+        regime: Regime::predict(worst, band),
+        rho_per_point: rho.clone(),
+        worst: points[worst_i],
+        gain_margin,
+    })
+}
+
+/// One screened gain set.
+#[derive(Debug, Clone, Serialize)]
+pub struct Screened {
+    /// Index in the draw.
+    pub index: usize,
+    /// Dominant K_P magnitude.
+    pub kp_mag: f64,
+    /// Dominant K_I magnitude.
+    pub ki_mag: f64,
+    /// The gains.
+    pub gains: GainsFile,
+    /// Worst ρ(A_aug) over the operating points.
+    #[serde(rename = "rho_A_aug")]
+    pub rho_a_aug: f64,
+    /// Predicted regime.
+    pub predicted: Regime,
+    /// What the plant did (with --validate).
+    pub observed: Option<Observation>,
+}
+
+/// Draws `n` gain sets: magnitudes log-uniform over the ranges, then `K = k (I + σN)`.
+pub fn draw(
+    n: usize,
+    kp: (f64, f64),
+    ki: (f64, f64),
+    spread: f64,
+    seed: u64,
+) -> Vec<(f64, f64, Gains)> {
+    use rand::Rng;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let log_uniform = |(lo, hi): (f64, f64), rng: &mut ChaCha8Rng| {
+        if hi > lo {
+            (lo.ln() + rng.random::<f64>() * (hi.ln() - lo.ln())).exp()
+        } else {
+            lo
+        }
+    };
+    (0..n)
+        .map(|_| {
+            let a = log_uniform(kp, &mut rng);
+            let b = log_uniform(ki, &mut rng);
+            (a, b, draw_gains(&mut rng, a, b, spread))
+        })
+        .collect()
+}
+
+/// Screens gain sets: worst ρ over the points for each, in parallel over the cores.
+pub fn screen(
+    model: &LearnedModel,
+    map: FeedbackMap,
+    points: &[Operating],
+    sets: &[(f64, f64, Gains)],
+    band: f64,
+) -> Result<Vec<Screened>> {
+    let gains: Vec<Gains> = sets.iter().map(|s| s.2).collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut worst = vec![0.0f64; sets.len()];
+    for op in points {
+        let lp = loop_point(model, map, op);
+        for (w, r) in worst.iter_mut().zip(lp.rho_many(&gains, threads)) {
+            *w = w.max(r?);
+        }
+    }
+    Ok(sets
+        .iter()
+        .zip(worst)
+        .enumerate()
+        .map(|(index, ((kp_mag, ki_mag, g), rho))| Screened {
+            index,
+            kp_mag: *kp_mag,
+            ki_mag: *ki_mag,
+            gains: GainsFile::from(g),
+            rho_a_aug: rho,
+            predicted: Regime::predict(rho, band),
+            observed: None,
+        })
+        .collect())
+}
+
+/// The error history of one validation run, for Fig. 11.
+#[derive(Debug, Clone)]
+pub struct History {
+    /// (t, ‖e‖) pairs, s and mm.
+    pub error: Vec<(f64, f64)>,
+    /// (t, x, y) of the tip, mm.
+    pub tip: Vec<(f64, f64, f64)>,
+    /// (t, x, y) of the reference, mm.
+    pub reference: Vec<(f64, f64, f64)>,
+}
+
+/// Runs every screened set on the plant: the 0.1 Hz circle for `duration` s, FF+FB with
+/// the set's gains, the standard divergence guard (vent and stop), and classifies
+/// the error history. Noise seed `seed + index`. Returns the histories in order.
+pub fn validate(
+    model: &LearnedModel,
+    map: FeedbackMap,
+    plant: &PlantArgs,
+    sets: &mut [Screened],
+    duration: f64,
+    seed: u64,
+    bar: &indicatif::ProgressBar,
+) -> Result<Vec<History>> {
+    // the reference and its feedforward are the same for every run: solve eq. (6) once
+    let (probe, _) = plant_spec::open(plant, seed)?;
+    let dt = probe.dt();
+    let p_max = probe.p_max().min(model.p_max);
+    let rest = probe
+        .info()
+        .initial
+        .tip
+        .unwrap_or_else(|| model.map.predict(&Vector3::zeros()));
+    drop(probe);
+    let circle = validation_circle(model, rest)?;
+    let steps = (duration / dt).ceil() as usize;
+    let refs: Vec<Vector3<f64>> = (0..steps)
+        .map(|k| model.workspace.project(&circle.position(k as f64 * dt)))
+        .collect();
+    let ff = Precomputed::new(&model.map, &refs, OfflineInverter::default());
+    let settle_from = circle.tracking_start();
+    let next = AtomicUsize::new(0);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let results: Vec<Result<(usize, Observation, History)>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads.min(sets.len()).max(1))
+            .map(|_| {
+                let ff = ff.clone();
+                let (next, refs, sets) = (&next, &refs, &*sets);
+                scope.spawn(move || {
+                    let mut out = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        let Some(set) = sets.get(i) else { break };
+                        out.push(
+                            run_one(
+                                model,
+                                map,
+                                plant,
+                                &set.gains.to_gains(),
+                                ff.clone(),
+                                refs,
+                                seed.wrapping_add(i as u64),
+                                p_max,
+                                settle_from,
+                            )
+                            .map(|(o, h)| (i, o, h)),
+                        );
+                        bar.inc(1);
+                    }
+                    out
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap_or_default())
+            .collect()
+    });
+    let mut histories: Vec<Option<History>> = vec![None; sets.len()];
+    for r in results {
+        let (i, o, h) = r?;
+        sets[i].observed = Some(o);
+        histories[i] = Some(h);
+    }
+    histories
+        .into_iter()
+        .enumerate()
+        .map(|(i, h)| h.with_context(|| format!("validation run {i} did not finish")))
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_one(
+    model: &LearnedModel,
+    map: FeedbackMap,
+    plant_args: &PlantArgs,
+    gains: &Gains,
+    ff: Precomputed<OfflineInverter>,
+    refs: &[Vector3<f64>],
+    seed: u64,
+    p_max: f64,
+    settle_from: f64,
+) -> Result<(Observation, History)> {
+    let (mut plant, _) = plant_spec::open(plant_args, seed)?;
+    let config = ControllerConfig {
+        feedback_map: map,
+        gains: *gains,
+        p_max,
+        ..ControllerConfig::default()
+    };
+    let mut c = Controller::new(
+        config,
+        model.map.clone(),
+        model.residual.feedback_map_paper(),
+        ff,
+    );
+    let dt = plant.dt();
+    let mut guard = DivergenceGuard::standard();
+    let mut rows: Vec<LogRow> = Vec::with_capacity(refs.len());
+    let reference = |t: f64| {
+        let k = ((t / dt).round() as usize).min(refs.len() - 1);
+        refs[k]
+    };
+    let summary = run_guarded(
+        &mut *plant,
+        &mut c,
+        &reference,
+        refs.len(),
+        0.0,
+        None,
+        &mut |row: &LogRow| -> std::io::Result<()> {
+            rows.push(*row);
+            Ok(())
+        },
+        Some(&mut guard),
+    )?;
+    let _ = plant.stop();
+    let errors: Vec<Option<Vector3<f64>>> = rows
+        .iter()
+        .map(|r| r.tip.map(|p| r.reference - p))
+        .collect();
+    let obs = observe(&errors, dt, settle_from, 10.0, summary.trip.is_some());
+    let history = History {
+        error: rows
+            .iter()
+            .filter_map(|r| r.tip.map(|p| (r.t, (r.reference - p).norm())))
+            .collect(),
+        tip: rows
+            .iter()
+            .filter_map(|r| r.tip.map(|p| (r.t, p.x, p.y)))
+            .collect(),
+        reference: rows
+            .iter()
+            .map(|r| (r.t, r.reference.x, r.reference.y))
+            .collect(),
+    };
+    Ok((obs, history))
+}
+
+/// Predicted × observed counts, over the sets whose prediction is not marginal.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Confusion {
+    /// Predicted stable, observed converging.
+    pub stable_converging: usize,
+    /// Predicted stable, observed oscillating or diverging.
+    pub stable_not: usize,
+    /// Predicted unstable, observed converging.
+    pub unstable_converging: usize,
+    /// Predicted unstable, observed oscillating or diverging.
+    pub unstable_not: usize,
+    /// Marginal predictions (not scored), by what was observed: converging, oscillating,
+    /// diverging.
+    pub marginal: [usize; 3],
+}
+
+impl Confusion {
+    /// Counts the validated sets.
+    pub fn of(sets: &[Screened]) -> Self {
+        let mut c = Self::default();
+        for s in sets {
+            let Some(o) = &s.observed else { continue };
+            let converged = o.observed == Observed::Converging;
+            match (s.predicted, converged) {
+                (Regime::Stable, true) => c.stable_converging += 1,
+                (Regime::Stable, false) => c.stable_not += 1,
+                (Regime::Unstable, true) => c.unstable_converging += 1,
+                (Regime::Unstable, false) => c.unstable_not += 1,
+                (Regime::Marginal, _) => {
+                    c.marginal[match o.observed {
+                        Observed::Converging => 0,
+                        Observed::Oscillating => 1,
+                        Observed::Diverging => 2,
+                    }] += 1;
+                }
+            }
+        }
+        c
+    }
+
+    /// Non-marginal sets scored.
+    pub fn scored(&self) -> usize {
+        self.stable_converging + self.stable_not + self.unstable_converging + self.unstable_not
+    }
+
+    /// Fraction of scored sets where prediction and observation agree.
+    pub fn agreement(&self) -> f64 {
+        (self.stable_converging + self.unstable_not) as f64 / self.scored().max(1) as f64
+    }
+}
+
+/// `stability --json` for one gain set.
+#[derive(Debug, Serialize)]
+struct Single {
+    #[serde(rename = "rho_A_aug")]
+    rho_a_aug: f64,
+    regime: Regime,
+    feedback_map: String,
+    gain_margin: Option<f64>,
+    eigenvalues: Vec<[f64; 2]>,
+    operating_point: Operating,
+    rho_per_point: Vec<f64>,
+    gains: GainsFile,
+}
+
+/// `softctl stability`.
+pub fn run(args: Args) -> Result<()> {
+    let (_, model) = read_model(&args.model)?;
+    let map = match args.feedback_map {
+        MapArg::Jacobian => FeedbackMap::Jacobian,
+        MapArg::Paper => FeedbackMap::Paper,
+    };
+    if !(args.band.is_finite() && (0.0..1.0).contains(&args.band)) {
+        bail!("--band must be in [0, 1), got {}", args.band);
+    }
+    let at = args.at.as_deref().map(parse_point).transpose()?;
+    let points = operating_points(&model, at)?;
+    let Some(n) = args.screen else {
+        let gains = match &args.gains {
+            Some(p) => read_gains(p)?,
+            None => {
+                for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
+                    if !v.is_finite() {
+                        bail!("--{name} must be finite, got {v}");
+                    }
+                }
+                Gains::diagonal(args.kp, args.ki)
+            }
+        };
+        let a = analyse(&model, map, &points, &gains, args.band, true)?;
+        let lp = loop_point(&model, map, &a.worst);
+        let eig = softctl_core::linalg::eigenvalues(&lp.matrix(&gains))?;
+        let mut eig: Vec<[f64; 2]> = eig.iter().map(|l| [l.re, l.im]).collect();
+        eig.sort_by(|a, b| (b[0].hypot(b[1])).total_cmp(&a[0].hypot(a[1])));
+        let out = Single {
+            rho_a_aug: a.rho_a_aug,
+            regime: a.regime,
+            feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
+            gain_margin: a.gain_margin,
+            eigenvalues: eig,
+            operating_point: a.worst,
+            rho_per_point: a.rho_per_point,
+            gains: GainsFile::from(&gains),
+        };
+        if args.json {
+            println!("{}", serde_json::to_string(&out)?);
+        } else {
+            println!(
+                "ρ(A_aug) = {:.4} ({:?}) at tip ({:.1}, {:.1}, {:.1}) mm, P = ({:.1}, {:.1}, {:.1}) kPa",
+                out.rho_a_aug,
+                out.regime,
+                a.worst.tip[0],
+                a.worst.tip[1],
+                a.worst.tip[2],
+                a.worst.pressure[0],
+                a.worst.pressure[1],
+                a.worst.pressure[2]
+            );
+            match out.gain_margin {
+                Some(g) => println!("gain margin: ×{g:.3} on both gains keeps ρ < 1"),
+                None => println!("gain margin: none found up to ×1024"),
+            }
+            let shown: Vec<String> = out
+                .eigenvalues
+                .iter()
+                .take(6)
+                .map(|e| format!("{:.4}{:+.4}i", e[0], e[1]))
+                .collect();
+            println!("largest eigenvalues: {}", shown.join(", "));
+        }
+        return Ok(());
+    };
+    if n == 0 {
+        bail!("--screen needs at least 1 gain set");
+    }
+    if !(args.spread.is_finite() && args.spread >= 0.0) {
+        bail!("--spread must be finite and ≥ 0, got {}", args.spread);
+    }
+    let kp = match &args.kp_range {
+        Some(s) => parse_range(s, "kp-range")?,
+        None => (args.kp, args.kp),
+    };
+    let ki = match &args.ki_range {
+        Some(s) => parse_range(s, "ki-range")?,
+        None => (args.ki, args.ki),
+    };
+    let sets = draw(n, kp, ki, args.spread, args.seed);
+    let mut screened = screen(&model, map, &points, &sets, args.band)?;
+    let mut histories = None;
+    if args.validate {
+        let bar = crate::progress::bar(n as u64, "validating");
+        histories = Some(validate(
+            &model,
+            map,
+            &args.plant,
+            &mut screened,
+            args.duration,
+            args.seed,
+            &bar,
+        )?);
+        bar.finish_and_clear();
+    }
+    let confusion = Confusion::of(&screened);
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_results(dir, &screened, histories.as_deref(), &confusion)?;
+    }
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "sets": screened, "confusion": confusion, "agreement": confusion.agreement() })
+        );
+    } else {
+        let count = |r: Regime| screened.iter().filter(|s| s.predicted == r).count();
+        println!(
+            "{n} sets: predicted {} stable, {} marginal, {} unstable",
+            count(Regime::Stable),
+            count(Regime::Marginal),
+            count(Regime::Unstable)
+        );
+        if args.validate {
+            print_confusion(&confusion);
+        }
+    }
+    Ok(())
+}
+
+/// Prints the confusion matrix.
+pub fn print_confusion(c: &Confusion) {
+    println!("                     observed converging   oscillating/diverging");
+    println!(
+        "predicted stable     {:>19}   {:>21}",
+        c.stable_converging, c.stable_not
+    );
+    println!(
+        "predicted unstable   {:>19}   {:>21}",
+        c.unstable_converging, c.unstable_not
+    );
+    println!(
+        "agreement {:.1} % of {} non-marginal sets; marginal ({}): {} converging, {} oscillating, {} diverging",
+        100.0 * c.agreement(),
+        c.scored(),
+        c.marginal.iter().sum::<usize>(),
+        c.marginal[0],
+        c.marginal[1],
+        c.marginal[2]
+    );
+}
+
+/// `screening.json`, `screening.csv`, the ρ-vs-magnitude figure and, after validation,
+/// Fig. 11 and the error histories.
+pub fn write_results(
+    dir: &Path,
+    sets: &[Screened],
+    histories: Option<&[History]>,
+    confusion: &Confusion,
+) -> Result<()> {
+    let path = dir.join("screening.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&serde_json::json!({ "sets": sets, "confusion": confusion, "agreement": confusion.agreement() }))? + "\n",
+    )
+    .with_context(|| format!("cannot write {}", path.display()))?;
+    let path = dir.join("screening.csv");
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?,
+    );
+    writeln!(
+        f,
+        "index,kp,ki,rho,predicted,observed,rms_last,oscillation,growth,tripped"
+    )?;
+    for s in sets {
+        let o = s.observed.as_ref();
+        writeln!(
+            f,
+            "{},{:.4},{:.4},{:.6},{:?},{},{},{},{},{}",
+            s.index,
+            s.kp_mag,
+            s.ki_mag,
+            s.rho_a_aug,
+            s.predicted,
+            o.map_or(String::new(), |o| format!("{:?}", o.observed)),
+            o.map_or(String::new(), |o| format!("{:.3}", o.rms_last)),
+            o.map_or(String::new(), |o| format!("{:.3}", o.oscillation)),
+            o.map_or(String::new(), |o| format!("{:.3}", o.growth)),
+            o.map_or(String::new(), |o| o.tripped.to_string()),
+        )?;
+    }
+    f.flush()?;
+    rho_map_figure(&dir.join("rho_map.svg"), sets)?;
+    if let Some(h) = histories {
+        fig11(dir, sets, h)?;
+    }
+    Ok(())
+}
+
+/// ρ over the dominant magnitudes: one marker per set, coloured by predicted regime (and
+/// shaped by what was observed, after validation).
+fn rho_map_figure(path: &Path, sets: &[Screened]) -> Result<()> {
+    let root = SVGBackend::new(path, (720, 560)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (kp_lo, kp_hi) = bounds(sets.iter().map(|s| s.kp_mag));
+    let (ki_lo, ki_hi) = bounds(sets.iter().map(|s| s.ki_mag));
+    let mut ch = ChartBuilder::on(&root)
+        .caption(
+            "Screening: predicted ρ(A_aug) over the gains' magnitudes (cf. Section IV-C)",
+            ("sans-serif", 16),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d((kp_lo..kp_hi).log_scale(), (ki_lo..ki_hi).log_scale())?;
+    ch.configure_mesh()
+        .x_desc("K_P magnitude")
+        .y_desc("K_I magnitude [1/s]")
+        .draw()?;
+    let colour = |r: Regime| match r {
+        Regime::Stable => RGBColor(30, 120, 200),
+        Regime::Marginal => RGBColor(230, 160, 0),
+        Regime::Unstable => RGBColor(200, 40, 40),
+    };
+    for regime in [Regime::Stable, Regime::Marginal, Regime::Unstable] {
+        let c = colour(regime);
+        let pts: Vec<&Screened> = sets.iter().filter(|s| s.predicted == regime).collect();
+        ch.draw_series(pts.iter().map(|s| {
+            let converged = s
+                .observed
+                .as_ref()
+                .map(|o| o.observed == Observed::Converging);
+            match converged {
+                Some(false) => {
+                    EmptyElement::at((s.kp_mag, s.ki_mag))
+                        + Cross::new((0, 0), 5, c.stroke_width(2))
+                        + EmptyElement::at((0, 0))
+                }
+                _ => {
+                    EmptyElement::at((s.kp_mag, s.ki_mag))
+                        + Cross::new((0, 0), 0, c.stroke_width(0))
+                        + EmptyElement::at((0, 0))
+                }
+            }
+        }))?;
+        ch.draw_series(
+            pts.iter()
+                .filter(|s| {
+                    s.observed
+                        .as_ref()
+                        .is_none_or(|o| o.observed == Observed::Converging)
+                })
+                .map(|s| Circle::new((s.kp_mag, s.ki_mag), 4, c.filled())),
+        )?
+        .label(format!("predicted {regime:?}").to_lowercase())
+        .legend(move |(x, y)| Circle::new((x, y), 4, c.filled()));
+    }
+    ch.configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = v.fold((f64::INFINITY, 0.0f64), |(a, b), x| (a.min(x), b.max(x)));
+    if lo.is_finite() && hi > lo {
+        (lo / 1.15, hi * 1.15)
+    } else {
+        let x = if lo.is_finite() { lo } else { 1.0 };
+        (x / 2.0, x * 2.0)
+    }
+}
+
+/// Fig. 11: one representative run per observed regime (its x-y path against the
+/// circle) and the error histories of all three.
+fn fig11(dir: &Path, sets: &[Screened], histories: &[History]) -> Result<()> {
+    let mut picks: Vec<(Observed, usize)> = Vec::new();
+    for want in [
+        Observed::Converging,
+        Observed::Oscillating,
+        Observed::Diverging,
+    ] {
+        // the representative: the set of that observed regime whose ρ is most typical of
+        // it (lowest for converging, nearest 1 for oscillating, highest for diverging)
+        let of: Vec<&Screened> = sets
+            .iter()
+            .filter(|s| s.observed.as_ref().is_some_and(|o| o.observed == want))
+            .collect();
+        let pick = match want {
+            Observed::Converging => of.iter().min_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
+            Observed::Oscillating => of.iter().min_by(|a, b| {
+                (a.rho_a_aug - 1.0)
+                    .abs()
+                    .total_cmp(&(b.rho_a_aug - 1.0).abs())
+            }),
+            Observed::Diverging => of.iter().max_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
+        };
+        if let Some(s) = pick {
+            picks.push((want, s.index));
+        }
+    }
+    let mut errors = Vec::new();
+    for (want, i) in &picks {
+        let name = format!("{want:?}").to_lowercase();
+        let h = &histories[*i];
+        let s = &sets[*i];
+        chart(
+            &dir.join(format!("fig11_{name}.svg")),
+            &Chart {
+                title: &format!(
+                    "{name}: ρ(A_aug) = {:.3}, K_P ~ {:.1}, K_I ~ {:.1} (cf. Fig. 11)",
+                    s.rho_a_aug, s.kp_mag, s.ki_mag
+                ),
+                x_label: "x [mm]",
+                y_label: "y [mm]",
+            },
+            &[
+                Series::line("desired", h.reference.iter().map(|p| (p.1, p.2)).collect()),
+                Series::line("measured", h.tip.iter().map(|p| (p.1, p.2)).collect()),
+            ],
+        )?;
+        errors.push(Series::line(
+            format!("{name} (ρ = {:.3})", s.rho_a_aug),
+            h.error.clone(),
+        ));
+    }
+    chart(
+        &dir.join("fig11_error.svg"),
+        &Chart {
+            title: "Tracking error ‖e‖ of the representative runs (cf. Fig. 11d)",
+            x_label: "t [s]",
+            y_label: "‖e‖ [mm]",
+        },
+        &errors,
+    )?;
+    Ok(())
+}
