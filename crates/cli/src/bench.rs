@@ -38,6 +38,9 @@ struct Report {
     control_step_ns: f64,
     /// One offline (multi-start) inversion, ns (median).
     inversion_offline_ns: f64,
+    /// ρ(A_aug) of 10,000 random gain sets (default formulation, t_r = 2, one operating
+    /// point), all cores, ns (median of 3).
+    screen_10k_ns: f64,
 }
 
 /// A staircase record of `n` samples: a 500 s simulated record repeated end to end.
@@ -113,6 +116,44 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     Ok((median(batches), median(offline)))
 }
 
+/// Median wall time of screening 10,000 random gain sets (Section IV-C), ns.
+fn screen_ns(data: &Dataset) -> Result<f64> {
+    use nalgebra::Vector3;
+    use rand::SeedableRng;
+    use softctl_core::identify::{IdentifySettings, identify};
+    use softctl_core::stability::{LoopPoint, draw_gains};
+    let id = identify(
+        data,
+        &IdentifySettings {
+            holdout: 0.0,
+            ..IdentifySettings::default()
+        },
+    )?;
+    let j = id.map.jacobian(&Vector3::repeat(120.5));
+    let point = LoopPoint {
+        model: &id.residual,
+        formulation: softctl_core::feedback::FeedbackMap::Jacobian,
+        j,
+        m: j,
+        dt: data.dt,
+        alpha: softctl_core::feedback::ALPHA,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let sets: Vec<_> = (0..10_000)
+        .map(|_| draw_gains(&mut rng, 3.0, 5.0, 0.25))
+        .collect();
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut times = Vec::new();
+    for _ in 0..3 {
+        let start = Instant::now();
+        let rho = point.rho_many(&sets, threads);
+        anyhow::ensure!(rho.iter().all(|r| r.is_ok()), "an eigenvalue solve failed");
+        std::hint::black_box(rho);
+        times.push(start.elapsed().as_secs_f64() * 1e9);
+    }
+    Ok(median(times))
+}
+
 /// Median wall time of the paper's identification on `data`, ns.
 fn identify_ns(data: &Dataset, runs: usize) -> Result<f64> {
     let mut times = Vec::with_capacity(runs);
@@ -166,7 +207,9 @@ pub fn run(args: Args) -> Result<()> {
         scaling.push((n, identify_ns(&record(n)?, runs)?));
     }
     let (control_step_ns, inversion_offline_ns) = control_ns(&record(25_000)?)?;
+    let screen_10k_ns = screen_ns(&record(25_000)?)?;
     let report = Report {
+        screen_10k_ns,
         control_step_ns,
         inversion_offline_ns,
         sim_realtime_factor: factor,
@@ -187,6 +230,10 @@ pub fn run(args: Args) -> Result<()> {
             "control step (GN inversion + feedback): {:.2} µs; offline inversion: {:.1} µs",
             report.control_step_ns / 1e3,
             report.inversion_offline_ns / 1e3
+        );
+        println!(
+            "stability screening: ρ(A_aug) of 10,000 gain sets in {:.0} ms",
+            report.screen_10k_ns / 1e6
         );
         println!("identification (equilibria, static map d = 2, EDMDc t_r = 2):");
         println!("  {:>9}  {:>9}  {:>12}", "samples", "time", "ns/sample");

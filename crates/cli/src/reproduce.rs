@@ -18,6 +18,7 @@ use crate::collect;
 use crate::identify;
 use crate::plant_spec::PlantArgs;
 use crate::plot::{Chart, Series, chart};
+use crate::stability;
 use crate::track::{self, MapArg, ModeArg};
 
 /// Arguments of `softctl reproduce`.
@@ -458,6 +459,180 @@ fn report(
     Ok(())
 }
 
+/// Gain sets screened and validated in closed loop by `reproduce`.
+pub const SCREENED_SETS: usize = 200;
+
+/// The paper's representative magnitudes (Section IV-C, Fig. 11) and its regimes.
+pub const PAPER_MAGNITUDES: [(f64, f64, &str); 3] = [
+    (2.0, 10.0, "stable"),
+    (5.0, 5.0, "marginal"),
+    (10.0, 1.0, "unstable"),
+];
+
+fn stability_section(
+    md: &mut String,
+    args: &Args,
+    model_path: &Path,
+    extra: &mut serde_json::Map<String, serde_json::Value>,
+) -> Result<()> {
+    use softctl_core::feedback::FeedbackMap;
+    use softctl_core::stability::Regime;
+    let dir = args.out.join("stability");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let (_, model) = crate::model_io::read_model(model_path)?;
+    // the same record with a longer residual history, to show what t_r does to the
+    // prediction (the controller does not use the residual model: its runs are the same)
+    let long_path = dir.join("model_tr5.json");
+    identify::identify_file(&identify::Args {
+        data: args.out.join("data").join("staircase.csv"),
+        out: long_path.clone(),
+        degree: 2,
+        history: 5,
+        lambda: 1e-4,
+        edmd_lambda: 1e-4,
+        holdout: 0.2,
+        folds: 5,
+        json: false,
+    })?;
+    let (_, long) = crate::model_io::read_model(&long_path)?;
+    let points = stability::operating_points(&model, None)?;
+    let points_long = stability::operating_points(&long, None)?;
+    let plant = PlantArgs {
+        plant: "sim".into(),
+        unit: args.unit,
+        sim_params: None,
+        hello_timeout: 10.0,
+        step_timeout: 2.0,
+    };
+    let band = 0.02;
+    let validate =
+        |sets: &mut [stability::Screened], map, seed| -> Result<Vec<stability::History>> {
+            let bar = if args.quiet {
+                indicatif::ProgressBar::hidden()
+            } else {
+                crate::progress::bar(sets.len() as u64, "    closed-loop runs")
+            };
+            let h = stability::validate(&model, map, &plant, sets, 30.0, seed, &bar);
+            bar.finish_and_clear();
+            h
+        };
+    // the screening: magnitudes log-uniform over K_P 1-12, K_I 1-15 (1/s), spread 0.25
+    let sets = stability::draw(SCREENED_SETS, (1.0, 12.0), (1.0, 15.0), 0.25, args.seed);
+    let mut screened = stability::screen(&model, FeedbackMap::Jacobian, &points, &sets, band)?;
+    let histories = validate(&mut screened, FeedbackMap::Jacobian, 1000)?;
+    let confusion = stability::Confusion::of(&screened);
+    stability::write_results(&dir, &screened, Some(&histories), &confusion)?;
+    let mut long_screened =
+        stability::screen(&long, FeedbackMap::Jacobian, &points_long, &sets, band)?;
+    for (l, s) in long_screened.iter_mut().zip(&screened) {
+        l.observed = s.observed;
+    }
+    let confusion_long = stability::Confusion::of(&long_screened);
+    // the paper's three magnitudes, 10 random sets each, both formulations
+    let mut per_magnitude = Vec::new();
+    writeln!(
+        md,
+        "## Stability (Section IV-C, Fig. 11): predicted ρ(A_aug) against the closed loop\n"
+    )?;
+    writeln!(
+        md,
+        "Every gain set is run on the simulated unit for 30 s of the 0.1 Hz circle (FF+FB), its error history classified (converging / oscillating / diverging: docs/stability.md), and a run the guard finds diverging or oscillating beyond 8 mm RMS is vented and stopped early, as the paper had to. ρ is the worst over 12 operating points on the circle.\n"
+    )?;
+    writeln!(
+        md,
+        "| magnitudes K_P, K_I | paper | ρ default map (t_r = 2) | ρ (t_r = 5) | observed, 10 sets | ρ literal `paper` map | observed with it |\n|---|---|---|---|---|---|---|"
+    )?;
+    for (i, (kp, ki, paper)) in PAPER_MAGNITUDES.iter().enumerate() {
+        let sets = stability::draw(10, (*kp, *kp), (*ki, *ki), 0.25, args.seed + 10 + i as u64);
+        let mut a = stability::screen(&model, FeedbackMap::Jacobian, &points, &sets, band)?;
+        validate(&mut a, FeedbackMap::Jacobian, 2000 + 100 * i as u64)?;
+        let b = stability::screen(&long, FeedbackMap::Jacobian, &points_long, &sets, band)?;
+        let mut c = stability::screen(&model, FeedbackMap::Paper, &points, &sets, band)?;
+        validate(&mut c, FeedbackMap::Paper, 3000 + 100 * i as u64)?;
+        let range = |v: &[stability::Screened]| {
+            let (lo, hi) = v.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), s| {
+                (lo.min(s.rho_a_aug), hi.max(s.rho_a_aug))
+            });
+            format!("{lo:.3}–{hi:.3}")
+        };
+        let observed = |v: &[stability::Screened]| {
+            use softctl_core::validation::Observed;
+            let n = |o: Observed| {
+                v.iter()
+                    .filter(|s| s.observed.as_ref().is_some_and(|x| x.observed == o))
+                    .count()
+            };
+            format!(
+                "{} conv. / {} osc. / {} div.",
+                n(Observed::Converging),
+                n(Observed::Oscillating),
+                n(Observed::Diverging)
+            )
+        };
+        writeln!(
+            md,
+            "| ~{kp}, ~{ki} | {paper} | {} | {} | {} | {} | {} |",
+            range(&a),
+            range(&b),
+            observed(&a),
+            range(&c),
+            observed(&c)
+        )?;
+        per_magnitude.push(serde_json::json!({
+            "kp": kp, "ki": ki, "paper": paper,
+            "default": a, "default_tr5": b, "paper_map": c,
+        }));
+    }
+    let count =
+        |v: &[stability::Screened], r: Regime| v.iter().filter(|s| s.predicted == r).count();
+    writeln!(
+        md,
+        "\n### Screening: {SCREENED_SETS} random sets, K_P ~ 1-12, K_I ~ 1-15 (log-uniform magnitudes, K = k (I + 0.25 N))\n"
+    )?;
+    writeln!(
+        md,
+        "| model | predicted stable / marginal / unstable | stable & converging | stable & not | unstable & converging | unstable & not | agreement (non-marginal) |\n|---|---|---|---|---|---|---|"
+    )?;
+    for (name, v, c) in [
+        ("t_r = 2 (paper)", &screened, &confusion),
+        ("t_r = 5", &long_screened, &confusion_long),
+    ] {
+        writeln!(
+            md,
+            "| {name} | {} / {} / {} | {} | {} | {} | {} | **{:.1} %** of {} |",
+            count(v, Regime::Stable),
+            count(v, Regime::Marginal),
+            count(v, Regime::Unstable),
+            c.stable_converging,
+            c.stable_not,
+            c.unstable_converging,
+            c.unstable_not,
+            100.0 * c.agreement(),
+            c.scored()
+        )?;
+    }
+    writeln!(
+        md,
+        "\nWhere the simulator disagrees: with the paper's t_r = 2 the model places the boundary about half a K_P unit too high at large K_I (sets predicted stable that oscillate); t_r = 5 captures more of the actuator's delay chain (tube, valve, one frame of camera latency) and errs the other way, conservatively. Sets with ρ within 0.02 of 1 are not scored; most of them are low-K_I sets whose slowest mode is the integrator's, which converge.\n"
+    )?;
+    writeln!(
+        md,
+        "![rho map](stability/rho_map.svg)\n![stable](stability/fig11_stable.svg)\n![marginal](stability/fig11_marginal.svg)\n![unstable](stability/fig11_unstable.svg)\n![errors](stability/fig11_error.svg)\n"
+    )?;
+    extra.insert(
+        "stability".into(),
+        serde_json::json!({
+            "screened": SCREENED_SETS,
+            "confusion": confusion,
+            "agreement": confusion.agreement(),
+            "confusion_tr5": confusion_long,
+            "agreement_tr5": confusion_long.agreement(),
+            "paper_magnitudes": per_magnitude,
+        }),
+    );
+    Ok(())
+}
+
 /// `softctl reproduce`.
 pub fn run(args: Args) -> Result<()> {
     let data_dir = args.out.join("data");
@@ -467,7 +642,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let csv = data_dir.join("staircase.csv");
     eprintln!(
-        "[1/2] staircase training record, {} s on sim unit {} → {}",
+        "[1/4] staircase training record, {} s on sim unit {} → {}",
         args.seconds,
         args.unit,
         csv.display()
@@ -488,7 +663,7 @@ pub fn run(args: Args) -> Result<()> {
         quiet: args.quiet,
     })?;
     let model_path = args.out.join("model.json");
-    eprintln!("[2/3] identification → {}", model_path.display());
+    eprintln!("[2/4] identification → {}", model_path.display());
     let (id, file) = identify::identify_file(&identify::Args {
         data: csv,
         out: model_path.clone(),
@@ -506,11 +681,13 @@ pub fn run(args: Args) -> Result<()> {
     let missing = collected.samples.iter().filter(|s| s.tip.is_none()).count();
     let mut md = String::new();
     report(&mut md, &args, rows, missing, &file)?;
-    eprintln!("[3/3] tracking: Tables II and III");
+    eprintln!("[3/4] tracking: Tables II and III");
     let runs = args.out.join("runs");
     std::fs::create_dir_all(&runs).with_context(|| format!("cannot create {}", runs.display()))?;
     let mut extra = serde_json::Map::new();
     tables(&mut md, &model_path, args.unit, &runs, &mut extra)?;
+    eprintln!("[4/4] stability: screening and its validation in closed loop (Fig. 11)");
+    stability_section(&mut md, &args, &model_path, &mut extra)?;
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");

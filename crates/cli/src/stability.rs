@@ -758,7 +758,7 @@ fn rho_map_figure(path: &Path, sets: &[Screened]) -> Result<()> {
     let (ki_lo, ki_hi) = bounds(sets.iter().map(|s| s.ki_mag));
     let mut ch = ChartBuilder::on(&root)
         .caption(
-            "Screening: predicted ρ(A_aug) over the gains' magnitudes (cf. Section IV-C)",
+            "Screening: colour = predicted regime; dot = converged, cross = oscillated or diverged",
             ("sans-serif", 16),
         )
         .margin(12)
@@ -825,29 +825,22 @@ fn bounds(v: impl Iterator<Item = f64>) -> (f64, f64) {
     }
 }
 
-/// Fig. 11: one representative run per observed regime (its x-y path against the
-/// circle) and the error histories of all three.
+/// Fig. 11: one representative run per predicted regime, as the paper's panels (a) ρ < 1,
+/// (b) ρ ≈ 1, (c) ρ > 1 (its x-y path against the circle), and the error histories of all
+/// three (d).
 fn fig11(dir: &Path, sets: &[Screened], histories: &[History]) -> Result<()> {
-    let mut picks: Vec<(Observed, usize)> = Vec::new();
-    for want in [
-        Observed::Converging,
-        Observed::Oscillating,
-        Observed::Diverging,
-    ] {
-        // the representative: the set of that observed regime whose ρ is most typical of
-        // it (lowest for converging, nearest 1 for oscillating, highest for diverging)
-        let of: Vec<&Screened> = sets
-            .iter()
-            .filter(|s| s.observed.as_ref().is_some_and(|o| o.observed == want))
-            .collect();
+    let mut picks: Vec<(Regime, usize)> = Vec::new();
+    for want in [Regime::Stable, Regime::Marginal, Regime::Unstable] {
+        // the most typical set of the regime: lowest ρ, nearest 1, highest ρ
+        let of = sets.iter().filter(|s| s.predicted == want);
         let pick = match want {
-            Observed::Converging => of.iter().min_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
-            Observed::Oscillating => of.iter().min_by(|a, b| {
+            Regime::Stable => of.min_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
+            Regime::Marginal => of.min_by(|a, b| {
                 (a.rho_a_aug - 1.0)
                     .abs()
                     .total_cmp(&(b.rho_a_aug - 1.0).abs())
             }),
-            Observed::Diverging => of.iter().max_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
+            Regime::Unstable => of.max_by(|a, b| a.rho_a_aug.total_cmp(&b.rho_a_aug)),
         };
         if let Some(s) = pick {
             picks.push((want, s.index));
@@ -858,11 +851,14 @@ fn fig11(dir: &Path, sets: &[Screened], histories: &[History]) -> Result<()> {
         let name = format!("{want:?}").to_lowercase();
         let h = &histories[*i];
         let s = &sets[*i];
+        let seen = s.observed.as_ref().map_or("not run".to_string(), |o| {
+            format!("{:?}", o.observed).to_lowercase()
+        });
         chart(
             &dir.join(format!("fig11_{name}.svg")),
             &Chart {
                 title: &format!(
-                    "{name}: ρ(A_aug) = {:.3}, K_P ~ {:.1}, K_I ~ {:.1} (cf. Fig. 11)",
+                    "predicted {name} (ρ = {:.3}, K_P ~ {:.1}, K_I ~ {:.1}), observed {seen} (cf. Fig. 11)",
                     s.rho_a_aug, s.kp_mag, s.ki_mag
                 ),
                 x_label: "x [mm]",
@@ -874,7 +870,7 @@ fn fig11(dir: &Path, sets: &[Screened], histories: &[History]) -> Result<()> {
             ],
         )?;
         errors.push(Series::line(
-            format!("{name} (ρ = {:.3})", s.rho_a_aug),
+            format!("predicted {name}, ρ = {:.3}: {seen}", s.rho_a_aug),
             h.error.clone(),
         ));
     }
