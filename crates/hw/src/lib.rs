@@ -12,6 +12,7 @@
 //! | [`protocol`] | the messages (`hello`, `step`, `measurement`, `stop`) and their validation |
 //! | [`exec`] | [`ExecPlant`]: the controller's side, `--plant exec:COMMAND` |
 //! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
+//! | [`valvebox`] | the valve-box UDP protocol (`docs/valvebox.md`) and [`ValveLink`], the controller's end |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -23,6 +24,8 @@
 pub mod exec;
 pub mod protocol;
 pub mod serve;
+pub mod valvebox;
 
 pub use exec::{ExecConfig, ExecPlant};
 pub use serve::{ServeError, ServeSummary, serve};
+pub use valvebox::{LinkConfig, LinkError, ValveLink};

@@ -1,0 +1,1254 @@
+//! The valve-box link: the binary UDP protocol between the controller and the box that
+//! drives the three proportional valves of the actuator (issue 7, item 2), and
+//! [`ValveLink`], the controller's side of it. `docs/valvebox.md` is the same protocol
+//! written for the firmware side, with what the box must do.
+//!
+//! One datagram each way per control step, little-endian, fixed length, CRC-32 last:
+//!
+//! **Command** (controller → box), [`COMMAND_LEN`] = 32 bytes:
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 0 | 2 | `magic` | `b"VC"` | [`COMMAND_MAGIC`] |
+//! | 2 | 1 | `version` | u8 | [`VERSION`] = 1 |
+//! | 3 | 1 | `flags` | u8 | at most one of ARM, VENT, RESET, QUERY ([`Mode`]) |
+//! | 4 | 4 | `seq` | u32 | command sequence number, +1 per command, wraps |
+//! | 8 | 8 | `timestamp` | u64 | controller clock, µs (monotonic, any epoch) |
+//! | 16 | 12 | `setpoint[0..3]` | 3 × f32 | chamber set-points, kPa gauge, in [0, [`P_MAX_KPA`]] |
+//! | 28 | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..28 |
+//!
+//! **Status** (box → controller), [`STATUS_LEN`] = 52 bytes:
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 0 | 2 | `magic` | `b"VS"` | [`STATUS_MAGIC`] |
+//! | 2 | 1 | `version` | u8 | [`VERSION`] = 1 |
+//! | 3 | 1 | `state` | u8 | [`BoxState`]: 0 IDLE, 1 ARMED, 2 VENTED, 3 FAULT |
+//! | 4 | 4 | `echo` | u32 | `seq` of the command this status answers |
+//! | 8 | 4 | `box_seq` | u32 | the box's own status counter, +1 per status, wraps |
+//! | 12 | 1 | `status_flags` | u8 | WATCHDOG (latched trip), STALE (command not applied: old sequence), CLAMPED |
+//! | 13 | 1 | `fault` | u8 | [`Fault`]: 0 none, 1 overpressure, 2 sensor, 3 internal |
+//! | 14 | 2 | `reserved` | u16 | 0 |
+//! | 16 | 8 | `box_time` | u64 | box clock, µs since boot, at the measurement |
+//! | 24 | 12 | `measured[0..3]` | 3 × f32 | measured chamber pressures, kPa gauge |
+//! | 36 | 12 | `applied[0..3]` | 3 × f32 | set-points the box is applying now, kPa gauge (0 unless ARMED) |
+//! | 48 | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..48 |
+//!
+//! **Why f32 for pressures.** The box's microcontroller (a Cortex-M4F or M7 class part) has
+//! a single-precision FPU; f64 would be emulated in software there. f32 resolves 241 kPa to
+//! 1.5e-5 kPa, two orders of magnitude below a 16-bit DAC step (3.7e-3 kPa) and far below
+//! the sensors' noise (about 0.5 kPa), and keeps the datagrams at 32 and 52 bytes. The
+//! controller computes in f64; [`ValveLink`] rounds every set-point *down* to the f32 at or
+//! below it when the nearest f32 would exceed the pressure limit, so the wire never carries
+//! more than the limit.
+//!
+//! **Why CRC-32.** UDP's own 16-bit checksum is optional over IPv4 and is not end-to-end
+//! through every NIC offload or serial bridge; CRC-32/ISO-HDLC (the Ethernet and zlib CRC,
+//! check value `0xCBF43926` for `"123456789"`) detects every error burst up to 32 bits, so
+//! every corruption of one byte, and it is one table or one instruction on the box's MCU.
+//!
+//! **Sequence numbers** compare with serial-number arithmetic (RFC 1982): `a` is newer than
+//! `b` when `0 < a − b < 2³¹` modulo 2³² ([`seq_newer`]), so the counter wraps from
+//! `u32::MAX` to 0 without a hiccup. Both ends keep only the newest datagram: the box
+//! applies a command only if its `seq` is newer than the last applied (a [`SequenceFilter`]),
+//! and [`ValveLink`] accepts only the status whose `echo` is the command it is waiting for.
+//!
+//! Decoding is strict: the wrong length, magic or version, a CRC mismatch, unknown or
+//! conflicting flag bits, a NaN or out-of-range pressure, an unknown state or fault code, a
+//! non-zero reserved field — each is a [`WireError`] whose message is one line naming the
+//! field. Nothing panics, whatever the bytes.
+
+use std::fmt;
+use std::io;
+use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use softctl_core::PressureCommand;
+
+/// Protocol version this crate speaks, byte 2 of both datagrams.
+pub const VERSION: u8 = 1;
+/// First two bytes of a command datagram.
+pub const COMMAND_MAGIC: [u8; 2] = *b"VC";
+/// First two bytes of a status datagram.
+pub const STATUS_MAGIC: [u8; 2] = *b"VS";
+/// Length of a command datagram, bytes.
+pub const COMMAND_LEN: usize = 32;
+/// Length of a status datagram, bytes.
+pub const STATUS_LEN: usize = 52;
+/// Largest set-point the protocol carries, kPa gauge (DESIGN.md's 0-241 kPa, 0-35 psi). A box
+/// may be configured with a lower limit and clamps to it.
+pub const P_MAX_KPA: f64 = softctl_core::P_MAX_KPA;
+/// Lowest measured pressure a status may carry, kPa gauge: absolute vacuum.
+pub const MEASURED_MIN_KPA: f64 = -101.325;
+/// Highest measured pressure a status may carry, kPa gauge (10 bar: beyond any supply).
+pub const MEASURED_MAX_KPA: f64 = 1000.0;
+/// The box's watchdog: it vents every chamber when no valid command has arrived for this
+/// long while armed, µs (200 ms).
+pub const WATCHDOG_US: u64 = 200_000;
+
+/// Command flag: apply the set-points (the box arms).
+pub const FLAG_ARM: u8 = 0x01;
+/// Command flag: vent every chamber (set-points ignored).
+pub const FLAG_VENT: u8 = 0x02;
+/// Command flag: clear a latched watchdog trip or fault and return to IDLE (set-points
+/// ignored); also starts a new sequence when the box is not armed.
+pub const FLAG_RESET: u8 = 0x04;
+/// Command flag: only report the status; changes nothing, does not feed the watchdog.
+pub const FLAG_QUERY: u8 = 0x08;
+/// Every command flag bit this version defines.
+pub const COMMAND_FLAGS: u8 = FLAG_ARM | FLAG_VENT | FLAG_RESET | FLAG_QUERY;
+
+/// Status flag: the watchdog tripped and the box stays vented until a RESET.
+pub const STATUS_WATCHDOG: u8 = 0x01;
+/// Status flag: the answered command was not applied, its sequence number was not newer
+/// than the last applied one (a duplicate or a reordered datagram).
+pub const STATUS_STALE: u8 = 0x02;
+/// Status flag: the box clamped the applied set-points to its own pressure limit.
+pub const STATUS_CLAMPED: u8 = 0x04;
+/// Every status flag bit this version defines.
+pub const STATUS_FLAGS: u8 = STATUS_WATCHDOG | STATUS_STALE | STATUS_CLAMPED;
+
+/// Which datagram a [`WireError`] is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Controller → box.
+    Command,
+    /// Box → controller.
+    Status,
+}
+
+impl fmt::Display for Kind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Kind::Command => "command",
+            Kind::Status => "status",
+        })
+    }
+}
+
+/// `0x5643 "VC"`-style rendering of a magic.
+fn show_magic(m: &[u8; 2]) -> String {
+    let printable: String = m
+        .iter()
+        .map(|&b| {
+            if b.is_ascii_graphic() {
+                char::from(b)
+            } else {
+                '.'
+            }
+        })
+        .collect();
+    format!("{:02x}{:02x} \"{printable}\"", m[0], m[1])
+}
+
+/// What is wrong with a datagram (decoding) or with a message to be sent (encoding). Each
+/// displays as one line naming the field.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum WireError {
+    /// The datagram has the wrong length.
+    #[error("{kind} datagram is {got} bytes, expected {expected}")]
+    Length {
+        /// Which datagram.
+        kind: Kind,
+        /// Its length, bytes.
+        got: usize,
+        /// The length of this version's datagram, bytes.
+        expected: usize,
+    },
+    /// Bytes 0..2 are not the datagram's magic.
+    #[error("{kind} datagram: field `magic` is {}, expected {}", show_magic(.got), show_magic(.expected))]
+    Magic {
+        /// Which datagram.
+        kind: Kind,
+        /// The bytes found.
+        got: [u8; 2],
+        /// The magic of this kind of datagram.
+        expected: [u8; 2],
+    },
+    /// Another protocol version.
+    #[error("{kind} datagram: field `version` is {got}, this side speaks version {VERSION}")]
+    Version {
+        /// Which datagram.
+        kind: Kind,
+        /// The version found.
+        got: u8,
+    },
+    /// The CRC does not match the bytes: corrupted in transit.
+    #[error("{kind} datagram: field `crc` is {got:#010x} but the bytes give {computed:#010x} (corrupted)")]
+    Crc {
+        /// Which datagram.
+        kind: Kind,
+        /// The CRC carried.
+        got: u32,
+        /// The CRC of the bytes before it.
+        computed: u32,
+    },
+    /// Command flag bits this version does not define.
+    #[error("command datagram: field `flags` is {bits:#04x}, unknown bits {:#04x}", .bits & !COMMAND_FLAGS)]
+    UnknownFlags {
+        /// The flags byte.
+        bits: u8,
+    },
+    /// More than one of ARM, VENT, RESET, QUERY.
+    #[error("command datagram: field `flags` is {bits:#04x}, at most one of ARM, VENT, RESET, QUERY may be set")]
+    ConflictingFlags {
+        /// The flags byte.
+        bits: u8,
+    },
+    /// A set-point that is NaN, infinite or outside [0, P_MAX_KPA].
+    #[error("command datagram: field `setpoint[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]")]
+    Setpoint {
+        /// Chamber index, 0-based.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+    /// A measured pressure that is NaN, infinite or outside [MEASURED_MIN_KPA, MEASURED_MAX_KPA].
+    #[error("status datagram: field `measured[{index}]` is {value} kPa, not a pressure in [{MEASURED_MIN_KPA}, {MEASURED_MAX_KPA}]")]
+    Measured {
+        /// Chamber index, 0-based.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+    /// An applied set-point that is NaN, infinite or outside [0, P_MAX_KPA].
+    #[error("status datagram: field `applied[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]")]
+    Applied {
+        /// Chamber index, 0-based.
+        index: usize,
+        /// The value.
+        value: f32,
+    },
+    /// Status flag bits this version does not define.
+    #[error("status datagram: field `status_flags` is {bits:#04x}, unknown bits {:#04x}", .bits & !STATUS_FLAGS)]
+    UnknownStatusFlags {
+        /// The status flags byte.
+        bits: u8,
+    },
+    /// A state code this version does not define.
+    #[error("status datagram: field `state` is {value}, not one of 0 IDLE, 1 ARMED, 2 VENTED, 3 FAULT")]
+    State {
+        /// The byte.
+        value: u8,
+    },
+    /// A fault code this version does not define.
+    #[error("status datagram: field `fault` is {value}, not one of 0 none, 1 overpressure, 2 sensor, 3 internal")]
+    Fault {
+        /// The byte.
+        value: u8,
+    },
+    /// `state` and `fault` disagree: a fault code goes with state FAULT, and only with it.
+    #[error("status datagram: fields `state` ({state}) and `fault` ({fault}) disagree: FAULT needs a fault code and only FAULT has one")]
+    StateFault {
+        /// The state.
+        state: BoxState,
+        /// The fault.
+        fault: Fault,
+    },
+    /// The reserved field is not zero.
+    #[error("status datagram: field `reserved` is {value:#06x}, must be 0")]
+    Reserved {
+        /// The field.
+        value: u16,
+    },
+    /// A status whose `applied` set-points are non-zero although the box is not ARMED.
+    #[error("status datagram: field `applied[{index}]` is {value} kPa while the state is {state}; only ARMED applies set-points")]
+    AppliedWhileNotArmed {
+        /// Chamber index, 0-based.
+        index: usize,
+        /// The value.
+        value: f32,
+        /// The state.
+        state: BoxState,
+    },
+}
+
+/// CRC-32/ISO-HDLC (reflected polynomial 0xEDB88320, init and final xor 0xFFFFFFFF), the
+/// CRC of both datagrams.
+///
+/// ```
+/// assert_eq!(softctl_hw::valvebox::crc32(b"123456789"), 0xCBF4_3926);
+/// ```
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32fast::hash(bytes)
+}
+
+/// What the controller asks of the box; the `flags` byte of a command carries at most one
+/// of these bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// No flag: disarm; the box vents and goes IDLE.
+    Disarm,
+    /// [`FLAG_ARM`]: apply the set-points.
+    Arm,
+    /// [`FLAG_VENT`]: vent every chamber; the box goes VENTED.
+    Vent,
+    /// [`FLAG_RESET`]: clear a latched watchdog trip or fault; the box goes IDLE.
+    Reset,
+    /// [`FLAG_QUERY`]: report the status only.
+    Query,
+}
+
+impl Mode {
+    /// The flags byte of this mode.
+    pub fn flags(self) -> u8 {
+        match self {
+            Mode::Disarm => 0,
+            Mode::Arm => FLAG_ARM,
+            Mode::Vent => FLAG_VENT,
+            Mode::Reset => FLAG_RESET,
+            Mode::Query => FLAG_QUERY,
+        }
+    }
+
+    /// The mode of a flags byte.
+    pub fn from_flags(bits: u8) -> Result<Self, WireError> {
+        if bits & !COMMAND_FLAGS != 0 {
+            return Err(WireError::UnknownFlags { bits });
+        }
+        Ok(match bits {
+            0 => Mode::Disarm,
+            FLAG_ARM => Mode::Arm,
+            FLAG_VENT => Mode::Vent,
+            FLAG_RESET => Mode::Reset,
+            FLAG_QUERY => Mode::Query,
+            _ => return Err(WireError::ConflictingFlags { bits }),
+        })
+    }
+}
+
+/// The box's state, byte 3 of a status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BoxState {
+    /// 0: after boot, a disarm or a reset; chambers vented, waiting for ARM.
+    Idle,
+    /// 1: applying the set-points.
+    Armed,
+    /// 2: vented on a VENT command or by the watchdog ([`Status::watchdog`]).
+    Vented,
+    /// 3: vented because of a [`Fault`]; stays so until a RESET finds the cause gone.
+    Fault,
+}
+
+impl BoxState {
+    /// The state's byte.
+    pub fn code(self) -> u8 {
+        match self {
+            BoxState::Idle => 0,
+            BoxState::Armed => 1,
+            BoxState::Vented => 2,
+            BoxState::Fault => 3,
+        }
+    }
+
+    /// The state of a byte.
+    pub fn from_code(value: u8) -> Result<Self, WireError> {
+        Ok(match value {
+            0 => BoxState::Idle,
+            1 => BoxState::Armed,
+            2 => BoxState::Vented,
+            3 => BoxState::Fault,
+            _ => return Err(WireError::State { value }),
+        })
+    }
+}
+
+impl fmt::Display for BoxState {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            BoxState::Idle => "IDLE",
+            BoxState::Armed => "ARMED",
+            BoxState::Vented => "VENTED",
+            BoxState::Fault => "FAULT",
+        })
+    }
+}
+
+/// Why the box is in state FAULT, byte 13 of a status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Fault {
+    /// 0: no fault.
+    None,
+    /// 1: a measured pressure above the box's limit by more than its margin.
+    Overpressure,
+    /// 2: a pressure sensor reads outside its physical range (or not a number).
+    Sensor,
+    /// 3: the box's own self-test or hardware failed.
+    Internal,
+}
+
+impl Fault {
+    /// The fault's byte.
+    pub fn code(self) -> u8 {
+        match self {
+            Fault::None => 0,
+            Fault::Overpressure => 1,
+            Fault::Sensor => 2,
+            Fault::Internal => 3,
+        }
+    }
+
+    /// The fault of a byte.
+    pub fn from_code(value: u8) -> Result<Self, WireError> {
+        Ok(match value {
+            0 => Fault::None,
+            1 => Fault::Overpressure,
+            2 => Fault::Sensor,
+            3 => Fault::Internal,
+            _ => return Err(WireError::Fault { value }),
+        })
+    }
+}
+
+impl fmt::Display for Fault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Fault::None => "none",
+            Fault::Overpressure => "overpressure",
+            Fault::Sensor => "sensor",
+            Fault::Internal => "internal",
+        })
+    }
+}
+
+/// A command datagram, controller → box.
+///
+/// ```
+/// use softctl_hw::valvebox::{Command, Mode, COMMAND_LEN};
+/// let c = Command { seq: 7, timestamp_us: 1_000, mode: Mode::Arm, setpoints: [120.0, 0.0, 35.5] };
+/// let bytes = c.encode().unwrap();
+/// assert_eq!(bytes.len(), COMMAND_LEN);
+/// assert_eq!(Command::decode(&bytes).unwrap(), c);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Sequence number, +1 per command, wrapping.
+    pub seq: u32,
+    /// Controller clock, µs.
+    pub timestamp_us: u64,
+    /// What the box is asked to do.
+    pub mode: Mode,
+    /// Chamber set-points, kPa gauge, each in [0, [`P_MAX_KPA`]]; applied only with
+    /// [`Mode::Arm`].
+    pub setpoints: [f32; 3],
+}
+
+fn check_setpoints(p: &[f32; 3]) -> Result<(), WireError> {
+    match p
+        .iter()
+        .position(|&v| !(v.is_finite() && (0.0..=P_MAX_KPA).contains(&f64::from(v))))
+    {
+        Some(index) => Err(WireError::Setpoint {
+            index,
+            value: p[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Checks length, magic and version, then the CRC, in that order (another version may
+/// have another length, so its error names the version, not the length).
+fn check_frame(
+    bytes: &[u8],
+    kind: Kind,
+    magic: [u8; 2],
+    expected: usize,
+) -> Result<(), WireError> {
+    if bytes.len() < 3 {
+        return Err(WireError::Length {
+            kind,
+            got: bytes.len(),
+            expected,
+        });
+    }
+    let got = [bytes[0], bytes[1]];
+    if got != magic {
+        return Err(WireError::Magic {
+            kind,
+            got,
+            expected: magic,
+        });
+    }
+    if bytes[2] != VERSION {
+        return Err(WireError::Version {
+            kind,
+            got: bytes[2],
+        });
+    }
+    if bytes.len() != expected {
+        return Err(WireError::Length {
+            kind,
+            got: bytes.len(),
+            expected,
+        });
+    }
+    let body = expected - 4;
+    let got = read_u32(bytes, body);
+    let computed = crc32(&bytes[..body]);
+    if got != computed {
+        return Err(WireError::Crc {
+            kind,
+            got,
+            computed,
+        });
+    }
+    Ok(())
+}
+
+// Readers for a slice whose length has been checked.
+fn read_u16(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+fn read_u32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+fn read_u64(b: &[u8], at: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+fn read_f32x3(b: &[u8], at: usize) -> [f32; 3] {
+    std::array::from_fn(|i| f32::from_bits(read_u32(b, at + 4 * i)))
+}
+fn write_f32x3(b: &mut [u8], at: usize, v: &[f32; 3]) {
+    for (i, x) in v.iter().enumerate() {
+        b[at + 4 * i..at + 4 * i + 4].copy_from_slice(&x.to_le_bytes());
+    }
+}
+fn seal(b: &mut [u8]) {
+    let body = b.len() - 4;
+    let crc = crc32(&b[..body]);
+    b[body..].copy_from_slice(&crc.to_le_bytes());
+}
+
+impl Command {
+    /// The datagram; fails if a set-point is not a pressure in [0, [`P_MAX_KPA`]].
+    pub fn encode(&self) -> Result<[u8; COMMAND_LEN], WireError> {
+        check_setpoints(&self.setpoints)?;
+        let mut b = [0u8; COMMAND_LEN];
+        b[0..2].copy_from_slice(&COMMAND_MAGIC);
+        b[2] = VERSION;
+        b[3] = self.mode.flags();
+        b[4..8].copy_from_slice(&self.seq.to_le_bytes());
+        b[8..16].copy_from_slice(&self.timestamp_us.to_le_bytes());
+        write_f32x3(&mut b, 16, &self.setpoints);
+        seal(&mut b);
+        Ok(b)
+    }
+
+    /// Decodes and validates a datagram.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        check_frame(bytes, Kind::Command, COMMAND_MAGIC, COMMAND_LEN)?;
+        let mode = Mode::from_flags(bytes[3])?;
+        let setpoints = read_f32x3(bytes, 16);
+        check_setpoints(&setpoints)?;
+        Ok(Command {
+            seq: read_u32(bytes, 4),
+            timestamp_us: read_u64(bytes, 8),
+            mode,
+            setpoints,
+        })
+    }
+}
+
+/// A status datagram, box → controller.
+///
+/// ```
+/// use softctl_hw::valvebox::{BoxState, Fault, Status};
+/// let s = Status {
+///     echo: 7, box_seq: 3, box_time_us: 20_000, state: BoxState::Armed,
+///     watchdog: false, stale: false, clamped: false, fault: Fault::None,
+///     measured: [118.5, 0.2, -0.4], applied: [120.0, 0.0, 0.0],
+/// };
+/// assert_eq!(Status::decode(&s.encode().unwrap()).unwrap(), s);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Status {
+    /// `seq` of the command this status answers.
+    pub echo: u32,
+    /// The box's status counter, +1 per status, wrapping.
+    pub box_seq: u32,
+    /// Box clock at the measurement, µs since the box booted.
+    pub box_time_us: u64,
+    /// The box's state after the answered command.
+    pub state: BoxState,
+    /// [`STATUS_WATCHDOG`]: the watchdog tripped; vented until a RESET.
+    pub watchdog: bool,
+    /// [`STATUS_STALE`]: the answered command was not applied (old sequence number).
+    pub stale: bool,
+    /// [`STATUS_CLAMPED`]: the applied set-points were clamped to the box's limit.
+    pub clamped: bool,
+    /// Why the box is in FAULT ([`Fault::None`] in any other state).
+    pub fault: Fault,
+    /// Measured chamber pressures, kPa gauge, in [[`MEASURED_MIN_KPA`], [`MEASURED_MAX_KPA`]].
+    pub measured: [f32; 3],
+    /// Set-points being applied, kPa gauge, in [0, [`P_MAX_KPA`]]; all 0 unless ARMED.
+    pub applied: [f32; 3],
+}
+
+impl Status {
+    /// The measured pressures as f64, kPa gauge.
+    pub fn measured_kpa(&self) -> [f64; 3] {
+        self.measured.map(f64::from)
+    }
+
+    /// The applied set-points as f64, kPa gauge.
+    pub fn applied_kpa(&self) -> [f64; 3] {
+        self.applied.map(f64::from)
+    }
+
+    /// The status flags byte.
+    pub fn flags(&self) -> u8 {
+        (if self.watchdog { STATUS_WATCHDOG } else { 0 })
+            | (if self.stale { STATUS_STALE } else { 0 })
+            | (if self.clamped { STATUS_CLAMPED } else { 0 })
+    }
+
+    fn check(&self) -> Result<(), WireError> {
+        for (index, &value) in self.measured.iter().enumerate() {
+            let v = f64::from(value);
+            if !(value.is_finite() && (MEASURED_MIN_KPA..=MEASURED_MAX_KPA).contains(&v)) {
+                return Err(WireError::Measured { index, value });
+            }
+        }
+        for (index, &value) in self.applied.iter().enumerate() {
+            if !(value.is_finite() && (0.0..=P_MAX_KPA).contains(&f64::from(value))) {
+                return Err(WireError::Applied { index, value });
+            }
+            if self.state != BoxState::Armed && value != 0.0 {
+                return Err(WireError::AppliedWhileNotArmed {
+                    index,
+                    value,
+                    state: self.state,
+                });
+            }
+        }
+        if (self.state == BoxState::Fault) != (self.fault != Fault::None) {
+            return Err(WireError::StateFault {
+                state: self.state,
+                fault: self.fault,
+            });
+        }
+        Ok(())
+    }
+
+    /// The datagram; fails if a pressure is out of its range, `applied` is non-zero outside
+    /// ARMED, or `state` and `fault` disagree.
+    pub fn encode(&self) -> Result<[u8; STATUS_LEN], WireError> {
+        self.check()?;
+        let mut b = [0u8; STATUS_LEN];
+        b[0..2].copy_from_slice(&STATUS_MAGIC);
+        b[2] = VERSION;
+        b[3] = self.state.code();
+        b[4..8].copy_from_slice(&self.echo.to_le_bytes());
+        b[8..12].copy_from_slice(&self.box_seq.to_le_bytes());
+        b[12] = self.flags();
+        b[13] = self.fault.code();
+        // 14..16 reserved, zero
+        b[16..24].copy_from_slice(&self.box_time_us.to_le_bytes());
+        write_f32x3(&mut b, 24, &self.measured);
+        write_f32x3(&mut b, 36, &self.applied);
+        seal(&mut b);
+        Ok(b)
+    }
+
+    /// Decodes and validates a datagram.
+    pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
+        check_frame(bytes, Kind::Status, STATUS_MAGIC, STATUS_LEN)?;
+        let state = BoxState::from_code(bytes[3])?;
+        let bits = bytes[12];
+        if bits & !STATUS_FLAGS != 0 {
+            return Err(WireError::UnknownStatusFlags { bits });
+        }
+        let fault = Fault::from_code(bytes[13])?;
+        let reserved = read_u16(bytes, 14);
+        if reserved != 0 {
+            return Err(WireError::Reserved { value: reserved });
+        }
+        let s = Status {
+            echo: read_u32(bytes, 4),
+            box_seq: read_u32(bytes, 8),
+            box_time_us: read_u64(bytes, 16),
+            state,
+            watchdog: bits & STATUS_WATCHDOG != 0,
+            stale: bits & STATUS_STALE != 0,
+            clamped: bits & STATUS_CLAMPED != 0,
+            fault,
+            measured: read_f32x3(bytes, 24),
+            applied: read_f32x3(bytes, 36),
+        };
+        s.check()?;
+        Ok(s)
+    }
+}
+
+/// `true` if sequence number `a` is newer than `b` in serial-number arithmetic (RFC 1982):
+/// `0 < a − b < 2³¹` modulo 2³². Equal numbers are not newer; numbers exactly 2³¹ apart
+/// are not newer either way.
+///
+/// ```
+/// use softctl_hw::valvebox::seq_newer;
+/// assert!(seq_newer(5, 4));
+/// assert!(seq_newer(0, u32::MAX)); // wrapped
+/// assert!(!seq_newer(u32::MAX, 0));
+/// assert!(!seq_newer(4, 4));
+/// ```
+pub fn seq_newer(a: u32, b: u32) -> bool {
+    let d = a.wrapping_sub(b);
+    d != 0 && d < 1 << 31
+}
+
+/// How a [`SequenceFilter`] judged a sequence number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SeqVerdict {
+    /// Newer than every accepted one (or the first): accept.
+    New,
+    /// The same as the last accepted: a duplicate.
+    Duplicate,
+    /// Older than the last accepted: reordered or late.
+    Older,
+}
+
+/// Keeps the newest accepted sequence number and judges the next ones: the receiver's
+/// rule "apply only newer datagrams", wrap-around aware.
+///
+/// ```
+/// use softctl_hw::valvebox::{SeqVerdict, SequenceFilter};
+/// let mut f = SequenceFilter::new();
+/// assert_eq!(f.accept(u32::MAX), SeqVerdict::New);
+/// assert_eq!(f.accept(u32::MAX), SeqVerdict::Duplicate);
+/// assert_eq!(f.accept(0), SeqVerdict::New); // wrapped
+/// assert_eq!(f.accept(u32::MAX), SeqVerdict::Older);
+/// ```
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SequenceFilter {
+    last: Option<u32>,
+}
+
+impl SequenceFilter {
+    /// A filter that has accepted nothing yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The verdict on `seq`, without recording it.
+    pub fn judge(&self, seq: u32) -> SeqVerdict {
+        match self.last {
+            None => SeqVerdict::New,
+            Some(last) if seq == last => SeqVerdict::Duplicate,
+            Some(last) if seq_newer(seq, last) => SeqVerdict::New,
+            Some(_) => SeqVerdict::Older,
+        }
+    }
+
+    /// The verdict on `seq`; a [`SeqVerdict::New`] one becomes the newest.
+    pub fn accept(&mut self, seq: u32) -> SeqVerdict {
+        let v = self.judge(seq);
+        if v == SeqVerdict::New {
+            self.last = Some(seq);
+        }
+        v
+    }
+
+    /// Makes `seq` the newest, whatever came before (a new session).
+    pub fn restart_at(&mut self, seq: u32) {
+        self.last = Some(seq);
+    }
+
+    /// The newest accepted sequence number.
+    pub fn last(&self) -> Option<u32> {
+        self.last
+    }
+}
+
+/// The largest f32 that is not above `x` (finite).
+pub(crate) fn f32_at_most(x: f64) -> f32 {
+    let f = x as f32;
+    if f64::from(f) <= x {
+        f
+    } else if f > 0.0 {
+        f32::from_bits(f.to_bits() - 1)
+    } else if f == 0.0 {
+        -f32::from_bits(1) // x is a tiny negative number
+    } else {
+        f32::from_bits(f.to_bits() + 1) // negative: one step towards −∞
+    }
+}
+
+/// Set-points for the wire: `command` saturated to `[0, p_max]` and rounded to f32 without
+/// ever exceeding `p_max`.
+///
+/// ```
+/// use softctl_core::PressureCommand;
+/// use softctl_hw::valvebox::setpoints_to_wire;
+/// let c = PressureCommand::saturate([240.3, 300.0, 0.0], 241.0).unwrap();
+/// let w = setpoints_to_wire(&c, 240.3);
+/// assert!(w.iter().all(|&v| f64::from(v) <= 240.3));
+/// ```
+pub fn setpoints_to_wire(command: &PressureCommand, p_max: f64) -> [f32; 3] {
+    let limit = f32_at_most(p_max.clamp(0.0, P_MAX_KPA));
+    command
+        .kpa()
+        .map(|v| (v.clamp(0.0, P_MAX_KPA) as f32).clamp(0.0, limit))
+}
+
+/// How a [`ValveLink`] talks to its box.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkConfig {
+    /// How long to wait for the status answering a command. Default 20 ms: one control
+    /// period at 50 Hz, after which the answer is of no use to that step.
+    pub reply_timeout: Duration,
+    /// Pressure limit of the set-points sent, kPa gauge, in (0, [`P_MAX_KPA`]]. Default 241.
+    pub p_max: f64,
+    /// Sequence number of the first command. Default 0.
+    pub first_seq: u32,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            reply_timeout: Duration::from_millis(20),
+            p_max: P_MAX_KPA,
+            first_seq: 0,
+        }
+    }
+}
+
+impl LinkConfig {
+    /// Checks the timeout (positive, at most an hour) and the pressure limit.
+    pub fn validate(&self) -> Result<(), LinkError> {
+        if self.reply_timeout.is_zero() || self.reply_timeout > Duration::from_secs(3600) {
+            return Err(LinkError::Config {
+                field: "reply_timeout",
+                reason: "must be positive and at most an hour",
+            });
+        }
+        if !(self.p_max.is_finite() && self.p_max > 0.0 && self.p_max <= P_MAX_KPA) {
+            return Err(LinkError::Config {
+                field: "p_max",
+                reason: "must be in (0, 241] kPa",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What a [`ValveLink`] has counted. A datagram that is not the awaited status is counted in
+/// exactly one of `late`, `duplicate`, `corrupt` and `unexpected`, and never accepted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Commands sent.
+    pub sent: u64,
+    /// Commands answered by their status in time.
+    pub answered: u64,
+    /// Commands whose status did not come in time ([`LinkError::Timeout`]) or that the
+    /// network refused ([`LinkError::Refused`]).
+    pub lost: u64,
+    /// Valid statuses answering an older command than the awaited one (a reply after its
+    /// timeout, or reordered).
+    pub late: u64,
+    /// Second copies of the status of the last answered command.
+    pub duplicate: u64,
+    /// Datagrams that do not decode as a status ([`WireError`]: CRC, length, magic, …).
+    pub corrupt: u64,
+    /// Valid statuses answering a command this link never sent (another controller).
+    pub unexpected: u64,
+}
+
+/// Why a [`ValveLink`] exchange failed. Each displays as one line.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// A [`LinkConfig`] field is invalid.
+    #[error("valve-box link: `{field}` {reason}")]
+    Config {
+        /// The field.
+        field: &'static str,
+        /// What it must be.
+        reason: &'static str,
+    },
+    /// No valid status answered the command in time.
+    #[error("valve box {addr} did not answer command {seq} within {} ms", .waited.as_millis())]
+    Timeout {
+        /// The box.
+        addr: SocketAddr,
+        /// The command's sequence number.
+        seq: u32,
+        /// How long the link waited.
+        waited: Duration,
+    },
+    /// The network reported that nothing listens at the box's address (ICMP port
+    /// unreachable).
+    #[error("valve box {addr} refused command {seq}: nothing listens there (is the box on and the address right?)")]
+    Refused {
+        /// The box.
+        addr: SocketAddr,
+        /// The command's sequence number.
+        seq: u32,
+    },
+    /// A command could not be encoded (a bug: the link saturates every set-point).
+    #[error("valve-box link: {0}")]
+    Wire(#[from] WireError),
+    /// A socket operation failed.
+    #[error("valve-box link to {addr}: cannot {op}: {source}")]
+    Io {
+        /// The box.
+        addr: SocketAddr,
+        /// What was being done ("bind", "send", "receive", …).
+        op: &'static str,
+        /// The error.
+        source: io::Error,
+    },
+}
+
+/// The controller's end of the valve-box link: one UDP socket connected to the box, one
+/// command out and its status back per exchange, with a deadline; no async runtime.
+///
+/// Each exchange sends a command with the next sequence number and waits at most
+/// [`LinkConfig::reply_timeout`] for the status whose `echo` is that number. Anything else
+/// that arrives meanwhile is dropped and counted in [`LinkStats`]. Set-points are always
+/// within `[0, p_max]` on the wire ([`setpoints_to_wire`]).
+///
+/// ```no_run
+/// use softctl_core::PressureCommand;
+/// use softctl_hw::valvebox::{LinkConfig, ValveLink};
+/// let mut link = ValveLink::connect("192.0.2.10:5005".parse().unwrap(), LinkConfig::default())?;
+/// link.reset()?;
+/// let status = link.set_pressures(PressureCommand::saturate([120.0, 0.0, 0.0], 241.0)?)?;
+/// println!("measured {:?} kPa, state {}", status.measured, status.state);
+/// link.vent()?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug)]
+pub struct ValveLink {
+    socket: UdpSocket,
+    addr: SocketAddr,
+    config: LinkConfig,
+    next_seq: u32,
+    last_answered: Option<u32>,
+    last_status: Option<Status>,
+    last_error: Option<WireError>,
+    start: Instant,
+    stats: LinkStats,
+}
+
+/// Largest datagram read; anything longer is truncated and then fails the length check.
+const RECV_BUF: usize = 2048;
+
+impl ValveLink {
+    /// A link to the box at `addr`, from an ephemeral local port. Sends nothing.
+    pub fn connect(addr: SocketAddr, config: LinkConfig) -> Result<Self, LinkError> {
+        config.validate()?;
+        let local: SocketAddr = if addr.is_ipv4() {
+            (Ipv4Addr::UNSPECIFIED, 0).into()
+        } else {
+            (Ipv6Addr::UNSPECIFIED, 0).into()
+        };
+        let io = |op| move |source| LinkError::Io { addr, op, source };
+        let socket = UdpSocket::bind(local).map_err(io("bind a local UDP port"))?;
+        // connected: the kernel delivers only the box's datagrams, and reports ICMP errors
+        socket.connect(addr).map_err(io("connect"))?;
+        Ok(ValveLink {
+            socket,
+            addr,
+            next_seq: config.first_seq,
+            config,
+            last_answered: None,
+            last_status: None,
+            last_error: None,
+            start: Instant::now(),
+            stats: LinkStats::default(),
+        })
+    }
+
+    /// Arms the box with `command` (saturated to the link's `p_max`).
+    pub fn set_pressures(&mut self, command: PressureCommand) -> Result<Status, LinkError> {
+        self.exchange(Mode::Arm, command)
+    }
+
+    /// Vents every chamber (state VENTED).
+    pub fn vent(&mut self) -> Result<Status, LinkError> {
+        self.exchange(Mode::Vent, PressureCommand::ZERO)
+    }
+
+    /// Disarms the box (vented, state IDLE).
+    pub fn disarm(&mut self) -> Result<Status, LinkError> {
+        self.exchange(Mode::Disarm, PressureCommand::ZERO)
+    }
+
+    /// Clears a latched watchdog trip or fault (state IDLE, or FAULT if the cause persists).
+    pub fn reset(&mut self) -> Result<Status, LinkError> {
+        self.exchange(Mode::Reset, PressureCommand::ZERO)
+    }
+
+    /// Asks for the status without changing anything (does not feed the box's watchdog).
+    pub fn query(&mut self) -> Result<Status, LinkError> {
+        self.exchange(Mode::Query, PressureCommand::ZERO)
+    }
+
+    /// One exchange stamped with the link's clock (µs since [`ValveLink::connect`]).
+    pub fn exchange(&mut self, mode: Mode, command: PressureCommand) -> Result<Status, LinkError> {
+        let t = u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX);
+        self.exchange_at(mode, command, t)
+    }
+
+    /// One exchange with an explicit controller timestamp, µs (for a loop that keeps its
+    /// own clock, and for a stepped emulator, whose time follows these stamps).
+    pub fn exchange_at(
+        &mut self,
+        mode: Mode,
+        command: PressureCommand,
+        timestamp_us: u64,
+    ) -> Result<Status, LinkError> {
+        let seq = self.next_seq;
+        self.next_seq = seq.wrapping_add(1);
+        let cmd = Command {
+            seq,
+            timestamp_us,
+            mode,
+            setpoints: setpoints_to_wire(&command, self.config.p_max),
+        };
+        let bytes = cmd.encode()?;
+        let addr = self.addr;
+        self.stats.sent += 1;
+        if let Err(e) = self.socket.send(&bytes) {
+            self.stats.lost += 1;
+            return Err(if e.kind() == io::ErrorKind::ConnectionRefused {
+                LinkError::Refused { addr, seq }
+            } else {
+                LinkError::Io {
+                    addr,
+                    op: "send",
+                    source: e,
+                }
+            });
+        }
+        let started = Instant::now();
+        let deadline = started + self.config.reply_timeout;
+        let mut buf = [0u8; RECV_BUF];
+        loop {
+            let now = Instant::now();
+            if now >= deadline {
+                self.stats.lost += 1;
+                return Err(LinkError::Timeout {
+                    addr,
+                    seq,
+                    waited: now - started,
+                });
+            }
+            let set = self.socket.set_read_timeout(Some(deadline - now));
+            if let Err(source) = set {
+                self.stats.lost += 1;
+                return Err(LinkError::Io {
+                    addr,
+                    op: "set the read timeout",
+                    source,
+                });
+            }
+            match self.socket.recv(&mut buf) {
+                Ok(n) => {
+                    if let Some(status) = self.classify(&buf[..n.min(RECV_BUF)], Some(seq)) {
+                        return Ok(status);
+                    }
+                }
+                Err(e) => match e.kind() {
+                    io::ErrorKind::WouldBlock
+                    | io::ErrorKind::TimedOut
+                    | io::ErrorKind::Interrupted => {}
+                    io::ErrorKind::ConnectionRefused => {
+                        self.stats.lost += 1;
+                        return Err(LinkError::Refused { addr, seq });
+                    }
+                    _ => {
+                        self.stats.lost += 1;
+                        return Err(LinkError::Io {
+                            addr,
+                            op: "receive",
+                            source: e,
+                        });
+                    }
+                },
+            }
+        }
+    }
+
+    /// Judges one received datagram; returns the status if it answers `awaited`.
+    fn classify(&mut self, bytes: &[u8], awaited: Option<u32>) -> Option<Status> {
+        let status = match Status::decode(bytes) {
+            Ok(s) => s,
+            Err(e) => {
+                self.stats.corrupt += 1;
+                self.last_error = Some(e);
+                return None;
+            }
+        };
+        if awaited == Some(status.echo) {
+            self.stats.answered += 1;
+            self.last_answered = Some(status.echo);
+            self.last_status = Some(status);
+            return Some(status);
+        }
+        if self.last_answered == Some(status.echo) {
+            self.stats.duplicate += 1;
+        } else if seq_newer(self.next_seq, status.echo) {
+            self.stats.late += 1;
+        } else {
+            self.stats.unexpected += 1;
+        }
+        None
+    }
+
+    /// Reads and counts every datagram already waiting, without blocking (a loop may call
+    /// it between exchanges); returns how many there were.
+    pub fn drain(&mut self) -> Result<usize, LinkError> {
+        let addr = self.addr;
+        let io = |op| move |source| LinkError::Io { addr, op, source };
+        self.socket
+            .set_nonblocking(true)
+            .map_err(io("switch to non-blocking"))?;
+        let mut buf = [0u8; RECV_BUF];
+        let mut n_read = 0;
+        let result = loop {
+            match self.socket.recv(&mut buf) {
+                Ok(n) => {
+                    n_read += 1;
+                    self.classify(&buf[..n.min(RECV_BUF)], None);
+                }
+                Err(e) => match e.kind() {
+                    io::ErrorKind::WouldBlock => break Ok(n_read),
+                    io::ErrorKind::Interrupted | io::ErrorKind::ConnectionRefused => {}
+                    _ => break Err(io("receive")(e)),
+                },
+            }
+        };
+        self.socket
+            .set_nonblocking(false)
+            .map_err(io("switch back to blocking"))?;
+        result
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> LinkStats {
+        self.stats
+    }
+
+    /// The last accepted status.
+    pub fn last_status(&self) -> Option<&Status> {
+        self.last_status.as_ref()
+    }
+
+    /// Why the last datagram counted as corrupt was refused.
+    pub fn last_wire_error(&self) -> Option<&WireError> {
+        self.last_error.as_ref()
+    }
+
+    /// Sequence number the next command will carry.
+    pub fn next_seq(&self) -> u32 {
+        self.next_seq
+    }
+
+    /// The box's address.
+    pub fn box_addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// The local address of the link's socket.
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LinkConfig {
+        &self.config
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn layout_offsets() {
+        let c = Command {
+            seq: 0x0403_0201,
+            timestamp_us: 0x0c0b_0a09_0807_0605,
+            mode: Mode::Vent,
+            setpoints: [1.0, 2.0, 0.0],
+        };
+        let b = c.encode().unwrap();
+        assert_eq!(&b[0..4], &[b'V', b'C', 1, FLAG_VENT]);
+        assert_eq!(&b[4..8], &[1, 2, 3, 4]);
+        assert_eq!(&b[8..16], &[5, 6, 7, 8, 9, 10, 11, 12]);
+        assert_eq!(&b[16..20], &1.0f32.to_le_bytes());
+        assert_eq!(read_u32(&b, 28), crc32(&b[..28]));
+    }
+
+    #[test]
+    fn f32_rounding_never_exceeds_the_limit() {
+        for p_max in [240.3, 241.0, 100.1, 1e-3, 0.1 + 0.2] {
+            let w = f32_at_most(p_max);
+            assert!(f64::from(w) <= p_max, "{p_max}");
+            assert!(p_max - f64::from(w) < 1e-4, "{p_max}");
+        }
+        let c = PressureCommand::saturate([241.0, 240.99999999, 1e9], 241.0).unwrap();
+        assert!(
+            setpoints_to_wire(&c, 241.0)
+                .iter()
+                .all(|&v| f64::from(v) <= 241.0)
+        );
+    }
+
+    #[test]
+    fn flags_are_exclusive_and_known() {
+        assert_eq!(Mode::from_flags(0).unwrap(), Mode::Disarm);
+        for m in [Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query] {
+            assert_eq!(Mode::from_flags(m.flags()).unwrap(), m);
+        }
+        assert!(matches!(
+            Mode::from_flags(FLAG_ARM | FLAG_VENT),
+            Err(WireError::ConflictingFlags { .. })
+        ));
+        assert!(matches!(
+            Mode::from_flags(0x10),
+            Err(WireError::UnknownFlags { bits: 0x10 })
+        ));
+    }
+
+    #[test]
+    fn messages_are_one_line_and_name_the_field() {
+        let errors = [
+            WireError::Length {
+                kind: Kind::Status,
+                got: 3,
+                expected: STATUS_LEN,
+            },
+            WireError::Magic {
+                kind: Kind::Command,
+                got: [0, 0xff],
+                expected: COMMAND_MAGIC,
+            },
+            WireError::Setpoint {
+                index: 2,
+                value: f32::NAN,
+            },
+            WireError::Crc {
+                kind: Kind::Command,
+                got: 1,
+                computed: 2,
+            },
+        ];
+        for (e, field) in errors.iter().zip(["52", "`magic`", "`setpoint[2]`", "`crc`"]) {
+            let s = e.to_string();
+            assert!(!s.contains('\n'), "{s}");
+            assert!(s.contains(field), "{s}");
+        }
+        assert_eq!(
+            errors[1].to_string(),
+            "command datagram: field `magic` is 00ff \"..\", expected 5643 \"VC\""
+        );
+    }
+}
