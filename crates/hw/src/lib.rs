@@ -13,6 +13,7 @@
 //! | [`exec`] | [`ExecPlant`]: the controller's side, `--plant exec:COMMAND` |
 //! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
 //! | [`valvebox`] | the valve-box UDP protocol (`docs/valvebox.md`) and [`ValveLink`], the controller's end |
+//! | [`valvebox_sim`] | the reference valve box on the simulator's pneumatics, as `softctl valvebox-sim` runs it |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -25,6 +26,7 @@ pub mod exec;
 pub mod protocol;
 pub mod serve;
 pub mod valvebox;
+pub mod valvebox_sim;
 
 pub use exec::{ExecConfig, ExecPlant};
 pub use serve::{ServeError, ServeSummary, serve};

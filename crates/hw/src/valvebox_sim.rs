@@ -1,0 +1,921 @@
+//! The reference valve box: the firmware of `docs/valvebox.md` around the simulator's
+//! pneumatics, served over UDP, as `softctl valvebox-sim` runs it and the tests use it.
+//!
+//! Three layers, each usable alone:
+//!
+//! | type | what |
+//! |---|---|
+//! | [`ValveBoxSim`] | the box: state machine, sequence filter, watchdog, fault checks, and the simulator's 1 kHz inner pressure loop ([`Simulator::step_inner_kpa`]: PI, spool, tube delay, ISO 6358 valve flow, chamber, sensor); no I/O, time passed in |
+//! | [`FaultInjector`] | seeded faults on the box's side of the network: go deaf after N datagrams, drop, corrupt, duplicate or reorder replies |
+//! | [`ValveBoxServer`] | the UDP loop: real time (the simulation follows the wall clock) or stepped (it follows the commands' timestamps) |
+//!
+//! The physics is the simulator's, not a copy: the box holds a [`Simulator`] and advances it
+//! one inner step (1 ms) at a time with the set-points it applies. It reports the sensor
+//! reading at the valve end (SIMULATOR.md §3), which is what a real box measures; that
+//! reading lags the chamber by the tube's transport delay (τ63 of a 0 → 120 kPa step: 42 ms
+//! at the sensor, 37 ms in the chamber, docs/simulator.md).
+//!
+//! Venting is emulated by a 0 kPa set-point of the inner PI, which drives the spool to full
+//! exhaust while the chamber is above atmosphere; a real box opens the exhaust fully.
+
+use std::io;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use softctl_sim::Simulator;
+
+use crate::valvebox::{
+    BoxState, Command, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, Mode, P_MAX_KPA, SeqVerdict,
+    SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
+};
+
+/// Inner-loop period of the simulator, µs.
+pub const TICK_US: u64 = 1000;
+
+/// How the box's clock advances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Clocking {
+    /// The caller advances the box ([`ValveBoxSim::advance_to`]); [`ValveBoxServer`] does so
+    /// from the wall clock.
+    RealTime,
+    /// Each applied command first advances the box by the controller time elapsed since the
+    /// previous applied command (its `timestamp` minus the previous one's), so a test runs
+    /// at any speed and the result does not depend on the machine's load.
+    Stepped,
+}
+
+/// The box's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoxConfig {
+    /// The box's own pressure limit, kPa gauge, in (0, 241]: set-points are clamped to it.
+    pub p_max: f64,
+    /// Watchdog period, µs: armed and no applied command for this long → vent. Default
+    /// [`WATCHDOG_US`] (200 ms).
+    pub watchdog_us: u64,
+    /// A measured pressure above `p_max` by more than this is an overpressure fault, kPa.
+    /// Default 30.
+    pub overpressure_margin: f64,
+    /// How the clock advances. Default [`Clocking::RealTime`].
+    pub clocking: Clocking,
+    /// Stepped clocking: the longest advance one command may cause, µs (a bogus timestamp
+    /// must not stall the box). Default 10 s.
+    pub max_step_us: u64,
+}
+
+impl Default for BoxConfig {
+    fn default() -> Self {
+        BoxConfig {
+            p_max: P_MAX_KPA,
+            watchdog_us: WATCHDOG_US,
+            overpressure_margin: 30.0,
+            clocking: Clocking::RealTime,
+            max_step_us: 10_000_000,
+        }
+    }
+}
+
+/// A [`BoxConfig`] or [`Faults`] setting out of range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("valve-box emulator: `{field}` is {value}, {reason}")]
+pub struct ConfigError {
+    /// The field.
+    pub field: &'static str,
+    /// Its value.
+    pub value: f64,
+    /// What it must be.
+    pub reason: &'static str,
+}
+
+impl BoxConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.p_max.is_finite() && self.p_max > 0.0 && self.p_max <= P_MAX_KPA) {
+            return Err(ConfigError {
+                field: "p_max",
+                value: self.p_max,
+                reason: "must be in (0, 241] kPa",
+            });
+        }
+        if self.watchdog_us < TICK_US {
+            return Err(ConfigError {
+                field: "watchdog_us",
+                value: self.watchdog_us as f64,
+                reason: "must be at least one inner step (1000 µs)",
+            });
+        }
+        if !(self.overpressure_margin.is_finite() && self.overpressure_margin >= 0.0) {
+            return Err(ConfigError {
+                field: "overpressure_margin",
+                value: self.overpressure_margin,
+                reason: "must be zero or positive",
+            });
+        }
+        if self.max_step_us < TICK_US {
+            return Err(ConfigError {
+                field: "max_step_us",
+                value: self.max_step_us as f64,
+                reason: "must be at least one inner step (1000 µs)",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The emulated valve box: the firmware's rules of `docs/valvebox.md` over the simulator.
+///
+/// ```
+/// use softctl_hw::valvebox::{BoxState, Command, Mode};
+/// use softctl_hw::valvebox_sim::{BoxConfig, Clocking, ValveBoxSim};
+/// use softctl_sim::{SimParams, Simulator};
+/// let sim = Simulator::new(SimParams::default(), 0).unwrap();
+/// let config = BoxConfig { clocking: Clocking::Stepped, ..BoxConfig::default() };
+/// let mut vb = ValveBoxSim::new(sim, config).unwrap();
+/// let mut status = None;
+/// for k in 0..100u32 {
+///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: Mode::Arm, setpoints: [120.0, 0.0, 0.0] };
+///     status = Some(vb.handle(&c.encode().unwrap()).unwrap());
+/// }
+/// let s = status.unwrap();
+/// assert_eq!(s.state, BoxState::Armed);
+/// assert!(s.measured[0] > 80.0); // 99 ms into a 0 → 120 kPa step
+/// ```
+#[derive(Debug, Clone)]
+pub struct ValveBoxSim {
+    sim: Simulator,
+    config: BoxConfig,
+    state: BoxState,
+    watchdog_latched: bool,
+    fault: Fault,
+    seq: SequenceFilter,
+    /// Inner steps taken since boot.
+    steps: u64,
+    /// Box time the clock has been advanced to, µs (≥ steps · 1 ms, < (steps + 1) · 1 ms).
+    clock_us: u64,
+    /// Box time of the last applied command, µs.
+    last_applied_us: u64,
+    /// Controller timestamp of the last applied command (stepped clocking).
+    last_controller_us: Option<u64>,
+    /// What the inner loop tracks now, kPa gauge.
+    setpoint: [f64; 3],
+    applied: [f32; 3],
+    clamped: bool,
+    box_seq: u32,
+    watchdog_trips: u64,
+}
+
+impl ValveBoxSim {
+    /// A box around `sim` (the simulator's state at hand-over is the box's boot), IDLE and
+    /// vented.
+    pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, ConfigError> {
+        config.validate()?;
+        Ok(ValveBoxSim {
+            sim,
+            config,
+            state: BoxState::Idle,
+            watchdog_latched: false,
+            fault: Fault::None,
+            seq: SequenceFilter::new(),
+            steps: 0,
+            clock_us: 0,
+            last_applied_us: 0,
+            last_controller_us: None,
+            setpoint: [0.0; 3],
+            applied: [0.0; 3],
+            clamped: false,
+            box_seq: 0,
+            watchdog_trips: 0,
+        })
+    }
+
+    /// Box time, µs since boot: the time of the current measurement.
+    pub fn time_us(&self) -> u64 {
+        self.steps * TICK_US
+    }
+
+    /// The state.
+    pub fn state(&self) -> BoxState {
+        self.state
+    }
+
+    /// The fault, [`Fault::None`] unless the state is FAULT.
+    pub fn fault(&self) -> Fault {
+        self.fault
+    }
+
+    /// Whether a watchdog trip is latched.
+    pub fn watchdog_latched(&self) -> bool {
+        self.watchdog_latched
+    }
+
+    /// How often the watchdog has tripped since boot.
+    pub fn watchdog_trips(&self) -> u64 {
+        self.watchdog_trips
+    }
+
+    /// The set-points applied now, kPa gauge (0 unless ARMED).
+    pub fn applied_kpa(&self) -> [f64; 3] {
+        self.applied.map(f64::from)
+    }
+
+    /// The simulator inside.
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &BoxConfig {
+        &self.config
+    }
+
+    /// The sensor readings, kPa gauge.
+    pub fn measured_kpa(&self) -> [f64; 3] {
+        let r = self.sim.sensor_reading_kpa();
+        [r.x, r.y, r.z]
+    }
+
+    /// Advances the box to time `t_us` (µs since boot) in whole inner steps, holding the
+    /// applied set-points; the watchdog and the fault checks run before every step. A time
+    /// in the past does nothing.
+    pub fn advance_to(&mut self, t_us: u64) {
+        self.clock_us = self.clock_us.max(t_us);
+        while (self.steps + 1) * TICK_US <= self.clock_us {
+            self.supervise();
+            self.sim.step_inner_kpa(self.setpoint);
+            self.steps += 1;
+        }
+        self.supervise();
+    }
+
+    /// Vents all chambers and goes VENTED (a local stop: the emulator shutting down).
+    pub fn vent(&mut self) {
+        if self.state != BoxState::Fault {
+            self.state = BoxState::Vented;
+        }
+        self.release();
+    }
+
+    fn release(&mut self) {
+        self.setpoint = [0.0; 3];
+        self.applied = [0.0; 3];
+        self.clamped = false;
+    }
+
+    /// The checks the firmware runs every millisecond: watchdog, sensor range, overpressure.
+    fn supervise(&mut self) {
+        if self.state == BoxState::Armed
+            && self.time_us().saturating_sub(self.last_applied_us) >= self.config.watchdog_us
+        {
+            self.state = BoxState::Vented;
+            self.watchdog_latched = true;
+            self.watchdog_trips += 1;
+            self.release();
+        }
+        if let Some(fault) = self.detect_fault() {
+            if self.state != BoxState::Fault {
+                self.state = BoxState::Fault;
+                self.fault = fault;
+                self.release();
+            }
+        }
+    }
+
+    fn detect_fault(&self) -> Option<Fault> {
+        let m = self.measured_kpa();
+        if m
+            .iter()
+            .any(|v| !(v.is_finite() && (MEASURED_MIN_KPA..=MEASURED_MAX_KPA).contains(v)))
+        {
+            return Some(Fault::Sensor);
+        }
+        if m
+            .iter()
+            .any(|&v| v > self.config.p_max + self.config.overpressure_margin)
+        {
+            return Some(Fault::Overpressure);
+        }
+        None
+    }
+
+    /// Handles one datagram at the box's current time and returns the status to send back;
+    /// an invalid datagram (any [`WireError`]) changes nothing and gets no answer.
+    ///
+    /// The rules of `docs/valvebox.md`: QUERY only reports. RESET is applied if its
+    /// sequence number is newer, or, when the box is not ARMED, if it is not the last
+    /// applied one (a new controller session starts its own numbering). Any other command is applied only if its sequence number
+    /// is newer than the last applied one; otherwise the status says STALE. An applied
+    /// command feeds the watchdog; while a watchdog trip or a fault is latched, only RESET
+    /// changes the state.
+    pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, WireError> {
+        let cmd = Command::decode(datagram)?;
+        let stale = match cmd.mode {
+            Mode::Query => false,
+            // not a duplicate: a copy of an old RESET must not clear a later latch
+            Mode::Reset
+                if self.state != BoxState::Armed
+                    && self.seq.judge(cmd.seq) != SeqVerdict::Duplicate =>
+            {
+                self.seq.restart_at(cmd.seq);
+                self.apply(&cmd);
+                false
+            }
+            _ => match self.seq.accept(cmd.seq) {
+                SeqVerdict::New => {
+                    self.apply(&cmd);
+                    false
+                }
+                SeqVerdict::Duplicate | SeqVerdict::Older => true,
+            },
+        };
+        Ok(self.status(cmd.seq, stale))
+    }
+
+    fn apply(&mut self, cmd: &Command) {
+        if self.config.clocking == Clocking::Stepped {
+            let dt = match self.last_controller_us {
+                Some(prev) => cmd
+                    .timestamp_us
+                    .saturating_sub(prev)
+                    .min(self.config.max_step_us),
+                None => 0,
+            };
+            self.last_controller_us = Some(cmd.timestamp_us);
+            self.advance_to(self.clock_us + dt);
+        } else {
+            self.supervise();
+        }
+        self.last_applied_us = self.time_us();
+        match cmd.mode {
+            Mode::Query => {}
+            Mode::Reset => {
+                self.watchdog_latched = false;
+                self.release();
+                match self.detect_fault() {
+                    Some(f) => {
+                        self.state = BoxState::Fault;
+                        self.fault = f;
+                    }
+                    None => {
+                        self.state = BoxState::Idle;
+                        self.fault = Fault::None;
+                    }
+                }
+            }
+            _ if self.watchdog_latched || self.state == BoxState::Fault => {}
+            Mode::Disarm => {
+                self.state = BoxState::Idle;
+                self.release();
+            }
+            Mode::Vent => {
+                self.state = BoxState::Vented;
+                self.release();
+            }
+            Mode::Arm => {
+                // the box's own limit, whatever the controller believes; as an f32 at or
+                // below it, so that the reported `applied` never exceeds it
+                let p_max = f64::from(f32_at_most(self.config.p_max));
+                let mut clamped = false;
+                for i in 0..3 {
+                    let v = f64::from(cmd.setpoints[i]);
+                    let c = v.clamp(0.0, p_max);
+                    clamped |= c < v;
+                    self.setpoint[i] = c;
+                    self.applied[i] = c as f32;
+                }
+                self.clamped = clamped;
+                self.state = BoxState::Armed;
+            }
+        }
+    }
+
+    fn status(&mut self, echo: u32, stale: bool) -> Status {
+        let box_seq = self.box_seq;
+        self.box_seq = self.box_seq.wrapping_add(1);
+        let measured = self.measured_kpa().map(|v| {
+            if v.is_nan() {
+                0.0
+            } else {
+                v.clamp(MEASURED_MIN_KPA, MEASURED_MAX_KPA) as f32
+            }
+        });
+        Status {
+            echo,
+            box_seq,
+            box_time_us: self.time_us(),
+            state: self.state,
+            watchdog: self.watchdog_latched,
+            stale,
+            clamped: self.clamped,
+            fault: self.fault,
+            // f32 rounding may step outside the f64 range by an ulp: pull it back in
+            measured: measured.map(|v| {
+                v.clamp(
+                    f32_at_least(MEASURED_MIN_KPA),
+                    f32_at_most(MEASURED_MAX_KPA),
+                )
+            }),
+            applied: self.applied,
+        }
+    }
+}
+
+/// The smallest f32 not below `x < 0`.
+fn f32_at_least(x: f64) -> f32 {
+    -f32_at_most(-x)
+}
+
+/// Faults the emulator injects on its side of the network, for tests. Fractions are
+/// probabilities per reply, drawn from a seeded stream, so a run is reproducible.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Faults {
+    /// Go deaf after this many datagrams: later ones are neither applied nor answered (the
+    /// box's watchdog then vents, as with a cut cable).
+    pub stop_answering_after: Option<u64>,
+    /// Fraction of replies not sent.
+    pub drop: f64,
+    /// Fraction of replies with one byte changed (the CRC catches it).
+    pub corrupt: f64,
+    /// Fraction of replies sent twice.
+    pub duplicate: f64,
+    /// Fraction of replies held back and sent after the next one.
+    pub reorder: f64,
+    /// Seed of the fault stream.
+    pub seed: u64,
+}
+
+impl Faults {
+    /// Checks that each fraction is in [0, 1].
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (field, value) in [
+            ("drop", self.drop),
+            ("corrupt", self.corrupt),
+            ("duplicate", self.duplicate),
+            ("reorder", self.reorder),
+        ] {
+            if !(0.0..=1.0).contains(&value) {
+                return Err(ConfigError {
+                    field,
+                    value,
+                    reason: "must be a fraction in [0, 1]",
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// What a [`FaultInjector`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Injected {
+    /// Datagrams ignored because the box had gone deaf.
+    pub ignored: u64,
+    /// Replies not sent.
+    pub dropped: u64,
+    /// Replies sent with a byte changed.
+    pub corrupted: u64,
+    /// Replies sent a second time.
+    pub duplicated: u64,
+    /// Replies held back and sent after a later one (or at the end, never).
+    pub reordered: u64,
+}
+
+/// Applies [`Faults`] to the box's traffic.
+#[derive(Debug, Clone)]
+pub struct FaultInjector {
+    faults: Faults,
+    rng: ChaCha8Rng,
+    received: u64,
+    held: Option<Vec<u8>>,
+    injected: Injected,
+}
+
+impl FaultInjector {
+    /// An injector; fails if a fraction is out of [0, 1].
+    pub fn new(faults: Faults) -> Result<Self, ConfigError> {
+        faults.validate()?;
+        Ok(FaultInjector {
+            rng: ChaCha8Rng::seed_from_u64(faults.seed),
+            faults,
+            received: 0,
+            held: None,
+            injected: Injected::default(),
+        })
+    }
+
+    /// Counts a received datagram; `true` if the box must ignore it (gone deaf).
+    pub fn deaf(&mut self) -> bool {
+        self.received += 1;
+        let deaf = self
+            .faults
+            .stop_answering_after
+            .is_some_and(|n| self.received > n);
+        if deaf {
+            self.injected.ignored += 1;
+        }
+        deaf
+    }
+
+    /// The datagrams to send, in order, for one reply.
+    pub fn outgoing(&mut self, mut reply: Vec<u8>) -> Vec<Vec<u8>> {
+        // four draws per reply whatever the settings, so one stream serves every mix
+        let draws: [f64; 4] = std::array::from_fn(|_| self.rng.random::<f64>());
+        let byte = self.rng.random_range(0..reply.len().max(1));
+        let xor = self.rng.random_range(1..=255u8);
+        if draws[0] < self.faults.drop {
+            self.injected.dropped += 1;
+            return Vec::new();
+        }
+        if draws[1] < self.faults.corrupt {
+            if let Some(b) = reply.get_mut(byte) {
+                *b ^= xor;
+                self.injected.corrupted += 1;
+            }
+        }
+        let mut out = Vec::with_capacity(3);
+        if let Some(held) = self.held.take() {
+            // the held reply goes out after this later one
+            out.push(reply.clone());
+            if draws[3] < self.faults.duplicate {
+                self.injected.duplicated += 1;
+                out.push(reply);
+            }
+            out.push(held);
+            return out;
+        }
+        if draws[2] < self.faults.reorder {
+            self.injected.reordered += 1;
+            self.held = Some(reply);
+            return out;
+        }
+        if draws[3] < self.faults.duplicate {
+            self.injected.duplicated += 1;
+            out.push(reply.clone());
+        }
+        out.push(reply);
+        out
+    }
+
+    /// What was injected so far.
+    pub fn injected(&self) -> Injected {
+        self.injected
+    }
+}
+
+/// How a [`ValveBoxServer`] run went.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServerSummary {
+    /// Datagrams received.
+    pub received: u64,
+    /// Datagrams refused (any [`WireError`]), not answered.
+    pub invalid: u64,
+    /// Statuses produced (before fault injection).
+    pub answered: u64,
+    /// Datagrams sent.
+    pub sent: u64,
+    /// Sends that failed.
+    pub send_errors: u64,
+    /// Watchdog trips.
+    pub watchdog_trips: u64,
+    /// What the fault injector did.
+    pub injected: Injected,
+    /// Box time at the end, µs.
+    pub box_time_us: u64,
+}
+
+/// Longest datagram read by the server; longer ones are truncated and refused.
+const RECV_BUF: usize = 2048;
+
+/// The emulator on a UDP socket.
+#[derive(Debug)]
+pub struct ValveBoxServer {
+    socket: UdpSocket,
+    valvebox: ValveBoxSim,
+    faults: FaultInjector,
+    summary: ServerSummary,
+}
+
+impl ValveBoxServer {
+    /// Binds `addr` (port 0: an ephemeral port, see [`ValveBoxServer::local_addr`]).
+    pub fn bind(addr: SocketAddr, valvebox: ValveBoxSim, faults: Faults) -> io::Result<Self> {
+        let faults = FaultInjector::new(faults)
+            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+        Ok(ValveBoxServer {
+            socket: UdpSocket::bind(addr)?,
+            valvebox,
+            faults,
+            summary: ServerSummary::default(),
+        })
+    }
+
+    /// The bound address.
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.socket.local_addr()
+    }
+
+    /// The box.
+    pub fn valvebox(&self) -> &ValveBoxSim {
+        &self.valvebox
+    }
+
+    /// Serves until `stop` is set or `duration` has passed, then vents. Real-time clocking
+    /// advances the box with the wall clock (1 ms steps, catching up after a stall);
+    /// stepped clocking advances it only on commands.
+    pub fn run(
+        &mut self,
+        stop: &AtomicBool,
+        duration: Option<Duration>,
+    ) -> io::Result<ServerSummary> {
+        let start = Instant::now();
+        let t0 = self.valvebox.time_us();
+        let real_time = self.valvebox.config.clocking == Clocking::RealTime;
+        let now_us = |start: Instant| {
+            t0.saturating_add(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX))
+        };
+        let mut buf = [0u8; RECV_BUF];
+        while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed() < d) {
+            let wait = if real_time {
+                let now = now_us(start);
+                self.valvebox.advance_to(now);
+                let next = self.valvebox.time_us() + TICK_US;
+                Duration::from_micros(next.saturating_sub(now).clamp(100, TICK_US))
+            } else {
+                Duration::from_millis(20)
+            };
+            self.socket.set_read_timeout(Some(wait))?;
+            match self.socket.recv_from(&mut buf) {
+                Ok((n, peer)) => {
+                    if real_time {
+                        self.valvebox.advance_to(now_us(start));
+                    }
+                    self.on_datagram(n.min(RECV_BUF), &buf, peer);
+                }
+                Err(e) => match e.kind() {
+                    // an ICMP error from an earlier send to a peer that has gone
+                    io::ErrorKind::WouldBlock
+                    | io::ErrorKind::TimedOut
+                    | io::ErrorKind::Interrupted
+                    | io::ErrorKind::ConnectionRefused
+                    | io::ErrorKind::ConnectionReset => {}
+                    _ => return Err(e),
+                },
+            }
+        }
+        self.valvebox.vent();
+        Ok(self.summary())
+    }
+
+    fn on_datagram(&mut self, n: usize, buf: &[u8], peer: SocketAddr) {
+        self.summary.received += 1;
+        if self.faults.deaf() {
+            return;
+        }
+        let status = match self.valvebox.handle(&buf[..n]) {
+            Ok(s) => s,
+            Err(_) => {
+                self.summary.invalid += 1;
+                return;
+            }
+        };
+        let bytes = match status.encode() {
+            Ok(b) => b,
+            Err(_) => {
+                // cannot happen: the box clamps every number it reports
+                self.summary.invalid += 1;
+                return;
+            }
+        };
+        self.summary.answered += 1;
+        for d in self.faults.outgoing(bytes.to_vec()) {
+            match self.socket.send_to(&d, peer) {
+                Ok(_) => self.summary.sent += 1,
+                Err(_) => self.summary.send_errors += 1,
+            }
+        }
+    }
+
+    /// The counters so far.
+    pub fn summary(&self) -> ServerSummary {
+        ServerSummary {
+            watchdog_trips: self.valvebox.watchdog_trips(),
+            injected: self.faults.injected(),
+            box_time_us: self.valvebox.time_us(),
+            ..self.summary
+        }
+    }
+
+    /// Runs the server on its own thread until [`ServerThread::stop`] or drop.
+    pub fn spawn(mut self) -> io::Result<ServerThread> {
+        let addr = self.local_addr()?;
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let handle = std::thread::Builder::new()
+            .name("valvebox-sim".into())
+            .spawn(move || {
+                let summary = self.run(&flag, None)?;
+                Ok((summary, self.valvebox))
+            })?;
+        Ok(ServerThread {
+            addr,
+            stop,
+            handle: Some(handle),
+        })
+    }
+}
+
+/// A [`ValveBoxServer`] running on its own thread; stopped when dropped.
+#[derive(Debug)]
+pub struct ServerThread {
+    addr: SocketAddr,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<io::Result<(ServerSummary, ValveBoxSim)>>>,
+}
+
+impl ServerThread {
+    /// The server's address.
+    pub fn addr(&self) -> SocketAddr {
+        self.addr
+    }
+
+    /// Stops the server and returns its summary and the box as it ended.
+    pub fn stop(mut self) -> io::Result<(ServerSummary, ValveBoxSim)> {
+        self.stop.store(true, Ordering::SeqCst);
+        match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(io::Error::other("the valve-box server thread panicked")),
+            None => Err(io::Error::other("the valve-box server was already stopped")),
+        }
+    }
+}
+
+impl Drop for ServerThread {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::SeqCst);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // set-points the box copies exactly
+mod tests {
+    use super::*;
+    use softctl_sim::SimParams;
+
+    fn stepped() -> ValveBoxSim {
+        let sim = Simulator::new(SimParams::default().noiseless(), 0).unwrap();
+        let config = BoxConfig {
+            clocking: Clocking::Stepped,
+            ..BoxConfig::default()
+        };
+        ValveBoxSim::new(sim, config).unwrap()
+    }
+
+    fn cmd(seq: u32, t_ms: u64, mode: Mode, p: [f32; 3]) -> Vec<u8> {
+        Command {
+            seq,
+            timestamp_us: t_ms * 1000,
+            mode,
+            setpoints: p,
+        }
+        .encode()
+        .unwrap()
+        .to_vec()
+    }
+
+    #[test]
+    fn boots_idle_and_arms() {
+        let mut vb = stepped();
+        assert_eq!(vb.state(), BoxState::Idle);
+        let s = vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Armed);
+        assert_eq!(s.applied, [50.0, 0.0, 0.0]);
+        assert_eq!(s.echo, 0);
+        assert!(!s.stale);
+    }
+
+    #[test]
+    fn stale_commands_change_nothing() {
+        let mut vb = stepped();
+        vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+        let s = vb.handle(&cmd(9, 1, Mode::Vent, [0.0; 3])).unwrap();
+        assert!(s.stale);
+        assert_eq!(s.state, BoxState::Armed);
+        let s = vb.handle(&cmd(10, 2, Mode::Vent, [0.0; 3])).unwrap();
+        assert!(s.stale);
+        assert_eq!(s.state, BoxState::Armed);
+        assert_eq!(vb.time_us(), 0, "stale commands do not advance the clock");
+        let s = vb.handle(&cmd(11, 3, Mode::Vent, [0.0; 3])).unwrap();
+        assert!(!s.stale);
+        assert_eq!(s.state, BoxState::Vented);
+        assert_eq!(s.box_time_us, 3000);
+    }
+
+    #[test]
+    fn clamps_to_its_own_limit() {
+        let sim = Simulator::new(SimParams::default().noiseless(), 0).unwrap();
+        let config = BoxConfig {
+            clocking: Clocking::Stepped,
+            p_max: 100.0,
+            ..BoxConfig::default()
+        };
+        let mut vb = ValveBoxSim::new(sim, config).unwrap();
+        let s = vb.handle(&cmd(0, 0, Mode::Arm, [150.0, 20.0, 0.0])).unwrap();
+        assert!(s.clamped);
+        assert_eq!(s.applied, [100.0, 20.0, 0.0]);
+    }
+
+    #[test]
+    fn watchdog_trips_in_stepped_time_and_latches() {
+        let mut vb = stepped();
+        vb.handle(&cmd(0, 0, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        // 199 ms later: still armed
+        let s = vb.handle(&cmd(1, 199, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Armed);
+        // 250 ms gap: tripped at 399 ms, before this command
+        let s = vb.handle(&cmd(2, 449, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Vented);
+        assert!(s.watchdog);
+        assert_eq!(s.applied, [0.0; 3]);
+        assert_eq!(vb.watchdog_trips(), 1);
+        // ARM is refused until RESET
+        let s = vb.handle(&cmd(3, 460, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Vented);
+        let s = vb.handle(&cmd(4, 470, Mode::Reset, [0.0; 3])).unwrap();
+        assert_eq!(s.state, BoxState::Idle);
+        assert!(!s.watchdog);
+        let s = vb.handle(&cmd(5, 480, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Armed);
+    }
+
+    #[test]
+    fn reset_restarts_the_sequence_when_not_armed_only() {
+        let mut vb = stepped();
+        vb.handle(&cmd(1000, 0, Mode::Arm, [10.0, 0.0, 0.0])).unwrap();
+        // a stale reset while armed is refused
+        let s = vb.handle(&cmd(3, 1, Mode::Reset, [0.0; 3])).unwrap();
+        assert!(s.stale);
+        assert_eq!(s.state, BoxState::Armed);
+        vb.handle(&cmd(1001, 2, Mode::Disarm, [0.0; 3])).unwrap();
+        // a new session from 0
+        let s = vb.handle(&cmd(0, 3, Mode::Reset, [0.0; 3])).unwrap();
+        assert!(!s.stale);
+        let s = vb.handle(&cmd(1, 4, Mode::Arm, [10.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Armed);
+    }
+
+    #[test]
+    fn queries_do_not_feed_the_watchdog() {
+        let mut vb = stepped();
+        vb.handle(&cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0])).unwrap();
+        for t in 1..=250 {
+            vb.advance_to(t * 1000);
+            let s = vb.handle(&cmd(0, t, Mode::Query, [0.0; 3])).unwrap();
+            assert_eq!(s.state == BoxState::Armed, t < 200, "t = {t} ms");
+        }
+    }
+
+    #[test]
+    fn invalid_datagrams_are_not_answered() {
+        let mut vb = stepped();
+        let mut b = cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0]);
+        b[20] ^= 1;
+        assert!(matches!(vb.handle(&b), Err(WireError::Crc { .. })));
+        assert_eq!(vb.state(), BoxState::Idle);
+    }
+
+    #[test]
+    fn injector_is_reproducible_and_counts() {
+        let faults = Faults {
+            drop: 0.2,
+            corrupt: 0.2,
+            duplicate: 0.2,
+            reorder: 0.2,
+            seed: 3,
+            ..Faults::default()
+        };
+        let run = || {
+            let mut f = FaultInjector::new(faults.clone()).unwrap();
+            let out: Vec<Vec<Vec<u8>>> = (0..200u8).map(|i| f.outgoing(vec![i; 8])).collect();
+            (out, f.injected())
+        };
+        let (a, ia) = run();
+        let (b, ib) = run();
+        assert_eq!(a, b);
+        assert_eq!(ia, ib);
+        for n in [ia.dropped, ia.corrupted, ia.duplicated, ia.reordered] {
+            assert!((15..=70).contains(&n), "{ia:?}");
+        }
+        assert!(
+            FaultInjector::new(Faults {
+                corrupt: 1.5,
+                ..Faults::default()
+            })
+            .is_err()
+        );
+    }
+}
