@@ -1,0 +1,695 @@
+//! The valve-box link end to end on loopback: the wire format refuses every corruption and
+//! never panics; sequence numbers wrap; the reference box answers with the simulator's own
+//! pneumatics (to f32 rounding), trips its watchdog within 200 ms (+ 100 ms slack) and
+//! vents; a box that stops answering is a Timeout, and corrupted, reordered and duplicated
+//! replies are refused and counted.
+//!
+//! Timing: only the watchdog test has a wall-clock bound. Everything else compares on the
+//! box's own clock (sim time, µs) or runs the box stepped by the commands' timestamps, so a
+//! loaded machine makes the tests slower, not different.
+
+use std::net::{SocketAddr, UdpSocket};
+use std::time::{Duration, Instant};
+
+use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
+use softctl_core::PressureCommand;
+use softctl_hw::valvebox::{
+    BoxState, COMMAND_LEN, Command, Fault, Kind, LinkConfig, LinkError, Mode, STATUS_LEN,
+    SeqVerdict, SequenceFilter, Status, ValveLink, WireError, crc32, seq_newer,
+};
+use softctl_hw::valvebox_sim::{
+    BoxConfig, Clocking, Faults, ServerThread, ValveBoxServer, ValveBoxSim,
+};
+use softctl_sim::{SimParams, Simulator};
+
+const LOOPBACK: &str = "127.0.0.1:0";
+
+fn server(params: SimParams, seed: u64, clocking: Clocking, faults: Faults) -> ServerThread {
+    let sim = Simulator::new(params, seed).unwrap();
+    let config = BoxConfig {
+        clocking,
+        ..BoxConfig::default()
+    };
+    let vb = ValveBoxSim::new(sim, config).unwrap();
+    ValveBoxServer::bind(LOOPBACK.parse().unwrap(), vb, faults)
+        .unwrap()
+        .spawn()
+        .unwrap()
+}
+
+fn link(addr: SocketAddr, timeout_ms: u64) -> ValveLink {
+    ValveLink::connect(
+        addr,
+        LinkConfig {
+            reply_timeout: Duration::from_millis(timeout_ms),
+            ..LinkConfig::default()
+        },
+    )
+    .unwrap()
+}
+
+fn kpa(p: [f64; 3]) -> PressureCommand {
+    PressureCommand::saturate(p, 241.0).unwrap()
+}
+
+/// Rewrites the CRC of a datagram after a test changed its body.
+fn reseal(b: &mut [u8]) {
+    let n = b.len() - 4;
+    let crc = crc32(&b[..n]);
+    b[n..].copy_from_slice(&crc.to_le_bytes());
+}
+
+fn sample_status() -> Status {
+    Status {
+        echo: u32::MAX,
+        box_seq: 17,
+        box_time_us: 123_456_789,
+        state: BoxState::Armed,
+        watchdog: false,
+        stale: true,
+        clamped: true,
+        fault: Fault::None,
+        measured: [118.25, -3.5, 240.0],
+        applied: [120.0, 0.0, 241.0],
+    }
+}
+
+// ---------------------------------------------------------------- wire format
+
+#[test]
+fn commands_and_statuses_round_trip() {
+    for mode in [Mode::Disarm, Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query] {
+        for (seq, t) in [(0, 0), (u32::MAX, u64::MAX), (0x8000_0000, 1)] {
+            let c = Command {
+                seq,
+                timestamp_us: t,
+                mode,
+                setpoints: [0.0, 120.5, 241.0],
+            };
+            let b = c.encode().unwrap();
+            assert_eq!(b.len(), COMMAND_LEN);
+            assert_eq!(Command::decode(&b).unwrap(), c);
+        }
+    }
+    let s = sample_status();
+    assert_eq!(Status::decode(&s.encode().unwrap()).unwrap(), s);
+    for (state, fault, watchdog) in [
+        (BoxState::Idle, Fault::None, false),
+        (BoxState::Vented, Fault::None, true),
+        (BoxState::Fault, Fault::Overpressure, false),
+        (BoxState::Fault, Fault::Sensor, true),
+        (BoxState::Fault, Fault::Internal, false),
+    ] {
+        let s = Status {
+            state,
+            fault,
+            watchdog,
+            applied: [0.0; 3],
+            ..sample_status()
+        };
+        let b = s.encode().unwrap();
+        assert_eq!(b.len(), STATUS_LEN);
+        assert_eq!(Status::decode(&b).unwrap(), s);
+    }
+}
+
+#[test]
+fn every_single_byte_corruption_is_detected() {
+    let command = Command {
+        seq: 42,
+        timestamp_us: 1_000_000,
+        mode: Mode::Arm,
+        setpoints: [120.0, 60.0, 0.0],
+    }
+    .encode()
+    .unwrap();
+    let status = sample_status().encode().unwrap();
+    let mut checked = 0;
+    for (bytes, kind) in [
+        (command.to_vec(), Kind::Command),
+        (status.to_vec(), Kind::Status),
+    ] {
+        for at in 0..bytes.len() {
+            for xor in 1..=255u8 {
+                let mut b = bytes.clone();
+                b[at] ^= xor;
+                let err = match kind {
+                    Kind::Command => Command::decode(&b).err(),
+                    Kind::Status => Status::decode(&b).err(),
+                };
+                let err = err.unwrap_or_else(|| panic!("{kind}: byte {at} ^ {xor:#x} accepted"));
+                // past magic and version, it is the CRC that catches it
+                match at {
+                    0 | 1 => assert!(matches!(err, WireError::Magic { .. }), "{err}"),
+                    2 => assert!(matches!(err, WireError::Version { .. }), "{err}"),
+                    _ => assert!(matches!(err, WireError::Crc { .. }), "{err}"),
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, (COMMAND_LEN + STATUS_LEN) * 255);
+}
+
+#[test]
+fn strict_decoding_names_the_field() {
+    let good = Command {
+        seq: 1,
+        timestamp_us: 2,
+        mode: Mode::Arm,
+        setpoints: [10.0, 20.0, 30.0],
+    }
+    .encode()
+    .unwrap();
+    let decode = |b: &[u8]| Command::decode(b).unwrap_err();
+    let with = |f: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.to_vec();
+        f(&mut b);
+        reseal(&mut b);
+        decode(&b)
+    };
+    // length, magic, version
+    assert!(matches!(
+        decode(&good[..31]),
+        WireError::Length {
+            got: 31,
+            expected: 32,
+            ..
+        }
+    ));
+    assert!(matches!(decode(&[]), WireError::Length { got: 0, .. }));
+    let mut long = good.to_vec();
+    long.push(0);
+    assert!(matches!(decode(&long), WireError::Length { got: 33, .. }));
+    assert!(matches!(
+        Status::decode(&good).unwrap_err(),
+        WireError::Magic { .. }
+    ));
+    let e = with(&|b| b[2] = 2);
+    assert!(matches!(e, WireError::Version { got: 2, .. }), "{e}");
+    // flags
+    let e = with(&|b| b[3] = 0x03);
+    assert!(matches!(e, WireError::ConflictingFlags { bits: 3 }), "{e}");
+    let e = with(&|b| b[3] = 0x81);
+    assert!(matches!(e, WireError::UnknownFlags { bits: 0x81 }), "{e}");
+    // set-points: NaN, infinite, negative, above the limit
+    for (v, index) in [
+        (f32::NAN, 0),
+        (f32::INFINITY, 1),
+        (-0.5, 2),
+        (241.01, 0),
+        (1e30, 1),
+    ] {
+        let e = with(&|b| b[16 + 4 * index..20 + 4 * index].copy_from_slice(&v.to_le_bytes()));
+        assert!(
+            matches!(e, WireError::Setpoint { index: i, .. } if i == index),
+            "{e}"
+        );
+        assert!(e.to_string().contains(&format!("`setpoint[{index}]`")), "{e}");
+    }
+    // and nothing invalid can be encoded
+    let bad = Command {
+        setpoints: [f32::NAN, 0.0, 0.0],
+        ..Command::decode(&good).unwrap()
+    };
+    assert!(bad.encode().is_err());
+
+    // status fields
+    let good = sample_status().encode().unwrap();
+    let with = |f: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.to_vec();
+        f(&mut b);
+        reseal(&mut b);
+        Status::decode(&b).unwrap_err()
+    };
+    let cases: Vec<(WireError, &str)> = vec![
+        (with(&|b| b[3] = 9), "`state`"),
+        (with(&|b| b[12] = 0x40), "`status_flags`"),
+        (with(&|b| b[13] = 7), "`fault`"),
+        (with(&|b| b[13] = 1), "`state`"), // ARMED with a fault code
+        (with(&|b| b[14] = 1), "`reserved`"),
+        (
+            with(&|b| b[24..28].copy_from_slice(&f32::NAN.to_le_bytes())),
+            "`measured[0]`",
+        ),
+        (
+            with(&|b| b[32..36].copy_from_slice(&(-200.0f32).to_le_bytes())),
+            "`measured[2]`",
+        ),
+        (
+            with(&|b| b[40..44].copy_from_slice(&(300.0f32).to_le_bytes())),
+            "`applied[1]`",
+        ),
+        (with(&|b| b[3] = 0), "`applied[0]`"), // IDLE applying 120 kPa
+    ];
+    for (e, field) in cases {
+        let s = e.to_string();
+        assert!(s.contains(field), "{s} (want {field})");
+        assert!(!s.contains('\n'));
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig {
+        cases: 2000,
+        failure_persistence: Some(Box::new(FileFailurePersistence::Direct(
+            "proptest-regressions/tests/valvebox.txt",
+        ))),
+        ..ProptestConfig::default()
+    })]
+
+    #[test]
+    fn random_bytes_never_panic_the_decoders(bytes in proptest::collection::vec(any::<u8>(), 0..80)) {
+        let _ = Command::decode(&bytes);
+        let _ = Status::decode(&bytes);
+    }
+
+    /// Random bodies behind a valid header and CRC: refused with an error, or accepted and
+    /// then re-encoded to exactly the same bytes (the encoding is canonical).
+    #[test]
+    fn sealed_random_bodies_decode_canonically(
+        body in proptest::collection::vec(any::<u8>(), 52),
+        flags in 0u8..16,
+        state in 0u8..5,
+        fault in 0u8..5,
+    ) {
+        let mut c = body[..COMMAND_LEN].to_vec();
+        c[..3].copy_from_slice(b"VC\x01");
+        c[3] = flags;
+        reseal(&mut c);
+        if let Ok(cmd) = Command::decode(&c) {
+            prop_assert_eq!(cmd.encode().unwrap().to_vec(), c);
+        }
+        let mut s = body.clone();
+        s[..3].copy_from_slice(b"VS\x01");
+        s[3] = state;
+        s[12] &= 0x07;
+        s[13] = fault;
+        s[14] = 0;
+        s[15] = 0;
+        reseal(&mut s);
+        if let Ok(st) = Status::decode(&s) {
+            prop_assert_eq!(st.encode().unwrap().to_vec(), s);
+        }
+    }
+
+    #[test]
+    fn valid_commands_round_trip(
+        seq in any::<u32>(), t in any::<u64>(), mode in 0usize..5,
+        p in proptest::array::uniform3(0.0f32..=241.0),
+    ) {
+        let mode = [Mode::Disarm, Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query][mode];
+        let c = Command { seq, timestamp_us: t, mode, setpoints: p };
+        prop_assert_eq!(Command::decode(&c.encode().unwrap()).unwrap(), c);
+    }
+
+    #[test]
+    fn newer_is_antisymmetric_across_the_wrap(a in any::<u32>(), d in 1u32..(1 << 31)) {
+        let b = a.wrapping_add(d);
+        prop_assert!(seq_newer(b, a));
+        prop_assert!(!seq_newer(a, b));
+        let mut f = SequenceFilter::new();
+        prop_assert_eq!(f.accept(a), SeqVerdict::New);
+        prop_assert_eq!(f.accept(b), SeqVerdict::New);
+        prop_assert_eq!(f.accept(a), SeqVerdict::Older);
+        prop_assert_eq!(f.accept(b), SeqVerdict::Duplicate);
+    }
+}
+
+#[test]
+fn sequence_numbers_wrap_without_a_hiccup() {
+    let mut f = SequenceFilter::new();
+    let start = u32::MAX - 3;
+    for i in 0..8u32 {
+        assert_eq!(f.accept(start.wrapping_add(i)), SeqVerdict::New, "{i}");
+    }
+    assert_eq!(f.last(), Some(3));
+    assert_eq!(f.accept(u32::MAX), SeqVerdict::Older);
+    assert_eq!(f.accept(3), SeqVerdict::Duplicate);
+
+    // and over the link: a box that has applied u32::MAX − 5 … keeps applying through 0
+    let srv = server(
+        SimParams::default(),
+        0,
+        Clocking::Stepped,
+        Faults::default(),
+    );
+    let mut link = ValveLink::connect(
+        srv.addr(),
+        LinkConfig {
+            reply_timeout: Duration::from_secs(2),
+            first_seq: u32::MAX - 5,
+            ..LinkConfig::default()
+        },
+    )
+    .unwrap();
+    for k in 0..12u64 {
+        let s = link
+            .exchange_at(Mode::Arm, kpa([50.0, 0.0, 0.0]), k * 20_000)
+            .unwrap();
+        assert_eq!(s.echo, (u32::MAX - 5).wrapping_add(k as u32));
+        assert!(!s.stale, "command {k} refused as stale: {s:?}");
+        assert_eq!(s.state, BoxState::Armed);
+    }
+    assert_eq!(link.next_seq(), 6);
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.answered, 12);
+}
+
+#[test]
+fn the_box_applies_only_newer_commands() {
+    let srv = server(
+        SimParams::default(),
+        0,
+        Clocking::Stepped,
+        Faults::default(),
+    );
+    let sock = UdpSocket::bind(LOOPBACK).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let send = |seq: u32, mode: Mode| {
+        let c = Command {
+            seq,
+            timestamp_us: u64::from(seq) * 1000,
+            mode,
+            setpoints: [40.0, 0.0, 0.0],
+        };
+        sock.send_to(&c.encode().unwrap(), srv.addr()).unwrap();
+        let mut buf = [0u8; 128];
+        let n = sock.recv(&mut buf).unwrap();
+        Status::decode(&buf[..n]).unwrap()
+    };
+    // garbage first: refused, not answered, box unchanged
+    sock.send_to(b"not a command", srv.addr()).unwrap();
+    let s = send(5, Mode::Arm);
+    assert_eq!((s.echo, s.stale, s.state), (5, false, BoxState::Armed));
+    let s = send(4, Mode::Vent); // reordered
+    assert_eq!((s.echo, s.stale, s.state), (4, true, BoxState::Armed));
+    let s = send(5, Mode::Vent); // duplicate
+    assert_eq!((s.echo, s.stale, s.state), (5, true, BoxState::Armed));
+    let s = send(6, Mode::Vent);
+    assert_eq!((s.echo, s.stale, s.state), (6, false, BoxState::Vented));
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.received, 5);
+    assert_eq!(summary.invalid, 1);
+    assert_eq!(summary.answered, 4);
+}
+
+// ---------------------------------------------------------------- physics
+
+/// The in-process simulator's valve-end sensor during a 0 → `p` step on chamber 1 taken
+/// after `idle` inner steps at 0 kPa: readings after each of `n` steps, kPa.
+fn in_process_step(params: &SimParams, seed: u64, idle: u64, p: f64, n: usize) -> Vec<f64> {
+    let mut sim = Simulator::new(params.clone(), seed).unwrap();
+    for _ in 0..idle {
+        sim.step_inner_kpa([0.0; 3]);
+    }
+    let mut out = vec![sim.sensor_reading_kpa().x];
+    for _ in 0..n {
+        sim.step_inner_kpa([p, 0.0, 0.0]);
+        out.push(sim.sensor_reading_kpa().x);
+    }
+    out
+}
+
+/// f32 rounding of a pressure below 241 kPa is at most 7.6e-6 kPa.
+const F32_TOL_KPA: f64 = 1e-4;
+
+#[test]
+fn stepped_box_answers_with_the_simulators_pneumatics() {
+    // noiseless: τ63 is read off one trajectory; a seeded noisy run is checked below
+    let params = SimParams::unit(0).noiseless();
+    let srv = server(
+        params.clone(),
+        0,
+        Clocking::Stepped,
+        Faults::default(),
+    );
+    let mut link = link(srv.addr(), 2000);
+    let n = 400;
+    let mut measured = Vec::new();
+    for k in 0..=n as u64 {
+        let s = link
+            .exchange_at(Mode::Arm, kpa([120.0, 0.0, 0.0]), k * 1000)
+            .unwrap();
+        assert_eq!(s.box_time_us, k * 1000);
+        assert_eq!(s.state, BoxState::Armed);
+        measured.push(f64::from(s.measured[0]));
+    }
+    let reference = in_process_step(&params, 0, 0, 120.0, n);
+    for (k, (a, b)) in measured.iter().zip(&reference).enumerate() {
+        assert!((a - b).abs() < F32_TOL_KPA, "{k} ms: box {a}, in-process {b}");
+    }
+    // τ63 of the valve-end sensor: 42 ms in docs/simulator.md (37 ms in the chamber; the
+    // tube's 4.4 ms transport delay lies between the two)
+    let y0 = measured[0];
+    let tau = measured
+        .iter()
+        .position(|&v| (v - y0) / (120.0 - y0) >= 0.632)
+        .unwrap();
+    eprintln!("box step 0 → 120 kPa: τ63 at the sensor {tau} ms, matches in-process to {F32_TOL_KPA} kPa");
+    assert!((39..=45).contains(&tau), "τ63 = {tau} ms");
+    assert!(measured[n] > 115.0, "{}", measured[n]);
+}
+
+#[test]
+fn real_time_box_matches_the_simulator_on_its_own_clock() {
+    // with sensor noise: the box draws the same noise stream as the in-process simulator
+    let params = SimParams::unit(2);
+    let srv = server(
+        params.clone(),
+        7,
+        Clocking::RealTime,
+        Faults::default(),
+    );
+    let mut link = link(srv.addr(), 2000);
+    let mut samples = Vec::new();
+    let begin = Instant::now();
+    while begin.elapsed() < Duration::from_millis(300) {
+        let s = link.set_pressures(kpa([120.0, 0.0, 0.0])).unwrap();
+        assert_eq!(s.state, BoxState::Armed);
+        samples.push((s.box_time_us, f64::from(s.measured[0])));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.watchdog_trips, 0);
+    let applied_at = samples[0].0 / 1000;
+    let last = samples.last().unwrap().0 / 1000;
+    let reference = in_process_step(&params, 7, applied_at, 120.0, (last - applied_at) as usize);
+    for &(t, v) in &samples {
+        let want = reference[(t / 1000 - applied_at) as usize];
+        assert!(
+            (v - want).abs() < F32_TOL_KPA,
+            "box time {t} µs: box {v}, in-process {want}"
+        );
+    }
+    eprintln!(
+        "real time: {} statuses over {} ms of box time match in-process to {F32_TOL_KPA} kPa",
+        samples.len(),
+        last - applied_at
+    );
+    assert!(samples.len() > 10, "only {} samples", samples.len());
+}
+
+// ---------------------------------------------------------------- watchdog
+
+#[test]
+fn watchdog_vents_within_200_ms_and_latches() {
+    let srv = server(
+        SimParams::unit(0),
+        1,
+        Clocking::RealTime,
+        Faults::default(),
+    );
+    let mut link = link(srv.addr(), 1000);
+    assert_eq!(link.reset().unwrap().state, BoxState::Idle);
+    let p = kpa([100.0, 100.0, 100.0]);
+    let mut last_sent = Instant::now();
+    let mut last = link.set_pressures(p).unwrap();
+    let begin = Instant::now();
+    while begin.elapsed() < Duration::from_millis(400) {
+        std::thread::sleep(Duration::from_millis(10));
+        last_sent = Instant::now();
+        last = link.set_pressures(p).unwrap();
+        assert_eq!(last.state, BoxState::Armed);
+    }
+    let armed = last.measured_kpa();
+    assert!(armed.iter().all(|&v| v > 80.0), "{armed:?}");
+    // stop commanding; queries do not feed the watchdog
+    let tripped = loop {
+        let q = link.query().unwrap();
+        let since_apply = q.box_time_us - last.box_time_us;
+        if q.watchdog {
+            break q;
+        }
+        assert_eq!(q.state, BoxState::Armed);
+        assert!(since_apply < 200_000, "not tripped {since_apply} µs after");
+        assert!(
+            last_sent.elapsed() < Duration::from_millis(1000),
+            "no trip after 1 s"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let waited = last_sent.elapsed();
+    eprintln!(
+        "watchdog: vented {} ms after the last command was sent ({} ms on the box clock)",
+        waited.as_millis(),
+        (tripped.box_time_us - last.box_time_us) / 1000
+    );
+    assert!(
+        waited <= Duration::from_millis(300),
+        "vented {} ms after the last command (200 ms + 100 ms slack)",
+        waited.as_millis()
+    );
+    assert!(tripped.box_time_us - last.box_time_us >= 200_000);
+    assert_eq!(tripped.state, BoxState::Vented);
+    assert_eq!(tripped.applied, [0.0; 3]);
+    // pressures fall (exhaust τ63 is 132 ms)
+    std::thread::sleep(Duration::from_millis(400));
+    let later = link.query().unwrap().measured_kpa();
+    for i in 0..3 {
+        assert!(later[i] < 0.5 * armed[i], "chamber {i}: {armed:?} → {later:?}");
+    }
+    // latched: ARM is refused until RESET
+    let s = link.set_pressures(p).unwrap();
+    assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
+    assert_eq!(s.applied, [0.0; 3]);
+    assert_eq!(link.reset().unwrap().state, BoxState::Idle);
+    assert_eq!(link.set_pressures(p).unwrap().state, BoxState::Armed);
+    assert_eq!(link.vent().unwrap().state, BoxState::Vented);
+    let (summary, vb) = srv.stop().unwrap();
+    assert_eq!(summary.watchdog_trips, 1);
+    assert_eq!(vb.state(), BoxState::Vented);
+}
+
+// ---------------------------------------------------------------- fault injection
+
+#[test]
+fn a_box_that_stops_answering_is_a_timeout() {
+    let faults = Faults {
+        stop_answering_after: Some(3),
+        ..Faults::default()
+    };
+    let srv = server(SimParams::default(), 0, Clocking::Stepped, faults);
+    let mut link = link(srv.addr(), 200);
+    for k in 0..3 {
+        link.exchange_at(Mode::Arm, kpa([30.0; 3]), k * 20_000)
+            .unwrap();
+    }
+    for k in 3..5 {
+        let t = Instant::now();
+        let e = link
+            .exchange_at(Mode::Arm, kpa([30.0; 3]), k * 20_000)
+            .unwrap_err();
+        let waited = t.elapsed();
+        assert!(
+            matches!(e, LinkError::Timeout { seq, .. } if u64::from(seq) == k),
+            "{e}"
+        );
+        assert!(waited >= Duration::from_millis(200), "{waited:?}");
+        assert!(waited < Duration::from_millis(1500), "{waited:?}");
+        assert!(e.to_string().contains("did not answer"), "{e}");
+    }
+    let st = link.stats();
+    assert_eq!((st.sent, st.answered, st.lost), (5, 3, 2));
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.injected.ignored, 2);
+}
+
+#[test]
+fn nothing_listening_is_refused_or_a_timeout() {
+    let port = UdpSocket::bind(LOOPBACK).unwrap().local_addr().unwrap();
+    // the socket is closed now: nothing listens on that port
+    let mut link = link(port, 300);
+    let t = Instant::now();
+    let e = link.query().unwrap_err();
+    assert!(
+        matches!(e, LinkError::Refused { .. } | LinkError::Timeout { .. }),
+        "{e}"
+    );
+    assert!(t.elapsed() < Duration::from_millis(1500));
+    assert_eq!(link.stats().lost, 1);
+}
+
+#[test]
+fn corrupted_and_dropped_replies_are_counted_and_never_accepted() {
+    let faults = Faults {
+        corrupt: 0.25,
+        drop: 0.15,
+        seed: 11,
+        ..Faults::default()
+    };
+    let srv = server(SimParams::default(), 0, Clocking::Stepped, faults);
+    let mut link = link(srv.addr(), 250);
+    let n = 16u64;
+    for k in 0..n {
+        match link.exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
+            Ok(s) => assert_eq!(u64::from(s.echo), k),
+            Err(e) => assert!(matches!(e, LinkError::Timeout { .. }), "{e}"),
+        }
+    }
+    let (summary, _) = srv.stop().unwrap();
+    let st = link.stats();
+    let inj = summary.injected;
+    eprintln!("corrupt/drop: link {st:?}, injected {inj:?}");
+    assert!(inj.corrupted > 0 && inj.dropped > 0, "{inj:?}");
+    assert_eq!(st.corrupt, inj.corrupted, "{st:?} {inj:?}");
+    assert_eq!(st.lost, inj.corrupted + inj.dropped, "{st:?} {inj:?}");
+    assert_eq!(st.answered + st.lost, n);
+    assert!(matches!(
+        link.last_wire_error(),
+        Some(WireError::Crc { .. } | WireError::Magic { .. } | WireError::Version { .. })
+    ));
+}
+
+#[test]
+fn reordered_replies_are_late_and_never_accepted() {
+    let faults = Faults {
+        reorder: 0.25,
+        seed: 5,
+        ..Faults::default()
+    };
+    let srv = server(SimParams::default(), 0, Clocking::Stepped, faults);
+    let mut link = link(srv.addr(), 250);
+    let n = 20u64;
+    for k in 0..n {
+        match link.exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
+            Ok(s) => assert_eq!(u64::from(s.echo), k, "accepted a reply to another command"),
+            Err(e) => assert!(matches!(e, LinkError::Timeout { .. }), "{e}"),
+        }
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    link.drain().unwrap();
+    let (summary, _) = srv.stop().unwrap();
+    let st = link.stats();
+    let held = summary.injected.reordered;
+    eprintln!("reorder: link {st:?}, held back {held}");
+    assert!(held > 0, "{summary:?}");
+    // a held reply goes out after the next one, once the link has given up on it
+    assert_eq!(st.lost, held, "{st:?}");
+    assert!(st.late == held || st.late + 1 == held, "{st:?} held {held}");
+    assert_eq!(st.answered + st.lost, n);
+}
+
+#[test]
+fn duplicated_replies_are_counted_once_each() {
+    let faults = Faults {
+        duplicate: 1.0,
+        ..Faults::default()
+    };
+    let srv = server(SimParams::default(), 0, Clocking::Stepped, faults);
+    let mut link = link(srv.addr(), 1000);
+    for k in 0..10u64 {
+        let s = link
+            .exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000)
+            .unwrap();
+        assert_eq!(u64::from(s.echo), k);
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    link.drain().unwrap();
+    let st = link.stats();
+    assert_eq!((st.answered, st.duplicate, st.lost, st.late), (10, 10, 0, 0));
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.injected.duplicated, 10);
+    assert_eq!(summary.sent, 20);
+}
