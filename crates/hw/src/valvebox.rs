@@ -174,7 +174,9 @@ pub enum WireError {
         got: u8,
     },
     /// The CRC does not match the bytes: corrupted in transit.
-    #[error("{kind} datagram: field `crc` is {got:#010x} but the bytes give {computed:#010x} (corrupted)")]
+    #[error(
+        "{kind} datagram: field `crc` is {got:#010x} but the bytes give {computed:#010x} (corrupted)"
+    )]
     Crc {
         /// Which datagram.
         kind: Kind,
@@ -190,13 +192,17 @@ pub enum WireError {
         bits: u8,
     },
     /// More than one of ARM, VENT, RESET, QUERY.
-    #[error("command datagram: field `flags` is {bits:#04x}, at most one of ARM, VENT, RESET, QUERY may be set")]
+    #[error(
+        "command datagram: field `flags` is {bits:#04x}, at most one of ARM, VENT, RESET, QUERY may be set"
+    )]
     ConflictingFlags {
         /// The flags byte.
         bits: u8,
     },
     /// A set-point that is NaN, infinite or outside [0, P_MAX_KPA].
-    #[error("command datagram: field `setpoint[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]")]
+    #[error(
+        "command datagram: field `setpoint[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]"
+    )]
     Setpoint {
         /// Chamber index, 0-based.
         index: usize,
@@ -204,7 +210,9 @@ pub enum WireError {
         value: f32,
     },
     /// A measured pressure that is NaN, infinite or outside [MEASURED_MIN_KPA, MEASURED_MAX_KPA].
-    #[error("status datagram: field `measured[{index}]` is {value} kPa, not a pressure in [{MEASURED_MIN_KPA}, {MEASURED_MAX_KPA}]")]
+    #[error(
+        "status datagram: field `measured[{index}]` is {value} kPa, not a pressure in [{MEASURED_MIN_KPA}, {MEASURED_MAX_KPA}]"
+    )]
     Measured {
         /// Chamber index, 0-based.
         index: usize,
@@ -212,7 +220,9 @@ pub enum WireError {
         value: f32,
     },
     /// An applied set-point that is NaN, infinite or outside [0, P_MAX_KPA].
-    #[error("status datagram: field `applied[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]")]
+    #[error(
+        "status datagram: field `applied[{index}]` is {value} kPa, not a pressure in [0, {P_MAX_KPA}]"
+    )]
     Applied {
         /// Chamber index, 0-based.
         index: usize,
@@ -226,19 +236,25 @@ pub enum WireError {
         bits: u8,
     },
     /// A state code this version does not define.
-    #[error("status datagram: field `state` is {value}, not one of 0 IDLE, 1 ARMED, 2 VENTED, 3 FAULT")]
+    #[error(
+        "status datagram: field `state` is {value}, not one of 0 IDLE, 1 ARMED, 2 VENTED, 3 FAULT"
+    )]
     State {
         /// The byte.
         value: u8,
     },
     /// A fault code this version does not define.
-    #[error("status datagram: field `fault` is {value}, not one of 0 none, 1 overpressure, 2 sensor, 3 internal")]
+    #[error(
+        "status datagram: field `fault` is {value}, not one of 0 none, 1 overpressure, 2 sensor, 3 internal"
+    )]
     Fault {
         /// The byte.
         value: u8,
     },
     /// `state` and `fault` disagree: a fault code goes with state FAULT, and only with it.
-    #[error("status datagram: fields `state` ({state}) and `fault` ({fault}) disagree: FAULT needs a fault code and only FAULT has one")]
+    #[error(
+        "status datagram: fields `state` ({state}) and `fault` ({fault}) disagree: FAULT needs a fault code and only FAULT has one"
+    )]
     StateFault {
         /// The state.
         state: BoxState,
@@ -252,7 +268,9 @@ pub enum WireError {
         value: u16,
     },
     /// A status whose `applied` set-points are non-zero although the box is not ARMED.
-    #[error("status datagram: field `applied[{index}]` is {value} kPa while the state is {state}; only ARMED applies set-points")]
+    #[error(
+        "status datagram: field `applied[{index}]` is {value} kPa while the state is {state}; only ARMED applies set-points"
+    )]
     AppliedWhileNotArmed {
         /// Chamber index, 0-based.
         index: usize,
@@ -448,12 +466,7 @@ fn check_setpoints(p: &[f32; 3]) -> Result<(), WireError> {
 
 /// Checks length, magic and version, then the CRC, in that order (another version may
 /// have another length, so its error names the version, not the length).
-fn check_frame(
-    bytes: &[u8],
-    kind: Kind,
-    magic: [u8; 2],
-    expected: usize,
-) -> Result<(), WireError> {
+fn check_frame(bytes: &[u8], kind: Kind, magic: [u8; 2], expected: usize) -> Result<(), WireError> {
     if bytes.len() < 3 {
         return Err(WireError::Length {
             kind,
@@ -878,7 +891,9 @@ pub enum LinkError {
     },
     /// The network reported that nothing listens at the box's address (ICMP port
     /// unreachable).
-    #[error("valve box {addr} refused command {seq}: nothing listens there (is the box on and the address right?)")]
+    #[error(
+        "valve box {addr} refused command {seq}: nothing listens there (is the box on and the address right?)"
+    )]
     Refused {
         /// The box.
         addr: SocketAddr,
@@ -1241,7 +1256,10 @@ mod tests {
                 computed: 2,
             },
         ];
-        for (e, field) in errors.iter().zip(["52", "`magic`", "`setpoint[2]`", "`crc`"]) {
+        for (e, field) in errors
+            .iter()
+            .zip(["52", "`magic`", "`setpoint[2]`", "`crc`"])
+        {
             let s = e.to_string();
             assert!(!s.contains('\n'), "{s}");
             assert!(s.contains(field), "{s}");

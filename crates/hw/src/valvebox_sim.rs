@@ -286,14 +286,12 @@ impl ValveBoxSim {
 
     fn detect_fault(&self) -> Option<Fault> {
         let m = self.measured_kpa();
-        if m
-            .iter()
+        if m.iter()
             .any(|v| !(v.is_finite() && (MEASURED_MIN_KPA..=MEASURED_MAX_KPA).contains(v)))
         {
             return Some(Fault::Sensor);
         }
-        if m
-            .iter()
+        if m.iter()
             .any(|&v| v > self.config.p_max + self.config.overpressure_margin)
         {
             return Some(Fault::Overpressure);
@@ -824,7 +822,9 @@ mod tests {
             ..BoxConfig::default()
         };
         let mut vb = ValveBoxSim::new(sim, config).unwrap();
-        let s = vb.handle(&cmd(0, 0, Mode::Arm, [150.0, 20.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(0, 0, Mode::Arm, [150.0, 20.0, 0.0]))
+            .unwrap();
         assert!(s.clamped);
         assert_eq!(s.applied, [100.0, 20.0, 0.0]);
     }
@@ -834,28 +834,37 @@ mod tests {
         let mut vb = stepped();
         vb.handle(&cmd(0, 0, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
         // 199 ms later: still armed
-        let s = vb.handle(&cmd(1, 199, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(1, 199, Mode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
         // 250 ms gap: tripped at 399 ms, before this command
-        let s = vb.handle(&cmd(2, 449, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(2, 449, Mode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Vented);
         assert!(s.watchdog);
         assert_eq!(s.applied, [0.0; 3]);
         assert_eq!(vb.watchdog_trips(), 1);
         // ARM is refused until RESET
-        let s = vb.handle(&cmd(3, 460, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(3, 460, Mode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Vented);
         let s = vb.handle(&cmd(4, 470, Mode::Reset, [0.0; 3])).unwrap();
         assert_eq!(s.state, BoxState::Idle);
         assert!(!s.watchdog);
-        let s = vb.handle(&cmd(5, 480, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(5, 480, Mode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
     }
 
     #[test]
     fn reset_restarts_the_sequence_when_not_armed_only() {
         let mut vb = stepped();
-        vb.handle(&cmd(1000, 0, Mode::Arm, [10.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(1000, 0, Mode::Arm, [10.0, 0.0, 0.0]))
+            .unwrap();
         // a stale reset while armed is refused
         let s = vb.handle(&cmd(3, 1, Mode::Reset, [0.0; 3])).unwrap();
         assert!(s.stale);

@@ -79,7 +79,13 @@ fn sample_status() -> Status {
 
 #[test]
 fn commands_and_statuses_round_trip() {
-    for mode in [Mode::Disarm, Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query] {
+    for mode in [
+        Mode::Disarm,
+        Mode::Arm,
+        Mode::Vent,
+        Mode::Reset,
+        Mode::Query,
+    ] {
         for (seq, t) in [(0, 0), (u32::MAX, u64::MAX), (0x8000_0000, 1)] {
             let c = Command {
                 seq,
@@ -206,7 +212,10 @@ fn strict_decoding_names_the_field() {
             matches!(e, WireError::Setpoint { index: i, .. } if i == index),
             "{e}"
         );
-        assert!(e.to_string().contains(&format!("`setpoint[{index}]`")), "{e}");
+        assert!(
+            e.to_string().contains(&format!("`setpoint[{index}]`")),
+            "{e}"
+        );
     }
     // and nothing invalid can be encoded
     let bad = Command {
@@ -419,12 +428,7 @@ const F32_TOL_KPA: f64 = 1e-4;
 fn stepped_box_answers_with_the_simulators_pneumatics() {
     // noiseless: τ63 is read off one trajectory; a seeded noisy run is checked below
     let params = SimParams::unit(0).noiseless();
-    let srv = server(
-        params.clone(),
-        0,
-        Clocking::Stepped,
-        Faults::default(),
-    );
+    let srv = server(params.clone(), 0, Clocking::Stepped, Faults::default());
     let mut link = link(srv.addr(), 2000);
     let n = 400;
     let mut measured = Vec::new();
@@ -438,7 +442,10 @@ fn stepped_box_answers_with_the_simulators_pneumatics() {
     }
     let reference = in_process_step(&params, 0, 0, 120.0, n);
     for (k, (a, b)) in measured.iter().zip(&reference).enumerate() {
-        assert!((a - b).abs() < F32_TOL_KPA, "{k} ms: box {a}, in-process {b}");
+        assert!(
+            (a - b).abs() < F32_TOL_KPA,
+            "{k} ms: box {a}, in-process {b}"
+        );
     }
     // τ63 of the valve-end sensor: 42 ms in docs/simulator.md (37 ms in the chamber; the
     // tube's 4.4 ms transport delay lies between the two)
@@ -447,7 +454,9 @@ fn stepped_box_answers_with_the_simulators_pneumatics() {
         .iter()
         .position(|&v| (v - y0) / (120.0 - y0) >= 0.632)
         .unwrap();
-    eprintln!("box step 0 → 120 kPa: τ63 at the sensor {tau} ms, matches in-process to {F32_TOL_KPA} kPa");
+    eprintln!(
+        "box step 0 → 120 kPa: τ63 at the sensor {tau} ms, matches in-process to {F32_TOL_KPA} kPa"
+    );
     assert!((39..=45).contains(&tau), "τ63 = {tau} ms");
     assert!(measured[n] > 115.0, "{}", measured[n]);
 }
@@ -456,12 +465,7 @@ fn stepped_box_answers_with_the_simulators_pneumatics() {
 fn real_time_box_matches_the_simulator_on_its_own_clock() {
     // with sensor noise: the box draws the same noise stream as the in-process simulator
     let params = SimParams::unit(2);
-    let srv = server(
-        params.clone(),
-        7,
-        Clocking::RealTime,
-        Faults::default(),
-    );
+    let srv = server(params.clone(), 7, Clocking::RealTime, Faults::default());
     let mut link = link(srv.addr(), 2000);
     let mut samples = Vec::new();
     let begin = Instant::now();
@@ -495,12 +499,7 @@ fn real_time_box_matches_the_simulator_on_its_own_clock() {
 
 #[test]
 fn watchdog_vents_within_200_ms_and_latches() {
-    let srv = server(
-        SimParams::unit(0),
-        1,
-        Clocking::RealTime,
-        Faults::default(),
-    );
+    let srv = server(SimParams::unit(0), 1, Clocking::RealTime, Faults::default());
     let mut link = link(srv.addr(), 1000);
     assert_eq!(link.reset().unwrap().state, BoxState::Idle);
     let p = kpa([100.0, 100.0, 100.0]);
@@ -543,17 +542,20 @@ fn watchdog_vents_within_200_ms_and_latches() {
     );
     assert!(tripped.box_time_us - last.box_time_us >= 200_000);
     assert_eq!(tripped.state, BoxState::Vented);
-    assert_eq!(tripped.applied, [0.0; 3]);
+    assert!(tripped.applied.iter().all(|&v| v == 0.0));
     // pressures fall (exhaust τ63 is 132 ms)
     std::thread::sleep(Duration::from_millis(400));
     let later = link.query().unwrap().measured_kpa();
     for i in 0..3 {
-        assert!(later[i] < 0.5 * armed[i], "chamber {i}: {armed:?} → {later:?}");
+        assert!(
+            later[i] < 0.5 * armed[i],
+            "chamber {i}: {armed:?} → {later:?}"
+        );
     }
     // latched: ARM is refused until RESET
     let s = link.set_pressures(p).unwrap();
     assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
-    assert_eq!(s.applied, [0.0; 3]);
+    assert!(s.applied.iter().all(|&v| v == 0.0));
     assert_eq!(link.reset().unwrap().state, BoxState::Idle);
     assert_eq!(link.set_pressures(p).unwrap().state, BoxState::Armed);
     assert_eq!(link.vent().unwrap().state, BoxState::Vented);
@@ -688,7 +690,10 @@ fn duplicated_replies_are_counted_once_each() {
     std::thread::sleep(Duration::from_millis(50));
     link.drain().unwrap();
     let st = link.stats();
-    assert_eq!((st.answered, st.duplicate, st.lost, st.late), (10, 10, 0, 0));
+    assert_eq!(
+        (st.answered, st.duplicate, st.lost, st.late),
+        (10, 10, 0, 0)
+    );
     let (summary, _) = srv.stop().unwrap();
     assert_eq!(summary.injected.duplicated, 10);
     assert_eq!(summary.sent, 20);
