@@ -16,6 +16,7 @@ mod plot;
 mod reproduce;
 mod serve_plant;
 mod track;
+mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
 #[derive(Debug, Parser)]
@@ -43,6 +44,8 @@ enum Command {
     Reproduce(reproduce::Args),
     /// Measure the speed of the simulator (and, later, the controller).
     Bench(bench::Args),
+    /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
+    ValveboxSim(valvebox_sim::Args),
 }
 
 /// A failure that has already been reported and only needs an exit code.
@@ -68,6 +71,7 @@ fn main() -> ExitCode {
         Command::Characterize(a) => characterize::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::ValveboxSim(a) => valvebox_sim::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
