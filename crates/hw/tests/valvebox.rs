@@ -120,6 +120,43 @@ fn commands_and_statuses_round_trip() {
     }
 }
 
+fn hex(b: &[u8]) -> String {
+    b.iter().map(|x| format!("{x:02x}")).collect()
+}
+
+/// The same datagrams made independently with Python's struct and zlib
+/// (tests/valvebox_golden.py): the layout and the CRC are the documented ones.
+#[test]
+fn encoding_matches_an_independent_implementation() {
+    let c = Command {
+        seq: 7,
+        timestamp_us: 123_456,
+        mode: Mode::Arm,
+        setpoints: [120.0, 0.5, 241.0],
+    };
+    assert_eq!(
+        hex(&c.encode().unwrap()),
+        "564301010700000040e20100000000000000f0420000003f00007143b7ea7ed4"
+    );
+    let s = Status {
+        echo: 7,
+        box_seq: 99,
+        box_time_us: 2_000_000,
+        state: BoxState::Armed,
+        watchdog: false,
+        stale: false,
+        clamped: true,
+        fault: Fault::None,
+        measured: [118.25, -1.5, 0.0],
+        applied: [120.0, 0.5, 200.0],
+    };
+    assert_eq!(
+        hex(&s.encode().unwrap()),
+        "5653010107000000630000000400000080841e00000000000080ec420000c0bf00000000\
+         0000f0420000003f000048433e952597"
+    );
+}
+
 #[test]
 fn every_single_byte_corruption_is_detected() {
     let command = Command {

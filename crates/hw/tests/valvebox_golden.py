@@ -1,0 +1,31 @@
+#!/usr/bin/env python3
+"""Golden datagrams of the valve-box protocol (docs/valvebox.md), made with nothing but
+Python's struct and zlib, as a lab's own tool or a firmware test would make them.
+crates/hw/tests/valvebox.rs checks softctl's encoder against these bytes.
+
+    python3 crates/hw/tests/valvebox_golden.py
+"""
+import struct
+import zlib
+
+
+def seal(body: bytes) -> bytes:
+    return body + struct.pack("<I", zlib.crc32(body) & 0xFFFFFFFF)
+
+
+# command: magic, version, flags (ARM = 0x01), seq, timestamp µs, 3 set-points kPa
+command = seal(struct.pack("<2sBBIQ3f", b"VC", 1, 0x01, 7, 123_456, 120.0, 0.5, 241.0))
+# status: magic, version, state (ARMED = 1), echo, box_seq, status flags (CLAMPED = 0x04),
+# fault, reserved, box time µs, 3 measured kPa, 3 applied kPa
+status = seal(
+    struct.pack(
+        "<2sBBIIBBHQ3f3f",
+        b"VS", 1, 1, 7, 99, 0x04, 0, 0, 2_000_000,
+        118.25, -1.5, 0.0,
+        120.0, 0.5, 200.0,
+    )
+)
+assert len(command) == 32 and len(status) == 52
+assert zlib.crc32(b"123456789") == 0xCBF43926
+print("command", command.hex())
+print("status ", status.hex())
