@@ -600,6 +600,13 @@ pub struct Status {
 }
 
 impl Status {
+    /// `true` if the box applied the answered command and is applying set-points: ARMED
+    /// and not STALE. An exchange that succeeds only says the box answered; a controller
+    /// checks this (or the state) to know its set-points are in force.
+    pub fn is_applying(&self) -> bool {
+        self.state == BoxState::Armed && !self.stale
+    }
+
     /// The measured pressures as f64, kPa gauge.
     pub fn measured_kpa(&self) -> [f64; 3] {
         self.measured.map(f64::from)
@@ -975,7 +982,9 @@ impl ValveLink {
         })
     }
 
-    /// Arms the box with `command` (saturated to the link's `p_max`).
+    /// Arms the box with `command` (saturated to the link's `p_max`). The box may still
+    /// refuse it (a latched watchdog trip or fault, a stale sequence number after another
+    /// session): see [`Status::is_applying`].
     pub fn set_pressures(&mut self, command: PressureCommand) -> Result<Status, LinkError> {
         self.exchange(Mode::Arm, command)
     }

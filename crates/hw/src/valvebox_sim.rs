@@ -588,6 +588,23 @@ pub struct ServerSummary {
 const RECV_BUF: usize = 2048;
 
 /// The emulator on a UDP socket.
+///
+/// ```
+/// use std::time::Duration;
+/// use softctl_core::PressureCommand;
+/// use softctl_hw::valvebox::{LinkConfig, ValveLink};
+/// use softctl_hw::valvebox_sim::{BoxConfig, Faults, ValveBoxServer, ValveBoxSim};
+/// use softctl_sim::{SimParams, Simulator};
+/// let vb = ValveBoxSim::new(Simulator::new(SimParams::default(), 0)?, BoxConfig::default())?;
+/// let server = ValveBoxServer::bind("127.0.0.1:0".parse()?, vb, Faults::default())?.spawn()?;
+/// let config = LinkConfig { reply_timeout: Duration::from_secs(1), ..LinkConfig::default() };
+/// let mut link = ValveLink::connect(server.addr(), config)?;
+/// let status = link.set_pressures(PressureCommand::saturate([80.0, 0.0, 0.0], 241.0)?)?;
+/// assert!(status.is_applying());
+/// let (summary, _box) = server.stop()?;
+/// assert_eq!(summary.answered, 1);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Debug)]
 pub struct ValveBoxServer {
     socket: UdpSocket,

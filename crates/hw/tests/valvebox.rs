@@ -592,9 +592,10 @@ fn watchdog_vents_within_200_ms_and_latches() {
     // latched: ARM is refused until RESET
     let s = link.set_pressures(p).unwrap();
     assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
+    assert!(!s.is_applying());
     assert!(s.applied.iter().all(|&v| v == 0.0));
     assert_eq!(link.reset().unwrap().state, BoxState::Idle);
-    assert_eq!(link.set_pressures(p).unwrap().state, BoxState::Armed);
+    assert!(link.set_pressures(p).unwrap().is_applying());
     assert_eq!(link.vent().unwrap().state, BoxState::Vented);
     let (summary, vb) = srv.stop().unwrap();
     assert_eq!(summary.watchdog_trips, 1);
