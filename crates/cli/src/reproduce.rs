@@ -101,9 +101,10 @@ fn row_args(
 
 /// Mean RMSE over the trials, its three values, and the mean RMSE against the noise-free
 /// tip; trial 1's run folder is kept as `dir`, the others removed.
-fn trials(row: &track::Args, dir: &Path) -> Result<(f64, [f64; 3], f64)> {
+fn trials(row: &track::Args, dir: &Path) -> Result<(f64, [f64; 3], f64, f64)> {
     let mut r = [0.0; 3];
     let mut truth = 0.0;
+    let mut noise = 0.0;
     for (i, &seed) in TRIAL_SEEDS.iter().enumerate() {
         let out = if i == 0 {
             dir.to_path_buf()
@@ -118,11 +119,12 @@ fn trials(row: &track::Args, dir: &Path) -> Result<(f64, [f64; 3], f64)> {
         let summary = track::track(&args)?.0;
         r[i] = summary.rmse_mm;
         truth += summary.rmse_true_mm.unwrap_or(f64::NAN) / 3.0;
+        noise += summary.noise_rms_mm.unwrap_or(f64::NAN) / 3.0;
         if i > 0 {
             let _ = std::fs::remove_dir_all(&out);
         }
     }
-    Ok((r.iter().sum::<f64>() / 3.0, r, truth))
+    Ok((r.iter().sum::<f64>() / 3.0, r, truth, noise))
 }
 
 fn tables(
@@ -140,21 +142,21 @@ fn tables(
     )?;
     writeln!(
         md,
-        "| trajectory | speed (mm/s) | default map (Jacobian) | trials | vs noise-free tip | paper's gains (2, 5) | literal `paper` map | paper |\n|---|---|---|---|---|---|---|---|"
+        "| trajectory | speed (mm/s) | default map (Jacobian) | trials | vs noise-free tip | measurement noise | paper's gains (2, 5) | literal `paper` map | paper |\n|---|---|---|---|---|---|---|---|---|"
     )?;
     let mut t2 = Vec::new();
     for (name, speed, paper) in PAPER_TABLE_II {
         let tag = format!("{name}_{speed}");
         eprintln!("    Table II: {name} at {speed} mm/s");
-        let (mean, r, truth) = trials(
+        let (mean, r, truth, noise) = trials(
             &row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Jacobian),
             &runs.join(format!("table2_{tag}")),
         )?;
-        let (mean_p, _, _) = trials(
+        let (mean_p, ..) = trials(
             &row_args(model, unit, name, speed, ModeArg::FfFb, MapArg::Paper),
             &runs.join(format!("table2_paper_{tag}")),
         )?;
-        let (mean_g, _, _) = trials(
+        let (mean_g, ..) = trials(
             &track::Args {
                 kp: 2.0,
                 ki: 5.0,
@@ -164,14 +166,14 @@ fn tables(
         )?;
         writeln!(
             md,
-            "| {name} | {speed} | **{mean:.2}** | {:.2} / {:.2} / {:.2} | {truth:.2} | {mean_g:.2} | {mean_p:.2} | {paper:.2} |",
+            "| {name} | {speed} | **{mean:.2}** | {:.2} / {:.2} / {:.2} | {truth:.2} | {noise:.2} | {mean_g:.2} | {mean_p:.2} | {paper:.2} |",
             r[0], r[1], r[2]
         )?;
-        t2.push(serde_json::json!({"trajectory": name, "speed": speed, "rmse_mm": mean, "trials": r, "rmse_true_mm": truth, "rmse_paper_gains_mm": mean_g, "rmse_paper_map_mm": mean_p, "paper": paper}));
+        t2.push(serde_json::json!({"trajectory": name, "speed": speed, "rmse_mm": mean, "trials": r, "rmse_true_mm": truth, "noise_rms_mm": noise, "rmse_paper_gains_mm": mean_g, "rmse_paper_map_mm": mean_p, "paper": paper}));
     }
     writeln!(
         md,
-        "\nThe measured tip carries the simulated motion capture's noise, about 0.8 mm per axis in x and y (the base-marker frame is recomputed every frame and its tilt noise is amplified by the 200 mm lever arm, SIMULATOR.md §4): about 1.1 mm of any RMSE at low speed is measurement noise. The column \"vs noise-free tip\" scores the same runs against what a perfect motion capture would have seen (the simulator knows it): the tracking itself, without the noise of its measurement. Run logs and figures (Fig. 7-8) of trial 1: `runs/`.\n"
+        "\nThe measured tip carries the simulated motion capture's noise, about 0.8 mm per axis in x and y (the base-marker frame is recomputed every frame and its tilt noise is amplified by the 200 mm lever arm, SIMULATOR.md §4): about 1.1 mm of any RMSE at low speed is measurement noise (column \"measurement noise\": the RMS of measured − noise-free tip over the same runs; the errors add in quadrature, so no controller can score below it as measured). The column \"vs noise-free tip\" scores the same runs against what a perfect motion capture would have seen (the simulator knows it): the tracking itself, without the noise of its measurement. Run logs and figures (Fig. 7-8) of trial 1: `runs/`.\n"
     )?;
     writeln!(md, "## Table III: ablation, RMSE (mm), mean of 3 trials\n")?;
     writeln!(

@@ -144,6 +144,9 @@ pub struct Summary {
     /// Euclidean RMSE against the noise-free tip (simulated plants only): the tracking
     /// error without the motion capture's noise, mm.
     pub rmse_true_mm: Option<f64>,
+    /// RMS of the measurement noise, ‖measured − noise-free tip‖ (simulated plants only),
+    /// mm: the floor under `rmse_mm`.
+    pub noise_rms_mm: Option<f64>,
     /// Largest error, mm.
     pub max_error_mm: f64,
     /// Time with a saturated command, s.
@@ -274,6 +277,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         rmse_mm: summary.rmse,
         rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
         rmse_true_mm: summary.rmse_true,
+        noise_rms_mm: summary.noise_rms,
         max_error_mm: summary.max_error,
         saturation_s: summary.saturation_time,
         samples: summary.samples,

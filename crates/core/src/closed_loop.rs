@@ -80,6 +80,9 @@ pub struct RunSummary {
     /// Euclidean RMSE against the noise-free tip, mm, when the plant knows it: the error
     /// without the measurement noise.
     pub rmse_true: Option<f64>,
+    /// RMS of the measurement noise, ‖measured − noise-free tip‖, mm, when the plant
+    /// knows the noise-free tip: the floor under any measured RMSE.
+    pub noise_rms: Option<f64>,
     /// Set when a [`Guard`] stopped the run early: the plant was vented and the log kept.
     pub trip: Option<Trip>,
 }
@@ -281,6 +284,7 @@ where
     let (mut se, mut max_error, mut sat_time, mut scored, mut missing) =
         (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
     let (mut se_true, mut n_true) = (0.0, 0usize);
+    let (mut se_noise, mut n_noise) = (0.0, 0usize);
     let mut truth = plant.ground_truth();
     let mut ran = 0;
     for k in 0..steps {
@@ -316,6 +320,10 @@ where
         if let (true, Some(p)) = (t >= score_from - 1e-9, truth) {
             se_true += (r - p).norm_squared();
             n_true += 1;
+            if let Some(tip) = m.tip {
+                se_noise += (tip - p).norm_squared();
+                n_noise += 1;
+            }
         }
         if out.saturated {
             sat_time += dt;
@@ -343,6 +351,7 @@ where
         missing,
         steps: ran,
         rmse_true: (n_true > 0).then(|| (se_true / n_true as f64).sqrt()),
+        noise_rms: (n_noise > 0).then(|| (se_noise / n_noise as f64).sqrt()),
         trip,
     })
 }
