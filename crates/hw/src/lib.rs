@@ -12,6 +12,7 @@
 //! | [`protocol`] | the messages (`hello`, `step`, `measurement`, `stop`) and their validation |
 //! | [`exec`] | [`ExecPlant`]: the controller's side, `--plant exec:COMMAND` |
 //! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
+//! | [`natnet`] | OptiTrack motion capture: NatNet decoding, client, test server, the tip measurement |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -21,6 +22,7 @@
 //! naming the line, quoting it and saying what is wrong, never a panic or a hang.
 
 pub mod exec;
+pub mod natnet;
 pub mod protocol;
 pub mod serve;
 
