@@ -31,21 +31,22 @@ pub mod server_info;
 pub mod testserver;
 mod version;
 
-pub use client::{ClientConfig, NatNetClient, Transport};
+pub use client::{ClientConfig, ClientStats, NatNetClient, Transport};
 pub use error::NatNetError;
 pub use frame::{
     Asset, Frame, FrameTiming, LabeledMarker, MarkerId, MarkerSet, RigidBody, Skeleton,
     SkippedSection,
 };
 pub use measure::{
-    ActuatorFrame, BaseCalibration, BaseSource, MeasureConfig, Measurement, Measurer, PointSource,
+    ActuatorFrame, BaseCalibration, BaseSource, BaseUsed, Dropout, MeasureConfig, Measurement,
+    Measurer, PointSource,
 };
 pub use message::{ConnectRequest, Decoder, EchoRequest, EchoResponse, Message, MessageKind};
 pub use model_def::{
     DataSet, MarkerSetDef, ModelDef, RigidBodyDef, RigidBodyMarker, SkeletonDef, SkippedDataSet,
 };
 pub use server_info::ServerInfo;
-pub use testserver::{TestServer, TestServerConfig};
+pub use testserver::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
 pub use version::Version;
 
 /// Motive's default command port.
