@@ -392,11 +392,12 @@ impl Session {
             return Ok(());
         }
         self.finished = true;
-        if let Some(tx) = self.to_plant.take() {
-            if let Ok(line) = Message::Stop.to_line() {
-                let _ = tx.send(line);
-            }
-            // Dropping `tx` makes the writer close the plant's stdin after the stop line.
+        // Dropping `tx` (at the end of this `if`) makes the writer close the plant's stdin
+        // after the stop line.
+        if let Some(tx) = self.to_plant.take()
+            && let Ok(line) = Message::Stop.to_line()
+        {
+            let _ = tx.send(line);
         }
         let timeout = self.config.stop_timeout;
         let result = match wait_timeout(&mut self.child, timeout) {

@@ -223,7 +223,7 @@ mod tests {
         fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
             self.t += self.info.dt;
             let k = (self.t / self.info.dt).round() as usize;
-            let tip = (k % 3 != 0).then(|| Vector3::new(0.0, 0.0, 150.0 + c.kpa()[0]));
+            let tip = (!k.is_multiple_of(3)).then(|| Vector3::new(0.0, 0.0, 150.0 + c.kpa()[0]));
             if c.kpa()[2] > 199.0 {
                 return Err(PlantError::Fault("chamber 3 burst".into()));
             }

@@ -6,6 +6,11 @@
 //! names and version strings must match exactly. The python_natnet project's own tests
 //! give the same packets' values to 7 digits; they are checked too (tolerance 1e-6).
 
+#![allow(
+    clippy::float_cmp,
+    reason = "a marker set and the labeled markers carry the same f32 bytes: bit equality"
+)]
+
 use std::collections::BTreeMap;
 
 use softctl_hw::natnet::{

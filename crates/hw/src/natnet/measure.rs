@@ -936,8 +936,10 @@ mod tests {
                 .validate()
                 .is_err()
         );
-        let mut c = MeasureConfig::default();
-        c.tip = PointSource::Markers(vec![]);
+        let mut c = MeasureConfig {
+            tip: PointSource::Markers(vec![]),
+            ..MeasureConfig::default()
+        };
         assert!(Measurer::new(c.clone()).is_err());
         c.tip = PointSource::Markers(vec![a, a]);
         assert!(c.validate().is_err());
