@@ -116,17 +116,17 @@ fn absurd_counts_are_refused_without_allocating() {
     assert!(
         matches!(
             e,
-            NatNetError::BadCount {
+            NatNetError::ImplausibleCount {
                 count: 2_147_483_647,
+                available: 12,
                 ..
             }
         ),
         "{e}"
     );
-    assert!(
-        e.to_string()
-            .starts_with("NAT_FRAMEOFDATA: count 2147483647"),
-        "{e}"
+    assert_eq!(
+        e.to_string(),
+        "NAT_FRAMEOFDATA: count 2147483647 cannot fit the 12 bytes left"
     );
     // Peak memory of this whole test binary stays small (Linux: from /proc).
     if let Ok(status) = std::fs::read_to_string("/proc/self/status") {

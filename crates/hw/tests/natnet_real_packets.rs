@@ -573,3 +573,34 @@ fn measurement_from_the_real_packets() {
         Some(Dropout::MarkerOccluded(id(2)))
     );
 }
+
+#[test]
+fn errors_name_the_message_and_the_offset() {
+    let p = packet("serverinfo_packet_v3.bin");
+    let mut cut = p[..4 + 267].to_vec();
+    cut[2..4].copy_from_slice(&267u16.to_le_bytes());
+    let e = Decoder::new(Version::V3_0)
+        .unwrap()
+        .decode(&cut)
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "NAT_SERVERINFO: truncated at payload byte 264: needed 8 bytes, 3 left"
+    );
+    let e = Decoder::new(Version::V3_0)
+        .unwrap()
+        .decode(&p[..100])
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "NAT_SERVERINFO: header declares a 279-byte payload, the datagram carries 96"
+    );
+    let e = Decoder::new(Version::V3_0)
+        .unwrap()
+        .decode(&p[..3])
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "NatNet header: truncated at payload byte 0: needed 4 bytes, 3 left"
+    );
+}

@@ -82,11 +82,15 @@ impl<'a> Cursor<'a> {
         let available = self.remaining();
         match usize::try_from(raw) {
             Ok(n) if n.saturating_mul(min_entry.max(1)) <= available => Ok(n),
-            _ => Err(NatNetError::BadCount {
+            Ok(n) => Err(NatNetError::ImplausibleCount {
+                message: self.message,
+                count: n as u64,
+                available,
+            }),
+            Err(_) => Err(NatNetError::NegativeCount {
                 message: self.message,
                 count: i64::from(raw),
                 offset,
-                available,
             }),
         }
     }

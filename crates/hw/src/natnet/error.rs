@@ -37,18 +37,23 @@ pub enum NatNetError {
         /// Payload bytes actually present.
         available: usize,
     },
-    /// A count is negative, or larger than the bytes left could hold (never allocated).
-    #[error(
-        "{message}: count {count} at payload byte {offset} cannot fit the {available} bytes left"
-    )]
-    BadCount {
+    /// A count or size is negative.
+    #[error("{message}: negative count {count} at payload byte {offset}")]
+    NegativeCount {
         /// The message being decoded.
         message: MessageKind,
         /// The count as read.
         count: i64,
-        /// Payload offset of the count (or of the read position when the decoder did not
-        /// report the count's own offset).
+        /// Payload offset of the count.
         offset: usize,
+    },
+    /// A count larger than the bytes left could hold (refused before any allocation).
+    #[error("{message}: count {count} cannot fit the {available} bytes left")]
+    ImplausibleCount {
+        /// The message being decoded.
+        message: MessageKind,
+        /// The count as read.
+        count: u64,
         /// Bytes left after the count.
         available: usize,
     },
@@ -204,16 +209,14 @@ impl NatNetError {
                 needed,
                 available,
             },
-            E::InvalidCount { count, offset } => NatNetError::BadCount {
+            E::InvalidCount { count, offset } => NatNetError::NegativeCount {
                 message,
                 count: i64::from(count),
                 offset,
-                available: 0,
             },
-            E::ImplausibleCount { count, available } => NatNetError::BadCount {
+            E::ImplausibleCount { count, available } => NatNetError::ImplausibleCount {
                 message,
-                count: i64::try_from(count).unwrap_or(i64::MAX),
-                offset: 0,
+                count: u64::try_from(count).unwrap_or(u64::MAX),
                 available,
             },
             E::UnterminatedString { offset } => NatNetError::Unterminated { message, offset },
