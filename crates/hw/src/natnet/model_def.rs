@@ -335,3 +335,98 @@ fn rigid_body_to_crate(
         tail: w.into_vec(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn body(id: i32, names: bool) -> RigidBodyDef {
+        RigidBodyDef {
+            name: format!("body{id}"),
+            id,
+            parent_id: -1,
+            offset: [0.0, 0.1, 0.2],
+            markers: (0..3)
+                .map(|k| RigidBodyMarker {
+                    position: [k as f32 * 0.01, 0.02, -0.03],
+                    required_label: k,
+                    name: names.then(|| format!("m{k}")),
+                })
+                .collect(),
+        }
+    }
+
+    fn model(names: bool) -> ModelDef {
+        ModelDef {
+            datasets: vec![
+                DataSet::MarkerSet(MarkerSetDef {
+                    name: "tip".into(),
+                    marker_names: vec!["t1".into(), "t2".into(), "t3".into()],
+                }),
+                DataSet::RigidBody(body(1, names)),
+                DataSet::Skeleton(SkeletonDef {
+                    name: "arm".into(),
+                    id: 4,
+                    bones: vec![body(1, names), body(2, names)],
+                }),
+            ],
+        }
+    }
+
+    #[test]
+    fn round_trip_in_every_layout() {
+        for v in [Version::V3_0, Version::V3_1] {
+            let m = model(false);
+            let wire = m.to_datagram(v).unwrap();
+            assert_eq!(ModelDef::from_datagram(&wire, v).unwrap(), m);
+        }
+        for v in [Version::V4_0, Version::V4_1] {
+            let m = model(true);
+            let wire = m.to_datagram(v).unwrap();
+            assert_eq!(ModelDef::from_datagram(&wire, v).unwrap(), m);
+        }
+        let m = model(true);
+        assert_eq!(m.skeletons().next().unwrap().bones.len(), 2);
+        assert_eq!(m.rigid_body(1).unwrap().name, "body1");
+        assert!(
+            m.rigid_body(2).is_none(),
+            "bones are not top-level rigid bodies"
+        );
+        assert_eq!(m.marker_set("tip").unwrap().marker_names.len(), 3);
+    }
+
+    #[test]
+    fn names_with_nul_are_refused() {
+        let mut m = model(true);
+        if let DataSet::RigidBody(r) = &mut m.datasets[1] {
+            r.markers[0].name = Some("a\0b".into());
+        }
+        let e = m.to_datagram(Version::V4_1).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "NAT_MODELDEF: rigid body marker name: contains a NUL byte"
+        );
+    }
+
+    #[test]
+    fn hostile_marker_counts_are_refused() {
+        // A rigid body claiming 2^31 − 1 markers in a 4.1 MODELDEF.
+        let mut w = Writer::new();
+        w.i32(1); // one description
+        w.i32(1); // rigid body
+        let mut body = Writer::new();
+        body.cstr("rb", KIND, "name").unwrap();
+        body.i32(1);
+        body.i32(-1);
+        body.vec3([0.0; 3]);
+        body.i32(i32::MAX);
+        let body = body.into_vec();
+        w.i32(i32::try_from(body.len()).unwrap());
+        w.bytes(&body);
+        let e = ModelDef::from_payload(&w.into_vec(), Version::V4_1, true).unwrap_err();
+        assert!(
+            e.to_string().starts_with("NAT_MODELDEF: count 2147483647"),
+            "{e}"
+        );
+    }
+}
