@@ -14,6 +14,7 @@
 //! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
 //! | [`valvebox`] | the valve-box UDP protocol (`docs/valvebox.md`) and [`ValveLink`], the controller's end |
 //! | [`valvebox_sim`] | the reference valve box on the simulator's pneumatics, as `softctl valvebox-sim` runs it |
+//! | [`natnet`] | OptiTrack motion capture: NatNet decoding, client, test server, the tip measurement |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -23,6 +24,7 @@
 //! naming the line, quoting it and saying what is wrong, never a panic or a hang.
 
 pub mod exec;
+pub mod natnet;
 pub mod protocol;
 pub mod serve;
 pub mod valvebox;

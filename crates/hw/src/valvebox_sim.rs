@@ -275,12 +275,12 @@ impl ValveBoxSim {
             self.watchdog_trips += 1;
             self.release();
         }
-        if let Some(fault) = self.detect_fault() {
-            if self.state != BoxState::Fault {
-                self.state = BoxState::Fault;
-                self.fault = fault;
-                self.release();
-            }
+        if let Some(fault) = self.detect_fault()
+            && self.state != BoxState::Fault
+        {
+            self.state = BoxState::Fault;
+            self.fault = fault;
+            self.release();
         }
     }
 
@@ -527,11 +527,11 @@ impl FaultInjector {
             self.injected.dropped += 1;
             return Vec::new();
         }
-        if draws[1] < self.faults.corrupt {
-            if let Some(b) = reply.get_mut(byte) {
-                *b ^= xor;
-                self.injected.corrupted += 1;
-            }
+        if draws[1] < self.faults.corrupt
+            && let Some(b) = reply.get_mut(byte)
+        {
+            *b ^= xor;
+            self.injected.corrupted += 1;
         }
         let mut out = Vec::with_capacity(3);
         if let Some(held) = self.held.take() {
