@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use softctl_core::Plant;
+use softctl_core::supervisor::{Supervised, SupervisorConfig};
 use softctl_hw::{ExecConfig, ExecPlant};
 use softctl_sim::{SimParams, Simulator};
 
@@ -29,6 +30,23 @@ pub struct PlantArgs {
     /// Seconds to wait for an exec plant's answer to each step.
     #[arg(long, default_value_t = 2.0)]
     pub step_timeout: f64,
+    /// Safety supervisor: largest command change per chamber, kPa/s (default: none, the
+    /// staircase excitation is a step by design; set one on a real rig).
+    #[arg(long, value_name = "KPA_PER_S")]
+    pub rate_limit: Option<f64>,
+}
+
+impl Default for PlantArgs {
+    fn default() -> Self {
+        Self {
+            plant: "sim".into(),
+            unit: 0,
+            sim_params: None,
+            hello_timeout: 10.0,
+            step_timeout: 2.0,
+            rate_limit: None,
+        }
+    }
 }
 
 /// What the metadata records about the plant.
@@ -75,8 +93,24 @@ fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
     Ok(std::time::Duration::from_secs_f64(v))
 }
 
-/// Opens the plant; `noise_seed` seeds the simulator's measurement noise.
+/// Opens the plant behind the safety supervisor (core/src/supervisor.rs: pressure and
+/// rate limits, stale and lost measurements → hold, then vent); `noise_seed` seeds the
+/// simulator's measurement noise.
 pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
+    let (plant, record) = open_unsupervised(args, noise_seed)?;
+    let config = SupervisorConfig {
+        rate_limit: args.rate_limit,
+        ..SupervisorConfig::default()
+    };
+    let supervised = Supervised::new(plant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok((Box::new(supervised), record))
+}
+
+/// Opens the plant itself, without the supervisor (for `serve-plant` and tests).
+pub fn open_unsupervised(
+    args: &PlantArgs,
+    noise_seed: u64,
+) -> Result<(Box<dyn Plant>, PlantRecord)> {
     if args.plant == "sim" {
         let params = sim_params(args)?;
         let sim = Simulator::new(params.clone(), noise_seed)?

@@ -84,6 +84,7 @@ fn row_args(
             sim_params: None,
             hello_timeout: 10.0,
             step_timeout: 2.0,
+            rate_limit: None,
         },
         seed: 0,
         trajectory: name.into(),
@@ -96,6 +97,10 @@ fn row_args(
         plain_pi: false,
         out: PathBuf::new(),
         json: false,
+        // the literal map's loop saturates and chatters, and FB only oscillates for about
+        // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
+        // RMSE is comparable (the guard would stop both, as a rig should)
+        no_guard: map == MapArg::Paper || mode == ModeArg::Fb,
     }
 }
 
@@ -505,6 +510,7 @@ fn stability_section(
         sim_params: None,
         hello_timeout: 10.0,
         step_timeout: 2.0,
+        rate_limit: None,
     };
     let band = 0.02;
     let validate =
@@ -656,6 +662,7 @@ pub fn run(args: Args) -> Result<()> {
             sim_params: None,
             hello_timeout: 10.0,
             step_timeout: 2.0,
+            rate_limit: None,
         },
         seed: args.seed,
         seconds: args.seconds,

@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
-use softctl_core::closed_loop::{LOG_HEADER, LogRow, RunSummary, run};
+use softctl_core::closed_loop::{
+    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_guarded,
+};
 use softctl_core::controller::FeedforwardSolver;
 use softctl_core::controller::{Controller, ControllerConfig, Mode};
 use softctl_core::feedback::{FeedbackMap, Gains};
@@ -132,6 +134,10 @@ pub struct Args {
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Run without the divergence guard (which vents and stops a run whose error grows
+    /// past 60 mm or oscillates; docs/stability.md). Ctrl-C still vents.
+    #[arg(long)]
+    pub no_guard: bool,
 }
 
 /// `summary.json`.
@@ -171,6 +177,8 @@ pub struct Summary {
     pub duration_s: f64,
     /// Time from which errors are scored, s.
     pub scored_from_s: f64,
+    /// Set when a safety trip stopped the run: `{t, code, reason}`.
+    pub trip: Option<serde_json::Value>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -253,7 +261,14 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     let steps = (traj.duration() / plant.dt()).ceil() as usize;
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
-    let summary: RunSummary = run(
+    let mut divergence = DivergenceGuard::standard();
+    let mut stop = StopFlag(crate::collect::interrupt_flag());
+    let mut guards: Vec<&mut dyn Guard> = vec![&mut stop];
+    if !args.no_guard {
+        guards.push(&mut divergence);
+    }
+    let mut guards = Guards(guards);
+    let summary: RunSummary = run_guarded(
         &mut *plant,
         &mut controller,
         &reference,
@@ -264,6 +279,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             rows.push(*row);
             log.write_all(row.to_csv_line().as_bytes())
         },
+        Some(&mut guards),
     )
     .with_context(|| {
         format!(
@@ -290,13 +306,24 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
         kp: args.kp,
         ki: args.ki,
-        duration_s: steps as f64 * plant.dt(),
+        duration_s: summary.steps as f64 * plant.dt(),
         scored_from_s: traj.tracking_start(),
+        trip: summary.trip.map(|t| {
+            serde_json::json!({ "t": t.t, "code": t.reason.code(), "reason": t.reason.to_string() })
+        }),
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
     figures(&args.out, &rows, &args.trajectory)?;
+    if let Some(t) = summary.trip {
+        bail!(
+            "run stopped at t = {:.2} s by a safety trip, the plant vented: {}; {} holds the log up to it",
+            t.t,
+            t.reason,
+            log_path.display()
+        );
+    }
     Ok((s, rows))
 }
 

@@ -89,6 +89,7 @@ pub fn run(args: Args) -> Result<()> {
         sim_params: args.sim_params.clone(),
         hello_timeout: 1.0,
         step_timeout: 1.0,
+        rate_limit: None,
     };
     let params = plant_spec::sim_params(&plant_args)?;
     let sim = Simulator::new(params, args.seed)?;

@@ -6,6 +6,7 @@ use nalgebra::Vector3;
 
 use crate::controller::{Controller, FeedforwardSolver};
 use crate::plant::{Plant, PlantError, PressureCommand};
+pub use crate::supervisor::TripReason;
 use crate::workspace::HalfEllipsoid;
 
 /// One row of `run/log.csv` (DESIGN.md columns).
@@ -27,13 +28,17 @@ pub struct LogRow {
     pub saturated: bool,
     /// The noise-free tip behind `tip`, mm, when the plant knows it (diagnostics).
     pub truth: Option<Vector3<f64>>,
+    /// A safety trip that ended the run at this row (the `event` column).
+    pub event: Option<TripReason>,
 }
 
 /// The log header (DESIGN.md).
 ///
 /// The columns `x_true,y_true,z_true` that follow DESIGN.md's are the noise-free tip when
-/// the plant knows it (the simulator), empty otherwise.
-pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true";
+/// the plant knows it (the simulator), empty otherwise; `event` is empty except on the row
+/// where a safety trip stopped the run, which holds its reason (`trip:stale`,
+/// `trip:divergence`, …; [`TripReason::code`]).
+pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true,event";
 
 impl LogRow {
     /// The row as one CSV line with its newline; a missing tip is three empty fields.
@@ -42,7 +47,7 @@ impl LogRow {
         let tip = self.tip.map_or(",,".to_string(), |p| v(&p));
         let truth = self.truth.map_or(",,".to_string(), |p| v(&p));
         format!(
-            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{}\n",
+            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}\n",
             self.t,
             v(&self.reference),
             tip,
@@ -55,7 +60,9 @@ impl LogRow {
             self.command[0],
             self.command[1],
             self.command[2],
-            truth
+            truth,
+            self.event
+                .map_or(String::new(), |e| format!("trip:{}", e.code()))
         )
     }
 }
@@ -96,52 +103,49 @@ pub struct Trip {
     pub reason: TripReason,
 }
 
-/// Why a run was stopped early.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TripReason {
-    /// The tracking error stayed above the bound: the loop is diverging.
-    Divergence {
-        /// The error when it tripped, mm.
-        error: f64,
-        /// The bound, mm.
-        bound: f64,
-    },
-    /// The error oscillated: the RMS of its fast part exceeded the limit.
-    Oscillation {
-        /// That RMS, mm.
-        rms: f64,
-        /// The limit, mm.
-        limit: f64,
-    },
-}
-
-impl std::fmt::Display for TripReason {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            TripReason::Divergence { error, bound } => write!(
-                f,
-                "divergence: tracking error {error:.1} mm stayed above {bound:.1} mm"
-            ),
-            TripReason::Oscillation { rms, limit } => write!(
-                f,
-                "oscillation: fast part of the tracking error {rms:.1} mm RMS, above {limit:.1} mm"
-            ),
-        }
-    }
-}
-
 /// Watches every logged row and may stop the run (then the plant is vented).
 pub trait Guard {
     /// `Some(reason)` to stop after this row.
     fn check(&mut self, row: &LogRow) -> Option<TripReason>;
 }
 
+/// Trips when a flag is set (Ctrl-C): the operator's stop, with a vent.
+#[derive(Debug, Clone, Copy)]
+pub struct StopFlag<'a>(pub &'a std::sync::atomic::AtomicBool);
+
+impl Guard for StopFlag<'_> {
+    fn check(&mut self, _: &LogRow) -> Option<TripReason> {
+        self.0
+            .load(std::sync::atomic::Ordering::SeqCst)
+            .then_some(TripReason::Interrupted)
+    }
+}
+
+/// Several guards; the first that trips decides.
+pub struct Guards<'a>(pub Vec<&'a mut dyn Guard>);
+
+impl std::fmt::Debug for Guards<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Guards({})", self.0.len())
+    }
+}
+
+impl Guard for Guards<'_> {
+    fn check(&mut self, row: &LogRow) -> Option<TripReason> {
+        self.0.iter_mut().find_map(|g| g.check(row))
+    }
+}
+
 /// Stops a diverging run, as the paper had to by hand (Section IV-C), before the actuator
 /// hits its end stops: the plant is vented and the log kept. It trips when
 /// - the tracking error stays above `bound` mm for `hold` consecutive measured samples, or
 /// - the loop oscillates: over the last `window` samples the RMS of the error's fast part
-///   (the error vector `e_k` minus its mean over the preceding `window / 2` samples)
-///   exceeds `oscillation` mm. On a plant whose pressures saturate, an unstable loop grows only
+///   (the error vector `e_k` minus its mean over the preceding `mean_window` samples)
+///   exceeds `oscillation` mm. The mean window is short (0.2 s) so that the tracking lag
+///   of a fast reference (a 100 mm/s helix turns at 0.4 Hz) stays out of the fast part,
+///   while the 2-5 Hz oscillation of an unstable loop is all in it; and it must persist for
+///   `persist` samples, so the quick transient of a loop pulling in from rest does not
+///   count. On a plant whose pressures saturate, an unstable loop grows only
 ///   into a bounded limit cycle; this is how it shows.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DivergenceGuard {
@@ -153,6 +157,11 @@ pub struct DivergenceGuard {
     pub oscillation: f64,
     /// Samples of the oscillation window.
     pub window: usize,
+    /// Samples of the mean the fast part is taken against.
+    pub mean_window: usize,
+    /// Consecutive samples the oscillation must last.
+    pub persist: usize,
+    oscillating: usize,
     above: usize,
     recent: std::collections::VecDeque<Vector3<f64>>,
     fast: std::collections::VecDeque<f64>,
@@ -160,23 +169,40 @@ pub struct DivergenceGuard {
 
 impl DivergenceGuard {
     /// The guard softctl uses at 50 Hz: 60 mm for 0.2 s, or a fast-part RMS of 8 mm over
-    /// 2 s (a converging loop on the simulated unit shows about 1.5 mm, nearly all of it
-    /// measurement noise).
+    /// 1 s against a 0.2 s mean, lasting 1 s (a converging loop on the simulated unit shows
+    /// about 1.2 mm, nearly all of it measurement noise, and about 3 mm on a 100 mm/s
+    /// helix).
     pub fn standard() -> Self {
-        Self::new(60.0, 10, 8.0, 100)
+        Self::new(60.0, 10, 8.0, 50, 10).persisting(50)
     }
 
-    /// A guard with this bound (mm), hold (samples), oscillation limit (mm) and window
-    /// (samples).
-    pub fn new(bound: f64, hold: usize, oscillation: f64, window: usize) -> Self {
+    /// The same guard with the oscillation required to last `samples`.
+    pub fn persisting(mut self, samples: usize) -> Self {
+        self.persist = samples.max(1);
+        self
+    }
+
+    /// A guard with this bound (mm), hold (samples), oscillation limit (mm), window and
+    /// mean window (samples).
+    pub fn new(
+        bound: f64,
+        hold: usize,
+        oscillation: f64,
+        window: usize,
+        mean_window: usize,
+    ) -> Self {
         let window = window.max(2);
+        let mean_window = mean_window.max(1);
         Self {
             bound,
             hold: hold.max(1),
             oscillation,
             window,
+            mean_window,
+            persist: 1,
+            oscillating: 0,
             above: 0,
-            recent: std::collections::VecDeque::with_capacity(window / 2 + 1),
+            recent: std::collections::VecDeque::with_capacity(mean_window + 1),
             fast: std::collections::VecDeque::with_capacity(window + 1),
         }
     }
@@ -199,7 +225,7 @@ impl Guard for DivergenceGuard {
             });
         }
         let e = row.reference - p;
-        if self.recent.len() == self.window / 2 {
+        if self.recent.len() == self.mean_window {
             let mean = self.recent.iter().sum::<Vector3<f64>>() / self.recent.len() as f64;
             if self.fast.len() == self.window {
                 self.fast.pop_front();
@@ -211,6 +237,11 @@ impl Guard for DivergenceGuard {
         if self.fast.len() == self.window {
             let rms = (self.fast.iter().sum::<f64>() / self.window as f64).sqrt();
             if rms > self.oscillation {
+                self.oscillating += 1;
+            } else {
+                self.oscillating = 0;
+            }
+            if self.oscillating >= self.persist {
                 return Some(TripReason::Oscillation {
                     rms,
                     limit: self.oscillation,
@@ -259,9 +290,12 @@ where
     )
 }
 
-/// [`run`] with a [`Guard`] that may stop it early: the row that tripped is logged, the
-/// plant is sent one vent command (all chambers 0 kPa) and the summary carries the
-/// [`Trip`]; the score covers the samples up to the trip.
+/// [`run`] with a [`Guard`] that may stop it early: the row that tripped is logged with
+/// its reason in `event` and a zero command, the plant is sent one vent command (all
+/// chambers 0 kPa) in place of the controller's, and the summary carries the [`Trip`]; the
+/// score covers the samples up to the trip. A [`PlantError::Tripped`] from a supervised
+/// plant ends the run the same way (the supervisor has vented), with one more row holding
+/// the reason.
 #[allow(clippy::too_many_arguments)]
 pub fn run_guarded<P, S, E>(
     plant: &mut P,
@@ -279,6 +313,7 @@ where
     E: std::error::Error + 'static,
 {
     let mut trip = None;
+    let t0 = plant.info().initial.t;
     let dt = plant.dt();
     let mut m = plant.info().initial;
     let (mut se, mut max_error, mut sat_time, mut scored, mut missing) =
@@ -295,7 +330,7 @@ where
             r = ws.project(&r);
         }
         let out = controller.step(&r, m.tip.as_ref(), dt);
-        let row = LogRow {
+        let mut row = LogRow {
             t: m.t,
             reference: r,
             tip: m.tip,
@@ -304,7 +339,14 @@ where
             command: out.command.as_vector(),
             saturated: out.saturated,
             truth,
+            event: None,
         };
+        let tripped = guard.as_mut().and_then(|g| g.check(&row));
+        if let Some(reason) = tripped {
+            // the command of this row is not sent: the vent is
+            row.event = Some(reason);
+            row.command = Vector3::zeros();
+        }
         sink(&row).map_err(RunError::Log)?;
         if t >= score_from - 1e-9 {
             match m.tip {
@@ -328,16 +370,37 @@ where
         if out.saturated {
             sat_time += dt;
         }
-        if let Some(reason) = guard.as_mut().and_then(|g| g.check(&row)) {
+        if let Some(reason) = tripped {
             trip = Some(Trip { t: row.t, reason });
-            plant
-                .step(PressureCommand::ZERO)
-                .map_err(|source| RunError::Plant { t, source })?;
+            match plant.step(PressureCommand::ZERO) {
+                Ok(_) | Err(PlantError::Tripped(_)) => {}
+                Err(source) => return Err(RunError::Plant { t, source }),
+            }
             break;
         }
-        m = plant
-            .step(out.command)
-            .map_err(|source| RunError::Plant { t, source })?;
+        m = match plant.step(out.command) {
+            Ok(m) => m,
+            Err(PlantError::Tripped(reason)) => {
+                // the supervisor vented: the log gets the row of the trip, at the loop's
+                // clock (a frozen measurement's own time does not advance)
+                let at = (m.t + dt).max(t0 + (k + 1) as f64 * dt);
+                sink(&LogRow {
+                    t: at,
+                    reference: r,
+                    tip: None,
+                    p_ff: Vector3::zeros(),
+                    p_fb: Vector3::zeros(),
+                    command: Vector3::zeros(),
+                    saturated: false,
+                    truth: None,
+                    event: Some(reason),
+                })
+                .map_err(RunError::Log)?;
+                trip = Some(Trip { t: at, reason });
+                break;
+            }
+            Err(source) => return Err(RunError::Plant { t, source }),
+        };
         truth = plant.ground_truth();
     }
     let n = scored.max(1) as f64;

@@ -41,6 +41,7 @@ pub mod plant;
 pub mod residual;
 pub mod stability;
 pub mod static_map;
+pub mod supervisor;
 pub mod trajectory;
 pub mod validation;
 pub mod workspace;

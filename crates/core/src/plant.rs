@@ -129,6 +129,9 @@ pub enum PlantError {
     /// The plant's physics or state went bad (a simulator diverged, a rig reported a fault).
     #[error("{0}")]
     Fault(String),
+    /// The safety supervisor vented the plant and stopped it.
+    #[error("safety trip: {0}")]
+    Tripped(crate::supervisor::TripReason),
 }
 
 /// A plant: something that takes a pressure command for one period and returns a

@@ -136,8 +136,8 @@ fn a_sustained_oscillation_trips() {
         matches!(trip.reason, TripReason::Oscillation { .. }),
         "{trip:?}"
     );
-    // the window needs 50 + 100 samples before it can judge
-    assert!((150..=160).contains(&rows.len()), "{}", rows.len());
+    // the window needs 10 + 50 samples before it can judge, then 50 more in a row
+    assert!((109..=120).contains(&rows.len()), "{}", rows.len());
     assert_eq!(*plant.commands.last().unwrap(), [0.0; 3]);
 }
 

@@ -1,0 +1,448 @@
+//! The safety supervisor between every controller and every plant (the simulator
+//! included): whatever the network, the markers or the gains do, the actuator stays safe.
+//!
+//! [`Supervised`] wraps any [`Plant`] and enforces, on every period:
+//!
+//! | check | action |
+//! |---|---|
+//! | pressure limit | every command is clamped to `[0, p_max]` (its own limit, at most the plant's) |
+//! | rate limit | each chamber's command moves at most `rate_limit · dt` per period (off by default: the staircase excitation is a step by design) |
+//! | stale measurement (its time has not advanced for more than `stale_after`, 0.1 s) | the tip is withheld (`None`), so the controller holds its integral and keeps its feedforward |
+//! | stale for more than `stale_vent_after` (0.5 s) | vent, [`TripReason::Stale`] |
+//! | marker dropout (no tip) for more than `dropout_vent_after` (1 s) | vent, [`TripReason::Dropout`] |
+//! | the plant fails (timeout, broken pipe, fault) | one vent command is attempted, the error is passed on |
+//!
+//! After a trip the plant has been sent 0 kPa on every chamber and every further step
+//! returns [`PlantError::Tripped`]. Divergence of the loop (a growing or oscillating
+//! tracking error) needs the reference and is watched in the closed loop by
+//! [`crate::closed_loop::DivergenceGuard`]; Ctrl-C by [`crate::closed_loop::StopFlag`].
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+
+/// Why a run was stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum TripReason {
+    /// The tracking error stayed above the bound: the loop is diverging.
+    Divergence {
+        /// The error when it tripped, mm.
+        error: f64,
+        /// The bound, mm.
+        bound: f64,
+    },
+    /// The error oscillated: the RMS of its fast part exceeded the limit.
+    Oscillation {
+        /// That RMS, mm.
+        rms: f64,
+        /// The limit, mm.
+        limit: f64,
+    },
+    /// The measurement stopped advancing (a frozen motion-capture stream).
+    Stale {
+        /// For how long, s.
+        seconds: f64,
+    },
+    /// No tip measurement (markers lost) for too long.
+    Dropout {
+        /// For how long, s.
+        seconds: f64,
+    },
+    /// The operator asked to stop (Ctrl-C).
+    Interrupted,
+}
+
+impl TripReason {
+    /// A short code for logs (no commas): `divergence`, `oscillation`, `stale`, `dropout`,
+    /// `interrupted`.
+    pub fn code(&self) -> &'static str {
+        match self {
+            TripReason::Divergence { .. } => "divergence",
+            TripReason::Oscillation { .. } => "oscillation",
+            TripReason::Stale { .. } => "stale",
+            TripReason::Dropout { .. } => "dropout",
+            TripReason::Interrupted => "interrupted",
+        }
+    }
+}
+
+impl std::fmt::Display for TripReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TripReason::Divergence { error, bound } => write!(
+                f,
+                "divergence: tracking error {error:.1} mm stayed above {bound:.1} mm"
+            ),
+            TripReason::Oscillation { rms, limit } => write!(
+                f,
+                "oscillation: fast part of the tracking error {rms:.1} mm RMS, above {limit:.1} mm"
+            ),
+            TripReason::Stale { seconds } => write!(
+                f,
+                "stale measurement: the motion capture did not advance for {seconds:.2} s"
+            ),
+            TripReason::Dropout { seconds } => {
+                write!(f, "marker dropout: no tip measurement for {seconds:.2} s")
+            }
+            TripReason::Interrupted => write!(f, "interrupted by the operator"),
+        }
+    }
+}
+
+/// Limits and timeouts of the supervisor.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SupervisorConfig {
+    /// Pressure limit, kPa (the smaller of this and the plant's is used).
+    pub p_max: f64,
+    /// Largest command change per chamber, kPa/s; `None`: no rate limit.
+    pub rate_limit: Option<f64>,
+    /// A measurement whose time has not advanced for longer than this is stale, s.
+    pub stale_after: f64,
+    /// Stale for longer than this: vent and stop, s.
+    pub stale_vent_after: f64,
+    /// No tip for longer than this: vent and stop, s.
+    pub dropout_vent_after: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            p_max: crate::P_MAX_KPA,
+            rate_limit: None,
+            stale_after: 0.1,
+            stale_vent_after: 0.5,
+            dropout_vent_after: 1.0,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    /// Checks every field; the message names it.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "supervisor: {name} must be finite and > 0, got {v}"
+                ))
+            }
+        };
+        positive("p_max", self.p_max)?;
+        if let Some(r) = self.rate_limit {
+            positive("rate_limit", r)?;
+        }
+        positive("stale_after", self.stale_after)?;
+        positive("stale_vent_after", self.stale_vent_after)?;
+        positive("dropout_vent_after", self.dropout_vent_after)?;
+        if self.stale_vent_after < self.stale_after {
+            return Err(format!(
+                "supervisor: stale_vent_after ({}) must be ≥ stale_after ({})",
+                self.stale_vent_after, self.stale_after
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the supervisor has done so far.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SupervisorStats {
+    /// Commands clamped to the pressure limit.
+    pub clamped: usize,
+    /// Commands slowed by the rate limit.
+    pub rate_limited: usize,
+    /// Measurements withheld as stale.
+    pub stale: usize,
+    /// Measurements without a tip.
+    pub dropouts: usize,
+}
+
+/// A plant behind the safety supervisor.
+#[derive(Debug)]
+pub struct Supervised<P> {
+    inner: P,
+    config: SupervisorConfig,
+    p_max: f64,
+    info: PlantInfo,
+    last_command: Vector3<f64>,
+    last_fresh_t: f64,
+    stale_for: f64,
+    missing_for: f64,
+    tripped: Option<TripReason>,
+    stats: SupervisorStats,
+}
+
+impl<P: Plant> Supervised<P> {
+    /// Wraps `inner`; `config` must be valid ([`SupervisorConfig::validate`]).
+    pub fn new(inner: P, config: SupervisorConfig) -> Result<Self, String> {
+        config.validate()?;
+        let mut info = inner.info().clone();
+        let p_max = config.p_max.min(info.p_max);
+        info.p_max = p_max;
+        info.description = format!("{} (supervised)", info.description);
+        Ok(Self {
+            last_command: info.initial.pressure.map(|p| p.clamp(0.0, p_max)),
+            last_fresh_t: info.initial.t,
+            info,
+            inner,
+            config,
+            p_max,
+            stale_for: 0.0,
+            missing_for: 0.0,
+            tripped: None,
+            stats: SupervisorStats::default(),
+        })
+    }
+
+    /// The wrapped plant.
+    pub fn inner(&self) -> &P {
+        &self.inner
+    }
+
+    /// The trip, if the supervisor stopped the plant.
+    pub fn tripped(&self) -> Option<TripReason> {
+        self.tripped
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> SupervisorStats {
+        self.stats
+    }
+
+    /// The command that is sent for `wanted`: clamped, then rate limited.
+    fn limit(&mut self, wanted: PressureCommand) -> PressureCommand {
+        let w = wanted.as_vector();
+        let mut c = w.map(|p| p.clamp(0.0, self.p_max));
+        if c != w {
+            self.stats.clamped += 1;
+        }
+        if let Some(rate) = self.config.rate_limit {
+            let step = rate * self.info.dt;
+            let limited = Vector3::from_fn(|i, _| {
+                c[i].clamp(self.last_command[i] - step, self.last_command[i] + step)
+            });
+            if limited != c {
+                self.stats.rate_limited += 1;
+            }
+            c = limited;
+        }
+        // finite and in range by construction; the fallback is the vent
+        PressureCommand::checked([c.x, c.y, c.z], self.p_max).unwrap_or(PressureCommand::ZERO)
+    }
+
+    /// Vents and records the trip.
+    fn trip(&mut self, reason: TripReason) -> PlantError {
+        let _ = self.inner.step(PressureCommand::ZERO);
+        self.last_command = Vector3::zeros();
+        self.tripped = Some(reason);
+        PlantError::Tripped(reason)
+    }
+}
+
+impl<P: Plant> Plant for Supervised<P> {
+    fn info(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        if let Some(reason) = self.tripped {
+            return Err(PlantError::Tripped(reason));
+        }
+        let sent = self.limit(command);
+        let mut m = match self.inner.step(sent) {
+            Ok(m) => m,
+            Err(e) => {
+                // the plant may still hear a vent (a timeout, a fault report); try once
+                let _ = self.inner.step(PressureCommand::ZERO);
+                self.last_command = Vector3::zeros();
+                return Err(e);
+            }
+        };
+        self.last_command = sent.as_vector();
+        let dt = self.info.dt;
+        if m.t > self.last_fresh_t {
+            self.last_fresh_t = m.t;
+            self.stale_for = 0.0;
+        } else {
+            self.stale_for += dt;
+        }
+        if self.stale_for > self.config.stale_vent_after + 1e-9 {
+            return Err(self.trip(TripReason::Stale {
+                seconds: self.stale_for,
+            }));
+        }
+        if self.stale_for > self.config.stale_after + 1e-9 {
+            self.stats.stale += 1;
+            m.tip = None;
+        }
+        if m.tip.is_some_and(|p| p.iter().all(|v| v.is_finite())) {
+            self.missing_for = 0.0;
+        } else {
+            m.tip = None;
+            self.stats.dropouts += 1;
+            self.missing_for += dt;
+            if self.missing_for > self.config.dropout_vent_after + 1e-9 {
+                return Err(self.trip(TripReason::Dropout {
+                    seconds: self.missing_for,
+                }));
+            }
+        }
+        Ok(m)
+    }
+
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        self.inner.ground_truth()
+    }
+
+    fn stop(&mut self) -> Result<(), PlantError> {
+        if self.tripped.is_none() {
+            let _ = self.inner.step(PressureCommand::ZERO);
+        }
+        self.inner.stop()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // clamps and vents are exact
+mod tests {
+    use super::*;
+
+    /// Records commands; the tip is `Some` and time advances unless told otherwise.
+    #[derive(Debug)]
+    struct Recorder {
+        info: PlantInfo,
+        sent: Vec<[f64; 3]>,
+        frozen: bool,
+        t: f64,
+    }
+
+    impl Recorder {
+        fn new() -> Self {
+            Self {
+                info: PlantInfo {
+                    dt: 0.02,
+                    p_max: 241.0,
+                    initial: Measurement {
+                        t: 0.0,
+                        tip: Some(Vector3::new(0.0, 0.0, 200.0)),
+                        pressure: Vector3::zeros(),
+                    },
+                    description: "recorder".into(),
+                },
+                sent: Vec::new(),
+                frozen: false,
+                t: 0.0,
+            }
+        }
+    }
+
+    impl Plant for Recorder {
+        fn info(&self) -> &PlantInfo {
+            &self.info
+        }
+        fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
+            self.sent.push(c.kpa());
+            if !self.frozen {
+                self.t += 0.02;
+            }
+            Ok(Measurement {
+                t: self.t,
+                tip: Some(Vector3::new(0.0, 0.0, 200.0)),
+                pressure: c.as_vector(),
+            })
+        }
+    }
+
+    fn cmd(p: [f64; 3]) -> PressureCommand {
+        PressureCommand::checked(p, 241.0).unwrap()
+    }
+
+    #[test]
+    fn clamps_to_its_own_limit_and_reports_it() {
+        let cfg = SupervisorConfig {
+            p_max: 150.0,
+            ..SupervisorConfig::default()
+        };
+        let mut s = Supervised::new(Recorder::new(), cfg).unwrap();
+        assert_eq!(s.info().p_max, 150.0);
+        s.step(cmd([200.0, 100.0, 241.0])).unwrap();
+        assert_eq!(s.inner().sent[0], [150.0, 100.0, 150.0]);
+        assert_eq!(s.stats().clamped, 1);
+    }
+
+    #[test]
+    fn the_rate_limit_moves_each_chamber_at_most_rate_dt() {
+        let cfg = SupervisorConfig {
+            rate_limit: Some(500.0), // 10 kPa per 20 ms
+            ..SupervisorConfig::default()
+        };
+        let mut s = Supervised::new(Recorder::new(), cfg).unwrap();
+        for _ in 0..5 {
+            s.step(cmd([241.0, 5.0, 0.0])).unwrap();
+        }
+        let sent = &s.inner().sent;
+        assert_eq!(sent[0], [10.0, 5.0, 0.0]);
+        assert_eq!(sent[4], [50.0, 5.0, 0.0]);
+        for w in sent.windows(2) {
+            for (a, b) in w[0].iter().zip(&w[1]) {
+                assert!((b - a).abs() <= 10.0 + 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn a_frozen_stream_is_held_then_vented_and_stays_stopped() {
+        let mut s = Supervised::new(Recorder::new(), SupervisorConfig::default()).unwrap();
+        s.step(cmd([100.0; 3])).unwrap();
+        s.inner.frozen = true;
+        let mut held = 0;
+        let err = loop {
+            match s.step(cmd([100.0; 3])) {
+                Ok(m) => {
+                    if m.tip.is_none() {
+                        held += 1;
+                    }
+                }
+                Err(e) => break e,
+            }
+        };
+        // stale after 0.1 s (5 periods), vented after 0.5 s (25 periods)
+        assert_eq!(held, 20, "held periods");
+        assert!(
+            matches!(err, PlantError::Tripped(TripReason::Stale { .. })),
+            "{err}"
+        );
+        assert_eq!(*s.inner().sent.last().unwrap(), [0.0; 3]);
+        let n = s.inner().sent.len();
+        assert!(matches!(
+            s.step(cmd([100.0; 3])),
+            Err(PlantError::Tripped(_))
+        ));
+        assert_eq!(s.inner().sent.len(), n, "nothing sent after a trip");
+    }
+
+    #[test]
+    fn stop_vents_and_bad_settings_are_refused() {
+        let mut s = Supervised::new(Recorder::new(), SupervisorConfig::default()).unwrap();
+        s.step(cmd([100.0; 3])).unwrap();
+        s.stop().unwrap();
+        assert_eq!(*s.inner().sent.last().unwrap(), [0.0; 3]);
+        for bad in [
+            SupervisorConfig {
+                rate_limit: Some(f64::NAN),
+                ..SupervisorConfig::default()
+            },
+            SupervisorConfig {
+                stale_vent_after: 0.05,
+                ..SupervisorConfig::default()
+            },
+        ] {
+            let e = Supervised::new(Recorder::new(), bad).unwrap_err();
+            assert!(e.starts_with("supervisor: "), "{e}");
+        }
+    }
+}
