@@ -18,6 +18,7 @@ mod reproduce;
 mod serve_plant;
 mod stability;
 mod track;
+mod tune;
 mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -45,6 +46,9 @@ enum Command {
     /// ρ(A_aug) of the learned closed loop: check gains, screen random ones, validate on
     /// the plant (Section IV-C, Fig. 11, appendix).
     Stability(stability::Args),
+    /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
+    /// (beyond the paper).
+    Tune(tune::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
     /// Measure the speed of the simulator (and, later, the controller).
@@ -75,6 +79,7 @@ fn main() -> ExitCode {
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => stability::run(a),
+        Command::Tune(a) => tune::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),

@@ -43,6 +43,7 @@ pub mod stability;
 pub mod static_map;
 pub mod supervisor;
 pub mod trajectory;
+pub mod tuning;
 pub mod validation;
 pub mod workspace;
 

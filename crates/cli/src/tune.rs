@@ -1,0 +1,252 @@
+//! `softctl tune`: stability-constrained gain tuning on the learned model, then verified on
+//! the plant (beyond the paper; core/src/tuning.rs has the method).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use serde::Serialize;
+use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
+use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
+use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::inversion::{OfflineInverter, Precomputed};
+use softctl_core::model::LearnedModel;
+use softctl_core::stability::LoopPoint;
+use softctl_core::tuning::{Structure, TuneSettings, TuneTask, tune};
+
+use crate::model_io::read_model;
+use crate::plant_spec::{self, PlantArgs};
+use crate::stability::GainsFile;
+
+/// Gain structures on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StructureArg {
+    /// K_P = k_p I, K_I = k_i I.
+    Diagonal,
+    /// All 18 entries.
+    Full,
+}
+
+/// Arguments of `softctl tune`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Model file from `softctl identify`.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Trajectories to tune on, `name:speed` (mm/s), comma separated.
+    #[arg(long, default_value = "helix:100,lemniscate:100")]
+    pub trajectories: String,
+    /// Diagonal or full gains.
+    #[arg(long, value_enum, default_value = "diagonal")]
+    pub structure: StructureArg,
+    /// ρ(A_aug) must stay at or below this.
+    #[arg(long, default_value_t = 0.98)]
+    pub margin: f64,
+    /// Run the tuned gains and the paper's (K_P 2, K_I 5) on the plant, three noise seeds
+    /// each, and compare.
+    #[arg(long)]
+    pub verify: bool,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+    /// Write the tuned gains as a gains file (`softctl stability --gains`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The tasks named on the command line, sized for `model`.
+pub fn tasks(model: &LearnedModel, spec: &str) -> Result<Vec<TuneTask>> {
+    let rest = model.map.predict(&Vector3::zeros());
+    spec.split(',')
+        .map(|item| {
+            let (name, speed) = item
+                .split_once(':')
+                .with_context(|| format!("--trajectories `{item}`: expected name:speed"))?;
+            let speed: f64 = speed
+                .trim()
+                .parse()
+                .with_context(|| format!("--trajectories `{item}`: speed is not a number"))?;
+            let traj = crate::track::trajectory(name.trim(), model, Some(rest), speed)?;
+            let n = (traj.duration() / model.dt).ceil() as usize;
+            Ok(TuneTask {
+                name: format!("{}_{speed}", name.trim()),
+                references: (0..n)
+                    .map(|k| model.workspace.project(&traj.position(k as f64 * model.dt)))
+                    .collect(),
+                score_from: (traj.tracking_start() / model.dt).ceil() as usize,
+            })
+        })
+        .collect()
+}
+
+/// Twelve operating points spread over the tasks' references, at their feedforward.
+pub fn points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
+    let all: Vec<&Vector3<f64>> = tasks.iter().flat_map(|t| &t.references).collect();
+    let mut solver = OfflineInverter::default();
+    (0..12)
+        .map(|i| {
+            let r = all[i * (all.len() - 1) / 11];
+            let p = solver.solve(&model.map, r);
+            LoopPoint::at_pressure(model, FeedbackMap::Jacobian, &p)
+        })
+        .collect()
+}
+
+/// One gain set on the plant: mean RMSE over noise seeds 1-3 and whether any run tripped.
+pub fn verify(
+    model: &LearnedModel,
+    plant: &PlantArgs,
+    task: &TuneTask,
+    gains: &Gains,
+) -> Result<(f64, bool)> {
+    let ff = Precomputed::new(&model.map, &task.references, OfflineInverter::default());
+    let (mut sum, mut tripped) = (0.0, false);
+    for seed in 1..=3u64 {
+        let (mut p, _) = plant_spec::open(plant, seed)?;
+        let dt = p.dt();
+        let mut c = Controller::new(
+            ControllerConfig {
+                gains: *gains,
+                p_max: p.p_max().min(model.p_max),
+                ..ControllerConfig::default()
+            },
+            model.map.clone(),
+            model.residual.feedback_map_paper(),
+            ff.clone(),
+        );
+        let refs = &task.references;
+        let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
+        let mut guard = DivergenceGuard::standard();
+        let s = run_guarded(
+            &mut *p,
+            &mut c,
+            &reference,
+            refs.len(),
+            task.score_from as f64 * dt,
+            None,
+            &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
+            Some(&mut guard),
+        )?;
+        let _ = p.stop();
+        tripped |= s.trip.is_some();
+        sum += s.rmse / 3.0;
+    }
+    Ok((sum, tripped))
+}
+
+#[derive(Debug, Serialize)]
+struct TaskReport {
+    name: String,
+    predicted_mm: f64,
+    predicted_start_mm: f64,
+    measured_mm: Option<f64>,
+    measured_paper_gains_mm: Option<f64>,
+    measured_default_gains_mm: Option<f64>,
+    tripped: Option<bool>,
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    gains: GainsFile,
+    #[serde(rename = "rho_A_aug")]
+    rho_a_aug: f64,
+    margin: f64,
+    structure: String,
+    evaluated: usize,
+    tasks: Vec<TaskReport>,
+}
+
+/// `softctl tune`.
+pub fn run(args: Args) -> Result<()> {
+    let (_, model) = read_model(&args.model)?;
+    if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
+        bail!("--margin must be in (0, 1), got {}", args.margin);
+    }
+    let tasks = tasks(&model, &args.trajectories)?;
+    let points = points(&model, &tasks);
+    let settings = TuneSettings {
+        margin: args.margin,
+        structure: match args.structure {
+            StructureArg::Diagonal => Structure::Diagonal,
+            StructureArg::Full => Structure::Full,
+        },
+        ..TuneSettings::default()
+    };
+    let start = Gains::default_jacobian();
+    let result = tune(&model, &points, &tasks, &start, &settings)?;
+    let mut reports = Vec::new();
+    for (i, task) in tasks.iter().enumerate() {
+        let mut r = TaskReport {
+            name: task.name.clone(),
+            predicted_mm: result.per_task[i].1,
+            predicted_start_mm: f64::NAN,
+            measured_mm: None,
+            measured_paper_gains_mm: None,
+            measured_default_gains_mm: None,
+            tripped: None,
+        };
+        if args.verify {
+            let (m, t) = verify(&model, &args.plant, task, &result.best.gains)?;
+            r.measured_mm = Some(m);
+            r.tripped = Some(t);
+            r.measured_paper_gains_mm = Some(verify(&model, &args.plant, task, &Gains::paper())?.0);
+            r.measured_default_gains_mm = Some(verify(&model, &args.plant, task, &start)?.0);
+        }
+        reports.push(r);
+    }
+    let report = Report {
+        gains: GainsFile::from(&result.best.gains),
+        rho_a_aug: result.best.rho,
+        margin: args.margin,
+        structure: format!("{:?}", args.structure).to_lowercase(),
+        evaluated: result.evaluated,
+        tasks: reports,
+    };
+    if let Some(path) = &args.out {
+        std::fs::write(path, serde_json::to_string_pretty(&report.gains)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    let g = &result.best.gains;
+    println!(
+        "tuned ({}, {} candidates): K_P diag ({:.3}, {:.3}, {:.3}), K_I diag ({:.3}, {:.3}, {:.3}); ρ(A_aug) = {:.4} ≤ {}",
+        report.structure,
+        result.evaluated,
+        g.k_p[(0, 0)],
+        g.k_p[(1, 1)],
+        g.k_p[(2, 2)],
+        g.k_i[(0, 0)],
+        g.k_i[(1, 1)],
+        g.k_i[(2, 2)],
+        result.best.rho,
+        args.margin
+    );
+    println!(
+        "start (K_P {}, K_I {}): predicted {:.2} mm, ρ {:.4}",
+        start.k_p[(0, 0)],
+        start.k_i[(0, 0)],
+        result.start.predicted_rmse,
+        result.start.rho
+    );
+    for r in &report.tasks {
+        match (r.measured_mm, r.measured_paper_gains_mm, r.measured_default_gains_mm) {
+            (Some(m), Some(p), Some(d)) => println!(
+                "  {}: predicted {:.2} mm; on the plant {:.2} mm{} (paper gains {:.2}, default {:.2}; ratio to paper {:.2})",
+                r.name,
+                r.predicted_mm,
+                m,
+                if r.tripped == Some(true) { ", TRIPPED" } else { "" },
+                p,
+                d,
+                m / p
+            ),
+            _ => println!("  {}: predicted {:.2} mm", r.name, r.predicted_mm),
+        }
+    }
+    Ok(())
+}

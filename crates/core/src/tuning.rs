@@ -1,0 +1,360 @@
+//! Stability-constrained gain tuning (beyond the paper; its Discussion names it): choose
+//! K_P, K_I that minimise the *model-predicted* tracking error on chosen trajectories,
+//! subject to ρ(A_aug) ≤ a margin, before anything runs on the plant.
+//!
+//! The prediction closes the real [`Controller`] around [`LearnedPlant`], the learned model
+//! run as a plant: `p_{k+1} = f(P_k) + C ẑ_{k+1}`, with `ẑ_{k+1}` the EDMDc model's
+//! one-step prediction from the residual history and the command, and the history updated
+//! by its definition `r_{k+1} = p_{k+1} − f(P_{k+1})` (the causal reading of
+//! docs/stability.md, the one A_aug is built on). It includes the nonlinear static map and
+//! the pressure bounds; it has no measurement noise and no hysteresis the model does not
+//! know.
+//!
+//! The search, on the log of the gains:
+//! 1. a grid over diagonal magnitudes (`K_P = k_p I`, `K_I = k_i I`), keeping the sets
+//!    with ρ ≤ margin;
+//! 2. from the best, a pattern search (halving steps) on (log k_p, log k_i), any step that
+//!    breaks the margin rejected;
+//! 3. for [`Structure::Full`], a seeded random search over all 18 entries around the best
+//!    diagonal set, accepting only improvements within the margin.
+
+use nalgebra::{DVector, Matrix3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+use crate::closed_loop::run;
+use crate::controller::{Controller, ControllerConfig};
+use crate::feedback::Gains;
+use crate::inversion::{OfflineInverter, Precomputed};
+use crate::linalg::EigenError;
+use crate::model::LearnedModel;
+use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+use crate::stability::LoopPoint;
+
+/// The learned model run as a plant (see the module docs). Starts at rest: zero pressure,
+/// the residual history settled for `preroll` s at zero pressure.
+#[derive(Debug, Clone)]
+pub struct LearnedPlant {
+    model: LearnedModel,
+    z: DVector<f64>,
+    y: Vector3<f64>,
+    t: f64,
+    info: PlantInfo,
+}
+
+impl LearnedPlant {
+    /// The plant of `model`, settled at zero pressure for `preroll` s.
+    pub fn new(model: &LearnedModel, preroll: f64) -> Self {
+        let r = &model.residual;
+        let mut z = DVector::from_fn(r.n_z(), |i, _| r.mu_z[i]);
+        let zero = Vector3::zeros();
+        let f0 = model.map.predict(&zero);
+        let mut y = f0 + z.fixed_rows::<3>(0);
+        let steps = (preroll / model.dt).round().max(0.0) as usize;
+        for _ in 0..steps {
+            y = Self::advance(model, &mut z, &y, &zero);
+        }
+        Self {
+            info: PlantInfo {
+                dt: model.dt,
+                p_max: model.p_max,
+                initial: Measurement {
+                    t: 0.0,
+                    tip: Some(y),
+                    pressure: zero,
+                },
+                description: "the learned model".into(),
+            },
+            model: model.clone(),
+            z,
+            y,
+            t: 0.0,
+        }
+    }
+
+    /// One period: the newest residual against the command now applied, the model's
+    /// prediction, the shifted history; returns the next tip.
+    fn advance(
+        model: &LearnedModel,
+        z: &mut DVector<f64>,
+        y: &Vector3<f64>,
+        p: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let f = model.map.predict(p);
+        z.rows_mut(0, 3).copy_from(&(y - f));
+        let next = model.residual.step(z, p);
+        let n = z.len();
+        for i in (3..n).rev() {
+            z[i] = z[i - 3];
+        }
+        f + next.fixed_rows::<3>(0)
+    }
+}
+
+impl Plant for LearnedPlant {
+    fn info(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        let p = command.as_vector();
+        self.y = Self::advance(&self.model, &mut self.z, &self.y, &p);
+        self.t += self.model.dt;
+        if !self.y.iter().all(|v| v.is_finite()) {
+            return Err(PlantError::Fault("the learned model diverged".into()));
+        }
+        Ok(Measurement {
+            t: self.t,
+            tip: Some(self.y),
+            pressure: p,
+        })
+    }
+}
+
+/// One trajectory to tune on: its reference at every period and where scoring starts.
+#[derive(Debug, Clone)]
+pub struct TuneTask {
+    /// Name, for reports.
+    pub name: String,
+    /// The (projected) reference of every period, mm.
+    pub references: Vec<Vector3<f64>>,
+    /// First scored period.
+    pub score_from: usize,
+}
+
+/// A task with its feedforward solved once.
+#[derive(Debug, Clone)]
+struct Prepared {
+    task: TuneTask,
+    ff: Precomputed<OfflineInverter>,
+}
+
+/// Which gains are searched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Structure {
+    /// `K_P = k_p I`, `K_I = k_i I`.
+    Diagonal,
+    /// All 18 entries.
+    Full,
+}
+
+/// Settings of [`tune`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TuneSettings {
+    /// ρ(A_aug) must stay at or below this (default 0.98).
+    pub margin: f64,
+    /// Diagonal or full gains.
+    pub structure: Structure,
+    /// Grid of K_P magnitudes: `lo, hi, n` (log-spaced).
+    pub kp_grid: (f64, f64, usize),
+    /// Grid of K_I magnitudes, 1/s.
+    pub ki_grid: (f64, f64, usize),
+    /// Random-search iterations for full gains.
+    pub full_iterations: usize,
+    /// Seed of the random search.
+    pub seed: u64,
+}
+
+impl Default for TuneSettings {
+    fn default() -> Self {
+        Self {
+            margin: 0.98,
+            structure: Structure::Diagonal,
+            kp_grid: (0.5, 5.0, 8),
+            ki_grid: (1.0, 30.0, 8),
+            full_iterations: 150,
+            seed: 0,
+        }
+    }
+}
+
+/// A candidate's scores.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scored {
+    /// The gains.
+    pub gains: Gains,
+    /// Worst ρ(A_aug) over the operating points.
+    pub rho: f64,
+    /// Model-predicted RMSE over all tasks (RMS of the per-task RMSEs), mm; infinite when
+    /// the model loop blew up.
+    pub predicted_rmse: f64,
+}
+
+/// What [`tune`] found.
+#[derive(Debug, Clone)]
+pub struct TuneResult {
+    /// The best set.
+    pub best: Scored,
+    /// Its predicted RMSE per task, mm.
+    pub per_task: Vec<(String, f64)>,
+    /// The starting point for comparison (the given gains).
+    pub start: Scored,
+    /// Candidates evaluated.
+    pub evaluated: usize,
+}
+
+/// Tunes gains for `tasks` on `model`, ρ checked at every `points` (the worst decides).
+/// `start` is scored too and returned for comparison.
+pub fn tune(
+    model: &LearnedModel,
+    points: &[LoopPoint<'_>],
+    tasks: &[TuneTask],
+    start: &Gains,
+    settings: &TuneSettings,
+) -> Result<TuneResult, EigenError> {
+    let prepared: Vec<Prepared> = tasks
+        .iter()
+        .map(|t| Prepared {
+            ff: Precomputed::new(&model.map, &t.references, OfflineInverter::default()),
+            task: t.clone(),
+        })
+        .collect();
+    let mut evaluated = 0usize;
+    let mut score = |g: &Gains| -> Result<Scored, EigenError> {
+        evaluated += 1;
+        let mut rho = 0.0f64;
+        for p in points {
+            rho = rho.max(p.rho(g)?);
+        }
+        let predicted_rmse = if rho <= settings.margin {
+            rms(&per_task(model, &prepared, g))
+        } else {
+            f64::INFINITY
+        };
+        Ok(Scored {
+            gains: *g,
+            rho,
+            predicted_rmse,
+        })
+    };
+    let start_score = score(start)?;
+    let start_score = Scored {
+        predicted_rmse: rms(&per_task(model, &prepared, start)),
+        ..start_score
+    };
+    let logspace = |(lo, hi, n): (f64, f64, usize)| -> Vec<f64> {
+        let n = n.max(2);
+        (0..n)
+            .map(|i| (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp())
+            .collect()
+    };
+    // 1. the grid
+    let mut best = start_score;
+    if best.rho > settings.margin {
+        best.predicted_rmse = f64::INFINITY;
+    }
+    for kp in logspace(settings.kp_grid) {
+        for ki in logspace(settings.ki_grid) {
+            let s = score(&Gains::diagonal(kp, ki))?;
+            if s.predicted_rmse < best.predicted_rmse {
+                best = s;
+            }
+        }
+    }
+    // 2. pattern search on the diagonal magnitudes (log steps)
+    let diag = |g: &Gains| (g.k_p.diagonal().mean(), g.k_i.diagonal().mean());
+    let (mut lkp, mut lki) = {
+        let (a, b) = diag(&best.gains);
+        (a.max(1e-6).ln(), b.max(1e-6).ln())
+    };
+    let mut step = 0.25;
+    while step > 0.01 {
+        let mut moved = false;
+        for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
+            let g = Gains::diagonal((lkp + dp).exp(), (lki + di).exp());
+            let s = score(&g)?;
+            if s.predicted_rmse < best.predicted_rmse {
+                best = s;
+                lkp += dp;
+                lki += di;
+                moved = true;
+                break;
+            }
+        }
+        if !moved {
+            step /= 2.0;
+        }
+    }
+    // 3. full gains: random perturbations of every entry around the best
+    if settings.structure == Structure::Full {
+        let mut rng = ChaCha8Rng::seed_from_u64(settings.seed);
+        let mut sigma = 0.2;
+        for _ in 0..settings.full_iterations {
+            let mut perturb = |m: &Matrix3<f64>, scale: f64| {
+                Matrix3::from_fn(|i, j| {
+                    let n: f64 = StandardNormal.sample(&mut rng);
+                    m[(i, j)] + sigma * scale * n
+                })
+            };
+            let g = Gains {
+                k_p: perturb(&best.gains.k_p, lkp.exp()),
+                k_i: perturb(&best.gains.k_i, lki.exp()),
+            };
+            let s = score(&g)?;
+            if s.predicted_rmse < best.predicted_rmse {
+                best = s;
+            } else if rng.random::<f64>() < 0.1 {
+                sigma = (sigma * 0.8).max(0.02);
+            }
+        }
+    }
+    let per = per_task(model, &prepared, &best.gains);
+    Ok(TuneResult {
+        per_task: tasks.iter().map(|t| t.name.clone()).zip(per).collect(),
+        best,
+        start: start_score,
+        evaluated,
+    })
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// The model-predicted RMSE of every task with `gains`.
+fn per_task(model: &LearnedModel, tasks: &[Prepared], gains: &Gains) -> Vec<f64> {
+    tasks
+        .iter()
+        .map(|t| predicted_rmse(model, &t.task, t.ff.clone(), gains))
+        .collect()
+}
+
+/// The model-predicted RMSE of `task` with `gains` (FF+FB, the default map), mm; infinite
+/// if the model loop failed.
+fn predicted_rmse(
+    model: &LearnedModel,
+    task: &TuneTask,
+    ff: Precomputed<OfflineInverter>,
+    gains: &Gains,
+) -> f64 {
+    let mut plant = LearnedPlant::new(model, 5.0);
+    let mut c = Controller::new(
+        ControllerConfig {
+            gains: *gains,
+            p_max: model.p_max,
+            ..ControllerConfig::default()
+        },
+        model.map.clone(),
+        model.residual.feedback_map_paper(),
+        ff,
+    );
+    let dt = model.dt;
+    let refs = &task.references;
+    let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
+    let summary = run(
+        &mut plant,
+        &mut c,
+        &reference,
+        refs.len(),
+        task.score_from as f64 * dt,
+        None,
+        &mut |_| -> Result<(), std::convert::Infallible> { Ok(()) },
+    );
+    match summary {
+        Ok(s) if s.rmse.is_finite() => s.rmse,
+        _ => f64::INFINITY,
+    }
+}
