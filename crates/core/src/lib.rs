@@ -26,6 +26,8 @@
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
+//! | [`obstacle`] | Section IV-B, eq. (20): obstacle blending, r_in / r_out, p_safe, w |
+//! | [`reference`] | Section IV-B: source → obstacle blending → workspace projection |
 
 pub mod closed_loop;
 pub mod controller;
@@ -37,7 +39,9 @@ pub mod identify;
 pub mod inversion;
 pub mod linalg;
 pub mod model;
+pub mod obstacle;
 pub mod plant;
+pub mod reference;
 pub mod residual;
 pub mod stability;
 pub mod static_map;
