@@ -12,6 +12,7 @@
 //! |---|---|
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
 //! | [`closed_loop`] | the loop reference → controller → plant, its log and RMSE |
+//! | [`guided_loop`] | the closed loop fed by the reference layers (obstacle, live marker), one period per call |
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`csv`] | the strict CSV reading shared by datasets and path files |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
@@ -35,6 +36,7 @@ pub mod csv;
 pub mod dataset;
 pub mod excitation;
 pub mod feedback;
+pub mod guided_loop;
 pub mod identify;
 pub mod inversion;
 pub mod linalg;
