@@ -95,6 +95,9 @@ fn row_args(
         plain_pi: false,
         out: PathBuf::new(),
         json: false,
+        obstacle: None,
+        realtime: false,
+        spin_us: 500,
     }
 }
 

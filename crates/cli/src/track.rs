@@ -132,6 +132,18 @@ pub struct Args {
     /// Print the summary as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// Obstacle path, CSV `t,x,y,z` (s, mm): the reference is blended away from it
+    /// (Section IV-B, r_in = 25 mm, r_out = 100 mm) and the log gains the columns
+    /// x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom.
+    #[arg(long, value_name = "FILE.csv")]
+    pub obstacle: Option<PathBuf>,
+    /// Run on the wall clock at 50 Hz (the simulator then runs in real time); the summary
+    /// gets the period jitter. Ctrl-C stops cleanly: vent, flush the log.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Real-time loop: busy-wait before each deadline, µs.
+    #[arg(long, default_value_t = 500)]
+    pub spin_us: u64,
 }
 
 /// `summary.json`.
@@ -168,6 +180,19 @@ pub struct Summary {
     pub duration_s: f64,
     /// Time from which errors are scored, s.
     pub scored_from_s: f64,
+    /// Largest change of the controller's reference between two samples, mm (guided runs:
+    /// `--obstacle` or `--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_reference_step_mm: Option<f64>,
+    /// The obstacle layer's numbers (`--obstacle`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle: Option<crate::guided::ObstacleStats>,
+    /// Period jitter of the real-time loop (`--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter: Option<crate::realtime::Jitter>,
+    /// Whether Ctrl-C ended the run early (`--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interrupted: Option<bool>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -209,6 +234,10 @@ pub fn trajectory(
 
 /// Runs one tracking experiment; returns the summary and the log rows.
 pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
+    if args.obstacle.is_some() || args.realtime {
+        let (s, rows) = crate::guided::track_guided(args)?;
+        return Ok((s, rows.into_iter().map(|r| r.row).collect()));
+    }
     let (_, model) = read_model(&args.model)?;
     for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
         if !(v.is_finite() && v >= 0.0) {
@@ -288,6 +317,10 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         ki: args.ki,
         duration_s: steps as f64 * plant.dt(),
         scored_from_s: traj.tracking_start(),
+        max_reference_step_mm: None,
+        obstacle: None,
+        jitter: None,
+        interrupted: None,
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")

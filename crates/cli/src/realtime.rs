@@ -1,0 +1,233 @@
+//! The real-time loop: the guided closed loop on the wall clock at 50 Hz.
+//!
+//! The library loop ([`GuidedLoop::step`]) never reads a clock; this module paces it.
+//! Deadlines are absolute, `t_k = t_0 + k · dt`, so an early or late wake-up does not shift
+//! the ones after it. Each period the thread sleeps until `spin` (0.5 ms by default) before
+//! the deadline — `thread::sleep` on Linux wakes 50-100 µs late when idle and later under
+//! load — and then spins on the clock up to the deadline. A deadline missed by more than
+//! one period (the plant or the machine stalled) is counted as an overrun and the schedule
+//! restarts from now instead of running a burst of catch-up periods.
+//!
+//! Period jitter is `|(w_k − w_{k−1}) − dt|`, `w_k` the wake-up instants; it is reported as
+//! p50 / p99 / max in µs ([`Jitter`]), beside the lateness `w_k − t_k`.
+//!
+//! A stop (Ctrl-C, or the caller's flag) ends the loop between periods: the actuator is
+//! vented (one period of [`PressureCommand::ZERO`](softctl_core::PressureCommand::ZERO))
+//! and the caller flushes its log.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use softctl_core::Plant;
+use softctl_core::controller::FeedforwardSolver;
+use softctl_core::guided_loop::{GuidedLoop, GuidedRow, StepFailed};
+
+/// Default spin before each deadline.
+pub const DEFAULT_SPIN: Duration = Duration::from_micros(500);
+
+/// Paces a loop on absolute wall-clock deadlines and measures its jitter.
+#[derive(Debug)]
+pub struct Pacer {
+    period: Duration,
+    spin: Duration,
+    next: Instant,
+    last_wake: Option<Instant>,
+    period_errors_us: Vec<f64>,
+    lateness_us: Vec<f64>,
+    overruns: usize,
+}
+
+impl Pacer {
+    /// A pacer whose first deadline is now; `spin` is the busy-wait before each deadline.
+    pub fn new(period: Duration, spin: Duration) -> Self {
+        Self {
+            period,
+            spin: spin.min(period),
+            next: Instant::now(),
+            last_wake: None,
+            period_errors_us: Vec::new(),
+            lateness_us: Vec::new(),
+            overruns: 0,
+        }
+    }
+
+    /// Waits for the next deadline (sleep, then spin) and records the wake-up.
+    pub fn wait(&mut self) {
+        let deadline = self.next;
+        let now = Instant::now();
+        if deadline > now + self.spin {
+            std::thread::sleep(deadline - now - self.spin);
+        }
+        while Instant::now() < deadline {
+            std::hint::spin_loop();
+        }
+        let wake = Instant::now();
+        self.lateness_us
+            .push(wake.saturating_duration_since(deadline).as_secs_f64() * 1e6);
+        if let Some(prev) = self.last_wake {
+            let actual = wake.saturating_duration_since(prev).as_secs_f64();
+            self.period_errors_us
+                .push((actual - self.period.as_secs_f64()).abs() * 1e6);
+        }
+        self.last_wake = Some(wake);
+        self.next = deadline + self.period;
+        if wake > self.next {
+            // more than a period late: count it and restart the schedule from now
+            self.overruns += 1;
+            self.next = wake + self.period;
+        }
+    }
+
+    /// The jitter measured so far.
+    pub fn jitter(&self) -> Jitter {
+        Jitter::from_samples(
+            self.period.as_secs_f64(),
+            &self.period_errors_us,
+            &self.lateness_us,
+            self.overruns,
+        )
+    }
+}
+
+/// Period jitter of a real-time run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Jitter {
+    /// Nominal period, s.
+    pub period_s: f64,
+    /// Periods measured.
+    pub periods: usize,
+    /// Median of `|period − dt|`, µs.
+    pub p50_us: f64,
+    /// 99th percentile of `|period − dt|`, µs.
+    pub p99_us: f64,
+    /// Largest `|period − dt|`, µs.
+    pub max_us: f64,
+    /// 99th percentile of the wake-up's lateness after its deadline, µs.
+    pub lateness_p99_us: f64,
+    /// Deadlines missed by more than one period.
+    pub overruns: usize,
+}
+
+/// The `q`-quantile (0..=1) of `v` by the nearest-rank method; 0 for an empty slice.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let rank = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
+    sorted[rank - 1]
+}
+
+impl Jitter {
+    /// Statistics of the period errors and lateness samples (µs).
+    pub fn from_samples(period_s: f64, errors_us: &[f64], lateness_us: &[f64], overruns: usize) -> Self {
+        let sort = |v: &[f64]| {
+            let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            s.sort_by(f64::total_cmp);
+            s
+        };
+        let e = sort(errors_us);
+        let l = sort(lateness_us);
+        Self {
+            period_s,
+            periods: e.len(),
+            p50_us: quantile(&e, 0.5),
+            p99_us: quantile(&e, 0.99),
+            max_us: e.last().copied().unwrap_or(0.0),
+            lateness_p99_us: quantile(&l, 0.99),
+            overruns,
+        }
+    }
+}
+
+/// How a real-time run ended.
+#[derive(Debug)]
+pub struct Outcome {
+    /// The measured jitter.
+    pub jitter: Jitter,
+    /// Whether the stop flag ended it.
+    pub interrupted: bool,
+    /// The plant's failure, if one ended it (its row was handed to the sink first).
+    pub failure: Option<StepFailed>,
+}
+
+/// Runs `lp` on the wall clock for at most `steps` periods (`None`: until stopped),
+/// handing every row to `sink`, until `stop` turns true. Vents the actuator at the end
+/// (stop, failure of the sink, or the last period), unless the plant itself failed.
+pub fn run_realtime<P, S, E>(
+    lp: &mut GuidedLoop<S>,
+    plant: &mut P,
+    steps: Option<usize>,
+    spin: Duration,
+    stop: &AtomicBool,
+    sink: &mut dyn FnMut(&GuidedRow) -> Result<(), E>,
+) -> Result<Outcome, E>
+where
+    P: Plant + ?Sized,
+    S: FeedforwardSolver,
+{
+    let period = Duration::from_secs_f64(plant.dt());
+    let mut pacer = Pacer::new(period, spin);
+    let mut k = 0usize;
+    let mut interrupted = false;
+    let mut failure = None;
+    while steps.is_none_or(|n| k < n) {
+        pacer.wait();
+        if stop.load(Ordering::SeqCst) {
+            interrupted = true;
+            break;
+        }
+        match lp.step(plant) {
+            Ok(row) => {
+                if let Err(e) = sink(&row) {
+                    let _ = lp.vent(plant);
+                    return Err(e);
+                }
+            }
+            Err(f) => {
+                // the row is still the log's; the plant cannot be vented through itself
+                sink(&f.row)?;
+                failure = Some(f);
+                break;
+            }
+        }
+        k += 1;
+    }
+    if failure.is_none() {
+        let _ = lp.vent(plant);
+    }
+    Ok(Outcome {
+        jitter: pacer.jitter(),
+        interrupted,
+        failure,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_by_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let j = Jitter::from_samples(0.02, &v, &v, 0);
+        assert!((j.p50_us - 50.0).abs() < 1e-12);
+        assert!((j.p99_us - 99.0).abs() < 1e-12);
+        assert!((j.max_us - 100.0).abs() < 1e-12);
+        let e = Jitter::from_samples(0.02, &[], &[], 0);
+        assert_eq!(e.periods, 0);
+    }
+
+    #[test]
+    fn the_pacer_keeps_absolute_deadlines() {
+        let mut p = Pacer::new(Duration::from_millis(5), DEFAULT_SPIN);
+        let t0 = Instant::now();
+        for _ in 0..21 {
+            p.wait();
+        }
+        // 20 periods after the first deadline (now), give or take a little scheduling
+        let elapsed = t0.elapsed().as_secs_f64();
+        assert!((0.099..0.13).contains(&elapsed), "{elapsed}");
+        assert_eq!(p.jitter().periods, 20);
+    }
+}
