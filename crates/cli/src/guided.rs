@@ -31,6 +31,8 @@ use crate::track::{Args, InversionArg, MapArg, Solver, Summary, figures, traject
 /// What the obstacle layer did in a run (`summary.json` → `obstacle`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ObstacleStats {
+    /// Where L was measured from: `measured-tip` (the paper) or `reference`.
+    pub distance_from: softctl_core::obstacle::DistanceFrom,
     /// Inner safety distance r_in, mm.
     pub r_in_mm: f64,
     /// Outer safety distance r_out, mm.
@@ -89,6 +91,7 @@ pub fn obstacle_stats(rows: &[GuidedRow], config: &ObstacleConfig, dt: f64) -> O
         }
     }
     Some(ObstacleStats {
+        distance_from: config.distance_from,
         r_in_mm: config.r_in,
         r_out_mm: config.r_out,
         min_distance_mm: min_l,
@@ -152,7 +155,10 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         model.residual.feedback_map_paper(),
         solver,
     );
-    let obstacle_config = ObstacleConfig::paper();
+    let obstacle_config = ObstacleConfig {
+        distance_from: args.obstacle_distance.into(),
+        ..ObstacleConfig::paper()
+    };
     let mut chain = ReferenceChain::new(Box::new(traj.clone()));
     if let Some(o) = obstacle.clone() {
         chain = chain.with_obstacle(Box::new(o), obstacle_config)?;

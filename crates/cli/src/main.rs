@@ -11,6 +11,7 @@ mod characterize;
 mod collect;
 mod guided;
 mod identify;
+mod interactive;
 mod model_io;
 mod plant_spec;
 mod plot;

@@ -96,6 +96,7 @@ fn row_args(
         out: PathBuf::new(),
         json: false,
         obstacle: None,
+        obstacle_distance: track::ObstacleDistanceArg::Tip,
         realtime: false,
         spin_us: 500,
     }
@@ -504,6 +505,9 @@ pub fn run(args: Args) -> Result<()> {
     std::fs::create_dir_all(&runs).with_context(|| format!("cannot create {}", runs.display()))?;
     let mut extra = serde_json::Map::new();
     tables(&mut md, &model_path, args.unit, &runs, &mut extra)?;
+    eprintln!("    interactive: user-guided motion and obstacle avoidance (Section IV-B)");
+    let interactive = crate::interactive::experiments(&mut md, &model_path, args.unit, &runs)?;
+    extra.insert("interactive".into(), interactive);
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");

@@ -53,6 +53,24 @@ pub enum MapArg {
     Paper,
 }
 
+/// `--obstacle-distance`: the position L is measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObstacleDistanceArg {
+    /// The measured tip (the paper).
+    Tip,
+    /// The nominal reference.
+    Reference,
+}
+
+impl From<ObstacleDistanceArg> for softctl_core::obstacle::DistanceFrom {
+    fn from(a: ObstacleDistanceArg) -> Self {
+        match a {
+            ObstacleDistanceArg::Tip => Self::MeasuredTip,
+            ObstacleDistanceArg::Reference => Self::Reference,
+        }
+    }
+}
+
 /// Feedforward solvers on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum InversionArg {
@@ -137,6 +155,10 @@ pub struct Args {
     /// x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom.
     #[arg(long, value_name = "FILE.csv")]
     pub obstacle: Option<PathBuf>,
+    /// Where the obstacle distance L is measured from: `tip` (the measured tip, as the
+    /// paper) or `reference` (the nominal reference: no loop through the plant).
+    #[arg(long, value_enum, default_value = "tip")]
+    pub obstacle_distance: ObstacleDistanceArg,
     /// Run on the wall clock at 50 Hz (the simulator then runs in real time); the summary
     /// gets the period jitter. Ctrl-C stops cleanly: vent, flush the log.
     #[arg(long)]

@@ -27,6 +27,7 @@
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
+//! | [`user_motion`] | Section IV-B, Fig. 9: smooth and step-like user motion with a target peak acceleration |
 //! | [`obstacle`] | Section IV-B, eq. (20): obstacle blending, r_in / r_out, p_safe, w |
 //! | [`reference`] | Section IV-B: source → obstacle blending → workspace projection |
 
@@ -48,6 +49,7 @@ pub mod residual;
 pub mod stability;
 pub mod static_map;
 pub mod trajectory;
+pub mod user_motion;
 pub mod workspace;
 
 pub use plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};

@@ -25,6 +25,19 @@
 //! The paper then projects the modified reference onto the workspace
 //! ([`crate::reference::ReferenceChain`] does both, in that order).
 //!
+//! **Which position `L` is measured from** ([`DistanceFrom`]). The paper takes `p` as the
+//! *measured* tip ([`DistanceFrom::MeasuredTip`], the default). That closes a loop through
+//! the plant: with the tip following its reference, `L_mod − L = (L − r_in)(D − r_out) /
+//! (r_out − r_in)` along `n̂` (`D` the nominal reference's distance to the obstacle), so
+//! while `D < r_out` the tip is drawn onto the `r_in` sphere, and once `D > r_out` it is
+//! released and escapes back to the nominal reference at a growing rate — on a fast plant a
+//! jump of the reference of up to `r_out − r_in` in a few samples. The alternative
+//! [`DistanceFrom::Reference`] measures `L` from the nominal reference instead: `p_mod` is
+//! then a static, continuous function of `(p_ref, p_o)`, at least `r_in` from the obstacle
+//! (`‖p_mod − p_o‖ = D − (r_out − D)(D − r_in)/(r_out − r_in) ≥ r_in` on `[r_in, r_out]`),
+//! and the nominal reference beyond `r_out`. The equations are the paper's in both cases;
+//! only the `p` fed to them differs. docs/live.md compares the two on the simulator.
+//!
 //! **Degenerate case** (not in the paper): at `L = 0` the direction `n̂` is undefined. It is
 //! then taken from the obstacle towards the nominal reference, or `+Z_A` (away from the
 //! base) if that is zero too, so `p_safe` is always `r_in` from the obstacle.
@@ -38,13 +51,24 @@ pub const R_IN: f64 = 25.0;
 /// The paper's outer safety distance `r_out`, mm.
 pub const R_OUT: f64 = 100.0;
 
-/// The two safety radii.
+/// The position the distance `L` and the direction `n̂` are measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DistanceFrom {
+    /// The measured tip `p`, as the paper writes it (Section IV-B).
+    #[default]
+    MeasuredTip,
+    /// The nominal reference `p_ref`: no loop through the plant (see the module doc).
+    Reference,
+}
+
+/// The two safety radii and where `L` is measured from.
 ///
 /// ```
 /// use softctl_core::obstacle::ObstacleConfig;
 /// let c = ObstacleConfig::paper();
 /// assert_eq!((c.r_in, c.r_out), (25.0, 100.0));
-/// assert!(ObstacleConfig { r_in: 50.0, r_out: 40.0 }.validate().is_err());
+/// assert!(ObstacleConfig { r_in: 50.0, r_out: 40.0, ..c }.validate().is_err());
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -53,6 +77,9 @@ pub struct ObstacleConfig {
     pub r_in: f64,
     /// Outer safety distance `r_out`, mm (finite, > `r_in`).
     pub r_out: f64,
+    /// The position `L` and `n̂` are measured from (the paper: the measured tip).
+    #[serde(default)]
+    pub distance_from: DistanceFrom,
 }
 
 impl Default for ObstacleConfig {
@@ -80,6 +107,7 @@ impl ObstacleConfig {
         Self {
             r_in: R_IN,
             r_out: R_OUT,
+            distance_from: DistanceFrom::MeasuredTip,
         }
     }
 
@@ -302,6 +330,19 @@ mod tests {
     }
 
     #[test]
+    fn measured_from_the_reference_the_blend_keeps_r_in() {
+        // L from the nominal reference: ‖p_mod − p_o‖ ≥ r_in for every nominal distance
+        let c = ObstacleConfig::paper();
+        let p_o = Vector3::new(0.0, 0.0, 210.0);
+        for k in 0..=200 {
+            let d = k as f64 * 0.75;
+            let p_ref = tip_at(&p_o, d);
+            let b = blend(&c, &p_ref, &p_ref, &p_o);
+            assert!((b.reference - p_o).norm() >= 25.0 - 1e-9, "D = {d}");
+        }
+    }
+
+    #[test]
     fn config_validation() {
         assert!(ObstacleConfig::paper().validate().is_ok());
         for (r_in, r_out) in [
@@ -312,7 +353,12 @@ mod tests {
         ] {
             assert!(
                 matches!(
-                    ObstacleConfig { r_in, r_out }.validate(),
+                    ObstacleConfig {
+                        r_in,
+                        r_out,
+                        ..ObstacleConfig::paper()
+                    }
+                    .validate(),
                     Err(ObstacleError::BadRadii { .. })
                 ),
                 "{r_in} {r_out}"

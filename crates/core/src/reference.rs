@@ -31,7 +31,7 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::Vector3;
 
-use crate::obstacle::{Blend, ObstacleConfig, ObstacleError, blend};
+use crate::obstacle::{Blend, DistanceFrom, ObstacleConfig, ObstacleError, blend};
 use crate::trajectory::Trajectory;
 use crate::workspace::HalfEllipsoid;
 
@@ -250,9 +250,10 @@ impl ReferenceChain {
 
     /// The reference for time `t` (s), given the tip measured now (mm; `None` on a dropout).
     ///
-    /// `L` uses the measured tip; on a dropout the last measured one, and before any
-    /// measurement the nominal reference (where the tip is being sent). A non-finite
-    /// measurement counts as a dropout.
+    /// `L` uses the measured tip (the paper; [`DistanceFrom::MeasuredTip`]); on a dropout
+    /// the last measured one, and before any measurement the nominal reference (where the
+    /// tip is being sent). A non-finite measurement counts as a dropout. With
+    /// [`DistanceFrom::Reference`], `L` uses the nominal reference.
     pub fn reference(&mut self, t: f64, tip: Option<&Vector3<f64>>) -> ReferenceSample {
         if let Some(p) = tip.filter(|p| p.iter().all(|v| v.is_finite())) {
             self.last_tip = Some(*p);
@@ -263,7 +264,10 @@ impl ReferenceChain {
         let (obstacle, blended) = match &mut self.obstacle {
             Some((src, config)) => match src.position(t) {
                 Some(p_o) => {
-                    let p = self.last_tip.unwrap_or(nominal);
+                    let p = match config.distance_from {
+                        DistanceFrom::MeasuredTip => self.last_tip.unwrap_or(nominal),
+                        DistanceFrom::Reference => nominal,
+                    };
                     (Some(p_o), Some(blend(config, &nominal, &p, &p_o)))
                 }
                 None => (None, None),
@@ -382,6 +386,7 @@ mod tests {
                 ObstacleConfig {
                     r_in: 100.0,
                     r_out: 25.0,
+                    ..ObstacleConfig::paper()
                 },
             )
             .unwrap_err();
@@ -404,10 +409,11 @@ mod tests {
             tip in proptest::option::of(point()),
             r_in in 0.0..60.0_f64,
             gap in 1.0..150.0_f64,
+            from_ref in any::<bool>(),
         ) {
             let ws = ws();
             let mut chain = ReferenceChain::new(Box::new(SharedPoint::new(Some(marker))))
-                .with_obstacle(Box::new(SharedPoint::new(obstacle)), ObstacleConfig { r_in, r_out: r_in + gap })
+                .with_obstacle(Box::new(SharedPoint::new(obstacle)), ObstacleConfig { r_in, r_out: r_in + gap, distance_from: if from_ref { DistanceFrom::Reference } else { DistanceFrom::MeasuredTip } })
                 .unwrap()
                 .with_workspace(ws);
             let s = chain.reference(0.0, tip.as_ref());
