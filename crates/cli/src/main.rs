@@ -17,6 +17,7 @@ mod plant_spec;
 mod plot;
 mod realtime;
 mod reproduce;
+mod serve;
 mod serve_plant;
 mod track;
 
@@ -44,6 +45,9 @@ enum Command {
     Characterize(characterize::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
+    /// The live view: a browser page with the virtual marker, the obstacle and the
+    /// real-time loop (Section IV-B).
+    Serve(serve::Args),
     /// Measure the speed of the simulator (and, later, the controller).
     Bench(bench::Args),
 }
@@ -71,6 +75,7 @@ fn main() -> ExitCode {
         Command::Characterize(a) => characterize::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Serve(a) => serve::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -23,9 +23,6 @@ use softctl_core::Plant;
 use softctl_core::controller::FeedforwardSolver;
 use softctl_core::guided_loop::{GuidedLoop, GuidedRow, StepFailed};
 
-/// Default spin before each deadline.
-pub const DEFAULT_SPIN: Duration = Duration::from_micros(500);
-
 /// Paces a loop on absolute wall-clock deadlines and measures its jitter.
 #[derive(Debug)]
 pub struct Pacer {
@@ -77,6 +74,16 @@ impl Pacer {
             self.overruns += 1;
             self.next = wake + self.period;
         }
+    }
+
+    /// The jitter measured since the last call, and forgets it (a long-running loop
+    /// reports windows instead of keeping every sample).
+    pub fn take_window(&mut self) -> Jitter {
+        let j = self.jitter();
+        self.period_errors_us.clear();
+        self.lateness_us.clear();
+        self.overruns = 0;
+        j
     }
 
     /// The jitter measured so far.
@@ -220,7 +227,7 @@ mod tests {
 
     #[test]
     fn the_pacer_keeps_absolute_deadlines() {
-        let mut p = Pacer::new(Duration::from_millis(5), DEFAULT_SPIN);
+        let mut p = Pacer::new(Duration::from_millis(5), Duration::from_micros(500));
         let t0 = Instant::now();
         for _ in 0..21 {
             p.wait();
