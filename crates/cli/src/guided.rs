@@ -124,8 +124,12 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let log_path = args.out.join("log.csv");
-    let mut log = LineWriter::new(
-        File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?,
+    let mut log = LogWriter::new(
+        LineWriter::new(
+            File::create(&log_path)
+                .with_context(|| format!("cannot write {}", log_path.display()))?,
+        ),
+        args.realtime,
     );
     let with_obstacle = obstacle.is_some();
     let header = if with_obstacle {
@@ -133,7 +137,8 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
     } else {
         LOG_HEADER.to_string()
     };
-    writeln!(log, "{header}").with_context(|| format!("cannot write {}", log_path.display()))?;
+    log.write_line(format!("{header}\n"))
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
     let config = ControllerConfig {
         mode: args.mode.into(),
         feedback_map: match args.feedback_map {
@@ -174,7 +179,7 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
     let mut rows: Vec<GuidedRow> = Vec::with_capacity(steps);
     let mut sink = |row: &GuidedRow| -> std::io::Result<()> {
         rows.push(*row);
-        log.write_all(row.to_csv_line(with_obstacle).as_bytes())
+        log.write_line(row.to_csv_line(with_obstacle))
     };
     let (jitter, interrupted) = if args.realtime {
         let stop: &AtomicBool = crate::collect::interrupt_flag();
@@ -190,7 +195,7 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         if let Some(f) = out.failure {
             let _ = plant.stop();
             drop(sink);
-            log.flush()?;
+            log.finish()?;
             return Err(anyhow!(f.source).context(format!(
                 "plant failed; {} holds what was measured before the stop",
                 log_path.display()
@@ -206,7 +211,7 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
                     sink(&f.row)?;
                     let _ = plant.stop();
                     drop(sink);
-                    log.flush()?;
+                    log.finish()?;
                     return Err(anyhow!(f.source).context(format!(
                         "plant failed at t = {t:.2} s; {} holds what was measured before the stop",
                         log_path.display()
@@ -217,7 +222,7 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         (None, None)
     };
     let _ = plant.stop();
-    log.flush()?;
+    log.finish()?;
     let summary = lp.summary();
     let s = Summary {
         rmse_mm: summary.rmse,
@@ -257,6 +262,60 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         );
     }
     Ok((s, rows))
+}
+
+/// The run log: written in the loop's thread, or — in real time, where a slow disk write
+/// must not delay a period — by a writer thread fed over a channel.
+enum LogWriter {
+    Direct(LineWriter<File>),
+    Threaded {
+        tx: Option<std::sync::mpsc::Sender<String>>,
+        writer: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+    },
+}
+
+impl LogWriter {
+    fn new(mut out: LineWriter<File>, threaded: bool) -> Self {
+        if !threaded {
+            return Self::Direct(out);
+        }
+        let (tx, rx) = std::sync::mpsc::channel::<String>();
+        let writer = std::thread::spawn(move || {
+            for line in rx {
+                out.write_all(line.as_bytes())?;
+            }
+            out.flush()
+        });
+        Self::Threaded {
+            tx: Some(tx),
+            writer: Some(writer),
+        }
+    }
+
+    fn write_line(&mut self, line: String) -> std::io::Result<()> {
+        match self {
+            Self::Direct(w) => w.write_all(line.as_bytes()),
+            Self::Threaded { tx, .. } => tx
+                .as_ref()
+                .and_then(|tx| tx.send(line).ok())
+                .ok_or_else(|| std::io::Error::other("the log writer stopped")),
+        }
+    }
+
+    /// Writes out everything and reports the first write error.
+    fn finish(&mut self) -> std::io::Result<()> {
+        match self {
+            Self::Direct(w) => w.flush(),
+            Self::Threaded { tx, writer } => {
+                drop(tx.take());
+                match writer.take().map(|w| w.join()) {
+                    Some(Ok(r)) => r,
+                    Some(Err(_)) => Err(std::io::Error::other("the log writer panicked")),
+                    None => Ok(()),
+                }
+            }
+        }
+    }
 }
 
 /// Intervals `[t0, t1)` where the obstacle modification is active (w > 0).

@@ -11,6 +11,12 @@
 //! Period jitter is `|(w_k − w_{k−1}) − dt|`, `w_k` the wake-up instants; it is reported as
 //! p50 / p99 / max in µs ([`Jitter`]), beside the lateness `w_k − t_k`.
 //!
+//! The loop thread asks for real-time scheduling first ([`elevate`]: `SCHED_FIFO` at
+//! priority 50 on Linux, which needs root or `CAP_SYS_NICE`); the policy it got is reported
+//! with the jitter. On a loaded 2-core machine this is what keeps p99 under 1 ms: a
+//! `SCHED_OTHER` thread competing with compilers wakes up to several ms late. The thread
+//! sleeps for all but `spin` of each period, so it cannot starve the machine.
+//!
 //! A stop (Ctrl-C, or the caller's flag) ends the loop between periods: the actuator is
 //! vented (one period of [`PressureCommand::ZERO`](softctl_core::PressureCommand::ZERO))
 //! and the caller flushes its log.
@@ -22,6 +28,34 @@ use serde::Serialize;
 use softctl_core::Plant;
 use softctl_core::controller::FeedforwardSolver;
 use softctl_core::guided_loop::{GuidedLoop, GuidedRow, StepFailed};
+
+/// Asks for `SCHED_FIFO` priority 50 for the calling thread; returns the policy in effect
+/// afterwards (`"fifo"` or `"normal"`, with the reason when the request was refused).
+pub fn elevate() -> String {
+    #[cfg(unix)]
+    {
+        use thread_priority::{
+            RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue,
+            ThreadSchedulePolicy, set_thread_priority_and_policy, thread_native_id,
+        };
+        let priority = match ThreadPriorityValue::try_from(50u8) {
+            Ok(v) => ThreadPriority::Crossplatform(v),
+            Err(e) => return format!("normal ({e:?})"),
+        };
+        match set_thread_priority_and_policy(
+            thread_native_id(),
+            priority,
+            ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+        ) {
+            Ok(()) => "fifo".into(),
+            Err(e) => format!("normal (SCHED_FIFO refused: {e:?})"),
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        "normal".into()
+    }
+}
 
 /// Paces a loop on absolute wall-clock deadlines and measures its jitter.
 #[derive(Debug)]
@@ -98,7 +132,7 @@ impl Pacer {
 }
 
 /// Period jitter of a real-time run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Jitter {
     /// Nominal period, s.
     pub period_s: f64,
@@ -110,10 +144,14 @@ pub struct Jitter {
     pub p99_us: f64,
     /// Largest `|period − dt|`, µs.
     pub max_us: f64,
+    /// The period (0-based, in this window) where the largest error occurred.
+    pub max_at: usize,
     /// 99th percentile of the wake-up's lateness after its deadline, µs.
     pub lateness_p99_us: f64,
     /// Deadlines missed by more than one period.
     pub overruns: usize,
+    /// Scheduling policy of the loop thread ([`elevate`]); empty when not recorded.
+    pub policy: String,
 }
 
 /// The `q`-quantile (0..=1) of `v` by the nearest-rank method; 0 for an empty slice.
@@ -133,6 +171,11 @@ impl Jitter {
             s.sort_by(f64::total_cmp);
             s
         };
+        let max_at = errors_us
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(i, _)| i);
         let e = sort(errors_us);
         let l = sort(lateness_us);
         Self {
@@ -141,8 +184,10 @@ impl Jitter {
             p50_us: quantile(&e, 0.5),
             p99_us: quantile(&e, 0.99),
             max_us: e.last().copied().unwrap_or(0.0),
+            max_at,
             lateness_p99_us: quantile(&l, 0.99),
             overruns,
+            policy: String::new(),
         }
     }
 }
@@ -173,6 +218,7 @@ where
     P: Plant + ?Sized,
     S: FeedforwardSolver,
 {
+    let policy = elevate();
     let period = Duration::from_secs_f64(plant.dt());
     let mut pacer = Pacer::new(period, spin);
     let mut k = 0usize;
@@ -203,8 +249,10 @@ where
     if failure.is_none() {
         let _ = lp.vent(plant);
     }
+    let mut jitter = pacer.jitter();
+    jitter.policy = policy;
     Ok(Outcome {
-        jitter: pacer.jitter(),
+        jitter,
         interrupted,
         failure,
     })

@@ -366,6 +366,7 @@ fn control_thread(c: ControlContext) {
             return;
         }
     };
+    let policy = crate::realtime::elevate();
     let mut lp = GuidedLoop::new(&*plant, controller, chain, 0.0);
     let mut source = "marker".to_string();
     let mut pacer = Pacer::new(
@@ -441,7 +442,9 @@ fn control_thread(c: ControlContext) {
         };
         k += 1;
         if k % 50 == 0 {
-            jitter = Some(pacer.take_window());
+            let mut j = pacer.take_window();
+            j.policy.clone_from(&policy);
+            jitter = Some(j);
         }
         let r = &row.reference;
         let msg = StateMessage {
@@ -459,7 +462,7 @@ fn control_thread(c: ControlContext) {
             error: row.row.tip.map(|p| (r.projected - p).norm()),
             running: !lp.venting,
             source: source.clone(),
-            jitter,
+            jitter: jitter.clone(),
         };
         if let Ok(text) = serde_json::to_string(&msg) {
             c.state.send_replace(Arc::new(text));
