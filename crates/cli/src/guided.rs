@@ -58,8 +58,15 @@ pub fn max_reference_step(rows: &[GuidedRow]) -> f64 {
 }
 
 /// The obstacle statistics of `rows` (`None` if no row had an obstacle).
-pub fn obstacle_stats(rows: &[GuidedRow], config: &ObstacleConfig, dt: f64) -> Option<ObstacleStats> {
-    let with: Vec<&GuidedRow> = rows.iter().filter(|r| r.reference.blend.is_some()).collect();
+pub fn obstacle_stats(
+    rows: &[GuidedRow],
+    config: &ObstacleConfig,
+    dt: f64,
+) -> Option<ObstacleStats> {
+    let with: Vec<&GuidedRow> = rows
+        .iter()
+        .filter(|r| r.reference.blend.is_some())
+        .collect();
     if with.is_empty() {
         return None;
     }
@@ -104,9 +111,12 @@ pub fn obstacle_stats(rows: &[GuidedRow], config: &ObstacleConfig, dt: f64) -> O
 
 /// Reads an obstacle path file (`t,x,y,z`, the strict reader of path files).
 pub fn read_obstacle(path: &Path) -> Result<Trajectory> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(Trajectory::from_path_csv(&path.display().to_string(), &text)?)
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(Trajectory::from_path_csv(
+        &path.display().to_string(),
+        &text,
+    )?)
 }
 
 /// Runs one guided tracking experiment (`--obstacle` and/or `--realtime`); returns the
@@ -120,7 +130,12 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
     }
     let obstacle = args.obstacle.as_deref().map(read_obstacle).transpose()?;
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
-    let traj = trajectory(&args.trajectory, &model, plant.info().initial.tip, args.speed)?;
+    let traj = trajectory(
+        &args.trajectory,
+        &model,
+        plant.info().initial.tip,
+        args.speed,
+    )?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let log_path = args.out.join("log.csv");
@@ -194,7 +209,6 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         .with_context(|| format!("cannot write {}", log_path.display()))?;
         if let Some(f) = out.failure {
             let _ = plant.stop();
-            drop(sink);
             log.finish()?;
             return Err(anyhow!(f.source).context(format!(
                 "plant failed; {} holds what was measured before the stop",
@@ -210,7 +224,6 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
                 Err(f) => {
                     sink(&f.row)?;
                     let _ = plant.stop();
-                    drop(sink);
                     log.finish()?;
                     return Err(anyhow!(f.source).context(format!(
                         "plant failed at t = {t:.2} s; {} holds what was measured before the stop",
@@ -361,7 +374,12 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
             .iter()
             .filter_map(|r| r.reference.distance().map(|d| (r.row.t, d)))
             .collect();
-        let y1 = l.iter().map(|p| p.1).fold(config.r_out, f64::max).min(400.0) * 1.1;
+        let y1 = l
+            .iter()
+            .map(|p| p.1)
+            .fold(config.r_out, f64::max)
+            .min(400.0)
+            * 1.1;
         let mut c = ChartBuilder::on(&root)
             .caption(
                 "Fig. 10(b): obstacle-tip distance L (orange: modification active, green: nominal)",
@@ -395,7 +413,9 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
             ))
             .map_err(|e| err(&e))?
             .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
         }
         c.configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -411,8 +431,12 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let panels = root.split_evenly((3, 1));
     for (i, (area, axis)) in panels.iter().zip(["x", "y", "z"]).enumerate() {
-        let nominal: Vec<(f64, f64)> = rows.iter().map(|r| (r.row.t, r.reference.nominal[i])).collect();
-        let reference: Vec<(f64, f64)> = rows.iter().map(|r| (r.row.t, r.row.reference[i])).collect();
+        let nominal: Vec<(f64, f64)> = rows
+            .iter()
+            .map(|r| (r.row.t, r.reference.nominal[i]))
+            .collect();
+        let reference: Vec<(f64, f64)> =
+            rows.iter().map(|r| (r.row.t, r.row.reference[i])).collect();
         let tip: Vec<(f64, f64)> = rows
             .iter()
             .filter_map(|r| r.row.tip.map(|p| (r.row.t, p[i])))
@@ -425,9 +449,15 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
             .iter()
             .chain(&tip)
             .chain(&nominal)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.1), b.max(p.1))
+            });
         let pad = ((hi - lo) * 0.08).max(1.0);
-        let (lo, hi) = if lo.is_finite() { (lo - pad, hi + pad) } else { (0.0, 1.0) };
+        let (lo, hi) = if lo.is_finite() {
+            (lo - pad, hi + pad)
+        } else {
+            (0.0, 1.0)
+        };
         let mut c = ChartBuilder::on(area)
             .caption(
                 if i == 0 {
@@ -449,7 +479,10 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
             .draw()
             .map_err(|e| err(&e))?;
         shade(&mut c, &active, t0, t1, lo, hi).map_err(|e| err(&e))?;
-        let clipped: Vec<(f64, f64)> = obstacle.into_iter().filter(|p| p.1 >= lo && p.1 <= hi).collect();
+        let clipped: Vec<(f64, f64)> = obstacle
+            .into_iter()
+            .filter(|p| p.1 >= lo && p.1 <= hi)
+            .collect();
         for (points, color, label, dashed) in [
             (nominal, RGBColor(120, 120, 120), "nominal p_ref", true),
             (reference, BLACK, "reference to the controller", false),
@@ -459,12 +492,16 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
                 c.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1)))
                     .map_err(|e| err(&e))?
                     .label(label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1))
+                    });
             } else {
                 c.draw_series(LineSeries::new(points, color.stroke_width(2)))
                     .map_err(|e| err(&e))?
                     .label(label)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
             }
         }
         c.draw_series(clipped.iter().map(|&p| Circle::new(p, 1, BLUE.filled())))

@@ -104,6 +104,9 @@ pub fn obstacle_crossing_path(circle: &Trajectory, dt: f64) -> Vec<(f64, Vector3
         .collect()
 }
 
+/// One obstacle run: its statistics, summary, the nominal circle's largest step, its folder.
+type ObstacleRun = (crate::guided::ObstacleStats, track::Summary, f64, PathBuf);
+
 fn write_path(path: &Path, samples: &[(f64, Vector3<f64>)]) -> Result<()> {
     let mut s = String::from("t,x,y,z\n");
     for (t, p) in samples {
@@ -115,11 +118,19 @@ fn write_path(path: &Path, samples: &[(f64, Vector3<f64>)]) -> Result<()> {
 /// Runs the user-guided and obstacle experiments on sim unit `unit` with the model at
 /// `model`; run folders go under `runs/`, the report section is appended to `md`, and the
 /// numbers are returned as JSON (`user_motion`, `obstacle`).
-pub fn experiments(md: &mut String, model: &Path, unit: u64, runs: &Path) -> Result<serde_json::Value> {
+pub fn experiments(
+    md: &mut String,
+    model: &Path,
+    unit: u64,
+    runs: &Path,
+) -> Result<serde_json::Value> {
     let (_, learned) = read_model(model)?;
     let rest = {
         let sim = softctl_sim::Simulator::new(softctl_sim::SimParams::unit(unit), 1)?;
-        sim.info().initial.tip.unwrap_or_else(|| learned.map.predict(&Vector3::zeros()))
+        sim.info()
+            .initial
+            .tip
+            .unwrap_or_else(|| learned.map.predict(&Vector3::zeros()))
     };
     let band = ReachableBand::new(&learned.workspace, rest)?;
     writeln!(md, "## Section IV-B: user-guided tracking (Fig. 9)\n")?;
@@ -137,7 +148,8 @@ pub fn experiments(md: &mut String, model: &Path, unit: u64, runs: &Path) -> Res
         UserMotionConfig::paper_step_like(),
     ]) {
         let dir = runs.join(format!("user_{name}"));
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         let motion = user_motion(&band, &config)?;
         let path = dir.join("path.csv");
         std::fs::write(&path, motion.to_path_csv())
@@ -168,10 +180,14 @@ pub fn experiments(md: &mut String, model: &Path, unit: u64, runs: &Path) -> Res
     let mut results = Vec::new();
     for (variant, folder) in [
         (track::ObstacleDistanceArg::Tip, "obstacle_circle"),
-        (track::ObstacleDistanceArg::Reference, "obstacle_circle_reference"),
+        (
+            track::ObstacleDistanceArg::Reference,
+            "obstacle_circle_reference",
+        ),
     ] {
         let dir = runs.join(folder);
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
         let obstacle_file = dir.join("obstacle.csv");
         write_path(&obstacle_file, &obstacle)?;
         eprintln!("    obstacle avoidance on the 0.1 Hz circle, L from the {variant:?}");
@@ -198,9 +214,8 @@ pub fn experiments(md: &mut String, model: &Path, unit: u64, runs: &Path) -> Res
         md,
         "| quantity | L from the measured tip (paper) | L from the nominal reference | acceptance |\n|---|---|---|---|"
     )?;
-    let cell = |f: &dyn Fn(&(crate::guided::ObstacleStats, track::Summary, f64, PathBuf)) -> String| {
-        format!("{} | {}", f(&results[0]), f(&results[1]))
-    };
+    let cell =
+        |f: &dyn Fn(&ObstacleRun) -> String| format!("{} | {}", f(&results[0]), f(&results[1]));
     writeln!(
         md,
         "| smallest measured tip-obstacle distance L | {} | ≥ r_in − 5 = {:.0} mm |",
@@ -210,7 +225,10 @@ pub fn experiments(md: &mut String, model: &Path, unit: u64, runs: &Path) -> Res
     writeln!(
         md,
         "| smallest distance of the noise-free tip | {} | |",
-        cell(&|r| r.0.min_distance_true_mm.map_or("-".into(), |v| format!("{v:.1} mm")))
+        cell(&|r| r
+            .0
+            .min_distance_true_mm
+            .map_or("-".into(), |v| format!("{v:.1} mm")))
     )?;
     writeln!(
         md,

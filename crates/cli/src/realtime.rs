@@ -165,7 +165,12 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 impl Jitter {
     /// Statistics of the period errors and lateness samples (µs).
-    pub fn from_samples(period_s: f64, errors_us: &[f64], lateness_us: &[f64], overruns: usize) -> Self {
+    pub fn from_samples(
+        period_s: f64,
+        errors_us: &[f64],
+        lateness_us: &[f64],
+        overruns: usize,
+    ) -> Self {
         let sort = |v: &[f64]| {
             let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
             s.sort_by(f64::total_cmp);

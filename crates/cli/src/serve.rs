@@ -176,14 +176,14 @@ pub fn parse_message(text: &str) -> Result<ClientMessage, String> {
                 }
             }
         }
-        ClientMessage::Trajectory { name } => {
-            if name != "marker" && !TRAJECTORIES.contains(&name.as_str()) {
-                return Err(format!(
-                    "unknown trajectory `{}`: use marker, {}",
-                    name.chars().take(40).collect::<String>(),
-                    TRAJECTORIES.join(", ")
-                ));
-            }
+        ClientMessage::Trajectory { name }
+            if name != "marker" && !TRAJECTORIES.contains(&name.as_str()) =>
+        {
+            return Err(format!(
+                "unknown trajectory `{}`: use marker, {}",
+                name.chars().take(40).collect::<String>(),
+                TRAJECTORIES.join(", ")
+            ));
         }
         _ => {}
     }
@@ -557,16 +557,27 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     if !(args.speed.is_finite() && args.speed > 0.0) {
-        bail!("--speed must be a positive number of mm/s, got {}", args.speed);
+        bail!(
+            "--speed must be a positive number of mm/s, got {}",
+            args.speed
+        );
     }
     let (model, model_note) = match &args.model {
         Some(path) => (read_model(path)?.1, format!("model {}", path.display())),
         None => {
             if args.plant.plant != "sim" {
-                bail!("--plant {} needs --model: a model is identified on the fly only for the simulator", args.plant.plant);
+                bail!(
+                    "--plant {} needs --model: a model is identified on the fly only for the simulator",
+                    args.plant.plant
+                );
             }
-            if !(args.identify_seconds.is_finite() && (30.0..=3600.0).contains(&args.identify_seconds)) {
-                bail!("--identify-seconds must be within 30 to 3600 s, got {}", args.identify_seconds);
+            if !(args.identify_seconds.is_finite()
+                && (30.0..=3600.0).contains(&args.identify_seconds))
+            {
+                bail!(
+                    "--identify-seconds must be within 30 to 3600 s, got {}",
+                    args.identify_seconds
+                );
             }
             eprintln!(
                 "no --model: identifying one from a {} s simulated staircase on unit {}",
@@ -661,7 +672,10 @@ pub fn run(args: Args) -> Result<()> {
             .await
             .with_context(|| format!("cannot listen on {addr}"))?;
         let local = listener.local_addr()?;
-        println!("softctl serve: http://{local}/ ({model_note}; plant: {})", args.plant.plant);
+        println!(
+            "softctl serve: http://{local}/ ({model_note}; plant: {})",
+            args.plant.plant
+        );
         let stop_server = stop.clone();
         axum::serve(listener, router)
             .with_graceful_shutdown(async move {
@@ -692,7 +706,10 @@ mod tests {
                 z: 210.0
             })
         );
-        assert_eq!(parse_message(r#"{"type":"stop"}"#), Ok(ClientMessage::Stop {}));
+        assert_eq!(
+            parse_message(r#"{"type":"stop"}"#),
+            Ok(ClientMessage::Stop {})
+        );
         assert_eq!(
             parse_message(r#"{"type":"clear_obstacle"}"#),
             Ok(ClientMessage::ClearObstacle {})
@@ -719,10 +736,7 @@ mod tests {
         ] {
             assert!(parse_message(bad).is_err(), "accepted {bad}");
         }
-        let big = format!(
-            r#"{{"type":"trajectory","name":"{}"}}"#,
-            "a".repeat(5000)
-        );
+        let big = format!(r#"{{"type":"trajectory","name":"{}"}}"#, "a".repeat(5000));
         assert!(parse_message(&big).unwrap_err().contains("limit"));
     }
 

@@ -93,7 +93,10 @@ fn wait_line(rx: &mpsc::Receiver<String>, needle: &str, timeout: Duration, what:
             Err(_) => break,
         }
     }
-    panic!("{what}: no line with `{needle}` within {timeout:?}; saw:\n{}", seen.join("\n"));
+    panic!(
+        "{what}: no line with `{needle}` within {timeout:?}; saw:\n{}",
+        seen.join("\n")
+    );
 }
 
 /// A DevTools session on one page target.
@@ -216,7 +219,10 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
             "--remote-debugging-port=0",
             "--window-size=1400,1000",
         ])
-        .arg(format!("--user-data-dir={}", scratch.join("profile").display()))
+        .arg(format!(
+            "--user-data-dir={}",
+            scratch.join("profile").display()
+        ))
         .arg("about:blank")
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -224,7 +230,12 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
         .expect("cannot start chromium");
     let chrome_err = lines(chrome.stderr.take().unwrap());
     let _chrome = Owned(chrome);
-    let line = wait_line(&chrome_err, "DevTools listening on", Duration::from_secs(30), "chromium");
+    let line = wait_line(
+        &chrome_err,
+        "DevTools listening on",
+        Duration::from_secs(30),
+        "chromium",
+    );
     let devtools = line.split_whitespace().last().unwrap().to_string();
     let mut cdp = Cdp::connect(&devtools);
     let target = cdp.call("Target.createTarget", json!({"url": "about:blank"}));
@@ -257,7 +268,11 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
     // 50 Hz: about 50 frames and 1 s of plant time per second (generous bounds for a
     // loaded machine and a headless browser)
     assert!(f1 - f0 > 25.0, "only {} frames in 1 s", f1 - f0);
-    assert!((0.6..1.4).contains(&(t1 - t0)), "plant time advanced {} s in 1 s", t1 - t0);
+    assert!(
+        (0.6..1.4).contains(&(t1 - t0)),
+        "plant time advanced {} s in 1 s",
+        t1 - t0
+    );
     assert_eq!(cdp.eval("softctl.last.source"), json!("marker"));
 
     // 2. a synthetic drag of the marker in the top view moves the reference
@@ -326,8 +341,12 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
     assert!(dist(projected, no_obstacle) > 5.0);
     assert!(state["L"].as_f64().unwrap() < 100.0);
 
-    // 5. the screenshot
-    std::thread::sleep(Duration::from_millis(1500));
+    // 5. the screenshot, once the error line of step 3 has cleared (3 s)
+    cdp.wait_for(
+        "document.getElementById('msg').textContent === ''",
+        Duration::from_secs(6),
+    );
+    std::thread::sleep(Duration::from_millis(500));
     let shot = cdp.call("Page.captureScreenshot", json!({"format": "png"}));
     let png = base64::engine::general_purpose::STANDARD
         .decode(shot["data"].as_str().unwrap())

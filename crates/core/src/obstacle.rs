@@ -92,7 +92,9 @@ impl Default for ObstacleConfig {
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum ObstacleError {
     /// The radii are not finite, negative, or not `r_in < r_out`.
-    #[error("obstacle radii must be finite with 0 ≤ r_in < r_out, got r_in = {r_in} mm, r_out = {r_out} mm")]
+    #[error(
+        "obstacle radii must be finite with 0 ≤ r_in < r_out, got r_in = {r_in} mm, r_out = {r_out} mm"
+    )]
     BadRadii {
         /// `r_in`, mm.
         r_in: f64,

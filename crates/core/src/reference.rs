@@ -300,13 +300,16 @@ mod tests {
     use proptest::prelude::*;
 
     fn ws() -> HalfEllipsoid {
-        HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap()
+        HalfEllipsoid::new(
+            Vector3::new(0.1, 1.1, 173.4),
+            Vector3::new(102.0, 102.0, 64.0),
+        )
+        .unwrap()
     }
 
     #[test]
     fn a_trajectory_passes_through_unchanged_inside_the_workspace() {
-        let path =
-            Trajectory::from_path_csv("p.csv", "t,x,y,z\n0,0,0,210\n1,20,0,215\n").unwrap();
+        let path = Trajectory::from_path_csv("p.csv", "t,x,y,z\n0,0,0,210\n1,20,0,215\n").unwrap();
         let mut chain = ReferenceChain::new(Box::new(path.clone())).with_workspace(ws());
         for k in 0..60 {
             let t = k as f64 * 0.02;
@@ -334,7 +337,11 @@ mod tests {
         let tip = apex - Vector3::new(0.0, 0.0, 1.0);
         let s = chain.reference(0.0, Some(&tip));
         assert_eq!(s.weight(), 1.0);
-        assert_relative_eq!(s.modified, p_o + Vector3::new(0.0, 0.0, R_IN), epsilon = 1e-9);
+        assert_relative_eq!(
+            s.modified,
+            p_o + Vector3::new(0.0, 0.0, R_IN),
+            epsilon = 1e-9
+        );
         assert!(!ws().contains(&s.modified));
         assert_eq!(s.projected, ws().project(&s.modified));
         assert!(ws().contains(&s.projected));
@@ -357,10 +364,7 @@ mod tests {
         assert_relative_eq!(chain.reference(0.02, Some(&tip)).distance().unwrap(), 50.0);
         assert_relative_eq!(chain.reference(0.04, None).distance().unwrap(), 50.0);
         let nan = Vector3::new(f64::NAN, 0.0, 0.0);
-        assert_relative_eq!(
-            chain.reference(0.06, Some(&nan)).distance().unwrap(),
-            50.0
-        );
+        assert_relative_eq!(chain.reference(0.06, Some(&nan)).distance().unwrap(), 50.0);
     }
 
     #[test]

@@ -86,9 +86,17 @@ impl UserMotionConfig {
     /// Checks every field is finite and positive (the hold may be 0).
     pub fn validate(&self) -> Result<(), UserMotionError> {
         for (field, value, ok) in [
-            ("seconds", self.seconds, self.seconds > 0.0 && self.seconds <= 3600.0),
+            (
+                "seconds",
+                self.seconds,
+                self.seconds > 0.0 && self.seconds <= 3600.0,
+            ),
             ("hold", self.hold, self.hold >= 0.0 && self.hold <= 3600.0),
-            ("peak_acceleration", self.peak_acceleration, self.peak_acceleration > 0.0),
+            (
+                "peak_acceleration",
+                self.peak_acceleration,
+                self.peak_acceleration > 0.0,
+            ),
             ("dt", self.dt, self.dt > 0.0 && self.dt <= 1.0),
         ] {
             if !(value.is_finite() && ok) {
@@ -236,14 +244,19 @@ pub fn user_motion(
     // accelerations scale as 1/s²: fixed-point steps s ← s·√(a/a*), then bisection on
     // the sampled value if the fixed point oscillates (sampling makes it not exactly 1/s²)
     let mut s = 1.0;
-    let mut best: Option<(f64, f64, Vec<(f64, Vector3<f64>)>)> = None;
+    // (time scale, measured peak, samples) of the closest try
+    type Try = (f64, f64, Vec<(f64, Vector3<f64>)>);
+    let mut best: Option<Try> = None;
     for _ in 0..40 {
         let (a, samples) = measure(s);
-        if !(a > 0.0) {
+        if a.is_nan() || a <= 0.0 {
             return Err(UserMotionError::NoRoom);
         }
         let err = (a / config.peak_acceleration - 1.0).abs();
-        if best.as_ref().is_none_or(|b| err < (b.1 / config.peak_acceleration - 1.0).abs()) {
+        if best
+            .as_ref()
+            .is_none_or(|b| err < (b.1 / config.peak_acceleration - 1.0).abs())
+        {
             best = Some((s, a, samples));
         }
         if err < 0.005 {
@@ -281,7 +294,12 @@ mod tests {
         ] {
             let m = user_motion(&band(), &config).unwrap();
             let rel = m.peak_acceleration / config.peak_acceleration - 1.0;
-            assert!(rel.abs() < 0.005, "{:?}: {}", config.style, m.peak_acceleration);
+            assert!(
+                rel.abs() < 0.005,
+                "{:?}: {}",
+                config.style,
+                m.peak_acceleration
+            );
             assert!(m.samples.iter().all(|(_, p)| band().contains(p)));
             assert_eq!(m.samples.len(), 1601);
             // the hold: the first 2 s stand still
