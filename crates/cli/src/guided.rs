@@ -372,7 +372,7 @@ pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) 
         root.fill(&WHITE).map_err(|e| err(&e))?;
         let l: Vec<(f64, f64)> = rows
             .iter()
-            .filter_map(|r| r.reference.distance().map(|d| (r.row.t, d)))
+            .filter_map(|r| r.tip_obstacle_distance().map(|d| (r.row.t, d)))
             .collect();
         let y1 = l
             .iter()

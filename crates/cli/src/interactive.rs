@@ -232,7 +232,7 @@ pub fn experiments(
     )?;
     writeln!(
         md,
-        "| largest \\|p_mod − p_ref\\| while L ≥ r_out | {} | 0 (nominal reference restored) |",
+        "| largest \\|p_mod − p_ref\\| while the blend's L ≥ r_out | {} | 0 (nominal reference restored) |",
         cell(&|r| format!("{:.3} mm", r.0.max_deviation_beyond_r_out_mm))
     )?;
     writeln!(
@@ -243,7 +243,7 @@ pub fn experiments(
     )?;
     writeln!(
         md,
-        "| active intervals (L < r_out) | {} | |",
+        "| active intervals (w > 0) | {} | |",
         cell(&|r| format!("{} ({:.1} s in all)", r.0.active_intervals, r.0.active_s))
     )?;
     writeln!(

@@ -455,7 +455,7 @@ fn control_thread(c: ControlContext) {
             modified: arr(&r.modified),
             projected: arr(&r.projected),
             obstacle: r.obstacle.as_ref().map(arr),
-            distance: r.distance(),
+            distance: row.tip_obstacle_distance(),
             w: r.weight(),
             pressure: arr(&row.row.command),
             pressure_measured: arr(&lp.measurement().pressure),

@@ -19,8 +19,9 @@ use crate::plant::{Measurement, Plant, PlantError, PressureCommand};
 use crate::reference::{ReferenceChain, ReferenceSample};
 
 /// The log columns that follow [`LOG_HEADER`] when there is an obstacle layer: the obstacle
-/// `p_o` (mm), the distance `L` (mm), the blend weight `w`, and the nominal reference
-/// before blending and projection (mm). Empty fields while there is no obstacle.
+/// `p_o` (mm), the distance `L = ‖p − p_o‖` of the measured tip (mm; empty on a dropout),
+/// the blend weight `w` used, and the nominal reference before blending and projection
+/// (mm). Empty fields while there is no obstacle.
 pub const OBSTACLE_COLUMNS: &str = "x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom";
 
 /// The log header of a run with an obstacle layer: [`LOG_HEADER`], then
@@ -39,6 +40,16 @@ pub struct GuidedRow {
 }
 
 impl GuidedRow {
+    /// `L(t) = ‖p − p_o‖` of this row's measured tip, mm (the paper's L; `None` without an
+    /// obstacle or on a dropout). With [`DistanceFrom::MeasuredTip`] it is the distance the
+    /// blend used; with [`DistanceFrom::Reference`] the blend used the nominal reference's.
+    ///
+    /// [`DistanceFrom::MeasuredTip`]: crate::obstacle::DistanceFrom::MeasuredTip
+    /// [`DistanceFrom::Reference`]: crate::obstacle::DistanceFrom::Reference
+    pub fn tip_obstacle_distance(&self) -> Option<f64> {
+        Some((self.row.tip? - self.reference.obstacle?).norm())
+    }
+
     /// The CSV line with its newline: the 19 columns of [`LOG_HEADER`], then, with
     /// `obstacle_columns`, the 8 of [`OBSTACLE_COLUMNS`].
     pub fn to_csv_line(&self, obstacle_columns: bool) -> String {
@@ -49,10 +60,13 @@ impl GuidedRow {
         line.pop();
         let r = &self.reference;
         match (r.obstacle, r.blend) {
-            (Some(o), Some(b)) => line.push_str(&format!(
-                ",{:.4},{:.4},{:.4},{:.4},{:.6}",
-                o.x, o.y, o.z, b.distance, b.weight
-            )),
+            (Some(o), Some(b)) => {
+                line.push_str(&format!(",{:.4},{:.4},{:.4},", o.x, o.y, o.z));
+                if let Some(l) = self.tip_obstacle_distance() {
+                    line.push_str(&format!("{l:.4}"));
+                }
+                line.push_str(&format!(",{:.6}", b.weight));
+            }
             _ => line.push_str(",,,,,"),
         }
         let n = r.nominal;

@@ -155,7 +155,7 @@ fn an_obstacle_on_the_path_keeps_the_tip_away_and_adds_the_columns() {
     let min_l = rows
         .iter()
         .filter(|r| r.row.t > start)
-        .filter_map(|r| r.reference.distance())
+        .filter_map(|r| r.tip_obstacle_distance())
         .fold(f64::INFINITY, f64::min);
     assert!(min_l > 20.0, "closest approach {min_l} mm");
     let max_w = rows
