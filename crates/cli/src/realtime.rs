@@ -224,7 +224,7 @@ where
     S: FeedforwardSolver,
 {
     let policy = elevate();
-    let period = Duration::from_secs_f64(plant.dt());
+    let period = Duration::try_from_secs_f64(plant.dt()).unwrap_or(Duration::from_millis(20));
     let mut pacer = Pacer::new(period, spin);
     let mut k = 0usize;
     let mut interrupted = false;

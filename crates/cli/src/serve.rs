@@ -370,7 +370,7 @@ fn control_thread(c: ControlContext) {
     let mut lp = GuidedLoop::new(&*plant, controller, chain, 0.0);
     let mut source = "marker".to_string();
     let mut pacer = Pacer::new(
-        Duration::from_secs_f64(plant.dt()),
+        Duration::try_from_secs_f64(plant.dt()).unwrap_or(Duration::from_millis(20)),
         Duration::from_micros(c.args.spin_us),
     );
     let mut jitter = None;

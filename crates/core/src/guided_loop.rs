@@ -120,6 +120,40 @@ pub struct GuidedLoop<S> {
 
 impl<S: FeedforwardSolver> GuidedLoop<S> {
     /// A loop on `plant` (its first measurement and period are read from it).
+    ///
+    /// ```
+    /// use nalgebra::{DMatrix, Matrix3, Vector3};
+    /// use softctl_core::controller::{Controller, ControllerConfig};
+    /// use softctl_core::guided_loop::GuidedLoop;
+    /// use softctl_core::inversion::RealTimeInverter;
+    /// use softctl_core::reference::{ReferenceChain, SharedPoint};
+    /// use softctl_core::static_map::{Basis, StaticMap};
+    /// use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+    ///
+    /// // a first-order lag towards the linear map f(P) = (0, 0, 200) + 0.1·P (mm, kPa)
+    /// struct Lag(PlantInfo, Vector3<f64>);
+    /// impl Plant for Lag {
+    ///     fn info(&self) -> &PlantInfo { &self.0 }
+    ///     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
+    ///         let p = c.as_vector();
+    ///         self.1 += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.1);
+    ///         Ok(Measurement { t: 0.0, tip: Some(self.1), pressure: p })
+    ///     }
+    /// }
+    /// let rest = Measurement { t: 0.0, tip: Some(Vector3::new(0.0, 0.0, 200.0)), pressure: Vector3::zeros() };
+    /// let info = PlantInfo { dt: 0.02, p_max: 241.0, initial: rest, description: "lag".into() };
+    /// let mut plant = Lag(info, Vector3::new(0.0, 0.0, 200.0));
+    /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);
+    /// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+    /// let controller = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), RealTimeInverter::default());
+    /// let marker = SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0)));
+    /// let mut lp = GuidedLoop::new(&plant, controller, ReferenceChain::new(Box::new(marker)), 0.0);
+    /// for _ in 0..500 {
+    ///     lp.step(&mut plant).unwrap();
+    /// }
+    /// let tip = lp.measurement().tip.unwrap();
+    /// assert!((tip - Vector3::new(3.0, 2.0, 210.0)).norm() < 0.1, "{tip}");
+    /// ```
     pub fn new<P: Plant + ?Sized>(
         plant: &P,
         controller: Controller<S>,
