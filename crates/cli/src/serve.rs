@@ -410,17 +410,19 @@ fn control_thread(c: ControlContext) {
                             .ok()
                         }
                     };
-                    match traj {
-                        Some(trajectory) => lp.chain.set_source(Box::new(Started {
-                            trajectory,
-                            t0: lp.time(),
-                        })),
-                        None => lp.chain.set_source(Box::new(c.marker.clone())),
-                    }
-                    source = if name == "marker" || lp.time() < 0.0 {
-                        "marker".into()
-                    } else {
-                        name
+                    // a trajectory that cannot be built in this workspace leaves the marker
+                    source = match traj {
+                        Some(trajectory) => {
+                            lp.chain.set_source(Box::new(Started {
+                                trajectory,
+                                t0: lp.time(),
+                            }));
+                            name
+                        }
+                        None => {
+                            lp.chain.set_source(Box::new(c.marker.clone()));
+                            "marker".into()
+                        }
                     };
                 }
                 Command::Start => {
