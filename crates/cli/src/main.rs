@@ -9,12 +9,16 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod characterize;
 mod collect;
+mod guided;
 mod identify;
+mod interactive;
 mod model_io;
 mod plant_spec;
 mod plot;
 mod progress;
+mod realtime;
 mod reproduce;
+mod serve;
 mod serve_plant;
 mod stability;
 mod track;
@@ -51,6 +55,9 @@ enum Command {
     Tune(tune::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
+    /// The live view: a browser page with the virtual marker, the obstacle and the
+    /// real-time loop (Section IV-B).
+    Serve(serve::Args),
     /// Measure the speed of the simulator (and, later, the controller).
     Bench(bench::Args),
     /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
@@ -83,6 +90,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
+        Command::Serve(a) => serve::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -101,6 +101,10 @@ fn row_args(
         // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
         // RMSE is comparable (the guard would stop both, as a rig should)
         no_guard: map == MapArg::Paper || mode == ModeArg::Fb,
+        obstacle: None,
+        obstacle_distance: track::ObstacleDistanceArg::Reference,
+        realtime: false,
+        spin_us: 500,
     }
 }
 
@@ -697,6 +701,9 @@ pub fn run(args: Args) -> Result<()> {
     tables(&mut md, &model_path, args.unit, &runs, &mut extra)?;
     eprintln!("[4/4] stability: screening and its validation in closed loop (Fig. 11)");
     stability_section(&mut md, &args, &model_path, &mut extra)?;
+    eprintln!("    interactive: user-guided motion and obstacle avoidance (Section IV-B)");
+    let interactive = crate::interactive::experiments(&mut md, &model_path, args.unit, &runs)?;
+    extra.insert("interactive".into(), interactive);
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");

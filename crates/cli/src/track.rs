@@ -55,6 +55,24 @@ pub enum MapArg {
     Paper,
 }
 
+/// `--obstacle-distance`: the position L is measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ObstacleDistanceArg {
+    /// The measured tip (the paper).
+    Tip,
+    /// The nominal reference.
+    Reference,
+}
+
+impl From<ObstacleDistanceArg> for softctl_core::obstacle::DistanceFrom {
+    fn from(a: ObstacleDistanceArg) -> Self {
+        match a {
+            ObstacleDistanceArg::Tip => Self::MeasuredTip,
+            ObstacleDistanceArg::Reference => Self::Reference,
+        }
+    }
+}
+
 /// Feedforward solvers on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum InversionArg {
@@ -138,6 +156,23 @@ pub struct Args {
     /// past 60 mm or oscillates; docs/stability.md). Ctrl-C still vents.
     #[arg(long)]
     pub no_guard: bool,
+    /// Obstacle path, CSV `t,x,y,z` (s, mm): the reference is blended away from it
+    /// (Section IV-B, r_in = 25 mm, r_out = 100 mm) and the log gains the columns
+    /// x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom.
+    #[arg(long, value_name = "FILE.csv")]
+    pub obstacle: Option<PathBuf>,
+    /// Where the obstacle distance L is measured from: `reference` (the nominal reference:
+    /// no loop through the plant, a continuous blended reference; default) or `tip` (the
+    /// measured tip, as the paper writes it: docs/live.md shows why it jumps).
+    #[arg(long, value_enum, default_value = "reference")]
+    pub obstacle_distance: ObstacleDistanceArg,
+    /// Run on the wall clock at 50 Hz (the simulator then runs in real time); the summary
+    /// gets the period jitter. Ctrl-C stops cleanly: vent, flush the log.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Real-time loop: busy-wait before each deadline, µs.
+    #[arg(long, default_value_t = 500)]
+    pub spin_us: u64,
 }
 
 /// `summary.json`.
@@ -179,6 +214,19 @@ pub struct Summary {
     pub scored_from_s: f64,
     /// Set when a safety trip stopped the run: `{t, code, reason}`.
     pub trip: Option<serde_json::Value>,
+    /// Largest change of the controller's reference between two samples, mm (guided runs:
+    /// `--obstacle` or `--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_reference_step_mm: Option<f64>,
+    /// The obstacle layer's numbers (`--obstacle`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle: Option<crate::guided::ObstacleStats>,
+    /// Period jitter of the real-time loop (`--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jitter: Option<crate::realtime::Jitter>,
+    /// Whether Ctrl-C ended the run early (`--realtime`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub interrupted: Option<bool>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -220,6 +268,10 @@ pub fn trajectory(
 
 /// Runs one tracking experiment; returns the summary and the log rows.
 pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
+    if args.obstacle.is_some() || args.realtime {
+        let (s, rows) = crate::guided::track_guided(args)?;
+        return Ok((s, rows.into_iter().map(|r| r.row).collect()));
+    }
     let (_, model) = read_model(&args.model)?;
     for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
         if !(v.is_finite() && v >= 0.0) {
@@ -311,6 +363,10 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         trip: summary.trip.map(|t| {
             serde_json::json!({ "t": t.t, "code": t.reason.code(), "reason": t.reason.to_string() })
         }),
+        max_reference_step_mm: None,
+        obstacle: None,
+        jitter: None,
+        interrupted: None,
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")

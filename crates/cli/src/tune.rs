@@ -234,13 +234,21 @@ pub fn run(args: Args) -> Result<()> {
         result.start.rho
     );
     for r in &report.tasks {
-        match (r.measured_mm, r.measured_paper_gains_mm, r.measured_default_gains_mm) {
+        match (
+            r.measured_mm,
+            r.measured_paper_gains_mm,
+            r.measured_default_gains_mm,
+        ) {
             (Some(m), Some(p), Some(d)) => println!(
                 "  {}: predicted {:.2} mm; on the plant {:.2} mm{} (paper gains {:.2}, default {:.2}; ratio to paper {:.2})",
                 r.name,
                 r.predicted_mm,
                 m,
-                if r.tripped == Some(true) { ", TRIPPED" } else { "" },
+                if r.tripped == Some(true) {
+                    ", TRIPPED"
+                } else {
+                    ""
+                },
                 p,
                 d,
                 m / p
