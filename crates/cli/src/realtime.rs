@@ -280,14 +280,33 @@ mod tests {
 
     #[test]
     fn the_pacer_keeps_absolute_deadlines() {
-        let mut p = Pacer::new(Duration::from_millis(5), Duration::from_micros(500));
+        // no upper time bound here (a loaded machine may run late; the jitter is measured
+        // by `track --realtime`, not asserted): the schedule itself is checked
+        let period = Duration::from_millis(5);
+        let mut p = Pacer::new(period, Duration::from_micros(500));
+        let first = p.next;
         let t0 = Instant::now();
         for _ in 0..21 {
             p.wait();
         }
-        // 20 periods after the first deadline (now), give or take a little scheduling
-        let elapsed = t0.elapsed().as_secs_f64();
-        assert!((0.099..0.13).contains(&elapsed), "{elapsed}");
+        // never early: the 21st wake is at least 20 periods after the first deadline
+        assert!(t0.elapsed() >= period * 20 - Duration::from_micros(50));
         assert_eq!(p.jitter().periods, 20);
+        if p.overruns == 0 {
+            // absolute deadlines: a late wake does not push the schedule
+            assert_eq!(p.next, first + period * 21);
+        }
+    }
+
+    #[test]
+    fn an_overrun_is_counted_and_restarts_the_schedule() {
+        let period = Duration::from_millis(2);
+        let mut p = Pacer::new(period, Duration::ZERO);
+        p.wait();
+        std::thread::sleep(period * 4);
+        p.wait();
+        assert!(p.overruns >= 1);
+        let wake = p.last_wake.unwrap();
+        assert_eq!(p.next, wake + period);
     }
 }

@@ -42,6 +42,10 @@ pub struct Args {
     /// ρ(A_aug) must stay at or below this.
     #[arg(long, default_value_t = 0.98)]
     pub margin: f64,
+    /// The gains scaled by this factor must still give ρ(A_aug) < 1 (robustness to model
+    /// error; 1 turns it off).
+    #[arg(long, default_value_t = 1.3)]
+    pub gain_margin: f64,
     /// Run the tuned gains and the paper's (K_P 2, K_I 5) on the plant, three noise seeds
     /// each, and compare.
     #[arg(long)]
@@ -56,9 +60,9 @@ pub struct Args {
     pub json: bool,
 }
 
-/// The tasks named on the command line, sized for `model`.
-pub fn tasks(model: &LearnedModel, spec: &str) -> Result<Vec<TuneTask>> {
-    let rest = model.map.predict(&Vector3::zeros());
+/// The tasks named on the command line, sized for `model`, starting from `rest` (the
+/// plant's measured rest pose, as `softctl track` does).
+pub fn tasks(model: &LearnedModel, spec: &str, rest: Vector3<f64>) -> Result<Vec<TuneTask>> {
     spec.split(',')
         .map(|item| {
             let (name, speed) = item
@@ -150,6 +154,8 @@ struct TaskReport {
 #[derive(Debug, Serialize)]
 struct Report {
     gains: GainsFile,
+    /// Factor applied to the model's optimum after verification (1: none needed).
+    backoff: f64,
     #[serde(rename = "rho_A_aug")]
     rho_a_aug: f64,
     margin: f64,
@@ -164,10 +170,21 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
         bail!("--margin must be in (0, 1), got {}", args.margin);
     }
-    let tasks = tasks(&model, &args.trajectories)?;
+    let rest = {
+        let (p, _) = plant_spec::open(&args.plant, 1)?;
+        p.info()
+            .initial
+            .tip
+            .unwrap_or_else(|| model.map.predict(&Vector3::zeros()))
+    };
+    let tasks = tasks(&model, &args.trajectories, rest)?;
     let points = points(&model, &tasks);
+    if !(args.gain_margin.is_finite() && args.gain_margin >= 1.0) {
+        bail!("--gain-margin must be ≥ 1, got {}", args.gain_margin);
+    }
     let settings = TuneSettings {
         margin: args.margin,
+        gain_margin: args.gain_margin,
         structure: match args.structure {
             StructureArg::Diagonal => Structure::Diagonal,
             StructureArg::Full => Structure::Full,
@@ -175,22 +192,58 @@ pub fn run(args: Args) -> Result<()> {
         ..TuneSettings::default()
     };
     let start = Gains::default_jacobian();
-    let result = tune(&model, &points, &tasks, &start, &settings)?;
+    let mut result = tune(&model, &points, &tasks, &start, &settings)?;
+    // verification: every task, three noise seeds; a set the guard stops is backed off
+    // (both gains × 0.9) until none is stopped — the model's boundary is not the plant's
+    let mut backoff = 1.0;
+    let mut measured: Vec<Option<(f64, bool)>> = vec![None; tasks.len()];
+    if args.verify {
+        for _ in 0..8 {
+            let g = Gains {
+                k_p: result.best.gains.k_p * backoff,
+                k_i: result.best.gains.k_i * backoff,
+            };
+            measured = tasks
+                .iter()
+                .map(|t| verify(&model, &args.plant, t, &g).map(Some))
+                .collect::<Result<_>>()?;
+            if measured
+                .iter()
+                .all(|m| m.is_some_and(|(_, tripped)| !tripped))
+            {
+                break;
+            }
+            backoff *= 0.9;
+        }
+        if backoff < 1.0 {
+            let g = Gains {
+                k_p: result.best.gains.k_p * backoff,
+                k_i: result.best.gains.k_i * backoff,
+            };
+            let mut rho = 0.0f64;
+            for p in &points {
+                rho = rho.max(p.rho(&g)?);
+            }
+            result.best.gains = g;
+            result.best.rho = rho;
+            let predicted = softctl_core::tuning::predict(&model, &tasks, &g);
+            for (p, v) in result.per_task.iter_mut().zip(predicted) {
+                p.1 = v;
+            }
+        }
+    }
     let mut reports = Vec::new();
     for (i, task) in tasks.iter().enumerate() {
         let mut r = TaskReport {
             name: task.name.clone(),
             predicted_mm: result.per_task[i].1,
             predicted_start_mm: f64::NAN,
-            measured_mm: None,
+            measured_mm: measured[i].map(|m| m.0),
             measured_paper_gains_mm: None,
             measured_default_gains_mm: None,
-            tripped: None,
+            tripped: measured[i].map(|m| m.1),
         };
         if args.verify {
-            let (m, t) = verify(&model, &args.plant, task, &result.best.gains)?;
-            r.measured_mm = Some(m);
-            r.tripped = Some(t);
             r.measured_paper_gains_mm = Some(verify(&model, &args.plant, task, &Gains::paper())?.0);
             r.measured_default_gains_mm = Some(verify(&model, &args.plant, task, &start)?.0);
         }
@@ -198,6 +251,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let report = Report {
         gains: GainsFile::from(&result.best.gains),
+        backoff,
         rho_a_aug: result.best.rho,
         margin: args.margin,
         structure: format!("{:?}", args.structure).to_lowercase(),
@@ -226,6 +280,11 @@ pub fn run(args: Args) -> Result<()> {
         result.best.rho,
         args.margin
     );
+    if backoff < 1.0 {
+        println!(
+            "  (the model's optimum was stopped by the guard on the plant: backed off ×{backoff:.3})"
+        );
+    }
     println!(
         "start (K_P {}, K_I {}): predicted {:.2} mm, ρ {:.4}",
         start.k_p[(0, 0)],

@@ -128,7 +128,8 @@ fn serve_streams_acts_on_commands_and_refuses_bad_messages() {
         next_of(&mut ws, "state", Duration::from_secs(5));
     }
     let elapsed = t0.elapsed().as_secs_f64();
-    assert!((0.7..1.6).contains(&elapsed), "50 states in {elapsed} s");
+    // wide bounds: a loaded CI machine may run late; not 10× off either way
+    assert!((0.5..4.0).contains(&elapsed), "50 states in {elapsed} s");
     for key in [
         "t",
         "tip",

@@ -10,6 +10,10 @@
 //! the pressure bounds; it has no measurement noise and no hysteresis the model does not
 //! know.
 //!
+//! A candidate is admissible when ρ(A_aug) ≤ `margin` *and* the same gains scaled by
+//! `gain_margin` still give ρ < 1: the model's boundary is not the plant's, so the optimum
+//! must keep a distance from it.
+//!
 //! The search, on the log of the gains:
 //! 1. a grid over diagonal magnitudes (`K_P = k_p I`, `K_I = k_i I`), keeping the sets
 //!    with ρ ≤ margin;
@@ -146,6 +150,11 @@ pub enum Structure {
 pub struct TuneSettings {
     /// ρ(A_aug) must stay at or below this (default 0.98).
     pub margin: f64,
+    /// The gains scaled by this factor must still give ρ(A_aug) < 1 (default 1.3): a
+    /// robustness margin against model error. On the default simulated unit the paper's
+    /// t_r = 2 model puts the stability boundary about 20-30 % too high in K_P
+    /// (docs/stability.md), so a set on the model's edge would oscillate on the plant.
+    pub gain_margin: f64,
     /// Diagonal or full gains.
     pub structure: Structure,
     /// Grid of K_P magnitudes: `lo, hi, n` (log-spaced).
@@ -162,6 +171,7 @@ impl Default for TuneSettings {
     fn default() -> Self {
         Self {
             margin: 0.98,
+            gain_margin: 1.3,
             structure: Structure::Diagonal,
             kp_grid: (0.5, 5.0, 8),
             ki_grid: (1.0, 30.0, 8),
@@ -216,10 +226,18 @@ pub fn tune(
     let mut score = |g: &Gains| -> Result<Scored, EigenError> {
         evaluated += 1;
         let mut rho = 0.0f64;
+        let mut rho_scaled = 0.0f64;
+        let scaled = Gains {
+            k_p: g.k_p * settings.gain_margin,
+            k_i: g.k_i * settings.gain_margin,
+        };
         for p in points {
             rho = rho.max(p.rho(g)?);
+            if rho <= settings.margin {
+                rho_scaled = rho_scaled.max(p.rho(&scaled)?);
+            }
         }
-        let predicted_rmse = if rho <= settings.margin {
+        let predicted_rmse = if rho <= settings.margin && rho_scaled < 1.0 {
             rms(&per_task(model, &prepared, g))
         } else {
             f64::INFINITY
@@ -243,7 +261,7 @@ pub fn tune(
     };
     // 1. the grid
     let mut best = start_score;
-    if best.rho > settings.margin {
+    if score(start)?.predicted_rmse.is_infinite() {
         best.predicted_rmse = f64::INFINITY;
     }
     for kp in logspace(settings.kp_grid) {
@@ -312,6 +330,17 @@ pub fn tune(
 
 fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// The model-predicted RMSE (mm) of every task with `gains` (FF+FB, the default map).
+pub fn predict(model: &LearnedModel, tasks: &[TuneTask], gains: &Gains) -> Vec<f64> {
+    tasks
+        .iter()
+        .map(|t| {
+            let ff = Precomputed::new(&model.map, &t.references, OfflineInverter::default());
+            predicted_rmse(model, t, ff, gains)
+        })
+        .collect()
 }
 
 /// The model-predicted RMSE of every task with `gains`.
