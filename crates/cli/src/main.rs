@@ -18,6 +18,7 @@ mod plot;
 mod progress;
 mod realtime;
 mod reproduce;
+mod robustness;
 mod serve;
 mod serve_plant;
 mod stability;
@@ -53,6 +54,8 @@ enum Command {
     /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
     /// (beyond the paper).
     Tune(tune::Args),
+    /// Identify and track on many fabricated units, and under slow drift (beyond the paper).
+    Robustness(robustness::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
     /// The live view: a browser page with the virtual marker, the obstacle and the
@@ -87,6 +90,7 @@ fn main() -> ExitCode {
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => stability::run(a),
         Command::Tune(a) => tune::run(a),
+        Command::Robustness(a) => robustness::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),

@@ -17,8 +17,8 @@
 //! The search, on the log of the gains:
 //! 1. a grid over diagonal magnitudes (`K_P = k_p I`, `K_I = k_i I`), keeping the sets
 //!    with ρ ≤ margin;
-//! 2. from the best, a pattern search (halving steps) on (log k_p, log k_i), any step that
-//!    breaks the margin rejected;
+//! 2. from the best, a pattern search (halving steps) on (log k_p, log k_i) inside the
+//!    grid's box, any step that breaks the margins rejected;
 //! 3. for [`Structure::Full`], a seeded random search over all 18 entries around the best
 //!    diagonal set, accepting only improvements within the margin.
 
@@ -282,6 +282,13 @@ pub fn tune(
     while step > 0.01 {
         let mut moved = false;
         for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
+            // the search stays inside the grid's box
+            let inside = |v: f64, (lo, hi, _): (f64, f64, usize)| {
+                (lo.ln() - 1e-12..=hi.ln() + 1e-12).contains(&v)
+            };
+            if !inside(lkp + dp, settings.kp_grid) || !inside(lki + di, settings.ki_grid) {
+                continue;
+            }
             let g = Gains::diagonal((lkp + dp).exp(), (lki + di).exp());
             let s = score(&g)?;
             if s.predicted_rmse < best.predicted_rmse {
