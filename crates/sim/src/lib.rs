@@ -24,4 +24,4 @@ pub mod pneumatics;
 pub mod simulator;
 
 pub use params::{InvalidParam, SimParams};
-pub use simulator::Simulator;
+pub use simulator::{MarkerFrame, Simulator};

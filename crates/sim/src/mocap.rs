@@ -14,6 +14,23 @@ use crate::params::Mocap;
 /// Frame period of the cameras, s.
 pub const FRAME_PERIOD: f64 = 0.02;
 
+/// One camera frame as the cameras saw it: the noisy markers in the base frame, m, which
+/// of them were missing, and the tip the frame gives (SIMULATOR.md §4).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Exposure {
+    /// Base markers β1, β2, β3 with noise, m.
+    pub base: [Vector3<f64>; 3],
+    /// Tip markers τ1, τ2, τ3 with noise, m.
+    pub tip_markers: [Vector3<f64>; 3],
+    /// i.i.d. dropouts: marker not seen, in the order β1, β2, β3, τ1, τ2, τ3.
+    pub dropped: [bool; 6],
+    /// Tip markers τ1, τ2, τ3 inside an occlusion burst.
+    pub occluded: [bool; 3],
+    /// `R_bᵀ(mean(τ) − o)` from the noisy markers, m; `None` if any marker is dropped or
+    /// occluded.
+    pub tip: Option<Vector3<f64>>,
+}
+
 /// The marker layout of one unit and the dropout process.
 #[derive(Debug, Clone)]
 pub struct MocapRig {
@@ -59,6 +76,18 @@ impl MocapRig {
         r: &Matrix3<f64>,
         rng: &mut R,
     ) -> Option<Vector3<f64>> {
+        self.expose_markers(tip, r, rng).tip
+    }
+
+    /// One camera frame with its raw markers: what [`MocapRig::expose`] returns, plus the
+    /// noisy marker positions and which markers were missing. The same random draws as
+    /// [`MocapRig::expose`], in the same order, so either gives the same stream.
+    pub fn expose_markers<R: Rng>(
+        &mut self,
+        tip: &Vector3<f64>,
+        r: &Matrix3<f64>,
+        rng: &mut R,
+    ) -> Exposure {
         let mut noise = || -> Vector3<f64> {
             if self.sigma > 0.0 {
                 let n: [f64; 3] = std::array::from_fn(|_| rng.sample(StandardNormal));
@@ -70,10 +99,8 @@ impl MocapRig {
         let tau: [Vector3<f64>; 3] = std::array::from_fn(|k| tip + r * self.tip[k] + noise());
         let beta: [Vector3<f64>; 3] = std::array::from_fn(|k| self.base[k] + noise());
         let y = frame_position(&beta, &tau);
-        let mut missing = false;
-        for _ in 0..6 {
-            missing |= rng.random::<f64>() < self.drop;
-        }
+        // draw i decides marker i of β1, β2, β3, τ1, τ2, τ3
+        let dropped: [bool; 6] = std::array::from_fn(|_| rng.random::<f64>() < self.drop);
         for k in 0..3 {
             let u: f64 = rng.random();
             self.occluded[k] = if self.occluded[k] {
@@ -81,9 +108,15 @@ impl MocapRig {
             } else {
                 u < self.p_start
             };
-            missing |= self.occluded[k];
         }
-        (!missing).then_some(y)
+        let missing = dropped.iter().chain(&self.occluded).any(|&m| m);
+        Exposure {
+            base: beta,
+            tip_markers: tau,
+            dropped,
+            occluded: self.occluded,
+            tip: (!missing).then_some(y),
+        }
     }
 
     /// The noise-free, dropout-free measurement of the same pose, m.

@@ -18,7 +18,7 @@ use rand_distr::{Distribution, StandardNormal};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 use crate::dynamics::{Model, N_STATE, P, Q, State};
-use crate::mocap::MocapRig;
+use crate::mocap::{Exposure, MocapRig};
 use crate::params::{InvalidParam, P_ATM, SimParams};
 
 /// Integration step and inner-loop period, s.
@@ -27,6 +27,44 @@ pub const H: f64 = 1e-3;
 pub const STEPS_PER_SAMPLE: u64 = 20;
 /// Seconds simulated at zero command before `t = 0`, so the plant starts at its rest pose.
 pub const DEFAULT_PREROLL: f64 = 5.0;
+
+/// One camera frame's raw markers (SIMULATOR.md §4) in the base frame (the frame the base
+/// plate defines, before the placement errors), mm: what a motion-capture system streams.
+///
+/// The tip the frame gives, [`MarkerFrame::tip`], is the simulator's own measurement:
+/// `R_bᵀ(mean(τ) − o)` from these markers, or `None` when any marker is missing.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MarkerFrame {
+    /// Frame number: camera frames since the simulator started (the pre-roll included),
+    /// one every 20 ms.
+    pub number: u64,
+    /// Exposure time, s since t = 0 (negative in the pre-roll).
+    pub t: f64,
+    /// Base markers β1, β2, β3 with noise, mm.
+    pub base: [Vector3<f64>; 3],
+    /// Tip markers τ1, τ2, τ3 with noise, mm.
+    pub tip_markers: [Vector3<f64>; 3],
+    /// Not seen this frame (i.i.d. dropout), in the order β1, β2, β3, τ1, τ2, τ3.
+    pub dropped: [bool; 6],
+    /// Tip markers τ1, τ2, τ3 hidden by an occlusion burst.
+    pub occluded: [bool; 3],
+    /// The tip this frame gives, mm; `None` when a marker is dropped or occluded.
+    pub tip: Option<Vector3<f64>>,
+}
+
+impl MarkerFrame {
+    fn new(number: u64, t: f64, e: &Exposure) -> Self {
+        MarkerFrame {
+            number,
+            t,
+            base: e.base.map(|b| b * 1e3),
+            tip_markers: e.tip_markers.map(|b| b * 1e3),
+            dropped: e.dropped,
+            occluded: e.occluded,
+            tip: e.tip.map(|y| y * 1e3),
+        }
+    }
+}
 
 /// A fixed-length delay line of three-channel values.
 #[derive(Debug, Clone)]
@@ -85,10 +123,11 @@ pub struct Simulator {
     k0: u64,
     rig: MocapRig,
     latency_steps: u64,
-    /// Frames on their way: (delivery step, measured tip, noise-free tip of the same exposure).
-    in_flight: VecDeque<(u64, Option<Vector3<f64>>, Vector3<f64>)>,
+    /// Frames on their way: (delivery step, the frame, noise-free tip of the same exposure).
+    in_flight: VecDeque<(u64, MarkerFrame, Vector3<f64>)>,
     delivered: Option<Vector3<f64>>,
     delivered_truth: Vector3<f64>,
+    delivered_markers: MarkerFrame,
     wander: [f64; 3],
     info: PlantInfo,
 }
@@ -129,6 +168,7 @@ impl Simulator {
             in_flight: VecDeque::new(),
             delivered: None,
             delivered_truth: Vector3::zeros(),
+            delivered_markers: MarkerFrame::default(),
             wander: [0.0; 3],
             info: PlantInfo {
                 dt: softctl_core::DT,
@@ -147,17 +187,19 @@ impl Simulator {
         };
         sim.reading = sim.sense(&mut rng);
         sim.rng = rng;
-        // a frame of the initial pose, as if the cameras had been running before t = 0
-        let (frame, truth) = sim.expose();
-        sim.delivered = frame;
-        sim.delivered_truth = truth;
         let preroll_steps = (preroll / H).round() as u64;
         let preroll_steps = preroll_steps.div_ceil(STEPS_PER_SAMPLE) * STEPS_PER_SAMPLE;
+        // t = 0 falls at the end of the pre-roll (frames exposed before have t < 0)
+        sim.k0 = preroll_steps;
+        // a frame of the initial pose, as if the cameras had been running before t = 0
+        let (frame, truth) = sim.expose();
+        sim.delivered = frame.tip;
+        sim.delivered_truth = truth;
+        sim.delivered_markers = frame;
         for _ in 0..preroll_steps {
             sim.step_inner([0.0; 3]);
         }
         sim.deliver();
-        sim.k0 = sim.k;
         sim.info.initial = sim.measurement();
         sim.info.description = "softctl built-in simulator".into();
         Ok(sim)
@@ -217,9 +259,28 @@ impl Simulator {
     }
 
     /// One 1 kHz step of the inner loop with pressure set-point `p_ref` (kPa gauge per
-    /// chamber); returns the sensor reading the PI used, kPa gauge.
+    /// chamber); returns the sensor reading the PI used, kPa gauge. Camera frames due by
+    /// the end of the step are delivered ([`Simulator::markers`]).
     pub fn step_inner_kpa(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
-        self.step_inner(p_ref.map(|p| p * 1e3)).map(|p| p / 1e3)
+        let used = self.step_inner(p_ref.map(|p| p * 1e3)).map(|p| p / 1e3);
+        self.deliver();
+        used
+    }
+
+    /// The raw markers of the latest delivered camera frame (SIMULATOR.md §4): the one
+    /// behind the tip of the last measurement. A rig emulator streams these as motion
+    /// capture; [`MarkerFrame::number`] tells a new frame from the last one.
+    ///
+    /// ```
+    /// use softctl_core::Plant;
+    /// use softctl_sim::{SimParams, Simulator};
+    /// let sim = Simulator::new(SimParams::default(), 1).unwrap();
+    /// let m = sim.markers();
+    /// assert_eq!(m.tip, sim.info().initial.tip);
+    /// assert!(m.base.iter().all(|b| b.z.abs() < 2.0)); // the base plate, mm
+    /// ```
+    pub fn markers(&self) -> &MarkerFrame {
+        &self.delivered_markers
     }
 
     fn step_inner(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
@@ -274,13 +335,14 @@ impl Simulator {
         })
     }
 
-    /// One camera frame: the measured tip (or a dropout) and the noise-free tip of the
-    /// same exposure, mm.
-    fn expose(&mut self) -> (Option<Vector3<f64>>, Vector3<f64>) {
+    /// One camera frame: its markers and measured tip (or a dropout), and the noise-free
+    /// tip of the same exposure, mm.
+    fn expose(&mut self) -> (MarkerFrame, Vector3<f64>) {
         let (p, r) = self.model.geometry.tip_pose(&self.configuration());
         let truth = self.rig.ideal(&p, &r) * 1e3;
+        let e = self.rig.expose_markers(&p, &r, &mut self.rng);
         (
-            self.rig.expose(&p, &r, &mut self.rng).map(|y| y * 1e3),
+            MarkerFrame::new(self.k / STEPS_PER_SAMPLE, self.time(), &e),
             truth,
         )
     }
@@ -290,8 +352,9 @@ impl Simulator {
             if at > self.k {
                 break;
             }
-            self.delivered = frame;
+            self.delivered = frame.tip;
             self.delivered_truth = truth;
+            self.delivered_markers = frame;
             self.in_flight.pop_front();
         }
     }
