@@ -443,3 +443,34 @@ fn tip_measurement_end_to_end_over_the_network() {
         );
     }
 }
+
+#[test]
+fn a_loop_that_fell_behind_catches_up_without_waiting() {
+    let mut config = motive_like();
+    config.frame_rate = 100.0;
+    let server = TestServer::start(config, |k| Some(numbered(k))).unwrap();
+    let mut client = NatNetClient::connect(client_for(&server)).unwrap();
+    client.request_model_def().unwrap();
+    let first = client.next_frame().unwrap().frame_number;
+    // a slow controller: 100 ms without reading lets about 10 frames queue up
+    std::thread::sleep(Duration::from_millis(100));
+    let t = Instant::now();
+    let mut newest = first;
+    let mut caught_up = 0;
+    while let Some(f) = client.try_next_frame().unwrap() {
+        assert!(f.frame_number > newest);
+        newest = f.frame_number;
+        caught_up += 1;
+    }
+    assert!(t.elapsed() < Duration::from_millis(20), "{:?}", t.elapsed());
+    assert!(caught_up >= 5, "only {caught_up} frames were queued");
+    // nothing queued: a deadline in the past returns at once, a near one waits for the next
+    assert!(client.try_next_frame().unwrap().is_none());
+    let t = Instant::now();
+    assert!(client.next_frame_until(t).unwrap().is_none());
+    let f = client
+        .next_frame_until(Instant::now() + Duration::from_millis(200))
+        .unwrap()
+        .expect("a frame within 200 ms at 100 Hz");
+    assert!(f.frame_number > newest);
+}

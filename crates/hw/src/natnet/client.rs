@@ -328,20 +328,28 @@ impl NatNetClient {
     /// The next frame, or [`NatNetError::Timeout`] after [`ClientConfig::receive_timeout`].
     /// Sends keep-alives as they fall due (unicast).
     pub fn next_frame(&mut self) -> Result<Frame, NatNetError> {
+        let start = Instant::now();
+        match self.next_frame_until(start + self.config.receive_timeout)? {
+            Some(f) => Ok(f),
+            None => Err(NatNetError::Timeout {
+                what: MessageKind::FrameOfData,
+                waited: start.elapsed(),
+            }),
+        }
+    }
+
+    /// The next frame if one arrives before `deadline`, `None` once it has passed (a loop
+    /// on the mocap clock waits for a frame this way, with its own deadline). Sends
+    /// keep-alives as they fall due (unicast).
+    pub fn next_frame_until(&mut self, deadline: Instant) -> Result<Option<Frame>, NatNetError> {
         if let Some(f) = self.pending.pop_front() {
             self.stats.frames += 1;
-            return Ok(f);
+            return Ok(Some(f));
         }
-        let start = Instant::now();
-        let deadline = start + self.config.receive_timeout;
         loop {
             self.keep_alive_if_due()?;
-            let now = Instant::now();
-            if now >= deadline {
-                return Err(NatNetError::Timeout {
-                    what: MessageKind::FrameOfData,
-                    waited: now.duration_since(start),
-                });
+            if Instant::now() >= deadline {
+                return Ok(None);
             }
             let wake = match self.config.transport {
                 Transport::Unicast => deadline.min(self.last_keep_alive + self.config.keep_alive),
@@ -351,20 +359,64 @@ impl NatNetClient {
             let Some((n, src)) = recv_until(socket, &mut self.buf, wake)? else {
                 continue;
             };
-            if self.data.is_none() && src.ip() != self.server_addr.ip() {
-                self.stats.ignored += 1;
-                continue;
-            }
-            match self.decoder.decode(self.buf.get(..n).unwrap_or_default()) {
-                Ok(Message::FrameOfData(f)) => {
-                    self.stats.frames += 1;
-                    return Ok(*f);
-                }
-                Ok(Message::ModelDef(m)) => self.model_def = Some(m),
-                Ok(_) => self.stats.ignored += 1,
-                Err(e) => self.note_decode_error(&e),
+            if let Some(f) = self.accept(n, src) {
+                return Ok(Some(f));
             }
         }
+    }
+
+    /// A frame that has already arrived, without waiting: `None` when none is queued.
+    /// A loop that fell behind calls it until `None` to catch up to the newest frame.
+    pub fn try_next_frame(&mut self) -> Result<Option<Frame>, NatNetError> {
+        if let Some(f) = self.pending.pop_front() {
+            self.stats.frames += 1;
+            return Ok(Some(f));
+        }
+        self.keep_alive_if_due()?;
+        let socket = self.data.as_ref().unwrap_or(&self.command);
+        socket
+            .set_nonblocking(true)
+            .map_err(NatNetError::io("switch to non-blocking"))?;
+        let result = loop {
+            let socket = self.data.as_ref().unwrap_or(&self.command);
+            match socket.recv_from(&mut self.buf) {
+                Ok((n, src)) => {
+                    if let Some(f) = self.accept(n, src) {
+                        break Ok(Some(f));
+                    }
+                }
+                Err(e) => match e.kind() {
+                    ErrorKind::WouldBlock => break Ok(None),
+                    ErrorKind::Interrupted
+                    | ErrorKind::ConnectionRefused
+                    | ErrorKind::ConnectionReset => {}
+                    _ => break Err(NatNetError::io("receive")(e)),
+                },
+            }
+        };
+        let socket = self.data.as_ref().unwrap_or(&self.command);
+        socket
+            .set_nonblocking(false)
+            .map_err(NatNetError::io("switch back to blocking"))?;
+        result
+    }
+
+    /// Judges one received datagram: a frame is returned, anything else kept or counted.
+    fn accept(&mut self, n: usize, src: SocketAddr) -> Option<Frame> {
+        if self.data.is_none() && src.ip() != self.server_addr.ip() {
+            self.stats.ignored += 1;
+            return None;
+        }
+        match self.decoder.decode(self.buf.get(..n).unwrap_or_default()) {
+            Ok(Message::FrameOfData(f)) => {
+                self.stats.frames += 1;
+                return Some(*f);
+            }
+            Ok(Message::ModelDef(m)) => self.model_def = Some(m),
+            Ok(_) => self.stats.ignored += 1,
+            Err(e) => self.note_decode_error(&e),
+        }
+        None
     }
 
     /// Sends NAT_DISCONNECT (best effort) and closes the sockets.
