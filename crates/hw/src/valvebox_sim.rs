@@ -8,6 +8,7 @@
 //! | [`ValveBoxSim`] | the box: state machine, sequence filter, watchdog, fault checks, and the simulator's 1 kHz inner pressure loop ([`Simulator::step_inner_kpa`]: PI, spool, tube delay, ISO 6358 valve flow, chamber, sensor); no I/O, time passed in |
 //! | [`FaultInjector`] | seeded faults on the box's side of the network: go deaf after N datagrams, drop, corrupt, duplicate or reorder replies |
 //! | [`ValveBoxServer`] | the UDP loop: real time (the simulation follows the wall clock) or stepped (it follows the commands' timestamps) |
+//! | [`Observer`] | sees the box from the server's thread: every datagram and every advance of the clock (the rig emulator streams the simulator's markers and logs the set-points from here) |
 //!
 //! The physics is the simulator's, not a copy: the box holds a [`Simulator`] and advances it
 //! one inner step (1 ms) at a time with the set-points it applies. It reports the sensor
@@ -18,6 +19,7 @@
 //! Venting is emulated by a 0 kPa set-point of the inner PI, which drives the spool to full
 //! exhaust while the chamber is above atmosphere; a real box opens the exhaust fully.
 
+use std::fmt;
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
@@ -587,6 +589,23 @@ pub struct ServerSummary {
 /// Longest datagram read by the server; longer ones are truncated and refused.
 const RECV_BUF: usize = 2048;
 
+/// Watches a [`ValveBoxServer`] from its own thread. Both methods have empty defaults;
+/// they run inside the server loop, so they must be quick (well under a millisecond).
+pub trait Observer: Send + fmt::Debug {
+    /// Every datagram received: its bytes (at most the server's buffer), the box as it is
+    /// after handling it, and the status produced, `None` if the datagram was invalid or
+    /// the box had gone deaf ([`Faults::stop_answering_after`]) and so did not answer.
+    fn received(&mut self, datagram: &[u8], valvebox: &ValveBoxSim, status: Option<&Status>) {
+        let _ = (datagram, valvebox, status);
+    }
+
+    /// After the box's clock advanced (real time: about every millisecond; stepped: after
+    /// each datagram).
+    fn advanced(&mut self, valvebox: &ValveBoxSim) {
+        let _ = valvebox;
+    }
+}
+
 /// The emulator on a UDP socket.
 ///
 /// ```
@@ -611,6 +630,7 @@ pub struct ValveBoxServer {
     valvebox: ValveBoxSim,
     faults: FaultInjector,
     summary: ServerSummary,
+    observer: Option<Box<dyn Observer>>,
 }
 
 impl ValveBoxServer {
@@ -623,7 +643,14 @@ impl ValveBoxServer {
             valvebox,
             faults,
             summary: ServerSummary::default(),
+            observer: None,
         })
+    }
+
+    /// The same server, reporting to `observer` ([`Observer`]).
+    pub fn with_observer(mut self, observer: Box<dyn Observer>) -> Self {
+        self.observer = Some(observer);
+        self
     }
 
     /// The bound address.
@@ -655,6 +682,9 @@ impl ValveBoxServer {
             let wait = if real_time {
                 let now = now_us(start);
                 self.valvebox.advance_to(now);
+                if let Some(o) = self.observer.as_mut() {
+                    o.advanced(&self.valvebox);
+                }
                 let next = self.valvebox.time_us() + TICK_US;
                 Duration::from_micros(next.saturating_sub(now).clamp(100, TICK_US))
             } else {
@@ -667,6 +697,9 @@ impl ValveBoxServer {
                         self.valvebox.advance_to(now_us(start));
                     }
                     self.on_datagram(n.min(RECV_BUF), &buf, peer);
+                    if let Some(o) = self.observer.as_mut() {
+                        o.advanced(&self.valvebox);
+                    }
                 }
                 Err(e) => match e.kind() {
                     // an ICMP error from an earlier send to a peer that has gone
@@ -685,10 +718,18 @@ impl ValveBoxServer {
 
     fn on_datagram(&mut self, n: usize, buf: &[u8], peer: SocketAddr) {
         self.summary.received += 1;
+        let datagram = &buf[..n];
         if self.faults.deaf() {
+            if let Some(o) = self.observer.as_mut() {
+                o.received(datagram, &self.valvebox, None);
+            }
             return;
         }
-        let status = match self.valvebox.handle(&buf[..n]) {
+        let handled = self.valvebox.handle(datagram);
+        if let Some(o) = self.observer.as_mut() {
+            o.received(datagram, &self.valvebox, handled.as_ref().ok());
+        }
+        let status = match handled {
             Ok(s) => s,
             Err(_) => {
                 self.summary.invalid += 1;

@@ -736,3 +736,63 @@ fn duplicated_replies_are_counted_once_each() {
     assert_eq!(summary.injected.duplicated, 10);
     assert_eq!(summary.sent, 20);
 }
+
+// ---------------------------------------------------------------- observer
+
+/// Records what an [`Observer`] sees.
+#[derive(Debug, Default)]
+struct Seen {
+    log: std::sync::Arc<std::sync::Mutex<Vec<(Option<Mode>, bool)>>>,
+    advances: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl softctl_hw::valvebox_sim::Observer for Seen {
+    fn received(&mut self, datagram: &[u8], _: &ValveBoxSim, status: Option<&Status>) {
+        let mode = Command::decode(datagram).ok().map(|c| c.mode);
+        self.log.lock().unwrap().push((mode, status.is_some()));
+    }
+    fn advanced(&mut self, _: &ValveBoxSim) {
+        self.advances
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+}
+
+#[test]
+fn the_observer_sees_every_datagram_and_the_clock() {
+    let seen = Seen::default();
+    let (log, advances) = (seen.log.clone(), seen.advances.clone());
+    let sim = Simulator::new(SimParams::default(), 0).unwrap();
+    let vb = ValveBoxSim::new(sim, BoxConfig::default()).unwrap();
+    let faults = Faults {
+        stop_answering_after: Some(3),
+        ..Faults::default()
+    };
+    let srv = ValveBoxServer::bind(LOOPBACK.parse().unwrap(), vb, faults)
+        .unwrap()
+        .with_observer(Box::new(seen))
+        .spawn()
+        .unwrap();
+    let mut link = link(srv.addr(), 200);
+    link.reset().unwrap();
+    link.set_pressures(kpa([40.0; 3])).unwrap();
+    // an invalid datagram: answered by nobody, but seen
+    let raw = UdpSocket::bind(LOOPBACK).unwrap();
+    raw.send_to(b"not a command", srv.addr()).unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    link.query().unwrap_err(); // the box went deaf after 3 datagrams
+    let _ = srv.stop().unwrap();
+    let log = log.lock().unwrap().clone();
+    assert_eq!(
+        log,
+        vec![
+            (Some(Mode::Reset), true),
+            (Some(Mode::Arm), true),
+            (None, false),
+            (Some(Mode::Query), false),
+        ]
+    );
+    // real time: the clock advanced every few milliseconds over some 250 ms (socket
+    // timeouts are rounded up to the kernel's tick, 1-4 ms)
+    let n = advances.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(n > 25, "{n} advances");
+}
