@@ -15,6 +15,7 @@
 //! | [`valvebox`] | the valve-box UDP protocol (`docs/valvebox.md`) and [`ValveLink`], the controller's end |
 //! | [`valvebox_sim`] | the reference valve box on the simulator's pneumatics, as `softctl valvebox-sim` runs it |
 //! | [`natnet`] | OptiTrack motion capture: NatNet decoding, client, test server, the tip measurement |
+//! | [`rig`] | [`RigPlant`]: a real rig, NatNet in and valve box out on the mocap clock (`--plant rig:FILE.toml`) |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -26,10 +27,12 @@
 pub mod exec;
 pub mod natnet;
 pub mod protocol;
+pub mod rig;
 pub mod serve;
 pub mod valvebox;
 pub mod valvebox_sim;
 
 pub use exec::{ExecConfig, ExecPlant};
+pub use rig::{RigConfig, RigError, RigPlant};
 pub use serve::{ServeError, ServeSummary, serve};
 pub use valvebox::{LinkConfig, LinkError, ValveLink};
