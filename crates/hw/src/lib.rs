@@ -16,6 +16,7 @@
 //! | [`valvebox_sim`] | the reference valve box on the simulator's pneumatics, as `softctl valvebox-sim` runs it |
 //! | [`natnet`] | OptiTrack motion capture: NatNet decoding, client, test server, the tip measurement |
 //! | [`rig`] | [`RigPlant`]: a real rig, NatNet in and valve box out on the mocap clock (`--plant rig:FILE.toml`) |
+//! | [`rig_sim`] | the rig emulator: the simulator behind a valve box and a NatNet stream, as `softctl rig-sim` runs it |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -28,6 +29,7 @@ pub mod exec;
 pub mod natnet;
 pub mod protocol;
 pub mod rig;
+pub mod rig_sim;
 pub mod serve;
 pub mod valvebox;
 pub mod valvebox_sim;

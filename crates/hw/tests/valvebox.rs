@@ -739,10 +739,13 @@ fn duplicated_replies_are_counted_once_each() {
 
 // ---------------------------------------------------------------- observer
 
+/// The mode of each datagram (`None`: invalid) and whether it was answered.
+type SeenLog = std::sync::Arc<std::sync::Mutex<Vec<(Option<Mode>, bool)>>>;
+
 /// Records what an [`Observer`] sees.
 #[derive(Debug, Default)]
 struct Seen {
-    log: std::sync::Arc<std::sync::Mutex<Vec<(Option<Mode>, bool)>>>,
+    log: SeenLog,
     advances: std::sync::Arc<std::sync::atomic::AtomicU64>,
 }
 

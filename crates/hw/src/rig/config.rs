@@ -64,8 +64,7 @@ pub enum TransportKind {
 pub struct NatNetConfig {
     /// The Motive host (required).
     pub server: Ipv4Addr,
-    /// Local address to bind, and the interface that joins the multicast group.
-    /// Default 0.0.0.0 (any).
+    /// Local address to bind. Default 0.0.0.0 (any; multicast needs it).
     #[serde(default = "unspecified")]
     pub local: Ipv4Addr,
     /// `unicast` (default) or `multicast`.
@@ -74,6 +73,11 @@ pub struct NatNetConfig {
     /// Multicast group. Default 239.255.42.99 (Motive's).
     #[serde(default = "multicast_group")]
     pub multicast_group: Ipv4Addr,
+    /// Address of the local interface that joins the group (the network card facing the
+    /// Motive PC; 127.0.0.1 for a server on this host). Default 0.0.0.0: the system's
+    /// choice.
+    #[serde(default = "unspecified")]
+    pub multicast_interface: Ipv4Addr,
     /// Motive's command port. Default 1510.
     #[serde(default = "command_port")]
     pub command_port: u16,
@@ -474,6 +478,10 @@ impl RigConfig {
             }
         ));
         out.push_str(&format!("multicast_group = \"{}\"\n", n.multicast_group));
+        out.push_str(&format!(
+            "multicast_interface = \"{}\"\n",
+            n.multicast_interface
+        ));
         out.push_str(&format!("command_port = {}\n", n.command_port));
         out.push_str(&format!("data_port = {}\n", n.data_port));
         out.push_str("# MODEL:MARKER = rigid body streaming id : marker index (SampleClient's ModelID:MarkerID)\n");
@@ -538,6 +546,7 @@ impl RigConfig {
                 local: unspecified(),
                 transport: unicast(),
                 multicast_group: multicast_group(),
+                multicast_interface: unspecified(),
                 command_port: command_port(),
                 data_port: data_port(),
                 base_markers: Some((1..=3).map(|k| MarkerId::new(1, k)).collect()),

@@ -165,7 +165,7 @@ impl RigPlant {
                 TransportKind::Unicast => Transport::Unicast,
                 TransportKind::Multicast => Transport::Multicast {
                     group: n.multicast_group,
-                    interface: n.local,
+                    interface: n.multicast_interface,
                 },
             },
             receive_timeout: secs(n.frame_timeout),
