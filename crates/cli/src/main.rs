@@ -15,6 +15,7 @@ mod plant_spec;
 mod plot;
 mod progress;
 mod reproduce;
+mod rig_sim;
 mod serve_plant;
 mod stability;
 mod track;
@@ -51,6 +52,8 @@ enum Command {
     Bench(bench::Args),
     /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
     ValveboxSim(valvebox_sim::Args),
+    /// Emulate a whole rig: the simulator behind a valve box and a NatNet stream (docs/rig.md).
+    RigSim(rig_sim::Args),
 }
 
 /// A failure that has already been reported and only needs an exit code.
@@ -78,6 +81,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
+        Command::RigSim(a) => rig_sim::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

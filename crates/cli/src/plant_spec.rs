@@ -1,18 +1,19 @@
-//! `--plant sim|exec:COMMAND`: which plant a command talks to.
+//! `--plant sim|exec:COMMAND|rig:FILE.toml`: which plant a command talks to.
 
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use softctl_core::Plant;
-use softctl_hw::{ExecConfig, ExecPlant};
+use softctl_hw::{ExecConfig, ExecPlant, RigConfig, RigPlant};
 use softctl_sim::{SimParams, Simulator};
 
 /// The plant options every plant-driving command shares.
 #[derive(Debug, Clone, clap::Args)]
 pub struct PlantArgs {
-    /// `sim` (the built-in simulator) or `exec:COMMAND` (any process speaking the
-    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`).
+    /// `sim` (the built-in simulator), `exec:COMMAND` (any process speaking the
+    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`) or `rig:FILE.toml` (a real
+    /// rig: OptiTrack NatNet and a valve box, docs/rig.md).
     #[arg(long, default_value = "sim")]
     pub plant: String,
     /// Simulated unit: 0 is the nominal actuator, any other number a differently
@@ -48,6 +49,19 @@ pub enum PlantRecord {
     Exec {
         /// The command line.
         command: String,
+    },
+    /// A rig: NatNet motion capture and a valve box.
+    Rig {
+        /// The rig file as given.
+        file: String,
+        /// Motive's command address.
+        natnet: String,
+        /// The valve box's address.
+        valvebox: String,
+        /// The pressure limit the plant sends within, kPa.
+        p_max: f64,
+        /// The set-point rate limit of the file, kPa/s (for the supervisor).
+        rate_limit: Option<f64>,
     },
 }
 
@@ -107,8 +121,28 @@ pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
             },
         ));
     }
+    if let Some(file) = args.plant.strip_prefix("rig:") {
+        if file.trim().is_empty() {
+            bail!("--plant rig: needs a rig file, e.g. --plant rig:rig.toml (docs/rig.md)");
+        }
+        let text = std::fs::read_to_string(file)
+            .with_context(|| format!("cannot read the rig file {file}"))?;
+        let config = RigConfig::from_toml(&text, file)?;
+        let plant = RigPlant::open(&config, file)?;
+        let n = &config.natnet;
+        return Ok((
+            Box::new(plant),
+            PlantRecord::Rig {
+                file: file.to_owned(),
+                natnet: format!("{}:{}", n.server, n.command_port),
+                valvebox: config.valvebox.address.to_string(),
+                p_max: config.p_max(),
+                rate_limit: config.limits.rate_limit,
+            },
+        ));
+    }
     bail!(
-        "unknown plant `{}`: use `sim` or `exec:COMMAND`",
+        "unknown plant `{}`: use `sim`, `exec:COMMAND` or `rig:FILE.toml`",
         args.plant
     )
 }

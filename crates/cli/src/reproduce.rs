@@ -94,6 +94,7 @@ fn row_args(
         feedback_map: map,
         inversion: track::InversionArg::Offline,
         plain_pi: false,
+        duration: None,
         out: PathBuf::new(),
         json: false,
     }

@@ -126,6 +126,10 @@ pub struct Args {
     /// The paper's plain PI: integrate even while saturated (no anti-windup).
     #[arg(long)]
     pub plain_pi: bool,
+    /// Stop after this many seconds even if the trajectory goes on (a real rig runs in
+    /// real time).
+    #[arg(long, value_name = "SECONDS")]
+    pub duration: Option<f64>,
     /// Output folder for log.csv, summary.json and figures.
     #[arg(long)]
     pub out: PathBuf,
@@ -218,6 +222,9 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             bail!("--{name} must be a finite number ≥ 0, got {v}");
         }
     }
+    if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
+        bail!("--duration must be a positive number of seconds, got {d}");
+    }
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
     let traj = trajectory(
         &args.trajectory,
@@ -250,7 +257,10 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
     };
     let mut controller = Controller::new(config, model.map.clone(), m_paper, solver);
-    let steps = (traj.duration() / plant.dt()).ceil() as usize;
+    let mut steps = (traj.duration() / plant.dt()).ceil() as usize;
+    if let Some(d) = args.duration {
+        steps = steps.min((d / plant.dt()).round() as usize);
+    }
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
     let summary: RunSummary = run(
