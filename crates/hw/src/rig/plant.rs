@@ -21,7 +21,8 @@
 //! 2. Wait for the next *new* frame: frame number above the last one's (a duplicate or a
 //!    reordered older frame is ignored) and timestamp at least `dt` minus half a frame period
 //!    after it (Motive may stream at a multiple of 1/dt). Frames that queued up while the
-//!    caller was busy are skipped to the newest.
+//!    caller was busy were exposed before the command: they are passed over before the ARM
+//!    is sent, so the answer is always a frame that arrived after the command left.
 //! 3. Measure: the tip in the actuator frame, mm (`None` on a dropout, an occluded marker,
 //!    or a tip farther than `natnet.max_tip_distance` from the origin); `t` is the frame's
 //!    timestamp minus the initial frame's.
@@ -349,6 +350,21 @@ impl RigPlant {
         Ok(Some(best))
     }
 
+    /// Reads every frame already queued and notes the newest as seen, without returning it.
+    fn pass_queued(&mut self) -> Result<(), NatNetError> {
+        while let Some(f) = self.client.try_next_frame()? {
+            if f.frame_number > self.last_number && f.timing.timestamp.is_finite() {
+                self.last_number = f.frame_number;
+                self.last_stamp = f.timing.timestamp;
+                self.last_arrival = Instant::now();
+                self.stats.skipped += 1;
+            } else {
+                self.stats.old += 1;
+            }
+        }
+        Ok(())
+    }
+
     fn is_new(&self, f: &Frame, spacing: f64) -> bool {
         f.frame_number > self.last_number
             && f.timing.timestamp.is_finite()
@@ -615,6 +631,12 @@ impl Plant for RigPlant {
             }
         }
         self.stats.steps += 1;
+        // 0. frames that queued up while the caller was busy were exposed before this
+        //    command: pass over them, so the answer is a frame exposed after it
+        if let Err(e) = self.pass_queued() {
+            let e = PlantError::Disconnected(format!("NatNet server {}: {e}", self.server));
+            return Err(self.fail(e));
+        }
         // 1. the set-point
         let status = self.arm(command)?;
         self.pressure = Vector3::from(status.measured_kpa());
