@@ -203,7 +203,7 @@ pub fn run(args: Args) -> Result<()> {
             drop: args.mocap_drop,
             duplicate: args.mocap_duplicate,
             reorder: args.mocap_reorder,
-            seed: args.seed ^ 0x6d6f_6361_70, // "mocap"
+            seed: args.seed ^ 0x006d_6f63_6170, // "mocap"
             ..Faults::default()
         },
         freeze_after: args.freeze_mocap_after,
