@@ -663,6 +663,29 @@ rate_limit = 400
     }
 
     #[test]
+    fn the_documented_example_is_valid() {
+        let text = include_str!("../../../../docs/rig.example.toml");
+        let c = RigConfig::from_toml(text, "docs/rig.example.toml").unwrap();
+        assert!((c.p_max() - 40.0).abs() < 1e-12);
+        assert_eq!(c.limits.rate_limit, Some(400.0));
+        assert_eq!(c.natnet.server, Ipv4Addr::new(192, 168, 0, 106));
+        // and every commented alternative parses too
+        let alt = text
+            .replace("base_markers =", "# base_markers =")
+            .replace("tip_markers =", "# tip_markers =")
+            .replace("# base_rigid_body", "base_rigid_body")
+            .replace("# tip_rigid_body", "tip_rigid_body")
+            .replace("# tip_offset", "tip_offset")
+            .replace("# handheld_marker", "handheld_marker");
+        let c = RigConfig::from_toml(&alt, "alt.toml").unwrap();
+        assert_eq!(
+            (c.natnet.base_rigid_body, c.natnet.tip_rigid_body),
+            (Some(1), Some(2))
+        );
+        assert_eq!(c.natnet.handheld_marker, Some(MarkerId::new(3, 1)));
+    }
+
+    #[test]
     fn every_error_is_one_line_naming_file_and_field() {
         let cases: &[(&str, &str, &str)] = &[
             (
