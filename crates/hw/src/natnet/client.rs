@@ -30,6 +30,9 @@ use super::{ConnectRequest, Decoder, Frame, Message, ModelDef, NatNetError, Serv
 /// Largest UDP payload: the receive buffer size.
 const MAX_DATAGRAM: usize = 65_536;
 
+/// Most datagrams [`NatNetClient::try_next_frame`] reads in one call.
+pub const MAX_POLLED: usize = 256;
+
 /// Frames received while waiting for a MODELDEF are kept, up to this many.
 const MAX_PENDING: usize = 64;
 
@@ -365,7 +368,8 @@ impl NatNetClient {
         }
     }
 
-    /// A frame that has already arrived, without waiting: `None` when none is queued.
+    /// A frame that has already arrived, without waiting: `None` when none is queued (or
+    /// when [`MAX_POLLED`] datagrams in a row were no frame: a flood cannot hold the caller).
     /// A loop that fell behind calls it until `None` to catch up to the newest frame.
     pub fn try_next_frame(&mut self) -> Result<Option<Frame>, NatNetError> {
         if let Some(f) = self.pending.pop_front() {
@@ -377,7 +381,12 @@ impl NatNetClient {
         socket
             .set_nonblocking(true)
             .map_err(NatNetError::io("switch to non-blocking"))?;
+        let mut polled = 0;
         let result = loop {
+            if polled == MAX_POLLED {
+                break Ok(None);
+            }
+            polled += 1;
             let socket = self.data.as_ref().unwrap_or(&self.command);
             match socket.recv_from(&mut self.buf) {
                 Ok((n, src)) => {

@@ -583,8 +583,8 @@ fn locate(text: &str, e: &toml::de::Error) -> (String, String) {
     let Some(span) = e.span() else {
         return ("(file)".to_string(), reason);
     };
-    let start = span.start.min(text.len());
-    let line_no = text[..start].matches('\n').count() + 1;
+    let before = text.get(..span.start.min(text.len())).unwrap_or(text);
+    let line_no = before.matches('\n').count() + 1;
     let mut table = String::new();
     let mut key = None;
     for (i, line) in text.lines().enumerate() {

@@ -53,6 +53,8 @@ use crate::valvebox::{BoxState, LinkConfig, LinkError, LinkStats, Status, ValveL
 const FIRST_FRAME_S: f64 = 1.0;
 /// Frames tried for an initial measurement with a tip before one without is accepted.
 const FIRST_FRAME_TRIES: usize = 10;
+/// Most queued frames read in one catch-up (a flood cannot hold a step).
+const MAX_CATCH_UP: usize = 1000;
 /// Wait before a second RESET when the first was refused as stale (the box's watchdog
 /// vents a box left armed by a dead session within 0.2 s), s.
 const RESET_RETRY_S: f64 = 0.25;
@@ -336,7 +338,10 @@ impl RigPlant {
             }
             self.stats.old += 1;
         };
-        while let Some(f) = self.client.try_next_frame()? {
+        for _ in 0..MAX_CATCH_UP {
+            let Some(f) = self.client.try_next_frame()? else {
+                break;
+            };
             if f.frame_number > best.frame_number && f.timing.timestamp.is_finite() {
                 best = f;
                 self.stats.skipped += 1;
@@ -352,7 +357,10 @@ impl RigPlant {
 
     /// Reads every frame already queued and notes the newest as seen, without returning it.
     fn pass_queued(&mut self) -> Result<(), NatNetError> {
-        while let Some(f) = self.client.try_next_frame()? {
+        for _ in 0..MAX_CATCH_UP {
+            let Some(f) = self.client.try_next_frame()? else {
+                break;
+            };
             if f.frame_number > self.last_number && f.timing.timestamp.is_finite() {
                 self.last_number = f.frame_number;
                 self.last_stamp = f.timing.timestamp;
