@@ -13,7 +13,7 @@ use softctl_hw::natnet::{MarkerId, MulticastConfig};
 use softctl_hw::rig::{RigConfig, RigPlant};
 use softctl_hw::rig_sim::{Received, RigSim, RigSimConfig};
 use softctl_hw::valvebox::Mode;
-use softctl_hw::valvebox_sim::Faults;
+use softctl_hw::valvebox_sim::{BoxConfig, Faults};
 use softctl_sim::{SimParams, Simulator};
 
 fn emulator(config: RigSimConfig) -> RigSim {
@@ -132,7 +132,7 @@ fn a_frozen_stream_is_stale_then_a_timeout() {
 fn a_box_that_stops_answering_is_a_timeout_and_the_watchdog_vents() {
     let rig = emulator(RigSimConfig {
         box_faults: Faults {
-            stop_answering_after: Some(40),
+            stop_answering_after: Some(41),
             ..Faults::default()
         },
         ..RigSimConfig::default()
@@ -147,9 +147,9 @@ fn a_box_that_stops_answering_is_a_timeout_and_the_watchdog_vents() {
         }
         assert!(steps < 100);
     };
-    // 1 RESET, then ARM + QUERY per step: the 40th datagram is step 20's ARM; its QUERY
-    // goes unanswered (the step still returns, with the ARM answer's pressures), and so do
-    // all of step 21's ARMs
+    // RESET and QUERY at start, then ARM + QUERY per step: the 41st datagram is step 20's
+    // ARM; its QUERY goes unanswered (the step still returns, with the ARM answer's
+    // pressures), and so do all of step 21's ARMs
     assert_eq!(steps, 20);
     assert_eq!(plant.stats().query_lost, 1);
     assert!(matches!(err, PlantError::Timeout { .. }), "{err}");
@@ -217,6 +217,38 @@ fn a_late_step_finds_a_tripped_watchdog() {
     assert!(e.to_string().contains("watchdog tripped"), "{e}");
     let e = plant.step(kpa([50.0; 3])).unwrap_err();
     assert!(e.to_string().contains("failed earlier"), "{e}");
+}
+
+#[test]
+fn a_box_in_fault_is_a_fault_naming_it() {
+    // a box limited to 20 kPa with no overpressure margin: at the set-point its sensor
+    // noise reads above the limit within milliseconds, an overpressure FAULT
+    let rig = emulator(RigSimConfig {
+        valvebox: BoxConfig {
+            p_max: 20.0,
+            overpressure_margin: 0.0,
+            ..BoxConfig::default()
+        },
+        ..RigSimConfig::default()
+    });
+    let mut plant = RigPlant::open(&quick(&rig), "rig.toml").unwrap();
+    let mut steps = 0;
+    let e = loop {
+        match plant.step(kpa([100.0, 0.0, 0.0])) {
+            Ok(_) => steps += 1,
+            Err(e) => break e,
+        }
+        assert!(steps < 200, "no fault");
+    };
+    assert!(matches!(e, PlantError::Fault(_)), "{e}");
+    let text = e.to_string();
+    assert!(text.contains("reports FAULT (overpressure)"), "{text}");
+    drop(plant);
+    // once the box has vented, a new session's RESET clears the latch (at once, a chamber
+    // still near the limit may latch it again: the start then fails, naming the fault)
+    std::thread::sleep(Duration::from_millis(500));
+    let mut plant = RigPlant::open(&quick(&rig), "rig.toml").unwrap();
+    plant.step(kpa([5.0; 3])).unwrap();
 }
 
 #[test]

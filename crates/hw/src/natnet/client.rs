@@ -159,7 +159,6 @@ pub struct ClientStats {
 }
 
 /// A connected NatNet client.
-#[derive(Debug)]
 pub struct NatNetClient {
     config: ClientConfig,
     command: UdpSocket,
@@ -173,6 +172,19 @@ pub struct NatNetClient {
     last_decode_error: Option<String>,
     stats: ClientStats,
     buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for NatNetClient {
+    // not the 64 KiB receive buffer
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NatNetClient")
+            .field("server_addr", &self.server_addr)
+            .field("transport", &self.config.transport)
+            .field("version", &self.decoder.version())
+            .field("pending", &self.pending.len())
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
 }
 
 impl NatNetClient {

@@ -9,7 +9,7 @@
 //!    averaged into the actuator frame ([`crate::natnet::BaseCalibration`]); the frames'
 //!    timestamps give Motive's frame period, which must divide `dt`;
 //! 4. every configured marker and rigid body must be in the model definitions or in those
-//!    frames, else an error naming the field and the id;
+//!    frames, else an error naming the field and the id; the box must still be IDLE;
 //! 5. the next new frame is the initial measurement, `t = 0`.
 //!
 //! **A step** ([`Plant::step`]):
@@ -154,7 +154,7 @@ impl RigPlant {
             },
         )
         .map_err(|source| RigError::Link { addr, source })?;
-        let status = reset(&mut link, config.valvebox.attempts)?;
+        reset(&mut link, config.valvebox.attempts)?;
         // 2. NatNet
         let n = &config.natnet;
         let server = SocketAddr::V4(SocketAddrV4::new(n.server, n.command_port));
@@ -217,6 +217,26 @@ impl RigPlant {
             .map_err(natnet("calibrate the base frame"))?;
         let measurer = measurer.with_base(base);
         let frame_period = frame_period(&seen.stamps, config.dt, server)?;
+        // the box may have latched a fault meanwhile (a chamber still above its limit when
+        // the RESET came): say so now rather than at the first step
+        let status = match link.query() {
+            Ok(s) if s.state == BoxState::Idle => s,
+            Ok(s) => {
+                return Err(RigError::Box {
+                    addr,
+                    reason: if s.state == BoxState::Fault {
+                        format!(
+                            "reports FAULT ({}) again after the RESET: clear the cause first \
+                             (docs/valvebox.md)",
+                            s.fault
+                        )
+                    } else {
+                        format!("is {} before the first command, expected IDLE", s.state)
+                    },
+                });
+            }
+            Err(source) => return Err(RigError::Link { addr, source }),
+        };
         // 5. the initial measurement
         let mut plant = RigPlant {
             config: config.clone(),
