@@ -9,16 +9,21 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod characterize;
 mod collect;
+mod guided;
 mod identify;
+mod interactive;
 mod model_io;
 mod plant_spec;
 mod plot;
 mod progress;
+mod realtime;
 mod reproduce;
 mod rig_sim;
+mod serve;
 mod serve_plant;
 mod stability;
 mod track;
+mod tune;
 mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -46,8 +51,14 @@ enum Command {
     /// ρ(A_aug) of the learned closed loop: check gains, screen random ones, validate on
     /// the plant (Section IV-C, Fig. 11, appendix).
     Stability(stability::Args),
+    /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
+    /// (beyond the paper).
+    Tune(tune::Args),
     /// Run the paper's experiments on the simulator and write the report.
     Reproduce(reproduce::Args),
+    /// The live view: a browser page with the virtual marker, the obstacle and the
+    /// real-time loop (Section IV-B).
+    Serve(serve::Args),
     /// Measure the speed of the simulator (and, later, the controller).
     Bench(bench::Args),
     /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
@@ -78,10 +89,12 @@ fn main() -> ExitCode {
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => stability::run(a),
+        Command::Tune(a) => tune::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
+        Command::Serve(a) => serve::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

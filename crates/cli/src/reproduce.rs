@@ -84,6 +84,7 @@ fn row_args(
             sim_params: None,
             hello_timeout: 10.0,
             step_timeout: 2.0,
+            rate_limit: None,
         },
         seed: 0,
         trajectory: name.into(),
@@ -97,6 +98,14 @@ fn row_args(
         duration: None,
         out: PathBuf::new(),
         json: false,
+        // the literal map's loop saturates and chatters, and FB only oscillates for about
+        // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
+        // RMSE is comparable (the guard would stop both, as a rig should)
+        no_guard: map == MapArg::Paper || mode == ModeArg::Fb,
+        obstacle: None,
+        obstacle_distance: track::ObstacleDistanceArg::Reference,
+        realtime: false,
+        spin_us: 500,
     }
 }
 
@@ -506,6 +515,7 @@ fn stability_section(
         sim_params: None,
         hello_timeout: 10.0,
         step_timeout: 2.0,
+        rate_limit: None,
     };
     let band = 0.02;
     let validate =
@@ -657,6 +667,7 @@ pub fn run(args: Args) -> Result<()> {
             sim_params: None,
             hello_timeout: 10.0,
             step_timeout: 2.0,
+            rate_limit: None,
         },
         seed: args.seed,
         seconds: args.seconds,
@@ -691,6 +702,9 @@ pub fn run(args: Args) -> Result<()> {
     tables(&mut md, &model_path, args.unit, &runs, &mut extra)?;
     eprintln!("[4/4] stability: screening and its validation in closed loop (Fig. 11)");
     stability_section(&mut md, &args, &model_path, &mut extra)?;
+    eprintln!("    interactive: user-guided motion and obstacle avoidance (Section IV-B)");
+    let interactive = crate::interactive::experiments(&mut md, &model_path, args.unit, &runs)?;
+    extra.insert("interactive".into(), interactive);
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");

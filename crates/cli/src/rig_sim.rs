@@ -170,11 +170,9 @@ pub fn run(args: Args) -> Result<()> {
         bail!("--p-max must be in (0, 241] kPa, got {}", args.p_max);
     }
     let params = plant_spec::sim_params(&PlantArgs {
-        plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),
-        hello_timeout: 1.0,
-        step_timeout: 1.0,
+        ..PlantArgs::default()
     })?;
     let sim = Simulator::new(params, args.seed)?;
     let config = RigSimConfig {

@@ -23,8 +23,8 @@ use std::time::Duration;
 
 use common::Scratch;
 
-/// `run/log.csv`'s header (DESIGN.md's columns and the noise-free tip).
-const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true";
+/// `run/log.csv`'s header (DESIGN.md's columns, the noise-free tip, the supervisor's event).
+const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true,event";
 
 /// A `softctl rig-sim` child, killed when dropped.
 struct RigSim {
@@ -158,16 +158,21 @@ fn rmse(out: &Output) -> f64 {
 }
 
 /// Every line of `run/log.csv` parses, under the right header, with commands in range;
-/// returns the rows.
-fn assert_log_intact(run: &Path) -> usize {
+/// returns the rows and the events (`trip:…`) found.
+fn assert_log_intact(run: &Path) -> (usize, Vec<String>) {
     let text = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert!(text.ends_with('\n'), "log.csv ends with a partial line");
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some(LOG_HEADER));
     let mut rows = 0;
+    let mut events = Vec::new();
     for (k, line) in lines.enumerate() {
         let f: Vec<&str> = line.split(',').collect();
-        assert_eq!(f.len(), 19, "row {k}: {line}");
+        assert_eq!(f.len(), 20, "row {k}: {line}");
+        if !f[19].is_empty() {
+            assert!(f[19].starts_with("trip:"), "row {k}: {line}");
+            events.push(f[19].to_string());
+        }
         let num = |i: usize| -> f64 {
             f[i].parse()
                 .unwrap_or_else(|e| panic!("row {k} field {i} `{}`: {e}", f[i]))
@@ -183,7 +188,7 @@ fn assert_log_intact(run: &Path) -> usize {
         }
         rows += 1;
     }
-    rows
+    (rows, events)
 }
 
 /// Every datagram the emulated box received decoded (no NaN, nothing out of range: the
@@ -239,7 +244,7 @@ fn a_helix_on_the_rig_tracks_like_the_in_process_simulator() {
     // machine's jitter in a real-time loop
     assert!(r < 3.0, "rig RMSE {r} mm");
     assert!(r < s + 1.0, "rig {r} mm vs in-process {s} mm");
-    assert_eq!(assert_log_intact(&dir.join("run-rig")), 600);
+    assert_eq!(assert_log_intact(&dir.join("run-rig")), (600, vec![]));
     assert!(assert_setpoints_sane(&sim) >= 600);
 }
 
@@ -293,8 +298,12 @@ fn rig_fault_frozen_mocap_stream() {
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["mocap stream frozen", "stale"]);
     eprintln!("frozen stream: {line}");
-    let rows = assert_log_intact(&run);
+    // the rig's own `lost_after` (1 s of wall time) ends the run before the supervisor's
+    // stale vent, which counts dt = 20 ms per stale step while each stale step waits
+    // `frame_timeout` = 0.1 s for a frame
+    let (rows, events) = assert_log_intact(&run);
     assert!((50..500).contains(&rows), "{rows} rows before the fault");
+    assert!(events.iter().all(|e| e == "trip:stale"), "{events:?}");
     assert_setpoints_sane(&sim);
 }
 
@@ -309,7 +318,7 @@ fn rig_fault_valve_box_stops_answering() {
     let line = assert_error_names(&out, &["valve box"]);
     assert!(line.contains("stopped answering"), "{line}");
     eprintln!("deaf box: {line}");
-    let rows = assert_log_intact(&run);
+    let (rows, _) = assert_log_intact(&run);
     assert!((140..=160).contains(&rows), "{rows} rows before the fault");
     assert_setpoints_sane(&sim);
 }
@@ -340,7 +349,7 @@ fn rig_fault_corrupted_and_reordered_datagrams_are_survived() {
     let r = rmse(&out);
     eprintln!("corrupted, duplicated, reordered: helix RMSE {r:.2} mm");
     assert!(r < 3.5, "RMSE {r} mm");
-    assert_eq!(assert_log_intact(&run), 500);
+    assert_eq!(assert_log_intact(&run), (500, vec![]));
     assert_setpoints_sane(&sim);
 }
 
@@ -353,7 +362,7 @@ fn rig_fault_emulator_killed_mid_run() {
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["valve box", "natnet"]);
     eprintln!("emulator killed: {line}");
-    let rows = assert_log_intact(&run);
+    let (rows, _) = assert_log_intact(&run);
     assert!((50..500).contains(&rows), "{rows} rows before the fault");
     assert_setpoints_sane(&sim);
 }

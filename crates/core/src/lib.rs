@@ -12,6 +12,7 @@
 //! |---|---|
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
 //! | [`closed_loop`] | the loop reference → controller → plant, its log and RMSE |
+//! | [`guided_loop`] | the closed loop fed by the reference layers (obstacle, live marker), one period per call |
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`csv`] | the strict CSV reading shared by datasets and path files |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
@@ -26,6 +27,9 @@
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
+//! | [`user_motion`] | Section IV-B, Fig. 9: smooth and step-like user motion with a target peak acceleration |
+//! | [`obstacle`] | Section IV-B, eq. (20): obstacle blending, r_in / r_out, p_safe, w |
+//! | [`reference`] | Section IV-B: source → obstacle blending → workspace projection |
 
 pub mod closed_loop;
 pub mod controller;
@@ -33,15 +37,21 @@ pub mod csv;
 pub mod dataset;
 pub mod excitation;
 pub mod feedback;
+pub mod guided_loop;
 pub mod identify;
 pub mod inversion;
 pub mod linalg;
 pub mod model;
+pub mod obstacle;
 pub mod plant;
+pub mod reference;
 pub mod residual;
 pub mod stability;
 pub mod static_map;
+pub mod supervisor;
 pub mod trajectory;
+pub mod tuning;
+pub mod user_motion;
 pub mod validation;
 pub mod workspace;
 
