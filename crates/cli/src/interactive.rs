@@ -54,6 +54,7 @@ fn sim_args(model: &Path, unit: u64, trajectory: String, out: PathBuf) -> track:
         // the paper's user-guided experiments ran the real-time Gauss-Newton solver
         inversion: InversionArg::Realtime,
         plain_pi: false,
+        duration: None,
         out,
         json: false,
         no_guard: false,

@@ -18,6 +18,7 @@ mod plot;
 mod progress;
 mod realtime;
 mod reproduce;
+mod rig_sim;
 mod robustness;
 mod serve;
 mod serve_plant;
@@ -65,6 +66,8 @@ enum Command {
     Bench(bench::Args),
     /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
     ValveboxSim(valvebox_sim::Args),
+    /// Emulate a whole rig: the simulator behind a valve box and a NatNet stream (docs/rig.md).
+    RigSim(rig_sim::Args),
 }
 
 /// A failure that has already been reported and only needs an exit code.
@@ -94,6 +97,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
+        Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
     };
     match result {

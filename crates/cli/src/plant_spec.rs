@@ -1,4 +1,4 @@
-//! `--plant sim|exec:COMMAND`: which plant a command talks to.
+//! `--plant sim|exec:COMMAND|rig:FILE.toml`: which plant a command talks to.
 
 use std::path::PathBuf;
 
@@ -6,14 +6,15 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use softctl_core::Plant;
 use softctl_core::supervisor::{Supervised, SupervisorConfig};
-use softctl_hw::{ExecConfig, ExecPlant};
+use softctl_hw::{ExecConfig, ExecPlant, RigConfig, RigPlant};
 use softctl_sim::{SimParams, Simulator};
 
 /// The plant options every plant-driving command shares.
 #[derive(Debug, Clone, clap::Args)]
 pub struct PlantArgs {
-    /// `sim` (the built-in simulator) or `exec:COMMAND` (any process speaking the
-    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`).
+    /// `sim` (the built-in simulator), `exec:COMMAND` (any process speaking the
+    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`) or `rig:FILE.toml` (a real
+    /// rig: OptiTrack NatNet and a valve box, docs/rig.md).
     #[arg(long, default_value = "sim")]
     pub plant: String,
     /// Simulated unit: 0 is the nominal actuator, any other number a differently
@@ -67,6 +68,19 @@ pub enum PlantRecord {
         /// The command line.
         command: String,
     },
+    /// A rig: NatNet motion capture and a valve box.
+    Rig {
+        /// The rig file as given.
+        file: String,
+        /// Motive's command address.
+        natnet: String,
+        /// The valve box's address.
+        valvebox: String,
+        /// The pressure limit the plant sends within, kPa.
+        p_max: f64,
+        /// The set-point rate limit of the file, kPa/s (for the supervisor).
+        rate_limit: Option<f64>,
+    },
 }
 
 /// Loads simulator parameters for `args`.
@@ -98,8 +112,13 @@ fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
 /// simulator's measurement noise.
 pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
     let (plant, record) = open_unsupervised(args, noise_seed)?;
+    // a rig file's `limits.rate_limit` stands when the command line gives none
+    let file_rate = match &record {
+        PlantRecord::Rig { rate_limit, .. } => *rate_limit,
+        _ => None,
+    };
     let config = SupervisorConfig {
-        rate_limit: args.rate_limit,
+        rate_limit: args.rate_limit.or(file_rate),
         ..SupervisorConfig::default()
     };
     let supervised = Supervised::new(plant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -141,8 +160,28 @@ pub fn open_unsupervised(
             },
         ));
     }
+    if let Some(file) = args.plant.strip_prefix("rig:") {
+        if file.trim().is_empty() {
+            bail!("--plant rig: needs a rig file, e.g. --plant rig:rig.toml (docs/rig.md)");
+        }
+        let text = std::fs::read_to_string(file)
+            .with_context(|| format!("cannot read the rig file {file}"))?;
+        let config = RigConfig::from_toml(&text, file)?;
+        let plant = RigPlant::open(&config, file)?;
+        let n = &config.natnet;
+        return Ok((
+            Box::new(plant),
+            PlantRecord::Rig {
+                file: file.to_owned(),
+                natnet: format!("{}:{}", n.server, n.command_port),
+                valvebox: config.valvebox.address.to_string(),
+                p_max: config.p_max(),
+                rate_limit: config.limits.rate_limit,
+            },
+        ));
+    }
     bail!(
-        "unknown plant `{}`: use `sim` or `exec:COMMAND`",
+        "unknown plant `{}`: use `sim`, `exec:COMMAND` or `rig:FILE.toml`",
         args.plant
     )
 }

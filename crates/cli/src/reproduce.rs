@@ -95,6 +95,7 @@ fn row_args(
         feedback_map: map,
         inversion: track::InversionArg::Offline,
         plain_pi: false,
+        duration: None,
         out: PathBuf::new(),
         json: false,
         // the literal map's loop saturates and chatters, and FB only oscillates for about
