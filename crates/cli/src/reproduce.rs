@@ -89,6 +89,8 @@ fn row_args(
         seed: 0,
         trajectory: name.into(),
         speed,
+        controller: track::ControllerArg::Pi,
+        mpc: track::MpcArgs::default(),
         mode,
         kp: softctl_core::feedback::DEFAULT_KP,
         ki: softctl_core::feedback::DEFAULT_KI,

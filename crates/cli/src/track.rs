@@ -1,21 +1,25 @@
 //! `softctl track`: a reference trajectory on any plant with the paper's controller
-//! (Section IV-A, Fig. 7-8, Table II), writing `run/log.csv`, `run/summary.json` and figures.
+//! (Section IV-A, Fig. 7-8, Table II) or, with `--controller mpc`, the model-predictive
+//! controller (docs/mpc.md), writing `run/log.csv`, `run/summary.json` and figures.
 
 use std::fs::File;
 use std::io::{LineWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::closed_loop::{
-    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_guarded,
+    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_tracking,
 };
-use softctl_core::controller::FeedforwardSolver;
-use softctl_core::controller::{Controller, ControllerConfig, Mode};
+use softctl_core::controller::{
+    ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
+};
 use softctl_core::feedback::{FeedbackMap, Gains};
 use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
 use softctl_core::model::LearnedModel;
+use softctl_core::mpc::{Mpc, MpcConfig};
 use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
 use crate::model_io::read_model;
@@ -55,6 +59,131 @@ pub enum MapArg {
     Paper,
 }
 
+/// Controllers on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerArg {
+    /// The paper's feedforward + task-space PI (eq. 6, 12-15).
+    Pi,
+    /// Model-predictive control on the learned model (docs/mpc.md; beyond the paper).
+    Mpc,
+}
+
+/// The MPC's settings on the command line (used with `--controller mpc`).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct MpcArgs {
+    /// MPC horizon N, periods (10-25 at 50 Hz).
+    #[arg(long, default_value_t = softctl_core::mpc::DEFAULT_HORIZON)]
+    pub horizon: usize,
+    /// MPC weight λ_ΔP of the command changes ‖ΔP/P_max‖², mm².
+    #[arg(long, default_value_t = MpcConfig::default().lambda_dp)]
+    pub mpc_lambda_dp: f64,
+    /// MPC weight λ_FF of the departure from the feedforward ‖(P − P_FF)/P_max‖², mm².
+    #[arg(long, default_value_t = MpcConfig::default().lambda_ff)]
+    pub mpc_lambda_ff: f64,
+    /// MPC rate limit per chamber, kPa/s.
+    #[arg(long, default_value_t = MpcConfig::default().rate_limit)]
+    pub mpc_rate: f64,
+    /// Gain of the MPC's disturbance observer in (0, 1] (1: the last one-step error).
+    #[arg(long, default_value_t = MpcConfig::default().observer_gain)]
+    pub mpc_observer: f64,
+}
+
+impl Default for MpcArgs {
+    fn default() -> Self {
+        let c = MpcConfig::default();
+        Self {
+            horizon: c.horizon,
+            mpc_lambda_dp: c.lambda_dp,
+            mpc_lambda_ff: c.lambda_ff,
+            mpc_rate: c.rate_limit,
+            mpc_observer: c.observer_gain,
+        }
+    }
+}
+
+/// A controller that measures the wall time of every step (the binary may read the clock;
+/// the core may not).
+#[derive(Debug)]
+pub struct Timed<C> {
+    /// The controller.
+    pub inner: C,
+    /// Wall time of each step, ns.
+    pub step_ns: Vec<f64>,
+}
+
+impl<C: TrackingController> TrackingController for Timed<C> {
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        let start = Instant::now();
+        let out = self.inner.step(reference, preview, measurement, dt);
+        self.step_ns.push(start.elapsed().as_secs_f64() * 1e9);
+        out
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.step_ns.clear();
+    }
+}
+
+/// The controller chosen with `--controller`.
+#[derive(Debug)]
+pub enum AnyController {
+    /// The paper's PI.
+    Pi(Controller<Solver>),
+    /// The MPC.
+    Mpc(Mpc<Solver>),
+}
+
+impl AnyController {
+    /// QP fallbacks so far (MPC only).
+    pub fn qp_fallbacks(&self) -> Option<usize> {
+        match self {
+            AnyController::Pi(_) => None,
+            AnyController::Mpc(m) => Some(m.stats.fallbacks),
+        }
+    }
+}
+
+impl TrackingController for AnyController {
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        match self {
+            AnyController::Pi(c) => {
+                TrackingController::step(c, reference, preview, measurement, dt)
+            }
+            AnyController::Mpc(c) => c.step(reference, preview, measurement, dt),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            AnyController::Pi(c) => TrackingController::reset(c),
+            AnyController::Mpc(c) => c.reset(),
+        }
+    }
+}
+
+/// Median and maximum of step times, ns (0 for none).
+pub fn median_max(times: &[f64]) -> (f64, f64) {
+    if times.is_empty() {
+        return (0.0, 0.0);
+    }
+    let mut v = times.to_vec();
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[v.len() - 1])
+}
+
 /// Feedforward solvers on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum InversionArg {
@@ -91,6 +220,12 @@ impl FeedforwardSolver for Solver {
             Solver::Realtime(s) => FeedforwardSolver::reset(s),
         }
     }
+    fn warm_start(&mut self, previous: &Vector3<f64>) {
+        match self {
+            Solver::Offline(s) => s.warm_start(previous),
+            Solver::Realtime(s) => s.warm_start(previous),
+        }
+    }
 }
 
 /// Arguments of `softctl track`.
@@ -110,7 +245,12 @@ pub struct Args {
     /// Path speed, mm/s (circle: ignored, 0.1 Hz).
     #[arg(long, default_value_t = 10.0)]
     pub speed: f64,
-    /// Controller mode.
+    /// Controller: the paper's PI (default) or model-predictive control.
+    #[arg(long, value_enum, default_value = "pi")]
+    pub controller: ControllerArg,
+    #[command(flatten)]
+    pub mpc: MpcArgs,
+    /// Controller mode (PI only).
     #[arg(long, value_enum, default_value = "ff+fb")]
     pub mode: ModeArg,
     /// Proportional gain (K_P = kp·I; default: least predicted ρ(A_aug), docs/stability.md).
@@ -179,6 +319,16 @@ pub struct Summary {
     pub scored_from_s: f64,
     /// Set when a safety trip stopped the run: `{t, code, reason}`.
     pub trip: Option<serde_json::Value>,
+    /// `pi` or `mpc`.
+    pub controller: String,
+    /// MPC horizon, periods (MPC only).
+    pub horizon: Option<usize>,
+    /// Median wall time of one controller step, ns.
+    pub step_ns_median: f64,
+    /// Longest controller step, ns.
+    pub step_ns_max: f64,
+    /// MPC periods that sent the clamped feedforward because the QP did not solve (MPC only).
+    pub qp_fallbacks: Option<usize>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -216,6 +366,21 @@ pub fn trajectory(
         )?
     };
     Ok(t)
+}
+
+/// The MPC settings of `args` with the pressure limit `p_max` (kPa).
+pub fn mpc_config(args: &MpcArgs, p_max: f64) -> Result<MpcConfig> {
+    let c = MpcConfig {
+        horizon: args.horizon,
+        lambda_dp: args.mpc_lambda_dp,
+        lambda_ff: args.mpc_lambda_ff,
+        rate_limit: args.mpc_rate,
+        observer_gain: args.mpc_observer,
+        p_max,
+        ..MpcConfig::default()
+    };
+    c.validate()?;
+    Ok(c)
 }
 
 /// Runs one tracking experiment; returns the summary and the log rows.
@@ -257,8 +422,24 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
     };
-    let mut controller = Controller::new(config, model.map.clone(), m_paper, solver);
     let steps = (traj.duration() / plant.dt()).ceil() as usize;
+    let mut controller = Timed {
+        inner: match args.controller {
+            ControllerArg::Pi => {
+                AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver))
+            }
+            ControllerArg::Mpc => AnyController::Mpc(
+                Mpc::new(
+                    mpc_config(&args.mpc, config.p_max)?,
+                    model.map.clone(),
+                    &model.residual,
+                    solver,
+                )
+                .context("cannot build the MPC")?,
+            ),
+        },
+        step_ns: Vec::with_capacity(steps),
+    };
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
     let mut divergence = DivergenceGuard::standard();
@@ -268,7 +449,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         guards.push(&mut divergence);
     }
     let mut guards = Guards(guards);
-    let summary: RunSummary = run_guarded(
+    let summary: RunSummary = run_tracking(
         &mut *plant,
         &mut controller,
         &reference,
@@ -287,6 +468,8 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             log_path.display()
         )
     })?;
+    let (step_ns_median, step_ns_max) = median_max(&controller.step_ns);
+    let qp_fallbacks = controller.inner.qp_fallbacks();
     let _ = plant.stop();
     log.flush()?;
     let s = Summary {
@@ -311,6 +494,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         trip: summary.trip.map(|t| {
             serde_json::json!({ "t": t.t, "code": t.reason.code(), "reason": t.reason.to_string() })
         }),
+        controller: format!("{:?}", args.controller).to_lowercase(),
+        horizon: (args.controller == ControllerArg::Mpc).then_some(args.mpc.horizon),
+        step_ns_median,
+        step_ns_max,
+        qp_fallbacks,
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")

@@ -4,7 +4,7 @@
 
 use nalgebra::Vector3;
 
-use crate::controller::{Controller, FeedforwardSolver};
+use crate::controller::{Controller, FeedforwardSolver, TrackingController};
 use crate::plant::{Plant, PlantError, PressureCommand};
 pub use crate::supervisor::TripReason;
 use crate::workspace::HalfEllipsoid;
@@ -305,11 +305,37 @@ pub fn run_guarded<P, S, E>(
     score_from: f64,
     workspace: Option<&HalfEllipsoid>,
     sink: &mut dyn FnMut(&LogRow) -> Result<(), E>,
-    mut guard: Option<&mut dyn Guard>,
+    guard: Option<&mut dyn Guard>,
 ) -> Result<RunSummary, RunError<E>>
 where
     P: Plant + ?Sized,
     S: FeedforwardSolver,
+    E: std::error::Error + 'static,
+{
+    run_tracking(
+        plant, controller, reference, steps, score_from, workspace, sink, guard,
+    )
+}
+
+/// [`run_guarded`] for any [`TrackingController`] (the PI [`Controller`], the
+/// [`Mpc`](crate::mpc::Mpc), a timing wrapper): the controller gets, besides the reference
+/// at period k, the preview `m ↦` reference at period k + m, evaluated at `(k + m)·dt` and
+/// projected onto `workspace` exactly as the logged reference is (so the preview of one
+/// period and the reference of a later one are bit-identical).
+#[allow(clippy::too_many_arguments)]
+pub fn run_tracking<P, C, E>(
+    plant: &mut P,
+    controller: &mut C,
+    reference: &dyn Fn(f64) -> Vector3<f64>,
+    steps: usize,
+    score_from: f64,
+    workspace: Option<&HalfEllipsoid>,
+    sink: &mut dyn FnMut(&LogRow) -> Result<(), E>,
+    mut guard: Option<&mut dyn Guard>,
+) -> Result<RunSummary, RunError<E>>
+where
+    P: Plant + ?Sized,
+    C: TrackingController + ?Sized,
     E: std::error::Error + 'static,
 {
     let mut trip = None;
@@ -325,11 +351,12 @@ where
     for k in 0..steps {
         ran = k + 1;
         let t = k as f64 * dt;
-        let mut r = reference(t);
-        if let Some(ws) = workspace {
-            r = ws.project(&r);
-        }
-        let out = controller.step(&r, m.tip.as_ref(), dt);
+        let at = |j: usize| {
+            let r = reference((k + j) as f64 * dt);
+            workspace.map_or(r, |ws| ws.project(&r))
+        };
+        let r = at(0);
+        let out = controller.step(&r, &at, m.tip.as_ref(), dt);
         let mut row = LogRow {
             t: m.t,
             reference: r,

@@ -46,6 +46,28 @@ pub trait FeedforwardSolver {
     fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64>;
     /// Forgets any warm start.
     fn reset(&mut self) {}
+    /// Sets the warm start (the previous solution, kPa) for the next [`solve`](Self::solve):
+    /// a caller that solves references out of their time order (the MPC's horizon when its
+    /// preview changes) says which solution the next reference follows. Default: nothing.
+    fn warm_start(&mut self, _previous: &Vector3<f64>) {}
+}
+
+/// What the closed loop drives: one control period from the reference, a preview of the
+/// references ahead, and the measurement. The PI [`Controller`] ignores the preview; the
+/// [`Mpc`](crate::mpc::Mpc) tracks it over its horizon.
+pub trait TrackingController {
+    /// One period. `reference` is the reference now (mm, as logged), `preview(m)` the
+    /// reference m periods ahead (mm; `preview(0) == *reference`), `measurement` the
+    /// measured tip (mm) or `None` on a dropout, `dt` the period (s).
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput;
+    /// Clears the state (integral, warm starts, last command).
+    fn reset(&mut self);
 }
 
 /// Settings of a [`Controller`].
@@ -199,6 +221,23 @@ impl<S: FeedforwardSolver> Controller<S> {
             command,
             saturated,
         }
+    }
+}
+
+impl<S: FeedforwardSolver> TrackingController for Controller<S> {
+    /// [`Controller::step`]; the preview is not used.
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        _preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        Controller::step(self, reference, measurement, dt)
+    }
+
+    fn reset(&mut self) {
+        Controller::reset(self);
     }
 }
 

@@ -759,6 +759,10 @@ impl<T: Inverter> FeedforwardSolver for T {
     fn reset(&mut self) {
         Inverter::reset(self);
     }
+
+    fn warm_start(&mut self, previous: &Vector3<f64>) {
+        self.set_previous(*previous);
+    }
 }
 
 /// Feedforward pressures solved once, in order, for a known reference sequence (the paper

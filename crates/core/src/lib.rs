@@ -25,6 +25,7 @@
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
+//! | [`mpc`] | beyond the paper: model-predictive control on the learned model (QP per period) |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
 
 pub mod closed_loop;
@@ -37,6 +38,7 @@ pub mod identify;
 pub mod inversion;
 pub mod linalg;
 pub mod model;
+pub mod mpc;
 pub mod plant;
 pub mod residual;
 pub mod stability;

@@ -1,0 +1,985 @@
+//! Model-predictive control on the learned model: beyond Kumar & Barth (issue 9; the
+//! paper stops at the task-space PI and names predictive control as a next step). The
+//! derivation, the choices and the measurements are in docs/mpc.md.
+//!
+//! Every period k the controller solves, for the next N commands `P_{k..k+N−1}`, a
+//! quadratic program built from the two halves of the learned model: the static map
+//! linearised about the feedforward of the previewed references, and the EDMDc residual
+//! dynamics propagated from the measured residual history. Only the first command is sent.
+//!
+//! | symbol | meaning | shape / unit |
+//! |---|---|---|
+//! | `N` | horizon (default 15 periods, 0.3 s at 50 Hz) | – |
+//! | `f(P)` | the static map `Wᵀ Θ(P/P_max)`, eq. (1) | 3, mm |
+//! | `P_FF,j` | feedforward of the reference one period after decision j, eq. (6): `f(P_FF,j) ≈ p_ref,k+j+1` | 3, kPa |
+//! | `J_j` | `∂f/∂P` at `P_FF,j` (analytic, [`StaticMap::predict_with_jacobian`]) | 3 × 3, mm/kPa |
+//! | `r_k` | residual `p_k − f(P_k)`, eq. (7), `P_k` the command sent after `p_k` was measured | 3, mm |
+//! | `F_l` | block l of `C S_z A S_z⁻¹`: the residual model in mm, eq. (9)-(10) | 3 × 3 |
+//! | `H` | `C S_z B S_u⁻¹` (the literal M of Section III-C) | 3 × 3, mm/kPa |
+//! | `c` | `C μ_z' − Σ F_l μ_z,l − H μ_u`: the model's intercept in mm | 3, mm |
+//! | `d̂` | disturbance: the persistent one-step prediction error | 3, mm |
+//! | `δ_j` | decision `P_{k+j} − P_FF,j` | 3, kPa |
+//! | `Γ` | sensitivity of the predicted measurements to δ (block lower triangular) | 3N × 3N, mm/kPa |
+//! | `λ_ΔP`, `λ_FF` | input smoothing and feedforward weights, on `P/P_max` as in eq. (6) | mm² |
+//! | `r` | rate limit | kPa/s |
+//!
+//! **Prediction (the causal reading of the residual model, docs/stability.md).** The model
+//! `z_{k+1} = A z_k + B u_k` (eq. 9, normalised by eq. 10) was fitted on a staircase whose
+//! command holds for many periods, so what it predicts is the next measurement's residual
+//! against the *current* command, `p_{k+1} − f(P_k)`; the history then restarts from the
+//! next command, `z_{k+1} = [p_{k+1} − f(P_{k+1}); z_k shifted]`. In millimetres, with the
+//! first three rows of eq. (9) only (the rest of the lifted state is the shift):
+//!
+//! ```text
+//! p̂_{k+j+1} = f(P_{k+j}) + Σ_{l=0..t_r} F_l r̂_{k+j−l} + H P_{k+j} + c + d̂        (a)
+//! r̂_{k+m}   = p̂_{k+m} − f(P_{k+m})      m ≥ 0, p̂_k = p_k (the measurement)          (b)
+//! r̂_{k−l}   = r_{k−l}                   l ≥ 1, from past measurements and sent commands
+//! ```
+//!
+//! which is eq. (12) of the paper, `p̂_{k+1} = p_FF + C ẑ_{k+1}`, with the static part taken
+//! at the command that acts. Linearised about `P_FF` (`f(P_FF,j + δ_j) ≈ f(P_FF,j) + J_j δ_j`;
+//! everything else is already affine), the predicted measurements are
+//! `p̂ = p̄ + Γ δ`: `p̄` is (a)-(b) run at `δ = 0` with the exact map, and
+//!
+//! ```text
+//! Γ_{j+1,i} = (J_j + H)[i = j] + Σ_{l=0..min(j, t_r)} F_l (Γ_{j−l,i} − J_{j−l}[i = j − l]),   Γ_{0,i} = 0   (c)
+//! ```
+//!
+//! (the same equations as the stability analysis' δp_{k+1} = J δP_k + C(A_p δz_k + B_p δP_k)).
+//!
+//! **Disturbance (offset-free).** A small observer on a constant disturbance at the model's
+//! one-step prediction: `d̂_k = d̂_{k−1} + L (p_k − p̂_{k|k−1})`, where `p̂_{k|k−1}` is (a) at
+//! j = 0 evaluated at the previous period with the command actually sent (it includes
+//! `d̂_{k−1}`). With L = 1 (the default) this is exactly "the last measurement minus its
+//! one-step prediction" by the model alone. `d̂` is held constant over the horizon and
+//! enters every step of (a), so the predicted residual history carries it as the measured
+//! one does: at a steady state the prediction is stationary and equal to the measurement,
+//! which is what makes the loop offset-free (an output offset added after a clean model
+//! propagation would not be stationary, and on a residual model close to an integrator
+//! would be nearly unobservable).
+//!
+//! **Cost and constraints.** With `p_ref,k+m` the previewed references and `P_{k−1}` the
+//! last command sent,
+//!
+//! ```text
+//! min_δ  Σ_{m=1..N} ‖p̂_{k+m} − p_ref,k+m‖² + (λ_ΔP/P_max²) Σ_{j=0..N−1} ‖P_{k+j} − P_{k+j−1}‖²
+//!                                          + (λ_FF/P_max²) Σ_{j=0..N−1} ‖P_{k+j} − P_FF,j‖²
+//! s.t.   0 ≤ P_FF,j + δ_j ≤ P_max,   |P_{k+j} − P_{k+j−1}| ≤ r·dt   (per chamber)
+//! ```
+//!
+//! Condensed: with `ΔP = D δ + b` (D block-bidiagonal with I and −I; `b_0 = P_FF,0 − P_{k−1}`,
+//! `b_j = P_FF,j − P_FF,j−1`) it is the dense QP `min ½δᵀQδ + qᵀδ`,
+//! `Q = ΓᵀΓ + w_Δ DᵀD + w_F I`, `q = Γᵀ(p̄ − p_ref) + w_Δ Dᵀb` (`w = λ/P_max²`), with
+//! `12N` linear inequalities `[I; −I; D; −D] δ ≤ [P_max − P_FF; P_FF; r dt − b; r dt + b]`.
+//! It is always feasible (`P_{k+j} = P_{k−1}` satisfies everything, since the last command is
+//! within `[0, P_max]`).
+//!
+//! **Solver.** [clarabel](https://docs.rs/clarabel)'s interior-point method. The problem's
+//! structure (P's dense upper triangle, A's constant pattern) is built once at construction;
+//! every period only the values of Q, q and the bounds are overwritten (`update_P`,
+//! `update_q`, `update_b`: no new allocation of the problem data). Clarabel has no warm start
+//! (an interior-point method restarts from its own central point), so none is used.
+//!
+//! **Command.** `P_k = P_FF,0 + δ_0*`, then clamped into `[0, P_max] ∩ [P_{k−1} ± r dt]` (the
+//! interior-point solution satisfies the constraints to ~1e-8; the clamp makes them exact).
+//! If the QP ends in any status but solved or almost solved, or its data or solution is not
+//! finite, the command is the feedforward `P_FF,0` clamped into the same set: never a NaN,
+//! always within the limits. A missing measurement is replaced by its prediction
+//! `p̂_{k|k−1}` (open loop, no disturbance update that period).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT::NonnegativeConeT,
+};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{ControlOutput, FeedforwardSolver, TrackingController};
+use crate::plant::PressureCommand;
+use crate::residual::ResidualModel;
+use crate::static_map::StaticMap;
+
+/// The default horizon N, periods (0.3 s at 50 Hz).
+pub const DEFAULT_HORIZON: usize = 15;
+
+/// Settings of an [`Mpc`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MpcConfig {
+    /// Horizon N, periods (1-50; 10-25 at 50 Hz is the useful range).
+    pub horizon: usize,
+    /// λ_ΔP, weight of the command changes `‖ΔP/P_max‖²`, mm² (the tracking error has
+    /// weight 1 per mm²).
+    pub lambda_dp: f64,
+    /// λ_FF, weight of the departure from the feedforward `‖(P − P_FF)/P_max‖²`, mm².
+    pub lambda_ff: f64,
+    /// Rate limit r, kPa/s per chamber: `|P_{k+j} − P_{k+j−1}| ≤ r·dt`.
+    pub rate_limit: f64,
+    /// Gain L of the disturbance observer in `(0, 1]` (1: the last one-step error).
+    pub observer_gain: f64,
+    /// Pressure limit, kPa.
+    pub p_max: f64,
+    /// Interior-point iterations at most per QP (clarabel's `max_iter`).
+    pub max_iter: u32,
+}
+
+impl Default for MpcConfig {
+    fn default() -> Self {
+        Self {
+            horizon: DEFAULT_HORIZON,
+            lambda_dp: 10.0,
+            lambda_ff: 0.1,
+            rate_limit: 2000.0,
+            observer_gain: 1.0,
+            p_max: crate::P_MAX_KPA,
+            max_iter: 50,
+        }
+    }
+}
+
+/// Why an [`Mpc`] cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MpcError {
+    /// A setting is out of its range.
+    #[error("MPC setting {name} = {value} is out of range ({range})")]
+    BadSetting {
+        /// The field.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// The admissible range.
+        range: &'static str,
+    },
+    /// Clarabel refused the problem structure (a bug if it ever happens: the structure is
+    /// fixed by the horizon alone).
+    #[error("the QP solver refused the problem structure: {reason}")]
+    Setup {
+        /// Clarabel's message.
+        reason: String,
+    },
+}
+
+impl MpcConfig {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        let check = |name, value: f64, ok: bool, range| {
+            if ok {
+                Ok(())
+            } else {
+                Err(MpcError::BadSetting { name, value, range })
+            }
+        };
+        check(
+            "horizon",
+            self.horizon as f64,
+            (1..=50).contains(&self.horizon),
+            "1 to 50",
+        )?;
+        for (name, v) in [("lambda_dp", self.lambda_dp), ("lambda_ff", self.lambda_ff)] {
+            check(name, v, v.is_finite() && v >= 0.0, "finite, ≥ 0")?;
+        }
+        check(
+            "rate_limit",
+            self.rate_limit,
+            self.rate_limit > 0.0 && !self.rate_limit.is_nan(),
+            "> 0 kPa/s",
+        )?;
+        check(
+            "observer_gain",
+            self.observer_gain,
+            self.observer_gain > 0.0 && self.observer_gain <= 1.0,
+            "(0, 1]",
+        )?;
+        check(
+            "p_max",
+            self.p_max,
+            self.p_max.is_finite() && self.p_max > 0.0,
+            "finite, > 0 kPa",
+        )?;
+        check(
+            "max_iter",
+            f64::from(self.max_iter),
+            self.max_iter >= 1,
+            "≥ 1",
+        )
+    }
+}
+
+/// Counters of the QP solves, for logs and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MpcStats {
+    /// Periods run.
+    pub steps: usize,
+    /// QPs handed to the solver.
+    pub solves: usize,
+    /// Periods that sent the clamped feedforward instead of a QP solution.
+    pub fallbacks: usize,
+    /// Interior-point iterations of the last solve.
+    pub last_iterations: u32,
+    /// Whether the last period's command came from a solved QP.
+    pub last_solved: bool,
+}
+
+/// The residual model's first three rows in millimetres and kilopascals: what (a) needs.
+#[derive(Debug, Clone, PartialEq)]
+struct ResidualRows {
+    /// F_0 … F_{t_r}.
+    f: Vec<Matrix3<f64>>,
+    /// H = C S_z B S_u⁻¹.
+    h: Matrix3<f64>,
+    /// The intercept c.
+    c: Vector3<f64>,
+}
+
+impl ResidualRows {
+    fn of(m: &ResidualModel) -> Self {
+        let nz = m.n_z();
+        let f: Vec<Matrix3<f64>> = (0..=m.history)
+            .map(|l| Matrix3::from_fn(|i, j| m.s_z[i] * m.a[(i, 3 * l + j)] / m.s_z[3 * l + j]))
+            .collect();
+        let h = Matrix3::from_fn(|i, j| m.s_z[i] * m.b[(i, j)] / m.s_u[j]);
+        let mut c = Vector3::new(m.mu_z_next[0], m.mu_z_next[1], m.mu_z_next[2]) - h * m.mu_u;
+        for col in 0..nz {
+            let (l, j) = (col / 3, col % 3);
+            for i in 0..3 {
+                c[i] -= f[l][(i, j)] * m.mu_z[col];
+            }
+        }
+        Self { f, h, c }
+    }
+}
+
+/// Model-predictive control on the learned model (module docs, docs/mpc.md).
+///
+/// ```
+/// use nalgebra::{DMatrix, DVector, Vector3};
+/// use softctl_core::controller::TrackingController;
+/// use softctl_core::inversion::RealTimeInverter;
+/// use softctl_core::mpc::{Mpc, MpcConfig};
+/// use softctl_core::residual::ResidualModel;
+/// use softctl_core::static_map::{Basis, StaticMap};
+///
+/// // a linear map p = p0 + G u and a first-order residual r_{k+1} = 0.7 r_k
+/// let w = DMatrix::from_row_slice(4, 3, &[
+///     0.0, 0.0, 180.0,
+///     0.0, 100.0, 30.0,
+///     -87.0, -50.0, 30.0,
+///     87.0, -50.0, 30.0,
+/// ]);
+/// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+/// let residual = ResidualModel {
+///     history: 0,
+///     a: DMatrix::identity(3, 3) * 0.7,
+///     b: DMatrix::zeros(3, 3),
+///     mu_z: DVector::zeros(3),
+///     mu_z_next: DVector::zeros(3),
+///     s_z: DVector::repeat(3, 1.0),
+///     mu_u: Vector3::zeros(),
+///     s_u: Vector3::repeat(1.0),
+///     lambda: 0.0,
+///     n_snapshots: 0,
+/// };
+/// let mut mpc = Mpc::new(MpcConfig::default(), map.clone(), &residual, RealTimeInverter::default()).unwrap();
+/// let target = map.predict(&Vector3::new(100.0, 50.0, 20.0));
+/// let rest = map.predict(&Vector3::zeros());
+/// let out = mpc.step(&target, &|_| target, Some(&rest), 0.02);
+/// assert!(out.command.kpa().iter().all(|p| (0.0..=241.0).contains(p)));
+/// ```
+pub struct Mpc<S> {
+    /// Settings.
+    pub config: MpcConfig,
+    map: StaticMap,
+    model: ResidualRows,
+    solver: S,
+    /// The last command sent `P_{k−1}`, kPa.
+    pub last_command: Vector3<f64>,
+    /// The disturbance estimate d̂, mm.
+    pub disturbance: Vector3<f64>,
+    /// Past residuals `r_{k−1}, …, r_{k−t_r}`, mm (from measurements and sent commands, or
+    /// predictions where the tip was missing).
+    history: Vec<Vector3<f64>>,
+    /// Whether `history` has been filled from a first measurement.
+    history_ready: bool,
+    /// `p̂_{k|k−1}`: the prediction of this period's measurement, mm.
+    predicted: Option<Vector3<f64>>,
+    /// Feedforward cache: reference `p_ref,k+j+1` and `P_FF,j` for decision j; the first
+    /// `ff_len` entries are valid.
+    ff_ref: Vec<Vector3<f64>>,
+    ff_p: Vec<Vector3<f64>>,
+    ff_len: usize,
+    /// f(P_FF,j), J_j.
+    f_ff: Vec<Vector3<f64>>,
+    j_ff: Vec<Matrix3<f64>>,
+    /// r̄_m along the free response.
+    r_free: Vec<Vector3<f64>>,
+    /// p̄ − p_ref, stacked (3N).
+    err_free: DVector<f64>,
+    gamma: DMatrix<f64>,
+    hess: DMatrix<f64>,
+    grad: DVector<f64>,
+    /// Q's upper triangle in clarabel's column order, q, and the constraint bounds.
+    p_values: Vec<f64>,
+    q_values: Vec<f64>,
+    b_values: Vec<f64>,
+    /// The solver, built in [`Mpc::new`] (always `Some` after it).
+    qp: Option<DefaultSolver<f64>>,
+    /// Solve counters.
+    pub stats: MpcStats,
+}
+
+impl<S> std::fmt::Debug for Mpc<S> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Mpc")
+            .field("config", &self.config)
+            .field("last_command", &self.last_command)
+            .field("disturbance", &self.disturbance)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
+/// `Q`'s upper triangle, column by column, as clarabel's CSC pattern (dense).
+fn upper_pattern(n: usize) -> (Vec<usize>, Vec<usize>) {
+    let mut colptr = Vec::with_capacity(n + 1);
+    let mut rowval = Vec::with_capacity(n * (n + 1) / 2);
+    colptr.push(0);
+    for col in 0..n {
+        rowval.extend(0..=col);
+        colptr.push(rowval.len());
+    }
+    (colptr, rowval)
+}
+
+/// The constant constraint matrix `[I; −I; D; −D]` (12N × 3N) in CSC form.
+fn constraint_matrix(horizon: usize) -> CscMatrix<f64> {
+    let n = 3 * horizon;
+    let mut colptr = Vec::with_capacity(n + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for col in 0..n {
+        let last = col + 3 >= n; // the last decision has no successor in D
+        let mut push = |row: usize, v: f64| {
+            rowval.push(row);
+            nzval.push(v);
+        };
+        push(col, 1.0);
+        push(n + col, -1.0);
+        push(2 * n + col, 1.0);
+        if !last {
+            push(2 * n + col + 3, -1.0);
+        }
+        push(3 * n + col, -1.0);
+        if !last {
+            push(3 * n + col + 3, 1.0);
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(4 * n, n, colptr, rowval, nzval)
+}
+
+impl<S: FeedforwardSolver> Mpc<S> {
+    /// An MPC on the static map `map` and the residual model `residual` (both from the
+    /// same identification), with `solver` for the feedforward of eq. (6).
+    ///
+    /// Builds the QP structure once (this allocates; [`TrackingController::step`] then only
+    /// overwrites values). Errors: [`MpcError::BadSetting`], [`MpcError::Setup`].
+    pub fn new(
+        config: MpcConfig,
+        map: StaticMap,
+        residual: &ResidualModel,
+        solver: S,
+    ) -> Result<Self, MpcError> {
+        config.validate()?;
+        let horizon = config.horizon;
+        let n = 3 * horizon;
+        let model = ResidualRows::of(residual);
+        let history = vec![Vector3::zeros(); residual.history];
+        let mut mpc = Self {
+            config,
+            map,
+            model,
+            solver,
+            last_command: Vector3::zeros(),
+            disturbance: Vector3::zeros(),
+            history,
+            history_ready: false,
+            predicted: None,
+            ff_ref: vec![Vector3::zeros(); horizon],
+            ff_p: vec![Vector3::repeat(0.5 * config.p_max); horizon],
+            ff_len: 0,
+            f_ff: vec![Vector3::zeros(); horizon],
+            j_ff: vec![Matrix3::zeros(); horizon],
+            r_free: vec![Vector3::zeros(); horizon],
+            err_free: DVector::zeros(n),
+            gamma: DMatrix::zeros(n, n),
+            hess: DMatrix::zeros(n, n),
+            grad: DVector::zeros(n),
+            p_values: vec![0.0; n * (n + 1) / 2],
+            q_values: vec![0.0; n],
+            b_values: vec![0.0; 4 * n],
+            qp: None,
+            stats: MpcStats::default(),
+        };
+        // a representative problem (the cube's centre, zero residual) sets clarabel's
+        // equilibration; every later period overwrites its values
+        for j in 0..horizon {
+            mpc.ff_ref[j] = mpc.map.predict(&mpc.ff_p[j]);
+        }
+        let y = mpc.ff_ref[0];
+        mpc.last_command = mpc.ff_p[0];
+        mpc.assemble(&y, 0.02);
+        let (colptr, rowval) = upper_pattern(n);
+        let p = CscMatrix::new(n, n, colptr, rowval, mpc.p_values.clone());
+        let a = constraint_matrix(horizon);
+        let settings = DefaultSettings {
+            verbose: false,
+            presolve_enable: false,
+            input_sparse_dropzeros: false,
+            max_iter: config.max_iter,
+            ..DefaultSettings::default()
+        };
+        mpc.qp = Some(
+            DefaultSolver::new(
+                &p,
+                &mpc.q_values,
+                &a,
+                &mpc.b_values,
+                &[NonnegativeConeT(4 * n)],
+                settings,
+            )
+            .map_err(|e| MpcError::Setup {
+                reason: e.to_string(),
+            })?,
+        );
+        mpc.reset_state();
+        Ok(mpc)
+    }
+
+    /// The static map in use.
+    pub fn map(&self) -> &StaticMap {
+        &self.map
+    }
+
+    /// The prediction of the next measurement `p̂_{k+1|k}` made in the last period, mm.
+    pub fn prediction(&self) -> Option<Vector3<f64>> {
+        self.predicted
+    }
+
+    /// Clears the state: vented last command, no history, no disturbance, no cache.
+    pub fn reset_state(&mut self) {
+        self.solver.reset();
+        self.last_command = Vector3::zeros();
+        self.disturbance = Vector3::zeros();
+        self.history.iter_mut().for_each(|r| *r = Vector3::zeros());
+        self.history_ready = false;
+        self.predicted = None;
+        self.ff_len = 0;
+        self.stats = MpcStats::default();
+    }
+
+    /// The feedforward of the references one to N periods ahead, reusing last period's
+    /// solutions for the references that have not changed (a trajectory's preview shifts by
+    /// one entry per period, so normally one new inversion per period, in the same order
+    /// and with the same warm starts as the PI controller's).
+    fn update_feedforward(&mut self, preview: &dyn Fn(usize) -> Vector3<f64>) {
+        let horizon = self.config.horizon;
+        let first_before = (self.ff_len > 0).then(|| self.ff_p[0]);
+        if self.ff_len > 0 {
+            self.ff_ref.copy_within(1.., 0);
+            self.ff_p.copy_within(1.., 0);
+            self.ff_len -= 1;
+        }
+        let mut m = 0;
+        while m < self.ff_len && self.ff_ref[m] == preview(m + 1) {
+            m += 1;
+        }
+        if m > 0 {
+            self.solver.warm_start(&self.ff_p[m - 1]);
+        } else if let Some(p) = first_before {
+            self.solver.warm_start(&p);
+        }
+        let p_max = self.config.p_max;
+        for j in m..horizon {
+            let r = preview(j + 1);
+            self.ff_ref[j] = r;
+            self.ff_p[j] = self.solver.solve(&self.map, &r).map(|v| {
+                if v.is_finite() {
+                    v.clamp(0.0, p_max)
+                } else {
+                    0.0
+                }
+            });
+        }
+        self.ff_len = horizon;
+    }
+
+    /// The free response p̄ (exact map at P_FF), Γ (c), and the QP's values, for the
+    /// current measurement (or its prediction) `y`.
+    fn assemble(&mut self, y: &Vector3<f64>, dt: f64) {
+        let horizon = self.config.horizon;
+        let n = 3 * horizon;
+        let t_r = self.model.f.len() - 1;
+        for j in 0..horizon {
+            let (f, j_u) = self.map.predict_with_jacobian(&self.ff_p[j]);
+            self.f_ff[j] = f;
+            self.j_ff[j] = j_u / self.map.p_max;
+        }
+        // free response (a)-(b) at δ = 0
+        self.r_free[0] = y - self.f_ff[0];
+        for j in 0..horizon {
+            let mut p =
+                self.f_ff[j] + self.model.h * self.ff_p[j] + self.model.c + self.disturbance;
+            for (l, f_l) in self.model.f.iter().enumerate() {
+                let r = if j >= l {
+                    self.r_free[j - l]
+                } else {
+                    self.history[l - j - 1]
+                };
+                p += f_l * r;
+            }
+            if j + 1 < horizon {
+                self.r_free[j + 1] = p - self.f_ff[j + 1];
+            }
+            let e = p - self.ff_ref[j];
+            self.err_free.fixed_rows_mut::<3>(3 * j).copy_from(&e);
+        }
+        // Γ by (c): block row j holds Γ_{j+1,·}
+        self.gamma.fill(0.0);
+        for i in 0..horizon {
+            for j in i..horizon {
+                let mut blk = if j == i {
+                    self.j_ff[j] + self.model.h
+                } else {
+                    Matrix3::zeros()
+                };
+                for l in 0..=t_r.min(j - i) {
+                    let s = j - l; // ≥ i
+                    let q = if s == i {
+                        -self.j_ff[i]
+                    } else {
+                        self.gamma
+                            .fixed_view::<3, 3>(3 * (s - 1), 3 * i)
+                            .into_owned()
+                    };
+                    blk += self.model.f[l] * q;
+                }
+                self.gamma
+                    .fixed_view_mut::<3, 3>(3 * j, 3 * i)
+                    .copy_from(&blk);
+            }
+        }
+        // Q = ΓᵀΓ + w_Δ DᵀD + w_F I, q = Γᵀ(p̄ − p_ref) + w_Δ Dᵀ b
+        let p_max2 = self.config.p_max * self.config.p_max;
+        let (w_d, w_f) = (
+            self.config.lambda_dp / p_max2,
+            self.config.lambda_ff / p_max2,
+        );
+        self.hess.gemm_tr(1.0, &self.gamma, &self.gamma, 0.0);
+        self.gamma.tr_mul_to(&self.err_free, &mut self.grad);
+        let b = |j: usize, ch: usize, ff: &[Vector3<f64>], last: &Vector3<f64>| {
+            if j == 0 {
+                ff[0][ch] - last[ch]
+            } else {
+                ff[j][ch] - ff[j - 1][ch]
+            }
+        };
+        for j in 0..horizon {
+            for ch in 0..3 {
+                let idx = 3 * j + ch;
+                let inner = j + 1 < horizon;
+                self.hess[(idx, idx)] += w_d * if inner { 2.0 } else { 1.0 } + w_f;
+                let bj = b(j, ch, &self.ff_p, &self.last_command);
+                let bnext = if inner {
+                    b(j + 1, ch, &self.ff_p, &self.last_command)
+                } else {
+                    0.0
+                };
+                self.grad[idx] += w_d * (bj - bnext);
+                if inner {
+                    self.hess[(idx, idx + 3)] -= w_d;
+                    self.hess[(idx + 3, idx)] -= w_d;
+                }
+                // bounds: δ ≤ P_max − P_FF, −δ ≤ P_FF, Dδ ≤ r dt − b, −Dδ ≤ r dt + b
+                let step = self.config.rate_limit * dt;
+                self.b_values[idx] = self.config.p_max - self.ff_p[j][ch];
+                self.b_values[n + idx] = self.ff_p[j][ch];
+                self.b_values[2 * n + idx] = step - bj;
+                self.b_values[3 * n + idx] = step + bj;
+            }
+        }
+        let mut k = 0;
+        for col in 0..n {
+            for row in 0..=col {
+                self.p_values[k] = self.hess[(row, col)];
+                k += 1;
+            }
+        }
+        self.q_values.copy_from_slice(self.grad.as_slice());
+    }
+
+    /// Solves the QP; `Some(δ_0)` if it ended solved or almost solved with a finite answer.
+    fn solve_qp(&mut self) -> Option<Vector3<f64>> {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        if !(finite(&self.p_values) && finite(&self.q_values) && finite(&self.b_values)) {
+            return None;
+        }
+        let qp = self.qp.as_mut()?;
+        qp.update_P(&self.p_values).ok()?;
+        qp.update_q(&self.q_values).ok()?;
+        qp.update_b(&self.b_values).ok()?;
+        self.stats.solves += 1;
+        qp.solve();
+        let sol = &qp.solution;
+        self.stats.last_iterations = sol.iterations;
+        let ok = matches!(
+            sol.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        );
+        let d0 = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
+        (ok && d0.iter().all(|v| v.is_finite())).then_some(d0)
+    }
+
+    /// One-step prediction (a) at j = 0 for the command `p` actually sent, with the current
+    /// residual `r_now = y − f(p)`.
+    fn predict_next(
+        &self,
+        p: &Vector3<f64>,
+        f_p: &Vector3<f64>,
+        r_now: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let mut next = f_p + self.model.h * p + self.model.c + self.disturbance;
+        next += self.model.f[0] * r_now;
+        for (f_l, r) in self.model.f[1..].iter().zip(&self.history) {
+            next += f_l * r;
+        }
+        next
+    }
+}
+
+impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
+    /// One period: `reference` is `preview(0)` (logged, not tracked: the first command acts
+    /// on the next measurement); `preview(m)` is the reference m periods ahead, mm, asked
+    /// for m = 1..=N; the measured tip (mm) or `None` on a dropout.
+    fn step(
+        &mut self,
+        _reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        let p_max = self.config.p_max;
+        self.stats.steps += 1;
+        self.update_feedforward(preview);
+        let p_ff = self.ff_p[0];
+        let dt = if dt.is_finite() && dt > 0.0 {
+            dt
+        } else {
+            crate::DT
+        };
+        let step = self.config.rate_limit * dt;
+        let last = self.last_command.map(|v| {
+            if v.is_finite() {
+                v.clamp(0.0, p_max)
+            } else {
+                0.0
+            }
+        });
+        self.last_command = last;
+        let lo = last.map(|v| (v - step).max(0.0));
+        let hi = last.map(|v| (v + step).min(p_max));
+        let measured = measurement
+            .filter(|p| p.iter().all(|v| v.is_finite()))
+            .copied();
+        if !self.history_ready {
+            if let Some(y) = measured {
+                // the plant is taken to be at rest under the last command: every past
+                // residual equals the present one
+                let r = y - self.map.predict(&last);
+                self.history.iter_mut().for_each(|h| *h = r);
+                self.history_ready = true;
+            }
+        }
+        let y = if self.history_ready {
+            match (measured, self.predicted) {
+                (Some(y), Some(pred)) => {
+                    let d = self.disturbance + self.config.observer_gain * (y - pred);
+                    self.disturbance = if d.iter().all(|v| v.is_finite()) {
+                        d
+                    } else {
+                        Vector3::zeros()
+                    };
+                    Some(y)
+                }
+                (Some(y), None) => Some(y),
+                (None, pred) => pred,
+            }
+        } else {
+            None
+        };
+        let mut solved = None;
+        if let Some(y) = y {
+            self.assemble(&y, dt);
+            solved = self.solve_qp();
+        }
+        self.stats.last_solved = solved.is_some();
+        if solved.is_none() {
+            self.stats.fallbacks += 1;
+        }
+        let unclamped = solved.map_or(p_ff, |d0| p_ff + d0);
+        let cmd = Vector3::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]));
+        let command = PressureCommand::saturate([cmd.x, cmd.y, cmd.z], p_max)
+            .unwrap_or(PressureCommand::ZERO);
+        let sent = command.as_vector();
+        let saturated =
+            solved.is_none() || (0..3).any(|i| sent[i] <= lo[i] + 1e-6 || sent[i] >= hi[i] - 1e-6);
+        if let Some(y) = y {
+            let f_sent = self.map.predict(&sent);
+            let r_now = y - f_sent;
+            self.predicted = Some(self.predict_next(&sent, &f_sent, &r_now));
+            if !self.history.is_empty() {
+                self.history.rotate_right(1);
+                self.history[0] = r_now;
+            }
+        }
+        self.last_command = sent;
+        ControlOutput {
+            p_ff,
+            p_fb: sent - p_ff,
+            command,
+            saturated,
+        }
+    }
+
+    fn reset(&mut self) {
+        self.reset_state();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Dataset;
+    use crate::inversion::RealTimeInverter;
+    use crate::residual::{fit_residual_model, residuals};
+    use crate::static_map::{equilibria, fit_static_map};
+    use approx::assert_relative_eq;
+
+    /// The d = 2 map and the t_r = 2 residual model of the committed fixture.
+    fn fixture() -> (StaticMap, ResidualModel) {
+        let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
+        let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
+        let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
+        let r = residuals(&d.samples, &map);
+        let model = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+        (map, model)
+    }
+
+    #[test]
+    fn residual_rows_are_the_first_rows_of_the_model_step() {
+        let (_, model) = fixture();
+        let rows = ResidualRows::of(&model);
+        let z = DVector::from_fn(model.n_z(), |i, _| (i as f64 * 0.7).sin() * 5.0);
+        let u = Vector3::new(30.0, 150.0, 90.0);
+        let next = model.step(&z, &u);
+        let mut mine = rows.h * u + rows.c;
+        for (l, f) in rows.f.iter().enumerate() {
+            mine += f * Vector3::new(z[3 * l], z[3 * l + 1], z[3 * l + 2]);
+        }
+        assert_relative_eq!(
+            mine,
+            Vector3::new(next[0], next[1], next[2]),
+            epsilon = 1e-9
+        );
+    }
+
+    /// Γ (c) is the derivative of the free response (a)-(b): central differences of the
+    /// nonlinear prediction with respect to every decision.
+    #[test]
+    fn sensitivities_match_finite_differences_of_the_prediction() {
+        let (map, model) = fixture();
+        let config = MpcConfig {
+            horizon: 6,
+            ..MpcConfig::default()
+        };
+        let mut mpc = Mpc::new(config, map.clone(), &model, RealTimeInverter::default()).unwrap();
+        let centre = map.predict(&Vector3::new(90.0, 120.0, 60.0));
+        let preview = |j: usize| centre + Vector3::new(2.0 * j as f64, -1.5 * j as f64, 0.3);
+        mpc.history_ready = true;
+        mpc.history = vec![Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.5, -1.0, 0.2)];
+        mpc.disturbance = Vector3::new(0.3, 0.1, -0.2);
+        mpc.last_command = Vector3::new(80.0, 110.0, 70.0);
+        mpc.update_feedforward(&preview);
+        let y = centre + Vector3::new(3.0, 1.0, -2.0);
+        mpc.assemble(&y, 0.02);
+        let gamma = mpc.gamma.clone();
+        let base_ff = mpc.ff_p.clone();
+        let predict = |mpc: &mut Mpc<RealTimeInverter>, ff: &[Vector3<f64>]| {
+            mpc.ff_p.copy_from_slice(ff);
+            mpc.assemble(&y, 0.02);
+            // err_free = p̄ − p_ref with p_ref fixed, so its differences are p̄'s
+            mpc.err_free.clone()
+        };
+        let h = 1e-3;
+        for col in 0..3 * config.horizon {
+            let mut plus = base_ff.clone();
+            let mut minus = base_ff.clone();
+            plus[col / 3][col % 3] += h;
+            minus[col / 3][col % 3] -= h;
+            let fd = (predict(&mut mpc, &plus) - predict(&mut mpc, &minus)) / (2.0 * h);
+            for row in 0..3 * config.horizon {
+                assert!(
+                    (fd[row] - gamma[(row, col)]).abs() < 1e-5,
+                    "Γ[{row},{col}] = {} vs finite difference {}",
+                    gamma[(row, col)],
+                    fd[row]
+                );
+            }
+        }
+        // causality: a decision moves only later measurements
+        for j in 0..config.horizon {
+            for i in j + 1..config.horizon {
+                assert_eq!(gamma.fixed_view::<3, 3>(3 * j, 3 * i).norm(), 0.0);
+            }
+        }
+    }
+
+    /// A solver that counts its solves and remembers its warm starts.
+    #[derive(Default)]
+    struct Counting {
+        inner: RealTimeInverter,
+        solves: usize,
+        warm: Vec<Vector3<f64>>,
+    }
+    impl FeedforwardSolver for Counting {
+        fn solve(&mut self, map: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
+            self.solves += 1;
+            self.inner.solve(map, r)
+        }
+        fn warm_start(&mut self, p: &Vector3<f64>) {
+            self.warm.push(*p);
+            self.inner.warm_start(p);
+        }
+    }
+
+    #[test]
+    fn a_shifting_preview_costs_one_inversion_per_period() {
+        let (map, model) = fixture();
+        let config = MpcConfig {
+            horizon: 10,
+            ..MpcConfig::default()
+        };
+        let mut mpc = Mpc::new(config, map.clone(), &model, Counting::default()).unwrap();
+        let centre = map.predict(&Vector3::repeat(100.0));
+        let traj = |k: usize| centre + Vector3::new((k as f64 * 0.05).sin() * 20.0, 0.0, 0.0);
+        let y = centre;
+        for k in 0..20 {
+            mpc.step(&traj(k), &|j| traj(k + j), Some(&y), 0.02);
+        }
+        assert_eq!(mpc.solver.solves, 10 + 19);
+        // a preview that departs at entry 4 re-solves from there, warm-started at entry 3
+        let k = 20;
+        let warm_before = mpc.solver.warm.len();
+        mpc.step(
+            &traj(k),
+            &|j| {
+                if j < 5 {
+                    traj(k + j)
+                } else {
+                    traj(k + j) + Vector3::repeat(1.0)
+                }
+            },
+            Some(&y),
+            0.02,
+        );
+        assert_eq!(mpc.solver.solves, 29 + 6);
+        assert_eq!(mpc.solver.warm.len(), warm_before + 1);
+        assert_eq!(mpc.solver.warm[warm_before], mpc.ff_p[3]);
+    }
+
+    #[test]
+    fn every_setting_is_checked() {
+        let ok = MpcConfig::default();
+        assert!(ok.validate().is_ok());
+        for bad in [
+            MpcConfig { horizon: 0, ..ok },
+            MpcConfig { horizon: 51, ..ok },
+            MpcConfig {
+                lambda_dp: -1.0,
+                ..ok
+            },
+            MpcConfig {
+                lambda_ff: f64::NAN,
+                ..ok
+            },
+            MpcConfig {
+                rate_limit: 0.0,
+                ..ok
+            },
+            MpcConfig {
+                observer_gain: 0.0,
+                ..ok
+            },
+            MpcConfig {
+                observer_gain: 1.5,
+                ..ok
+            },
+            MpcConfig {
+                p_max: f64::INFINITY,
+                ..ok
+            },
+            MpcConfig { max_iter: 0, ..ok },
+        ] {
+            assert!(
+                matches!(bad.validate(), Err(MpcError::BadSetting { .. })),
+                "{bad:?}"
+            );
+        }
+        let (map, model) = fixture();
+        assert!(
+            Mpc::new(
+                MpcConfig { horizon: 0, ..ok },
+                map,
+                &model,
+                RealTimeInverter::default()
+            )
+            .is_err()
+        );
+    }
+
+    #[test]
+    fn a_dropout_is_bridged_by_the_prediction_without_touching_the_disturbance() {
+        let (map, model) = fixture();
+        let mut mpc = Mpc::new(
+            MpcConfig::default(),
+            map.clone(),
+            &model,
+            RealTimeInverter::default(),
+        )
+        .unwrap();
+        let target = map.predict(&Vector3::new(60.0, 60.0, 60.0));
+        let rest = map.predict(&Vector3::zeros());
+        // no measurement yet: the clamped feedforward, nothing predicted
+        let first = mpc.step(&target, &|_| target, None, 0.02);
+        assert!(!mpc.stats.last_solved && mpc.prediction().is_none());
+        assert_eq!(first.p_fb, first.command.as_vector() - first.p_ff);
+        mpc.step(&target, &|_| target, Some(&rest), 0.02);
+        mpc.step(
+            &target,
+            &|_| target,
+            Some(&(rest + Vector3::new(0.5, 0.0, 0.0))),
+            0.02,
+        );
+        let d = mpc.disturbance;
+        let predicted = mpc.prediction().unwrap();
+        let out = mpc.step(&target, &|_| target, None, 0.02);
+        assert_eq!(mpc.disturbance, d);
+        assert!(mpc.stats.last_solved);
+        assert!(out.command.kpa().iter().all(|v| v.is_finite()));
+        // the residual pushed into the history is the prediction's
+        assert_relative_eq!(
+            mpc.history[0],
+            predicted - map.predict(&out.command.as_vector()),
+            epsilon = 1e-12
+        );
+    }
+}
