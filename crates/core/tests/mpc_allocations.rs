@@ -1,0 +1,111 @@
+//! How much the MPC allocates per period after warm-up, counted by a counting global
+//! allocator (this test binary only; the pattern of `inversion_allocates_nothing.rs`).
+//!
+//! softctl's own part of the step (the feedforward cache, the free response, Γ, the
+//! condensed Q and q, the bounds, the data updates) allocates nothing: every buffer is sized
+//! in `Mpc::new`. clarabel 0.11's `solve` makes one heap allocation per call; that count is
+//! measured and held here (a rise means a new allocation somewhere) rather than asserted to
+//! be zero, and `docs/mpc.md` reports it.
+//!
+//! The counter is global, so everything runs in one test function, kept short enough
+//! (debug build) that libtest's "running for over 60 seconds" notice, which allocates,
+//! never fires inside a counted stretch.
+#![allow(unsafe_code)]
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use nalgebra::Vector3;
+use softctl_core::controller::TrackingController;
+use softctl_core::dataset::Dataset;
+use softctl_core::inversion::RealTimeInverter;
+use softctl_core::mpc::{Mpc, MpcConfig};
+use softctl_core::residual::{fit_residual_model, residuals};
+use softctl_core::static_map::{equilibria, fit_static_map};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// the only unsafe code of the test: forwarding to the system allocator
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
+    let text = include_str!("fixtures/staircase_unit1_150s.csv");
+    let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
+    let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
+    let r = residuals(&d.samples, &map);
+    let model = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+    let centre = map.predict(&Vector3::repeat(100.0));
+    let traj = |k: usize| {
+        let th = 0.05 * k as f64;
+        centre + Vector3::new(20.0 * th.cos(), 20.0 * th.sin(), 3.0 * th.sin())
+    };
+    for horizon in [10, 25] {
+        let config = MpcConfig {
+            horizon,
+            ..MpcConfig::default()
+        };
+        let mut mpc = Mpc::new(config, map.clone(), &model, RealTimeInverter::default()).unwrap();
+        // warm-up
+        for k in 0..10 {
+            let y = traj(k) + Vector3::new(0.5, -0.3, 0.2);
+            mpc.step(&traj(k), &|j| traj(k + j), Some(&y), 0.02);
+        }
+        let periods = 100;
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let mut checksum = 0.0;
+        for k in 10..10 + periods {
+            let y = (k % 17 != 3).then(|| traj(k) + Vector3::new(0.5, -0.3, 0.2));
+            checksum += mpc.step(&traj(k), &|j| traj(k + j), y.as_ref(), 0.02).command.kpa()[0];
+        }
+        let per_period = (ALLOCATIONS.load(Ordering::SeqCst) - before) as f64 / periods as f64;
+        assert!(checksum.is_finite());
+        assert_eq!(mpc.stats.fallbacks, 0);
+        println!("horizon {horizon}: {per_period:.1} allocations per period (clarabel's solve)");
+        // what clarabel 0.11 does today: one per solve
+        assert!(per_period <= 1.0, "{per_period} allocations per period");
+
+        // softctl's part alone, without the solve: zero (the fallback path skips clarabel)
+        let mut nothing = Mpc::new(
+            MpcConfig {
+                horizon,
+                ..MpcConfig::default()
+            },
+            map.clone(),
+            &model,
+            RealTimeInverter::default(),
+        )
+        .unwrap();
+        let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+        let mut counts = Vec::with_capacity(30);
+        for k in 0..30 {
+            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            nothing.step(&traj(k), &|_| nan, Some(&traj(k)), 0.02);
+            counts.push(ALLOCATIONS.load(Ordering::SeqCst) - before);
+        }
+        println!("horizon {horizon}, without the solve: {counts:?}");
+        assert!(counts.iter().all(|&c| c == 0));
+    }
+}
