@@ -38,6 +38,16 @@ struct Report {
     control_step_ns: f64,
     /// One offline (multi-start) inversion, ns (median).
     inversion_offline_ns: f64,
+    /// One MPC period (`--controller mpc`, default settings, N = 15), ns: the median over
+    /// a 60 s closed-loop run on the default simulated unit (3000 periods, a 50 mm/s helix).
+    mpc_step_ns: f64,
+    /// The longest MPC period of that run, ns (the budget is the 20 ms period). Wall time:
+    /// on a busy machine it includes waits for a core.
+    mpc_step_max_ns: f64,
+    /// The same run's median thread CPU time per MPC period, ns.
+    mpc_step_cpu_ns: f64,
+    /// Its longest thread CPU time per MPC period, ns (the computation alone).
+    mpc_step_cpu_max_ns: f64,
     /// ρ(A_aug) of 10,000 random gain sets (default formulation, t_r = 2, one operating
     /// point), all cores, ns (median of 3).
     screen_10k_ns: f64,
@@ -114,6 +124,73 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
         offline.push(start.elapsed().as_secs_f64() * 1e9);
     }
     Ok((median(batches), median(offline)))
+}
+
+/// Median and longest wall time of one MPC period over a 60 s closed loop on the default
+/// simulated unit, ns.
+fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
+    use softctl_core::closed_loop::run_tracking;
+    use softctl_core::identify::{IdentifySettings, identify};
+    use softctl_core::inversion::OfflineInverter;
+    use softctl_core::mpc::{Mpc, MpcConfig};
+    use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    let id = identify(
+        data,
+        &IdentifySettings {
+            holdout: 0.0,
+            ..IdentifySettings::default()
+        },
+    )?;
+    let mut sim = Simulator::new(SimParams::default(), 0)?;
+    let traj = Trajectory::generate(
+        Kind::Helix,
+        &id.workspace,
+        sim.info()
+            .initial
+            .tip
+            .unwrap_or_else(|| id.map.predict(&nalgebra::Vector3::zeros())),
+        50.0,
+        &TrajectoryConfig::default(),
+    )?;
+    let mpc = Mpc::new(
+        MpcConfig::default(),
+        id.map.clone(),
+        &id.residual,
+        OfflineInverter::default(),
+    )?;
+    let steps = 3000;
+    let mut timed = crate::track::Timed::new(mpc, steps);
+    run_tracking(
+        &mut sim,
+        &mut timed,
+        &|t| traj.position(t),
+        steps,
+        0.0,
+        Some(&id.workspace),
+        &mut |_| Ok::<(), std::io::Error>(()),
+        None,
+    )?;
+    anyhow::ensure!(
+        timed.inner.stats.fallbacks == 0,
+        "{} MPC periods fell back to the feedforward",
+        timed.inner.stats.fallbacks
+    );
+    let (median, max, _) = crate::track::median_max(&timed.step_ns);
+    let (cpu_median, cpu_max, _) = crate::track::median_max(&timed.step_cpu_ns);
+    Ok(MpcTiming {
+        median,
+        max,
+        cpu_median,
+        cpu_max,
+    })
+}
+
+/// What [`mpc_ns`] measured, ns.
+struct MpcTiming {
+    median: f64,
+    max: f64,
+    cpu_median: f64,
+    cpu_max: f64,
 }
 
 /// Median wall time of screening 10,000 random gain sets (Section IV-C), ns.
@@ -208,7 +285,12 @@ pub fn run(args: Args) -> Result<()> {
     }
     let (control_step_ns, inversion_offline_ns) = control_ns(&record(25_000)?)?;
     let screen_10k_ns = screen_ns(&record(25_000)?)?;
+    let mpc = mpc_ns(&record(25_000)?)?;
     let report = Report {
+        mpc_step_ns: mpc.median,
+        mpc_step_max_ns: mpc.max,
+        mpc_step_cpu_ns: mpc.cpu_median,
+        mpc_step_cpu_max_ns: mpc.cpu_max,
         screen_10k_ns,
         control_step_ns,
         inversion_offline_ns,
@@ -230,6 +312,13 @@ pub fn run(args: Args) -> Result<()> {
             "control step (GN inversion + feedback): {:.2} µs; offline inversion: {:.1} µs",
             report.control_step_ns / 1e3,
             report.inversion_offline_ns / 1e3
+        );
+        println!(
+            "MPC period (N = 15, 60 s closed loop): median {:.2} ms, longest {:.2} ms (thread CPU: {:.2} / {:.2} ms)",
+            report.mpc_step_ns / 1e6,
+            report.mpc_step_max_ns / 1e6,
+            report.mpc_step_cpu_ns / 1e6,
+            report.mpc_step_cpu_max_ns / 1e6
         );
         println!(
             "stability screening: ρ(A_aug) of 10,000 gain sets in {:.0} ms",

@@ -101,14 +101,29 @@ impl Default for MpcArgs {
     }
 }
 
-/// A controller that measures the wall time of every step (the binary may read the clock;
-/// the core may not).
+/// A controller that measures every step (the binary may read the clock; the core may
+/// not): its wall time, and the CPU time of the thread running it, which leaves out the
+/// time the thread waited for a core (on a shared machine the wall time's maximum is that
+/// of the scheduler, not of the controller).
 #[derive(Debug)]
 pub struct Timed<C> {
     /// The controller.
     pub inner: C,
     /// Wall time of each step, ns.
     pub step_ns: Vec<f64>,
+    /// Thread CPU time of each step, ns.
+    pub step_cpu_ns: Vec<f64>,
+}
+
+impl<C> Timed<C> {
+    /// `inner` with room for `steps` measurements.
+    pub fn new(inner: C, steps: usize) -> Self {
+        Self {
+            inner,
+            step_ns: Vec::with_capacity(steps),
+            step_cpu_ns: Vec::with_capacity(steps),
+        }
+    }
 }
 
 impl<C: TrackingController> TrackingController for Timed<C> {
@@ -119,20 +134,25 @@ impl<C: TrackingController> TrackingController for Timed<C> {
         measurement: Option<&Vector3<f64>>,
         dt: f64,
     ) -> ControlOutput {
+        let cpu = cpu_time::ThreadTime::now();
         let start = Instant::now();
         let out = self.inner.step(reference, preview, measurement, dt);
         self.step_ns.push(start.elapsed().as_secs_f64() * 1e9);
+        self.step_cpu_ns.push(cpu.elapsed().as_secs_f64() * 1e9);
         out
     }
 
     fn reset(&mut self) {
         self.inner.reset();
         self.step_ns.clear();
+        self.step_cpu_ns.clear();
     }
 }
 
-/// The controller chosen with `--controller`.
+/// The controller chosen with `--controller`. One per run, so the variants' sizes do not
+/// matter.
 #[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
 pub enum AnyController {
     /// The paper's PI.
     Pi(Controller<Solver>),
@@ -141,11 +161,11 @@ pub enum AnyController {
 }
 
 impl AnyController {
-    /// QP fallbacks so far (MPC only).
-    pub fn qp_fallbacks(&self) -> Option<usize> {
+    /// The MPC's solve counters (MPC only).
+    pub fn mpc_stats(&self) -> Option<softctl_core::mpc::MpcStats> {
         match self {
             AnyController::Pi(_) => None,
-            AnyController::Mpc(m) => Some(m.stats.fallbacks),
+            AnyController::Mpc(m) => Some(m.stats),
         }
     }
 }
@@ -174,14 +194,14 @@ impl TrackingController for AnyController {
     }
 }
 
-/// Median and maximum of step times, ns (0 for none).
-pub fn median_max(times: &[f64]) -> (f64, f64) {
-    if times.is_empty() {
-        return (0.0, 0.0);
-    }
+/// Median and maximum of step times, ns (0 for none), and the index of the maximum.
+pub fn median_max(times: &[f64]) -> (f64, f64, usize) {
+    let Some((at, max)) = times.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+        return (0.0, 0.0, 0);
+    };
     let mut v = times.to_vec();
     v.sort_by(f64::total_cmp);
-    (v[v.len() / 2], v[v.len() - 1])
+    (v[v.len() / 2], *max, at)
 }
 
 /// Feedforward solvers on the command line.
@@ -327,8 +347,16 @@ pub struct Summary {
     pub step_ns_median: f64,
     /// Longest controller step, ns.
     pub step_ns_max: f64,
+    /// When the longest step ran (loop time, s).
+    pub step_ns_max_at_s: f64,
+    /// Median thread CPU time of one controller step, ns (without waits for a core).
+    pub step_cpu_ns_median: f64,
+    /// Longest thread CPU time of a controller step, ns.
+    pub step_cpu_ns_max: f64,
     /// MPC periods that sent the clamped feedforward because the QP did not solve (MPC only).
     pub qp_fallbacks: Option<usize>,
+    /// The most interior-point iterations of any MPC period (MPC only).
+    pub qp_iterations_max: Option<u32>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -423,8 +451,8 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
     };
     let steps = (traj.duration() / plant.dt()).ceil() as usize;
-    let mut controller = Timed {
-        inner: match args.controller {
+    let mut controller = Timed::new(
+        match args.controller {
             ControllerArg::Pi => {
                 AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver))
             }
@@ -438,8 +466,8 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
                 .context("cannot build the MPC")?,
             ),
         },
-        step_ns: Vec::with_capacity(steps),
-    };
+        steps,
+    );
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
     let mut divergence = DivergenceGuard::standard();
@@ -468,8 +496,9 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             log_path.display()
         )
     })?;
-    let (step_ns_median, step_ns_max) = median_max(&controller.step_ns);
-    let qp_fallbacks = controller.inner.qp_fallbacks();
+    let (step_ns_median, step_ns_max, max_at) = median_max(&controller.step_ns);
+    let (step_cpu_ns_median, step_cpu_ns_max, _) = median_max(&controller.step_cpu_ns);
+    let stats = controller.inner.mpc_stats();
     let _ = plant.stop();
     log.flush()?;
     let s = Summary {
@@ -498,7 +527,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         horizon: (args.controller == ControllerArg::Mpc).then_some(args.mpc.horizon),
         step_ns_median,
         step_ns_max,
-        qp_fallbacks,
+        step_ns_max_at_s: max_at as f64 * plant.dt(),
+        step_cpu_ns_median,
+        step_cpu_ns_max,
+        qp_fallbacks: stats.map(|s| s.fallbacks),
+        qp_iterations_max: stats.map(|s| s.max_iterations),
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
@@ -575,20 +608,25 @@ pub fn run_cli(args: Args) -> Result<()> {
         println!("{}", serde_json::to_string(&s)?);
     } else {
         println!(
-            "{} at {} ({}, {} map, K_P {}, K_I {}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s",
+            "{} at {} ({}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s; step median {:.3} ms, longest {:.2} ms",
             s.trajectory,
             s.speed_mm_s
                 .map_or("0.1 Hz".into(), |v| format!("{v} mm/s")),
-            s.mode,
-            s.feedback_map,
-            s.kp,
-            s.ki,
+            match s.horizon {
+                Some(n) => format!("MPC, horizon {n}"),
+                None => format!(
+                    "{}, {} map, K_P {}, K_I {}",
+                    s.mode, s.feedback_map, s.kp, s.ki
+                ),
+            },
             s.rmse_mm,
             s.rmse_axis_mm["x"].as_f64().unwrap_or(f64::NAN),
             s.rmse_axis_mm["y"].as_f64().unwrap_or(f64::NAN),
             s.rmse_axis_mm["z"].as_f64().unwrap_or(f64::NAN),
             s.max_error_mm,
-            s.saturation_s
+            s.saturation_s,
+            s.step_ns_median / 1e6,
+            s.step_ns_max / 1e6
         );
         eprintln!("log, summary and figures in {}", args.out.display());
     }

@@ -1,2 +1,52 @@
-#![allow(missing_docs)]
-fn main() {}
+#![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
+
+//! One MPC period (docs/mpc.md) against the 20 ms budget, by horizon: the map and the
+//! t_r = 2 residual model identified from the committed fixture (simulated unit 1), a 20 mm
+//! circle previewed at 50 Hz, the real-time inversion for the feedforward (one new solve per
+//! period), a measurement 0.5 mm off the reference. Group `mpc/step`, sizes N = 10, 15, 25.
+//! Each period builds the free response, Γ, the condensed Q, q and the bounds, and runs
+//! clarabel's interior-point solve (no warm start: clarabel has none).
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use softctl_core::controller::TrackingController;
+use softctl_core::dataset::Dataset;
+use softctl_core::inversion::RealTimeInverter;
+use softctl_core::mpc::{Mpc, MpcConfig};
+use softctl_core::residual::{fit_residual_model, residuals};
+use softctl_core::static_map::{equilibria, fit_static_map};
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
+    let data = Dataset::parse_csv("fixture", text, 0.02).unwrap();
+    let map = fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, 241.0).unwrap();
+    let r = residuals(&data.samples, &map);
+    let model = fit_residual_model(&data.samples, &r, 0..data.samples.len(), 2, 1e-4).unwrap();
+    let centre = map.predict(&Vector3::repeat(100.0));
+    let traj = move |k: usize| {
+        let th = 0.02 * k as f64;
+        centre + Vector3::new(20.0 * th.cos(), 20.0 * th.sin(), 2.0 * th.sin())
+    };
+    let mut g = c.benchmark_group("mpc");
+    for horizon in [10, 15, 25] {
+        let config = MpcConfig {
+            horizon,
+            ..MpcConfig::default()
+        };
+        let mut mpc = Mpc::new(config, map.clone(), &model, RealTimeInverter::default()).unwrap();
+        let mut k = 0usize;
+        g.bench_with_input(BenchmarkId::new("step", horizon), &horizon, |b, _| {
+            b.iter(|| {
+                k += 1;
+                let p = traj(k) + Vector3::new(0.5, -0.3, 0.2);
+                black_box(mpc.step(&traj(k), &|j| traj(k + j), Some(&p), 0.02).command)
+            })
+        });
+        assert_eq!(mpc.stats.fallbacks, 0, "every benchmarked QP solved");
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -102,7 +102,9 @@ use crate::static_map::StaticMap;
 /// The default horizon N, periods (0.3 s at 50 Hz).
 pub const DEFAULT_HORIZON: usize = 15;
 
-/// Settings of an [`Mpc`].
+/// Settings of an [`Mpc`]. The defaults are tuned on the default simulated unit
+/// (docs/mpc.md: a grid over N, λ_ΔP, L and λ_FF on noise seed 0, scored on the 100 mm/s
+/// helix and lemniscate; the evaluation seeds 1-3 were not used).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MpcConfig {
     /// Horizon N, periods (1-50; 10-25 at 50 Hz is the useful range).
@@ -126,10 +128,10 @@ impl Default for MpcConfig {
     fn default() -> Self {
         Self {
             horizon: DEFAULT_HORIZON,
-            lambda_dp: 10.0,
+            lambda_dp: 3e4,
             lambda_ff: 0.1,
             rate_limit: 2000.0,
-            observer_gain: 1.0,
+            observer_gain: 0.1,
             p_max: crate::P_MAX_KPA,
             max_iter: 50,
         }
@@ -215,6 +217,9 @@ pub struct MpcStats {
     pub fallbacks: usize,
     /// Interior-point iterations of the last solve.
     pub last_iterations: u32,
+    /// The most interior-point iterations any solve took (a deterministic measure of the
+    /// worst period's work, unlike its wall time).
+    pub max_iterations: u32,
     /// Whether the last period's command came from a solved QP.
     pub last_solved: bool,
 }
@@ -631,6 +636,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
         qp.solve();
         let sol = &qp.solution;
         self.stats.last_iterations = sol.iterations;
+        self.stats.max_iterations = self.stats.max_iterations.max(sol.iterations);
         let ok = matches!(
             sol.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
@@ -838,7 +844,8 @@ mod tests {
         // causality: a decision moves only later measurements
         for j in 0..config.horizon {
             for i in j + 1..config.horizon {
-                assert_eq!(gamma.fixed_view::<3, 3>(3 * j, 3 * i).norm(), 0.0);
+                let block = gamma.fixed_view::<3, 3>(3 * j, 3 * i);
+                assert!(block.iter().all(|v| v.abs() < f64::MIN_POSITIVE), "{block}");
             }
         }
     }

@@ -78,7 +78,10 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
         let mut checksum = 0.0;
         for k in 10..10 + periods {
             let y = (k % 17 != 3).then(|| traj(k) + Vector3::new(0.5, -0.3, 0.2));
-            checksum += mpc.step(&traj(k), &|j| traj(k + j), y.as_ref(), 0.02).command.kpa()[0];
+            checksum += mpc
+                .step(&traj(k), &|j| traj(k + j), y.as_ref(), 0.02)
+                .command
+                .kpa()[0];
         }
         let per_period = (ALLOCATIONS.load(Ordering::SeqCst) - before) as f64 / periods as f64;
         assert!(checksum.is_finite());

@@ -68,8 +68,8 @@ proptest! {
             if absurd { r } else { centre + r * 0.1 }
         };
         let mut last = Vector3::zeros();
-        for k in 0..refs.len() {
-            let measured = offsets[k].map(|o| at(k) + Vector3::from(o));
+        for (k, offset) in offsets.iter().take(refs.len()).enumerate() {
+            let measured = offset.map(|o| at(k) + Vector3::from(o));
             let out = mpc.step(&at(k), &|j| at(k + j), measured.as_ref(), 0.02);
             let cmd = out.command.as_vector();
             if let Err(e) = check(&cmd, &last, p_max, rate * 0.02) {
