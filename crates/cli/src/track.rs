@@ -419,6 +419,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             bail!("--{name} must be a finite number ≥ 0, got {v}");
         }
     }
+    if args.controller == ControllerArg::Mpc && args.mode != ModeArg::FfFb {
+        bail!(
+            "--mode selects the parts of the PI; the MPC always uses its feedforward and its model"
+        );
+    }
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
     let traj = trajectory(
         &args.trajectory,

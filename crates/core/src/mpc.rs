@@ -50,13 +50,16 @@
 //! **Disturbance (offset-free).** A small observer on a constant disturbance at the model's
 //! one-step prediction: `d̂_k = d̂_{k−1} + L (p_k − p̂_{k|k−1})`, where `p̂_{k|k−1}` is (a) at
 //! j = 0 evaluated at the previous period with the command actually sent (it includes
-//! `d̂_{k−1}`). With L = 1 (the default) this is exactly "the last measurement minus its
-//! one-step prediction" by the model alone. `d̂` is held constant over the horizon and
-//! enters every step of (a), so the predicted residual history carries it as the measured
-//! one does: at a steady state the prediction is stationary and equal to the measurement,
-//! which is what makes the loop offset-free (an output offset added after a clean model
-//! propagation would not be stationary, and on a residual model close to an integrator
-//! would be nearly unobservable).
+//! `d̂_{k−1}`). With L = 1 this is exactly "the last measurement minus its one-step
+//! prediction" by the model alone. `d̂` is held constant over the horizon and enters every
+//! step of (a), so the predicted residual history carries it as the measured one does: at a
+//! steady state the prediction is stationary and equal to the measurement, which is what
+//! makes the loop offset-free (an output offset added after a clean model propagation would
+//! not be stationary: the clean prediction drifts to the model's own equilibrium residual).
+//! The default L = 0.1 filters: the identified residual model is close to an integrator
+//! (Σ F_l ≈ 0.93 I), so a one-step error held over the horizon is extrapolated up to
+//! N-fold, and with L = 1 the measurement noise alone makes the loop oscillate on the
+//! default simulated unit (docs/mpc.md).
 //!
 //! **Cost and constraints.** With `p_ref,k+m` the previewed references and `P_{k−1}` the
 //! last command sent,
