@@ -261,6 +261,15 @@ pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
         jitter,
         interrupted,
         trip: None,
+        controller: "pi".into(),
+        horizon: None,
+        step_ns_median: f64::NAN,
+        step_ns_max: f64::NAN,
+        step_ns_max_at_s: f64::NAN,
+        step_cpu_ns_median: f64::NAN,
+        step_cpu_ns_max: f64::NAN,
+        qp_fallbacks: None,
+        qp_iterations_max: None,
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")

@@ -58,6 +58,8 @@ fn sim_args(model: &Path, unit: u64, trajectory: String, out: PathBuf) -> track:
         out,
         json: false,
         no_guard: false,
+        controller: track::ControllerArg::Pi,
+        mpc: track::MpcArgs::default(),
         obstacle: None,
         obstacle_distance: track::ObstacleDistanceArg::Reference,
         realtime: false,

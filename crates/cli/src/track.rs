@@ -1,21 +1,25 @@
 //! `softctl track`: a reference trajectory on any plant with the paper's controller
-//! (Section IV-A, Fig. 7-8, Table II), writing `run/log.csv`, `run/summary.json` and figures.
+//! (Section IV-A, Fig. 7-8, Table II) or, with `--controller mpc`, the model-predictive
+//! controller (docs/mpc.md), writing `run/log.csv`, `run/summary.json` and figures.
 
 use std::fs::File;
 use std::io::{LineWriter, Write};
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::closed_loop::{
-    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_guarded,
+    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_tracking,
 };
-use softctl_core::controller::FeedforwardSolver;
-use softctl_core::controller::{Controller, ControllerConfig, Mode};
+use softctl_core::controller::{
+    ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
+};
 use softctl_core::feedback::{FeedbackMap, Gains};
 use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
 use softctl_core::model::LearnedModel;
+use softctl_core::mpc::{Mpc, MpcConfig};
 use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
 use crate::model_io::read_model;
@@ -73,6 +77,151 @@ impl From<ObstacleDistanceArg> for softctl_core::obstacle::DistanceFrom {
     }
 }
 
+/// Controllers on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerArg {
+    /// The paper's feedforward + task-space PI (eq. 6, 12-15).
+    Pi,
+    /// Model-predictive control on the learned model (docs/mpc.md; beyond the paper).
+    Mpc,
+}
+
+/// The MPC's settings on the command line (used with `--controller mpc`).
+#[derive(Debug, Clone, Copy, clap::Args)]
+pub struct MpcArgs {
+    /// MPC horizon N, periods (10-25 at 50 Hz).
+    #[arg(long, default_value_t = softctl_core::mpc::DEFAULT_HORIZON)]
+    pub horizon: usize,
+    /// MPC weight λ_ΔP of the command changes ‖ΔP/P_max‖², mm².
+    #[arg(long, default_value_t = MpcConfig::default().lambda_dp)]
+    pub mpc_lambda_dp: f64,
+    /// MPC weight λ_FF of the departure from the feedforward ‖(P − P_FF)/P_max‖², mm².
+    #[arg(long, default_value_t = MpcConfig::default().lambda_ff)]
+    pub mpc_lambda_ff: f64,
+    /// MPC rate limit per chamber, kPa/s.
+    #[arg(long, default_value_t = MpcConfig::default().rate_limit)]
+    pub mpc_rate: f64,
+    /// Gain of the MPC's disturbance observer in (0, 1] (1: the last one-step error).
+    #[arg(long, default_value_t = MpcConfig::default().observer_gain)]
+    pub mpc_observer: f64,
+}
+
+impl Default for MpcArgs {
+    fn default() -> Self {
+        let c = MpcConfig::default();
+        Self {
+            horizon: c.horizon,
+            mpc_lambda_dp: c.lambda_dp,
+            mpc_lambda_ff: c.lambda_ff,
+            mpc_rate: c.rate_limit,
+            mpc_observer: c.observer_gain,
+        }
+    }
+}
+
+/// A controller that measures every step (the binary may read the clock; the core may
+/// not): its wall time, and the CPU time of the thread running it, which leaves out the
+/// time the thread waited for a core (on a shared machine the wall time's maximum is that
+/// of the scheduler, not of the controller).
+#[derive(Debug)]
+pub struct Timed<C> {
+    /// The controller.
+    pub inner: C,
+    /// Wall time of each step, ns.
+    pub step_ns: Vec<f64>,
+    /// Thread CPU time of each step, ns.
+    pub step_cpu_ns: Vec<f64>,
+}
+
+impl<C> Timed<C> {
+    /// `inner` with room for `steps` measurements.
+    pub fn new(inner: C, steps: usize) -> Self {
+        Self {
+            inner,
+            step_ns: Vec::with_capacity(steps),
+            step_cpu_ns: Vec::with_capacity(steps),
+        }
+    }
+}
+
+impl<C: TrackingController> TrackingController for Timed<C> {
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        let cpu = cpu_time::ThreadTime::now();
+        let start = Instant::now();
+        let out = self.inner.step(reference, preview, measurement, dt);
+        self.step_ns.push(start.elapsed().as_secs_f64() * 1e9);
+        self.step_cpu_ns.push(cpu.elapsed().as_secs_f64() * 1e9);
+        out
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+        self.step_ns.clear();
+        self.step_cpu_ns.clear();
+    }
+}
+
+/// The controller chosen with `--controller`. One per run, so the variants' sizes do not
+/// matter.
+#[derive(Debug)]
+#[allow(clippy::large_enum_variant)]
+pub enum AnyController {
+    /// The paper's PI.
+    Pi(Controller<Solver>),
+    /// The MPC.
+    Mpc(Mpc<Solver>),
+}
+
+impl AnyController {
+    /// The MPC's solve counters (MPC only).
+    pub fn mpc_stats(&self) -> Option<softctl_core::mpc::MpcStats> {
+        match self {
+            AnyController::Pi(_) => None,
+            AnyController::Mpc(m) => Some(m.stats),
+        }
+    }
+}
+
+impl TrackingController for AnyController {
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        match self {
+            AnyController::Pi(c) => {
+                TrackingController::step(c, reference, preview, measurement, dt)
+            }
+            AnyController::Mpc(c) => c.step(reference, preview, measurement, dt),
+        }
+    }
+
+    fn reset(&mut self) {
+        match self {
+            AnyController::Pi(c) => TrackingController::reset(c),
+            AnyController::Mpc(c) => c.reset(),
+        }
+    }
+}
+
+/// Median and maximum of step times, ns (0 for none), and the index of the maximum.
+pub fn median_max(times: &[f64]) -> (f64, f64, usize) {
+    let Some((at, max)) = times.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+        return (0.0, 0.0, 0);
+    };
+    let mut v = times.to_vec();
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], *max, at)
+}
+
 /// Feedforward solvers on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum InversionArg {
@@ -109,6 +258,12 @@ impl FeedforwardSolver for Solver {
             Solver::Realtime(s) => FeedforwardSolver::reset(s),
         }
     }
+    fn warm_start(&mut self, previous: &Vector3<f64>) {
+        match self {
+            Solver::Offline(s) => s.warm_start(previous),
+            Solver::Realtime(s) => s.warm_start(previous),
+        }
+    }
 }
 
 /// Arguments of `softctl track`.
@@ -128,7 +283,12 @@ pub struct Args {
     /// Path speed, mm/s (circle: ignored, 0.1 Hz).
     #[arg(long, default_value_t = 10.0)]
     pub speed: f64,
-    /// Controller mode.
+    /// Controller: the paper's PI (default) or model-predictive control.
+    #[arg(long, value_enum, default_value = "pi")]
+    pub controller: ControllerArg,
+    #[command(flatten)]
+    pub mpc: MpcArgs,
+    /// Controller mode (PI only).
     #[arg(long, value_enum, default_value = "ff+fb")]
     pub mode: ModeArg,
     /// Proportional gain (K_P = kp·I; default: least predicted ρ(A_aug), docs/stability.md).
@@ -231,6 +391,24 @@ pub struct Summary {
     /// Whether Ctrl-C ended the run early (`--realtime`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub interrupted: Option<bool>,
+    /// `pi` or `mpc`.
+    pub controller: String,
+    /// MPC horizon, periods (MPC only).
+    pub horizon: Option<usize>,
+    /// Median wall time of one controller step, ns.
+    pub step_ns_median: f64,
+    /// Longest controller step, ns.
+    pub step_ns_max: f64,
+    /// When the longest step ran (loop time, s).
+    pub step_ns_max_at_s: f64,
+    /// Median thread CPU time of one controller step, ns (without waits for a core).
+    pub step_cpu_ns_median: f64,
+    /// Longest thread CPU time of a controller step, ns.
+    pub step_cpu_ns_max: f64,
+    /// MPC periods that sent the clamped feedforward because the QP did not solve (MPC only).
+    pub qp_fallbacks: Option<usize>,
+    /// The most interior-point iterations of any MPC period (MPC only).
+    pub qp_iterations_max: Option<u32>,
 }
 
 /// The trajectory named on the command line, sized for `model`'s workspace, starting at
@@ -270,9 +448,27 @@ pub fn trajectory(
     Ok(t)
 }
 
+/// The MPC settings of `args` with the pressure limit `p_max` (kPa).
+pub fn mpc_config(args: &MpcArgs, p_max: f64) -> Result<MpcConfig> {
+    let c = MpcConfig {
+        horizon: args.horizon,
+        lambda_dp: args.mpc_lambda_dp,
+        lambda_ff: args.mpc_lambda_ff,
+        rate_limit: args.mpc_rate,
+        observer_gain: args.mpc_observer,
+        p_max,
+        ..MpcConfig::default()
+    };
+    c.validate()?;
+    Ok(c)
+}
+
 /// Runs one tracking experiment; returns the summary and the log rows.
 pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     if args.obstacle.is_some() || args.realtime {
+        if args.controller == ControllerArg::Mpc {
+            bail!("--controller mpc does not run with --obstacle or --realtime yet (the PI does)");
+        }
         let (s, rows) = crate::guided::track_guided(args)?;
         return Ok((s, rows.into_iter().map(|r| r.row).collect()));
     }
@@ -284,6 +480,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     }
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
         bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    if args.controller == ControllerArg::Mpc && args.mode != ModeArg::FfFb {
+        bail!(
+            "--mode selects the parts of the PI; the MPC always uses its feedforward and its model"
+        );
     }
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
     let traj = trajectory(
@@ -316,11 +517,27 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
     };
-    let mut controller = Controller::new(config, model.map.clone(), m_paper, solver);
     let mut steps = (traj.duration() / plant.dt()).ceil() as usize;
     if let Some(d) = args.duration {
         steps = steps.min((d / plant.dt()).round() as usize);
     }
+    let mut controller = Timed::new(
+        match args.controller {
+            ControllerArg::Pi => {
+                AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver))
+            }
+            ControllerArg::Mpc => AnyController::Mpc(
+                Mpc::new(
+                    mpc_config(&args.mpc, config.p_max)?,
+                    model.map.clone(),
+                    &model.residual,
+                    solver,
+                )
+                .context("cannot build the MPC")?,
+            ),
+        },
+        steps,
+    );
     let mut rows = Vec::with_capacity(steps);
     let reference = |t: f64| traj.position(t);
     let mut divergence = DivergenceGuard::standard();
@@ -330,7 +547,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         guards.push(&mut divergence);
     }
     let mut guards = Guards(guards);
-    let summary: RunSummary = run_guarded(
+    let summary: RunSummary = run_tracking(
         &mut *plant,
         &mut controller,
         &reference,
@@ -349,6 +566,9 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             log_path.display()
         )
     })?;
+    let (step_ns_median, step_ns_max, max_at) = median_max(&controller.step_ns);
+    let (step_cpu_ns_median, step_cpu_ns_max, _) = median_max(&controller.step_cpu_ns);
+    let stats = controller.inner.mpc_stats();
     let _ = plant.stop();
     log.flush()?;
     let s = Summary {
@@ -377,6 +597,15 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         obstacle: None,
         jitter: None,
         interrupted: None,
+        controller: format!("{:?}", args.controller).to_lowercase(),
+        horizon: (args.controller == ControllerArg::Mpc).then_some(args.mpc.horizon),
+        step_ns_median,
+        step_ns_max,
+        step_ns_max_at_s: max_at as f64 * plant.dt(),
+        step_cpu_ns_median,
+        step_cpu_ns_max,
+        qp_fallbacks: stats.map(|s| s.fallbacks),
+        qp_iterations_max: stats.map(|s| s.max_iterations),
     };
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
@@ -453,20 +682,25 @@ pub fn run_cli(args: Args) -> Result<()> {
         println!("{}", serde_json::to_string(&s)?);
     } else {
         println!(
-            "{} at {} ({}, {} map, K_P {}, K_I {}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s",
+            "{} at {} ({}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s; step median {:.3} ms, longest {:.2} ms",
             s.trajectory,
             s.speed_mm_s
                 .map_or("0.1 Hz".into(), |v| format!("{v} mm/s")),
-            s.mode,
-            s.feedback_map,
-            s.kp,
-            s.ki,
+            match s.horizon {
+                Some(n) => format!("MPC, horizon {n}"),
+                None => format!(
+                    "{}, {} map, K_P {}, K_I {}",
+                    s.mode, s.feedback_map, s.kp, s.ki
+                ),
+            },
             s.rmse_mm,
             s.rmse_axis_mm["x"].as_f64().unwrap_or(f64::NAN),
             s.rmse_axis_mm["y"].as_f64().unwrap_or(f64::NAN),
             s.rmse_axis_mm["z"].as_f64().unwrap_or(f64::NAN),
             s.max_error_mm,
-            s.saturation_s
+            s.saturation_s,
+            s.step_ns_median / 1e6,
+            s.step_ns_max / 1e6
         );
         eprintln!("log, summary and figures in {}", args.out.display());
     }

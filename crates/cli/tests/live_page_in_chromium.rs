@@ -341,7 +341,11 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
         "projected {projected:?} stayed at the reference {reference:?} with an obstacle at {obstacle:?}"
     );
     assert!(dist(projected, no_obstacle) > 5.0);
-    assert!(state["L"].as_f64().unwrap() < 100.0);
+    // L is null in a state whose tip is a marker dropout: wait for a measured one
+    cdp.wait_for(
+        "softctl.last.L !== null && softctl.last.L < 100",
+        Duration::from_secs(5),
+    );
 
     // 5. the screenshot, once the error line of step 3 has cleared (3 s)
     cdp.wait_for(

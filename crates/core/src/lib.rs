@@ -26,6 +26,7 @@
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
+//! | [`mpc`] | beyond the paper: model-predictive control on the learned model (QP per period) |
 //! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
 //! | [`user_motion`] | Section IV-B, Fig. 9: smooth and step-like user motion with a target peak acceleration |
 //! | [`obstacle`] | Section IV-B, eq. (20): obstacle blending, r_in / r_out, p_safe, w |
@@ -42,6 +43,7 @@ pub mod identify;
 pub mod inversion;
 pub mod linalg;
 pub mod model;
+pub mod mpc;
 pub mod obstacle;
 pub mod plant;
 pub mod reference;
