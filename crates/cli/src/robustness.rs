@@ -62,10 +62,12 @@ pub struct UnitResult {
     pub pi_default: Vec<f64>,
     /// PI, gains tuned on this unit's model.
     pub pi_tuned: Vec<f64>,
+    /// MPC on this unit's model (default settings, docs/mpc.md).
+    pub mpc: Vec<f64>,
     /// The tuned gains' diagonal means (K_P, K_I).
     pub tuned: (f64, f64),
-    /// Runs the guard stopped, by controller (paper, default, tuned).
-    pub trips: [usize; 3],
+    /// Runs the guard stopped, by controller (paper, default, tuned, MPC).
+    pub trips: [usize; 4],
 }
 
 /// Drift result of one unit: RMSE after the drift, old model vs re-identified, mm.
@@ -152,6 +154,45 @@ fn track(model: &LearnedModel, unit: u64, task: &TuneTask, gains: &Gains) -> Res
         )?;
         sum += rmse / 3.0;
         trips += usize::from(tripped);
+    }
+    Ok((sum, trips))
+}
+
+/// Mean RMSE over noise seeds 1-3 of `task` on a fresh `unit` with the MPC, and the trips.
+fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, usize)> {
+    use softctl_core::mpc::{Mpc, MpcConfig};
+    let plant = PlantArgs {
+        unit,
+        ..PlantArgs::default()
+    };
+    let (mut sum, mut trips) = (0.0, 0);
+    for seed in 1..=3 {
+        let (mut p, _) = crate::plant_spec::open(&plant, seed)?;
+        let dt = p.dt();
+        let mut c = Mpc::new(
+            MpcConfig {
+                p_max: p.p_max().min(model.p_max),
+                ..MpcConfig::default()
+            },
+            model.map.clone(),
+            &model.residual,
+            OfflineInverter::default(),
+        )?;
+        let refs = &task.references;
+        let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
+        let mut guard = DivergenceGuard::standard();
+        let s = softctl_core::closed_loop::run_tracking(
+            &mut *p,
+            &mut c,
+            &reference,
+            refs.len(),
+            task.score_from as f64 * dt,
+            None,
+            &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
+            Some(&mut guard),
+        )?;
+        sum += s.rmse / 3.0;
+        trips += usize::from(s.trip.is_some());
     }
     Ok((sum, trips))
 }
@@ -253,8 +294,9 @@ pub fn unit(u: u64) -> Result<UnitResult> {
         pi_paper: Vec::new(),
         pi_default: Vec::new(),
         pi_tuned: Vec::new(),
+        mpc: Vec::new(),
         tuned: (tuned.k_p.diagonal().mean(), tuned.k_i.diagonal().mean()),
-        trips: [0; 3],
+        trips: [0; 4],
     };
     for t in &tasks {
         for (i, g) in [Gains::paper(), Gains::default_jacobian(), tuned]
@@ -269,6 +311,9 @@ pub fn unit(u: u64) -> Result<UnitResult> {
                 _ => r.pi_tuned.push(rmse),
             }
         }
+        let (rmse, trips) = track_mpc(&model, u, t)?;
+        r.mpc.push(rmse);
+        r.trips[3] += trips;
     }
     Ok(r)
 }
@@ -406,7 +451,7 @@ pub fn markdown(units: &[UnitResult], drift: &[DriftResult]) -> String {
     };
     let _ = writeln!(
         md,
-        "| trajectory | PI, paper gains: median / p90 | PI, default gains | PI, tuned per unit | runs stopped (paper / default / tuned) |\n|---|---|---|---|---|"
+        "| trajectory | PI, paper gains: median / p90 | PI, default gains | PI, tuned per unit | MPC | runs stopped (paper / default / tuned / MPC) |\n|---|---|---|---|---|---|"
     );
     for (i, name) in first.tasks.iter().enumerate() {
         let col = |f: &dyn Fn(&UnitResult) -> f64| {
@@ -417,13 +462,15 @@ pub fn markdown(units: &[UnitResult], drift: &[DriftResult]) -> String {
         let trips = |k: usize| units.iter().map(|u| u.trips[k]).sum::<usize>();
         let _ = writeln!(
             md,
-            "| {name} | {} | {} | {} | {} / {} / {} of {} |",
+            "| {name} | {} | {} | {} | {} | {} / {} / {} / {} of {} |",
             col(&|u| u.pi_paper[i]),
             col(&|u| u.pi_default[i]),
             col(&|u| u.pi_tuned[i]),
+            col(&|u| u.mpc[i]),
             trips(0),
             trips(1),
             trips(2),
+            trips(3),
             3 * units.len()
         );
     }
