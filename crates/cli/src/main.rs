@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod bench;
+mod beyond;
 mod characterize;
 mod collect;
 mod guided;

@@ -707,6 +707,21 @@ pub fn run(args: Args) -> Result<()> {
     eprintln!("    interactive: user-guided motion and obstacle avoidance (Section IV-B)");
     let interactive = crate::interactive::experiments(&mut md, &model_path, args.unit, &runs)?;
     extra.insert("interactive".into(), interactive);
+    eprintln!("    beyond the paper: MPC, tuned gains, robustness over units");
+    let plant = PlantArgs {
+        unit: args.unit,
+        ..PlantArgs::default()
+    };
+    let (body, beyond) = crate::beyond::beyond(
+        &model_path,
+        &args.out.join("stability").join("model_tr5.json"),
+        &plant,
+        &runs,
+        4,
+    )?;
+    md.push_str("## Beyond the paper: MPC, stability-constrained tuning, robustness (issue 9)\n\n");
+    md.push_str(&body);
+    extra.insert("beyond".into(), beyond);
     let path = args.out.join("README.md");
     std::fs::write(&path, &md).with_context(|| format!("cannot write {}", path.display()))?;
     let json = args.out.join("summary.json");
