@@ -122,6 +122,28 @@ pub fn noise_seed(seed: u64) -> u64 {
 /// Runs the collection; on an interruption or a plant failure the CSV holds every row
 /// measured so far, the metadata says why it stopped, and the error is returned.
 pub fn collect(args: &Args) -> Result<Collected> {
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} samples, {elapsed} elapsed, eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_message(format!("collect {}", args.out.display()));
+        bar
+    };
+    let done = collect_with(args, &bar);
+    bar.finish_and_clear();
+    done
+}
+
+/// [`collect`] reporting progress on `bar` (its length is set to the number of samples,
+/// `args.quiet` is not consulted), for `reproduce`'s stage bar.
+pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     let config = StaircaseConfig {
         seconds: args.seconds,
         hold: args.hold,
@@ -176,19 +198,7 @@ pub fn collect(args: &Args) -> Result<Collected> {
     write_meta(&meta_file, &meta)?;
     let mut writer = DatasetWriter::new(LineWriter::new(file))
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(staircase.len() as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{msg} [{bar:40}] {pos}/{len} samples, {elapsed} elapsed, eta {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_message(format!("collect {}", args.out.display()));
+    bar.set_length(staircase.len() as u64);
     let mut samples = Vec::with_capacity(staircase.len());
     let mut measurement = plant.info().initial;
     let p_max = plant.p_max().min(args.p_max);
@@ -222,7 +232,7 @@ pub fn collect(args: &Args) -> Result<Collected> {
             bar.set_position(k as u64);
         }
     }
-    bar.finish_and_clear();
+    bar.set_position(samples.len() as u64);
     let _ = plant.stop();
     writer
         .finish()

@@ -348,7 +348,10 @@ pub struct History {
 
 /// Runs every screened set on the plant: the 0.1 Hz circle for `duration` s, FF+FB with
 /// the set's gains, the standard divergence guard (vent and stop), and classifies
-/// the error history. Noise seed `seed + index`. Returns the histories in order.
+/// the error history. Noise seed `seed + index`. Up to `jobs` runs at once (each on its
+/// own plant: use 1 for an exec plant that is one rig, [`jobs_for`]). Returns the
+/// histories in order.
+#[allow(clippy::too_many_arguments)]
 pub fn validate(
     model: &LearnedModel,
     map: FeedbackMap,
@@ -356,6 +359,7 @@ pub fn validate(
     sets: &mut [Screened],
     duration: f64,
     seed: u64,
+    jobs: usize,
     bar: &indicatif::ProgressBar,
 ) -> Result<Vec<History>> {
     // the reference and its feedforward are the same for every run: solve eq. (6) once
@@ -376,7 +380,7 @@ pub fn validate(
     let ff = Precomputed::new(&model.map, &refs, OfflineInverter::default());
     let settle_from = circle.tracking_start();
     let next = AtomicUsize::new(0);
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = jobs.max(1);
     let results: Vec<Result<(usize, Observation, History)>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads.min(sets.len()).max(1))
             .map(|_| {
@@ -423,6 +427,17 @@ pub fn validate(
         .enumerate()
         .map(|(i, h)| h.with_context(|| format!("validation run {i} did not finish")))
         .collect()
+}
+
+/// How many closed-loop runs may share the plant at once: one per core on the built-in
+/// simulator (each run has its own instance), one on an exec plant (which may be a single
+/// rig behind a bridge).
+pub fn jobs_for(plant: &PlantArgs) -> usize {
+    if plant.plant == "sim" {
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    } else {
+        1
+    }
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -651,6 +666,7 @@ pub fn run(args: Args) -> Result<()> {
             &mut screened,
             args.duration,
             args.seed,
+            jobs_for(&args.plant),
             &bar,
         )?);
         bar.finish_and_clear();

@@ -1,0 +1,444 @@
+//! Stages 3-4 of `reproduce`: reference tracking, Table II with Figs. 7-8 (Section IV-A),
+//! and the ablation of Table III. Every run is an ordinary `softctl track` run whose folder
+//! (`runs/table2_*`, `runs/table3_*`: log.csv, summary.json, figures) is kept for trial 1.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Result;
+use indicatif::ProgressBar;
+use serde_json::json;
+
+use super::{Ctx, parallel};
+use crate::paper;
+use crate::report::{Section, Table, compare_json, delta, delta_pct, num};
+use crate::track::{self, MapArg, ModeArg};
+
+/// One row of Table II: the default controller, and the same row with the paper's gains
+/// and with the literal feedback map.
+#[derive(Debug, Clone)]
+pub struct Table2Row {
+    /// Trajectory name.
+    pub trajectory: &'static str,
+    /// Path speed, mm/s.
+    pub speed: f64,
+    /// The paper's RMSE, mm.
+    pub paper: f64,
+    /// Mean RMSE over the trials, mm (default map and gains).
+    pub rmse: f64,
+    /// Each trial's RMSE, mm.
+    pub trials: Vec<f64>,
+    /// Mean RMSE against the noise-free tip, mm (simulator only).
+    pub rmse_true: Option<f64>,
+    /// Mean RMS of the measurement noise, mm (simulator only).
+    pub noise: Option<f64>,
+    /// Mean RMSE with the paper's gains K_P = 2, K_I = 5, mm.
+    pub paper_gains: f64,
+    /// Mean RMSE with the literal map M = C S_z B S_u⁻¹, mm.
+    pub paper_map: f64,
+    /// Trial 1's run folder, relative to the report.
+    pub dir: String,
+}
+
+/// One row of Table III: RMSE (mm) of FF only, FB only and FF+FB, each the mean of the
+/// trials.
+#[derive(Debug, Clone)]
+pub struct Table3Row {
+    /// Trajectory name.
+    pub trajectory: &'static str,
+    /// Path speed, mm/s.
+    pub speed: f64,
+    /// The paper's FF, FB, FF+FB.
+    pub paper: [f64; 3],
+    /// Ours.
+    pub rmse: [f64; 3],
+}
+
+/// One `track` run of a table: which row and variant it belongs to.
+struct Job {
+    row: usize,
+    variant: usize,
+    trial: usize,
+    args: track::Args,
+}
+
+/// What one run measured.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    rmse: f64,
+    rmse_true: Option<f64>,
+    noise: Option<f64>,
+}
+
+fn row_args(
+    ctx: &Ctx,
+    name: &str,
+    speed: f64,
+    mode: ModeArg,
+    map: MapArg,
+    gains: Option<(f64, f64)>,
+) -> track::Args {
+    let mut a = ctx.track_args();
+    a.trajectory = name.into();
+    a.speed = speed;
+    a.mode = mode;
+    a.feedback_map = map;
+    if let Some((kp, ki)) = gains {
+        a.kp = kp;
+        a.ki = ki;
+    }
+    // the literal map's loop saturates and chatters, and FB only oscillates for about
+    // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
+    // RMSE is comparable (the guard would stop both, as a rig should)
+    a.no_guard = map == MapArg::Paper || mode == ModeArg::Fb;
+    a
+}
+
+/// The jobs of every trial of every (row, variant): trial 1 writes into `dir`, the others
+/// into `dir.trialN`, removed once measured.
+fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
+    let mut out = Vec::new();
+    for (row, variants) in rows.iter().enumerate() {
+        for (variant, (args, dir)) in variants.iter().enumerate() {
+            for (trial, &seed) in ctx.seeds.trials.iter().enumerate() {
+                let out_dir = if trial == 0 {
+                    dir.clone()
+                } else {
+                    PathBuf::from(format!("{}.trial{}", dir.display(), trial + 1))
+                };
+                out.push(Job {
+                    row,
+                    variant,
+                    trial,
+                    args: track::Args {
+                        seed,
+                        out: out_dir,
+                        ..args.clone()
+                    },
+                });
+            }
+        }
+    }
+    out
+}
+
+fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &ProgressBar) -> Result<Vec<Measured>> {
+    parallel(ctx.jobs, jobs, bar, |job| {
+        let s = track::track(&job.args)?.0;
+        if job.trial > 0 {
+            let _ = std::fs::remove_dir_all(&job.args.out);
+        }
+        Ok(Measured {
+            rmse: s.rmse_mm,
+            rmse_true: s.rmse_true_mm,
+            noise: s.noise_rms_mm,
+        })
+    })
+}
+
+/// Mean over the trials of (row, variant).
+fn mean_of(
+    jobs: &[Job],
+    measured: &[Measured],
+    row: usize,
+    variant: usize,
+    f: impl Fn(&Measured) -> Option<f64>,
+) -> Option<f64> {
+    let v: Vec<Option<f64>> = jobs
+        .iter()
+        .zip(measured)
+        .filter(|(j, _)| j.row == row && j.variant == variant)
+        .map(|(_, m)| f(m))
+        .collect();
+    let n = v.len() as f64;
+    v.into_iter()
+        .sum::<Option<f64>>()
+        .map(|s| s / n)
+        .filter(|m| m.is_finite())
+}
+
+fn tag(name: &str, speed: f64) -> String {
+    format!("{name}_{speed}")
+}
+
+/// Runs of Table II (for the stage bar).
+pub fn table2_runs(ctx: &Ctx) -> usize {
+    paper::TABLE_II.len() * 3 * ctx.seeds.trials.len()
+}
+
+/// Runs of Table III.
+pub fn table3_runs(ctx: &Ctx) -> usize {
+    paper::TABLE_III.len() * 3 * ctx.seeds.trials.len()
+}
+
+/// Stage 3: Table II, three variants per row.
+pub fn table2(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table2Row>> {
+    let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_II
+        .iter()
+        .map(|&(name, speed, _)| {
+            let t = tag(name, speed);
+            vec![
+                (
+                    row_args(ctx, name, speed, ModeArg::FfFb, MapArg::Jacobian, None),
+                    ctx.runs.join(format!("table2_{t}")),
+                ),
+                (
+                    row_args(
+                        ctx,
+                        name,
+                        speed,
+                        ModeArg::FfFb,
+                        MapArg::Jacobian,
+                        Some(paper::GAINS),
+                    ),
+                    ctx.runs.join(format!("table2_gains25_{t}")),
+                ),
+                (
+                    row_args(ctx, name, speed, ModeArg::FfFb, MapArg::Paper, None),
+                    ctx.runs.join(format!("table2_paper_{t}")),
+                ),
+            ]
+        })
+        .collect();
+    let jobs = jobs(ctx, &rows);
+    let m = run_jobs(ctx, &jobs, bar)?;
+    Ok(paper::TABLE_II
+        .iter()
+        .enumerate()
+        .map(|(i, &(trajectory, speed, p))| {
+            let trials = jobs
+                .iter()
+                .zip(&m)
+                .filter(|(j, _)| j.row == i && j.variant == 0)
+                .map(|(_, m)| m.rmse)
+                .collect();
+            Table2Row {
+                trajectory,
+                speed,
+                paper: p,
+                rmse: mean_of(&jobs, &m, i, 0, |m| Some(m.rmse)).unwrap_or(f64::NAN),
+                trials,
+                rmse_true: mean_of(&jobs, &m, i, 0, |m| m.rmse_true),
+                noise: mean_of(&jobs, &m, i, 0, |m| m.noise),
+                paper_gains: mean_of(&jobs, &m, i, 1, |m| Some(m.rmse)).unwrap_or(f64::NAN),
+                paper_map: mean_of(&jobs, &m, i, 2, |m| Some(m.rmse)).unwrap_or(f64::NAN),
+                dir: format!("runs/table2_{}", tag(trajectory, speed)),
+            }
+        })
+        .collect())
+}
+
+/// Stage 4: Table III, FF only, FB only, FF+FB per row.
+pub fn table3(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table3Row>> {
+    let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_III
+        .iter()
+        .map(|&(name, speed, _)| {
+            [
+                (ModeArg::Ff, "ff"),
+                (ModeArg::Fb, "fb"),
+                (ModeArg::FfFb, "fffb"),
+            ]
+            .into_iter()
+            .map(|(mode, t)| {
+                (
+                    row_args(ctx, name, speed, mode, MapArg::Jacobian, None),
+                    ctx.runs.join(format!("table3_{}_{t}", tag(name, speed))),
+                )
+            })
+            .collect()
+        })
+        .collect();
+    let jobs = jobs(ctx, &rows);
+    let m = run_jobs(ctx, &jobs, bar)?;
+    Ok(paper::TABLE_III
+        .iter()
+        .enumerate()
+        .map(|(i, &(trajectory, speed, paper))| Table3Row {
+            trajectory,
+            speed,
+            paper,
+            rmse: [0, 1, 2].map(|v| mean_of(&jobs, &m, i, v, |m| Some(m.rmse)).unwrap_or(f64::NAN)),
+        })
+        .collect())
+}
+
+/// The Table II section, with Figs. 7 and 8 of the paper's three low-speed rows.
+pub fn table2_section(ctx: &Ctx, rows: &[Table2Row]) -> Section {
+    let n = ctx.seeds.trials.len();
+    let trials = if n == 1 {
+        "1 trial".to_string()
+    } else {
+        format!("mean of {n} trials")
+    };
+    let mut b = String::new();
+    let _ = writeln!(
+        b,
+        "RMSE of ‖p_ref − p‖ (mm) over the tracked part of each run, {trials} (noise seeds {}), FF+FB with softctl's default feedback map (the static map's Jacobian, docs/feedback.md) and gains K_P = {}, K_I = {} (least predicted ρ(A_aug), docs/stability.md). Δ on the RMSE. Beside it, the same rows with the paper's gains K_P = 2, K_I = 5 and with the literal map M = C S_z B S_u⁻¹.\n",
+        ctx.seeds
+            .trials
+            .iter()
+            .map(|s| s.to_string())
+            .collect::<Vec<_>>()
+            .join(", "),
+        softctl_core::feedback::DEFAULT_KP,
+        softctl_core::feedback::DEFAULT_KI
+    );
+    let mut t = Table::new(
+        &[
+            "trajectory",
+            "speed (mm/s)",
+            "ours",
+            "paper",
+            "Δ (mm)",
+            "Δ %",
+            "trials",
+            "vs noise-free tip",
+            "measurement noise",
+            "paper's gains (2, 5)",
+            "literal `paper` map",
+        ],
+        1,
+    );
+    for r in rows {
+        t.row([
+            r.trajectory.into(),
+            format!("{}", r.speed),
+            format!("**{}**", num(Some(r.rmse), 2)),
+            format!("{:.2}", r.paper),
+            delta(Some(r.rmse), r.paper, 2),
+            delta_pct(Some(r.rmse), r.paper),
+            r.trials
+                .iter()
+                .map(|v| format!("{v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            num(r.rmse_true, 2),
+            num(r.noise, 2),
+            num(Some(r.paper_gains), 2),
+            num(Some(r.paper_map), 2),
+        ]);
+    }
+    let _ = writeln!(b, "{t}");
+    let _ = writeln!(
+        b,
+        "\"measurement noise\" is the RMS of measured − noise-free tip over the same runs, and \"vs noise-free tip\" scores the same runs against what a perfect motion capture would have seen; both need the simulator's ground truth. The errors add in quadrature, so at low speed about {} mm of the measured RMSE is the motion capture's noise, which no controller can remove (see [differences](#differences)).\n",
+        num(rows.first().and_then(|r| r.noise), 1)
+    );
+    let _ = writeln!(
+        b,
+        "### Figs. 7-8: the paper's three low-speed rows (trial 1)\n\nDesired and measured tip paths (Fig. 7, here as two projections) and x, y, z histories (Fig. 8) for the staircase (6.5 mm/s), helix (10 mm/s) and lemniscate (10 mm/s).\n"
+    );
+    for (name, speed) in [("staircase", 6.5), ("helix", 10.0), ("lemniscate", 10.0)] {
+        let d = format!("runs/table2_{}", tag(name, speed));
+        let _ = writeln!(
+            b,
+            "![Fig. 7: {name} at {speed} mm/s, desired vs measured, X_A-Y_A]({d}/path_xy.svg)\n![Fig. 7: {name} at {speed} mm/s, X_A-Z_A]({d}/path_xz.svg)\n![Fig. 8: {name} at {speed} mm/s, x, y, z histories]({d}/history.svg)\n"
+        );
+    }
+    let _ = writeln!(
+        b,
+        "The 100 mm/s rows: [helix]({}/history.svg), [lemniscate]({}/history.svg); every run's log and figures are in its folder under `runs/` ([raw data](#files)).",
+        format_args!("runs/table2_{}", tag("helix", 100.0)),
+        format_args!("runs/table2_{}", tag("lemniscate", 100.0)),
+    );
+    Section::new("table2", "Table II: reference tracking (Section IV-A)", b)
+}
+
+/// The Table III section.
+pub fn table3_section(rows: &[Table3Row]) -> Section {
+    let mut b = String::new();
+    let _ = writeln!(
+        b,
+        "RMSE (mm) of the controller's parts alone and together, default map and gains, same trials as Table II. Δ = ours − paper per column, mm. FB only and the literal map run without the divergence guard so their RMSE is comparable (docs/tracking.md).\n"
+    );
+    let mut t = Table::new(
+        &[
+            "trajectory",
+            "speed (mm/s)",
+            "FF only: ours",
+            "paper",
+            "Δ",
+            "FB only: ours",
+            "paper",
+            "Δ",
+            "FF+FB: ours",
+            "paper",
+            "Δ",
+            "paper's order FF > FB > FF+FB",
+        ],
+        1,
+    );
+    for r in rows {
+        let mut cells = vec![r.trajectory.to_string(), format!("{}", r.speed)];
+        for i in 0..3 {
+            let v = if i == 2 {
+                format!("**{}**", num(Some(r.rmse[i]), 2))
+            } else {
+                num(Some(r.rmse[i]), 2)
+            };
+            cells.push(v);
+            cells.push(format!("{:.2}", r.paper[i]));
+            cells.push(delta(Some(r.rmse[i]), r.paper[i], 2));
+        }
+        let order = r.rmse[2] < r.rmse[1] && r.rmse[1] < r.rmse[0];
+        cells.push(if order { "yes" } else { "no" }.into());
+        t.row(cells);
+    }
+    let _ = writeln!(b, "{t}");
+    let lower = rows
+        .iter()
+        .all(|r| r.rmse[0] < r.paper[0] && r.rmse[1] < r.paper[1]);
+    let _ = writeln!(
+        b,
+        "The paper's finding is the order of the three (right-hand column): feedback matters more than feedforward, and both together are best.{} FB only has no feedforward pressure to linearise at and inverts the Jacobian at the pressure-cube centre; near the rest pose it oscillates for about 1.5 s after the start (docs/tracking.md).",
+        if lower {
+            " The parts alone score lower than on the rig on every row; the paper's rig is not available to say which of its properties (hysteresis, drift, marker noise) costs the feedforward the difference."
+        } else {
+            ""
+        }
+    );
+    Section::new("table3", "Table III: ablation", b)
+}
+
+/// `summary.json` → `table2`.
+pub fn table2_json(rows: &[Table2Row]) -> serde_json::Value {
+    json!(
+        rows.iter()
+            .map(|r| json!({
+                "trajectory": r.trajectory,
+                "speed": r.speed,
+                "rmse_mm": r.rmse,
+                "paper": r.paper,
+                "vs_paper": compare_json(Some(r.rmse), r.paper),
+                "trials": r.trials,
+                "rmse_true_mm": r.rmse_true,
+                "noise_rms_mm": r.noise,
+                "rmse_paper_gains_mm": r.paper_gains,
+                "rmse_paper_map_mm": r.paper_map,
+                "run": r.dir,
+            }))
+            .collect::<Vec<_>>()
+    )
+}
+
+/// `summary.json` → `table3`.
+pub fn table3_json(rows: &[Table3Row]) -> serde_json::Value {
+    json!(
+        rows.iter()
+            .map(|r| json!({
+                "trajectory": r.trajectory,
+                "speed": r.speed,
+                "ff": r.rmse[0],
+                "fb": r.rmse[1],
+                "ff_fb": r.rmse[2],
+                "paper": r.paper,
+                "vs_paper": {
+                    "ff": compare_json(Some(r.rmse[0]), r.paper[0]),
+                    "fb": compare_json(Some(r.rmse[1]), r.paper[1]),
+                    "ff_fb": compare_json(Some(r.rmse[2]), r.paper[2]),
+                },
+                "order_as_paper": r.rmse[2] < r.rmse[1] && r.rmse[1] < r.rmse[0],
+            }))
+            .collect::<Vec<_>>()
+    )
+}
