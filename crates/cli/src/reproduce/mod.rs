@@ -641,10 +641,17 @@ fn differences(
     }
     // 2. the marginal magnitude
     if let Some(m) = stab.magnitudes.get(1) {
+        let oscillating = m.majority == Some(softctl_core::validation::Observed::Oscillating);
         let _ = writeln!(
             b,
-            "- **K_P ~ 5, K_I ~ 5 is unstable here, not marginal** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; on the simulator these sets have ρ {} and were observed {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while t_r = 5 sees more of it and errs to the safe side (docs/stability.md). The other two magnitudes behave as in the paper.",
-            m.rho_range, m.observed
+            "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and were observed {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while t_r = 5 sees more of it and errs to the safe side (docs/stability.md). The other two magnitudes behave as in the paper.",
+            if oscillating {
+                "marginal, as in the paper"
+            } else {
+                "unstable here, not marginal"
+            },
+            m.rho_range,
+            m.observed
         );
     }
     // 3. L from the measured tip

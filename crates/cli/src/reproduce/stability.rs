@@ -226,7 +226,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
             "ρ, literal `paper` map",
             "observed with it",
         ],
-        3,
+        9,
     );
     for m in &r.magnitudes {
         let expect = paper_observation(m.paper);
@@ -333,7 +333,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
     let _ = writeln!(b, "{t}");
     let _ = writeln!(
         b,
-        "Where the model errs: with the paper's t_r = 2 it places the boundary about half a K_P unit too high at large K_I (sets predicted stable that oscillate); t_r = 5 captures more of the actuator's delay chain (tube, valve, one frame of camera latency) and errs the other way, conservatively. Most sets with ρ within {BAND} of 1 are low-K_I sets whose slowest mode is the integrator's, and they converge.\n"
+        "Where the model errs (on the full run of the default unit, docs/stability.md): with the paper's t_r = 2 it places the boundary about half a K_P unit too high at large K_I (sets predicted stable that oscillate); t_r = 5 captures more of the actuator's delay chain (tube, valve, one frame of camera latency) and errs the other way, conservatively. Most sets with ρ within {BAND} of 1 are low-K_I sets whose slowest mode is the integrator's, and they converge.\n"
     );
     let _ = writeln!(
         b,
