@@ -112,11 +112,11 @@ impl Plan {
     /// What this plan reduces against [`Plan::full`], one Markdown paragraph.
     pub fn describe(&self) -> String {
         let full = Self::full();
-        if !self.quick && self.staircase_seconds == full.staircase_seconds {
+        if !self.quick && same(self.staircase_seconds, full.staircase_seconds) {
             return "Full run: every experiment at the paper's size.".into();
         }
         let mut parts = Vec::new();
-        if self.staircase_seconds != full.staircase_seconds {
+        if !same(self.staircase_seconds, full.staircase_seconds) {
             parts.push(format!(
                 "a {:.0} s staircase instead of {:.0} s (fewer equilibria, so Table I and the workspace are noisier)",
                 self.staircase_seconds, full.staircase_seconds
@@ -146,6 +146,11 @@ impl Plan {
             parts.join("; ")
         )
     }
+}
+
+/// Whether two settings (seconds, mm/s) are the same number.
+fn same(a: f64, b: f64) -> bool {
+    (a - b).abs() < 1e-9
 }
 
 /// Every seed of a reproduction, derived from `--seed` s so that s = 0 is the report the
@@ -541,13 +546,12 @@ fn run_section(ctx: &Ctx, times: &[StageTime], total: f64) -> Section {
     if ctx.plan.quick {
         cmd.push_str(" --quick");
     }
-    if ctx.plan.staircase_seconds
-        != if ctx.plan.quick {
-            Plan::quick().staircase_seconds
-        } else {
-            Plan::full().staircase_seconds
-        }
-    {
+    let default_seconds = if ctx.plan.quick {
+        Plan::quick().staircase_seconds
+    } else {
+        Plan::full().staircase_seconds
+    };
+    if !same(ctx.plan.staircase_seconds, default_seconds) {
         let _ = write!(cmd, " --seconds {}", ctx.plan.staircase_seconds);
     }
     t.row(["rerun with".into(), format!("`{cmd}`")]);
@@ -629,7 +633,7 @@ fn differences(
     // 1. the noise floor of the low-speed rows
     if let Some(h) = table2
         .iter()
-        .find(|r| r.trajectory == "helix" && r.speed == 10.0)
+        .find(|r| r.trajectory == "helix" && same(r.speed, 10.0))
     {
         let _ = writeln!(
             b,
