@@ -20,17 +20,16 @@ fn main() {
         println!("cargo:rerun-if-changed=build.rs");
         return;
     };
-    // rerun when HEAD moves (checkout, commit) or the index changes (staging); the
-    // sources themselves are watched so that an edit marks the build dirty
-    for p in ["HEAD", "index"] {
-        if let Some(path) = git(&["-C", &manifest, "rev-parse", "--git-path", p]) {
-            let path = if Path::new(&path).is_absolute() {
-                path
-            } else {
-                dir.join(path).display().to_string()
-            };
-            println!("cargo:rerun-if-changed={path}");
-        }
+    // rerun when HEAD moves (checkout, commit); the sources themselves are watched so that
+    // an edit marks the build dirty. Not the index: `git status` may rewrite it, and it
+    // says nothing about what the binary is built from.
+    if let Some(path) = git(&["-C", &manifest, "rev-parse", "--git-path", "HEAD"]) {
+        let path = if Path::new(&path).is_absolute() {
+            path
+        } else {
+            dir.join(path).display().to_string()
+        };
+        println!("cargo:rerun-if-changed={path}");
     }
     let branch = git(&["-C", &manifest, "symbolic-ref", "-q", "HEAD"]);
     if let Some(path) = branch.and_then(|r| git(&["-C", &manifest, "rev-parse", "--git-path", &r]))
@@ -42,10 +41,17 @@ fn main() {
         };
         println!("cargo:rerun-if-changed={path}");
     }
-    // the workspace's crates (a directory is scanned recursively); edits elsewhere (docs)
-    // do not rebuild the binary and do not change what it runs
-    println!("cargo:rerun-if-changed={}", dir.join("..").display());
+    // the sources of the workspace's crates (a directory is scanned recursively); edits
+    // elsewhere (docs, tests) do not change what the binary runs and do not rebuild it
+    for krate in ["core", "sim", "hw", "cli"] {
+        println!(
+            "cargo:rerun-if-changed={}",
+            dir.join("..").join(krate).join("src").display()
+        );
+    }
+    // --no-optional-locks: status must not refresh the index behind cargo's back
     let dirty = git(&[
+        "--no-optional-locks",
         "-C",
         &manifest,
         "status",

@@ -356,7 +356,7 @@ mod tests {
         assert!(html.contains("<title>T &lt;1&gt;</title>"));
         assert!(html.contains("<section id=\"one\">"));
         assert!(html.contains("<a href=\"#two\">Second</a>"));
-        assert!(html.contains("<td>a|b</td>"));
+        assert!(html.contains("<td style=\"text-align: left\">a|b</td>"));
         assert!(html.contains("text-align: right"));
         assert!(html.contains("<img src=\"figures/a.svg\" alt=\"cap x\">"));
         assert!(html.contains("<figcaption>b</figcaption>"));

@@ -353,8 +353,18 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
 
 /// `summary.json` → `stability`.
 pub fn json(r: &StabilityResult) -> serde_json::Value {
+    let predicted = |v: &[Screened]| {
+        let n = |reg: Regime| v.iter().filter(|s| s.predicted == reg).count();
+        json!({
+            "stable": n(Regime::Stable),
+            "marginal": n(Regime::Marginal),
+            "unstable": n(Regime::Unstable),
+        })
+    };
     json!({
         "screened": r.screened.len(),
+        "predicted": predicted(&r.screened),
+        "predicted_tr5": predicted(&r.screened_long),
         "confusion": r.confusion,
         "agreement": r.confusion.agreement(),
         "confusion_tr5": r.confusion_long,
