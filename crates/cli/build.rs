@@ -16,7 +16,13 @@ fn git(args: &[&str]) -> Option<String> {
 fn main() {
     let manifest = std::env::var("CARGO_MANIFEST_DIR").unwrap_or_else(|_| ".".into());
     let dir = Path::new(&manifest);
-    let Some(commit) = git(&["-C", &manifest, "rev-parse", "--short=12", "HEAD"]) else {
+    // only this workspace's own checkout counts: a source tarball unpacked inside some
+    // other repository must not report that repository's commit
+    let ours = dir.join("../..").canonicalize().ok();
+    let top = git(&["-C", &manifest, "rev-parse", "--show-toplevel"])
+        .and_then(|t| Path::new(&t).canonicalize().ok());
+    let commit = git(&["-C", &manifest, "rev-parse", "--short=12", "HEAD"]);
+    let Some(commit) = commit.filter(|_| top.is_some() && top == ours) else {
         println!("cargo:rerun-if-changed=build.rs");
         return;
     };

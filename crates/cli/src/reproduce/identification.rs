@@ -129,9 +129,14 @@ pub fn sections(ctx: &Ctx, ident: &Identified) -> Vec<Section> {
     ));
 
     let mut b = String::new();
+    let best_cv = r
+        .static_cv_rmse
+        .iter()
+        .min_by(|a, b| a.1.total.total_cmp(&b.1.total))
+        .map_or("?".to_string(), |(d, _)| d.clone());
     let _ = writeln!(
         b,
-        "Static-map RMSE over the equilibria, mm, ridge λ = 1e-4 on the pressures scaled by P_max; total = √(x² + y² + z²) of the per-axis RMSEs, as the paper adds them up. Δ on the total. The 5-fold cross-validated total is ours only: it shows what the in-sample column hides, that beyond d = 3 the extra terms fit the holds' hysteresis.\n"
+        "Static-map RMSE over the equilibria, mm, ridge λ = 1e-4 on the pressures scaled by P_max; total = √(x² + y² + z²) of the per-axis RMSEs, as the paper adds them up. Δ on the total. The 5-fold cross-validated total is ours only: it shows what the in-sample column hides, that it is lowest at d = {best_cv} and beyond that the extra terms fit the holds' hysteresis and noise.\n"
     );
     let mut t = Table::new(
         &[
