@@ -648,14 +648,24 @@ fn differences(
         let oscillating = m.majority == Some(softctl_core::validation::Observed::Oscillating);
         let _ = writeln!(
             b,
-            "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and were observed {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while t_r = 5 sees more of it and errs to the safe side (docs/stability.md). The other two magnitudes behave as in the paper.",
+            "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and their runs were {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while t_r = 5 sees more of it and errs to the safe side (docs/stability.md). {}",
             if oscillating {
                 "marginal, as in the paper"
             } else {
                 "unstable here, not marginal"
             },
             m.rho_range,
-            m.observed
+            m.observed,
+            if stab
+                .magnitudes
+                .iter()
+                .enumerate()
+                .all(|(i, m)| i == 1 || m.same_as_paper)
+            {
+                "The other two magnitudes behave as in the paper."
+            } else {
+                "The other two magnitudes: see the table."
+            }
         );
     }
     // 3. L from the measured tip
@@ -676,7 +686,7 @@ fn differences(
         let reversed = smooth.rmse > step.rmse;
         let _ = writeln!(
             b,
-            "- **The user motions are generated, not recorded{}** ([Fig. 9](#user-motion)). There is no handheld marker, so the motions are seeded waypoints joined by quintic transitions, time-scaled to the paper's peak accelerations ({:.2} and {:.2} m/s² against 9.18 and 25.92). To reach 9 m/s² a smooth motion must keep moving quickly across the band (a ±60 mm sinusoid needs 2 Hz), whereas the step-like one holds still most of the time and its error comes from short jumps: RMSE {} and {} mm against the paper's 10.1 and 16.8 mm{}. The paper's hand motions are not published, so the shapes, not only the numbers, differ (docs/live.md).",
+            "- **The user motions are generated, not recorded{}** ([Fig. 9](#user-motion)). There is no handheld marker, so the motions are seeded waypoints joined by quintic transitions, time-scaled to the paper's peak accelerations ({:.2} and {:.2} m/s² against 9.18 and 25.92). To reach 9 m/s² a smooth motion must keep moving quickly across the band (a ±60 mm sinusoid needs 2 Hz), whereas the step-like one holds still most of the time and its error comes from short jumps (RMSE {} and {} mm against the paper's 10.1 and 16.8 mm{}). The paper's hand motions are not published, so the shapes, not only the numbers, differ (docs/live.md).",
             if reversed {
                 ", and their order is the paper's reversed"
             } else {
@@ -687,7 +697,7 @@ fn differences(
             num(Some(smooth.rmse), 1),
             num(Some(step.rmse), 1),
             if reversed {
-                ": the smooth one is the harder one here"
+                "; here the smooth one is the harder"
             } else {
                 ""
             },

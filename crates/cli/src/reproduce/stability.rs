@@ -42,10 +42,12 @@ pub struct Magnitude {
     pub rho_range: String,
     /// The same with t_r = 5.
     pub rho_range_long: String,
-    /// What the runs did, e.g. "9 conv. / 0 osc. / 1 div.".
+    /// What the runs did, e.g. "9 converging, 0 oscillating, 1 diverging".
     pub observed: String,
     /// The commonest observation.
     pub majority: Option<Observed>,
+    /// Whether the commonest observation is what the paper saw at this magnitude.
+    pub same_as_paper: bool,
     /// ρ range with the literal map.
     pub rho_range_paper_map: String,
     /// What the runs with the literal map did.
@@ -89,7 +91,7 @@ fn count_observed(v: &[Screened], o: Observed) -> usize {
 
 fn observed(v: &[Screened]) -> String {
     format!(
-        "{} conv. / {} osc. / {} div.",
+        "{} converging, {} oscillating, {} diverging",
         count_observed(v, Observed::Converging),
         count_observed(v, Observed::Oscillating),
         count_observed(v, Observed::Diverging)
@@ -182,6 +184,7 @@ pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<Stability
             rho_range_long: range(&b),
             observed: observed(&a),
             majority: majority(&a),
+            same_as_paper: majority(&a) == Some(paper_observation(paper)),
             rho_range_paper_map: range(&c),
             observed_paper_map: observed(&c),
             sets: [a, b, c],
@@ -230,8 +233,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
     );
     for m in &r.magnitudes {
         let expect = paper_observation(m.paper);
-        let same = m.majority == Some(expect);
-        let verdict = if same {
+        let verdict = if m.same_as_paper {
             "same".to_string()
         } else {
             format!(
@@ -378,7 +380,7 @@ pub fn json(r: &StabilityResult) -> serde_json::Value {
             "rho_range_tr5": m.rho_range_long,
             "observed": m.observed,
             "majority_observed": m.majority,
-            "same_as_paper": m.majority == Some(paper_observation(m.paper)),
+            "same_as_paper": m.same_as_paper,
             "rho_range_paper_map": m.rho_range_paper_map,
             "observed_paper_map": m.observed_paper_map,
             "default": m.sets[0],
