@@ -55,7 +55,8 @@ enum Command {
     /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
     /// (beyond the paper).
     Tune(tune::Args),
-    /// Run the paper's experiments on the simulator and write the report.
+    /// Run every experiment of the paper (on the simulator or any plant) and write the report,
+    /// report/index.html (docs/reproduce.md).
     Reproduce(reproduce::Args),
     /// The live view: a browser page with the virtual marker, the obstacle and the
     /// real-time loop (Section IV-B).
