@@ -348,7 +348,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
             "paper",
             "difference (default)",
         ],
-        1,
+        5,
     );
     if let [def, tip] = r.obstacle.as_slice() {
         let min = |o: &ObstacleRun| o.stats.min_distance_mm;
