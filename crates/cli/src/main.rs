@@ -14,10 +14,12 @@ mod guided;
 mod identify;
 mod interactive;
 mod model_io;
+mod paper;
 mod plant_spec;
 mod plot;
 mod progress;
 mod realtime;
+mod report;
 mod reproduce;
 mod rig_sim;
 mod robustness;
@@ -58,7 +60,8 @@ enum Command {
     Tune(tune::Args),
     /// Identify and track on many fabricated units, and under slow drift (beyond the paper).
     Robustness(robustness::Args),
-    /// Run the paper's experiments on the simulator and write the report.
+    /// Run every experiment of the paper (on the simulator or any plant) and write the report,
+    /// report/index.html (docs/reproduce.md).
     Reproduce(reproduce::Args),
     /// The live view: a browser page with the virtual marker, the obstacle and the
     /// real-time loop (Section IV-B).
