@@ -27,8 +27,8 @@ fn quick_report_loads_every_figure_and_table_in_chromium() {
     assert!(run.status.success(), "{}", common::show(&run));
     let stderr = String::from_utf8_lossy(&run.stderr);
     // one timing line per stage
-    for i in 1..=7 {
-        assert!(stderr.contains(&format!("[{i}/7] ")), "{stderr}");
+    for i in 1..=8 {
+        assert!(stderr.contains(&format!("[{i}/8] ")), "{stderr}");
     }
 
     // summary.json: every table
@@ -47,7 +47,7 @@ fn quick_report_loads_every_figure_and_table_in_chromium() {
     assert_eq!(len(&summary["stability"]["paper_magnitudes"]), 3);
     assert_eq!(len(&summary["interactive"]["user_motion"]), 2);
     assert_eq!(len(&summary["interactive"]["obstacle"]), 2);
-    assert_eq!(len(&summary["stages"]), 7);
+    assert_eq!(len(&summary["stages"]), 8);
     assert_eq!(summary["plan"]["quick"], json!(true));
     assert_eq!(summary["seeds"]["trials"], json!([1]));
     assert!(
@@ -109,6 +109,7 @@ fn quick_report_loads_every_figure_and_table_in_chromium() {
         "screening",
         "user-motion",
         "obstacle",
+        "beyond",
         "files",
     ] {
         assert!(
