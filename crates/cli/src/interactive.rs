@@ -32,6 +32,12 @@ pub const OBSTACLE_SPEED: f64 = 20.0;
 /// of the circle, so the nominal reference returns between the crossings).
 pub const OBSTACLE_REACH: f64 = 250.0;
 
+/// The report sections of these experiments (anchor, title), also when they fail.
+pub const SECTIONS: [(&str, &str); 2] = [
+    ("user-motion", "User-guided tracking (Section IV-B, Fig. 9)"),
+    ("obstacle", "Obstacle avoidance (Section IV-B, Fig. 10)"),
+];
+
 /// Closed-loop runs of [`experiments`]: two user motions, the obstacle with L from the
 /// reference and from the measured tip.
 pub const RUNS: usize = 4;
@@ -328,11 +334,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
         b,
         "\nBoth motions stay stable (no divergence, bounded commands). Why the numbers and their order differ from the paper's: [differences](#differences). Paths: `runs/user_*/path.csv`."
     );
-    let mut out = vec![Section::new(
-        "user-motion",
-        "User-guided tracking (Section IV-B, Fig. 9)",
-        b,
-    )];
+    let mut out = vec![Section::new(SECTIONS[0].0, SECTIONS[0].1, b)];
 
     let mut b = String::new();
     let (r_in, r_out, crossings) = paper::OBSTACLE;
@@ -419,11 +421,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
         b,
         "![Fig. 10(a): positions with the obstacle, L from the nominal reference](runs/obstacle_circle/fig10_positions.svg)\n![Fig. 10(b): distance L(t) with r_in, r_out and the active intervals](runs/obstacle_circle/fig10_distance.svg)\n![Fig. 10(b) with L from the measured tip, as the paper writes it](runs/obstacle_circle_paper_tip/fig10_distance.svg)\n"
     );
-    out.push(Section::new(
-        "obstacle",
-        "Obstacle avoidance (Section IV-B, Fig. 10)",
-        b,
-    ));
+    out.push(Section::new(SECTIONS[1].0, SECTIONS[1].1, b));
     out
 }
 

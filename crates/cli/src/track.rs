@@ -266,8 +266,25 @@ pub fn trajectory(
     Ok(t)
 }
 
-/// Runs one tracking experiment; returns the summary and the log rows.
+/// Runs one tracking experiment; returns the summary and the log rows. A run stopped by a
+/// safety trip is an error (after its log, summary and figures are written).
 pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
+    let (s, rows) = track_with_trips(args)?;
+    if let Some(t) = &s.trip {
+        bail!(
+            "run stopped at t = {:.2} s by a safety trip, the plant vented: {}; {} holds the log up to it",
+            t["t"].as_f64().unwrap_or(f64::NAN),
+            t["reason"].as_str().unwrap_or("?"),
+            args.out.join("log.csv").display()
+        );
+    }
+    Ok((s, rows))
+}
+
+/// [`track`], but a run stopped by a safety trip is returned with `Summary::trip` set (its
+/// RMSE covers the run up to the trip), so a batch of runs (`reproduce`) can report it
+/// and go on.
+pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     if args.obstacle.is_some() || args.realtime {
         let (s, rows) = crate::guided::track_guided(args)?;
         return Ok((s, rows.into_iter().map(|r| r.row).collect()));
@@ -372,14 +389,6 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
     figures(&args.out, &rows, &args.trajectory)?;
-    if let Some(t) = summary.trip {
-        bail!(
-            "run stopped at t = {:.2} s by a safety trip, the plant vented: {}; {} holds the log up to it",
-            t.t,
-            t.reason,
-            log_path.display()
-        );
-    }
     Ok((s, rows))
 }
 

@@ -128,7 +128,11 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
         Duration::from_secs(5),
     );
     std::thread::sleep(Duration::from_millis(500));
-    let state = cdp.eval("softctl.last");
+    // a frame with a tip measurement: L is null in the ~1.4 % of frames the simulated
+    // motion capture drops
+    let state = cdp.eval(
+        "(async () => { for (let i = 0; i < 100; i++) { const s = softctl.last; if (s.L !== null && s.tip) return s; await new Promise(r => setTimeout(r, 20)); } return softctl.last; })()",
+    );
     let projected = vec3(&state["projected"]);
     let reference = vec3(&state["reference"]);
     let obstacle = vec3(&state["obstacle"]);

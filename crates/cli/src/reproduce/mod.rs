@@ -399,12 +399,13 @@ pub fn run(args: Args) -> Result<()> {
 
     let name = "stability (Section IV-C)";
     let (bar, t) = stages.start(name, stability::runs(&ctx) as u64);
-    let stab = stability::run(&ctx, &ident, &bar)?;
+    // a stage that fails after the model exists is reported in the page, not fatal
+    let stab = stability::run(&ctx, &ident, &bar).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     let name = "user motion and obstacle (Section IV-B)";
     let (bar, t) = stages.start(name, crate::interactive::RUNS as u64);
-    let inter = crate::interactive::experiments(&ctx, &bar)?;
+    let inter = crate::interactive::experiments(&ctx, &bar).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     let name = "report";
@@ -420,17 +421,54 @@ pub fn run(args: Args) -> Result<()> {
     );
     // placeholder for the run section, filled once every stage time is known
     report.push(Section::new("run", "", ""));
-    report.push(differences(&ctx, &ident, &table2, &stab, &inter));
+    report.push(differences(
+        &ctx,
+        &ident,
+        &table2,
+        stab.as_ref().ok(),
+        inter.as_ref().ok(),
+    ));
     for s in identification::sections(&ctx, &ident) {
         report.push(s);
     }
     report.push(tracking::table2_section(&ctx, &table2));
     report.push(tracking::table3_section(&table3));
-    for s in stability::sections(&ctx, &stab) {
-        report.push(s);
+    let not_run = |ids: &[(&str, &str)], e: &str| -> Vec<Section> {
+        ids.iter()
+            .map(|(id, title)| {
+                Section::new(*id, *title, format!("**Not run**: the stage failed: {e}\n"))
+            })
+            .collect()
+    };
+    let mut failures = Vec::new();
+    match &stab {
+        Ok(r) => stability::sections(&ctx, r),
+        Err(e) => {
+            failures.push(format!("stability: {e}"));
+            not_run(&stability::SECTIONS, e)
+        }
     }
-    for s in crate::interactive::sections(&inter) {
-        report.push(s);
+    .into_iter()
+    .for_each(|s| report.push(s));
+    match &inter {
+        Ok(r) => crate::interactive::sections(r),
+        Err(e) => {
+            failures.push(format!("Section IV-B: {e}"));
+            not_run(&crate::interactive::SECTIONS, e)
+        }
+    }
+    .into_iter()
+    .for_each(|s| report.push(s));
+    let failed_runs = table2
+        .iter()
+        .flat_map(|r| r.notes.concat())
+        .chain(table3.iter().flat_map(|r| r.notes.concat()))
+        .filter(|n| n.contains(": did not run: "))
+        .count();
+    if failed_runs > 0 {
+        failures.push(format!(
+            "{failed_runs} tracking runs of Tables II-III did not run (listed under the tables)"
+        ));
     }
     report.push(files_section(&ctx)?);
     summary.insert("software".into(), json!(software_version()));
@@ -440,8 +478,25 @@ pub fn run(args: Args) -> Result<()> {
     summary.insert("identify".into(), identification::json(&ctx, &ident));
     summary.insert("table2".into(), tracking::table2_json(&table2));
     summary.insert("table3".into(), tracking::table3_json(&table3));
-    summary.insert("stability".into(), stability::json(&stab));
-    summary.insert("interactive".into(), crate::interactive::json(&inter));
+    summary.insert(
+        "stability".into(),
+        stab.as_ref()
+            .map_or_else(|e| json!({ "error": e }), stability::json),
+    );
+    summary.insert(
+        "interactive".into(),
+        inter
+            .as_ref()
+            .map_or_else(|e| json!({ "error": e }), crate::interactive::json),
+    );
+    summary.insert("failures".into(), json!(failures));
+    if !failures.is_empty() {
+        let _ = write!(
+            report.intro,
+            "\n> **Incomplete report.** {}.\n",
+            failures.join("; ")
+        );
+    }
     // the report stage's own time covers everything but writing the three files
     stages.finish(name, bar, t);
     let total = stages.started.elapsed().as_secs_f64();
@@ -458,6 +513,12 @@ pub fn run(args: Args) -> Result<()> {
         "reproduce: {total:.1} s in all; open {}",
         ctx.out.join("index.html").display()
     );
+    if !failures.is_empty() {
+        bail!(
+            "the report is incomplete ({}); it says what is missing",
+            failures.join("; ")
+        );
+    }
     Ok(())
 }
 
@@ -621,8 +682,8 @@ fn differences(
     ctx: &Ctx,
     ident: &identification::Identified,
     table2: &[tracking::Table2Row],
-    stab: &stability::StabilityResult,
-    inter: &crate::interactive::Interactive,
+    stab: Option<&stability::StabilityResult>,
+    inter: Option<&crate::interactive::Interactive>,
 ) -> Section {
     let mut b = String::new();
     let _ = writeln!(
@@ -644,7 +705,7 @@ fn differences(
         );
     }
     // 2. the marginal magnitude
-    if let Some(m) = stab.magnitudes.get(1) {
+    if let Some(m) = stab.and_then(|s| s.magnitudes.get(1)) {
         let oscillating = m.majority == Some(softctl_core::validation::Observed::Oscillating);
         let _ = writeln!(
             b,
@@ -656,12 +717,12 @@ fn differences(
             },
             m.rho_range,
             m.observed,
-            if stab
-                .magnitudes
-                .iter()
-                .enumerate()
-                .all(|(i, m)| i == 1 || m.same_as_paper)
-            {
+            if stab.is_some_and(|s| {
+                s.magnitudes
+                    .iter()
+                    .enumerate()
+                    .all(|(i, m)| i == 1 || m.same_as_paper)
+            }) {
                 "The other two magnitudes behave as in the paper."
             } else {
                 "The other two magnitudes: see the table."
@@ -669,7 +730,8 @@ fn differences(
         );
     }
     // 3. L from the measured tip
-    if let (Some(def), Some(tip)) = (inter.obstacle.first(), inter.obstacle.get(1)) {
+    let obstacle = inter.map_or(&[][..], |i| i.obstacle.as_slice());
+    if let [def, tip] = obstacle {
         let _ = writeln!(
             b,
             "- **The obstacle distance L is measured from the nominal reference, not from the measured tip** ([Fig. 10](#obstacle)). Taken literally (L from the measured tip), the blend closes a loop through the plant: the reference jumps when the tip is released at L = r_out (largest step {} mm per sample against {} mm for the nominal circle) and the tip comes within {} mm of the obstacle (r_in = {} mm). Measured from the nominal reference, the blended reference is continuous (largest step {} mm) and the tip stays {} mm away, which is what the paper reports (core/src/obstacle.rs and docs/live.md derive it). Both are in the table.",
@@ -682,7 +744,7 @@ fn differences(
         );
     }
     // 4. the order of the user motions
-    if let [smooth, step] = inter.user.as_slice() {
+    if let Some([smooth, step]) = inter.map(|i| i.user.as_slice()) {
         let reversed = smooth.rmse > step.rmse;
         let _ = writeln!(
             b,

@@ -27,6 +27,12 @@ const KP_RANGE: (f64, f64) = (1.0, 12.0);
 /// See [`KP_RANGE`].
 const KI_RANGE: (f64, f64) = (1.0, 15.0);
 
+/// The sections this stage writes (anchor, title), also when it fails.
+pub const SECTIONS: [(&str, &str); 2] = [
+    ("stability", "Stability regimes (Section IV-C, Fig. 11)"),
+    ("screening", "Stability screening and its confusion matrix"),
+];
+
 /// One of the paper's three magnitudes, as screened and run.
 #[derive(Debug, Clone)]
 pub struct Magnitude {
@@ -262,11 +268,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
         b,
         "The representative runs of Fig. 11 are taken from the random screening below (lowest ρ, ρ nearest 1, highest ρ). With the literal map M = C S_z B S_u⁻¹ every run saturates (docs/feedback.md), so its predictions are not validated; the default map's are."
     );
-    let mut out = vec![Section::new(
-        "stability",
-        "Stability regimes (Section IV-C, Fig. 11)",
-        b,
-    )];
+    let mut out = vec![Section::new(SECTIONS[0].0, SECTIONS[0].1, b)];
 
     let mut b = String::new();
     let n = r.screened.len();
@@ -345,11 +347,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
         b,
         "Every set: [stability/screening.csv](stability/screening.csv) (full gain matrices in [screening.json](stability/screening.json))."
     );
-    out.push(Section::new(
-        "screening",
-        "Stability screening and its confusion matrix",
-        b,
-    ));
+    out.push(Section::new(SECTIONS[1].0, SECTIONS[1].1, b));
     out
 }
 

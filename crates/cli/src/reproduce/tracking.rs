@@ -38,6 +38,8 @@ pub struct Table2Row {
     pub paper_map: f64,
     /// Trial 1's run folder, relative to the report.
     pub dir: String,
+    /// Runs that tripped or failed: default, paper's gains, literal map.
+    pub notes: [Vec<String>; 3],
 }
 
 /// One row of Table III: RMSE (mm) of FF only, FB only and FF+FB, each the mean of the
@@ -52,6 +54,8 @@ pub struct Table3Row {
     pub paper: [f64; 3],
     /// Ours.
     pub rmse: [f64; 3],
+    /// Runs that tripped or failed: FF, FB, FF+FB.
+    pub notes: [Vec<String>; 3],
 }
 
 /// One `track` run of a table: which row and variant it belongs to.
@@ -62,12 +66,14 @@ struct Job {
     args: track::Args,
 }
 
-/// What one run measured.
-#[derive(Debug, Clone, Copy)]
+/// What one run measured; `note` says why a run did not finish (a safety trip: its RMSE
+/// covers the run up to it) or could not run at all (RMSE NaN).
+#[derive(Debug, Clone)]
 struct Measured {
     rmse: f64,
     rmse_true: Option<f64>,
     noise: Option<f64>,
+    note: Option<String>,
 }
 
 fn row_args(
@@ -122,18 +128,80 @@ fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
     out
 }
 
+/// Runs every job; a run that trips or fails is recorded, not fatal, so one bad gain or
+/// unit does not cost the rest of the report.
 fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &ProgressBar) -> Result<Vec<Measured>> {
     parallel(ctx.jobs, jobs, bar, |job| {
-        let s = track::track(&job.args)?.0;
+        let who = format!(
+            "{} at {} mm/s, {}, {} map, K_P {} K_I {}, trial {} (seed {})",
+            job.args.trajectory,
+            job.args.speed,
+            match job.args.mode {
+                ModeArg::Ff => "FF only",
+                ModeArg::Fb => "FB only",
+                ModeArg::FfFb => "FF+FB",
+            },
+            match job.args.feedback_map {
+                MapArg::Jacobian => "default (Jacobian)",
+                MapArg::Paper => "literal `paper`",
+            },
+            job.args.kp,
+            job.args.ki,
+            job.trial + 1,
+            job.args.seed
+        );
+        let m = match track::track_with_trips(&job.args) {
+            Ok((s, _)) => Measured {
+                rmse: s.rmse_mm,
+                rmse_true: s.rmse_true_mm,
+                noise: s.noise_rms_mm,
+                note: s.trip.map(|t| {
+                    format!(
+                        "{who}: stopped by the safety supervisor at t = {:.1} s ({}); its RMSE covers the run up to the trip",
+                        t["t"].as_f64().unwrap_or(f64::NAN),
+                        t["reason"].as_str().unwrap_or("?")
+                    )
+                }),
+            },
+            Err(e) => Measured {
+                rmse: f64::NAN,
+                rmse_true: None,
+                noise: None,
+                note: Some(format!("{who}: did not run: {e:#}")),
+            },
+        };
         if job.trial > 0 {
             let _ = std::fs::remove_dir_all(&job.args.out);
         }
-        Ok(Measured {
-            rmse: s.rmse_mm,
-            rmse_true: s.rmse_true_mm,
-            noise: s.noise_rms_mm,
-        })
+        Ok(m)
     })
+}
+
+/// The notes of (row, variant).
+fn notes_of(jobs: &[Job], measured: &[Measured], row: usize, variant: usize) -> Vec<String> {
+    jobs.iter()
+        .zip(measured)
+        .filter(|(j, _)| j.row == row && j.variant == variant)
+        .filter_map(|(_, m)| m.note.clone())
+        .collect()
+}
+
+/// `v` as a cell, marked † when a run behind it tripped or failed.
+fn cell(v: Option<f64>, noted: bool) -> String {
+    format!("{}{}", num(v, 2), if noted { " †" } else { "" })
+}
+
+/// The footnote under a table listing every run that tripped or failed.
+fn footnote(notes: &[String]) -> String {
+    if notes.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from("† Runs that did not finish normally:\n\n");
+    for n in notes {
+        let _ = writeln!(s, "- {n}");
+    }
+    s.push('\n');
+    s
 }
 
 /// Mean over the trials of (row, variant).
@@ -223,6 +291,7 @@ pub fn table2(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table2Row>> {
                 paper_gains: mean_of(&jobs, &m, i, 1, |m| Some(m.rmse)).unwrap_or(f64::NAN),
                 paper_map: mean_of(&jobs, &m, i, 2, |m| Some(m.rmse)).unwrap_or(f64::NAN),
                 dir: format!("runs/table2_{}", tag(trajectory, speed)),
+                notes: [0, 1, 2].map(|v| notes_of(&jobs, &m, i, v)),
             }
         })
         .collect())
@@ -258,6 +327,7 @@ pub fn table3(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table3Row>> {
             speed,
             paper,
             rmse: [0, 1, 2].map(|v| mean_of(&jobs, &m, i, v, |m| Some(m.rmse)).unwrap_or(f64::NAN)),
+            notes: [0, 1, 2].map(|v| notes_of(&jobs, &m, i, v)),
         })
         .collect())
 }
@@ -303,22 +373,24 @@ pub fn table2_section(ctx: &Ctx, rows: &[Table2Row]) -> Section {
         t.row([
             r.trajectory.into(),
             format!("{}", r.speed),
-            format!("**{}**", num(Some(r.rmse), 2)),
+            format!("**{}**", cell(Some(r.rmse), !r.notes[0].is_empty())),
             format!("{:.2}", r.paper),
             delta(Some(r.rmse), r.paper, 2),
             delta_pct(Some(r.rmse), r.paper),
             r.trials
                 .iter()
-                .map(|v| format!("{v:.2}"))
+                .map(|v| num(Some(*v), 2))
                 .collect::<Vec<_>>()
                 .join(" / "),
             num(r.rmse_true, 2),
             num(r.noise, 2),
-            num(Some(r.paper_gains), 2),
-            num(Some(r.paper_map), 2),
+            cell(Some(r.paper_gains), !r.notes[1].is_empty()),
+            cell(Some(r.paper_map), !r.notes[2].is_empty()),
         ]);
     }
     let _ = writeln!(b, "{t}");
+    let notes: Vec<String> = rows.iter().flat_map(|r| r.notes.concat()).collect();
+    b.push_str(&footnote(&notes));
     let _ = writeln!(
         b,
         "\"measurement noise\" is the RMS of measured − noise-free tip over the same runs, and \"vs noise-free tip\" scores the same runs against what a perfect motion capture would have seen; both need the simulator's ground truth. The errors add in quadrature, so at low speed about {} mm of the measured RMSE is the motion capture's noise, which no controller can remove (see [differences](#differences)).\n",
@@ -371,11 +443,8 @@ pub fn table3_section(rows: &[Table3Row]) -> Section {
     for r in rows {
         let mut cells = vec![r.trajectory.to_string(), format!("{}", r.speed)];
         for i in 0..3 {
-            let v = if i == 2 {
-                format!("**{}**", num(Some(r.rmse[i]), 2))
-            } else {
-                num(Some(r.rmse[i]), 2)
-            };
+            let v = cell(Some(r.rmse[i]), !r.notes[i].is_empty());
+            let v = if i == 2 { format!("**{v}**") } else { v };
             cells.push(v);
             cells.push(format!("{:.2}", r.paper[i]));
             cells.push(delta(Some(r.rmse[i]), r.paper[i], 2));
@@ -385,6 +454,8 @@ pub fn table3_section(rows: &[Table3Row]) -> Section {
         t.row(cells);
     }
     let _ = writeln!(b, "{t}");
+    let notes: Vec<String> = rows.iter().flat_map(|r| r.notes.concat()).collect();
+    b.push_str(&footnote(&notes));
     let lower = rows
         .iter()
         .all(|r| r.rmse[0] < r.paper[0] && r.rmse[1] < r.paper[1]);
@@ -416,6 +487,7 @@ pub fn table2_json(rows: &[Table2Row]) -> serde_json::Value {
                 "rmse_paper_gains_mm": r.paper_gains,
                 "rmse_paper_map_mm": r.paper_map,
                 "run": r.dir,
+                "notes": r.notes.concat(),
             }))
             .collect::<Vec<_>>()
     )
@@ -438,6 +510,7 @@ pub fn table3_json(rows: &[Table3Row]) -> serde_json::Value {
                     "ff_fb": compare_json(Some(r.rmse[2]), r.paper[2]),
                 },
                 "order_as_paper": r.rmse[2] < r.rmse[1] && r.rmse[1] < r.rmse[0],
+                "notes": r.notes.concat(),
             }))
             .collect::<Vec<_>>()
     )
