@@ -72,6 +72,7 @@ pub fn beyond(
     let (kp, ki) = (g.k_p.diagonal().mean(), g.k_i.diagonal().mean());
     // the four controllers on both trajectories, 3 seeds, through `softctl track`
     let mut rows = Vec::new();
+    let mut notes: Vec<String> = Vec::new();
     writeln!(
         md,
         "| trajectory | PI, paper gains (2, 5) | PI, default (2, 10) | PI, tuned ({kp:.2}, {ki:.1}) | MPC (N = 15) | tuned / paper | MPC / paper | MPC step median / max (wall) |\n|---|---|---|---|---|---|---|---|"
@@ -117,11 +118,19 @@ pub fn beyond(
                     realtime: false,
                     spin_us: 500,
                 };
-                let s = track::track(&args)?.0;
-                mean[i] += s.rmse_mm / 3.0;
-                if i == 3 {
-                    step.0 = step.0.max(s.step_ns_median);
-                    step.1 = step.1.max(s.step_ns_max);
+                match track::track(&args) {
+                    Ok((s, _)) => {
+                        mean[i] += s.rmse_mm / 3.0;
+                        if i == 3 {
+                            step.0 = step.0.max(s.step_ns_median);
+                            step.1 = step.1.max(s.step_ns_max);
+                        }
+                    }
+                    // a run the supervisor stopped is a result, not a crash of the report
+                    Err(e) => {
+                        mean[i] = f64::NAN;
+                        notes.push(format!("{name}, seed {seed}, controller {i}: {e:#}"));
+                    }
                 }
                 if seed > 1 || i != 3 {
                     let _ = std::fs::remove_dir_all(&out);
@@ -151,6 +160,12 @@ pub fn beyond(
             String::new()
         }
     )?;
+    for n in &notes {
+        writeln!(md, "- not scored (NaN above): {n}")?;
+    }
+    if !notes.is_empty() {
+        writeln!(md)?;
+    }
     let mut robustness = serde_json::Value::Null;
     if units > 0 {
         let bar = indicatif::ProgressBar::hidden();
