@@ -49,22 +49,13 @@ pub fn beyond(
         &Gains::default_jacobian(),
         &TuneSettings::default(),
     )?;
-    let mut g = tuned.best.gains;
-    let mut backoff = 1.0;
-    for _ in 0..8 {
+    let (g, backoff) = crate::tune::back_off(&tuned.best.gains, 8, |g| {
         let mut any = false;
         for t in &tasks {
-            any |= crate::tune::verify(&learned, plant, t, &g)?.1;
+            any |= crate::tune::verify(&learned, plant, t, g)?.1;
         }
-        if !any {
-            break;
-        }
-        backoff *= 0.9;
-        g = Gains {
-            k_p: g.k_p * 0.9,
-            k_i: g.k_i * 0.9,
-        };
-    }
+        Ok(any)
+    })?;
     let mut rho = 0.0f64;
     for p in &points {
         rho = rho.max(p.rho(&g)?);

@@ -18,8 +18,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use serde::Serialize;
-use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
-use softctl_core::controller::{Controller, ControllerConfig};
+use softctl_core::closed_loop::{DivergenceGuard, LogRow};
 use softctl_core::dataset::{Dataset, Sample};
 use softctl_core::excitation::{Staircase, StaircaseConfig};
 use softctl_core::feedback::Gains;
@@ -205,31 +204,7 @@ fn track_on(
     gains: &Gains,
 ) -> Result<(f64, bool)> {
     let ff = Precomputed::new(&model.map, &task.references, OfflineInverter::default());
-    let dt = plant.dt();
-    let mut c = Controller::new(
-        ControllerConfig {
-            gains: *gains,
-            p_max: plant.p_max().min(model.p_max),
-            ..ControllerConfig::default()
-        },
-        model.map.clone(),
-        model.residual.feedback_map_paper(),
-        ff,
-    );
-    let refs = &task.references;
-    let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
-    let mut guard = DivergenceGuard::standard();
-    let s = run_guarded(
-        plant,
-        &mut c,
-        &reference,
-        refs.len(),
-        task.score_from as f64 * dt,
-        None,
-        &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
-        Some(&mut guard),
-    )?;
-    Ok((s.rmse, s.trip.is_some()))
+    crate::tune::run_on(plant, model, task, gains, ff)
 }
 
 /// Tunes on `model5` for `tasks` and verifies on the unit, backing off ×0.9 until no run
@@ -248,20 +223,13 @@ fn tuned_gains(
         &Gains::default_jacobian(),
         &TuneSettings::default(),
     )?;
-    let mut g = r.best.gains;
-    for _ in 0..12 {
+    let (g, _) = crate::tune::back_off(&r.best.gains, 12, |g| {
         let mut any = false;
         for t in tasks {
-            any |= track(model, unit, t, &g)?.1 > 0;
+            any |= track(model, unit, t, g)?.1 > 0;
         }
-        if !any {
-            break;
-        }
-        g = Gains {
-            k_p: g.k_p * 0.9,
-            k_i: g.k_i * 0.9,
-        };
-    }
+        Ok(any)
+    })?;
     Ok(g)
 }
 

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
+use softctl_core::Plant;
 use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
 use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
 use softctl_core::feedback::{FeedbackMap, Gains};
@@ -109,35 +110,70 @@ pub fn verify(
     let (mut sum, mut tripped) = (0.0, false);
     for seed in 1..=3u64 {
         let (mut p, _) = plant_spec::open(plant, seed)?;
-        let dt = p.dt();
-        let mut c = Controller::new(
-            ControllerConfig {
-                gains: *gains,
-                p_max: p.p_max().min(model.p_max),
-                ..ControllerConfig::default()
-            },
-            model.map.clone(),
-            model.residual.feedback_map_paper(),
-            ff.clone(),
-        );
-        let refs = &task.references;
-        let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
-        let mut guard = DivergenceGuard::standard();
-        let s = run_guarded(
-            &mut *p,
-            &mut c,
-            &reference,
-            refs.len(),
-            task.score_from as f64 * dt,
-            None,
-            &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
-            Some(&mut guard),
-        )?;
+        let (rmse, t) = run_on(&mut *p, model, task, gains, ff.clone())?;
         let _ = p.stop();
-        tripped |= s.trip.is_some();
-        sum += s.rmse / 3.0;
+        tripped |= t;
+        sum += rmse / 3.0;
     }
     Ok((sum, tripped))
+}
+
+/// One run of `task` on `plant` (which may have run before), FF+FB with `gains` and the
+/// feedforward `ff`, behind the standard divergence guard: the RMSE and whether it tripped.
+pub fn run_on(
+    plant: &mut dyn Plant,
+    model: &LearnedModel,
+    task: &TuneTask,
+    gains: &Gains,
+    ff: Precomputed<OfflineInverter>,
+) -> Result<(f64, bool)> {
+    let dt = plant.dt();
+    let mut c = Controller::new(
+        ControllerConfig {
+            gains: *gains,
+            p_max: plant.p_max().min(model.p_max),
+            ..ControllerConfig::default()
+        },
+        model.map.clone(),
+        model.residual.feedback_map_paper(),
+        ff,
+    );
+    let refs = &task.references;
+    let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
+    let mut guard = DivergenceGuard::standard();
+    let s = run_guarded(
+        plant,
+        &mut c,
+        &reference,
+        refs.len(),
+        task.score_from as f64 * dt,
+        None,
+        &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
+        Some(&mut guard),
+    )?;
+    Ok((s.rmse, s.trip.is_some()))
+}
+
+/// Verify-and-back-off: tries `gains`, then both gains × 0.9 each time `stopped` says the
+/// guard stopped a run on the plant, at most `tries` times; returns the last gains tried
+/// and their factor (the model's stability boundary is not the plant's).
+pub fn back_off(
+    gains: &Gains,
+    tries: usize,
+    mut stopped: impl FnMut(&Gains) -> Result<bool>,
+) -> Result<(Gains, f64)> {
+    let mut factor = 1.0;
+    for i in 0..tries.max(1) {
+        let g = Gains {
+            k_p: gains.k_p * factor,
+            k_i: gains.k_i * factor,
+        };
+        if !stopped(&g)? || i + 1 == tries.max(1) {
+            return Ok((g, factor));
+        }
+        factor *= 0.9;
+    }
+    Ok((*gains, factor))
 }
 
 #[derive(Debug, Serialize)]
@@ -198,28 +234,17 @@ pub fn run(args: Args) -> Result<()> {
     let mut backoff = 1.0;
     let mut measured: Vec<Option<(f64, bool)>> = vec![None; tasks.len()];
     if args.verify {
-        for _ in 0..8 {
-            let g = Gains {
-                k_p: result.best.gains.k_p * backoff,
-                k_i: result.best.gains.k_i * backoff,
-            };
+        let (g, factor) = back_off(&result.best.gains, 8, |g| {
             measured = tasks
                 .iter()
-                .map(|t| verify(&model, &args.plant, t, &g).map(Some))
+                .map(|t| verify(&model, &args.plant, t, g).map(Some))
                 .collect::<Result<_>>()?;
-            if measured
+            Ok(measured
                 .iter()
-                .all(|m| m.is_some_and(|(_, tripped)| !tripped))
-            {
-                break;
-            }
-            backoff *= 0.9;
-        }
+                .any(|m| m.is_some_and(|(_, tripped)| tripped)))
+        })?;
+        backoff = factor;
         if backoff < 1.0 {
-            let g = Gains {
-                k_p: result.best.gains.k_p * backoff,
-                k_i: result.best.gains.k_i * backoff,
-            };
             let mut rho = 0.0f64;
             for p in &points {
                 rho = rho.max(p.rho(&g)?);
