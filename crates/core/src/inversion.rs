@@ -32,7 +32,7 @@
 //!   the projected path; about 0.5 µs per tracking step, no heap allocation.
 //! - [`OfflineInverter`], in place of the paper's `fmincon` for precomputed trajectories: a
 //!   bounded Levenberg-Marquardt from several starts (the warm start, the centre, the eight
-//!   corners of `[0.2, 0.8]³`), keeping the best.
+//!   corners of `[0.15, 0.85]³`), keeping the best.
 //!
 //! Both only ever return a command inside the box, so the pressure is finite and within
 //! `[0, P_max]` kPa; a non-finite reference or previous command is an error and leaves the
@@ -255,7 +255,7 @@ impl Default for OfflineSettings {
             max_iter: 200,
             gradient_tol: 1e-10,
             step_tol: 1e-15,
-            corner: 0.2,
+            corner: 0.15,
         }
     }
 }
@@ -822,7 +822,7 @@ impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
 /// bounded Levenberg-Marquardt from several starts, keeping the lowest cost.
 ///
 /// Starts: the warm start (the previous command), the centre of the cube and the eight
-/// corners of `[c, 1 − c]³` (`c = corner`, 0.2 by default). From each, at most `max_iter`
+/// corners of `[c, 1 − c]³` (`c = corner`, 0.15 by default: with 0.2 the start nearest a reference at u = (0.9, 0.1, 0.1) fell into a local minimum on a chamber's bound, which the property test found). From each, at most `max_iter`
 /// iterations of:
 /// 1. converged if the projected half gradient `‖Π(u − g) − u‖∞ ≤ gradient_tol`;
 /// 2. the active-set step of `(H + μI)_FF s_F = −g_F`, projected: `Δ = Π(u + s) − u`;
