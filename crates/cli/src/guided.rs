@@ -1,32 +1,14 @@
-//! `softctl track --obstacle FILE.csv` and `--realtime`: the tracking run through the
-//! reference layers of Section IV-B (source → obstacle blending → projection) and, on
-//! request, on the wall clock. Writes the same `run/log.csv` (the 20 columns of issue 4 and the supervisor,
-//! then, with an obstacle, `x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom`), `summary.json` and
-//! figures, plus Fig. 10 (distance L(t) with r_in, r_out and the active intervals shaded)
-//! when there is an obstacle.
+//! The obstacle layer's numbers and Fig. 10 (distance L(t) with r_in, r_out and the active
+//! intervals shaded) of a `softctl track --obstacle FILE.csv` run.
 
-use std::fs::File;
-use std::io::{LineWriter, Write};
 use std::path::Path;
-use std::sync::atomic::AtomicBool;
-use std::time::Duration;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use serde::Serialize;
-use softctl_core::closed_loop::LOG_HEADER;
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::feedback::{FeedbackMap, Gains};
-use softctl_core::guided_loop::{GuidedLoop, GuidedRow, obstacle_log_header};
-use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
+use softctl_core::closed_loop::LoopRow;
 use softctl_core::obstacle::ObstacleConfig;
-use softctl_core::reference::ReferenceChain;
 use softctl_core::trajectory::Trajectory;
-
-use crate::model_io::read_model;
-use crate::plant_spec;
-use crate::realtime;
-use crate::track::{Args, InversionArg, MapArg, Solver, Summary, figures, trajectory};
 
 /// What the obstacle layer did in a run (`summary.json` → `obstacle`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -51,19 +33,15 @@ pub struct ObstacleStats {
 }
 
 /// The largest step of the controller's reference between consecutive rows, mm.
-pub fn max_reference_step(rows: &[GuidedRow]) -> f64 {
+pub fn max_reference_step(rows: &[LoopRow]) -> f64 {
     rows.windows(2)
         .map(|w| (w[1].row.reference - w[0].row.reference).norm())
         .fold(0.0, f64::max)
 }
 
 /// The obstacle statistics of `rows` (`None` if no row had an obstacle).
-pub fn obstacle_stats(
-    rows: &[GuidedRow],
-    config: &ObstacleConfig,
-    dt: f64,
-) -> Option<ObstacleStats> {
-    let with: Vec<&GuidedRow> = rows
+pub fn obstacle_stats(rows: &[LoopRow], config: &ObstacleConfig, dt: f64) -> Option<ObstacleStats> {
+    let with: Vec<&LoopRow> = rows
         .iter()
         .filter(|r| r.reference.blend.is_some())
         .collect();
@@ -119,231 +97,8 @@ pub fn read_obstacle(path: &Path) -> Result<Trajectory> {
     )?)
 }
 
-/// Runs one guided tracking experiment (`--obstacle` and/or `--realtime`); returns the
-/// summary and every row with its reference stages.
-pub fn track_guided(args: &Args) -> Result<(Summary, Vec<GuidedRow>)> {
-    let (_, model) = read_model(&args.model)?;
-    for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("--{name} must be a finite number ≥ 0, got {v}");
-        }
-    }
-    let obstacle = args.obstacle.as_deref().map(read_obstacle).transpose()?;
-    let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
-    let traj = trajectory(
-        &args.trajectory,
-        &model,
-        plant.info().initial.tip,
-        args.speed,
-    )?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let log_path = args.out.join("log.csv");
-    let mut log = LogWriter::new(
-        LineWriter::new(
-            File::create(&log_path)
-                .with_context(|| format!("cannot write {}", log_path.display()))?,
-        ),
-        args.realtime,
-    );
-    let with_obstacle = obstacle.is_some();
-    let header = if with_obstacle {
-        obstacle_log_header()
-    } else {
-        LOG_HEADER.to_string()
-    };
-    log.write_line(format!("{header}\n"))
-        .with_context(|| format!("cannot write {}", log_path.display()))?;
-    let config = ControllerConfig {
-        mode: args.mode.into(),
-        feedback_map: match args.feedback_map {
-            MapArg::Jacobian => FeedbackMap::Jacobian,
-            MapArg::Paper => FeedbackMap::Paper,
-        },
-        gains: Gains::diagonal(args.kp, args.ki),
-        anti_windup: !args.plain_pi,
-        p_max: plant.p_max().min(model.p_max),
-        ..ControllerConfig::default()
-    };
-    let solver = match args.inversion {
-        InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
-        InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
-    };
-    let controller = Controller::new(
-        config,
-        model.map.clone(),
-        model.residual.feedback_map_paper(),
-        solver,
-    );
-    let obstacle_config = ObstacleConfig {
-        distance_from: args.obstacle_distance.into(),
-        ..ObstacleConfig::paper()
-    };
-    let mut chain = ReferenceChain::new(Box::new(traj.clone()));
-    if let Some(o) = obstacle.clone() {
-        chain = chain.with_obstacle(Box::new(o), obstacle_config)?;
-    }
-    let chain = chain.with_workspace(model.workspace);
-    let dt = plant.dt();
-    let mut duration = traj.duration();
-    if let Some(o) = &obstacle {
-        duration = duration.max(o.duration());
-    }
-    let steps = (duration / dt).ceil() as usize;
-    let mut lp = GuidedLoop::new(&*plant, controller, chain, traj.tracking_start());
-    let mut rows: Vec<GuidedRow> = Vec::with_capacity(steps);
-    let mut sink = |row: &GuidedRow| -> std::io::Result<()> {
-        rows.push(*row);
-        log.write_line(row.to_csv_line(with_obstacle))
-    };
-    let (jitter, interrupted) = if args.realtime {
-        let stop: &AtomicBool = crate::collect::interrupt_flag();
-        let out = realtime::run_realtime(
-            &mut lp,
-            &mut *plant,
-            Some(steps),
-            Duration::from_micros(args.spin_us),
-            stop,
-            &mut sink,
-        )
-        .with_context(|| format!("cannot write {}", log_path.display()))?;
-        if let Some(f) = out.failure {
-            let _ = plant.stop();
-            log.finish()?;
-            return Err(anyhow!(f.source).context(format!(
-                "plant failed; {} holds what was measured before the stop",
-                log_path.display()
-            )));
-        }
-        (Some(out.jitter), Some(out.interrupted))
-    } else {
-        for _ in 0..steps {
-            let t = lp.time();
-            match lp.step(&mut *plant) {
-                Ok(row) => sink(&row)?,
-                Err(f) => {
-                    sink(&f.row)?;
-                    let _ = plant.stop();
-                    log.finish()?;
-                    return Err(anyhow!(f.source).context(format!(
-                        "plant failed at t = {t:.2} s; {} holds what was measured before the stop",
-                        log_path.display()
-                    )));
-                }
-            }
-        }
-        (None, None)
-    };
-    let _ = plant.stop();
-    log.finish()?;
-    let summary = lp.summary();
-    let s = Summary {
-        rmse_mm: summary.rmse,
-        rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
-        rmse_true_mm: summary.rmse_true,
-        noise_rms_mm: summary.noise_rms,
-        max_error_mm: summary.max_error,
-        saturation_s: summary.saturation_time,
-        samples: summary.samples,
-        missing: summary.missing,
-        trajectory: args.trajectory.clone(),
-        speed_mm_s: traj.speed(),
-        mode: format!("{:?}", args.mode)
-            .to_lowercase()
-            .replace("fffb", "ff+fb"),
-        feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
-        kp: args.kp,
-        ki: args.ki,
-        duration_s: summary.steps as f64 * dt,
-        scored_from_s: traj.tracking_start(),
-        max_reference_step_mm: Some(max_reference_step(&rows)),
-        obstacle: obstacle_stats(&rows, &obstacle_config, dt),
-        jitter,
-        interrupted,
-        trip: None,
-        controller: "pi".into(),
-        horizon: None,
-        step_ns_median: f64::NAN,
-        step_ns_max: f64::NAN,
-        step_ns_max_at_s: f64::NAN,
-        step_cpu_ns_median: f64::NAN,
-        step_cpu_ns_max: f64::NAN,
-        qp_fallbacks: None,
-        qp_iterations_max: None,
-    };
-    let path = args.out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
-    let plain: Vec<_> = rows.iter().map(|r| r.row).collect();
-    figures(&args.out, &plain, &args.trajectory)?;
-    if with_obstacle {
-        figure_obstacle(&args.out, &rows, &obstacle_config)?;
-    }
-    if interrupted == Some(true) {
-        eprintln!(
-            "interrupted: actuator vented, {} flushed",
-            log_path.display()
-        );
-    }
-    Ok((s, rows))
-}
-
-/// The run log: written in the loop's thread, or — in real time, where a slow disk write
-/// must not delay a period — by a writer thread fed over a channel.
-enum LogWriter {
-    Direct(LineWriter<File>),
-    Threaded {
-        tx: Option<std::sync::mpsc::Sender<String>>,
-        writer: Option<std::thread::JoinHandle<std::io::Result<()>>>,
-    },
-}
-
-impl LogWriter {
-    fn new(mut out: LineWriter<File>, threaded: bool) -> Self {
-        if !threaded {
-            return Self::Direct(out);
-        }
-        let (tx, rx) = std::sync::mpsc::channel::<String>();
-        let writer = std::thread::spawn(move || {
-            for line in rx {
-                out.write_all(line.as_bytes())?;
-            }
-            out.flush()
-        });
-        Self::Threaded {
-            tx: Some(tx),
-            writer: Some(writer),
-        }
-    }
-
-    fn write_line(&mut self, line: String) -> std::io::Result<()> {
-        match self {
-            Self::Direct(w) => w.write_all(line.as_bytes()),
-            Self::Threaded { tx, .. } => tx
-                .as_ref()
-                .and_then(|tx| tx.send(line).ok())
-                .ok_or_else(|| std::io::Error::other("the log writer stopped")),
-        }
-    }
-
-    /// Writes out everything and reports the first write error.
-    fn finish(&mut self) -> std::io::Result<()> {
-        match self {
-            Self::Direct(w) => w.flush(),
-            Self::Threaded { tx, writer } => {
-                drop(tx.take());
-                match writer.take().map(|w| w.join()) {
-                    Some(Ok(r)) => r,
-                    Some(Err(_)) => Err(std::io::Error::other("the log writer panicked")),
-                    None => Ok(()),
-                }
-            }
-        }
-    }
-}
-
 /// Intervals `[t0, t1)` where the obstacle modification is active (w > 0).
-fn active_intervals(rows: &[GuidedRow]) -> Vec<(f64, f64)> {
+fn active_intervals(rows: &[LoopRow]) -> Vec<(f64, f64)> {
     let mut out = Vec::new();
     let mut start: Option<f64> = None;
     for r in rows {
@@ -370,7 +125,7 @@ const BLUE: RGBColor = RGBColor(31, 119, 180);
 
 /// Fig. 10 of Kumar & Barth: (a) x, y, z histories and (b) the distance L(t), with the
 /// active intervals shaded orange and nominal tracking green, and r_in, r_out dashed.
-pub fn figure_obstacle(dir: &Path, rows: &[GuidedRow], config: &ObstacleConfig) -> Result<()> {
+pub fn figure_obstacle(dir: &Path, rows: &[LoopRow], config: &ObstacleConfig) -> Result<()> {
     let active = active_intervals(rows);
     let (t0, t1) = (
         rows.first().map_or(0.0, |r| r.row.t),

@@ -18,11 +18,12 @@ use serde_json::json;
 use softctl_core::trajectory::{ReachableBand, Trajectory};
 use softctl_core::user_motion::{UserMotionConfig, user_motion};
 
-use crate::guided::{ObstacleStats, track_guided};
+use crate::guided::ObstacleStats;
 use crate::model_io::read_model;
 use crate::paper;
 use crate::report::{Section, Table, compare_json, delta, delta_pct, num};
 use crate::reproduce::{Ctx, parallel};
+use crate::track::track_with_trips;
 use crate::track::{self, InversionArg, ObstacleDistanceArg};
 
 /// Obstacle speed along its line, mm/s.
@@ -238,7 +239,7 @@ pub fn experiments(ctx: &Ctx, bar: &ProgressBar) -> Result<Interactive> {
             args,
         } => {
             // a guided run, so the summary has the reference step
-            let (s, _) = track_guided(args)?;
+            let (s, _) = track_with_trips(args)?;
             Ok(Done::User(UserRun {
                 name,
                 peak: *peak,
@@ -253,7 +254,7 @@ pub fn experiments(ctx: &Ctx, bar: &ProgressBar) -> Result<Interactive> {
             }))
         }
         Job::Obstacle { variant, args } => {
-            let (s, rows) = track_guided(args)?;
+            let (s, rows) = track_with_trips(args)?;
             let stats = s
                 .obstacle
                 .context("the obstacle run reported no obstacle numbers")?;

@@ -23,6 +23,7 @@ mod report;
 mod reproduce;
 mod rig_sim;
 mod robustness;
+mod runlog;
 mod serve;
 mod serve_plant;
 mod stability;

@@ -1,6 +1,6 @@
 //! The real-time loop: the guided closed loop on the wall clock at 50 Hz.
 //!
-//! The library loop ([`GuidedLoop::step`]) never reads a clock; this module paces it.
+//! The library loop ([`ClosedLoop::step`]) never reads a clock; this module paces it.
 //! Deadlines are absolute, `t_k = t_0 + k · dt`, so an early or late wake-up does not shift
 //! the ones after it. Each period the thread sleeps until `spin` (0.5 ms by default) before
 //! the deadline — `thread::sleep` on Linux wakes 50-100 µs late when idle and later under
@@ -17,17 +17,16 @@
 //! `SCHED_OTHER` thread competing with compilers wakes up to several ms late. The thread
 //! sleeps for all but `spin` of each period, so it cannot starve the machine.
 //!
-//! A stop (Ctrl-C, or the caller's flag) ends the loop between periods: the actuator is
-//! vented (one period of [`PressureCommand::ZERO`](softctl_core::PressureCommand::ZERO))
-//! and the caller flushes its log.
+//! A stop (Ctrl-C) is a guard of the loop: its trip row is logged, the actuator vented (one
+//! period of [`PressureCommand::ZERO`](softctl_core::PressureCommand::ZERO)) and the caller
+//! flushes its log.
 
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use softctl_core::Plant;
-use softctl_core::controller::FeedforwardSolver;
-use softctl_core::guided_loop::{GuidedLoop, GuidedRow, StepFailed};
+use softctl_core::closed_loop::{ClosedLoop, LoopRow, RunError, Status};
+use softctl_core::controller::TrackingController;
 
 /// Asks for `SCHED_FIFO` priority 50 for the calling thread; returns the policy in effect
 /// afterwards (`"fifo"` or `"normal"`, with the reason when the request was refused).
@@ -199,68 +198,54 @@ impl Jitter {
 
 /// How a real-time run ended.
 #[derive(Debug)]
-pub struct Outcome {
+pub struct Outcome<E: std::error::Error + 'static> {
     /// The measured jitter.
     pub jitter: Jitter,
-    /// Whether the stop flag ended it.
-    pub interrupted: bool,
-    /// The plant's failure, if one ended it (its row was handed to the sink first).
-    pub failure: Option<StepFailed>,
+    /// The loop's end: `Ok` when it ran out of periods or a trip stopped it (the trip is
+    /// in the loop's summary), the plant's or the log's failure otherwise (the row of the
+    /// failing period was handed to the sink first).
+    pub result: Result<(), RunError<E>>,
 }
 
-/// Runs `lp` on the wall clock for at most `steps` periods (`None`: until stopped),
-/// handing every row to `sink`, until `stop` turns true. Vents the actuator at the end
-/// (stop, failure of the sink, or the last period), unless the plant itself failed.
-pub fn run_realtime<P, S, E>(
-    lp: &mut GuidedLoop<S>,
+/// Runs `lp` on the wall clock for at most `steps` periods (`None`: until a trip, such as
+/// the operator's stop, ends it), handing every row to `sink`. The stop flag, the
+/// divergence guard and the supervisor act inside the loop ([`ClosedLoop::step`]), so a
+/// stop is a logged trip with its vent. A failing log sink vents the actuator too.
+pub fn run_realtime<C, P, E>(
+    lp: &mut ClosedLoop<'_, C>,
     plant: &mut P,
     steps: Option<usize>,
     spin: Duration,
-    stop: &AtomicBool,
-    sink: &mut dyn FnMut(&GuidedRow) -> Result<(), E>,
-) -> Result<Outcome, E>
+    sink: &mut dyn FnMut(&LoopRow) -> Result<(), E>,
+) -> Outcome<E>
 where
+    C: TrackingController,
     P: Plant + ?Sized,
-    S: FeedforwardSolver,
+    E: std::error::Error + 'static,
 {
     let policy = elevate();
-    let period = Duration::try_from_secs_f64(plant.dt()).unwrap_or(Duration::from_millis(20));
+    let period = Duration::try_from_secs_f64(lp.dt()).unwrap_or(Duration::from_millis(20));
     let mut pacer = Pacer::new(period, spin);
     let mut k = 0usize;
-    let mut interrupted = false;
-    let mut failure = None;
+    let mut result = Ok(());
     while steps.is_none_or(|n| k < n) {
         pacer.wait();
-        if stop.load(Ordering::SeqCst) {
-            interrupted = true;
-            break;
-        }
-        match lp.step(plant) {
-            Ok(row) => {
-                if let Err(e) = sink(&row) {
+        match lp.step(plant, sink) {
+            Ok(Status::Running) => {}
+            Ok(Status::Tripped(_)) => break,
+            Err(e) => {
+                if let RunError::Log(_) = &e {
                     let _ = lp.vent(plant);
-                    return Err(e);
                 }
-            }
-            Err(f) => {
-                // the row is still the log's; the plant cannot be vented through itself
-                sink(&f.row)?;
-                failure = Some(f);
+                result = Err(e);
                 break;
             }
         }
         k += 1;
     }
-    if failure.is_none() {
-        let _ = lp.vent(plant);
-    }
     let mut jitter = pacer.jitter();
     jitter.policy = policy;
-    Ok(Outcome {
-        jitter,
-        interrupted,
-        failure,
-    })
+    Outcome { jitter, result }
 }
 
 #[cfg(test)]

@@ -33,11 +33,13 @@ use axum::routing::get;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
+use softctl_core::closed_loop::{
+    ClosedLoop, DivergenceGuard, LoopRow, RunError, Status, obstacle_log_header,
+};
 use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::{Dataset, Sample};
 use softctl_core::excitation::{Staircase, StaircaseConfig};
 use softctl_core::feedback::Gains;
-use softctl_core::guided_loop::GuidedLoop;
 use softctl_core::identify::{IdentifySettings, identify};
 use softctl_core::inversion::RealTimeInverter;
 use softctl_core::model::LearnedModel;
@@ -50,6 +52,7 @@ use tokio::sync::watch;
 use crate::model_io::read_model;
 use crate::plant_spec::{self, PlantArgs};
 use crate::realtime::Pacer;
+use crate::runlog::LogWriter;
 use crate::track::ObstacleDistanceArg;
 
 /// The page, embedded in the binary.
@@ -108,6 +111,10 @@ pub struct Args {
     /// Speed of the helix, lemniscate and staircase, mm/s.
     #[arg(long, default_value_t = 20.0)]
     pub speed: f64,
+    /// Folder for the session's `log.csv` (the columns of `track --obstacle`'s log; the
+    /// rows while vented and idle included).
+    #[arg(long, default_value = "serve-run")]
+    pub out: PathBuf,
 }
 
 /// A message from the page.
@@ -248,6 +255,8 @@ struct StateMessage {
     error: Option<f64>,
     running: bool,
     source: String,
+    /// The safety trip that stopped control, until the next start.
+    trip: Option<String>,
     jitter: Option<crate::realtime::Jitter>,
 }
 
@@ -321,6 +330,7 @@ struct ControlContext {
     state: watch::Sender<Arc<String>>,
     stop: Arc<AtomicBool>,
     ready: mpsc::SyncSender<Result<PlantInfo, String>>,
+    log: LogWriter,
 }
 
 /// The control thread: opens the plant (it lives and dies on this thread), reports its
@@ -346,12 +356,6 @@ fn control_thread(c: ControlContext) {
         p_max: plant.p_max().min(c.model.p_max),
         ..ControllerConfig::default()
     };
-    let controller = Controller::new(
-        config,
-        c.model.map.clone(),
-        c.model.residual.feedback_map_paper(),
-        RealTimeInverter::default(),
-    );
     let obstacle_config = ObstacleConfig {
         distance_from: c.args.obstacle_distance.into(),
         ..ObstacleConfig::paper()
@@ -368,7 +372,17 @@ fn control_thread(c: ControlContext) {
         }
     };
     let policy = crate::realtime::elevate();
-    let mut lp = GuidedLoop::new(&*plant, controller, chain, 0.0);
+    let controller = Controller::new(
+        config,
+        c.model.map.clone(),
+        c.model.residual.feedback_map_paper(),
+        RealTimeInverter::default(),
+    );
+    let guard = DivergenceGuard::standard();
+    let mut lp = ClosedLoop::new(&*plant, controller, chain, 0.0).with_guard(Box::new(guard));
+    // the loop starts vented and idle: nothing is commanded until the page says start
+    lp.venting = true;
+    let mut log = c.log;
     let mut source = "marker".to_string();
     let mut pacer = Pacer::new(
         Duration::try_from_secs_f64(plant.dt()).unwrap_or(Duration::from_millis(20)),
@@ -376,6 +390,7 @@ fn control_thread(c: ControlContext) {
     );
     let mut jitter = None;
     let mut k = 0u64;
+    let mut trip_text: Option<String> = None;
     while !c.stop.load(Ordering::SeqCst) {
         pacer.wait();
         // commands first, so a drag acts within the period it arrived in
@@ -427,22 +442,40 @@ fn control_thread(c: ControlContext) {
                     };
                 }
                 Command::Start => {
-                    lp.controller.reset();
-                    lp.venting = false;
+                    if lp.venting {
+                        trip_text = None;
+                        lp.resume();
+                    }
                 }
                 Command::Stop => lp.venting = true,
             }
         }
-        let row = match lp.step(&mut *plant) {
-            Ok(row) => row,
-            Err(f) => {
+        let mut last = None;
+        let status = lp.step(&mut *plant, &mut |row: &LoopRow| -> std::io::Result<()> {
+            last = Some(*row);
+            log.write_line(row.to_csv_line(true))
+        });
+        let status = match status {
+            Ok(s) => s,
+            Err(e) => {
+                let message = match e {
+                    RunError::Plant { source, .. } => source.to_string(),
+                    RunError::Log(e) => {
+                        let _ = lp.vent(&mut *plant);
+                        format!("cannot write the log: {e}")
+                    }
+                };
                 let _ = c.state.send(Arc::new(
-                    json!({"type": "fault", "message": f.source.to_string()}).to_string(),
+                    json!({"type": "fault", "message": message}).to_string(),
                 ));
                 c.stop.store(true, Ordering::SeqCst);
-                return;
+                break;
             }
         };
+        if let Status::Tripped(t) = status {
+            trip_text = Some(format!("t = {:.2} s: {}", t.t, t.reason));
+        }
+        let Some(row) = last else { continue };
         k += 1;
         if k % 50 == 0 {
             let mut j = pacer.take_window();
@@ -465,6 +498,7 @@ fn control_thread(c: ControlContext) {
             error: row.row.tip.map(|p| (r.projected - p).norm()),
             running: !lp.venting,
             source: source.clone(),
+            trip: trip_text.clone(),
             jitter: jitter.clone(),
         };
         if let Ok(text) = serde_json::to_string(&msg) {
@@ -474,6 +508,7 @@ fn control_thread(c: ControlContext) {
     // clean stop: vent, then end the plant session
     let _ = lp.vent(&mut *plant);
     let _ = plant.stop();
+    let _ = log.finish();
 }
 
 /// State shared by the HTTP handlers.
@@ -601,7 +636,20 @@ pub fn run(args: Args) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let marker = SharedPoint::new(None);
     let obstacle = SharedPoint::new(None);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let log_path = args.out.join("log.csv");
+    let mut log = LogWriter::new(
+        std::io::LineWriter::new(
+            std::fs::File::create(&log_path)
+                .with_context(|| format!("cannot write {}", log_path.display()))?,
+        ),
+        true,
+    );
+    log.write_line(format!("{}\n", obstacle_log_header()))
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
     let ctx = ControlContext {
+        log,
         model: model.clone(),
         args: args.clone(),
         marker: marker.clone(),

@@ -3,15 +3,16 @@
 //! controller (docs/mpc.md), writing `run/log.csv`, `run/summary.json` and figures.
 
 use std::fs::File;
-use std::io::{LineWriter, Write};
+use std::io::LineWriter;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::closed_loop::{
-    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, run_tracking,
+    ClosedLoop, DivergenceGuard, Guard, LOG_HEADER, LogRow, LoopRow, RunError, RunSummary,
+    StopFlag, obstacle_log_header,
 };
 use softctl_core::controller::{
     ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
@@ -20,11 +21,15 @@ use softctl_core::feedback::{FeedbackMap, Gains};
 use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
 use softctl_core::model::LearnedModel;
 use softctl_core::mpc::{Mpc, MpcConfig};
+use softctl_core::obstacle::ObstacleConfig;
+use softctl_core::reference::ReferenceChain;
 use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
 use crate::model_io::read_model;
 use crate::plant_spec::{self, PlantArgs};
 use crate::plot::{Chart, Series, chart};
+use crate::realtime;
+use crate::runlog::LogWriter;
 
 /// Controller modes on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -160,10 +165,13 @@ impl<C: TrackingController> TrackingController for Timed<C> {
         out
     }
 
+    /// Resets the controller; the timings of the run are kept.
     fn reset(&mut self) {
         self.inner.reset();
-        self.step_ns.clear();
-        self.step_cpu_ns.clear();
+    }
+
+    fn preview_len(&self) -> usize {
+        self.inner.preview_len()
     }
 }
 
@@ -208,6 +216,13 @@ impl TrackingController for AnyController {
         match self {
             AnyController::Pi(c) => TrackingController::reset(c),
             AnyController::Mpc(c) => c.reset(),
+        }
+    }
+
+    fn preview_len(&self) -> usize {
+        match self {
+            AnyController::Pi(c) => c.preview_len(),
+            AnyController::Mpc(c) => c.preview_len(),
         }
     }
 }
@@ -465,7 +480,7 @@ pub fn mpc_config(args: &MpcArgs, p_max: f64) -> Result<MpcConfig> {
 
 /// Runs one tracking experiment; returns the summary and the log rows. A run stopped by a
 /// safety trip is an error (after its log, summary and figures are written).
-pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
+pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let (s, rows) = track_with_trips(args)?;
     if let Some(t) = &s.trip {
         bail!(
@@ -481,14 +496,11 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
 /// [`track`], but a run stopped by a safety trip is returned with `Summary::trip` set (its
 /// RMSE covers the run up to the trip), so a batch of runs (`reproduce`) can report it
 /// and go on.
-pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
-    if args.obstacle.is_some() || args.realtime {
-        if args.controller == ControllerArg::Mpc {
-            bail!("--controller mpc does not run with --obstacle or --realtime yet (the PI does)");
-        }
-        let (s, rows) = crate::guided::track_guided(args)?;
-        return Ok((s, rows.into_iter().map(|r| r.row).collect()));
-    }
+///
+/// Every variant — PI or MPC, with or without an obstacle, as fast as the plant answers
+/// or on the wall clock — runs through the one closed loop of the library
+/// ([`ClosedLoop`]) with the same guards and writes the same log.
+pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let (_, model) = read_model(&args.model)?;
     for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
         if !(v.is_finite() && v >= 0.0) {
@@ -503,6 +515,11 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
             "--mode selects the parts of the PI; the MPC always uses its feedforward and its model"
         );
     }
+    let obstacle = args
+        .obstacle
+        .as_deref()
+        .map(crate::guided::read_obstacle)
+        .transpose()?;
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
     let traj = trajectory(
         &args.trajectory,
@@ -513,10 +530,20 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let log_path = args.out.join("log.csv");
-    let mut log = LineWriter::new(
-        File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?,
+    let mut log = LogWriter::new(
+        LineWriter::new(
+            File::create(&log_path)
+                .with_context(|| format!("cannot write {}", log_path.display()))?,
+        ),
+        args.realtime,
     );
-    writeln!(log, "{LOG_HEADER}")
+    let with_obstacle = obstacle.is_some();
+    let header = if with_obstacle {
+        obstacle_log_header()
+    } else {
+        LOG_HEADER.to_string()
+    };
+    log.write_line(format!("{header}\n"))
         .with_context(|| format!("cannot write {}", log_path.display()))?;
     let config = ControllerConfig {
         mode: args.mode.into(),
@@ -534,11 +561,16 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
     };
-    let mut steps = (traj.duration() / plant.dt()).ceil() as usize;
-    if let Some(d) = args.duration {
-        steps = steps.min((d / plant.dt()).round() as usize);
+    let dt = plant.dt();
+    let mut duration = traj.duration();
+    if let Some(o) = &obstacle {
+        duration = duration.max(o.duration());
     }
-    let mut controller = Timed::new(
+    let mut steps = (duration / dt).ceil() as usize;
+    if let Some(d) = args.duration {
+        steps = steps.min((d / dt).round() as usize);
+    }
+    let controller = Timed::new(
         match args.controller {
             ControllerArg::Pi => {
                 AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver))
@@ -555,39 +587,56 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         },
         steps,
     );
-    let mut rows = Vec::with_capacity(steps);
-    let reference = |t: f64| traj.position(t);
-    let mut divergence = DivergenceGuard::standard();
-    let mut stop = StopFlag(crate::collect::interrupt_flag());
-    let mut guards: Vec<&mut dyn Guard> = vec![&mut stop];
-    if !args.no_guard {
-        guards.push(&mut divergence);
+    let obstacle_config = ObstacleConfig {
+        distance_from: args.obstacle_distance.into(),
+        ..ObstacleConfig::paper()
+    };
+    let mut chain = ReferenceChain::new(Box::new(traj.clone()));
+    if let Some(o) = obstacle.clone() {
+        chain = chain.with_obstacle(Box::new(o), obstacle_config)?;
     }
-    let mut guards = Guards(guards);
-    let summary: RunSummary = run_tracking(
-        &mut *plant,
-        &mut controller,
-        &reference,
-        steps,
-        traj.tracking_start(),
-        Some(&model.workspace),
-        &mut |row: &LogRow| -> std::io::Result<()> {
-            rows.push(*row);
-            log.write_all(row.to_csv_line().as_bytes())
-        },
-        Some(&mut guards),
-    )
-    .with_context(|| {
-        format!(
-            "{} holds what was measured before the stop",
-            log_path.display()
-        )
-    })?;
-    let (step_ns_median, step_ns_max, max_at) = median_max(&controller.step_ns);
-    let (step_cpu_ns_median, step_cpu_ns_max, _) = median_max(&controller.step_cpu_ns);
-    let stats = controller.inner.mpc_stats();
+    let chain = chain.with_workspace(model.workspace);
+    let stop = crate::collect::interrupt_flag();
+    let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(StopFlag(stop))];
+    if !args.no_guard {
+        guards.push(Box::new(DivergenceGuard::standard()));
+    }
+    let mut lp = ClosedLoop::new(&*plant, controller, chain, traj.tracking_start())
+        .with_guard(Box::new(OwnedGuards(guards)));
+    let mut rows: Vec<LoopRow> = Vec::with_capacity(steps.min(1 << 22));
+    let mut sink = |row: &LoopRow| -> std::io::Result<()> {
+        rows.push(*row);
+        log.write_line(row.to_csv_line(with_obstacle))
+    };
+    let (jitter, result) = if args.realtime {
+        let o = realtime::run_realtime(
+            &mut lp,
+            &mut *plant,
+            Some(steps),
+            Duration::from_micros(args.spin_us),
+            &mut sink,
+        );
+        (Some(o.jitter), o.result)
+    } else {
+        (None, lp.run(&mut *plant, steps, &mut sink).map(|_| ()))
+    };
     let _ = plant.stop();
-    log.flush()?;
+    let finished = log.finish();
+    result.map_err(|e| match e {
+        RunError::Log(e) => anyhow!(e).context(format!("cannot write {}", log_path.display())),
+        RunError::Plant { t, source } => anyhow!(source).context(format!(
+            "plant failed at t = {t:.2} s; {} holds what was measured before the stop",
+            log_path.display()
+        )),
+    })?;
+    finished.with_context(|| format!("cannot write {}", log_path.display()))?;
+    let summary: RunSummary = lp.summary();
+    let (step_ns_median, step_ns_max, max_at) = median_max(&lp.controller.step_ns);
+    let (step_cpu_ns_median, step_cpu_ns_max, _) = median_max(&lp.controller.step_cpu_ns);
+    let stats = lp.controller.inner.mpc_stats();
+    let interrupted = summary
+        .trip
+        .is_some_and(|t| t.reason == softctl_core::closed_loop::TripReason::Interrupted);
     let s = Summary {
         rmse_mm: summary.rmse,
         rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
@@ -605,20 +654,20 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
         feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
         kp: args.kp,
         ki: args.ki,
-        duration_s: summary.steps as f64 * plant.dt(),
+        duration_s: summary.steps as f64 * dt,
         scored_from_s: traj.tracking_start(),
         trip: summary.trip.map(|t| {
             serde_json::json!({ "t": t.t, "code": t.reason.code(), "reason": t.reason.to_string() })
         }),
-        max_reference_step_mm: None,
-        obstacle: None,
-        jitter: None,
-        interrupted: None,
+        max_reference_step_mm: Some(crate::guided::max_reference_step(&rows)),
+        obstacle: crate::guided::obstacle_stats(&rows, &obstacle_config, dt),
+        jitter,
+        interrupted: args.realtime.then_some(interrupted),
         controller: format!("{:?}", args.controller).to_lowercase(),
         horizon: (args.controller == ControllerArg::Mpc).then_some(args.mpc.horizon),
         step_ns_median,
         step_ns_max,
-        step_ns_max_at_s: max_at as f64 * plant.dt(),
+        step_ns_max_at_s: max_at as f64 * dt,
         step_cpu_ns_median,
         step_cpu_ns_max,
         qp_fallbacks: stats.map(|s| s.fallbacks),
@@ -627,8 +676,21 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LogRow>)> {
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
-    figures(&args.out, &rows, &args.trajectory)?;
+    let plain: Vec<LogRow> = rows.iter().map(|r| r.row).collect();
+    figures(&args.out, &plain, &args.trajectory)?;
+    if with_obstacle {
+        crate::guided::figure_obstacle(&args.out, &rows, &obstacle_config)?;
+    }
     Ok((s, rows))
+}
+
+/// Several owned guards; the first that trips decides.
+pub struct OwnedGuards(pub Vec<Box<dyn Guard>>);
+
+impl Guard for OwnedGuards {
+    fn check(&mut self, row: &LogRow) -> Option<softctl_core::closed_loop::TripReason> {
+        self.0.iter_mut().find_map(|g| g.check(row))
+    }
 }
 
 /// Fig. 7 (path, desired vs measured, two projections) and Fig. 8 (x, y, z histories).

@@ -31,7 +31,10 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
 fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
     let scratch = common::Scratch::new("live-chromium");
     // the server: simulator, model identified at start-up, any free port
+    let log_dir = scratch.join("serve-run");
     let mut server = common::softctl(["serve", "--port", "0", "--identify-seconds", "150"])
+        .arg("--out")
+        .arg(&log_dir)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -74,6 +77,15 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
         t1 - t0
     );
     assert_eq!(cdp.eval("softctl.last.source"), json!("marker"));
+    // the loop starts vented and idle: nothing is commanded until the page says start
+    assert_eq!(cdp.eval("softctl.last.running"), json!(false));
+    assert_eq!(
+        vec3(&cdp.eval("softctl.last.pressure")),
+        [0.0; 3],
+        "pressure commanded before start"
+    );
+    cdp.eval("document.getElementById('start').click(), true");
+    cdp.wait_for("softctl.last.running === true", Duration::from_secs(5));
 
     // 2. a synthetic drag of the marker in the top view moves the reference
     let before = vec3(&cdp.eval("softctl.last.reference"));

@@ -79,7 +79,10 @@ fn send(ws: &mut Ws, text: &str) {
 
 #[test]
 fn serve_streams_acts_on_commands_and_refuses_bad_messages() {
+    let scratch = common::Scratch::new("serve-messages");
     let mut server = common::softctl(["serve", "--port", "0", "--identify-seconds", "150"])
+        .arg("--out")
+        .arg(scratch.join("serve-run"))
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -130,6 +133,9 @@ fn serve_streams_acts_on_commands_and_refuses_bad_messages() {
     let elapsed = t0.elapsed().as_secs_f64();
     // wide bounds: a loaded CI machine may run late; not 10× off either way
     assert!((0.5..4.0).contains(&elapsed), "50 states in {elapsed} s");
+    // the loop starts vented and idle until a page says start
+    assert_eq!(first["running"], json!(false), "{first}");
+    assert_eq!(first["pressure"], json!([0.0, 0.0, 0.0]), "{first}");
     for key in [
         "t",
         "tip",

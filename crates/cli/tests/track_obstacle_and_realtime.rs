@@ -131,11 +131,15 @@ fn realtime_track_stops_cleanly_on_sigint() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_no_panic(&stdout, &stderr);
-    assert!(o.status.success(), "{}", show(&o));
+    // the operator's stop is a trip: vented, logged, exit 1 (docs/supervisor.md)
+    assert_eq!(o.status.code(), Some(1), "{}", show(&o));
     assert!(stderr.contains("vented"), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
     assert!(started.elapsed() < Duration::from_secs(12));
-    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["interrupted"], true);
+    assert_eq!(s["trip"]["code"], "interrupted");
     let j = &s["jitter"];
     let periods = j["periods"].as_u64().unwrap();
     // 50 Hz for about 2.5 s (model loading and start-up included)
@@ -143,6 +147,12 @@ fn realtime_track_stops_cleanly_on_sigint() {
     assert!(j["p50_us"].as_f64().unwrap() < 1000.0, "{j}");
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
     let rows = log.lines().count() - 1;
-    assert_eq!(rows as u64, periods, "every period is in the log");
+    // a row per wake-up: `periods` intervals between them, the last row the trip's
+    assert_eq!(rows as u64, periods + 1, "every period is in the log");
+    assert!(
+        log.lines().last().unwrap().ends_with(",trip:interrupted"),
+        "{}",
+        log.lines().last().unwrap()
+    );
     assert!(log.ends_with('\n'));
 }

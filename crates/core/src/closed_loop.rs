@@ -1,11 +1,24 @@
-//! The closed loop: reference → controller → plant → measurement, one 50 Hz period at a
-//! time (Fig. 3 of Kumar & Barth). Time comes from the sample index, I/O from the caller's
-//! log sink, so the same loop runs on the simulator, an `exec:` plant or a rig.
+//! The closed loop of Fig. 3 of Kumar & Barth, one period at a time: reference layers
+//! (source → obstacle blending → workspace projection, [`ReferenceChain`]) → controller
+//! (the paper's PI or the MPC, any [`TrackingController`]) → guards (divergence,
+//! oscillation, the operator's stop) → log row → plant (behind the safety supervisor).
+//!
+//! [`ClosedLoop::step`] is that one period, and it is the only one: batch tracking
+//! ([`ClosedLoop::run`], [`run`]), the real-time pacer of the binary, the live view, the
+//! stability validation and the gain verification all call it, so every path gets the same
+//! guards, the same trips and the same log. Time comes from the period index, I/O from the
+//! caller's log sink, so the same loop runs on the simulator, an `exec:` plant or a rig.
+//!
+//! A trip — a [`Guard`] on the logged row, or the supervisor inside the plant
+//! ([`PlantError::Tripped`]) — logs its reason in the `event` column, sends the vent
+//! (all chambers 0 kPa) in place of the controller's command, and leaves the loop
+//! venting; [`ClosedLoop::resume`] starts it again (the live view's start button).
 
 use nalgebra::Vector3;
 
 use crate::controller::{Controller, FeedforwardSolver, TrackingController};
-use crate::plant::{Plant, PlantError, PressureCommand};
+use crate::plant::{Measurement, Plant, PlantError, PressureCommand};
+use crate::reference::{FnSource, ReferenceChain, ReferenceSample};
 pub use crate::supervisor::TripReason;
 use crate::workspace::HalfEllipsoid;
 
@@ -269,8 +282,432 @@ pub enum RunError<E: std::error::Error + 'static> {
     Log(#[source] E),
 }
 
-/// Runs `steps` periods. `reference(t)` gives the reference at t (mm); it is projected onto
-/// `workspace` when given; errors are scored from `score_from` s on.
+/// The log columns that follow [`LOG_HEADER`] when there is an obstacle layer: the obstacle
+/// `p_o` (mm), the distance `L = ‖p − p_o‖` of the measured tip (mm; empty on a dropout),
+/// the blend weight `w` used, and the nominal reference before blending and projection
+/// (mm). Empty fields while there is no obstacle.
+pub const OBSTACLE_COLUMNS: &str = "x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom";
+
+/// The log header of a run with an obstacle layer: [`LOG_HEADER`], then
+/// [`OBSTACLE_COLUMNS`].
+pub fn obstacle_log_header() -> String {
+    format!("{LOG_HEADER},{OBSTACLE_COLUMNS}")
+}
+
+/// One period of the loop: the log row and every stage of the reference.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopRow {
+    /// The row of `run/log.csv` (its `reference` is the projected reference).
+    pub row: LogRow,
+    /// The reference chain's stages.
+    pub reference: ReferenceSample,
+}
+
+impl LoopRow {
+    /// `L(t) = ‖p − p_o‖` of this row's measured tip, mm (the paper's L; `None` without an
+    /// obstacle or on a dropout). With [`DistanceFrom::MeasuredTip`] it is the distance the
+    /// blend used; with [`DistanceFrom::Reference`] the blend used the nominal reference's.
+    ///
+    /// [`DistanceFrom::MeasuredTip`]: crate::obstacle::DistanceFrom::MeasuredTip
+    /// [`DistanceFrom::Reference`]: crate::obstacle::DistanceFrom::Reference
+    pub fn tip_obstacle_distance(&self) -> Option<f64> {
+        Some((self.row.tip? - self.reference.obstacle?).norm())
+    }
+
+    /// The CSV line with its newline: the 20 columns of [`LOG_HEADER`], then, with
+    /// `obstacle_columns`, the 8 of [`OBSTACLE_COLUMNS`].
+    pub fn to_csv_line(&self, obstacle_columns: bool) -> String {
+        let mut line = self.row.to_csv_line();
+        if !obstacle_columns {
+            return line;
+        }
+        line.pop();
+        let r = &self.reference;
+        match (r.obstacle, r.blend) {
+            (Some(o), Some(b)) => {
+                line.push_str(&format!(",{:.4},{:.4},{:.4},", o.x, o.y, o.z));
+                if let Some(l) = self.tip_obstacle_distance() {
+                    line.push_str(&format!("{l:.4}"));
+                }
+                line.push_str(&format!(",{:.6}", b.weight));
+            }
+            _ => line.push_str(",,,,,"),
+        }
+        let n = r.nominal;
+        line.push_str(&format!(",{:.4},{:.4},{:.4}\n", n.x, n.y, n.z));
+        line
+    }
+}
+
+/// Running sums of the tracking error (DESIGN.md: RMS of ‖p_ref − p‖, plus per axis).
+#[derive(Debug, Clone, Copy, Default)]
+struct Scoring {
+    se: Vector3<f64>,
+    max_error: f64,
+    saturation_time: f64,
+    scored: usize,
+    missing: usize,
+    se_true: f64,
+    n_true: usize,
+    se_noise: f64,
+    n_noise: usize,
+    steps: usize,
+}
+
+impl Scoring {
+    fn add(&mut self, row: &LogRow, dt: f64, scored: bool) {
+        self.steps += 1;
+        if row.saturated {
+            self.saturation_time += dt;
+        }
+        if !scored {
+            return;
+        }
+        match row.tip {
+            Some(p) => {
+                let e = row.reference - p;
+                self.se += e.component_mul(&e);
+                self.max_error = self.max_error.max(e.norm());
+                self.scored += 1;
+            }
+            None => self.missing += 1,
+        }
+        if let Some(p) = row.truth {
+            self.se_true += (row.reference - p).norm_squared();
+            self.n_true += 1;
+            if let Some(tip) = row.tip {
+                self.se_noise += (tip - p).norm_squared();
+                self.n_noise += 1;
+            }
+        }
+    }
+
+    fn summary(&self, trip: Option<Trip>) -> RunSummary {
+        let n = self.scored.max(1) as f64;
+        RunSummary {
+            rmse: (self.se.sum() / n).sqrt(),
+            rmse_axis: (self.se / n).map(f64::sqrt),
+            max_error: self.max_error,
+            saturation_time: self.saturation_time,
+            samples: self.scored,
+            missing: self.missing,
+            steps: self.steps,
+            rmse_true: (self.n_true > 0).then(|| (self.se_true / self.n_true as f64).sqrt()),
+            noise_rms: (self.n_noise > 0).then(|| (self.se_noise / self.n_noise as f64).sqrt()),
+            trip,
+        }
+    }
+}
+
+/// How a period ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Status {
+    /// The loop goes on.
+    Running,
+    /// A guard or the supervisor stopped it; the plant was sent the vent.
+    Tripped(Trip),
+}
+
+/// The closed loop, one period per [`step`](Self::step) (module docs).
+pub struct ClosedLoop<'a, C> {
+    /// The controller (the paper's PI, the MPC, a timing wrapper).
+    pub controller: C,
+    /// The reference layers.
+    pub chain: ReferenceChain<'a>,
+    /// While true, every period sends [`PressureCommand::ZERO`] (all chambers vented)
+    /// instead of the controller's command, the controller is held reset and nothing is
+    /// scored. Set after a trip.
+    pub venting: bool,
+    guard: Option<Box<dyn Guard + 'a>>,
+    score_from: f64,
+    measurement: Measurement,
+    truth: Option<Vector3<f64>>,
+    t0: f64,
+    k: usize,
+    dt: f64,
+    scoring: Scoring,
+    trip: Option<Trip>,
+    preview: Vec<Vector3<f64>>,
+}
+
+impl<C> std::fmt::Debug for ClosedLoop<'_, C> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClosedLoop")
+            .field("chain", &self.chain)
+            .field("venting", &self.venting)
+            .field("guarded", &self.guard.is_some())
+            .field("k", &self.k)
+            .field("dt", &self.dt)
+            .field("trip", &self.trip)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a, C: TrackingController> ClosedLoop<'a, C> {
+    /// A loop on `plant` (its first measurement and period are read from it); errors are
+    /// scored from `score_from` s on.
+    ///
+    /// ```
+    /// use nalgebra::{DMatrix, Matrix3, Vector3};
+    /// use softctl_core::closed_loop::ClosedLoop;
+    /// use softctl_core::controller::{Controller, ControllerConfig};
+    /// use softctl_core::inversion::RealTimeInverter;
+    /// use softctl_core::reference::{ReferenceChain, SharedPoint};
+    /// use softctl_core::static_map::{Basis, StaticMap};
+    /// use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+    ///
+    /// // a first-order lag towards the linear map f(P) = (0, 0, 200) + 0.1·P (mm, kPa)
+    /// struct Lag(PlantInfo, Vector3<f64>);
+    /// impl Plant for Lag {
+    ///     fn info(&self) -> &PlantInfo { &self.0 }
+    ///     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
+    ///         let p = c.as_vector();
+    ///         self.1 += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.1);
+    ///         Ok(Measurement { t: 0.0, tip: Some(self.1), pressure: p })
+    ///     }
+    /// }
+    /// let rest = Measurement { t: 0.0, tip: Some(Vector3::new(0.0, 0.0, 200.0)), pressure: Vector3::zeros() };
+    /// let info = PlantInfo { dt: 0.02, p_max: 241.0, initial: rest, description: "lag".into() };
+    /// let mut plant = Lag(info, Vector3::new(0.0, 0.0, 200.0));
+    /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);
+    /// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+    /// let controller = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), RealTimeInverter::default());
+    /// let marker = SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0)));
+    /// let mut lp = ClosedLoop::new(&plant, controller, ReferenceChain::new(Box::new(marker)), 0.0);
+    /// let mut log = Vec::new();
+    /// for _ in 0..500 {
+    ///     lp.step(&mut plant, &mut |row| -> Result<(), std::convert::Infallible> {
+    ///         log.push(*row);
+    ///         Ok(())
+    ///     }).unwrap();
+    /// }
+    /// let tip = lp.measurement().tip.unwrap();
+    /// assert!((tip - Vector3::new(3.0, 2.0, 210.0)).norm() < 0.1, "{tip}");
+    /// assert_eq!(log.len(), 500);
+    /// ```
+    pub fn new<P: Plant + ?Sized>(
+        plant: &P,
+        controller: C,
+        chain: ReferenceChain<'a>,
+        score_from: f64,
+    ) -> Self {
+        let n = controller.preview_len().max(1);
+        let initial = plant.info().initial;
+        Self {
+            controller,
+            chain,
+            venting: false,
+            guard: None,
+            score_from,
+            measurement: initial,
+            truth: plant.ground_truth(),
+            t0: initial.t,
+            k: 0,
+            dt: plant.dt(),
+            scoring: Scoring::default(),
+            trip: None,
+            preview: vec![Vector3::zeros(); n],
+        }
+    }
+
+    /// The loop with `guard` watching every row (several: [`Guards`]).
+    pub fn with_guard(mut self, guard: Box<dyn Guard + 'a>) -> Self {
+        self.guard = Some(guard);
+        self
+    }
+
+    /// Time of the reference the next step asks for, s (`k · dt`).
+    pub fn time(&self) -> f64 {
+        self.k as f64 * self.dt
+    }
+
+    /// The period, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// The latest measurement, the one the next step acts on.
+    pub fn measurement(&self) -> &Measurement {
+        &self.measurement
+    }
+
+    /// The trip that stopped the loop, if any (cleared by [`restart`](Self::restart)).
+    pub fn trip(&self) -> Option<Trip> {
+        self.trip
+    }
+
+    /// Controls again after a stop or a trip (the live view's start button): the
+    /// controller and the chain forget their state and the trip is cleared; the reference
+    /// clock and the scores go on.
+    pub fn resume(&mut self) {
+        self.controller.reset();
+        self.chain.reset();
+        self.trip = None;
+        self.venting = false;
+    }
+
+    /// One control period: the reference at `k · dt`, the controller on the latest
+    /// measurement, the guards on the row, the row to `sink`, then the plant holds the
+    /// command (or, after a trip, the vent) for one period. A supervisor trip inside the
+    /// plant adds one more row holding its reason. If the plant fails, the row computed
+    /// before it is still handed to `sink` (what was measured before the stop belongs in
+    /// the log), then the error is returned.
+    pub fn step<P, E>(
+        &mut self,
+        plant: &mut P,
+        sink: &mut dyn FnMut(&LoopRow) -> Result<(), E>,
+    ) -> Result<Status, RunError<E>>
+    where
+        P: Plant + ?Sized,
+        E: std::error::Error + 'static,
+    {
+        let t = self.time();
+        let m = self.measurement;
+        let reference = self.chain.reference(t, m.tip.as_ref());
+        let r = reference.projected;
+        let (p_ff, p_fb, command, saturated) = if self.venting {
+            self.controller.reset();
+            (
+                Vector3::zeros(),
+                Vector3::zeros(),
+                PressureCommand::ZERO,
+                false,
+            )
+        } else {
+            self.preview[0] = r;
+            for j in 1..self.preview.len() {
+                self.preview[j] = self.chain.preview(t + j as f64 * self.dt);
+            }
+            let preview = &self.preview;
+            let last = preview.len() - 1;
+            let out = self.controller.step(
+                &r,
+                &|j: usize| preview[j.min(last)],
+                m.tip.as_ref(),
+                self.dt,
+            );
+            (out.p_ff, out.p_fb, out.command, out.saturated)
+        };
+        let mut row = LogRow {
+            t: m.t,
+            reference: r,
+            tip: m.tip,
+            p_ff,
+            p_fb,
+            command: command.as_vector(),
+            saturated,
+            truth: self.truth,
+            event: None,
+        };
+        let tripped = if self.venting {
+            None
+        } else {
+            self.guard.as_mut().and_then(|g| g.check(&row))
+        };
+        if let Some(reason) = tripped {
+            // the command of this row is not sent: the vent is
+            row.event = Some(reason);
+            row.command = Vector3::zeros();
+        }
+        if !self.venting {
+            self.scoring.add(&row, self.dt, t >= self.score_from - 1e-9);
+        }
+        let done = LoopRow { row, reference };
+        sink(&done).map_err(RunError::Log)?;
+        self.k += 1;
+        let sent = if tripped.is_some() {
+            PressureCommand::ZERO
+        } else {
+            command
+        };
+        match plant.step(sent) {
+            Ok(next) => {
+                self.measurement = next;
+                self.truth = plant.ground_truth();
+            }
+            Err(PlantError::Tripped(reason)) => {
+                // the supervisor vented: the log gets the row of the trip, at the loop's
+                // clock (a frozen measurement's own time does not advance)
+                let at = (m.t + self.dt).max(self.t0 + self.k as f64 * self.dt);
+                let trip = Trip { t: at, reason };
+                if tripped.is_none() {
+                    let trip_row = LoopRow {
+                        row: LogRow {
+                            t: at,
+                            reference: r,
+                            tip: None,
+                            p_ff: Vector3::zeros(),
+                            p_fb: Vector3::zeros(),
+                            command: Vector3::zeros(),
+                            saturated: false,
+                            truth: None,
+                            event: Some(reason),
+                        },
+                        reference,
+                    };
+                    sink(&trip_row).map_err(RunError::Log)?;
+                }
+                let trip = match tripped {
+                    Some(own) => Trip {
+                        t: m.t,
+                        reason: own,
+                    },
+                    None => trip,
+                };
+                return Ok(self.stop_with(trip));
+            }
+            Err(source) => return Err(RunError::Plant { t, source }),
+        }
+        Ok(match tripped {
+            Some(reason) => self.stop_with(Trip { t: m.t, reason }),
+            None => Status::Running,
+        })
+    }
+
+    fn stop_with(&mut self, trip: Trip) -> Status {
+        self.trip = Some(trip);
+        self.venting = true;
+        self.controller.reset();
+        Status::Tripped(trip)
+    }
+
+    /// Runs `steps` periods (fewer when a trip stops the loop) as fast as the plant answers.
+    pub fn run<P, E>(
+        &mut self,
+        plant: &mut P,
+        steps: usize,
+        sink: &mut dyn FnMut(&LoopRow) -> Result<(), E>,
+    ) -> Result<RunSummary, RunError<E>>
+    where
+        P: Plant + ?Sized,
+        E: std::error::Error + 'static,
+    {
+        for _ in 0..steps {
+            if let Status::Tripped(_) = self.step(plant, sink)? {
+                break;
+            }
+        }
+        Ok(self.summary())
+    }
+
+    /// Vents the actuator: one period of [`PressureCommand::ZERO`], outside the log and the
+    /// scores (a clean stop).
+    pub fn vent<P: Plant + ?Sized>(&mut self, plant: &mut P) -> Result<Measurement, PlantError> {
+        self.controller.reset();
+        self.measurement = plant.step(PressureCommand::ZERO)?;
+        self.truth = plant.ground_truth();
+        Ok(self.measurement)
+    }
+
+    /// The scores so far.
+    pub fn summary(&self) -> RunSummary {
+        self.scoring.summary(self.trip)
+    }
+}
+
+/// Runs `steps` periods of `controller` on `plant`. `reference(t)` gives the reference at t
+/// (mm); it is projected onto `workspace` when given; errors are scored from `score_from`
+/// s on. The one loop ([`ClosedLoop`]) with a closure as its source.
 pub fn run<P, S, E>(
     plant: &mut P,
     controller: &mut Controller<S>,
@@ -285,7 +722,7 @@ where
     S: FeedforwardSolver,
     E: std::error::Error + 'static,
 {
-    run_guarded(
+    run_tracking(
         plant, controller, reference, steps, score_from, workspace, sink, None,
     )
 }
@@ -331,117 +768,50 @@ pub fn run_tracking<P, C, E>(
     score_from: f64,
     workspace: Option<&HalfEllipsoid>,
     sink: &mut dyn FnMut(&LogRow) -> Result<(), E>,
-    mut guard: Option<&mut dyn Guard>,
+    guard: Option<&mut dyn Guard>,
 ) -> Result<RunSummary, RunError<E>>
 where
     P: Plant + ?Sized,
     C: TrackingController + ?Sized,
     E: std::error::Error + 'static,
 {
-    let mut trip = None;
-    let t0 = plant.info().initial.t;
-    let dt = plant.dt();
-    let mut m = plant.info().initial;
-    let (mut se, mut max_error, mut sat_time, mut scored, mut missing) =
-        (Vector3::zeros(), 0.0f64, 0.0, 0, 0);
-    let (mut se_true, mut n_true) = (0.0, 0usize);
-    let (mut se_noise, mut n_noise) = (0.0, 0usize);
-    let mut truth = plant.ground_truth();
-    let mut ran = 0;
-    for k in 0..steps {
-        ran = k + 1;
-        let t = k as f64 * dt;
-        let at = |j: usize| {
-            let r = reference((k + j) as f64 * dt);
-            workspace.map_or(r, |ws| ws.project(&r))
-        };
-        let r = at(0);
-        let out = controller.step(&r, &at, m.tip.as_ref(), dt);
-        let mut row = LogRow {
-            t: m.t,
-            reference: r,
-            tip: m.tip,
-            p_ff: out.p_ff,
-            p_fb: out.p_fb,
-            command: out.command.as_vector(),
-            saturated: out.saturated,
-            truth,
-            event: None,
-        };
-        let tripped = guard.as_mut().and_then(|g| g.check(&row));
-        if let Some(reason) = tripped {
-            // the command of this row is not sent: the vent is
-            row.event = Some(reason);
-            row.command = Vector3::zeros();
-        }
-        sink(&row).map_err(RunError::Log)?;
-        if t >= score_from - 1e-9 {
-            match m.tip {
-                Some(p) => {
-                    let e = r - p;
-                    se += e.component_mul(&e);
-                    max_error = max_error.max(e.norm());
-                    scored += 1;
-                }
-                None => missing += 1,
-            }
-        }
-        if let (true, Some(p)) = (t >= score_from - 1e-9, truth) {
-            se_true += (r - p).norm_squared();
-            n_true += 1;
-            if let Some(tip) = m.tip {
-                se_noise += (tip - p).norm_squared();
-                n_noise += 1;
-            }
-        }
-        if out.saturated {
-            sat_time += dt;
-        }
-        if let Some(reason) = tripped {
-            trip = Some(Trip { t: row.t, reason });
-            match plant.step(PressureCommand::ZERO) {
-                Ok(_) | Err(PlantError::Tripped(_)) => {}
-                Err(source) => return Err(RunError::Plant { t, source }),
-            }
-            break;
-        }
-        m = match plant.step(out.command) {
-            Ok(m) => m,
-            Err(PlantError::Tripped(reason)) => {
-                // the supervisor vented: the log gets the row of the trip, at the loop's
-                // clock (a frozen measurement's own time does not advance)
-                let at = (m.t + dt).max(t0 + (k + 1) as f64 * dt);
-                sink(&LogRow {
-                    t: at,
-                    reference: r,
-                    tip: None,
-                    p_ff: Vector3::zeros(),
-                    p_fb: Vector3::zeros(),
-                    command: Vector3::zeros(),
-                    saturated: false,
-                    truth: None,
-                    event: Some(reason),
-                })
-                .map_err(RunError::Log)?;
-                trip = Some(Trip { t: at, reason });
-                break;
-            }
-            Err(source) => return Err(RunError::Plant { t, source }),
-        };
-        truth = plant.ground_truth();
+    let mut chain = ReferenceChain::new(Box::new(FnSource(reference)));
+    if let Some(ws) = workspace {
+        chain = chain.with_workspace(*ws);
     }
-    let n = scored.max(1) as f64;
-    let rmse_axis = (se / n).map(f64::sqrt);
-    Ok(RunSummary {
-        rmse: (se.sum() / n).sqrt(),
-        rmse_axis,
-        max_error,
-        saturation_time: sat_time,
-        samples: scored,
-        missing,
-        steps: ran,
-        rmse_true: (n_true > 0).then(|| (se_true / n_true as f64).sqrt()),
-        noise_rms: (n_noise > 0).then(|| (se_noise / n_noise as f64).sqrt()),
-        trip,
-    })
+    let mut lp = ClosedLoop::new(plant, Borrowed(controller), chain, score_from);
+    if let Some(g) = guard {
+        lp = lp.with_guard(Box::new(BorrowedGuard(g)));
+    }
+    lp.run(plant, steps, &mut |r: &LoopRow| sink(&r.row))
+}
+
+/// A borrowed controller as the loop's own.
+struct Borrowed<'c, C: ?Sized>(&'c mut C);
+
+impl<C: TrackingController + ?Sized> TrackingController for Borrowed<'_, C> {
+    fn step(
+        &mut self,
+        reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> crate::controller::ControlOutput {
+        self.0.step(reference, preview, measurement, dt)
+    }
+    fn reset(&mut self) {
+        self.0.reset();
+    }
+    fn preview_len(&self) -> usize {
+        self.0.preview_len()
+    }
+}
+
+/// A borrowed guard as the loop's own.
+struct BorrowedGuard<'g, 'd>(&'g mut (dyn Guard + 'd));
+
+impl Guard for BorrowedGuard<'_, '_> {
+    fn check(&mut self, row: &LogRow) -> Option<TripReason> {
+        self.0.check(row)
+    }
 }

@@ -68,6 +68,12 @@ pub trait TrackingController {
     ) -> ControlOutput;
     /// Clears the state (integral, warm starts, last command).
     fn reset(&mut self);
+    /// How many references the controller looks at: `preview(m)` is asked for
+    /// `m < preview_len()` only. 1 (the reference now) by default; an MPC of horizon N
+    /// asks for N + 1.
+    fn preview_len(&self) -> usize {
+        1
+    }
 }
 
 /// Settings of a [`Controller`].

@@ -11,8 +11,7 @@
 //! | module | block of the paper's Fig. 3 |
 //! |---|---|
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
-//! | [`closed_loop`] | the loop reference → controller → plant, its log and RMSE |
-//! | [`guided_loop`] | the closed loop fed by the reference layers (obstacle, live marker), one period per call |
+//! | [`closed_loop`] | the one closed loop: reference layers → controller → guards → plant, its log and RMSE |
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`csv`] | the strict CSV reading shared by datasets and path files |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
@@ -38,7 +37,6 @@ pub mod csv;
 pub mod dataset;
 pub mod excitation;
 pub mod feedback;
-pub mod guided_loop;
 pub mod identify;
 pub mod inversion;
 pub mod linalg;

@@ -762,6 +762,10 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
     fn reset(&mut self) {
         self.reset_state();
     }
+
+    fn preview_len(&self) -> usize {
+        self.config.horizon + 1
+    }
 }
 
 #[cfg(test)]

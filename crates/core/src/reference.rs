@@ -183,14 +183,14 @@ impl ReferenceSample {
 /// let s = chain.reference(0.02, Some(&Vector3::new(0.0, 0.0, 230.0)));
 /// assert!(s.weight() > 0.9 && ws.contains(&s.projected));
 /// ```
-pub struct ReferenceChain {
-    source: Box<dyn ReferenceSource + Send>,
-    obstacle: Option<(Box<dyn ObstacleSource + Send>, ObstacleConfig)>,
+pub struct ReferenceChain<'a> {
+    source: Box<dyn ReferenceSource + 'a>,
+    obstacle: Option<(Box<dyn ObstacleSource + 'a>, ObstacleConfig)>,
     workspace: Option<HalfEllipsoid>,
     last_tip: Option<Vector3<f64>>,
 }
 
-impl std::fmt::Debug for ReferenceChain {
+impl std::fmt::Debug for ReferenceChain<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("ReferenceChain")
             .field("obstacle", &self.obstacle.as_ref().map(|(_, c)| c))
@@ -200,9 +200,9 @@ impl std::fmt::Debug for ReferenceChain {
     }
 }
 
-impl ReferenceChain {
+impl<'a> ReferenceChain<'a> {
     /// A chain with only a source: no obstacle, no projection.
-    pub fn new(source: Box<dyn ReferenceSource + Send>) -> Self {
+    pub fn new(source: Box<dyn ReferenceSource + 'a>) -> Self {
         Self {
             source,
             obstacle: None,
@@ -214,7 +214,7 @@ impl ReferenceChain {
     /// Adds the obstacle layer with radii `config` (validated).
     pub fn with_obstacle(
         mut self,
-        obstacle: Box<dyn ObstacleSource + Send>,
+        obstacle: Box<dyn ObstacleSource + 'a>,
         config: ObstacleConfig,
     ) -> Result<Self, ObstacleError> {
         config.validate()?;
@@ -229,7 +229,7 @@ impl ReferenceChain {
     }
 
     /// Replaces the source (the live view switching between marker and trajectories).
-    pub fn set_source(&mut self, source: Box<dyn ReferenceSource + Send>) {
+    pub fn set_source(&mut self, source: Box<dyn ReferenceSource + 'a>) {
         self.source = source;
     }
 
@@ -258,6 +258,18 @@ impl ReferenceChain {
         if let Some(p) = tip.filter(|p| p.iter().all(|v| v.is_finite())) {
             self.last_tip = Some(*p);
         }
+        self.sample(t)
+    }
+
+    /// The reference the chain gives for a later time `t` (s) with what it knows now (the
+    /// last measured tip for `L`), without taking a measurement: the preview a predictive
+    /// controller tracks. For a trajectory it is exactly the reference that period will
+    /// get without an obstacle; a live marker previews its current position.
+    pub fn preview(&mut self, t: f64) -> Vector3<f64> {
+        self.sample(t).projected
+    }
+
+    fn sample(&mut self, t: f64) -> ReferenceSample {
         // 1. source
         let nominal = self.source.position(t);
         // 2. obstacle blending (eq. (20) of Kumar & Barth)
@@ -288,6 +300,16 @@ impl ReferenceChain {
             obstacle,
             blend: blended,
         }
+    }
+}
+
+/// A closure `t ↦ p_ref(t)` (s → mm) as a source: a reference computed by the caller.
+#[derive(Debug, Clone, Copy)]
+pub struct FnSource<F>(pub F);
+
+impl<F: FnMut(f64) -> Vector3<f64>> ReferenceSource for FnSource<F> {
+    fn position(&mut self, t: f64) -> Vector3<f64> {
+        (self.0)(t)
     }
 }
 

@@ -1,12 +1,15 @@
-//! The guided loop (reference chain → controller → plant) is the closed loop of issue 4 when
-//! the chain is a trajectory and the workspace: same rows, same scores. With an obstacle,
-//! the log gains its columns and the reference moves away from the obstacle.
+//! The one closed loop driven two ways — the closure entry point `run` and a
+//! [`ClosedLoop`] whose chain is the trajectory and the workspace — gives the same rows and
+//! scores. With an obstacle, the log gains its columns and the reference moves away from
+//! the obstacle.
 
 use nalgebra::{Matrix3, Vector3};
-use softctl_core::closed_loop::{LOG_HEADER, LogRow, run};
+use softctl_core::closed_loop::{
+    ClosedLoop, LOG_HEADER, LogRow, LoopRow, OBSTACLE_COLUMNS, RunError, RunSummary,
+    obstacle_log_header, run,
+};
 use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::Dataset;
-use softctl_core::guided_loop::{OBSTACLE_COLUMNS, obstacle_log_header, run_guided};
 use softctl_core::inversion::RealTimeInverter;
 use softctl_core::obstacle::ObstacleConfig;
 use softctl_core::reference::{ReferenceChain, SharedPoint};
@@ -76,6 +79,18 @@ fn workspace() -> HalfEllipsoid {
     .unwrap()
 }
 
+/// `steps` periods of the one loop with `chain`, every row to `sink`.
+fn run_chain(
+    plant: &mut Lag,
+    chain: ReferenceChain<'_>,
+    steps: usize,
+    score_from: f64,
+    sink: &mut dyn FnMut(&LoopRow) -> Result<(), std::io::Error>,
+) -> Result<RunSummary, RunError<std::io::Error>> {
+    let mut lp = ClosedLoop::new(&*plant, controller(), chain, score_from);
+    lp.run(plant, steps, sink)
+}
+
 fn controller() -> Controller<RealTimeInverter> {
     Controller::new(
         ControllerConfig::default(),
@@ -107,9 +122,8 @@ fn without_an_obstacle_the_rows_are_those_of_closed_loop_run() {
     let mut b: Vec<String> = Vec::new();
     let mut plant = Lag::new();
     let chain = ReferenceChain::new(Box::new(traj.clone())).with_workspace(workspace());
-    let sb = run_guided(
+    let sb = run_chain(
         &mut plant,
-        controller(),
         chain,
         steps,
         traj.tracking_start(),
@@ -140,9 +154,8 @@ fn an_obstacle_on_the_path_keeps_the_tip_away_and_adds_the_columns() {
         .with_workspace(workspace());
     let mut rows = Vec::new();
     let mut plant = Lag::new();
-    run_guided(
+    run_chain(
         &mut plant,
-        controller(),
         chain,
         ((start + 12.0) / 0.02) as usize,
         start,
