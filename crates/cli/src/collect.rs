@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use softctl_core::dataset::{DatasetWriter, HEADER, Sample};
@@ -30,9 +30,10 @@ pub struct Args {
     /// Hold time of each pressure level, s.
     #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
     pub hold: f64,
-    /// Highest pressure level, kPa (the lowest is 0).
-    #[arg(long, default_value_t = softctl_core::P_MAX_KPA)]
-    pub p_max: f64,
+    /// Highest pressure level, kPa (the lowest is 0). Default: the plant's own limit (its
+    /// `hello`, its rig file, 241 kPa for the simulator); more than that is refused.
+    #[arg(long)]
+    pub p_max: Option<f64>,
     /// Output dataset CSV; the metadata goes to `<out>.meta.json`.
     #[arg(long)]
     pub out: PathBuf,
@@ -50,8 +51,13 @@ pub struct Meta {
     pub version: u32,
     /// The CSV header.
     pub columns: &'static str,
-    /// Sample period, s.
+    /// Sample period, s: the plant's.
     pub dt: f64,
+    /// The plant's pressure limit, kPa.
+    pub p_max: f64,
+    /// The tip measured before the first command (the rest pose at zero pressure), mm;
+    /// `null` if that sample had no tip.
+    pub rest: Option<[f64; 3]>,
     /// Rows written.
     pub rows: usize,
     /// Whether the whole planned record was measured.
@@ -144,14 +150,16 @@ pub fn collect(args: &Args) -> Result<Collected> {
 /// [`collect`] reporting progress on `bar` (its length is set to the number of samples,
 /// `args.quiet` is not consulted), for `reproduce`'s stage bar.
 pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
-    let config = StaircaseConfig {
+    let mut config = StaircaseConfig {
         seconds: args.seconds,
         hold: args.hold,
         p_min: 0.0,
-        p_max: args.p_max,
+        p_max: args.p_max.unwrap_or(softctl_core::P_MAX_KPA),
         seed: args.seed,
     };
-    let staircase = Staircase::new(&config, softctl_core::DT).context("bad staircase")?;
+    // the settings are checked before the plant is opened (at the default period; the
+    // staircase is built again at the plant's own period and range once it is up)
+    Staircase::new(&config, softctl_core::DT).context("bad staircase")?;
     // open the output before starting anything, so an unwritable path fails at once; but
     // truncate it only once the plant is up, so a plant that fails to start neither leaves
     // an empty file behind nor wipes an earlier dataset of the same name
@@ -174,13 +182,35 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
             return Err(e);
         }
     };
-    file.set_len(0).with_context(cannot_write)?;
     let dt = plant.dt();
+    let plant_p_max = plant.p_max();
+    if let Some(p) = args.p_max.filter(|p| *p > plant_p_max) {
+        let _ = plant.stop();
+        drop(file);
+        if !existed {
+            let _ = std::fs::remove_file(&args.out);
+        }
+        bail!(
+            "--p-max {p} kPa is above the plant's limit of {plant_p_max} kPa: its levels would be clamped, not drawn"
+        );
+    }
+    config.p_max = args.p_max.unwrap_or(plant_p_max);
+    let staircase = match Staircase::new(&config, dt) {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = plant.stop();
+            return Err(anyhow::Error::new(e)
+                .context(format!("bad staircase at the plant's period of {dt} s")));
+        }
+    };
+    file.set_len(0).with_context(cannot_write)?;
     let mut meta = Meta {
         format: "softctl-dataset",
         version: 1,
         columns: HEADER,
         dt,
+        p_max: plant_p_max,
+        rest: plant.info().initial.tip.map(|p| [p.x, p.y, p.z]),
         rows: 0,
         complete: false,
         stopped: Some("collection in progress".into()),
@@ -201,7 +231,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     bar.set_length(staircase.len() as u64);
     let mut samples = Vec::with_capacity(staircase.len());
     let mut measurement = plant.info().initial;
-    let p_max = plant.p_max().min(args.p_max);
+    let p_max = plant_p_max.min(config.p_max);
     let mut failure: Option<anyhow::Error> = None;
     for k in 0..staircase.len() {
         if interrupted.load(Ordering::SeqCst) {

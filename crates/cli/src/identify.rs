@@ -4,9 +4,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use nalgebra::Vector3;
 use serde_json::json;
+use softctl_core::dataset::Dataset;
 use softctl_core::identify::{Identification, IdentifySettings, identify};
-use softctl_core::model::{ModelFile, Provenance};
+use softctl_core::model::{LearnedModel, ModelFile, Provenance};
+use softctl_core::tuning::{SelectError, default_settings, select_default};
 
 use crate::collect::meta_path;
 use crate::model_io::{read_dataset, sha256_hex, write_model};
@@ -23,9 +26,11 @@ pub struct Args {
     /// Degree d of the static map (1-6; paper: 2).
     #[arg(long, default_value_t = 2)]
     pub degree: usize,
-    /// Residual history t_r (0-10; paper: 2).
-    #[arg(long, default_value_t = 2)]
-    pub history: usize,
+    /// Residual history t_r: `auto` (default) chooses it from the data by cross-validated
+    /// multi-step prediction (docs/identification.md); a number 0-24 fixes it (the paper's
+    /// is 2).
+    #[arg(long, default_value = "auto")]
+    pub history: HistoryArg,
     /// Ridge λ of the static map (scaled basis).
     #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
     pub lambda: f64,
@@ -41,6 +46,68 @@ pub struct Args {
     /// Print one JSON summary on stdout instead of the table.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--history`: `auto` or a history of 0-24 periods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryArg {
+    /// Chosen from the data.
+    Auto,
+    /// Fixed.
+    Fixed(usize),
+}
+
+impl HistoryArg {
+    /// As [`IdentifySettings::history`] takes it.
+    pub fn setting(self) -> Option<usize> {
+        match self {
+            HistoryArg::Auto => None,
+            HistoryArg::Fixed(h) => Some(h),
+        }
+    }
+}
+
+impl std::str::FromStr for HistoryArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            return Ok(HistoryArg::Auto);
+        }
+        match s.parse::<usize>() {
+            Ok(h) if h <= softctl_core::residual::MAX_HISTORY => Ok(HistoryArg::Fixed(h)),
+            _ => Err(format!(
+                "`{s}` is not `auto` or a history of 0 to {} periods",
+                softctl_core::residual::MAX_HISTORY
+            )),
+        }
+    }
+}
+
+/// Identification, the model file and its default controller: the one path from a
+/// record to a model (`identify`, `serve` without a model file, `robustness`).
+///
+/// The default PI gains are chosen from the learned model itself
+/// ([`select_default`]); when no set keeps the margins the file is written without them
+/// and the reason is returned beside it.
+pub fn learn(
+    data: &Dataset,
+    settings: &IdentifySettings,
+    rest: Vector3<f64>,
+    provenance: Provenance,
+) -> Result<(Identification, ModelFile, LearnedModel, Option<SelectError>)> {
+    let id = identify(data, settings)
+        .with_context(|| format!("cannot identify a model from {}", data.name))?;
+    let mut file = ModelFile::new(&id, data.dt, rest, provenance);
+    let runtime = file.to_runtime()?;
+    let no_default = match select_default(&runtime, &default_settings()) {
+        Ok(c) => {
+            file.controller = Some(c);
+            None
+        }
+        Err(e) => Some(e),
+    };
+    let model = file.to_runtime()?;
+    Ok((id, file, model, no_default))
 }
 
 /// Seed and plant from a dataset's sidecar, when it has one.
@@ -71,18 +138,21 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
 
 /// Runs identification on a dataset file and writes the model; returns both.
 pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
-    let (data, bytes) = read_dataset(&args.data)?;
+    let (data, bytes, meta) = read_dataset(&args.data)?;
     let settings = IdentifySettings {
         degree: args.degree,
-        history: args.history,
+        history: args.history.setting(),
         lambda_static: args.lambda,
         lambda_edmd: args.edmd_lambda,
         holdout: args.holdout,
         folds: args.folds,
+        p_max: meta.p_max.unwrap_or(softctl_core::P_MAX_KPA),
         ..IdentifySettings::default()
     };
-    let id = identify(&data, &settings)
-        .with_context(|| format!("cannot identify a model from {}", args.data.display()))?;
+    let rest = meta
+        .rest
+        .or_else(|| data.samples.first().and_then(|s| s.tip))
+        .unwrap_or_else(Vector3::zeros);
     let (seed, plant) = provenance_from_meta(&args.data);
     let provenance = Provenance {
         dataset: args.data.display().to_string(),
@@ -90,10 +160,16 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
         rows: data.samples.len(),
         seed,
         plant,
-        settings,
+        settings: settings.clone(),
         softctl_version: env!("CARGO_PKG_VERSION").into(),
     };
-    let file = ModelFile::new(&id, data.dt, provenance);
+    let (id, file, _, no_default) = learn(&data, &settings, rest, provenance)?;
+    if let Some(e) = no_default {
+        eprintln!(
+            "warning: {} has no default controller: {e}; give --kp/--ki to the commands that run one",
+            args.out.display()
+        );
+    }
     write_model(&args.out, &file)?;
     Ok((id, file))
 }

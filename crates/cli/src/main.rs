@@ -10,6 +10,7 @@ mod bench;
 mod beyond;
 mod characterize;
 mod collect;
+mod gains;
 mod guided;
 mod identify;
 mod interactive;

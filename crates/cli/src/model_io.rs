@@ -3,11 +3,66 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use nalgebra::Vector3;
 use softctl_core::dataset::Dataset;
 use softctl_core::model::{LearnedModel, MODEL_VERSION, ModelError, ModelFile, check_header};
 
-/// Reads and validates a dataset CSV.
-pub fn read_dataset(path: &Path) -> Result<(Dataset, Vec<u8>)> {
+/// What identification takes from a dataset's sidecar `<file>.meta.json`, when there is
+/// one (older sidecars lack some fields).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct DatasetMeta {
+    /// The plant's period, s.
+    pub dt: Option<f64>,
+    /// The plant's pressure limit, kPa.
+    pub p_max: Option<f64>,
+    /// The rest pose measured before the first command, mm.
+    pub rest: Option<Vector3<f64>>,
+}
+
+/// Reads the sidecar of `csv` (absent or unreadable: all fields `None`; a field of the
+/// wrong type is an error naming it).
+pub fn read_meta(csv: &Path) -> Result<DatasetMeta> {
+    let path = crate::collect::meta_path(csv);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(DatasetMeta::default());
+    };
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let number = |name: &str| -> Result<Option<f64>> {
+        match v.get(name) {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(x) => match x.as_f64().filter(|x| x.is_finite() && *x > 0.0) {
+                Some(x) => Ok(Some(x)),
+                None => anyhow::bail!(
+                    "{}: field `{name}` is not a positive number ({x})",
+                    path.display()
+                ),
+            },
+        }
+    };
+    let rest = match v.get("rest") {
+        None | Some(serde_json::Value::Null) => None,
+        Some(r) => {
+            let a: [f64; 3] = serde_json::from_value(r.clone()).with_context(|| {
+                format!("{}: field `rest` is not [x, y, z] in mm", path.display())
+            })?;
+            if !a.iter().all(|x| x.is_finite()) {
+                anyhow::bail!("{}: field `rest` is not finite", path.display());
+            }
+            Some(Vector3::from(a))
+        }
+    };
+    Ok(DatasetMeta {
+        dt: number("dt")?,
+        p_max: number("p_max")?,
+        rest,
+    })
+}
+
+/// Reads and validates a dataset CSV, at the period its sidecar names (or, without one, the
+/// spacing of its first two rows), with the sidecar's facts.
+pub fn read_dataset(path: &Path) -> Result<(Dataset, Vec<u8>, DatasetMeta)> {
+    let meta = read_meta(path)?;
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
     let text = std::str::from_utf8(&bytes).map_err(|e| {
         // name the line, as every other dataset error does
@@ -19,8 +74,11 @@ pub fn read_dataset(path: &Path) -> Result<(Dataset, Vec<u8>)> {
             bytes[at]
         )
     })?;
-    let data = Dataset::parse_csv(&path.display().to_string(), text, softctl_core::DT)?;
-    Ok((data, bytes))
+    let data = match meta.dt {
+        Some(dt) => Dataset::parse_csv(&path.display().to_string(), text, dt)?,
+        None => Dataset::parse_csv_any_period(&path.display().to_string(), text)?,
+    };
+    Ok((data, bytes, meta))
 }
 
 /// Hex SHA-256 of `bytes`.

@@ -107,11 +107,22 @@ fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
     Ok(std::time::Duration::from_secs_f64(v))
 }
 
+/// The periods softctl runs a loop at, s: 1 kHz to 1 Hz.
+pub const PERIOD_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1.0;
+
 /// Opens the plant behind the safety supervisor (core/src/supervisor.rs: pressure and
 /// rate limits, stale and lost measurements → hold, then vent); `noise_seed` seeds the
 /// simulator's measurement noise.
 pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
     let (plant, record) = open_unsupervised(args, noise_seed)?;
+    let dt = plant.dt();
+    if !PERIOD_RANGE.contains(&dt) {
+        bail!(
+            "the plant's period dt = {dt} s is outside [{}, {}] s (1 kHz to 1 Hz)",
+            PERIOD_RANGE.start(),
+            PERIOD_RANGE.end()
+        );
+    }
     // a rig file's `limits.rate_limit` stands when the command line gives none
     let file_rate = match &record {
         PlantRecord::Rig { rate_limit, .. } => *rate_limit,
@@ -150,6 +161,8 @@ pub fn open_unsupervised(
         let config = ExecConfig {
             hello_timeout: seconds("hello-timeout", args.hello_timeout)?,
             step_timeout: seconds("step-timeout", args.step_timeout)?,
+            // any period: the plant's `dt` is the loop's (checked against PERIOD_RANGE)
+            expected_dt: None,
             ..ExecConfig::default()
         };
         let plant = ExecPlant::spawn(command, config)?;
@@ -184,4 +197,21 @@ pub fn open_unsupervised(
         "unknown plant `{}`: use `sim`, `exec:COMMAND` or `rig:FILE.toml`",
         args.plant
     )
+}
+
+/// Refuses a model identified at another period than the plant runs at: its residual
+/// model, its gains and its stability prediction are per period of *its* record.
+pub fn same_period(
+    plant: &dyn Plant,
+    model: &softctl_core::model::LearnedModel,
+    path: &std::path::Path,
+) -> Result<()> {
+    let (a, b) = (plant.dt(), model.dt);
+    if (a - b).abs() > 1e-6 * b {
+        bail!(
+            "{} was identified at dt = {b} s, but the plant runs at dt = {a} s: identify a model from a record of this plant",
+            path.display()
+        );
+    }
+    Ok(())
 }

@@ -22,9 +22,9 @@ use softctl_core::closed_loop::{DivergenceGuard, LogRow};
 use softctl_core::dataset::{Dataset, Sample};
 use softctl_core::excitation::{Staircase, StaircaseConfig};
 use softctl_core::feedback::Gains;
-use softctl_core::identify::{IdentifySettings, identify};
+use softctl_core::identify::IdentifySettings;
 use softctl_core::inversion::{OfflineInverter, Precomputed};
-use softctl_core::model::{LearnedModel, ModelFile, Provenance};
+use softctl_core::model::{LearnedModel, Provenance};
 use softctl_core::tuning::{TuneSettings, TuneTask, tune};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
@@ -113,28 +113,30 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
     })
 }
 
-/// Identifies a runtime model from `data` with residual history `history`.
-fn model_of(data: &Dataset, history: usize) -> Result<LearnedModel> {
+/// Identifies a runtime model from `data` with residual history `history` (`None`: chosen
+/// from the data), its default gains included, through the one path of `identify`.
+fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
     let settings = IdentifySettings {
         history,
         holdout: 0.0,
         ..IdentifySettings::default()
     };
-    let id = identify(data, &settings)?;
-    let file = ModelFile::new(
-        &id,
-        data.dt,
-        Provenance {
-            dataset: data.name.clone(),
-            dataset_sha256: String::new(),
-            rows: data.samples.len(),
-            seed: None,
-            plant: None,
-            settings,
-            softctl_version: env!("CARGO_PKG_VERSION").into(),
-        },
-    );
-    Ok(file.to_runtime()?)
+    let rest = data
+        .samples
+        .first()
+        .and_then(|s| s.tip)
+        .context("the record's first row has no tip: no rest pose")?;
+    let provenance = Provenance {
+        dataset: data.name.clone(),
+        dataset_sha256: String::new(),
+        rows: data.samples.len(),
+        seed: None,
+        plant: None,
+        settings: settings.clone(),
+        softctl_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let (_, _, model, _) = crate::identify::learn(data, &settings, rest, provenance)?;
+    Ok(model)
 }
 
 /// Mean RMSE over noise seeds 1-3 of `task` on a fresh `unit` with `gains`, and the trips.
@@ -252,8 +254,8 @@ fn tasks_for(model: &LearnedModel, unit: u64) -> Result<Vec<TuneTask>> {
 pub fn unit(u: u64) -> Result<UnitResult> {
     let mut sim = Simulator::new(SimParams::unit(u), u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, 2)?;
-    let model5 = model_of(&data, 5)?;
+    let model = model_of(&data, Some(2))?;
+    let model5 = model_of(&data, Some(5))?;
     let tasks = tasks_for(&model, u)?;
     let tuned = tuned_gains(&model5, &model, u, &tasks)?;
     let mut r = UnitResult {
@@ -296,7 +298,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     params.drift.wander_sigma = 0.75e-3;
     let mut sim = Simulator::new(params.clone(), 100 + u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, 2)?;
+    let model = model_of(&data, Some(2))?;
     let tasks = tasks_for(&model, u)?;
     let g = Gains::default_jacobian();
     let before = tasks
@@ -306,7 +308,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     // the hour of use: a staircase, the material aging and wandering meanwhile
     let _ = staircase(&mut sim, hours * 3600.0 - 500.0, 1000 + u)?;
     let recent = staircase(&mut sim, 500.0, 2000 + u)?;
-    let fresh = model_of(&recent, 2)?;
+    let fresh = model_of(&recent, Some(2))?;
     let after_old_model = tasks
         .iter()
         .map(|t| track_on(&mut sim, &model, t, &g).map(|r| r.0))

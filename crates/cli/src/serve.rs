@@ -40,7 +40,7 @@ use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::{Dataset, Sample};
 use softctl_core::excitation::{Staircase, StaircaseConfig};
 use softctl_core::feedback::Gains;
-use softctl_core::identify::{IdentifySettings, identify};
+use softctl_core::identify::IdentifySettings;
 use softctl_core::inversion::RealTimeInverter;
 use softctl_core::model::LearnedModel;
 use softctl_core::obstacle::ObstacleConfig;
@@ -99,12 +99,8 @@ pub struct Args {
     /// paper writes it).
     #[arg(long, value_enum, default_value = "reference")]
     pub obstacle_distance: ObstacleDistanceArg,
-    /// Proportional gain (K_P = kp·I).
-    #[arg(long, default_value_t = 2.0)]
-    pub kp: f64,
-    /// Integral gain (K_I = ki·I), 1/s.
-    #[arg(long, default_value_t = 5.0)]
-    pub ki: f64,
+    #[command(flatten)]
+    pub gains: crate::gains::GainArgs,
     /// Busy-wait before each deadline, µs.
     #[arg(long, default_value_t = 500)]
     pub spin_us: u64,
@@ -303,21 +299,23 @@ pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<Learn
         samples,
         dt,
     };
-    let id = identify(
-        &data,
-        &IdentifySettings {
-            holdout: 0.0,
-            ..IdentifySettings::default()
-        },
-    )
-    .context("cannot identify the start-up model")?;
-    Ok(LearnedModel {
-        map: id.map,
-        residual: id.residual,
-        workspace: id.workspace,
-        dt,
-        p_max: softctl_core::P_MAX_KPA,
-    })
+    let settings = IdentifySettings {
+        holdout: 0.0,
+        ..IdentifySettings::default()
+    };
+    let rest = sim.info().initial.tip.unwrap_or_else(Vector3::zeros);
+    let provenance = softctl_core::model::Provenance {
+        dataset: data.name.clone(),
+        dataset_sha256: String::new(),
+        rows: data.samples.len(),
+        seed: Some(seed),
+        plant: Some(format!("sim unit {unit}")),
+        settings: settings.clone(),
+        softctl_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let (_, _, model, _) = crate::identify::learn(&data, &settings, rest, provenance)
+        .context("cannot identify the start-up model")?;
+    Ok(model)
 }
 
 /// Everything the control thread needs.
@@ -331,13 +329,17 @@ struct ControlContext {
     stop: Arc<AtomicBool>,
     ready: mpsc::SyncSender<Result<PlantInfo, String>>,
     log: LogWriter,
+    gains: Gains,
 }
 
 /// The control thread: opens the plant (it lives and dies on this thread), reports its
 /// facts through `ready`, then runs the loop until `stop`.
 fn control_thread(c: ControlContext) {
-    let mut plant = match plant_spec::open(&c.args.plant, c.args.seed) {
-        Ok((p, _)) => {
+    let mut plant = match plant_spec::open(&c.args.plant, c.args.seed).and_then(|(p, _)| {
+        plant_spec::same_period(&*p, &c.model, std::path::Path::new("the model"))?;
+        Ok(p)
+    }) {
+        Ok(p) => {
             let _ = c.ready.send(Ok(p.info().clone()));
             p
         }
@@ -346,13 +348,9 @@ fn control_thread(c: ControlContext) {
             return;
         }
     };
-    let rest = plant
-        .info()
-        .initial
-        .tip
-        .unwrap_or_else(|| c.model.map.predict(&Vector3::zeros()));
+    let rest = plant.info().initial.tip.unwrap_or(c.model.rest);
     let config = ControllerConfig {
-        gains: Gains::diagonal(c.args.kp, c.args.ki),
+        gains: c.gains,
         p_max: plant.p_max().min(c.model.p_max),
         ..ControllerConfig::default()
     };
@@ -589,11 +587,6 @@ async fn session(mut socket: WebSocket, app: App) {
 
 /// `softctl serve`.
 pub fn run(args: Args) -> Result<()> {
-    for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("--{name} must be a finite number ≥ 0, got {v}");
-        }
-    }
     if !(args.speed.is_finite() && args.speed > 0.0) {
         bail!(
             "--speed must be a positive number of mm/s, got {}",
@@ -630,6 +623,18 @@ pub fn run(args: Args) -> Result<()> {
             )
         }
     };
+    // the gains, checked on the model before the plant is opened (on the circle the live
+    // view offers, from the model's rest pose)
+    let (gains, _) = crate::gains::resolve(&args.gains, &model)?;
+    let circle = Trajectory::circle(&model.workspace, model.rest, 0.1)?;
+    let check = crate::gains::check(
+        &model,
+        &gains,
+        softctl_core::feedback::FeedbackMap::Jacobian,
+        false,
+        &softctl_core::tuning::task_of(&model, &circle, "circle"),
+        args.gains.allow_unstable,
+    )?;
     let (cmd_tx, cmd_rx) = mpsc::sync_channel(256);
     let (state_tx, state_rx) = watch::channel(Arc::new(String::new()));
     let (ready_tx, ready_rx) = mpsc::sync_channel(1);
@@ -649,6 +654,7 @@ pub fn run(args: Args) -> Result<()> {
     log.write_line(format!("{}\n", obstacle_log_header()))
         .with_context(|| format!("cannot write {}", log_path.display()))?;
     let ctx = ControlContext {
+        gains,
         log,
         model: model.clone(),
         args: args.clone(),
@@ -700,6 +706,8 @@ pub fn run(args: Args) -> Result<()> {
         "trajectories": ["marker", "circle", "helix", "lemniscate", "staircase"],
         "plant": info.description,
         "model": model_note,
+        "gains": crate::gains::GainsFile::from(&gains),
+        "rho_A_aug": check.rho,
         "limits": {"max_message_bytes": MAX_MESSAGE_BYTES, "rate_per_s": RATE_LIMIT, "burst": RATE_BURST, "max_coordinate": MAX_COORDINATE},
     })
     .to_string();

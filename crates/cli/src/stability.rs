@@ -7,11 +7,11 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result, bail};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use plotters::prelude::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
 use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
 use softctl_core::feedback::{FeedbackMap, Gains};
@@ -32,12 +32,14 @@ pub struct Args {
     /// Model file from `softctl identify`.
     #[arg(long)]
     pub model: PathBuf,
-    /// Proportional gain (K_P = kp·I); with --screen, the dominant magnitude.
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
-    pub kp: f64,
-    /// Integral gain (K_I = ki·I), 1/s; with --screen, the dominant magnitude.
-    #[arg(long, default_value_t = 5.0, allow_negative_numbers = true)]
-    pub ki: f64,
+    /// Proportional gain (K_P = kp·I; default: the model's gains); with --screen, the
+    /// dominant magnitude.
+    #[arg(long, allow_negative_numbers = true)]
+    pub kp: Option<f64>,
+    /// Integral gain (K_I = ki·I), 1/s (default: the model's); with --screen, the dominant
+    /// magnitude.
+    #[arg(long, allow_negative_numbers = true)]
+    pub ki: Option<f64>,
     /// Full 3 × 3 gains from a JSON file `{"kp": [[…],[…],[…]], "ki": [[…],[…],[…]]}`
     /// (rows), instead of --kp/--ki.
     #[arg(long, conflicts_with_all = ["kp", "ki"])]
@@ -83,51 +85,7 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Gains as a file holds them.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GainsFile {
-    /// K_P rows.
-    pub kp: [[f64; 3]; 3],
-    /// K_I rows, 1/s.
-    pub ki: [[f64; 3]; 3],
-}
-
-impl From<&Gains> for GainsFile {
-    fn from(g: &Gains) -> Self {
-        let rows = |m: &Matrix3<f64>| std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
-        Self {
-            kp: rows(&g.k_p),
-            ki: rows(&g.k_i),
-        }
-    }
-}
-
-impl GainsFile {
-    fn to_gains(&self) -> Gains {
-        Gains {
-            k_p: Matrix3::from_fn(|i, j| self.kp[i][j]),
-            k_i: Matrix3::from_fn(|i, j| self.ki[i][j]),
-        }
-    }
-}
-
-fn read_gains(path: &Path) -> Result<Gains> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let f: GainsFile = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a gains file", path.display()))?;
-    for (name, m) in [("kp", f.kp), ("ki", f.ki)] {
-        for (i, row) in m.iter().enumerate() {
-            for (j, v) in row.iter().enumerate() {
-                if !v.is_finite() {
-                    bail!("{}: {name}[{i}][{j}] is not finite", path.display());
-                }
-            }
-        }
-    }
-    Ok(f.to_gains())
-}
+pub use crate::gains::GainsFile;
 
 fn parse_point(s: &str) -> Result<Vector3<f64>> {
     let v: Vec<f64> = s
@@ -585,18 +543,14 @@ pub fn run(args: Args) -> Result<()> {
     }
     let at = args.at.as_deref().map(parse_point).transpose()?;
     let points = operating_points(&model, at)?;
+    let given = crate::gains::GainArgs {
+        kp: args.kp,
+        ki: args.ki,
+        gains: args.gains.clone(),
+        allow_unstable: true,
+    };
+    let (gains, _) = crate::gains::resolve(&given, &model)?;
     let Some(n) = args.screen else {
-        let gains = match &args.gains {
-            Some(p) => read_gains(p)?,
-            None => {
-                for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
-                    if !v.is_finite() {
-                        bail!("--{name} must be finite, got {v}");
-                    }
-                }
-                Gains::diagonal(args.kp, args.ki)
-            }
-        };
         let a = analyse(&model, map, &points, &gains, args.band, true)?;
         let lp = loop_point(&model, map, &a.worst);
         let eig = softctl_core::linalg::eigenvalues(&lp.matrix(&gains))?;
@@ -646,13 +600,14 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.spread.is_finite() && args.spread >= 0.0) {
         bail!("--spread must be finite and ≥ 0, got {}", args.spread);
     }
+    let (kp0, ki0) = (gains.k_p.diagonal().mean(), gains.k_i.diagonal().mean());
     let kp = match &args.kp_range {
         Some(s) => parse_range(s, "kp-range")?,
-        None => (args.kp, args.kp),
+        None => (kp0, kp0),
     };
     let ki = match &args.ki_range {
         Some(s) => parse_range(s, "ki-range")?,
-        None => (args.ki, args.ki),
+        None => (ki0, ki0),
     };
     let sets = draw(n, kp, ki, args.spread, args.seed);
     let mut screened = screen(&model, map, &points, &sets, args.band)?;

@@ -17,7 +17,7 @@ use softctl_core::closed_loop::{
 use softctl_core::controller::{
     ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
 };
-use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::feedback::FeedbackMap;
 use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
 use softctl_core::model::LearnedModel;
 use softctl_core::mpc::{Mpc, MpcConfig};
@@ -25,6 +25,7 @@ use softctl_core::obstacle::ObstacleConfig;
 use softctl_core::reference::ReferenceChain;
 use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
+use crate::gains::{self, Check, GainArgs, GainSource, GainsFile};
 use crate::model_io::read_model;
 use crate::plant_spec::{self, PlantArgs};
 use crate::plot::{Chart, Series, chart};
@@ -306,12 +307,8 @@ pub struct Args {
     /// Controller mode (PI only).
     #[arg(long, value_enum, default_value = "ff+fb")]
     pub mode: ModeArg,
-    /// Proportional gain (K_P = kp·I; default: least predicted ρ(A_aug), docs/stability.md).
-    #[arg(long, default_value_t = softctl_core::feedback::DEFAULT_KP, allow_negative_numbers = true)]
-    pub kp: f64,
-    /// Integral gain (K_I = ki·I), 1/s (the paper's tracking runs used 5).
-    #[arg(long, default_value_t = softctl_core::feedback::DEFAULT_KI, allow_negative_numbers = true)]
-    pub ki: f64,
+    #[command(flatten)]
+    pub gains: GainArgs,
     /// Feedback map.
     #[arg(long, value_enum, default_value = "jacobian")]
     pub feedback_map: MapArg,
@@ -383,10 +380,17 @@ pub struct Summary {
     pub mode: String,
     /// Feedback map.
     pub feedback_map: String,
-    /// K_P (scalar × I).
+    /// Mean diagonal of K_P (the scalar of K_P = kp·I).
     pub kp: f64,
-    /// K_I (scalar × I).
+    /// Mean diagonal of K_I (the scalar of K_I = ki·I), 1/s.
     pub ki: f64,
+    /// The PI gains run, rows (PI only).
+    pub gains: Option<GainsFile>,
+    /// Where they came from: `model`, `selected_now`, `command_line`, `{"file": …}`.
+    pub gain_source: Option<GainSource>,
+    /// The model's prediction for them along this path (PI with feedback only): worst
+    /// ρ(A_aug), gain margin, where.
+    pub stability: Option<Check>,
     /// Seconds run.
     pub duration_s: f64,
     /// Time from which errors are scored, s.
@@ -448,7 +452,7 @@ pub fn trajectory(
             "unknown trajectory `{other}`: use staircase, helix, lemniscate, circle or path:FILE.csv"
         ),
     };
-    let rest = rest.unwrap_or_else(|| model.map.predict(&Vector3::zeros()));
+    let rest = rest.unwrap_or(model.rest);
     let t = if kind == Kind::Circle {
         Trajectory::circle(&model.workspace, rest, 0.1)?
     } else {
@@ -502,11 +506,6 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
 /// ([`ClosedLoop`]) with the same guards and writes the same log.
 pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let (_, model) = read_model(&args.model)?;
-    for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
-        if !(v.is_finite() && v >= 0.0) {
-            bail!("--{name} must be a finite number ≥ 0, got {v}");
-        }
-    }
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
@@ -515,16 +514,46 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
             "--mode selects the parts of the PI; the MPC always uses its feedforward and its model"
         );
     }
+    let (gains, gain_source) = gains::resolve(&args.gains, &model)?;
+    if gain_source == GainSource::SelectedNow {
+        eprintln!(
+            "{}: a version-1 model file without default gains; chose K_P {:.3}, K_I {:.3} from the model now (re-run `softctl identify` to store them)",
+            args.model.display(),
+            gains.k_p.diagonal().mean(),
+            gains.k_i.diagonal().mean()
+        );
+    }
     let obstacle = args
         .obstacle
         .as_deref()
         .map(crate::guided::read_obstacle)
         .transpose()?;
+    let map_choice = match args.feedback_map {
+        MapArg::Jacobian => FeedbackMap::Jacobian,
+        MapArg::Paper => FeedbackMap::Paper,
+    };
+    // the stability check on the model, along the path from the model's rest pose, before
+    // the plant is even opened: refused gains send nothing
+    let stability = if args.controller == ControllerArg::Pi && args.mode != ModeArg::Ff {
+        let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
+        let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
+        Some(gains::check(
+            &model,
+            &gains,
+            map_choice,
+            args.mode == ModeArg::Fb,
+            &task,
+            args.gains.allow_unstable,
+        )?)
+    } else {
+        None
+    };
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
+    plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
         &args.trajectory,
         &model,
-        plant.info().initial.tip,
+        plant.info().initial.tip.or(Some(model.rest)),
         args.speed,
     )?;
     std::fs::create_dir_all(&args.out)
@@ -547,11 +576,8 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         .with_context(|| format!("cannot write {}", log_path.display()))?;
     let config = ControllerConfig {
         mode: args.mode.into(),
-        feedback_map: match args.feedback_map {
-            MapArg::Jacobian => FeedbackMap::Jacobian,
-            MapArg::Paper => FeedbackMap::Paper,
-        },
-        gains: Gains::diagonal(args.kp, args.ki),
+        feedback_map: map_choice,
+        gains,
         anti_windup: !args.plain_pi,
         p_max: plant.p_max().min(model.p_max),
         ..ControllerConfig::default()
@@ -652,8 +678,11 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
             .to_lowercase()
             .replace("fffb", "ff+fb"),
         feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
-        kp: args.kp,
-        ki: args.ki,
+        kp: gains.k_p.diagonal().mean(),
+        ki: gains.k_i.diagonal().mean(),
+        gains: (args.controller == ControllerArg::Pi).then(|| GainsFile::from(&gains)),
+        gain_source: (args.controller == ControllerArg::Pi).then_some(gain_source),
+        stability,
         duration_s: summary.steps as f64 * dt,
         scored_from_s: traj.tracking_start(),
         trip: summary.trip.map(|t| {

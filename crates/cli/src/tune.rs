@@ -8,8 +8,8 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::Plant;
 use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
-use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
-use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::controller::{Controller, ControllerConfig};
+use softctl_core::feedback::Gains;
 use softctl_core::inversion::{OfflineInverter, Precomputed};
 use softctl_core::model::LearnedModel;
 use softctl_core::stability::LoopPoint;
@@ -62,7 +62,7 @@ pub struct Args {
 }
 
 /// The tasks named on the command line, sized for `model`, starting from `rest` (the
-/// plant's measured rest pose, as `softctl track` does).
+/// model's rest pose, measured when its data were recorded).
 pub fn tasks(model: &LearnedModel, spec: &str, rest: Vector3<f64>) -> Result<Vec<TuneTask>> {
     spec.split(',')
         .map(|item| {
@@ -74,29 +74,18 @@ pub fn tasks(model: &LearnedModel, spec: &str, rest: Vector3<f64>) -> Result<Vec
                 .parse()
                 .with_context(|| format!("--trajectories `{item}`: speed is not a number"))?;
             let traj = crate::track::trajectory(name.trim(), model, Some(rest), speed)?;
-            let n = (traj.duration() / model.dt).ceil() as usize;
-            Ok(TuneTask {
-                name: format!("{}_{speed}", name.trim()),
-                references: (0..n)
-                    .map(|k| model.workspace.project(&traj.position(k as f64 * model.dt)))
-                    .collect(),
-                score_from: (traj.tracking_start() / model.dt).ceil() as usize,
-            })
+            Ok(softctl_core::tuning::task_of(
+                model,
+                &traj,
+                &format!("{}_{speed}", name.trim()),
+            ))
         })
         .collect()
 }
 
 /// Twelve operating points spread over the tasks' references, at their feedforward.
 pub fn points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
-    let all: Vec<&Vector3<f64>> = tasks.iter().flat_map(|t| &t.references).collect();
-    let mut solver = OfflineInverter::default();
-    (0..12)
-        .map(|i| {
-            let r = all[i * (all.len() - 1) / 11];
-            let p = solver.solve(&model.map, r);
-            LoopPoint::at_pressure(model, FeedbackMap::Jacobian, &p)
-        })
-        .collect()
+    softctl_core::tuning::operating_points(model, tasks)
 }
 
 /// One gain set on the plant: mean RMSE over noise seeds 1-3 and whether any run tripped.
@@ -206,14 +195,8 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
         bail!("--margin must be in (0, 1), got {}", args.margin);
     }
-    let rest = {
-        let (p, _) = plant_spec::open(&args.plant, 1)?;
-        p.info()
-            .initial
-            .tip
-            .unwrap_or_else(|| model.map.predict(&Vector3::zeros()))
-    };
-    let tasks = tasks(&model, &args.trajectories, rest)?;
+    // no plant unless --verify: the rest pose is the model's, measured at collection
+    let tasks = tasks(&model, &args.trajectories, model.rest)?;
     let points = points(&model, &tasks);
     if !(args.gain_margin.is_finite() && args.gain_margin >= 1.0) {
         bail!("--gain-margin must be ≥ 1, got {}", args.gain_margin);
@@ -227,7 +210,7 @@ pub fn run(args: Args) -> Result<()> {
         },
         ..TuneSettings::default()
     };
-    let start = Gains::default_jacobian();
+    let (start, _) = crate::gains::model_gains(&model)?;
     let mut result = tune(&model, &points, &tasks, &start, &settings)?;
     // verification: every task, three noise seeds; a set the guard stops is backed off
     // (both gains × 0.9) until none is stopped — the model's boundary is not the plant's
@@ -269,8 +252,14 @@ pub fn run(args: Args) -> Result<()> {
             tripped: measured[i].map(|m| m.1),
         };
         if args.verify {
-            r.measured_paper_gains_mm = Some(verify(&model, &args.plant, task, &Gains::paper())?.0);
-            r.measured_default_gains_mm = Some(verify(&model, &args.plant, task, &start)?.0);
+            // a set the guard stopped has no RMSE to compare: it is reported as tripped
+            let (paper, paper_tripped) = verify(&model, &args.plant, task, &Gains::paper())?;
+            let (default, default_tripped) = verify(&model, &args.plant, task, &start)?;
+            r.measured_paper_gains_mm = (!paper_tripped).then_some(paper);
+            r.measured_default_gains_mm = (!default_tripped).then_some(default);
+            if r.tripped == Some(true) {
+                r.measured_mm = None;
+            }
         }
         reports.push(r);
     }
@@ -317,28 +306,24 @@ pub fn run(args: Args) -> Result<()> {
         result.start.predicted_rmse,
         result.start.rho
     );
+    let shown = |v: Option<f64>| v.map_or("tripped".to_string(), |v| format!("{v:.2} mm"));
     for r in &report.tasks {
-        match (
-            r.measured_mm,
-            r.measured_paper_gains_mm,
-            r.measured_default_gains_mm,
-        ) {
-            (Some(m), Some(p), Some(d)) => println!(
-                "  {}: predicted {:.2} mm; on the plant {:.2} mm{} (paper gains {:.2}, default {:.2}; ratio to paper {:.2})",
-                r.name,
-                r.predicted_mm,
-                m,
-                if r.tripped == Some(true) {
-                    ", TRIPPED"
-                } else {
-                    ""
-                },
-                p,
-                d,
-                m / p
-            ),
-            _ => println!("  {}: predicted {:.2} mm", r.name, r.predicted_mm),
+        if !args.verify {
+            println!("  {}: predicted {:.2} mm", r.name, r.predicted_mm);
+            continue;
         }
+        let ratio = match (r.measured_mm, r.measured_paper_gains_mm) {
+            (Some(m), Some(p)) => format!("; ratio to paper {:.2}", m / p),
+            _ => String::new(),
+        };
+        println!(
+            "  {}: predicted {:.2} mm; on the plant {} (paper gains {}, the model's default {}{ratio})",
+            r.name,
+            r.predicted_mm,
+            shown(r.measured_mm),
+            shown(r.measured_paper_gains_mm),
+            shown(r.measured_default_gains_mm),
+        );
     }
     Ok(())
 }

@@ -163,6 +163,27 @@ pub enum DatasetError {
 }
 
 impl Dataset {
+    /// [`Dataset::parse_csv`] at the period the record itself shows: the spacing of its
+    /// first two rows (a record without a sidecar naming its period; every later spacing is
+    /// held to it as usual). A record of one row keeps the default 0.02 s.
+    pub fn parse_csv_any_period(name: &str, text: &str) -> Result<Self, DatasetError> {
+        let mut lines = csv::lines(text);
+        let header = csv::header(name, lines.next(), &COLUMNS, HEADER)?;
+        let mut fields: Vec<&str> = Vec::with_capacity(header.fields);
+        let mut t = Vec::with_capacity(2);
+        for (line, l) in lines.take(2) {
+            csv::split(name, line, l, &header, &mut fields)?;
+            if let Some(v) = csv::number(name, line, COLUMNS[0], fields[header.index[0]])? {
+                t.push(v);
+            }
+        }
+        let dt = match t.as_slice() {
+            [a, b] if b > a => b - a,
+            _ => crate::DT,
+        };
+        Self::parse_csv(name, text, dt)
+    }
+
     /// Parses a dataset CSV (DESIGN.md layout) whose rows must be `dt` apart.
     ///
     /// The header must hold the ten columns of [`HEADER`] (in any order; further columns

@@ -6,9 +6,10 @@ use nalgebra::{Complex, Matrix3};
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Dataset;
+use crate::dataset::Sample;
 use crate::residual::{
-    PredictionErrors, ResidualError, ResidualModel, fit_residual_model, prediction_errors,
-    residuals,
+    MAX_HISTORY, PredictionErrors, ResidualError, ResidualModel, fit_residual_model,
+    fit_residual_model_on, multi_step_rmse, prediction_errors, residuals,
 };
 use crate::static_map::{
     Equilibrium, Rmse, StaticMap, StaticMapError, cross_validated_rmse, equilibria, fit_static_map,
@@ -22,8 +23,9 @@ use crate::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
 pub struct IdentifySettings {
     /// Degree d of the static map's basis (paper: 2).
     pub degree: usize,
-    /// Residual history t_r (paper: 2).
-    pub history: usize,
+    /// Residual history t_r: a number fixes it (the paper's is 2); `None` chooses it from
+    /// the data by cross-validated multi-step prediction ([`select_history`]).
+    pub history: Option<usize>,
     /// Ridge λ of the static map, in the scaled basis (paper: 1e-4).
     pub lambda_static: f64,
     /// Ridge λ of EDMDc, in normalised coordinates (paper: 1e-4).
@@ -41,7 +43,7 @@ impl Default for IdentifySettings {
     fn default() -> Self {
         Self {
             degree: 2,
-            history: 2,
+            history: None,
             lambda_static: 1e-4,
             lambda_edmd: 1e-4,
             holdout: 0.2,
@@ -125,6 +127,105 @@ pub struct Identification {
     pub holdout: Option<PredictionErrors>,
     /// Rows in the hold-out.
     pub holdout_rows: usize,
+    /// How the residual history was chosen (`None` when it was given).
+    pub history_selection: Option<HistorySelection>,
+}
+
+/// How [`select_history`] chose the residual history t_r: every candidate's
+/// cross-validated multi-step prediction error and the rule that picked one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistorySelection {
+    /// The history chosen.
+    pub chosen: usize,
+    /// Prediction horizon, periods.
+    pub horizon: usize,
+    /// Contiguous folds of the record.
+    pub folds: usize,
+    /// Per candidate t_r, the total tip RMSE of its `horizon`-step predictions on the
+    /// held-out folds, mm (`None`: the candidate could not be fitted on every fold).
+    pub candidates: Vec<(usize, Option<f64>)>,
+    /// The rule, in words.
+    pub rule: String,
+}
+
+/// Relative slack of the history rule: the smallest t_r within this fraction of the best
+/// cross-validated error is chosen (a longer history that predicts no better is not
+/// worth its states).
+pub const HISTORY_SLACK: f64 = 0.02;
+
+/// Chooses the residual history t_r from the data (issue: the paper's fixed t_r = 2 sees
+/// too little of a longer delay). The record is cut into `folds` contiguous blocks; for
+/// every candidate t_r in `0..=max`, the residual model (eq. 9-11) is fitted on all blocks
+/// but one and scored on the one left out by its `horizon`-step-ahead prediction of the tip
+/// as the controller's loop sees it ([`multi_step_rmse`]); the score is the RMS over the
+/// folds. The smallest t_r whose score is within [`HISTORY_SLACK`] of the best is chosen.
+#[allow(clippy::too_many_arguments)]
+pub fn select_history(
+    samples: &[Sample],
+    r: &[Option<nalgebra::Vector3<f64>>],
+    map: &StaticMap,
+    max: usize,
+    horizon: usize,
+    folds: usize,
+    lambda: f64,
+) -> Result<HistorySelection, IdentifyError> {
+    let n = samples.len();
+    let folds = folds.clamp(2, 20);
+    let blocks: Vec<std::ops::Range<usize>> = (0..folds)
+        .map(|i| i * n / folds..(i + 1) * n / folds)
+        .collect();
+    let stride = (horizon / 2).max(1);
+    let mut candidates = Vec::new();
+    for h in 0..=max.min(MAX_HISTORY) {
+        let mut sum = 0.0;
+        let mut ok = true;
+        for (i, test) in blocks.iter().enumerate() {
+            let train: Vec<_> = blocks
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, b)| b.clone())
+                .collect();
+            let score = fit_residual_model_on(samples, r, &train, h, lambda)
+                .ok()
+                .and_then(|m| multi_step_rmse(samples, r, map, &m, test.clone(), horizon, stride))
+                .filter(|e| e.total.is_finite());
+            match score {
+                Some(e) => sum += e.total * e.total,
+                None => {
+                    ok = false;
+                    break;
+                }
+            }
+        }
+        candidates.push((h, ok.then(|| (sum / folds as f64).sqrt())));
+    }
+    let best = candidates
+        .iter()
+        .filter_map(|c| c.1)
+        .fold(f64::INFINITY, f64::min);
+    if !best.is_finite() {
+        return Err(IdentifyError::Residual(ResidualError::TooFewSnapshots {
+            found: 0,
+            needed: 1,
+            history: 0,
+        }));
+    }
+    let chosen = candidates
+        .iter()
+        .find(|c| c.1.is_some_and(|e| e <= best * (1.0 + HISTORY_SLACK)))
+        .map_or(0, |c| c.0);
+    Ok(HistorySelection {
+        chosen,
+        horizon,
+        folds,
+        candidates,
+        rule: format!(
+            "the smallest t_r whose {folds}-fold cross-validated {horizon}-step tip prediction RMSE is within {:.0} % of the best ({best:.3} mm)",
+            100.0 * HISTORY_SLACK
+        ),
+    })
 }
 
 fn check(
@@ -152,12 +253,14 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         (1..=6).contains(&s.degree),
         "must be 1 to 6",
     )?;
-    check(
-        "history",
-        s.history as f64,
-        s.history <= 10,
-        "must be 0 to 10",
-    )?;
+    if let Some(h) = s.history {
+        check(
+            "history",
+            h as f64,
+            h <= MAX_HISTORY,
+            "must be 0 to 24 (the residual history t_r, in periods)",
+        )?;
+    }
     check(
         "holdout",
         s.holdout,
@@ -183,7 +286,22 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         }
     }
     let r = residuals(samples, &map);
-    let residual = fit_residual_model(samples, &r, 0..samples.len(), s.history, s.lambda_edmd)?;
+    let (history, history_selection) = match s.history {
+        Some(h) => (h, None),
+        None => {
+            let sel = select_history(
+                samples,
+                &r,
+                &map,
+                auto_history_max(data.dt),
+                history_horizon(data.dt),
+                5,
+                s.lambda_edmd,
+            )?;
+            (sel.chosen, Some(sel))
+        }
+    };
+    let residual = fit_residual_model(samples, &r, 0..samples.len(), history, s.lambda_edmd)?;
     let tips: Vec<_> = eq.iter().map(|e| e.tip).collect();
     let workspace = fit_half_ellipsoid(&tips)?;
     // held-out prediction: refit everything on the head of the record, test on its tail
@@ -200,7 +318,7 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)
             .map_err(|e| in_head(e.into()))?;
         let r_head = residuals(head, &map_head);
-        let model_head = fit_residual_model(head, &r_head, 0..split, s.history, s.lambda_edmd)
+        let model_head = fit_residual_model(head, &r_head, 0..split, history, s.lambda_edmd)
             .map_err(|e| in_head(e.into()))?;
         (
             Some(prediction_errors(
@@ -226,5 +344,18 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         table,
         holdout,
         holdout_rows,
+        history_selection,
     })
+}
+
+/// The longest history [`identify`] tries: 0.2 s of record (10 periods at 50 Hz), at least
+/// 2 and at most [`MAX_HISTORY`].
+pub fn auto_history_max(dt: f64) -> usize {
+    ((0.2 / dt).round() as usize).clamp(2, MAX_HISTORY)
+}
+
+/// The prediction horizon of [`select_history`] in [`identify`]: 0.5 s of record, the
+/// time scale on which a tracking loop's stability is decided.
+pub fn history_horizon(dt: f64) -> usize {
+    ((0.5 / dt).round() as usize).max(2)
 }

@@ -10,15 +10,20 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::identify::{Identification, IdentifySettings};
+use crate::feedback::Gains;
+use crate::identify::{HistorySelection, Identification, IdentifySettings};
 use crate::residual::ResidualModel;
 use crate::static_map::{Basis, Rmse, StaticMap};
 use crate::workspace::HalfEllipsoid;
 
 /// The `format` field of every model file.
 pub const MODEL_FORMAT: &str = "softctl-model";
-/// The version this build writes and reads.
-pub const MODEL_VERSION: u32 = 1;
+/// The version this build writes. It reads this one and every earlier one
+/// ([`OLDEST_MODEL_VERSION`]): a version-1 file (no rest pose, no default controller) loads
+/// with the rest pose predicted by the static map at zero pressure and no stored gains.
+pub const MODEL_VERSION: u32 = 2;
+/// The oldest version this build reads.
+pub const OLDEST_MODEL_VERSION: u32 = 1;
 
 /// Why a model file cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -31,7 +36,7 @@ pub enum ModelError {
     },
     /// Written by another version.
     #[error(
-        "model file version {found} is not supported (this softctl reads version {supported}); re-run `softctl identify`"
+        "model file version {found} is not supported (this softctl reads versions 1 to {supported}); re-run `softctl identify`"
     )]
     Version {
         /// Version in the file.
@@ -41,7 +46,7 @@ pub enum ModelError {
     },
     /// The version field is missing or not a whole number.
     #[error(
-        "model file has no usable version ({found}; this softctl reads version {supported}); re-run `softctl identify`"
+        "model file has no usable version ({found}; this softctl reads versions 1 to {supported}); re-run `softctl identify`"
     )]
     BadVersion {
         /// What was found, e.g. ``no `version` field`` or ``"`version` is 1.5"``.
@@ -58,6 +63,12 @@ pub enum ModelError {
         found: String,
         /// Shape expected.
         expected: String,
+    },
+    /// A field this version requires is absent.
+    #[error("model field `{field}` is missing")]
+    Missing {
+        /// Field path.
+        field: &'static str,
     },
     /// A value that is not finite or out of range.
     #[error("model field `{field}` holds an invalid value ({value}): {reason}")]
@@ -153,6 +164,10 @@ pub struct FitReport {
     pub eigenvalues: Vec<[f64; 2]>,
     /// Held-out prediction errors (static map alone, one step, open loop), if measured.
     pub holdout: Option<HoldoutReport>,
+    /// How the residual history was chosen from the data (version 2; absent when it was
+    /// given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub history_selection: Option<HistorySelection>,
 }
 
 /// Prediction errors on the held-out tail of the record.
@@ -189,7 +204,51 @@ pub struct Provenance {
     pub softctl_version: String,
 }
 
-/// A model file, version 1.
+/// The default controller chosen from the model at identification (version 2):
+/// `softctl track`, `serve`, `reproduce` and every other command that runs a controller use
+/// it unless gains are given. Chosen by [`crate::tuning::select_default`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// K_P, 3 × 3, rows (1, in mm of correction per mm of error).
+    pub k_p: [[f64; 3]; 3],
+    /// K_I, 3 × 3, rows, 1/s.
+    pub k_i: [[f64; 3]; 3],
+    /// Worst predicted ρ(A_aug) over the operating points (default formulation).
+    pub rho: f64,
+    /// The factor on both gains at which the predicted loop loses stability (`None`: none
+    /// found up to 1024).
+    pub gain_margin: Option<f64>,
+    /// Model-predicted RMSE per task, mm.
+    pub predicted_rmse: Vec<(String, f64)>,
+    /// How the gains were chosen, in words.
+    pub rule: String,
+}
+
+/// The default MPC settings chosen (or checked) on the model at identification (version 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MpcSection {
+    /// Horizon N, periods.
+    pub horizon: usize,
+    /// λ_ΔP, mm².
+    pub lambda_dp: f64,
+    /// λ_FF, mm².
+    pub lambda_ff: f64,
+    /// Rate limit, kPa/s.
+    pub rate_limit: f64,
+    /// Disturbance observer gain in (0, 1].
+    pub observer_gain: f64,
+    /// Spectral radius of the unconstrained MPC law closed around the learned model.
+    pub rho: f64,
+    /// Model-predicted RMSE per task, mm.
+    pub predicted_rmse: Vec<(String, f64)>,
+    /// How the settings were chosen, in words.
+    pub rule: String,
+}
+
+/// A model file, version 2 (version 1 files read into it too: the sections that version 2
+/// added are then absent).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelFile {
@@ -209,6 +268,16 @@ pub struct ModelFile {
     pub feedback_map_paper: [[f64; 3]; 3],
     /// The reachable-workspace half-ellipsoid (Fig. 2), mm.
     pub workspace: HalfEllipsoid,
+    /// The actuator's rest pose at zero pressure as measured when the data were recorded,
+    /// mm (version 2): where trajectories start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rest: Option<[f64; 3]>,
+    /// The default controller (version 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<ControllerSection>,
+    /// The default MPC settings (version 2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mpc: Option<MpcSection>,
     /// Fit quality.
     pub report: FitReport,
     /// Training provenance.
@@ -228,6 +297,36 @@ pub struct LearnedModel {
     pub dt: f64,
     /// Pressure limit, kPa.
     pub p_max: f64,
+    /// The rest pose at zero pressure, mm: measured at collection (version 2), or the
+    /// static map's prediction at zero pressure for a version-1 file.
+    pub rest: Vector3<f64>,
+    /// The default PI gains stored with the model, if any (version 2).
+    pub gains: Option<Gains>,
+    /// The default MPC settings stored with the model, if any (version 2).
+    pub mpc: Option<MpcSection>,
+}
+
+impl LearnedModel {
+    /// The runtime model of an identification (no stored controller yet): `dt` the record's
+    /// period (s), `p_max` the actuator's pressure limit (kPa), `rest` its measured rest
+    /// pose (mm).
+    pub fn from_identification(
+        id: &Identification,
+        dt: f64,
+        p_max: f64,
+        rest: Vector3<f64>,
+    ) -> Self {
+        Self {
+            map: id.map.clone(),
+            residual: id.residual.clone(),
+            workspace: id.workspace,
+            dt,
+            p_max,
+            rest,
+            gains: None,
+            mpc: None,
+        }
+    }
 }
 
 /// Checks the `format` and `version` fields before the rest is parsed, so a file of another
@@ -244,7 +343,7 @@ pub fn check_header(format: Option<&str>, version: Option<u64>) -> Result<(), Mo
         }
     }
     match version {
-        Some(v) if v == MODEL_VERSION as u64 => Ok(()),
+        Some(v) if (OLDEST_MODEL_VERSION as u64..=MODEL_VERSION as u64).contains(&v) => Ok(()),
         Some(found) => Err(ModelError::Version {
             found,
             supported: MODEL_VERSION,
@@ -297,8 +396,10 @@ fn positive<'a>(
 }
 
 impl ModelFile {
-    /// Builds the file of an identification.
-    pub fn new(id: &Identification, dt: f64, provenance: Provenance) -> Self {
+    /// Builds the file of an identification; `rest` is the rest pose measured at
+    /// collection (mm). The default controller is added by the caller
+    /// ([`crate::tuning::select_default`] on the runtime model).
+    pub fn new(id: &Identification, dt: f64, rest: Vector3<f64>, provenance: Provenance) -> Self {
         let map = &id.map;
         let res = &id.residual;
         let nz = res.n_z();
@@ -340,6 +441,9 @@ impl ModelFile {
             },
             feedback_map_paper: [0, 1, 2].map(|i| [0, 1, 2].map(|j| id.m_paper[(i, j)])),
             workspace: id.workspace,
+            rest: Some([rest.x, rest.y, rest.z]),
+            controller: None,
+            mpc: None,
             report: FitReport {
                 n_equilibria: id.equilibria.len(),
                 static_rmse: entry(|r| Some(r.in_sample)),
@@ -352,6 +456,7 @@ impl ModelFile {
                     one_step: h.one_step.into(),
                     open_loop: h.open_loop.into(),
                 }),
+                history_selection: id.history_selection.clone(),
             },
             provenance,
         }
@@ -388,11 +493,11 @@ impl ModelFile {
         shape("static_map.w", sm.w.len(), basis.len(), "rows")?;
         finite("static_map.w", sm.w.iter().flatten())?;
         let r = &self.residual;
-        if r.history > 10 {
+        if r.history > crate::residual::MAX_HISTORY {
             return Err(ModelError::BadValue {
                 field: "residual.history",
                 value: r.history as f64,
-                reason: "must be 0 to 10",
+                reason: "must be 0 to 24",
             });
         }
         let nz = 3 * (r.history + 1);
@@ -431,12 +536,41 @@ impl ModelFile {
             reason: "centre must be finite and semi-axes positive",
         })?;
         let w = DMatrix::from_fn(basis.len(), 3, |i, j| sm.w[i][j]);
+        let map = StaticMap {
+            basis,
+            w,
+            p_max: sm.p_max,
+        };
+        if self.version >= 2 && self.rest.is_none() {
+            return Err(ModelError::Missing { field: "rest" });
+        }
+        let rest = match self.rest {
+            Some(r) => {
+                finite("rest", r.iter())?;
+                Vector3::from(r)
+            }
+            None => map.predict(&Vector3::zeros()),
+        };
+        let gains = match &self.controller {
+            Some(c) => {
+                finite("controller.k_p", c.k_p.iter().flatten())?;
+                finite("controller.k_i", c.k_i.iter().flatten())?;
+                let m = |a: &[[f64; 3]; 3]| nalgebra::Matrix3::from_fn(|i, j| a[i][j]);
+                Some(Gains {
+                    k_p: m(&c.k_p),
+                    k_i: m(&c.k_i),
+                })
+            }
+            None => None,
+        };
+        if let Some(m) = &self.mpc {
+            finite(
+                "mpc",
+                [m.lambda_dp, m.lambda_ff, m.rate_limit, m.observer_gain].iter(),
+            )?;
+        }
         Ok(LearnedModel {
-            map: StaticMap {
-                basis,
-                w,
-                p_max: sm.p_max,
-            },
+            map,
             residual: ResidualModel {
                 history: r.history,
                 a: DMatrix::from_fn(nz, nz, |i, j| r.a[i][j]),
@@ -452,6 +586,9 @@ impl ModelFile {
             workspace: ws,
             dt: self.dt,
             p_max: self.p_max,
+            rest,
+            gains,
+            mpc: self.mpc.clone(),
         })
     }
 }
@@ -471,7 +608,7 @@ mod tests {
             check_header(Some("softctl-model"), Some(7))
                 .unwrap_err()
                 .to_string(),
-            "model file version 7 is not supported (this softctl reads version 1); re-run `softctl identify`"
+            "model file version 7 is not supported (this softctl reads versions 1 to 2); re-run `softctl identify`"
         );
         assert!(matches!(
             check_header(None, None),
@@ -481,7 +618,7 @@ mod tests {
             check_header(Some("softctl-model"), None)
                 .unwrap_err()
                 .to_string(),
-            "model file has no usable version (no `version` field; this softctl reads version 1); re-run `softctl identify`"
+            "model file has no usable version (no `version` field; this softctl reads versions 1 to 2); re-run `softctl identify`"
         );
     }
 }

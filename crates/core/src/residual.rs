@@ -57,8 +57,8 @@ pub enum ResidualError {
     /// The eigenvalues of A did not converge.
     #[error("{0}")]
     Eigen(crate::linalg::EigenError),
-    /// History outside 0-10.
-    #[error("history t_r = {0} is not supported (0 to 10)")]
+    /// History outside 0 to [`MAX_HISTORY`].
+    #[error("history t_r = {0} is not supported (0 to 24)")]
     BadHistory(usize),
     /// Ridge parameter negative or not finite.
     #[error("ridge parameter {0} must be finite and ≥ 0")]
@@ -92,6 +92,9 @@ pub struct ResidualModel {
     /// Snapshot pairs used.
     pub n_snapshots: usize,
 }
+
+/// The longest residual history t_r a model may have, periods.
+pub const MAX_HISTORY: usize = 24;
 
 /// Residuals `r_k = p_k − Wᵀ Θ(P_cmd,k)` of every row (eq. 7); `None` where the tip is missing.
 pub fn residuals(samples: &[Sample], map: &StaticMap) -> Vec<Option<Vector3<f64>>> {
@@ -127,7 +130,8 @@ fn snapshot_indices(
     range: std::ops::Range<usize>,
 ) -> impl Iterator<Item = usize> + '_ {
     let end = range.end.min(runs.len());
-    (range.start.max(history)..end.saturating_sub(1)).filter(move |&k| runs[k + 1] >= history + 2)
+    // the whole delay state lies inside the range: a training fold never reads a held-out row
+    ((range.start + history)..end.saturating_sub(1)).filter(move |&k| runs[k + 1] >= history + 2)
 }
 
 /// Identifies A and B by EDMDc (eq. 9-11) from the rows `range` of a record.
@@ -144,7 +148,20 @@ pub fn fit_residual_model(
     history: usize,
     lambda: f64,
 ) -> Result<ResidualModel, ResidualError> {
-    if history > 10 {
+    fit_residual_model_on(samples, residuals, &[range], history, lambda)
+}
+
+/// [`fit_residual_model`] on several stretches of the record at once (the training folds
+/// of a cross-validation): snapshot pairs are taken within each range, never across the
+/// gap between two.
+pub fn fit_residual_model_on(
+    samples: &[Sample],
+    residuals: &[Option<Vector3<f64>>],
+    ranges: &[std::ops::Range<usize>],
+    history: usize,
+    lambda: f64,
+) -> Result<ResidualModel, ResidualError> {
+    if history > MAX_HISTORY {
         return Err(ResidualError::BadHistory(history));
     }
     if !(lambda.is_finite() && lambda >= 0.0) {
@@ -161,7 +178,12 @@ pub fn fit_residual_model(
     let mut mean_next = DVector::<f64>::zeros(nz);
     let mut x = vec![0.0; n];
     let mut x2 = vec![0.0; nz];
-    for k in snapshot_indices(&runs, history, range.clone()) {
+    let pairs = || {
+        ranges
+            .iter()
+            .flat_map(|r| snapshot_indices(&runs, history, r.clone()))
+    };
+    for k in pairs() {
         delay_state(residuals, k, history, &mut x[..nz]);
         x[nz..].copy_from_slice(samples[k].command.as_slice());
         delay_state(residuals, k + 1, history, &mut x2);
@@ -201,7 +223,7 @@ pub fn fit_residual_model(
     let mut cross_flat = vec![0.0; nz * n];
     let mut omega = vec![0.0; n];
     let mut z2 = vec![0.0; nz];
-    for k in snapshot_indices(&runs, history, range) {
+    for k in pairs() {
         delay_state(residuals, k, history, &mut omega[..nz]);
         omega[nz..].copy_from_slice(samples[k].command.as_slice());
         delay_state(residuals, k + 1, history, &mut z2);
@@ -351,6 +373,83 @@ pub fn prediction_errors(
         open_loop: rmse(&e_open),
         samples: e_one.len(),
     }
+}
+
+/// Errors of `horizon`-step-ahead predictions of the tip by the model run as the plant the
+/// controller sees (the causal reading of docs/stability.md, as
+/// [`crate::tuning::LearnedPlant`] runs it): from every `stride`-th row `k₀` of `range`
+/// whose delay state is measured, with the recorded commands,
+///
+/// ```text
+/// ẑ_{k+1} = A ẑ_k + B u_k          (eq. 9, normalised by eq. 10)
+/// p̂_{k+1} = f(P_k) + C ẑ_{k+1}     the tip after the command P_k acted for one period
+/// ẑ_{k+1} ← [p̂_{k+1} − f(P_{k+1}); ẑ_k shifted]    the residual of eq. (7) by its definition
+/// ```
+///
+/// for k = k₀ … k₀ + horizon − 1, compared with every measured tip; `residuals` are those of
+/// [`residuals`] with the same `map`. Returns the per-axis RMSE over all compared samples,
+/// or `None` when no window fits in `range`.
+pub fn multi_step_rmse(
+    samples: &[Sample],
+    residuals: &[Option<Vector3<f64>>],
+    map: &StaticMap,
+    model: &ResidualModel,
+    range: std::ops::Range<usize>,
+    horizon: usize,
+    stride: usize,
+) -> Option<Rmse> {
+    let runs = run_lengths(residuals);
+    let h = model.history;
+    let nz = model.n_z();
+    let end = range.end.min(samples.len());
+    let (mut se, mut n) = (Vector3::<f64>::zeros(), 0usize);
+    let mut z = DVector::zeros(nz);
+    let mut zn = DVector::zeros(nz);
+    let mut next = DVector::zeros(nz);
+    let inv_sz = model.s_z.map(|v| 1.0 / v);
+    let mut k0 = range.start + h;
+    while k0 + horizon < end {
+        if runs[k0] > h {
+            delay_state(residuals, k0, h, z.as_mut_slice());
+            for k in k0..k0 + horizon {
+                let u = &samples[k].command;
+                // ẑ_{k+1} = μ_z' + S_z (A S_z⁻¹ (z − μ_z) + B S_u⁻¹ (u − μ_u))
+                for i in 0..nz {
+                    zn[i] = (z[i] - model.mu_z[i]) * inv_sz[i];
+                }
+                next.gemv(1.0, &model.a, &zn, 0.0);
+                for j in 0..3 {
+                    let un = (u[j] - model.mu_u[j]) / model.s_u[j];
+                    next.axpy(un, &model.b.column(j), 1.0);
+                }
+                let f_now = map.predict(u);
+                let p_hat = f_now
+                    + Vector3::new(
+                        next[0] * model.s_z[0] + model.mu_z_next[0],
+                        next[1] * model.s_z[1] + model.mu_z_next[1],
+                        next[2] * model.s_z[2] + model.mu_z_next[2],
+                    );
+                if let Some(p) = samples[k + 1].tip {
+                    let e = p - p_hat;
+                    se += e.component_mul(&e);
+                    n += 1;
+                }
+                for i in (3..nz).rev() {
+                    z[i] = z[i - 3];
+                }
+                let newest = p_hat - map.predict(&samples[k + 1].command);
+                z.rows_mut(0, 3).copy_from(&newest);
+            }
+        }
+        k0 += stride.max(1);
+    }
+    (n > 0).then(|| {
+        let axis = (se / n as f64).map(f64::sqrt);
+        Rmse {
+            axis,
+            total: axis.norm(),
+        }
+    })
 }
 
 #[cfg(test)]

@@ -29,6 +29,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::run;
+use crate::controller::FeedforwardSolver;
 use crate::controller::{Controller, ControllerConfig};
 use crate::feedback::Gains;
 use crate::inversion::{OfflineInverter, Precomputed};
@@ -36,6 +37,7 @@ use crate::linalg::EigenError;
 use crate::model::LearnedModel;
 use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 use crate::stability::LoopPoint;
+use crate::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
 /// The learned model run as a plant (see the module docs). Starts at rest: zero pressure,
 /// the residual history settled for `preroll` s at zero pressure.
@@ -332,6 +334,191 @@ pub fn tune(
         best,
         start: start_score,
         evaluated,
+    })
+}
+
+/// One task of the default selection: `kind` at `speed` mm/s, sized for the model's
+/// workspace and starting at its rest pose (as `softctl track` generates it), every
+/// reference projected onto the workspace.
+pub fn task(
+    model: &LearnedModel,
+    kind: Kind,
+    speed: f64,
+) -> Result<TuneTask, crate::trajectory::TrajectoryError> {
+    let traj = Trajectory::generate(
+        kind,
+        &model.workspace,
+        model.rest,
+        speed,
+        &TrajectoryConfig::default(),
+    )?;
+    Ok(task_of(
+        model,
+        &traj,
+        &format!("{kind:?}_{speed}").to_lowercase(),
+    ))
+}
+
+/// `traj` sampled at the model's period as a task named `name`.
+pub fn task_of(model: &LearnedModel, traj: &Trajectory, name: &str) -> TuneTask {
+    let dt = model.dt;
+    let n = (traj.duration() / dt).ceil() as usize;
+    TuneTask {
+        name: name.to_owned(),
+        references: (0..n)
+            .map(|k| model.workspace.project(&traj.position(k as f64 * dt)))
+            .collect(),
+        score_from: (traj.tracking_start() / dt).ceil() as usize,
+    }
+}
+
+/// Twelve operating points spread over the tasks' references: each reference (mm) with
+/// its feedforward pressure (kPa).
+pub fn operating_pressures(
+    model: &LearnedModel,
+    tasks: &[TuneTask],
+) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+    let all: Vec<&Vector3<f64>> = tasks.iter().flat_map(|t| &t.references).collect();
+    let mut solver = OfflineInverter::default();
+    if all.is_empty() {
+        let p = Vector3::repeat(0.5 * model.p_max);
+        return vec![(model.map.predict(&p), p)];
+    }
+    (0..12)
+        .map(|i| {
+            let r = *all[i * (all.len() - 1) / 11];
+            (r, solver.solve(&model.map, &r))
+        })
+        .collect()
+}
+
+/// The loops at [`operating_pressures`] (the default formulation's M = J(P_FF)): a
+/// tracking loop must be locally stable everywhere on its path.
+pub fn operating_points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
+    operating_pressures(model, tasks)
+        .iter()
+        .map(|(_, p)| LoopPoint::at_pressure(model, crate::feedback::FeedbackMap::Jacobian, p))
+        .collect()
+}
+
+/// The worst ρ(A_aug) of `gains` over `points` and the smallest gain margin (`None` when
+/// no point has a bound up to 1024).
+pub fn assess(points: &[LoopPoint<'_>], gains: &Gains) -> Result<(f64, Option<f64>), EigenError> {
+    let mut rho = 0.0f64;
+    let mut margin: Option<f64> = None;
+    for p in points {
+        rho = rho.max(p.rho(gains)?);
+        if let Some(m) = p.gain_margin(gains)? {
+            margin = Some(margin.map_or(m, |v: f64| v.min(m)));
+        }
+    }
+    Ok((rho, margin))
+}
+
+/// Why no default controller could be chosen.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SelectError {
+    /// The tasks cannot be built in the model's workspace from its rest pose.
+    #[error("cannot build the selection's trajectories: {0}")]
+    Trajectory(#[from] crate::trajectory::TrajectoryError),
+    /// An eigenvalue computation failed.
+    #[error(transparent)]
+    Eigen(#[from] EigenError),
+    /// Nothing in the search keeps the margins.
+    #[error(
+        "no diagonal gains with K_P in [{kp_lo}, {kp_hi}] and K_I in [{ki_lo}, {ki_hi}] 1/s are predicted stable with ρ(A_aug) ≤ {margin} and a gain margin of ×{gain_margin}: the learned loop is not robustly stable anywhere in the search (ρ(A) of the residual model {rho_a:.3})"
+    )]
+    NoneAdmissible {
+        /// Smallest K_P searched.
+        kp_lo: f64,
+        /// Largest K_P searched.
+        kp_hi: f64,
+        /// Smallest K_I searched, 1/s.
+        ki_lo: f64,
+        /// Largest K_I searched, 1/s.
+        ki_hi: f64,
+        /// The ρ bound.
+        margin: f64,
+        /// The gain margin required.
+        gain_margin: f64,
+        /// ρ(A) of the residual model.
+        rho_a: f64,
+    },
+}
+
+/// The settings of the default selection: the search of [`tune`] over a wide grid
+/// (K_P 0.05-5, K_I 0.1-40 1/s), ρ(A_aug) ≤ 0.98 and a gain margin of
+/// [`DEFAULT_GAIN_MARGIN`].
+pub fn default_settings() -> TuneSettings {
+    TuneSettings {
+        margin: 0.98,
+        gain_margin: DEFAULT_GAIN_MARGIN,
+        structure: Structure::Diagonal,
+        kp_grid: (0.05, 5.0, 10),
+        ki_grid: (0.1, 40.0, 10),
+        full_iterations: 0,
+        seed: 0,
+    }
+}
+
+/// The robustness margin of the default gains: the same gains scaled by this factor must
+/// still be predicted stable (docs/stability.md: chosen from the stability validation on
+/// the plant zoo).
+pub const DEFAULT_GAIN_MARGIN: f64 = 1.3;
+
+/// The trajectories the default gains are chosen on: the helix and the lemniscate at
+/// 100 mm/s (Table II's fast rows), where the gains matter most.
+pub const SELECTION_TASKS: [(Kind, f64); 2] = [(Kind::Helix, 100.0), (Kind::Lemniscate, 100.0)];
+
+/// Chooses the default controller of `model` from the model alone (no plant): the
+/// diagonal gains of least model-predicted RMSE on [`SELECTION_TASKS`] subject to the
+/// margins of `settings` ([`tune`]), with their ρ(A_aug) and gain margin.
+pub fn select_default(
+    model: &LearnedModel,
+    settings: &TuneSettings,
+) -> Result<crate::model::ControllerSection, SelectError> {
+    let tasks = SELECTION_TASKS
+        .iter()
+        .map(|&(kind, speed)| task(model, kind, speed))
+        .collect::<Result<Vec<_>, _>>()?;
+    let points = operating_points(model, &tasks);
+    let start = Gains::diagonal(settings.kp_grid.0, settings.ki_grid.0);
+    let result = tune(model, &points, &tasks, &start, settings)?;
+    if !result.best.predicted_rmse.is_finite() {
+        return Err(SelectError::NoneAdmissible {
+            kp_lo: settings.kp_grid.0,
+            kp_hi: settings.kp_grid.1,
+            ki_lo: settings.ki_grid.0,
+            ki_hi: settings.ki_grid.1,
+            margin: settings.margin,
+            gain_margin: settings.gain_margin,
+            rho_a: model.residual.spectral_radius().unwrap_or(f64::NAN),
+        });
+    }
+    let g = result.best.gains;
+    let (rho, gain_margin) = assess(&points, &g)?;
+    let rows = |m: &Matrix3<f64>| [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]));
+    Ok(crate::model::ControllerSection {
+        k_p: rows(&g.k_p),
+        k_i: rows(&g.k_i),
+        rho,
+        gain_margin,
+        predicted_rmse: result.per_task,
+        rule: format!(
+            "least model-predicted RMSE on {} ({} candidates, diagonal K_P in [{}, {}], K_I in [{}, {}] 1/s) with ρ(A_aug) ≤ {} and ρ(×{} gains) < 1 at 12 points on the paths",
+            tasks
+                .iter()
+                .map(|t| t.name.as_str())
+                .collect::<Vec<_>>()
+                .join(" and "),
+            result.evaluated,
+            settings.kp_grid.0,
+            settings.kp_grid.1,
+            settings.ki_grid.0,
+            settings.ki_grid.1,
+            settings.margin,
+            settings.gain_margin
+        ),
     })
 }
 

@@ -40,7 +40,7 @@ pub fn collect(ctx: &Ctx, bar: &ProgressBar) -> Result<Collected> {
             seed: ctx.seeds.staircase_levels,
             seconds: ctx.plan.staircase_seconds,
             hold: 3.0,
-            p_max: softctl_core::P_MAX_KPA,
+            p_max: None,
             out: ctx.out.join("data").join("staircase.csv"),
             quiet: true,
         },
@@ -48,7 +48,11 @@ pub fn collect(ctx: &Ctx, bar: &ProgressBar) -> Result<Collected> {
     )
 }
 
-fn identify_args(ctx: &Ctx, history: usize, out: std::path::PathBuf) -> identify::Args {
+fn identify_args(
+    ctx: &Ctx,
+    history: identify::HistoryArg,
+    out: std::path::PathBuf,
+) -> identify::Args {
     identify::Args {
         data: ctx.out.join("data").join("staircase.csv"),
         out,
@@ -65,13 +69,21 @@ fn identify_args(ctx: &Ctx, history: usize, out: std::path::PathBuf) -> identify
 /// Stage 2: `model.json` (t_r = 2), `stability/model_tr5.json` and Figs. 2 and 4.
 pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<Identified> {
     bar.set_message("t_r = 2 (the paper's)");
-    let (id, file) = identify::identify_file(&identify_args(ctx, 2, ctx.model.clone()))?;
+    let (id, file) = identify::identify_file(&identify_args(
+        ctx,
+        identify::HistoryArg::Fixed(2),
+        ctx.model.clone(),
+    ))?;
     bar.inc(1);
     // the same record with a longer residual history, to show what t_r does to the
     // stability prediction (the controller does not use the residual model)
     bar.set_message("t_r = 5");
     let long_path = ctx.out.join("stability").join("model_tr5.json");
-    identify::identify_file(&identify_args(ctx, 5, long_path.clone()))?;
+    identify::identify_file(&identify_args(
+        ctx,
+        identify::HistoryArg::Fixed(5),
+        long_path.clone(),
+    ))?;
     bar.inc(1);
     bar.set_message("figures");
     let fig_dir = ctx.out.join("figures");

@@ -90,13 +90,14 @@ fn row_args(
     a.mode = mode;
     a.feedback_map = map;
     if let Some((kp, ki)) = gains {
-        a.kp = kp;
-        a.ki = ki;
+        a.gains = crate::gains::GainArgs::diagonal(kp, ki);
     }
     // the literal map's loop saturates and chatters, and FB only oscillates for about
     // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
     // RMSE is comparable (the guard would stop both, as a rig should)
     a.no_guard = map == MapArg::Paper || mode == ModeArg::Fb;
+    // the same two are the paper's comparisons, run whatever the model predicts for them
+    a.gains.allow_unstable = a.no_guard;
     a
 }
 
@@ -133,7 +134,7 @@ fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
 fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &ProgressBar) -> Result<Vec<Measured>> {
     parallel(ctx.jobs, jobs, bar, |job| {
         let who = format!(
-            "{} at {} mm/s, {}, {} map, K_P {} K_I {}, trial {} (seed {})",
+            "{} at {} mm/s, {}, {} map, {}, trial {} (seed {})",
             job.args.trajectory,
             job.args.speed,
             match job.args.mode {
@@ -145,8 +146,10 @@ fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &ProgressBar) -> Result<Vec<Measured>>
                 MapArg::Jacobian => "default (Jacobian)",
                 MapArg::Paper => "literal `paper`",
             },
-            job.args.kp,
-            job.args.ki,
+            match (job.args.gains.kp, job.args.gains.ki) {
+                (Some(kp), Some(ki)) => format!("K_P {kp} K_I {ki}"),
+                _ => "the model's gains".into(),
+            },
             job.trial + 1,
             job.args.seed
         );

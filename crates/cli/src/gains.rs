@@ -1,0 +1,234 @@
+//! Which PI gains a command runs, and the refusal of gains the model predicts unstable.
+//!
+//! Every command that runs a controller takes the gains stored in the model file (chosen
+//! from the learned model at identification, `core/src/tuning.rs` `select_default`)
+//! unless the user gives `--kp`/`--ki` (scaled identities) or `--gains FILE.json` (the file
+//! `softctl tune --out` writes). Before any pressure is applied the gains are checked on
+//! the model along the path about to run: a set predicted unstable or marginal
+//! (ρ(A_aug) ≥ 1 − band) is refused with ρ in the message unless `--allow-unstable` is
+//! given by name.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::model::LearnedModel;
+use softctl_core::stability::LoopPoint;
+use softctl_core::tuning::{
+    TuneTask, assess, default_settings, operating_pressures, select_default,
+};
+
+/// The gain options of every controller-running command.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct GainArgs {
+    /// Proportional gain, K_P = kp·I (default: the model's gains, chosen from the learned
+    /// model at identification).
+    #[arg(long, allow_negative_numbers = true)]
+    pub kp: Option<f64>,
+    /// Integral gain, K_I = ki·I, 1/s (default: the model's).
+    #[arg(long, allow_negative_numbers = true)]
+    pub ki: Option<f64>,
+    /// Full 3 × 3 gains from a JSON file `{"kp": [[…]×3], "ki": [[…]×3]}` (rows; the file
+    /// `softctl tune --out` writes), instead of --kp/--ki.
+    #[arg(long, value_name = "FILE.json", conflicts_with_all = ["kp", "ki"])]
+    pub gains: Option<PathBuf>,
+    /// Run gains that the model predicts unstable or marginal (by default they are refused
+    /// before any pressure is applied).
+    #[arg(long)]
+    pub allow_unstable: bool,
+}
+
+impl GainArgs {
+    /// Scaled-identity gains given on the command line, as `reproduce` and tests set them.
+    pub fn diagonal(kp: f64, ki: f64) -> Self {
+        Self {
+            kp: Some(kp),
+            ki: Some(ki),
+            ..Self::default()
+        }
+    }
+}
+
+/// A gains file: `{"kp": [[…],[…],[…]], "ki": [[…],[…],[…]]}`, rows.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsFile {
+    /// K_P rows.
+    pub kp: [[f64; 3]; 3],
+    /// K_I rows, 1/s.
+    pub ki: [[f64; 3]; 3],
+}
+
+impl From<&Gains> for GainsFile {
+    fn from(g: &Gains) -> Self {
+        let rows = |m: &Matrix3<f64>| std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
+        Self {
+            kp: rows(&g.k_p),
+            ki: rows(&g.k_i),
+        }
+    }
+}
+
+impl GainsFile {
+    /// The gains.
+    pub fn to_gains(&self) -> Gains {
+        Gains {
+            k_p: Matrix3::from_fn(|i, j| self.kp[i][j]),
+            k_i: Matrix3::from_fn(|i, j| self.ki[i][j]),
+        }
+    }
+}
+
+/// Reads a gains file; every entry must be finite.
+pub fn read_gains(path: &Path) -> Result<Gains> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let f: GainsFile = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a gains file", path.display()))?;
+    for (name, m) in [("kp", f.kp), ("ki", f.ki)] {
+        for (i, row) in m.iter().enumerate() {
+            for (j, v) in row.iter().enumerate() {
+                if !v.is_finite() {
+                    bail!("{}: {name}[{i}][{j}] is not finite", path.display());
+                }
+            }
+        }
+    }
+    Ok(f.to_gains())
+}
+
+/// Where the gains of a run came from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GainSource {
+    /// Stored in the model file at identification.
+    Model,
+    /// Chosen from the model now (a version-1 model file stores none).
+    SelectedNow,
+    /// `--kp`/`--ki` (with the model's for the one not given).
+    CommandLine,
+    /// `--gains FILE`.
+    File(String),
+}
+
+/// The model's own gains: stored in the file, or chosen from it now for a file that has
+/// none (version 1).
+pub fn model_gains(model: &LearnedModel) -> Result<(Gains, GainSource)> {
+    if let Some(g) = model.gains {
+        return Ok((g, GainSource::Model));
+    }
+    let c = select_default(model, &default_settings()).context(
+        "the model file stores no default gains and none could be chosen from it; give --kp and --ki",
+    )?;
+    let m = |a: &[[f64; 3]; 3]| Matrix3::from_fn(|i, j| a[i][j]);
+    Ok((
+        Gains {
+            k_p: m(&c.k_p),
+            k_i: m(&c.k_i),
+        },
+        GainSource::SelectedNow,
+    ))
+}
+
+/// The gains `args` ask for on `model`.
+pub fn resolve(args: &GainArgs, model: &LearnedModel) -> Result<(Gains, GainSource)> {
+    for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+            bail!("--{name} must be a finite number ≥ 0, got {v}");
+        }
+    }
+    if let Some(path) = &args.gains {
+        return Ok((
+            read_gains(path)?,
+            GainSource::File(path.display().to_string()),
+        ));
+    }
+    match (args.kp, args.ki) {
+        (Some(kp), Some(ki)) => Ok((Gains::diagonal(kp, ki), GainSource::CommandLine)),
+        (None, None) => model_gains(model),
+        (kp, ki) => {
+            let (g, _) = model_gains(model)?;
+            Ok((
+                Gains {
+                    k_p: kp.map_or(g.k_p, |v| Matrix3::identity() * v),
+                    k_i: ki.map_or(g.k_i, |v| Matrix3::identity() * v),
+                },
+                GainSource::CommandLine,
+            ))
+        }
+    }
+}
+
+/// The stability check of a run's gains on the model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Check {
+    /// Worst ρ(A_aug) over the operating points of the path.
+    pub rho: f64,
+    /// Smallest gain margin over them (`None`: no bound up to ×1024).
+    pub gain_margin: Option<f64>,
+    /// The tip (mm) of the worst point.
+    pub worst_at: [f64; 3],
+}
+
+/// Half-width of the marginal band around ρ = 1 (docs/stability.md): a set with
+/// ρ(A_aug) ≥ 1 − band is refused unless `--allow-unstable`.
+pub const BAND: f64 = 0.02;
+
+/// Checks `gains` on `model` along `task` (FF+FB or FB-only with the default map, or the
+/// `paper` formulation) and refuses a set predicted unstable or marginal unless `allow`.
+pub fn check(
+    model: &LearnedModel,
+    gains: &Gains,
+    formulation: FeedbackMap,
+    fb_only: bool,
+    task: &TuneTask,
+    allow: bool,
+) -> Result<Check> {
+    let centre = model.map.jacobian(&Vector3::repeat(0.5 * model.p_max));
+    let points: Vec<(LoopPoint<'_>, Vector3<f64>)> =
+        operating_pressures(model, std::slice::from_ref(task))
+            .into_iter()
+            .map(|(tip, p)| {
+                let mut point = LoopPoint::at_pressure(model, formulation, &p);
+                if fb_only {
+                    // FB only inverts the Jacobian at the centre of the pressure cube
+                    point.m = centre;
+                }
+                (point, tip)
+            })
+            .collect();
+    let mut worst = (f64::NEG_INFINITY, [0.0; 3]);
+    for (p, tip) in &points {
+        let rho = p.rho(gains)?;
+        if rho > worst.0 {
+            worst = (rho, [tip.x, tip.y, tip.z]);
+        }
+    }
+    let only: Vec<LoopPoint<'_>> = points.into_iter().map(|(p, _)| p).collect();
+    let (_, gain_margin) = assess(&only, gains)?;
+    let c = Check {
+        rho: worst.0,
+        gain_margin,
+        worst_at: worst.1,
+    };
+    if c.rho >= 1.0 - BAND && !allow {
+        bail!(
+            "refused: the model predicts these gains {} (ρ(A_aug) = {:.3} ≥ {:.2} at tip ({:.1}, {:.1}, {:.1}) mm{}); nothing was sent to the plant. Give --allow-unstable to run them anyway",
+            if c.rho > 1.0 + BAND {
+                "unstable"
+            } else {
+                "marginal"
+            },
+            c.rho,
+            1.0 - BAND,
+            c.worst_at[0],
+            c.worst_at[1],
+            c.worst_at[2],
+            c.gain_margin
+                .map_or(String::new(), |m| format!(", gain margin ×{m:.2}"))
+        );
+    }
+    Ok(c)
+}
