@@ -14,6 +14,7 @@
 //! | [`dynamics`] | §2, §3, §6 | the coupled right-hand side and RK4 |
 //! | [`mocap`] | §4 | markers, frame, noise, dropouts |
 //! | [`simulator`] | §0, §3, §6 | the 1 kHz inner loop and the 50 Hz plant |
+//! | [`zoo`] | — | the plant zoo: actuators of other structures (docs/zoo.md) |
 
 pub mod bellows;
 pub mod dynamics;
@@ -22,6 +23,8 @@ pub mod mocap;
 pub mod params;
 pub mod pneumatics;
 pub mod simulator;
+pub mod zoo;
 
 pub use params::{InvalidParam, SimParams};
 pub use simulator::{MarkerFrame, Simulator};
+pub use zoo::{ZooParams, ZooPlant};
