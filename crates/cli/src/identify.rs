@@ -60,6 +60,11 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
                 p.get("unit").and_then(|u| u.as_u64()).unwrap_or(0),
                 p.get("noise_seed").and_then(|u| u.as_u64()).unwrap_or(0)
             ),
+            Some("zoo") => format!(
+                "zoo:{}, noise seed {}",
+                p.get("name").and_then(|n| n.as_str()).unwrap_or("?"),
+                p.get("noise_seed").and_then(|u| u.as_u64()).unwrap_or(0)
+            ),
             Some("exec") => format!(
                 "exec: {}",
                 p.get("command").and_then(|c| c.as_str()).unwrap_or("?")

@@ -1,4 +1,4 @@
-//! `--plant sim|exec:COMMAND|rig:FILE.toml`: which plant a command talks to.
+//! `--plant sim|zoo:NAME|exec:COMMAND|rig:FILE.toml`: which plant a command talks to.
 
 use std::path::PathBuf;
 
@@ -7,14 +7,17 @@ use serde::Serialize;
 use softctl_core::Plant;
 use softctl_core::supervisor::{Supervised, SupervisorConfig};
 use softctl_hw::{ExecConfig, ExecPlant, RigConfig, RigPlant};
+use softctl_sim::zoo::{NAMES, ZooParams, ZooPlant};
 use softctl_sim::{SimParams, Simulator};
 
 /// The plant options every plant-driving command shares.
 #[derive(Debug, Clone, clap::Args)]
 pub struct PlantArgs {
-    /// `sim` (the built-in simulator), `exec:COMMAND` (any process speaking the
-    /// JSON-lines protocol of docs/protocol.md, run with `sh -c`) or `rig:FILE.toml` (a real
-    /// rig: OptiTrack NatNet and a valve box, docs/rig.md).
+    /// `sim` (the built-in simulator), `zoo:NAME` (a simulated actuator of another
+    /// structure, docs/zoo.md: modal, deadtime, slowvalve, hysteretic, lowpressure, topframe,
+    /// stiff4hz), `exec:COMMAND` (any process speaking the JSON-lines protocol of
+    /// docs/protocol.md, run with `sh -c`) or `rig:FILE.toml` (a real rig: OptiTrack NatNet
+    /// and a valve box, docs/rig.md).
     #[arg(long, default_value = "sim")]
     pub plant: String,
     /// Simulated unit: 0 is the nominal actuator, any other number a differently
@@ -25,6 +28,10 @@ pub struct PlantArgs {
     /// overrides `--unit` (sim only).
     #[arg(long, value_name = "FILE.json")]
     pub sim_params: Option<PathBuf>,
+    /// Zoo knobs as JSON: any subset of the fields of `ZooParams` (docs/zoo.md), laid over
+    /// the member `--plant zoo:NAME` names (zoo only).
+    #[arg(long, value_name = "FILE.json")]
+    pub zoo_params: Option<PathBuf>,
     /// Seconds to wait for an exec plant's hello line.
     #[arg(long, default_value_t = 10.0)]
     pub hello_timeout: f64,
@@ -43,6 +50,7 @@ impl Default for PlantArgs {
             plant: "sim".into(),
             unit: 0,
             sim_params: None,
+            zoo_params: None,
             hello_timeout: 10.0,
             step_timeout: 2.0,
             rate_limit: None,
@@ -62,6 +70,15 @@ pub enum PlantRecord {
         noise_seed: u64,
         /// Every parameter of the simulated unit.
         params: Box<SimParams>,
+    },
+    /// A member of the plant zoo (crates/sim/src/zoo, docs/zoo.md).
+    Zoo {
+        /// The member named on the command line.
+        name: String,
+        /// Seed of the measurement-noise stream.
+        noise_seed: u64,
+        /// Every knob of the plant run (after `--zoo-params`).
+        params: Box<ZooParams>,
     },
     /// An external process.
     Exec {
@@ -100,6 +117,49 @@ pub fn sim_params(args: &PlantArgs) -> Result<SimParams> {
     Ok(params)
 }
 
+/// Lays the JSON object `over` onto `base`, recursively: objects merge key by key, any
+/// other value replaces.
+fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => overlay(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// The knobs of zoo member `name`, with `--zoo-params` laid over them, validated.
+pub fn zoo_params(name: &str, args: &PlantArgs) -> Result<ZooParams> {
+    let params = ZooParams::named(name).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let params = match &args.zoo_params {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let over: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("{} is not JSON", path.display()))?;
+            if !over.is_object() {
+                bail!("{} must hold a JSON object of zoo knobs", path.display());
+            }
+            let mut merged = serde_json::to_value(&params)?;
+            overlay(&mut merged, over);
+            serde_json::from_value::<ZooParams>(merged)
+                .with_context(|| format!("{} is not a zoo parameter file", path.display()))?
+        }
+        None => params,
+    };
+    params
+        .validate()
+        .with_context(|| "invalid zoo parameters".to_string())?;
+    Ok(params)
+}
+
 fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
     if !(v.is_finite() && v > 0.0) {
         bail!("--{name} must be a positive number of seconds, got {v}");
@@ -130,6 +190,9 @@ pub fn open_unsupervised(
     args: &PlantArgs,
     noise_seed: u64,
 ) -> Result<(Box<dyn Plant>, PlantRecord)> {
+    if args.zoo_params.is_some() && !args.plant.starts_with("zoo:") {
+        bail!("--zoo-params applies to --plant zoo:NAME only");
+    }
     if args.plant == "sim" {
         let params = sim_params(args)?;
         let sim = Simulator::new(params.clone(), noise_seed)?
@@ -138,6 +201,32 @@ pub fn open_unsupervised(
             Box::new(sim),
             PlantRecord::Sim {
                 unit: args.unit,
+                noise_seed,
+                params: Box::new(params),
+            },
+        ));
+    }
+    if let Some(name) = args.plant.strip_prefix("zoo:") {
+        if !NAMES.contains(&name) {
+            bail!(
+                "unknown zoo plant `{name}`: use one of {}",
+                NAMES
+                    .iter()
+                    .map(|n| format!("zoo:{n}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+        }
+        let params = zoo_params(name, args)?;
+        let mut description = format!("zoo:{name}, noise seed {noise_seed}");
+        if let Some(path) = &args.zoo_params {
+            description.push_str(&format!(", knobs from {}", path.display()));
+        }
+        let plant = ZooPlant::new(params.clone(), noise_seed)?.with_description(description);
+        return Ok((
+            Box::new(plant),
+            PlantRecord::Zoo {
+                name: name.to_owned(),
                 noise_seed,
                 params: Box::new(params),
             },
@@ -181,7 +270,7 @@ pub fn open_unsupervised(
         ));
     }
     bail!(
-        "unknown plant `{}`: use `sim`, `exec:COMMAND` or `rig:FILE.toml`",
+        "unknown plant `{}`: use `sim`, `zoo:NAME`, `exec:COMMAND` or `rig:FILE.toml`",
         args.plant
     )
 }

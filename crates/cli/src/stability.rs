@@ -430,10 +430,10 @@ pub fn validate(
 }
 
 /// How many closed-loop runs may share the plant at once: one per core on the built-in
-/// simulator (each run has its own instance), one on an exec plant (which may be a single
-/// rig behind a bridge).
+/// simulator and the zoo (each run has its own instance), one on an exec plant (which may
+/// be a single rig behind a bridge).
 pub fn jobs_for(plant: &PlantArgs) -> usize {
-    if plant.plant == "sim" {
+    if plant.plant == "sim" || plant.plant.starts_with("zoo:") {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
         1

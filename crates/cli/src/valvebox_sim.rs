@@ -87,6 +87,7 @@ pub fn run(args: Args) -> Result<()> {
         plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),
+        zoo_params: None,
         hello_timeout: 1.0,
         step_timeout: 1.0,
         rate_limit: None,
