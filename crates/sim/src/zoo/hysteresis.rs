@@ -19,8 +19,9 @@
 //! loading/unloading curves of an elastomer actuator meet at its rest pose. Inside the
 //! range a reversal has a short, nearly flat stretch where the plays are stuck, the
 //! backlash of a play operator; `W ≤ p_max/2` keeps both branches increasing in p.
-//! (Near p_max/2 the stuck stretch can move `p̃` back by an amount of order W³/p_max², about
-//! 1 kPa for W = 50 kPa and p_max = 241 kPa: a small price for a loop that closes.)
+//! (While the plays are stuck the shape still moves with p, so `p̃` can step back by a
+//! hair: at most 0.002 kPa for W = 50 kPa and p_max = 241 kPa over every reversal point on a
+//! 1 % grid, checked numerically; a small price for a loop that closes.)
 
 /// The play operators of one chamber.
 #[derive(Debug, Clone, PartialEq)]
