@@ -181,7 +181,7 @@ fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, u
         )?;
         let refs = &task.references;
         let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
-        let mut guard = DivergenceGuard::standard();
+        let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
         let s = softctl_core::closed_loop::run_tracking(
             &mut *p,
             &mut c,

@@ -376,7 +376,7 @@ fn control_thread(c: ControlContext) {
         c.model.residual.feedback_map_paper(),
         RealTimeInverter::default(),
     );
-    let guard = DivergenceGuard::standard();
+    let guard = DivergenceGuard::for_workspace(&c.model.workspace, plant.dt());
     let mut lp = ClosedLoop::new(&*plant, controller, chain, 0.0).with_guard(Box::new(guard));
     // the loop starts vented and idle: nothing is commanded until the page says start
     lp.venting = true;

@@ -230,9 +230,17 @@ pub struct Screened {
     pub rho_a_aug: f64,
     /// Predicted regime.
     pub predicted: Regime,
+    /// The smallest gain margin over the operating points (computed for screens of at
+    /// most [`MARGIN_SCREEN_LIMIT`] sets; `None` otherwise or when no bound was found up to
+    /// ×1024).
+    pub gain_margin: Option<f64>,
     /// What the plant did (with --validate).
     pub observed: Option<Observation>,
 }
+
+/// Screens up to this many sets also get their gain margin (about 0.1 s per set on two
+/// cores).
+pub const MARGIN_SCREEN_LIMIT: usize = 2000;
 
 /// Draws `n` gain sets: magnitudes log-uniform over the ranges, then `K = k (I + σN)`.
 pub fn draw(
@@ -271,17 +279,49 @@ pub fn screen(
     let gains: Vec<Gains> = sets.iter().map(|s| s.2).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut worst = vec![0.0f64; sets.len()];
-    for op in points {
-        let lp = loop_point(model, map, op);
+    let loops: Vec<_> = points.iter().map(|op| loop_point(model, map, op)).collect();
+    for lp in &loops {
         for (w, r) in worst.iter_mut().zip(lp.rho_many(&gains, threads)) {
             *w = w.max(r?);
         }
     }
+    let margins: Vec<Option<f64>> = if sets.len() <= MARGIN_SCREEN_LIMIT {
+        let chunk = gains.len().div_ceil(threads).max(1);
+        let loops = &loops;
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = gains
+                .chunks(chunk)
+                .map(|part| {
+                    scope.spawn(move || {
+                        part.iter()
+                            .map(|g| {
+                                let mut m: Option<f64> = None;
+                                for lp in loops {
+                                    if let Ok(Some(v)) = lp.gain_margin(g) {
+                                        m = Some(m.map_or(v, |x: f64| x.min(v)));
+                                    }
+                                }
+                                m
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_default())
+                .collect()
+        })
+    } else {
+        vec![None; sets.len()]
+    };
     Ok(sets
         .iter()
         .zip(worst)
+        .zip(margins)
         .enumerate()
-        .map(|(index, ((kp_mag, ki_mag, g), rho))| Screened {
+        .map(|(index, (((kp_mag, ki_mag, g), rho), gain_margin))| Screened {
+            gain_margin,
             index,
             kp_mag: *kp_mag,
             ki_mag: *ki_mag,
@@ -424,7 +464,7 @@ fn run_one(
         ff,
     );
     let dt = plant.dt();
-    let mut guard = DivergenceGuard::standard();
+    let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
     let mut rows: Vec<LogRow> = Vec::with_capacity(refs.len());
     let reference = |t: f64| {
         let k = ((t / dt).round() as usize).min(refs.len() - 1);
@@ -693,17 +733,18 @@ pub fn write_results(
     );
     writeln!(
         f,
-        "index,kp,ki,rho,predicted,observed,rms_last,oscillation,growth,tripped"
+        "index,kp,ki,rho,gain_margin,predicted,observed,rms_last,oscillation,growth,tripped"
     )?;
     for s in sets {
         let o = s.observed.as_ref();
         writeln!(
             f,
-            "{},{:.4},{:.4},{:.6},{:?},{},{},{},{},{}",
+            "{},{:.4},{:.4},{:.6},{},{:?},{},{},{},{},{}",
             s.index,
             s.kp_mag,
             s.ki_mag,
             s.rho_a_aug,
+            s.gain_margin.map_or(String::new(), |m| format!("{m:.4}")),
             s.predicted,
             o.map_or(String::new(), |o| format!("{:?}", o.observed)),
             o.map_or(String::new(), |o| format!("{:.3}", o.rms_last)),

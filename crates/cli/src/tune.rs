@@ -129,7 +129,7 @@ pub fn run_on(
     );
     let refs = &task.references;
     let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
-    let mut guard = DivergenceGuard::standard();
+    let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
     let s = run_guarded(
         plant,
         &mut c,

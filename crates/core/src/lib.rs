@@ -12,6 +12,7 @@
 //! |---|---|
 //! | [`plant`] | the plant interface: a pressure command in, a measurement out |
 //! | [`closed_loop`] | the one closed loop: reference layers → controller → guards → plant, its log and RMSE |
+//! | [`guard`] | the divergence guard: growth or self-sustained oscillation, told from hard tracking |
 //! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
 //! | [`csv`] | the strict CSV reading shared by datasets and path files |
 //! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
@@ -37,6 +38,7 @@ pub mod csv;
 pub mod dataset;
 pub mod excitation;
 pub mod feedback;
+pub mod guard;
 pub mod identify;
 pub mod inversion;
 pub mod linalg;
