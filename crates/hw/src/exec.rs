@@ -4,12 +4,16 @@
 //! The command runs under `sh -c` with its stdin, stdout and stderr piped. Three threads
 //! keep the controller from ever blocking on the plant: one forwards stdout lines through a
 //! channel (so every read has a deadline), one writes the commands to stdin (so a plant that
-//! stops reading cannot stall a step), and one keeps the last [`STDERR_TAIL_LINES`] lines of
-//! stderr so that errors can show them.
+//! stops reading cannot stall a step), and one keeps the last [`STDERR_TAIL_BYTES`] bytes of
+//! stderr (read in chunks, so a plant that floods stderr without a newline costs no more
+//! memory than that) so that errors can show its last [`STDERR_TAIL_LINES`] lines.
 //!
 //! Every line the plant writes is validated ([`crate::protocol`]); the first violation ends
 //! the session with a one-line error naming the line. After any error the plant is unusable:
-//! later steps fail at once, quoting the first error.
+//! later steps fail at once, quoting the first error, with one exception: the first vent
+//! ([`PressureCommand::ZERO`], what the supervisor sends on an error) is still written to the
+//! plant if its input is open, so a plant that only timed out or sent one bad line hears it
+//! before the `stop`. Writing it never blocks the caller (the writer thread does the write).
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Read, Write};
@@ -25,13 +29,19 @@ use crate::protocol::{
     self, Hello, Message, Origin, Problem, ProtocolError, Step, expect_hello, expect_measurement,
 };
 
-/// Lines of the plant's stderr kept for error messages.
+/// Lines of the plant's stderr shown in error messages (the last ones).
 pub const STDERR_TAIL_LINES: usize = 20;
+
+/// Bytes of the plant's stderr kept (the last ones), whatever it writes.
+pub const STDERR_TAIL_BYTES: usize = 64 * 1024;
+
+/// Size of one read from the plant's stderr, bytes.
+const STDERR_CHUNK: usize = 8 * 1024;
 
 /// Longest line accepted from the plant's stdout, bytes.
 pub const MAX_LINE_BYTES: usize = 1 << 20;
 
-/// Longest stderr line kept, characters.
+/// Longest stderr line shown, characters (its end).
 const STDERR_LINE_CHARS: usize = 200;
 
 /// How an [`ExecPlant`] talks to its process.
@@ -80,41 +90,92 @@ enum Event {
     Error(String),
 }
 
-/// The last lines of the plant's stderr, and whether stderr has been closed.
+/// The last [`STDERR_TAIL_BYTES`] bytes of the plant's stderr, and whether it has been
+/// closed.
 #[derive(Debug, Default)]
 struct StderrTail {
-    state: Mutex<(VecDeque<String>, bool)>,
+    state: Mutex<TailState>,
     closed: Condvar,
 }
 
+#[derive(Debug, Default)]
+struct TailState {
+    /// The last bytes received, at most [`STDERR_TAIL_BYTES`].
+    bytes: VecDeque<u8>,
+    /// Bytes received in all.
+    total: u64,
+    /// Stderr reached its end (or failed).
+    closed: bool,
+}
+
 impl StderrTail {
-    fn push(&self, line: String) {
-        let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
-        if s.0.len() == STDERR_TAIL_LINES {
-            s.0.pop_front();
-        }
-        s.0.push_back(line);
+    fn lock(&self) -> std::sync::MutexGuard<'_, TailState> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn push(&self, chunk: &[u8]) {
+        let mut s = self.lock();
+        s.total += chunk.len() as u64;
+        // only the last STDERR_TAIL_BYTES of a larger chunk can survive
+        let chunk = &chunk[chunk.len().saturating_sub(STDERR_TAIL_BYTES)..];
+        let excess = (s.bytes.len() + chunk.len()).saturating_sub(STDERR_TAIL_BYTES);
+        s.bytes.drain(..excess);
+        s.bytes.extend(chunk);
     }
 
     fn close(&self) {
-        self.state.lock().unwrap_or_else(|e| e.into_inner()).1 = true;
+        self.lock().closed = true;
         self.closed.notify_all();
     }
 
+    /// Bytes held now (never more than [`STDERR_TAIL_BYTES`]) and received in all.
+    #[cfg(test)]
+    fn sizes(&self) -> (usize, u64) {
+        let s = self.lock();
+        (s.bytes.len(), s.total)
+    }
+
     /// `"; its stderr ended with: a | b"`, or `""` if stderr was empty, after waiting up to
-    /// `wait` for stderr to close (so that a dying plant's last words are in).
+    /// `wait` for stderr to close (so that a dying plant's last words are in). One line:
+    /// the last [`STDERR_TAIL_LINES`] non-blank lines, each cut to its last
+    /// [`STDERR_LINE_CHARS`] characters behind an ellipsis, control characters as spaces.
     fn summary(&self, wait: Duration) -> String {
-        let guard = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let guard = self.lock();
         let (guard, _) = self
             .closed
-            .wait_timeout_while(guard, wait, |s| !s.1)
+            .wait_timeout_while(guard, wait, |s| !s.closed)
             .unwrap_or_else(|e| e.into_inner());
-        if guard.0.is_empty() {
-            String::new()
-        } else {
-            let lines: Vec<&str> = guard.0.iter().map(String::as_str).collect();
-            format!("; its stderr ended with: {}", lines.join(" | "))
+        let (a, b) = guard.bytes.as_slices();
+        let mut bytes = Vec::with_capacity(a.len() + b.len());
+        bytes.extend_from_slice(a);
+        bytes.extend_from_slice(b);
+        // the tail began inside a line: its start is gone
+        let cut = guard.total > bytes.len() as u64;
+        drop(guard);
+        let text = String::from_utf8_lossy(&bytes);
+        let mut lines: Vec<String> = Vec::new();
+        for (i, line) in text.split('\n').enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let chars: Vec<char> = line.chars().collect();
+            let keep = chars.len().min(STDERR_LINE_CHARS);
+            let mut kept = String::new();
+            if keep < chars.len() || (i == 0 && cut) {
+                kept.push('…');
+            }
+            kept.extend(
+                chars[chars.len() - keep..]
+                    .iter()
+                    .map(|&c| if c.is_control() { ' ' } else { c }),
+            );
+            lines.push(kept.trim_end().to_owned());
         }
+        if lines.is_empty() {
+            return String::new();
+        }
+        let first = lines.len().saturating_sub(STDERR_TAIL_LINES);
+        format!("; its stderr ended with: {}", lines[first..].join(" | "))
     }
 }
 
@@ -156,24 +217,14 @@ fn read_stdout(stdout: ChildStdout, tx: SyncSender<Event>) {
     }
 }
 
-fn read_stderr(stderr: ChildStderr, tail: Arc<StderrTail>) {
-    let mut reader = BufReader::new(stderr);
-    let mut buf = Vec::new();
+fn read_stderr(mut stderr: ChildStderr, tail: Arc<StderrTail>) {
+    let mut buf = vec![0u8; STDERR_CHUNK];
     loop {
-        buf.clear();
-        match reader.read_until(b'\n', &mut buf) {
-            Ok(0) | Err(_) => break,
-            Ok(_) => {
-                strip_newline(&mut buf);
-                let line = String::from_utf8_lossy(&buf);
-                if !line.trim().is_empty() {
-                    let mut kept: String = line.chars().take(STDERR_LINE_CHARS).collect();
-                    if kept.len() < line.len() {
-                        kept.push('…');
-                    }
-                    tail.push(kept);
-                }
-            }
+        match stderr.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => tail.push(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(_) => break,
         }
     }
     tail.close();
@@ -225,6 +276,8 @@ struct Session {
     line_no: usize,
     /// The first error; after it every step fails.
     failed: Option<String>,
+    /// After the first error: the vent has been handed to the writer.
+    vented: bool,
     /// `stop` has run.
     finished: bool,
 }
@@ -288,6 +341,7 @@ impl Session {
             stderr: tail,
             line_no: 0,
             failed: None,
+            vented: false,
             finished: false,
         })
     }
@@ -298,6 +352,29 @@ impl Session {
             self.failed = Some(e.to_string());
         }
         e
+    }
+
+    /// After an error: hands one vent step to the writer thread if the plant's input is
+    /// still open (a plant that timed out or sent a bad line may still act on it; `stop`
+    /// follows it). Returns at once; the writer does the (possibly blocking) write, and
+    /// [`Session::shutdown`] bounds how long the process may take. Later calls do nothing.
+    /// Returns whether a vent has been handed over.
+    fn vent_after_failure(&mut self) -> bool {
+        if self.vented {
+            return true;
+        }
+        let input_open = self
+            .write_error
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_none();
+        let vent = Message::Step(Step {
+            pressure_cmd_kpa: PressureCommand::ZERO.kpa(),
+        });
+        if let (true, Some(tx), Ok(line)) = (input_open, self.to_plant.as_ref(), vent.to_line()) {
+            self.vented = tx.send(line).is_ok();
+        }
+        self.vented
     }
 
     /// Why the plant's output ended: exit status (waiting briefly for it) and stderr.
@@ -572,10 +649,20 @@ impl Plant for ExecPlant {
     /// [`PlantError::CommandOutOfRange`] before anything is sent (the session stays usable).
     /// Every other error (timeout, protocol violation, the process ending) makes the plant
     /// unusable; later steps fail at once with a [`PlantError::Disconnected`] quoting it.
+    /// The first [`PressureCommand::ZERO`] after such an error is still written to the
+    /// plant if its input is open (best effort, without waiting for an answer: a vent the
+    /// plant may act on before the `stop`), and fails all the same; any other command is
+    /// never written.
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        if let Some(first) = &self.session.failed {
+        if self.session.failed.is_some() {
+            // the vent still goes out (best effort); nothing else does
+            let vented = command == PressureCommand::ZERO
+                && !self.session.finished
+                && self.session.vent_after_failure();
+            let first = self.session.failed.as_deref().unwrap_or_default();
+            let note = if vented { " (a vent was sent)" } else { "" };
             return Err(PlantError::Disconnected(format!(
-                "exec plant unusable after an earlier error: {first}"
+                "exec plant unusable after an earlier error: {first}{note}"
             )));
         }
         if self.session.finished {
@@ -600,5 +687,53 @@ impl Plant for ExecPlant {
     /// ended the session).
     fn stop(&mut self) -> Result<(), PlantError> {
         self.session.shutdown()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stderr_flood_without_newline_keeps_only_the_last_64_kib() {
+        // 50 MB and no newline, then the plant's last words
+        let mut child = Command::new("sh")
+            .args([
+                "-c",
+                "head -c 50000000 /dev/zero | tr '\\0' x >&2; printf ' last words' >&2",
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let tail = Arc::new(StderrTail::default());
+        read_stderr(child.stderr.take().unwrap(), Arc::clone(&tail));
+        assert!(child.wait().unwrap().success());
+        let (held, total) = tail.sizes();
+        assert_eq!(total, 50_000_000 + 11, "every byte was read");
+        assert_eq!(held, STDERR_TAIL_BYTES, "the buffer stays bounded");
+        let summary = tail.summary(Duration::ZERO);
+        assert!(
+            summary.starts_with("; its stderr ended with: …xxx"),
+            "{summary}"
+        );
+        assert!(summary.ends_with("xxx last words"), "{summary}");
+        assert_eq!(summary.chars().count(), 25 + 1 + STDERR_LINE_CHARS);
+    }
+
+    #[test]
+    fn the_tail_summary_is_one_line_of_the_last_lines() {
+        let tail = StderrTail::default();
+        for i in 1..=30 {
+            tail.push(format!("line {i}\r\n").as_bytes());
+        }
+        tail.push(b"\n\n  \nprogress 10%\rprogress 20%\x1b[0m\n");
+        tail.close();
+        let s = tail.summary(Duration::ZERO);
+        assert!(!s.contains(['\n', '\r', '\x1b']), "{s}");
+        assert!(s.starts_with("; its stderr ended with: line 12 | line 13"), "{s}");
+        assert!(s.ends_with("line 30 | progress 10% progress 20% [0m"), "{s}");
+        assert_eq!(StderrTail::default().summary(Duration::ZERO), "");
     }
 }

@@ -535,3 +535,175 @@ fn exec_plant_can_move_to_another_thread() {
     fn assert_send<T: Send>() {}
     assert_send::<ExecPlant>();
 }
+
+// ------------------------------------------------ the vent after an error reaches the plant
+
+/// A Python plant that appends every line it receives to the file `argv[1]`. Step 3 is
+/// answered late (`argv[2] == "hang"`: 0.6 s, past the 0.3 s step timeout) or with a bad
+/// line (`"bad"`); every other step is answered at once. It keeps reading until `stop` or
+/// end of input, so whatever softctl writes after the error is recorded.
+const RECORDER: &str = r#"
+import json, sys, time
+log = open(sys.argv[1], "w")
+mode = sys.argv[2]
+def send(msg):
+    print(json.dumps(msg), flush=True)
+send({"type": "hello", "dt": 0.02, "p_max_kpa": 241.0, "channels": 3, "t": 0.0,
+      "tip_mm": [0.0, 0.0, 150.0], "pressure_kpa": [0.0, 0.0, 0.0]})
+t, k = 0.0, 0
+for line in sys.stdin:
+    log.write(line)
+    log.flush()
+    msg = json.loads(line)
+    if msg["type"] == "stop":
+        break
+    k += 1
+    if k == 3 and mode == "hang":
+        time.sleep(0.6)
+    if k == 3 and mode == "bad":
+        print("valve 2 says hello", flush=True)
+        continue
+    t += 0.02
+    send({"type": "measurement", "t": round(t, 6), "tip_mm": [0.0, 0.0, 150.0],
+          "pressure_kpa": msg["pressure_cmd_kpa"]})
+"#;
+
+fn python3() -> bool {
+    let ok = std::process::Command::new("python3")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        eprintln!("python3 not available; skipped");
+    }
+    ok
+}
+
+/// Runs the recording plant in `mode` behind the supervisor: two steps at 100 kPa, a third
+/// that fails, then what the supervisor does on an error (one vent) and `stop`. Returns the
+/// lines the plant received and the error of step 3.
+fn record_after_error(mode: &str) -> (Vec<String>, PlantError) {
+    use softctl_core::supervisor::{SupervisorConfig, Supervised};
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let script = dir.join("softctl_hw_recording_plant.py");
+    std::fs::write(&script, RECORDER).unwrap();
+    let log = dir.join(format!("softctl_hw_recording_plant_{mode}.log"));
+    let _ = std::fs::remove_file(&log);
+    let config = ExecConfig {
+        step_timeout: Duration::from_millis(300),
+        // the hanging plant wakes after 0.6 s and must still read the vent and the stop
+        stop_timeout: Duration::from_secs(3),
+        ..config()
+    };
+    let command = format!("exec python3 '{}' '{}' {mode}", script.display(), log.display());
+    let plant = ExecPlant::spawn(&command, config).unwrap();
+    let mut plant = Supervised::new(plant, SupervisorConfig::default()).unwrap();
+    plant.step(cmd([100.0; 3])).unwrap();
+    plant.step(cmd([100.0; 3])).unwrap();
+    let started = Instant::now();
+    let e = plant.step(cmd([100.0, 120.0, 140.0])).unwrap_err();
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "the failing step (and its vent) took {:?}",
+        started.elapsed()
+    );
+    let _ = plant.stop();
+    let text = std::fs::read_to_string(&log).unwrap();
+    (text.lines().map(str::to_owned).collect(), e)
+}
+
+fn assert_vented_then_stopped(lines: &[String]) {
+    let steps: Vec<&String> = lines.iter().filter(|l| l.contains("\"step\"")).collect();
+    assert!(steps.len() >= 4, "{lines:#?}");
+    let last_step: serde_json::Value = serde_json::from_str(steps.last().unwrap()).unwrap();
+    assert_eq!(
+        last_step["pressure_cmd_kpa"],
+        serde_json::json!([0.0, 0.0, 0.0]),
+        "the last step the plant received is not a vent: {lines:#?}"
+    );
+    assert_eq!(
+        lines.last().map(String::as_str),
+        Some(r#"{"type":"stop"}"#),
+        "{lines:#?}"
+    );
+}
+
+#[test]
+fn a_plant_that_timed_out_still_receives_the_vent_then_stop() {
+    if !python3() {
+        return;
+    }
+    let (lines, e) = record_after_error("hang");
+    assert!(matches!(e, PlantError::Timeout { .. }), "{e:?}");
+    assert_vented_then_stopped(&lines);
+}
+
+#[test]
+fn a_plant_that_sent_a_bad_line_still_receives_the_vent_then_stop() {
+    if !python3() {
+        return;
+    }
+    let (lines, e) = record_after_error("bad");
+    assert!(matches!(e, PlantError::Protocol(_)), "{e:?}");
+    assert_contains(&e.to_string(), &["plant output line 4 (answer to step 3): not JSON"]);
+    assert_vented_then_stopped(&lines);
+}
+
+#[test]
+fn after_an_error_only_a_vent_is_written() {
+    if !python3() {
+        return;
+    }
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
+    let script = dir.join("softctl_hw_recording_plant_only_vent.py");
+    std::fs::write(&script, RECORDER).unwrap();
+    let log = dir.join("softctl_hw_recording_plant_only_vent.log");
+    let command = format!("exec python3 '{}' '{}' bad", script.display(), log.display());
+    let mut plant = ExecPlant::spawn(&command, config()).unwrap();
+    plant.step(cmd([10.0; 3])).unwrap();
+    plant.step(cmd([10.0; 3])).unwrap();
+    plant.step(cmd([10.0; 3])).unwrap_err();
+    // a command that is not a vent is refused and never written
+    let e = plant.step(cmd([50.0, 60.0, 70.0])).unwrap_err().to_string();
+    assert_contains(&e, &["unusable after an earlier error: plant output line 4"]);
+    let e = plant.step(PressureCommand::ZERO).unwrap_err().to_string();
+    assert_contains(&e, &["unusable after an earlier error", "vent"]);
+    plant.stop().unwrap();
+    let lines: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    assert!(!lines.iter().any(|l| l.contains("50")), "{lines:#?}");
+    assert_vented_then_stopped(&lines);
+    assert_eq!(lines.len(), 5, "three steps, one vent, stop: {lines:#?}");
+}
+
+// ------------------------------------------------------------ a flood on stderr is bounded
+
+#[test]
+fn fifty_megabytes_of_stderr_without_a_newline_keep_a_one_line_tail() {
+    if !python3() {
+        return;
+    }
+    let script = format!(
+        "printf '%s\\n' '{HELLO}'; exec python3 -c 'import sys; sys.stderr.write(\"x\" * 50_000_000 + \" valve driver: out of memory\"); sys.exit(4)'"
+    );
+    let mut plant = ExecPlant::spawn(&script, config()).unwrap();
+    let started = Instant::now();
+    let e = plant.step(cmd([1.0; 3])).unwrap_err().to_string();
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    assert_contains(
+        &e,
+        &[
+            "plant exited with status 4 before answering step 1; its stderr ended with: …xxx",
+            "xxx valve driver: out of memory",
+        ],
+    );
+    assert!(!e.contains('\n'), "one line: {e}");
+    assert!(e.len() < 1000, "{} bytes", e.len());
+}
