@@ -732,8 +732,14 @@ mod tests {
         tail.close();
         let s = tail.summary(Duration::ZERO);
         assert!(!s.contains(['\n', '\r', '\x1b']), "{s}");
-        assert!(s.starts_with("; its stderr ended with: line 12 | line 13"), "{s}");
-        assert!(s.ends_with("line 30 | progress 10% progress 20% [0m"), "{s}");
+        assert!(
+            s.starts_with("; its stderr ended with: line 12 | line 13"),
+            "{s}"
+        );
+        assert!(
+            s.ends_with("line 30 | progress 10% progress 20% [0m"),
+            "{s}"
+        );
         assert_eq!(StderrTail::default().summary(Duration::ZERO), "");
     }
 }

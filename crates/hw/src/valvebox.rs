@@ -587,7 +587,8 @@ pub struct Status {
     pub state: BoxState,
     /// [`STATUS_WATCHDOG`]: the watchdog tripped; vented until a RESET.
     pub watchdog: bool,
-    /// [`STATUS_STALE`]: the answered command was not applied (old sequence number).
+    /// [`STATUS_STALE`]: the answered command was not applied (old sequence number). Never
+    /// set on the answer to a VENT, which a box applies whatever its sequence number.
     pub stale: bool,
     /// [`STATUS_CLAMPED`]: the applied set-points were clamped to the box's limit.
     pub clamped: bool,
@@ -989,7 +990,9 @@ impl ValveLink {
         self.exchange(Mode::Arm, command)
     }
 
-    /// Vents every chamber (state VENTED).
+    /// Vents every chamber (state VENTED). The box applies a VENT whatever its sequence
+    /// number (docs/valvebox.md), so this works even after another sender's command
+    /// overtook this link's numbering and made its ARMs stale.
     pub fn vent(&mut self) -> Result<Status, LinkError> {
         self.exchange(Mode::Vent, PressureCommand::ZERO)
     }

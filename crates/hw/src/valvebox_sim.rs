@@ -304,16 +304,23 @@ impl ValveBoxSim {
     /// Handles one datagram at the box's current time and returns the status to send back;
     /// an invalid datagram (any [`WireError`]) changes nothing and gets no answer.
     ///
-    /// The rules of `docs/valvebox.md`: QUERY only reports. RESET is applied if its
-    /// sequence number is newer, or, when the box is not ARMED, if it is not the last
-    /// applied one (a new controller session starts its own numbering). Any other command is applied only if its sequence number
-    /// is newer than the last applied one; otherwise the status says STALE. An applied
-    /// command feeds the watchdog; while a watchdog trip or a fault is latched, only RESET
-    /// changes the state.
+    /// The rules of `docs/valvebox.md`: QUERY only reports. VENT is applied whatever its
+    /// sequence number (venting can only make the box safer, and a controller whose
+    /// numbering was overtaken — a spoofed or stray command from another sender — must
+    /// still be able to vent); an old one does not move the numbering. RESET is applied if
+    /// its sequence number is newer, or, when the box is not ARMED, if it is not the last
+    /// applied one (a new controller session starts its own numbering). Any other command
+    /// is applied only if its sequence number is newer than the last applied one; otherwise
+    /// the status says STALE. An applied command feeds the watchdog; while a watchdog trip
+    /// or a fault is latched, only RESET changes the state.
     pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, WireError> {
         let cmd = Command::decode(datagram)?;
         let stale = match cmd.mode {
             Mode::Query => false,
+            Mode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
+                self.vent_out_of_sequence();
+                false
+            }
             // not a duplicate: a copy of an old RESET must not clear a later latch
             Mode::Reset
                 if self.state != BoxState::Armed
@@ -332,6 +339,17 @@ impl ValveBoxSim {
             },
         };
         Ok(self.status(cmd.seq, stale))
+    }
+
+    /// A VENT whose sequence number is not newer: vents (unless latched, which is vented
+    /// already) without touching the numbering or the stepped clock, whose timestamps it
+    /// cannot be trusted to continue.
+    fn vent_out_of_sequence(&mut self) {
+        self.supervise();
+        if !(self.watchdog_latched || self.state == BoxState::Fault) {
+            self.state = BoxState::Vented;
+            self.release();
+        }
     }
 
     fn apply(&mut self, cmd: &Command) {
@@ -858,10 +876,10 @@ mod tests {
     fn stale_commands_change_nothing() {
         let mut vb = stepped();
         vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-        let s = vb.handle(&cmd(9, 1, Mode::Vent, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(9, 1, Mode::Arm, [90.0, 0.0, 0.0])).unwrap();
         assert!(s.stale);
-        assert_eq!(s.state, BoxState::Armed);
-        let s = vb.handle(&cmd(10, 2, Mode::Vent, [0.0; 3])).unwrap();
+        assert_eq!((s.state, s.applied), (BoxState::Armed, [50.0, 0.0, 0.0]));
+        let s = vb.handle(&cmd(10, 2, Mode::Disarm, [0.0; 3])).unwrap();
         assert!(s.stale);
         assert_eq!(s.state, BoxState::Armed);
         assert_eq!(vb.time_us(), 0, "stale commands do not advance the clock");
@@ -869,6 +887,35 @@ mod tests {
         assert!(!s.stale);
         assert_eq!(s.state, BoxState::Vented);
         assert_eq!(s.box_time_us, 3000);
+    }
+
+    #[test]
+    fn a_vent_is_applied_whatever_its_sequence_number() {
+        for old in [9, 10, 10 + (1 << 31)] {
+            let mut vb = stepped();
+            vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+            let s = vb.handle(&cmd(old, 1, Mode::Vent, [0.0; 3])).unwrap();
+            assert!(!s.stale, "seq {old}");
+            assert_eq!((s.state, s.applied), (BoxState::Vented, [0.0; 3]));
+            assert_eq!(vb.time_us(), 0, "an old vent does not advance the clock");
+            // the numbering is unchanged: 10 is still a duplicate, 11 is new
+            assert!(
+                vb.handle(&cmd(10, 2, Mode::Arm, [50.0, 0.0, 0.0]))
+                    .unwrap()
+                    .stale
+            );
+            let s = vb.handle(&cmd(11, 3, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+            assert_eq!((s.stale, s.state), (false, BoxState::Armed));
+            assert_eq!(s.box_time_us, 3000);
+        }
+        // latched: an old vent changes nothing (the box is vented already)
+        let mut vb = stepped();
+        vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(1, 300, Mode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
+        assert!(vb.watchdog_latched());
+        let s = vb.handle(&cmd(0, 301, Mode::Vent, [0.0; 3])).unwrap();
+        assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
     }
 
     #[test]

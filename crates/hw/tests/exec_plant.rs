@@ -583,7 +583,7 @@ fn python3() -> bool {
 /// that fails, then what the supervisor does on an error (one vent) and `stop`. Returns the
 /// lines the plant received and the error of step 3.
 fn record_after_error(mode: &str) -> (Vec<String>, PlantError) {
-    use softctl_core::supervisor::{SupervisorConfig, Supervised};
+    use softctl_core::supervisor::{Supervised, SupervisorConfig};
     let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
     let script = dir.join("softctl_hw_recording_plant.py");
     std::fs::write(&script, RECORDER).unwrap();
@@ -595,7 +595,11 @@ fn record_after_error(mode: &str) -> (Vec<String>, PlantError) {
         stop_timeout: Duration::from_secs(3),
         ..config()
     };
-    let command = format!("exec python3 '{}' '{}' {mode}", script.display(), log.display());
+    let command = format!(
+        "exec python3 '{}' '{}' {mode}",
+        script.display(),
+        log.display()
+    );
     let plant = ExecPlant::spawn(&command, config).unwrap();
     let mut plant = Supervised::new(plant, SupervisorConfig::default()).unwrap();
     plant.step(cmd([100.0; 3])).unwrap();
@@ -645,7 +649,10 @@ fn a_plant_that_sent_a_bad_line_still_receives_the_vent_then_stop() {
     }
     let (lines, e) = record_after_error("bad");
     assert!(matches!(e, PlantError::Protocol(_)), "{e:?}");
-    assert_contains(&e.to_string(), &["plant output line 4 (answer to step 3): not JSON"]);
+    assert_contains(
+        &e.to_string(),
+        &["plant output line 4 (answer to step 3): not JSON"],
+    );
     assert_vented_then_stopped(&lines);
 }
 
@@ -658,14 +665,21 @@ fn after_an_error_only_a_vent_is_written() {
     let script = dir.join("softctl_hw_recording_plant_only_vent.py");
     std::fs::write(&script, RECORDER).unwrap();
     let log = dir.join("softctl_hw_recording_plant_only_vent.log");
-    let command = format!("exec python3 '{}' '{}' bad", script.display(), log.display());
+    let command = format!(
+        "exec python3 '{}' '{}' bad",
+        script.display(),
+        log.display()
+    );
     let mut plant = ExecPlant::spawn(&command, config()).unwrap();
     plant.step(cmd([10.0; 3])).unwrap();
     plant.step(cmd([10.0; 3])).unwrap();
     plant.step(cmd([10.0; 3])).unwrap_err();
     // a command that is not a vent is refused and never written
     let e = plant.step(cmd([50.0, 60.0, 70.0])).unwrap_err().to_string();
-    assert_contains(&e, &["unusable after an earlier error: plant output line 4"]);
+    assert_contains(
+        &e,
+        &["unusable after an earlier error: plant output line 4"],
+    );
     let e = plant.step(PressureCommand::ZERO).unwrap_err().to_string();
     assert_contains(&e, &["unusable after an earlier error", "vent"]);
     plant.stop().unwrap();

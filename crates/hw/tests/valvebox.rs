@@ -429,16 +429,85 @@ fn the_box_applies_only_newer_commands() {
     sock.send_to(b"not a command", srv.addr()).unwrap();
     let s = send(5, Mode::Arm);
     assert_eq!((s.echo, s.stale, s.state), (5, false, BoxState::Armed));
-    let s = send(4, Mode::Vent); // reordered
+    let s = send(4, Mode::Disarm); // reordered
     assert_eq!((s.echo, s.stale, s.state), (4, true, BoxState::Armed));
-    let s = send(5, Mode::Vent); // duplicate
+    let s = send(5, Mode::Disarm); // duplicate
     assert_eq!((s.echo, s.stale, s.state), (5, true, BoxState::Armed));
-    let s = send(6, Mode::Vent);
-    assert_eq!((s.echo, s.stale, s.state), (6, false, BoxState::Vented));
+    let s = send(6, Mode::Disarm);
+    assert_eq!((s.echo, s.stale, s.state), (6, false, BoxState::Idle));
+    let s = send(7, Mode::Arm);
+    assert_eq!((s.echo, s.stale, s.state), (7, false, BoxState::Armed));
+    // a VENT is applied whatever its sequence number, and does not move the numbering
+    let s = send(3, Mode::Vent);
+    assert_eq!((s.echo, s.stale, s.state), (3, false, BoxState::Vented));
+    let s = send(7, Mode::Arm); // still a duplicate
+    assert_eq!((s.echo, s.stale, s.state), (7, true, BoxState::Vented));
+    let s = send(8, Mode::Arm);
+    assert_eq!((s.echo, s.stale, s.state), (8, false, BoxState::Armed));
     let (summary, _) = srv.stop().unwrap();
-    assert_eq!(summary.received, 5);
+    assert_eq!(summary.received, 9);
     assert_eq!(summary.invalid, 1);
-    assert_eq!(summary.answered, 4);
+    assert_eq!(summary.answered, 8);
+}
+
+/// Another local process sends one valid ARM with a sequence number far ahead of the
+/// controller's. The controller's next ARM is then stale (it stops), and its VENT must
+/// still vent the box at once, not wait for the 200 ms watchdog.
+#[test]
+fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
+    let srv = server(
+        SimParams::default(),
+        0,
+        Clocking::Stepped,
+        Faults::default(),
+    );
+    let mut link = link(srv.addr(), 1000);
+    assert_eq!(link.reset().unwrap().state, BoxState::Idle);
+    let s = link
+        .exchange_at(Mode::Arm, kpa([50.0, 50.0, 50.0]), 20_000)
+        .unwrap();
+    assert!(s.is_applying());
+    // the spoofer: a valid datagram from another port, 1000 ahead
+    let spoofer = UdpSocket::bind(LOOPBACK).unwrap();
+    spoofer
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
+    let spoof = Command {
+        seq: link.next_seq().wrapping_add(1000),
+        timestamp_us: 40_000,
+        mode: Mode::Arm,
+        setpoints: [200.0, 200.0, 200.0],
+    };
+    spoofer
+        .send_to(&spoof.encode().unwrap(), srv.addr())
+        .unwrap();
+    let mut buf = [0u8; 128];
+    let n = spoofer.recv(&mut buf).unwrap();
+    let s = Status::decode(&buf[..n]).unwrap();
+    assert_eq!((s.state, s.applied), (BoxState::Armed, [200.0; 3]));
+    // the controller's next ARM is refused as stale: it stops and vents
+    let s = link
+        .exchange_at(Mode::Arm, kpa([50.0, 50.0, 50.0]), 60_000)
+        .unwrap();
+    assert!(s.stale && !s.is_applying(), "{s:?}");
+    let s = link
+        .exchange_at(Mode::Vent, PressureCommand::ZERO, 60_001)
+        .unwrap();
+    assert!(!s.stale, "the VENT was refused as stale: {s:?}");
+    assert_eq!(s.state, BoxState::Vented);
+    assert!(!s.watchdog, "vented by the VENT, not by the watchdog");
+    assert_eq!(s.applied, [0.0; 3]);
+    // a monitor's query sees the box vented (the protocol has no authentication, so the
+    // spoofer could arm it again: docs/valvebox.md, "Who may talk to the box")
+    let q = link.query().unwrap();
+    assert_eq!((q.state, q.applied), (BoxState::Vented, [0.0; 3]));
+    // a copy of an old VENT (reordered, duplicated) vents too: it can only make it safer
+    let s = link
+        .exchange_at(Mode::Vent, PressureCommand::ZERO, 60_002)
+        .unwrap();
+    assert_eq!((s.stale, s.state), (false, BoxState::Vented));
+    let (summary, _) = srv.stop().unwrap();
+    assert_eq!(summary.invalid, 0);
 }
 
 // ---------------------------------------------------------------- physics
