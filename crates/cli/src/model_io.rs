@@ -32,8 +32,12 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
-/// Writes a model file as pretty JSON.
+/// Writes a model file as pretty JSON; refuses (and writes nothing) if any number in it is
+/// not finite, which JSON would turn into `null`.
 pub fn write_model(path: &Path, model: &ModelFile) -> Result<()> {
+    model
+        .check_finite()
+        .with_context(|| format!("refusing to write {}", path.display()))?;
     let text = serde_json::to_string_pretty(model)?;
     std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
 }

@@ -239,6 +239,83 @@ fn too_few_equilibria_for_the_degree() {
     );
 }
 
+/// A 60 s record with the tip's x on one row (line 1001) replaced by `x`.
+fn with_x_at_line_1001(dir: &Scratch, name: &str, x: &str) -> PathBuf {
+    let good = collect(dir, "good.csv", 60);
+    let text = std::fs::read_to_string(&good).unwrap();
+    let xi = HEADER.split(',').position(|c| c == "x").unwrap();
+    let mut out = String::new();
+    for (i, l) in text.lines().enumerate() {
+        let mut f: Vec<&str> = l.split(',').collect();
+        if i + 1 == 1001 {
+            assert!(!f[xi].is_empty(), "line 1001 has a tip");
+            f[xi] = x;
+        }
+        out.push_str(&f.join(","));
+        out.push('\n');
+    }
+    write(dir, name, out)
+}
+
+#[test]
+fn an_absurd_tip_value_is_refused_not_written_as_null() {
+    // once identified into a model full of `null` with status 0
+    let dir = Scratch::new("identify_refuses_absurd_x");
+    let data = with_x_at_line_1001(&dir, "x_1e308.csv", "1e308");
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 1001, column x: 1e308 mm is absurd (|x| must be at most 1e6 mm)"],
+    );
+    let data = with_x_at_line_1001(&dir, "x_2e6.csv", "-2000000");
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 1001, column x: -2e6 mm is absurd"],
+    );
+}
+
+#[test]
+fn an_absurd_pressure_is_refused() {
+    let dir = Scratch::new("identify_refuses_absurd_pressure");
+    let body = rows(3).replacen(",19,", ",1e300,", 1);
+    let data = write(&dir, "p.csv", format!("{HEADER}\n{body}"));
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["line 2, column P2: 1e300 kPa is absurd (|P2| must be at most 1e6 kPa)"],
+    );
+}
+
+#[test]
+fn a_csv_with_a_byte_order_mark_is_identified() {
+    // spreadsheets save CSV with a UTF-8 BOM; it used to be "missing column `t`"
+    let dir = Scratch::new("identify_accepts_a_bom");
+    let good = collect(&dir, "good.csv", 60);
+    let mut bytes = "\u{feff}".as_bytes().to_vec();
+    bytes.extend(std::fs::read(&good).unwrap());
+    let data = write(&dir, "bom.csv", bytes);
+    let model = dir.join("model.json");
+    let o = run([
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "identify refused a BOM: {}", show(&o));
+    let o = run(["inspect", "--model", model.to_str().unwrap()]);
+    assert!(
+        o.status.success(),
+        "the model does not read back: {}",
+        show(&o)
+    );
+}
+
 #[test]
 fn constant_command_in_one_chamber() {
     let dir = Scratch::new("identify_refuses_constant_input");

@@ -56,6 +56,24 @@ pub enum CsvError {
         /// The text found (at most 40 characters).
         value: String,
     },
+    /// A finite number far outside anything physical (an overflowing value, a unit error).
+    #[error(
+        "{file} line {line}, column {column}: {value:e} {unit} is absurd (|{column}| must be at most {bound:e} {unit})"
+    )]
+    Absurd {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// Column name.
+        column: &'static str,
+        /// The value.
+        value: f64,
+        /// The largest magnitude accepted, in `unit`.
+        bound: f64,
+        /// The column's unit (`mm`, `kPa`, `s`).
+        unit: &'static str,
+    },
     /// NaN or infinity.
     #[error("{file} line {line}, column {column}: {value} is not a finite number")]
     NotFinite {
@@ -70,9 +88,12 @@ pub enum CsvError {
     },
 }
 
-/// The non-blank lines of `text` with their 1-based numbers, `\r` removed.
+/// The non-blank lines of `text` with their 1-based numbers, `\r` removed, after a leading
+/// UTF-8 byte-order mark (which spreadsheet programs write) is dropped.
 pub(crate) fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
-    text.lines()
+    text.strip_prefix('\u{feff}')
+        .unwrap_or(text)
+        .lines()
         .enumerate()
         .map(|(i, l)| (i + 1, l.trim_end_matches('\r')))
         .filter(|(_, l)| !l.trim().is_empty())
@@ -174,4 +195,28 @@ pub(crate) fn number(
         });
     }
     Ok(Some(value))
+}
+
+/// `value` (of `column`, in `unit`), or [`CsvError::Absurd`] if its magnitude exceeds
+/// `bound`.
+pub(crate) fn plausible(
+    file: &str,
+    line: usize,
+    column: &'static str,
+    value: f64,
+    bound: f64,
+    unit: &'static str,
+) -> Result<f64, CsvError> {
+    if value.abs() <= bound {
+        Ok(value)
+    } else {
+        Err(CsvError::Absurd {
+            file: file.to_owned(),
+            line,
+            column,
+            value,
+            bound,
+            unit,
+        })
+    }
 }

@@ -19,6 +19,26 @@ pub const COLUMNS: [&str; 10] = [
 /// Largest deviation of a row spacing from the sample period, as a fraction of it.
 pub const PERIOD_TOLERANCE: f64 = 0.01;
 
+/// Largest magnitude of a tip coordinate accepted in a dataset, mm (the actuator is some
+/// 200 mm long; anything near this is an overflow or a unit error, and squared by the
+/// identification it would overflow to infinity).
+pub const MAX_ABS_POSITION_MM: f64 = 1e6;
+
+/// Largest magnitude of a pressure (commanded or measured) accepted in a dataset, kPa.
+pub const MAX_ABS_PRESSURE_KPA: f64 = 1e6;
+
+/// Largest magnitude of a time accepted in a dataset, s (about 30 years).
+pub const MAX_ABS_TIME_S: f64 = 1e9;
+
+/// The bound and unit of column `j` of [`COLUMNS`].
+fn bound(j: usize) -> (f64, &'static str) {
+    match j {
+        0 => (MAX_ABS_TIME_S, "s"),
+        1..=6 => (MAX_ABS_PRESSURE_KPA, "kPa"),
+        _ => (MAX_ABS_POSITION_MM, "mm"),
+    }
+}
+
 /// The dataset header, exactly as DESIGN.md fixes it.
 pub const HEADER: &str = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z";
 
@@ -113,8 +133,8 @@ pub struct Dataset {
 /// where there is one (line 1 is the header).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DatasetError {
-    /// The file's shape or a number is wrong (header, field count, non-numeric or
-    /// non-finite value).
+    /// The file's shape or a number is wrong (header, field count, non-numeric,
+    /// non-finite or absurd value).
     #[error(transparent)]
     Csv(#[from] CsvError),
     /// An empty field where a value is required (only a whole tip, x, y and z together, may
@@ -167,9 +187,11 @@ impl Dataset {
     ///
     /// The header must hold the ten columns of [`HEADER`] (in any order; further columns
     /// are allowed and ignored); every row has as many fields as the header; every value
-    /// is a finite number; only the tip (x, y, z together) may be empty; time increases by
+    /// is a finite number of plausible magnitude ([`MAX_ABS_POSITION_MM`],
+    /// [`MAX_ABS_PRESSURE_KPA`], [`MAX_ABS_TIME_S`]); only the tip (x, y, z together) may be
+    /// empty; time increases by
     /// `dt` (within [`PERIOD_TOLERANCE`]). `name` is used in the error messages. Blank
-    /// lines are skipped.
+    /// lines and a leading UTF-8 byte-order mark are skipped.
     ///
     /// ```
     /// use softctl_core::dataset::Dataset;
@@ -192,7 +214,10 @@ impl Dataset {
             let mut empty = [false; 10];
             for j in 0..10 {
                 match csv::number(name, line, COLUMNS[j], fields[header.index[j]])? {
-                    Some(v) => values[j] = v,
+                    Some(v) => {
+                        let (limit, unit) = bound(j);
+                        values[j] = csv::plausible(name, line, COLUMNS[j], v, limit, unit)?;
+                    }
                     None => empty[j] = true,
                 }
             }
@@ -358,6 +383,37 @@ mod tests {
         assert_eq!(d.samples.len(), 2);
         assert_eq!(d.samples[1].command, Vector3::new(7.0, 8.0, 9.0));
         assert_eq!(d.samples[1].tip, Some(Vector3::new(1.0, 2.0, 3.0)));
+    }
+
+    #[test]
+    fn absurd_values_are_refused_naming_line_and_column() {
+        let e = |body: &str| parse(body).unwrap_err().to_string();
+        assert_eq!(
+            e("0,1,2,3,0,0,0,1,2,3\n0.02,1,2,3,0,0,0,1e308,2,3\n"),
+            "d.csv line 3, column x: 1e308 mm is absurd (|x| must be at most 1e6 mm)"
+        );
+        assert_eq!(
+            e("0,1,2,3,0,-2000000,0,1,2,3\n"),
+            "d.csv line 2, column P2: -2e6 kPa is absurd (|P2| must be at most 1e6 kPa)"
+        );
+        assert_eq!(
+            e("0,1,2,3e9,0,0,0,1,2,3\n"),
+            "d.csv line 2, column P3_cmd: 3e9 kPa is absurd (|P3_cmd| must be at most 1e6 kPa)"
+        );
+        assert!(e("1e300,1,2,3,0,0,0,1,2,3\n").starts_with("d.csv line 2, column t: 1e300 s"));
+        // the bounds themselves are accepted
+        assert!(parse("0,1,2,1e6,0,0,-1e6,1e6,-1e6,3\n").is_ok());
+    }
+
+    #[test]
+    fn a_byte_order_mark_is_skipped() {
+        let d = Dataset::parse_csv("d.csv", &format!("\u{feff}{H}0,1,2,3,0,0,0,1,2,3\n"), 0.02);
+        assert_eq!(d.unwrap().samples.len(), 1);
+        // only at the very start
+        let e = parse("\u{feff}0,1,2,3,0,0,0,1,2,3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("column t: `\u{feff}0` is not a number"), "{e}");
     }
 
     #[test]

@@ -357,6 +357,70 @@ impl ModelFile {
         }
     }
 
+    /// Checks that every number of the file is finite, naming the first field that is not.
+    ///
+    /// JSON has no NaN or infinity (serde_json writes them as `null`, which no reader takes
+    /// back as a number), so a writer calls this before serialising: a model with a
+    /// non-finite number is refused, never written.
+    ///
+    /// ```
+    /// # use softctl_core::model::ModelFile;
+    /// fn write(file: &ModelFile) -> Result<(), softctl_core::model::ModelError> {
+    ///     file.check_finite()?;
+    ///     // … serialise …
+    ///     Ok(())
+    /// }
+    /// ```
+    pub fn check_finite(&self) -> Result<(), ModelError> {
+        finite("dt", [&self.dt])?;
+        finite("p_max", [&self.p_max])?;
+        let sm = &self.static_map;
+        finite("static_map.p_max", [&sm.p_max])?;
+        finite("static_map.lambda", [&sm.lambda])?;
+        finite("static_map.w", sm.w.iter().flatten())?;
+        let r = &self.residual;
+        finite("residual.lambda", [&r.lambda])?;
+        finite("residual.a", r.a.iter().flatten())?;
+        finite("residual.b", r.b.iter().flatten())?;
+        finite("residual.mu_z", &r.mu_z)?;
+        finite("residual.mu_z_next", &r.mu_z_next)?;
+        finite("residual.s_z", &r.s_z)?;
+        finite("residual.mu_u", &r.mu_u)?;
+        finite("residual.s_u", &r.s_u)?;
+        finite(
+            "feedback_map_paper",
+            self.feedback_map_paper.iter().flatten(),
+        )?;
+        finite(
+            "workspace",
+            self.workspace
+                .center
+                .iter()
+                .chain(&self.workspace.semi_axes),
+        )?;
+        let rep = &self.report;
+        let rmse = |e: &RmseEntry| [e.x, e.y, e.z, e.total];
+        let table: Vec<f64> = rep.static_rmse.values().flat_map(rmse).collect();
+        finite("report.static_rmse", &table)?;
+        let table: Vec<f64> = rep.static_cv_rmse.values().flat_map(rmse).collect();
+        finite("report.static_cv_rmse", &table)?;
+        finite("report.rho_a", [&rep.rho_a])?;
+        finite("report.eigenvalues", rep.eigenvalues.iter().flatten())?;
+        if let Some(h) = &rep.holdout {
+            let all: Vec<f64> = [h.static_only, h.one_step, h.open_loop]
+                .iter()
+                .flat_map(rmse)
+                .collect();
+            finite("report.holdout", &all)?;
+        }
+        let st = &self.provenance.settings;
+        finite(
+            "provenance.settings",
+            [&st.lambda_static, &st.lambda_edmd, &st.holdout, &st.p_max],
+        )?;
+        Ok(())
+    }
+
     /// Checks format, version, every shape and every value, and builds the runtime model.
     pub fn to_runtime(&self) -> Result<LearnedModel, ModelError> {
         check_header(Some(&self.format), Some(self.version as u64))?;
@@ -459,6 +523,65 @@ impl ModelFile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A small valid model: degree 1, history 0.
+    fn small() -> ModelFile {
+        let rmse = serde_json::json!({"x": 1.0, "y": 1.0, "z": 1.0, "total": 1.7});
+        serde_json::from_value(serde_json::json!({
+            "format": "softctl-model", "version": 1, "dt": 0.02, "p_max": 241.0,
+            "static_map": {"degree": 1, "p_max": 241.0, "lambda": 1e-4,
+                "exponents": [[0,0,0],[1,0,0],[0,1,0],[0,0,1]],
+                "w": [[0.0,0.0,200.0],[1.0,0.0,0.0],[0.0,1.0,0.0],[0.0,0.0,1.0]]},
+            "residual": {"history": 0, "lambda": 1e-4, "n_snapshots": 10,
+                "a": [[0.5,0.0,0.0],[0.0,0.5,0.0],[0.0,0.0,0.5]],
+                "b": [[0.1,0.0,0.0],[0.0,0.1,0.0],[0.0,0.0,0.1]],
+                "mu_z": [0.0,0.0,0.0], "mu_z_next": [0.0,0.0,0.0], "s_z": [1.0,1.0,1.0],
+                "mu_u": [100.0,100.0,100.0], "s_u": [50.0,50.0,50.0]},
+            "feedback_map_paper": [[0.1,0.0,0.0],[0.0,0.1,0.0],[0.0,0.0,0.1]],
+            "workspace": {"center": [0.0,0.0,190.0], "semi_axes": [50.0,50.0,30.0]},
+            "report": {"n_equilibria": 20, "static_rmse": {"1": rmse},
+                "static_cv_rmse": {"1": rmse}, "rho_a": 0.5,
+                "eigenvalues": [[0.5,0.0],[0.5,0.0],[0.5,0.0]],
+                "holdout": {"rows": 10, "static_only": rmse, "one_step": rmse, "open_loop": rmse}},
+            "provenance": {"dataset": "d.csv", "dataset_sha256": "00", "rows": 100,
+                "seed": null, "plant": null, "settings": IdentifySettings::default(),
+                "softctl_version": "0"}
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn the_writer_check_names_every_non_finite_field() {
+        let ok = small();
+        ok.check_finite().unwrap();
+        ok.to_runtime().unwrap();
+        let cases: [(&str, fn(&mut ModelFile)); 6] = [
+            ("static_map.w", |m| m.static_map.w[2][1] = f64::NAN),
+            ("residual.a", |m| m.residual.a[1][2] = f64::INFINITY),
+            ("residual.mu_z_next", |m| m.residual.mu_z_next[0] = f64::NAN),
+            ("report.rho_a", |m| m.report.rho_a = f64::NAN),
+            ("report.holdout", |m| {
+                if let Some(h) = &mut m.report.holdout {
+                    h.open_loop.total = f64::INFINITY;
+                }
+            }),
+            ("report.static_cv_rmse", |m| {
+                if let Some(e) = m.report.static_cv_rmse.get_mut("1") {
+                    e.y = f64::NEG_INFINITY;
+                }
+            }),
+        ];
+        for (field, spoil) in cases {
+            let mut m = small();
+            spoil(&mut m);
+            let e = m.check_finite().unwrap_err();
+            assert!(
+                matches!(e, ModelError::BadValue { field: f, .. } if f == field),
+                "{field}: {e}"
+            );
+            assert!(e.to_string().contains("must be finite"), "{e}");
+        }
+    }
 
     #[test]
     fn header_check_names_format_and_version() {

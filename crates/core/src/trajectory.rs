@@ -104,6 +104,7 @@
 use nalgebra::Vector3;
 
 use crate::csv::{self, CsvError};
+use crate::dataset::{MAX_ABS_POSITION_MM, MAX_ABS_TIME_S};
 use crate::workspace::HalfEllipsoid;
 
 /// Floor of the reachable band above the rest pose's height, mm.
@@ -1054,8 +1055,9 @@ impl Trajectory {
     }
 
     /// A user path from CSV text: header `t,x,y,z` (any order; further columns are allowed
-    /// and ignored), one row per sample, t in s (≥ 0, strictly increasing) and x, y, z in mm,
-    /// all finite. Linear interpolation between samples; the first point before the first
+    /// and ignored), one row per sample, t in s (≥ 0, strictly increasing, at most
+    /// [`MAX_ABS_TIME_S`]) and x, y, z in mm (at most [`MAX_ABS_POSITION_MM`] in magnitude),
+    /// all finite. A leading UTF-8 byte-order mark is skipped. Linear interpolation between samples; the first point before the first
     /// sample, the last after the last. `name` is used in the error messages, which are one
     /// line naming the line and column. Blank lines are skipped.
     ///
@@ -1076,13 +1078,19 @@ impl Trajectory {
             csv::split(name, line, row, &header, &mut fields)?;
             let mut values = [0.0; 4];
             for (k, column) in PATH_COLUMNS.iter().enumerate() {
-                values[k] = csv::number(name, line, column, fields[header.index[k]])?.ok_or(
+                let v = csv::number(name, line, column, fields[header.index[k]])?.ok_or(
                     TrajectoryError::MissingValue {
                         file: file(),
                         line,
                         column,
                     },
                 )?;
+                let (bound, unit) = if k == 0 {
+                    (MAX_ABS_TIME_S, "s")
+                } else {
+                    (MAX_ABS_POSITION_MM, "mm")
+                };
+                values[k] = csv::plausible(name, line, column, v, bound, unit)?;
             }
             let t = values[0];
             if t < 0.0 {
@@ -1851,6 +1859,9 @@ mod tests {
         for time in [0.0, 0.7, 1.5, 2.2, 4.0] {
             assert_relative_eq!(t.position(time), u.position(time));
         }
+        // a spreadsheet's byte-order mark is skipped
+        let bom = parse("\u{feff}t,x,y,z\n0.5,0,0,210\n1.5,10,-10,220\n").unwrap();
+        assert_relative_eq!(bom.position(1.0), v(5.0, -5.0, 215.0));
         // a single sample is a constant reference
         let one = parse("t,x,y,z\n0,1,2,210\n").unwrap();
         assert_relative_eq!(one.position(5.0), v(1.0, 2.0, 210.0));
@@ -1889,6 +1900,14 @@ mod tests {
             (
                 "t,x,y,z\n0,inf,0,210\n",
                 "path.csv line 2, column x: inf is not a finite number",
+            ),
+            (
+                "t,x,y,z\n0,0,0,210\n1,1e308,-1e308,210\n",
+                "path.csv line 3, column x: 1e308 mm is absurd (|x| must be at most 1e6 mm)",
+            ),
+            (
+                "t,x,y,z\n1e12,0,0,210\n",
+                "path.csv line 2, column t: 1e12 s is absurd (|t| must be at most 1e9 s)",
             ),
             (
                 "t,x,y,z\n0,0,,210\n",
