@@ -234,7 +234,8 @@ pub enum Problem {
     MissingType,
     /// `"type"` is not a string.
     TypeNotString,
-    /// `"type"` names no message of the protocol.
+    /// `"type"` names no message of the protocol (as found, control characters escaped,
+    /// cut to 40 characters).
     UnknownType(String),
     /// A known message type, but not one expected here.
     UnexpectedType {
@@ -456,15 +457,41 @@ pub fn excerpt(line: &str) -> String {
     out
 }
 
+/// Text from the line (a `type`, a field name inside serde's message) made fit for a
+/// one-line error: control characters escaped (a JSON string may hold `\n`), at most
+/// `max` characters, then `…`.
+fn one_line(text: &str, max: usize) -> String {
+    let mut out = String::new();
+    for (i, c) in text.chars().enumerate() {
+        if i >= max {
+            out.push('…');
+            break;
+        }
+        if c.is_control() {
+            out.extend(c.escape_default());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Longest `type` quoted in an error, characters.
+const TYPE_CHARS: usize = 40;
+
+/// Longest serde message quoted in an error, characters (it may quote a field name).
+const DETAIL_CHARS: usize = 300;
+
 /// The serde_json message without its `at line 1 column N` (one line is parsed at a time),
-/// with `at column N` instead.
+/// with `at column N` instead; one line, at most [`DETAIL_CHARS`] characters.
 fn json_error(e: &serde_json::Error) -> String {
     let s = e.to_string();
-    match s.rfind(" at line ") {
+    let s = match s.rfind(" at line ") {
         Some(i) if e.column() > 0 => format!("{} at column {}", &s[..i], e.column()),
         Some(i) => s[..i].to_string(),
         None => s,
-    }
+    };
+    one_line(&s, DETAIL_CHARS)
 }
 
 /// Wire form of the array fields: any length, so a wrong length gets its own message.
@@ -574,7 +601,7 @@ pub fn parse_line(line: &str) -> Result<Message, Problem> {
             let _: RawStop = fields("stop", map)?;
             Message::Stop
         }
-        _ => return Err(Problem::UnknownType(kind)),
+        _ => return Err(Problem::UnknownType(one_line(&kind, TYPE_CHARS))),
     };
     msg.check()?;
     Ok(msg)
@@ -647,6 +674,32 @@ mod tests {
 
     fn problem(line: &str) -> String {
         parse_line(line).unwrap_err().to_string()
+    }
+
+    /// Found by fuzzing (fuzz/, target exec_protocol): a `type` or a field name holding an
+    /// escaped newline made the error two lines; a long one made it as long as the line.
+    #[test]
+    fn text_from_the_line_is_quoted_on_one_line() {
+        let crash = r#"{"type":"measurem\nt","t":0.14,"tip_mm":[1.25,-0.1]}"#;
+        assert_eq!(
+            problem(crash),
+            "unknown message type `measurem\\nt` (expected hello, step, measurement or stop)"
+        );
+        let e = expect_measurement(4, crash, 0.12, 0.02)
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains('\n'), "{e}");
+        let field = r#"{"type":"stop","a\u0007\r\nb":1}"#;
+        assert_eq!(
+            problem(field),
+            "unknown field `a\\u{7}\\r\\nb`, there are no fields in the stop"
+        );
+        let long = format!(r#"{{"type":"{}"}}"#, "x".repeat(100_000));
+        let e = problem(&long);
+        assert!(e.len() < 200, "{} bytes", e.len());
+        assert!(e.contains("xxx…`"), "{e}");
+        let long = format!(r#"{{"type":"stop","{}":1}}"#, "y".repeat(100_000));
+        assert!(problem(&long).len() < 400);
     }
 
     #[test]
