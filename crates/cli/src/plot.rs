@@ -112,7 +112,11 @@ pub fn chart(path: &Path, chart: &Chart<'_>, series: &[Series]) -> Result<()> {
             chart.title
         ),
     };
-    let drawn = || series.iter().flat_map(|s| s.points.iter().filter(|p| drawable(p)));
+    let drawn = || {
+        series
+            .iter()
+            .flat_map(|s| s.points.iter().filter(|p| drawable(p)))
+    };
     let root = SVGBackend::new(path, (800, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let (x0, x1) = range(drawn().map(|p| p.0));

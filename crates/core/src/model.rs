@@ -555,7 +555,8 @@ mod tests {
         let ok = small();
         ok.check_finite().unwrap();
         ok.to_runtime().unwrap();
-        let cases: [(&str, fn(&mut ModelFile)); 6] = [
+        type Spoil = fn(&mut ModelFile);
+        let cases: [(&str, Spoil); 6] = [
             ("static_map.w", |m| m.static_map.w[2][1] = f64::NAN),
             ("residual.a", |m| m.residual.a[1][2] = f64::INFINITY),
             ("residual.mu_z_next", |m| m.residual.mu_z_next[0] = f64::NAN),

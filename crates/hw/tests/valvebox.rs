@@ -454,6 +454,7 @@ fn the_box_applies_only_newer_commands() {
 /// controller's. The controller's next ARM is then stale (it stops), and its VENT must
 /// still vent the box at once, not wait for the 200 ms watchdog.
 #[test]
+#[allow(clippy::float_cmp)] // a vented box reports exactly 0 kPa applied
 fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     let srv = server(
         SimParams::default(),
