@@ -201,6 +201,10 @@ impl std::fmt::Display for Kind {
 /// The three columns of a path file besides `t`, and `t`, in the order of the header.
 pub const PATH_COLUMNS: [&str; 4] = ["t", "x", "y", "z"];
 
+/// Smallest time between two rows of a path file, s (1 µs: the controller samples every
+/// 20 ms, and closer rows could make the speed between them overflow).
+pub const MIN_PATH_SPACING_S: f64 = 1e-6;
+
 /// The header of a path file.
 pub const PATH_HEADER: &str = "t,x,y,z";
 
@@ -296,6 +300,24 @@ pub enum TrajectoryError {
         t: f64,
         /// The previous row's time, s.
         previous: f64,
+    },
+    /// Two path rows closer in time than [`MIN_PATH_SPACING_S`]: the speed between them
+    /// could overflow (a positive but subnormal spacing makes it infinite, and the position
+    /// NaN).
+    #[error(
+        "{file} line {line}, column t: t = {t:e} s is only {spacing:e} s after the previous row (rows must be at least {min:e} s apart)"
+    )]
+    RowsTooClose {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// This row's time, s.
+        t: f64,
+        /// Its distance from the previous row, s.
+        spacing: f64,
+        /// [`MIN_PATH_SPACING_S`].
+        min: f64,
     },
     /// A header and no data.
     #[error("{file}: no data rows after the header")]
@@ -1055,7 +1077,8 @@ impl Trajectory {
     }
 
     /// A user path from CSV text: header `t,x,y,z` (any order; further columns are allowed
-    /// and ignored), one row per sample, t in s (≥ 0, strictly increasing, at most
+    /// and ignored), one row per sample, t in s (≥ 0, increasing by at least
+    /// [`MIN_PATH_SPACING_S`] per row, at most
     /// [`MAX_ABS_TIME_S`]) and x, y, z in mm (at most [`MAX_ABS_POSITION_MM`] in magnitude),
     /// all finite. A leading UTF-8 byte-order mark is skipped. Linear interpolation between samples; the first point before the first
     /// sample, the last after the last. `name` is used in the error messages, which are one
@@ -1107,6 +1130,15 @@ impl Trajectory {
                         line,
                         t,
                         previous,
+                    });
+                }
+                if t - previous < MIN_PATH_SPACING_S {
+                    return Err(TrajectoryError::RowsTooClose {
+                        file: file(),
+                        line,
+                        t,
+                        spacing: t - previous,
+                        min: MIN_PATH_SPACING_S,
                     });
                 }
             }
@@ -1904,6 +1936,11 @@ mod tests {
             (
                 "t,x,y,z\n0,0,0,210\n1,1e308,-1e308,210\n",
                 "path.csv line 3, column x: 1e308 mm is absurd (|x| must be at most 1e6 mm)",
+            ),
+            (
+                // a subnormal spacing once gave an infinite velocity and a NaN position
+                "t,x,y,z\n0,0,0,210\n5e-324,1,0,210\n",
+                "path.csv line 3, column t: t = 5e-324 s is only 5e-324 s after the previous row (rows must be at least 1e-6 s apart)",
             ),
             (
                 "t,x,y,z\n1e12,0,0,210\n",
