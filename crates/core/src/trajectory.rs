@@ -104,6 +104,7 @@
 use nalgebra::Vector3;
 
 use crate::csv::{self, CsvError};
+use crate::dataset::{MAX_ABS_POSITION_MM, MAX_ABS_TIME_S};
 use crate::workspace::HalfEllipsoid;
 
 /// Floor of the reachable band above the rest pose's height, mm.
@@ -200,6 +201,10 @@ impl std::fmt::Display for Kind {
 /// The three columns of a path file besides `t`, and `t`, in the order of the header.
 pub const PATH_COLUMNS: [&str; 4] = ["t", "x", "y", "z"];
 
+/// Smallest time between two rows of a path file, s (1 µs: the controller samples every
+/// 20 ms, and closer rows could make the speed between them overflow).
+pub const MIN_PATH_SPACING_S: f64 = 1e-6;
+
 /// The header of a path file.
 pub const PATH_HEADER: &str = "t,x,y,z";
 
@@ -295,6 +300,24 @@ pub enum TrajectoryError {
         t: f64,
         /// The previous row's time, s.
         previous: f64,
+    },
+    /// Two path rows closer in time than [`MIN_PATH_SPACING_S`]: the speed between them
+    /// could overflow (a positive but subnormal spacing makes it infinite, and the position
+    /// NaN).
+    #[error(
+        "{file} line {line}, column t: t = {t:e} s is only {spacing:e} s after the previous row (rows must be at least {min:e} s apart)"
+    )]
+    RowsTooClose {
+        /// File name.
+        file: String,
+        /// 1-based line.
+        line: usize,
+        /// This row's time, s.
+        t: f64,
+        /// Its distance from the previous row, s.
+        spacing: f64,
+        /// [`MIN_PATH_SPACING_S`].
+        min: f64,
     },
     /// A header and no data.
     #[error("{file}: no data rows after the header")]
@@ -1054,8 +1077,10 @@ impl Trajectory {
     }
 
     /// A user path from CSV text: header `t,x,y,z` (any order; further columns are allowed
-    /// and ignored), one row per sample, t in s (≥ 0, strictly increasing) and x, y, z in mm,
-    /// all finite. Linear interpolation between samples; the first point before the first
+    /// and ignored), one row per sample, t in s (≥ 0, increasing by at least
+    /// [`MIN_PATH_SPACING_S`] per row, at most
+    /// [`MAX_ABS_TIME_S`]) and x, y, z in mm (at most [`MAX_ABS_POSITION_MM`] in magnitude),
+    /// all finite. A leading UTF-8 byte-order mark is skipped. Linear interpolation between samples; the first point before the first
     /// sample, the last after the last. `name` is used in the error messages, which are one
     /// line naming the line and column. Blank lines are skipped.
     ///
@@ -1076,13 +1101,19 @@ impl Trajectory {
             csv::split(name, line, row, &header, &mut fields)?;
             let mut values = [0.0; 4];
             for (k, column) in PATH_COLUMNS.iter().enumerate() {
-                values[k] = csv::number(name, line, column, fields[header.index[k]])?.ok_or(
+                let v = csv::number(name, line, column, fields[header.index[k]])?.ok_or(
                     TrajectoryError::MissingValue {
                         file: file(),
                         line,
                         column,
                     },
                 )?;
+                let (bound, unit) = if k == 0 {
+                    (MAX_ABS_TIME_S, "s")
+                } else {
+                    (MAX_ABS_POSITION_MM, "mm")
+                };
+                values[k] = csv::plausible(name, line, column, v, bound, unit)?;
             }
             let t = values[0];
             if t < 0.0 {
@@ -1099,6 +1130,15 @@ impl Trajectory {
                         line,
                         t,
                         previous,
+                    });
+                }
+                if t - previous < MIN_PATH_SPACING_S {
+                    return Err(TrajectoryError::RowsTooClose {
+                        file: file(),
+                        line,
+                        t,
+                        spacing: t - previous,
+                        min: MIN_PATH_SPACING_S,
                     });
                 }
             }
@@ -1851,6 +1891,9 @@ mod tests {
         for time in [0.0, 0.7, 1.5, 2.2, 4.0] {
             assert_relative_eq!(t.position(time), u.position(time));
         }
+        // a spreadsheet's byte-order mark is skipped
+        let bom = parse("\u{feff}t,x,y,z\n0.5,0,0,210\n1.5,10,-10,220\n").unwrap();
+        assert_relative_eq!(bom.position(1.0), v(5.0, -5.0, 215.0));
         // a single sample is a constant reference
         let one = parse("t,x,y,z\n0,1,2,210\n").unwrap();
         assert_relative_eq!(one.position(5.0), v(1.0, 2.0, 210.0));
@@ -1889,6 +1932,19 @@ mod tests {
             (
                 "t,x,y,z\n0,inf,0,210\n",
                 "path.csv line 2, column x: inf is not a finite number",
+            ),
+            (
+                "t,x,y,z\n0,0,0,210\n1,1e308,-1e308,210\n",
+                "path.csv line 3, column x: 1e308 mm is absurd (|x| must be at most 1e6 mm)",
+            ),
+            (
+                // a subnormal spacing once gave an infinite velocity and a NaN position
+                "t,x,y,z\n0,0,0,210\n5e-324,1,0,210\n",
+                "path.csv line 3, column t: t = 5e-324 s is only 5e-324 s after the previous row (rows must be at least 1e-6 s apart)",
+            ),
+            (
+                "t,x,y,z\n1e12,0,0,210\n",
+                "path.csv line 2, column t: 1e12 s is absurd (|t| must be at most 1e9 s)",
             ),
             (
                 "t,x,y,z\n0,0,,210\n",
