@@ -320,16 +320,18 @@ pub fn screen(
         .zip(worst)
         .zip(margins)
         .enumerate()
-        .map(|(index, (((kp_mag, ki_mag, g), rho), gain_margin))| Screened {
-            gain_margin,
-            index,
-            kp_mag: *kp_mag,
-            ki_mag: *ki_mag,
-            gains: GainsFile::from(g),
-            rho_a_aug: rho,
-            predicted: Regime::predict(rho, band),
-            observed: None,
-        })
+        .map(
+            |(index, (((kp_mag, ki_mag, g), rho), gain_margin))| Screened {
+                gain_margin,
+                index,
+                kp_mag: *kp_mag,
+                ki_mag: *ki_mag,
+                gains: GainsFile::from(g),
+                rho_a_aug: rho,
+                predicted: Regime::predict(rho, band),
+                observed: None,
+            },
+        )
         .collect())
 }
 

@@ -625,7 +625,10 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let stop = crate::collect::interrupt_flag();
     let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(StopFlag(stop))];
     if !args.no_guard {
-        guards.push(Box::new(DivergenceGuard::for_workspace(&model.workspace, dt)));
+        guards.push(Box::new(DivergenceGuard::for_workspace(
+            &model.workspace,
+            dt,
+        )));
     }
     let mut lp = ClosedLoop::new(&*plant, controller, chain, traj.tracking_start())
         .with_guard(Box::new(OwnedGuards(guards)));

@@ -14,8 +14,8 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use softctl_core::closed_loop::{
-    DivergenceGuard, Guard, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag, TripReason,
-    run_guarded,
+    DivergenceGuard, Guard, GuardSettings, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag,
+    TripReason, run_guarded,
 };
 use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::{Dataset, Sample};
@@ -150,7 +150,7 @@ fn run_case(id: &Identification, fault: Fault, gains: Gains, seconds: f64) -> Ou
     let mut log = format!("{LOG_HEADER}\n");
     let flag = AtomicBool::new(false);
     let mut stop = StopFlag(&flag);
-    let mut divergence = DivergenceGuard::standard();
+    let mut divergence = DivergenceGuard::new(GuardSettings::for_scale(100.0), 0.02);
     let mut guards = Guards(vec![&mut stop as &mut dyn Guard, &mut divergence]);
     let result = run_guarded(
         &mut plant,

@@ -129,6 +129,35 @@ pub struct Identification {
     pub holdout_rows: usize,
     /// How the residual history was chosen (`None` when it was given).
     pub history_selection: Option<HistorySelection>,
+    /// RMS of the tip measurement noise, mm ([`measurement_noise`]).
+    pub noise: Option<f64>,
+}
+
+/// RMS (Euclidean) of the tip measurement noise of a record, mm: from the second
+/// differences `Δ²p_k = p_k − 2p_{k−1} + p_{k−2}` of measured tips inside holds (the same
+/// command for the three rows, at least 1 s into the hold, so the tip is settled), as
+/// `σ² = E‖Δ²p‖² / 6` (white noise has var(Δ²) = 6σ²; a settled tip has almost none).
+/// `None` without 100 such triples.
+pub fn measurement_noise(samples: &[Sample], dt: f64) -> Option<f64> {
+    let settle = (1.0 / dt).round() as usize;
+    let (mut sum, mut n, mut run) = (0.0, 0usize, 0usize);
+    for k in 0..samples.len() {
+        if k > 0 && samples[k].command == samples[k - 1].command {
+            run += 1;
+        } else {
+            run = 0;
+        }
+        if run < settle.max(2) {
+            continue;
+        }
+        if let (Some(a), Some(b), Some(c)) =
+            (samples[k].tip, samples[k - 1].tip, samples[k - 2].tip)
+        {
+            sum += (a - 2.0 * b + c).norm_squared() / 6.0;
+            n += 1;
+        }
+    }
+    (n >= 100).then(|| (sum / n as f64).sqrt())
 }
 
 /// How [`select_history`] chose the residual history t_r: every candidate's
@@ -150,9 +179,10 @@ pub struct HistorySelection {
 }
 
 /// Relative slack of the history rule: the smallest t_r within this fraction of the best
-/// cross-validated error is chosen (a longer history that predicts no better is not
-/// worth its states).
-pub const HISTORY_SLACK: f64 = 0.02;
+/// cross-validated error is chosen. It is 0 — the best is chosen — because a slack of 2 %
+/// picked t_r = 3 on the zoo's slow-valve plant, whose stability prediction then erred on
+/// the unsafe side (docs/stability.md, the validation on the plant zoo).
+pub const HISTORY_SLACK: f64 = 0.0;
 
 /// Chooses the residual history t_r from the data (issue: the paper's fixed t_r = 2 sees
 /// too little of a longer delay). The record is cut into `folds` contiguous blocks; for
@@ -221,10 +251,16 @@ pub fn select_history(
         horizon,
         folds,
         candidates,
-        rule: format!(
-            "the smallest t_r whose {folds}-fold cross-validated {horizon}-step tip prediction RMSE is within {:.0} % of the best ({best:.3} mm)",
-            100.0 * HISTORY_SLACK
-        ),
+        rule: if HISTORY_SLACK > 0.0 {
+            format!(
+                "the smallest t_r whose {folds}-fold cross-validated {horizon}-step tip prediction RMSE is within {:.0} % of the best ({best:.3} mm)",
+                100.0 * HISTORY_SLACK
+            )
+        } else {
+            format!(
+                "the t_r of the least {folds}-fold cross-validated {horizon}-step tip prediction RMSE ({best:.3} mm)"
+            )
+        },
     })
 }
 
@@ -345,6 +381,7 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         holdout,
         holdout_rows,
         history_selection,
+        noise: measurement_noise(samples, data.dt),
     })
 }
 

@@ -168,6 +168,10 @@ pub struct FitReport {
     /// given).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub history_selection: Option<HistorySelection>,
+    /// RMS of the tip measurement noise in the record, mm (version 2; absent when the
+    /// record has too few settled samples).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<f64>,
 }
 
 /// Prediction errors on the held-out tail of the record.
@@ -304,6 +308,8 @@ pub struct LearnedModel {
     pub gains: Option<Gains>,
     /// The default MPC settings stored with the model, if any (version 2).
     pub mpc: Option<MpcSection>,
+    /// RMS of the tip measurement noise of the record, mm, if known (version 2).
+    pub noise: Option<f64>,
 }
 
 impl LearnedModel {
@@ -325,6 +331,7 @@ impl LearnedModel {
             rest,
             gains: None,
             mpc: None,
+            noise: id.noise,
         }
     }
 }
@@ -457,6 +464,7 @@ impl ModelFile {
                     open_loop: h.open_loop.into(),
                 }),
                 history_selection: id.history_selection.clone(),
+                noise: id.noise,
             },
             provenance,
         }
@@ -517,6 +525,41 @@ impl ModelFile {
                 .flat_map(rmse)
                 .collect();
             finite("report.holdout", &all)?;
+        }
+        if let Some(n) = &rep.noise {
+            finite("report.noise", [n])?;
+        }
+        if let Some(h) = &rep.history_selection {
+            finite(
+                "report.history_selection",
+                h.candidates.iter().filter_map(|c| c.1.as_ref()),
+            )?;
+        }
+        if let Some(r) = &self.rest {
+            finite("rest", r)?;
+        }
+        if let Some(c) = &self.controller {
+            finite("controller.k_p", c.k_p.iter().flatten())?;
+            finite("controller.k_i", c.k_i.iter().flatten())?;
+            finite("controller.rho", [&c.rho])?;
+            finite("controller.gain_margin", c.gain_margin.iter())?;
+            finite(
+                "controller.predicted_rmse",
+                c.predicted_rmse.iter().map(|p| &p.1),
+            )?;
+        }
+        if let Some(m) = &self.mpc {
+            finite(
+                "mpc",
+                [
+                    &m.lambda_dp,
+                    &m.lambda_ff,
+                    &m.rate_limit,
+                    &m.observer_gain,
+                    &m.rho,
+                ],
+            )?;
+            finite("mpc.predicted_rmse", m.predicted_rmse.iter().map(|p| &p.1))?;
         }
         let st = &self.provenance.settings;
         finite(
@@ -653,6 +696,7 @@ impl ModelFile {
             rest,
             gains,
             mpc: self.mpc.clone(),
+            noise: self.report.noise,
         })
     }
 }

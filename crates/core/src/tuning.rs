@@ -167,6 +167,11 @@ pub struct TuneSettings {
     pub full_iterations: usize,
     /// Seed of the random search.
     pub seed: u64,
+    /// What is minimised.
+    pub objective: Objective,
+    /// RMS of the tip measurement noise, mm: added in quadrature to every predicted RMSE
+    /// by [`Objective::WorstRatio`] (a measured RMSE cannot go below it).
+    pub noise: f64,
 }
 
 impl Default for TuneSettings {
@@ -179,6 +184,8 @@ impl Default for TuneSettings {
             ki_grid: (1.0, 30.0, 8),
             full_iterations: 150,
             seed: 0,
+            objective: Objective::Rms,
+            noise: 0.0,
         }
     }
 }
@@ -191,8 +198,24 @@ pub struct Scored {
     /// Worst ρ(A_aug) over the operating points.
     pub rho: f64,
     /// Model-predicted RMSE over all tasks (RMS of the per-task RMSEs), mm; infinite when
-    /// the model loop blew up.
+    /// the model loop blew up or the set breaks the margins.
     pub predicted_rmse: f64,
+    /// The value of the search's objective ([`Objective`]); infinite when the set breaks
+    /// the margins.
+    pub objective: f64,
+}
+
+/// What [`tune`] minimises over the admissible gains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// The RMS of the tasks' predicted RMSEs.
+    Rms,
+    /// The worst ratio of a task's predicted RMSE to the best any admissible grid
+    /// candidate predicts for that task, each with the measurement noise added in
+    /// quadrature (`TuneSettings::noise`): gains that are nowhere far from the best,
+    /// rather than best on the hardest task alone.
+    WorstRatio,
 }
 
 /// What [`tune`] found.
@@ -225,7 +248,8 @@ pub fn tune(
         })
         .collect();
     let mut evaluated = 0usize;
-    let mut score = |g: &Gains| -> Result<Scored, EigenError> {
+    // every candidate's predicted RMSE per task (empty when it breaks the margins)
+    let mut evaluate = |g: &Gains| -> Result<(f64, Vec<f64>), EigenError> {
         evaluated += 1;
         let mut rho = 0.0f64;
         let mut rho_scaled = 0.0f64;
@@ -239,21 +263,12 @@ pub fn tune(
                 rho_scaled = rho_scaled.max(p.rho(&scaled)?);
             }
         }
-        let predicted_rmse = if rho <= settings.margin && rho_scaled < 1.0 {
-            rms(&per_task(model, &prepared, g))
+        let per = if rho <= settings.margin && rho_scaled < 1.0 {
+            per_task(model, &prepared, g)
         } else {
-            f64::INFINITY
+            Vec::new()
         };
-        Ok(Scored {
-            gains: *g,
-            rho,
-            predicted_rmse,
-        })
-    };
-    let start_score = score(start)?;
-    let start_score = Scored {
-        predicted_rmse: rms(&per_task(model, &prepared, start)),
-        ..start_score
+        Ok((rho, per))
     };
     let logspace = |(lo, hi, n): (f64, f64, usize)| -> Vec<f64> {
         let n = n.max(2);
@@ -261,17 +276,59 @@ pub fn tune(
             .map(|i| (lo.ln() + (hi.ln() - lo.ln()) * i as f64 / (n - 1) as f64).exp())
             .collect()
     };
-    // 1. the grid
-    let mut best = start_score;
-    if score(start)?.predicted_rmse.is_infinite() {
-        best.predicted_rmse = f64::INFINITY;
-    }
+    // 1. the grid; its admissible candidates fix each task's best, the normaliser of the
+    //    worst-ratio objective
+    let mut grid = Vec::new();
     for kp in logspace(settings.kp_grid) {
         for ki in logspace(settings.ki_grid) {
-            let s = score(&Gains::diagonal(kp, ki))?;
-            if s.predicted_rmse < best.predicted_rmse {
-                best = s;
+            let g = Gains::diagonal(kp, ki);
+            let (rho, per) = evaluate(&g)?;
+            grid.push((g, rho, per));
+        }
+    }
+    let noise2 = settings.noise * settings.noise;
+    let with_noise = |v: f64| (v * v + noise2).sqrt();
+    let mut best_per_task = vec![f64::INFINITY; tasks.len()];
+    for (_, _, per) in &grid {
+        for (b, v) in best_per_task.iter_mut().zip(per) {
+            if v.is_finite() {
+                *b = b.min(with_noise(*v));
             }
+        }
+    }
+    let objective = |per: &[f64]| -> f64 {
+        if per.len() != tasks.len() || per.iter().any(|v| !v.is_finite()) {
+            return f64::INFINITY;
+        }
+        match settings.objective {
+            Objective::Rms => rms(per),
+            Objective::WorstRatio => per
+                .iter()
+                .zip(&best_per_task)
+                .map(|(v, b)| with_noise(*v) / b)
+                .fold(0.0, f64::max),
+        }
+    };
+    let scored = |g: &Gains, rho: f64, per: &[f64]| Scored {
+        gains: *g,
+        rho,
+        predicted_rmse: if per.is_empty() {
+            f64::INFINITY
+        } else {
+            rms(per)
+        },
+        objective: objective(per),
+    };
+    let (rho0, per0) = evaluate(start)?;
+    let start_score = Scored {
+        predicted_rmse: rms(&per_task(model, &prepared, start)),
+        ..scored(start, rho0, &per0)
+    };
+    let mut best = scored(start, rho0, &per0);
+    for (g, rho, per) in &grid {
+        let s = scored(g, *rho, per);
+        if s.objective < best.objective {
+            best = s;
         }
     }
     // 2. pattern search on the diagonal magnitudes (log steps)
@@ -281,7 +338,7 @@ pub fn tune(
         (a.max(1e-6).ln(), b.max(1e-6).ln())
     };
     let mut step = 0.25;
-    while step > 0.01 {
+    while step > 0.01 && best.objective.is_finite() {
         let mut moved = false;
         for (dp, di) in [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)] {
             // the search stays inside the grid's box
@@ -292,8 +349,9 @@ pub fn tune(
                 continue;
             }
             let g = Gains::diagonal((lkp + dp).exp(), (lki + di).exp());
-            let s = score(&g)?;
-            if s.predicted_rmse < best.predicted_rmse {
+            let (rho, per) = evaluate(&g)?;
+            let s = scored(&g, rho, &per);
+            if s.objective < best.objective {
                 best = s;
                 lkp += dp;
                 lki += di;
@@ -320,8 +378,9 @@ pub fn tune(
                 k_p: perturb(&best.gains.k_p, lkp.exp()),
                 k_i: perturb(&best.gains.k_i, lki.exp()),
             };
-            let s = score(&g)?;
-            if s.predicted_rmse < best.predicted_rmse {
+            let (rho, per) = evaluate(&g)?;
+            let s = scored(&g, rho, &per);
+            if s.objective < best.objective {
                 best = s;
             } else if rng.random::<f64>() < 0.1 {
                 sigma = (sigma * 0.8).max(0.02);
@@ -447,36 +506,51 @@ pub enum SelectError {
 }
 
 /// The settings of the default selection: the search of [`tune`] over a wide grid
-/// (K_P 0.05-5, K_I 0.1-40 1/s), ρ(A_aug) ≤ 0.98 and a gain margin of
-/// [`DEFAULT_GAIN_MARGIN`].
+/// (K_P 0.05-5, K_I 0.1-40 1/s) for the least worst ratio to each task's best
+/// ([`Objective::WorstRatio`]), with ρ(A_aug) ≤ 0.995 and a gain margin of
+/// [`DEFAULT_GAIN_MARGIN`]. The robustness is the gain margin's: a ρ close to 1 from a slow
+/// integrator is slow convergence, which the objective already weighs, not a risk.
 pub fn default_settings() -> TuneSettings {
     TuneSettings {
-        margin: 0.98,
+        margin: 0.995,
         gain_margin: DEFAULT_GAIN_MARGIN,
         structure: Structure::Diagonal,
         kp_grid: (0.05, 5.0, 10),
         ki_grid: (0.1, 40.0, 10),
         full_iterations: 0,
         seed: 0,
+        objective: Objective::WorstRatio,
+        noise: 0.0,
     }
 }
 
 /// The robustness margin of the default gains: the same gains scaled by this factor must
 /// still be predicted stable (docs/stability.md: chosen from the stability validation on
 /// the plant zoo).
-pub const DEFAULT_GAIN_MARGIN: f64 = 1.3;
+pub const DEFAULT_GAIN_MARGIN: f64 = 1.5;
 
-/// The trajectories the default gains are chosen on: the helix and the lemniscate at
-/// 100 mm/s (Table II's fast rows), where the gains matter most.
-pub const SELECTION_TASKS: [(Kind, f64); 2] = [(Kind::Helix, 100.0), (Kind::Lemniscate, 100.0)];
+/// The trajectories the default gains are chosen on: the helix and the lemniscate of
+/// Table II at 10 and 100 mm/s.
+pub const SELECTION_TASKS: [(Kind, f64); 4] = [
+    (Kind::Helix, 10.0),
+    (Kind::Helix, 100.0),
+    (Kind::Lemniscate, 10.0),
+    (Kind::Lemniscate, 100.0),
+];
 
 /// Chooses the default controller of `model` from the model alone (no plant): the
-/// diagonal gains of least model-predicted RMSE on [`SELECTION_TASKS`] subject to the
-/// margins of `settings` ([`tune`]), with their ρ(A_aug) and gain margin.
+/// diagonal gains that minimise the objective of `settings` on [`SELECTION_TASKS`] within
+/// its margins ([`tune`]), with their ρ(A_aug) and gain margin. The measurement noise of
+/// the objective is the model's (estimated from its record) unless `settings` sets one.
 pub fn select_default(
     model: &LearnedModel,
     settings: &TuneSettings,
 ) -> Result<crate::model::ControllerSection, SelectError> {
+    let mut settings = *settings;
+    if settings.noise == 0.0 {
+        settings.noise = model.noise.unwrap_or(0.0);
+    }
+    let settings = &settings;
     let tasks = SELECTION_TASKS
         .iter()
         .map(|&(kind, speed)| task(model, kind, speed))
@@ -505,7 +579,13 @@ pub fn select_default(
         gain_margin,
         predicted_rmse: result.per_task,
         rule: format!(
-            "least model-predicted RMSE on {} ({} candidates, diagonal K_P in [{}, {}], K_I in [{}, {}] 1/s) with ρ(A_aug) ≤ {} and ρ(×{} gains) < 1 at 12 points on the paths",
+            "{} on {} ({} candidates, diagonal K_P in [{}, {}], K_I in [{}, {}] 1/s, measurement noise {:.2} mm) with ρ(A_aug) ≤ {} and ρ(×{} gains) < 1 at 12 points on the paths",
+            match settings.objective {
+                Objective::Rms => "least RMS of the model-predicted RMSEs",
+                Objective::WorstRatio => {
+                    "least worst ratio of a model-predicted RMSE to that task's best"
+                }
+            },
             tasks
                 .iter()
                 .map(|t| t.name.as_str())
@@ -516,6 +596,7 @@ pub fn select_default(
             settings.kp_grid.1,
             settings.ki_grid.0,
             settings.ki_grid.1,
+            settings.noise,
             settings.margin,
             settings.gain_margin
         ),

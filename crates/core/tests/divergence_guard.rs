@@ -2,7 +2,7 @@
 #![allow(clippy::float_cmp)] // the vent is exactly 0 kPa
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use softctl_core::closed_loop::{DivergenceGuard, LogRow, TripReason, run_guarded};
+use softctl_core::closed_loop::{DivergenceGuard, GuardSettings, LogRow, TripReason, run_guarded};
 use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::inversion::RealTimeInverter;
 use softctl_core::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
@@ -76,7 +76,7 @@ const REF: Vector3<f64> = Vector3::new(10.0, 5.0, 220.0);
 
 fn go(plant: &mut Scripted, steps: usize) -> (softctl_core::closed_loop::RunSummary, Vec<LogRow>) {
     let mut c = controller();
-    let mut guard = DivergenceGuard::standard();
+    let mut guard = DivergenceGuard::new(GuardSettings::for_scale(100.0), 0.02);
     let mut rows = Vec::new();
     let s = run_guarded(
         plant,
