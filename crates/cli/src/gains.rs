@@ -15,7 +15,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use softctl_core::feedback::{FeedbackMap, Gains};
 use softctl_core::model::LearnedModel;
-use softctl_core::stability::LoopPoint;
+use softctl_core::stability::{LoopPoint, Regime};
 use softctl_core::tuning::{
     TuneTask, assess, default_settings, operating_pressures, select_default,
 };
@@ -38,6 +38,10 @@ pub struct GainArgs {
     /// before any pressure is applied).
     #[arg(long)]
     pub allow_unstable: bool,
+    /// Use the model's stored gains as they are, without refining them on the model for
+    /// the trajectory of the run.
+    #[arg(long)]
+    pub no_refine: bool,
 }
 
 impl GainArgs {
@@ -111,6 +115,8 @@ pub enum GainSource {
     CommandLine,
     /// `--gains FILE`.
     File(String),
+    /// The model's gains refined on the model for the trajectory of the run.
+    RefinedForTask,
 }
 
 /// The model's own gains: stored in the file, or chosen from it now for a file that has
@@ -170,10 +176,13 @@ pub struct Check {
     pub gain_margin: Option<f64>,
     /// The tip (mm) of the worst point.
     pub worst_at: [f64; 3],
+    /// The regime predicted (the worst over the points).
+    pub regime: Regime,
 }
 
 /// Half-width of the marginal band around ρ = 1 (docs/stability.md): a set with
-/// ρ(A_aug) ≥ 1 − band is refused unless `--allow-unstable`.
+/// ρ(A_aug) ≥ 1 − band is refused unless `--allow-unstable`, but for one whose modes in
+/// the band are all slow real ones with ρ < 1 (an integrator settling slowly; it converges).
 pub const BAND: f64 = 0.02;
 
 /// Checks `gains` on `model` along `task` (FF+FB or FB-only with the default map, or the
@@ -200,8 +209,13 @@ pub fn check(
             })
             .collect();
     let mut worst = (f64::NEG_INFINITY, [0.0; 3]);
+    let mut regime = Regime::Stable;
     for (p, tip) in &points {
-        let rho = p.rho(gains)?;
+        let (rho, slow) = p.rho_and_slow(gains, BAND)?;
+        let r = Regime::classify(rho, slow, BAND);
+        if r != Regime::Stable && (regime == Regime::Stable || r == Regime::Unstable) {
+            regime = r;
+        }
         if rho > worst.0 {
             worst = (rho, [tip.x, tip.y, tip.z]);
         }
@@ -212,11 +226,12 @@ pub fn check(
         rho: worst.0,
         gain_margin,
         worst_at: worst.1,
+        regime,
     };
-    if c.rho >= 1.0 - BAND && !allow {
+    if c.regime != Regime::Stable && !allow {
         bail!(
             "refused: the model predicts these gains {} (ρ(A_aug) = {:.3} ≥ {:.2} at tip ({:.1}, {:.1}, {:.1}) mm{}); nothing was sent to the plant. Give --allow-unstable to run them anyway",
-            if c.rho > 1.0 + BAND {
+            if c.regime == Regime::Unstable {
                 "unstable"
             } else {
                 "marginal"

@@ -176,7 +176,18 @@ fn loop_point<'a>(model: &'a LearnedModel, map: FeedbackMap, op: &Operating) -> 
     LoopPoint::at_pressure(model, map, &Vector3::from(op.pressure))
 }
 
-/// ρ of `gains` at every point; the worst decides.
+/// The worse of two regimes (unstable over marginal over stable).
+fn worse(a: Regime, b: Regime) -> Regime {
+    let rank = |r: Regime| match r {
+        Regime::Stable => 0,
+        Regime::Marginal => 1,
+        Regime::Unstable => 2,
+    };
+    if rank(b) > rank(a) { b } else { a }
+}
+
+/// ρ of `gains` at every point; the worst decides (the regime: the worst point's, with
+/// slow real modes near 1 counted stable, `Regime::classify`).
 pub fn analyse(
     model: &LearnedModel,
     map: FeedbackMap,
@@ -186,8 +197,11 @@ pub fn analyse(
     with_margin: bool,
 ) -> Result<Analysis> {
     let mut rho = Vec::with_capacity(points.len());
+    let mut regime = Regime::Stable;
     for op in points {
-        rho.push(loop_point(model, map, op).rho(gains)?);
+        let (r, slow) = loop_point(model, map, op).rho_and_slow(gains, band)?;
+        rho.push(r);
+        regime = worse(regime, Regime::classify(r, slow, band));
     }
     let (worst_i, &worst) = rho
         .iter()
@@ -207,7 +221,7 @@ pub fn analyse(
     };
     Ok(Analysis {
         rho_a_aug: worst,
-        regime: Regime::predict(worst, band),
+        regime,
         rho_per_point: rho.clone(),
         worst: points[worst_i],
         gain_margin,
@@ -279,10 +293,17 @@ pub fn screen(
     let gains: Vec<Gains> = sets.iter().map(|s| s.2).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let mut worst = vec![0.0f64; sets.len()];
+    let mut regimes = vec![Regime::Stable; sets.len()];
     let loops: Vec<_> = points.iter().map(|op| loop_point(model, map, op)).collect();
     for lp in &loops {
-        for (w, r) in worst.iter_mut().zip(lp.rho_many(&gains, threads)) {
-            *w = w.max(r?);
+        for ((w, reg), r) in worst
+            .iter_mut()
+            .zip(regimes.iter_mut())
+            .zip(lp.rho_and_slow_many(&gains, band, threads))
+        {
+            let (rho, slow) = r?;
+            *w = w.max(rho);
+            *reg = worse(*reg, Regime::classify(rho, slow, band));
         }
     }
     let margins: Vec<Option<f64>> = if sets.len() <= MARGIN_SCREEN_LIMIT {
@@ -319,16 +340,17 @@ pub fn screen(
         .iter()
         .zip(worst)
         .zip(margins)
+        .zip(regimes)
         .enumerate()
         .map(
-            |(index, (((kp_mag, ki_mag, g), rho), gain_margin))| Screened {
+            |(index, ((((kp_mag, ki_mag, g), rho), gain_margin), predicted))| Screened {
                 gain_margin,
                 index,
                 kp_mag: *kp_mag,
                 ki_mag: *ki_mag,
                 gains: GainsFile::from(g),
                 rho_a_aug: rho,
-                predicted: Regime::predict(rho, band),
+                predicted,
                 observed: None,
             },
         )
@@ -590,6 +612,7 @@ pub fn run(args: Args) -> Result<()> {
         ki: args.ki,
         gains: args.gains.clone(),
         allow_unstable: true,
+        no_refine: true,
     };
     let (gains, _) = crate::gains::resolve(&given, &model)?;
     let Some(n) = args.screen else {

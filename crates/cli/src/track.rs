@@ -514,7 +514,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
             "--mode selects the parts of the PI; the MPC always uses its feedforward and its model"
         );
     }
-    let (gains, gain_source) = gains::resolve(&args.gains, &model)?;
+    let (mut gains, mut gain_source) = gains::resolve(&args.gains, &model)?;
     if gain_source == GainSource::SelectedNow {
         eprintln!(
             "{}: a version-1 model file without default gains; chose K_P {:.3}, K_I {:.3} from the model now (re-run `softctl identify` to store them)",
@@ -537,6 +537,23 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let stability = if args.controller == ControllerArg::Pi && args.mode != ModeArg::Ff {
         let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
         let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
+        // the model's own gains are refined on the model for this very reference (the same
+        // margins; only what they are best at changes)
+        let own = matches!(gain_source, GainSource::Model | GainSource::SelectedNow);
+        if own
+            && !args.gains.no_refine
+            && args.mode == ModeArg::FfFb
+            && args.feedback_map == MapArg::Jacobian
+        {
+            let (g, _) = softctl_core::tuning::refine_for_task(
+                &model,
+                &task,
+                &gains,
+                &softctl_core::tuning::default_settings(),
+            )?;
+            gains = g;
+            gain_source = GainSource::RefinedForTask;
+        }
         Some(gains::check(
             &model,
             &gains,

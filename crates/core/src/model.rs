@@ -120,6 +120,10 @@ pub struct StaticMapSection {
     pub exponents: Vec<[u8; 3]>,
     /// W, q rows of (x, y, z) coefficients, mm.
     pub w: Vec<[f64; 3]>,
+    /// The equilibria W was fitted on, rows `[P1, P2, P3, x, y, z]` (kPa, mm) (version 2):
+    /// where the map's error was measured, which the default gains account for.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub equilibria: Vec<[f64; 6]>,
 }
 
 /// The residual model (eq. 7-11), normalised coordinates.
@@ -310,6 +314,8 @@ pub struct LearnedModel {
     pub mpc: Option<MpcSection>,
     /// RMS of the tip measurement noise of the record, mm, if known (version 2).
     pub noise: Option<f64>,
+    /// The equilibria of the record, (pressure kPa, tip mm) (version 2; empty for version 1).
+    pub equilibria: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl LearnedModel {
@@ -332,6 +338,7 @@ impl LearnedModel {
             gains: None,
             mpc: None,
             noise: id.noise,
+            equilibria: id.equilibria.iter().map(|e| (e.command, e.tip)).collect(),
         }
     }
 }
@@ -429,6 +436,14 @@ impl ModelFile {
                 w: (0..map.w.nrows())
                     .map(|i| [map.w[(i, 0)], map.w[(i, 1)], map.w[(i, 2)]])
                     .collect(),
+                equilibria: id
+                    .equilibria
+                    .iter()
+                    .map(|e| {
+                        let (p, x) = (e.command, e.tip);
+                        [p.x, p.y, p.z, x.x, x.y, x.z]
+                    })
+                    .collect(),
             },
             residual: ResidualSection {
                 history: res.history,
@@ -491,6 +506,7 @@ impl ModelFile {
         finite("static_map.p_max", [&sm.p_max])?;
         finite("static_map.lambda", [&sm.lambda])?;
         finite("static_map.w", sm.w.iter().flatten())?;
+        finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
         let r = &self.residual;
         finite("residual.lambda", [&r.lambda])?;
         finite("residual.a", r.a.iter().flatten())?;
@@ -599,6 +615,7 @@ impl ModelFile {
         }
         shape("static_map.w", sm.w.len(), basis.len(), "rows")?;
         finite("static_map.w", sm.w.iter().flatten())?;
+        finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
         let r = &self.residual;
         if r.history > crate::residual::MAX_HISTORY {
             return Err(ModelError::BadValue {
@@ -697,6 +714,16 @@ impl ModelFile {
             gains,
             mpc: self.mpc.clone(),
             noise: self.report.noise,
+            equilibria: sm
+                .equilibria
+                .iter()
+                .map(|e| {
+                    (
+                        Vector3::new(e[0], e[1], e[2]),
+                        Vector3::new(e[3], e[4], e[5]),
+                    )
+                })
+                .collect(),
         })
     }
 }

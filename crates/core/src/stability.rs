@@ -189,6 +189,14 @@ impl<'a> LoopPoint<'a> {
         spectral_radius(&self.matrix(gains))
     }
 
+    /// ρ(A_aug) for `gains` and whether its modes within `band` of the unit circle are all
+    /// slow real ones ([`slow_modes_only`]).
+    pub fn rho_and_slow(&self, gains: &Gains, band: f64) -> Result<(f64, bool), EigenError> {
+        let eig = crate::linalg::eigenvalues(&self.matrix(gains))?;
+        let rho = eig.iter().map(|l| l.norm()).fold(0.0, f64::max);
+        Ok((rho, slow_modes_only(&eig, band)))
+    }
+
     /// ρ for many gain sets, split over `threads` scoped threads (the screening of
     /// Section IV-C). The order of the results is the order of `gains`.
     pub fn rho_many(&self, gains: &[Gains], threads: usize) -> Vec<Result<f64, EigenError>> {
@@ -199,6 +207,37 @@ impl<'a> LoopPoint<'a> {
                 .chunks(chunk)
                 .map(|part| {
                     scope.spawn(move || part.iter().map(|g| self.rho(g)).collect::<Vec<_>>())
+                })
+                .collect();
+            handles
+                .into_iter()
+                .flat_map(|h| match h.join() {
+                    Ok(v) => v,
+                    Err(p) => std::panic::resume_unwind(p),
+                })
+                .collect()
+        })
+    }
+
+    /// [`LoopPoint::rho_and_slow`] for many gain sets on `threads` scoped threads, in the
+    /// order of `gains`.
+    pub fn rho_and_slow_many(
+        &self,
+        gains: &[Gains],
+        band: f64,
+        threads: usize,
+    ) -> Vec<Result<(f64, bool), EigenError>> {
+        let threads = threads.clamp(1, gains.len().max(1));
+        let chunk = gains.len().div_ceil(threads).max(1);
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = gains
+                .chunks(chunk)
+                .map(|part| {
+                    scope.spawn(move || {
+                        part.iter()
+                            .map(|g| self.rho_and_slow(g, band))
+                            .collect::<Vec<_>>()
+                    })
                 })
                 .collect();
             handles
@@ -247,22 +286,44 @@ impl<'a> LoopPoint<'a> {
 }
 
 /// How a gain set is predicted to behave: ρ below `1 − band` stable, above `1 + band`
-/// unstable, in between marginal (the paper's three regimes, Fig. 11).
+/// unstable, in between marginal (the paper's three regimes, Fig. 11) — except that a set
+/// whose modes in the band are all slow real ones (an integrator settling slowly, ρ < 1) is
+/// stable: it converges without oscillating ([`Regime::classify`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Regime {
-    /// ρ < 1 − band.
+    /// ρ < 1 − band, or ρ < 1 with only slow real modes in the band.
     Stable,
-    /// |ρ − 1| ≤ band.
+    /// |ρ − 1| ≤ band with an oscillating mode there (or ρ ≥ 1).
     Marginal,
     /// ρ > 1 + band.
     Unstable,
 }
 
+/// The largest angle (rad per period) of an eigenvalue that counts as a slow real mode:
+/// 0.02 rad is one turn in 314 periods (0.16 Hz at 50 Hz), slower than any oscillation a
+/// tracking run can show.
+pub const REAL_ANGLE: f64 = 0.02;
+
+/// Whether every eigenvalue of modulus ≥ 1 − `band` is a slow real mode (positive real part,
+/// angle at most [`REAL_ANGLE`]).
+pub fn slow_modes_only(eigenvalues: &[nalgebra::Complex<f64>], band: f64) -> bool {
+    eigenvalues
+        .iter()
+        .filter(|l| l.norm() >= 1.0 - band)
+        .all(|l| l.re > 0.0 && l.im.atan2(l.re).abs() <= REAL_ANGLE)
+}
+
 impl Regime {
-    /// The regime ρ predicts with a marginal band of half-width `band`.
+    /// The regime ρ predicts with a marginal band of half-width `band`, from ρ alone.
     pub fn predict(rho: f64, band: f64) -> Self {
-        if rho < 1.0 - band {
+        Self::classify(rho, false, band)
+    }
+
+    /// The regime of a loop of spectral radius `rho` whose modes in the band are all slow
+    /// real ones when `slow` ([`slow_modes_only`]).
+    pub fn classify(rho: f64, slow: bool, band: f64) -> Self {
+        if rho < 1.0 - band || (slow && rho < 1.0) {
             Regime::Stable
         } else if rho > 1.0 + band {
             Regime::Unstable

@@ -39,11 +39,98 @@ use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 use crate::stability::LoopPoint;
 use crate::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
+/// The static map's error where the record measured it: a Gaussian-kernel smoother
+/// (Nadaraya-Watson) of the equilibria's residuals `p_i − f(P_i)` over the scaled
+/// pressures `u = P/P_max`, with the bandwidth of least leave-one-out error among
+/// [`STATIC_ERROR_BANDWIDTHS`].
+///
+/// The controller inverts f; a plant whose equilibria are `f + s` makes it correct the
+/// difference with its integral. [`LearnedPlant::with_static_error`] puts `s` into the
+/// predicted loop, so the gains are chosen for the feedforward error they will meet (a
+/// model that trusts its own map values integral action at low speed too little).
+#[derive(Debug, Clone, PartialEq)]
+pub struct StaticError {
+    u: Vec<Vector3<f64>>,
+    r: Vec<Vector3<f64>>,
+    /// The bandwidth chosen, in scaled pressure.
+    pub bandwidth: f64,
+    /// Its leave-one-out RMS error of `s` (Euclidean), mm; the static map alone has the
+    /// Table I error.
+    pub loo_rmse: f64,
+}
+
+/// The bandwidths [`StaticError::fit`] chooses from, in scaled pressure (the equilibria of
+/// a 500 s staircase are about 0.18 apart).
+pub const STATIC_ERROR_BANDWIDTHS: [f64; 5] = [0.06, 0.09, 0.13, 0.18, 0.25];
+
+impl StaticError {
+    /// The smoother of `equilibria` (pressure kPa, tip mm) for `model`'s map; `None`
+    /// without 10 equilibria.
+    pub fn fit(model: &LearnedModel, equilibria: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Self> {
+        if equilibria.len() < 10 {
+            return None;
+        }
+        let u: Vec<Vector3<f64>> = equilibria.iter().map(|e| e.0 / model.map.p_max).collect();
+        let r: Vec<Vector3<f64>> = equilibria
+            .iter()
+            .map(|(p, tip)| tip - model.map.predict(p))
+            .collect();
+        let loo = |h: f64| -> f64 {
+            let mut se = 0.0;
+            for i in 0..u.len() {
+                let (mut num, mut den) = (Vector3::zeros(), 0.0);
+                for j in 0..u.len() {
+                    if j != i {
+                        let w = (-(u[i] - u[j]).norm_squared() / (2.0 * h * h)).exp();
+                        num += w * r[j];
+                        den += w;
+                    }
+                }
+                let fit = if den > 1e-300 {
+                    num / den
+                } else {
+                    Vector3::zeros()
+                };
+                se += (r[i] - fit).norm_squared();
+            }
+            (se / u.len() as f64).sqrt()
+        };
+        let (bandwidth, loo_rmse) = STATIC_ERROR_BANDWIDTHS.iter().map(|&h| (h, loo(h))).fold(
+            (f64::NAN, f64::INFINITY),
+            |b, c| if c.1 < b.1 { c } else { b },
+        );
+        Some(Self {
+            u,
+            r,
+            bandwidth,
+            loo_rmse,
+        })
+    }
+
+    /// `s(P)`, mm, at pressure `p` (kPa).
+    pub fn at(&self, p: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
+        let u = p / p_max;
+        let h2 = 2.0 * self.bandwidth * self.bandwidth;
+        let (mut num, mut den) = (Vector3::zeros(), 0.0);
+        for (ui, ri) in self.u.iter().zip(&self.r) {
+            let w = (-(u - ui).norm_squared() / h2).exp();
+            num += w * ri;
+            den += w;
+        }
+        if den > 1e-300 {
+            num / den
+        } else {
+            Vector3::zeros()
+        }
+    }
+}
+
 /// The learned model run as a plant (see the module docs). Starts at rest: zero pressure,
 /// the residual history settled for `preroll` s at zero pressure.
 #[derive(Debug, Clone)]
 pub struct LearnedPlant {
     model: LearnedModel,
+    static_error: Option<StaticError>,
     z: DVector<f64>,
     y: Vector3<f64>,
     t: f64,
@@ -53,14 +140,24 @@ pub struct LearnedPlant {
 impl LearnedPlant {
     /// The plant of `model`, settled at zero pressure for `preroll` s.
     pub fn new(model: &LearnedModel, preroll: f64) -> Self {
+        Self::build(model, None, preroll)
+    }
+
+    /// The plant whose equilibria are `f + s` ([`StaticError`]): the model with the static
+    /// map's measured error, which the controller (inverting f) does not know.
+    pub fn with_static_error(model: &LearnedModel, s: &StaticError, preroll: f64) -> Self {
+        Self::build(model, Some(s.clone()), preroll)
+    }
+
+    fn build(model: &LearnedModel, static_error: Option<StaticError>, preroll: f64) -> Self {
         let r = &model.residual;
         let mut z = DVector::from_fn(r.n_z(), |i, _| r.mu_z[i]);
         let zero = Vector3::zeros();
-        let f0 = model.map.predict(&zero);
+        let f0 = Self::equilibrium(model, static_error.as_ref(), &zero);
         let mut y = f0 + z.fixed_rows::<3>(0);
         let steps = (preroll / model.dt).round().max(0.0) as usize;
         for _ in 0..steps {
-            y = Self::advance(model, &mut z, &y, &zero);
+            y = Self::advance(model, static_error.as_ref(), &mut z, &y, &zero);
         }
         Self {
             info: PlantInfo {
@@ -74,21 +171,34 @@ impl LearnedPlant {
                 description: "the learned model".into(),
             },
             model: model.clone(),
+            static_error,
             z,
             y,
             t: 0.0,
         }
     }
 
+    /// The plant's equilibrium at pressure `p`: f(P), plus s(P) when it has the static
+    /// error.
+    fn equilibrium(
+        model: &LearnedModel,
+        s: Option<&StaticError>,
+        p: &Vector3<f64>,
+    ) -> Vector3<f64> {
+        let f = model.map.predict(p);
+        s.map_or(f, |s| f + s.at(p, model.map.p_max))
+    }
+
     /// One period: the newest residual against the command now applied, the model's
     /// prediction, the shifted history; returns the next tip.
     fn advance(
         model: &LearnedModel,
+        s: Option<&StaticError>,
         z: &mut DVector<f64>,
         y: &Vector3<f64>,
         p: &Vector3<f64>,
     ) -> Vector3<f64> {
-        let f = model.map.predict(p);
+        let f = Self::equilibrium(model, s, p);
         z.rows_mut(0, 3).copy_from(&(y - f));
         let next = model.residual.step(z, p);
         let n = z.len();
@@ -106,7 +216,13 @@ impl Plant for LearnedPlant {
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         let p = command.as_vector();
-        self.y = Self::advance(&self.model, &mut self.z, &self.y, &p);
+        self.y = Self::advance(
+            &self.model,
+            self.static_error.as_ref(),
+            &mut self.z,
+            &self.y,
+            &p,
+        );
         self.t += self.model.dt;
         if !self.y.iter().all(|v| v.is_finite()) {
             return Err(PlantError::Fault("the learned model diverged".into()));
@@ -247,6 +363,7 @@ pub fn tune(
             task: t.clone(),
         })
         .collect();
+    let static_error = StaticError::fit(model, &model.equilibria);
     let mut evaluated = 0usize;
     // every candidate's predicted RMSE per task (empty when it breaks the margins)
     let mut evaluate = |g: &Gains| -> Result<(f64, Vec<f64>), EigenError> {
@@ -257,14 +374,21 @@ pub fn tune(
             k_p: g.k_p * settings.gain_margin,
             k_i: g.k_i * settings.gain_margin,
         };
+        // stable in the sense of the regimes: ρ ≤ margin, or ρ < 1 with only slow real
+        // modes above it (an integrator converging slowly), at every point
+        let band = 1.0 - settings.margin;
+        let mut stable = true;
         for p in points {
-            rho = rho.max(p.rho(g)?);
-            if rho <= settings.margin {
+            let (r, slow) = p.rho_and_slow(g, band)?;
+            rho = rho.max(r);
+            stable &= crate::stability::Regime::classify(r, slow, band)
+                == crate::stability::Regime::Stable;
+            if stable {
                 rho_scaled = rho_scaled.max(p.rho(&scaled)?);
             }
         }
-        let per = if rho <= settings.margin && rho_scaled < 1.0 {
-            per_task(model, &prepared, g)
+        let per = if stable && rho_scaled < 1.0 {
+            per_task(model, static_error.as_ref(), &prepared, g)
         } else {
             Vec::new()
         };
@@ -321,7 +445,7 @@ pub fn tune(
     };
     let (rho0, per0) = evaluate(start)?;
     let start_score = Scored {
-        predicted_rmse: rms(&per_task(model, &prepared, start)),
+        predicted_rmse: rms(&per_task(model, static_error.as_ref(), &prepared, start)),
         ..scored(start, rho0, &per0)
     };
     let mut best = scored(start, rho0, &per0);
@@ -387,7 +511,7 @@ pub fn tune(
             }
         }
     }
-    let per = per_task(model, &prepared, &best.gains);
+    let per = per_task(model, static_error.as_ref(), &prepared, &best.gains);
     Ok(TuneResult {
         per_task: tasks.iter().map(|t| t.name.clone()).zip(per).collect(),
         best,
@@ -507,12 +631,13 @@ pub enum SelectError {
 
 /// The settings of the default selection: the search of [`tune`] over a wide grid
 /// (K_P 0.05-5, K_I 0.1-40 1/s) for the least worst ratio to each task's best
-/// ([`Objective::WorstRatio`]), with ρ(A_aug) ≤ 0.995 and a gain margin of
+/// ([`Objective::WorstRatio`]), predicted stable (ρ(A_aug) ≤ 0.98, or < 1 with only slow
+/// real modes above 0.98: [`crate::stability::Regime::classify`]) with a gain margin of
 /// [`DEFAULT_GAIN_MARGIN`]. The robustness is the gain margin's: a ρ close to 1 from a slow
 /// integrator is slow convergence, which the objective already weighs, not a risk.
 pub fn default_settings() -> TuneSettings {
     TuneSettings {
-        margin: 0.995,
+        margin: 0.98,
         gain_margin: DEFAULT_GAIN_MARGIN,
         structure: Structure::Diagonal,
         kp_grid: (0.05, 5.0, 10),
@@ -603,26 +728,51 @@ pub fn select_default(
     })
 }
 
+/// The model's gains refined for one task (the reference about to run is known):
+/// [`tune`] on that task alone, with the margins of `settings` (the default selection's:
+/// the robustness does not change, only what the gains are best at). Returns the gains and
+/// their predicted RMSE, mm; `start` (the model's general default) when nothing
+/// admissible predicts better.
+pub fn refine_for_task(
+    model: &LearnedModel,
+    task: &TuneTask,
+    start: &Gains,
+    settings: &TuneSettings,
+) -> Result<(Gains, f64), EigenError> {
+    let mut settings = *settings;
+    settings.objective = Objective::Rms;
+    let tasks = std::slice::from_ref(task);
+    let points = operating_points(model, tasks);
+    let result = tune(model, &points, tasks, start, &settings)?;
+    Ok((result.best.gains, result.best.predicted_rmse))
+}
+
 fn rms(v: &[f64]) -> f64 {
     (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
 }
 
 /// The model-predicted RMSE (mm) of every task with `gains` (FF+FB, the default map).
 pub fn predict(model: &LearnedModel, tasks: &[TuneTask], gains: &Gains) -> Vec<f64> {
+    let s = StaticError::fit(model, &model.equilibria);
     tasks
         .iter()
         .map(|t| {
             let ff = Precomputed::new(&model.map, &t.references, OfflineInverter::default());
-            predicted_rmse(model, t, ff, gains)
+            predicted_rmse(model, s.as_ref(), t, ff, gains)
         })
         .collect()
 }
 
 /// The model-predicted RMSE of every task with `gains`.
-fn per_task(model: &LearnedModel, tasks: &[Prepared], gains: &Gains) -> Vec<f64> {
+fn per_task(
+    model: &LearnedModel,
+    s: Option<&StaticError>,
+    tasks: &[Prepared],
+    gains: &Gains,
+) -> Vec<f64> {
     tasks
         .iter()
-        .map(|t| predicted_rmse(model, &t.task, t.ff.clone(), gains))
+        .map(|t| predicted_rmse(model, s, &t.task, t.ff.clone(), gains))
         .collect()
 }
 
@@ -630,11 +780,15 @@ fn per_task(model: &LearnedModel, tasks: &[Prepared], gains: &Gains) -> Vec<f64>
 /// if the model loop failed.
 fn predicted_rmse(
     model: &LearnedModel,
+    static_error: Option<&StaticError>,
     task: &TuneTask,
     ff: Precomputed<OfflineInverter>,
     gains: &Gains,
 ) -> f64 {
-    let mut plant = LearnedPlant::new(model, 5.0);
+    let mut plant = match static_error {
+        Some(s) => LearnedPlant::with_static_error(model, s, 5.0),
+        None => LearnedPlant::new(model, 5.0),
+    };
     let mut c = Controller::new(
         ControllerConfig {
             gains: *gains,
