@@ -106,6 +106,14 @@ pub fn learn(
         }
         Err(e) => Some(e),
     };
+    // the MPC's default weights, verified on the model (none when none is predicted stable)
+    file.mpc = match softctl_core::tuning::select_mpc(&runtime) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            eprintln!("warning: no default MPC for this model: {e}");
+            None
+        }
+    };
     let model = file.to_runtime()?;
     Ok((id, file, model, no_default))
 }

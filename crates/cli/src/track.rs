@@ -92,37 +92,26 @@ pub enum ControllerArg {
     Mpc,
 }
 
-/// The MPC's settings on the command line (used with `--controller mpc`).
-#[derive(Debug, Clone, Copy, clap::Args)]
+/// The MPC's settings on the command line (used with `--controller mpc`); each one not
+/// given is the model's (chosen and verified on the model at identification), or the
+/// default of docs/mpc.md for a model file without them.
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
 pub struct MpcArgs {
-    /// MPC horizon N, periods (10-25 at 50 Hz).
-    #[arg(long, default_value_t = softctl_core::mpc::DEFAULT_HORIZON)]
-    pub horizon: usize,
+    /// MPC horizon N, periods (default: the model's, 0.3 s).
+    #[arg(long)]
+    pub horizon: Option<usize>,
     /// MPC weight λ_ΔP of the command changes ‖ΔP/P_max‖², mm².
-    #[arg(long, default_value_t = MpcConfig::default().lambda_dp)]
-    pub mpc_lambda_dp: f64,
+    #[arg(long)]
+    pub mpc_lambda_dp: Option<f64>,
     /// MPC weight λ_FF of the departure from the feedforward ‖(P − P_FF)/P_max‖², mm².
-    #[arg(long, default_value_t = MpcConfig::default().lambda_ff)]
-    pub mpc_lambda_ff: f64,
+    #[arg(long)]
+    pub mpc_lambda_ff: Option<f64>,
     /// MPC rate limit per chamber, kPa/s.
-    #[arg(long, default_value_t = MpcConfig::default().rate_limit)]
-    pub mpc_rate: f64,
+    #[arg(long)]
+    pub mpc_rate: Option<f64>,
     /// Gain of the MPC's disturbance observer in (0, 1] (1: the last one-step error).
-    #[arg(long, default_value_t = MpcConfig::default().observer_gain)]
-    pub mpc_observer: f64,
-}
-
-impl Default for MpcArgs {
-    fn default() -> Self {
-        let c = MpcConfig::default();
-        Self {
-            horizon: c.horizon,
-            mpc_lambda_dp: c.lambda_dp,
-            mpc_lambda_ff: c.lambda_ff,
-            mpc_rate: c.rate_limit,
-            mpc_observer: c.observer_gain,
-        }
-    }
+    #[arg(long)]
+    pub mpc_observer: Option<f64>,
 }
 
 /// A controller that measures every step (the binary may read the clock; the core may
@@ -414,6 +403,9 @@ pub struct Summary {
     pub controller: String,
     /// MPC horizon, periods (MPC only).
     pub horizon: Option<usize>,
+    /// ρ of the MPC's unconstrained law closed around the learned model, the worst of four
+    /// references of the path (MPC only).
+    pub mpc_rho: Option<f64>,
     /// Median wall time of one controller step, ns.
     pub step_ns_median: f64,
     /// Longest controller step, ns.
@@ -467,16 +459,31 @@ pub fn trajectory(
     Ok(t)
 }
 
-/// The MPC settings of `args` with the pressure limit `p_max` (kPa).
-pub fn mpc_config(args: &MpcArgs, p_max: f64) -> Result<MpcConfig> {
+/// The MPC settings of `args` over the model's (or, for a model without them, the
+/// defaults at the model's 0.3 s horizon), with the pressure limit `p_max` (kPa).
+pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<MpcConfig> {
+    let d = match &model.mpc {
+        Some(m) => MpcConfig {
+            horizon: m.horizon,
+            lambda_dp: m.lambda_dp,
+            lambda_ff: m.lambda_ff,
+            rate_limit: m.rate_limit,
+            observer_gain: m.observer_gain,
+            ..MpcConfig::default()
+        },
+        None => MpcConfig {
+            horizon: softctl_core::tuning::mpc_horizon(model.dt),
+            ..MpcConfig::default()
+        },
+    };
     let c = MpcConfig {
-        horizon: args.horizon,
-        lambda_dp: args.mpc_lambda_dp,
-        lambda_ff: args.mpc_lambda_ff,
-        rate_limit: args.mpc_rate,
-        observer_gain: args.mpc_observer,
+        horizon: args.horizon.unwrap_or(d.horizon),
+        lambda_dp: args.mpc_lambda_dp.unwrap_or(d.lambda_dp),
+        lambda_ff: args.mpc_lambda_ff.unwrap_or(d.lambda_ff),
+        rate_limit: args.mpc_rate.unwrap_or(d.rate_limit),
+        observer_gain: args.mpc_observer.unwrap_or(d.observer_gain),
         p_max,
-        ..MpcConfig::default()
+        ..d
     };
     c.validate()?;
     Ok(c)
@@ -565,6 +572,37 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     } else {
         None
     };
+    // the MPC: its unconstrained law closed around the learned model, at four references
+    // of this path, before the plant is opened
+    let mpc_check = if args.controller == ControllerArg::Mpc {
+        let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
+        let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
+        let refs: Vec<Vector3<f64>> =
+            softctl_core::tuning::operating_pressures(&model, std::slice::from_ref(&task))
+                .into_iter()
+                .step_by(3)
+                .map(|(r, _)| r)
+                .collect();
+        let config = mpc_config(&args.mpc, &model, model.p_max)?;
+        let (rho, slow) = softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND)?;
+        let regime = softctl_core::stability::Regime::classify(rho, slow, gains::BAND);
+        if regime != softctl_core::stability::Regime::Stable && !args.gains.allow_unstable {
+            bail!(
+                "refused: the model predicts this MPC {} (ρ of its unconstrained law = {rho:.3}, horizon {}, λ_ΔP {}, observer {}); nothing was sent to the plant. Give --allow-unstable to run it anyway",
+                if regime == softctl_core::stability::Regime::Unstable {
+                    "unstable"
+                } else {
+                    "marginal"
+                },
+                config.horizon,
+                config.lambda_dp,
+                config.observer_gain
+            );
+        }
+        Some(rho)
+    } else {
+        None
+    };
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
     plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
@@ -620,7 +658,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
             }
             ControllerArg::Mpc => AnyController::Mpc(
                 Mpc::new(
-                    mpc_config(&args.mpc, config.p_max)?,
+                    mpc_config(&args.mpc, &model, config.p_max)?,
                     model.map.clone(),
                     &model.residual,
                     solver,
@@ -713,7 +751,11 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         jitter,
         interrupted: args.realtime.then_some(interrupted),
         controller: format!("{:?}", args.controller).to_lowercase(),
-        horizon: (args.controller == ControllerArg::Mpc).then_some(args.mpc.horizon),
+        horizon: match &lp.controller.inner {
+            AnyController::Mpc(m) => Some(m.config.horizon),
+            AnyController::Pi(_) => None,
+        },
+        mpc_rho: mpc_check,
         step_ns_median,
         step_ns_max,
         step_ns_max_at_s: max_at as f64 * dt,

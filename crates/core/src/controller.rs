@@ -247,6 +247,18 @@ impl<S: FeedforwardSolver> TrackingController for Controller<S> {
     }
 }
 
+impl<S: FeedforwardSolver> crate::linearize::LoopState for Controller<S> {
+    /// The integral E (3), mm·s: the PI's only state (the last command is read only as a
+    /// fallback for a non-finite computation).
+    fn state(&self) -> Vec<f64> {
+        self.pi.integral.as_slice().to_vec()
+    }
+
+    fn set_state(&mut self, x: &[f64]) {
+        self.pi.integral = Vector3::new(x[0], x[1], x[2]);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -24,6 +24,7 @@
 //! | [`trajectory`] | Section IV-A, IV-B: reference trajectories (staircase, helix, lemniscate, circle, user path) in the reachable band |
 //! | [`feedback`] | eq. (12)-(15): M⁺ and the task-space PI |
 //! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
+//! | [`linearize`] | any controller closed around the learned model, linearised by central differences: ρ of the loop it runs (the MPC's) |
 //! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
 //! | [`model`] | the versioned model file |
 //! | [`mpc`] | beyond the paper: model-predictive control on the learned model (QP per period) |
@@ -42,6 +43,7 @@ pub mod guard;
 pub mod identify;
 pub mod inversion;
 pub mod linalg;
+pub mod linearize;
 pub mod model;
 pub mod mpc;
 pub mod obstacle;

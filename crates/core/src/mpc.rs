@@ -330,6 +330,8 @@ pub struct Mpc<S> {
     b_values: Vec<f64>,
     /// The solver, built in [`Mpc::new`] (always `Some` after it).
     qp: Option<DefaultSolver<f64>>,
+    /// Solve the QP without its constraints (the linear law of the stability analysis).
+    unconstrained: bool,
     /// Solve counters.
     pub stats: MpcStats,
 }
@@ -426,6 +428,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
             q_values: vec![0.0; n],
             b_values: vec![0.0; 4 * n],
             qp: None,
+            unconstrained: false,
             stats: MpcStats::default(),
         };
         // a representative problem (the cube's centre, zero residual) sets clarabel's
@@ -625,11 +628,24 @@ impl<S: FeedforwardSolver> Mpc<S> {
         self.q_values.copy_from_slice(self.grad.as_slice());
     }
 
+    /// Solves the QP without its bounds and rate limits from now on (`true`) or with them
+    /// (`false`, the default): the unconstrained law `δ = −Q⁻¹q` is linear in the state,
+    /// which is what [`crate::linearize`] needs to compute its closed-loop spectral radius.
+    /// Not for running a plant.
+    pub fn set_unconstrained(&mut self, on: bool) {
+        self.unconstrained = on;
+    }
+
     /// Solves the QP; `Some(δ_0)` if it ended solved or almost solved with a finite answer.
     fn solve_qp(&mut self) -> Option<Vector3<f64>> {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(&self.p_values) && finite(&self.q_values) && finite(&self.b_values)) {
             return None;
+        }
+        if self.unconstrained {
+            let d = self.hess.clone().cholesky()?.solve(&(-&self.grad));
+            let d0 = Vector3::new(d[0], d[1], d[2]);
+            return d0.iter().all(|v| v.is_finite()).then_some(d0);
         }
         let qp = self.qp.as_mut()?;
         qp.update_P(&self.p_values).ok()?;
@@ -735,7 +751,11 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
             self.stats.fallbacks += 1;
         }
         let unclamped = solved.map_or(p_ff, |d0| p_ff + d0);
-        let cmd = Vector3::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]));
+        let cmd = if self.unconstrained {
+            unclamped
+        } else {
+            Vector3::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]))
+        };
         let command = PressureCommand::saturate([cmd.x, cmd.y, cmd.z], p_max)
             .unwrap_or(PressureCommand::ZERO);
         let sent = command.as_vector();
@@ -765,6 +785,32 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
 
     fn preview_len(&self) -> usize {
         self.config.horizon + 1
+    }
+}
+
+impl<S: FeedforwardSolver> crate::linearize::LoopState for Mpc<S> {
+    /// `P_{k−1}` (3), d̂ (3), the past residuals (3 t_r) and `p̂_{k|k−1}` (3): everything a
+    /// period reads besides the measurement and the (exogenous) feedforward.
+    fn state(&self) -> Vec<f64> {
+        let mut x = Vec::with_capacity(9 + 3 * self.history.len());
+        x.extend_from_slice(self.last_command.as_slice());
+        x.extend_from_slice(self.disturbance.as_slice());
+        for r in &self.history {
+            x.extend_from_slice(r.as_slice());
+        }
+        x.extend_from_slice(self.predicted.unwrap_or(Vector3::zeros()).as_slice());
+        x
+    }
+
+    fn set_state(&mut self, x: &[f64]) {
+        let v = |i: usize| Vector3::new(x[i], x[i + 1], x[i + 2]);
+        self.last_command = v(0);
+        self.disturbance = v(3);
+        for (l, r) in self.history.iter_mut().enumerate() {
+            *r = v(6 + 3 * l);
+        }
+        self.predicted = Some(v(6 + 3 * self.history.len()));
+        self.history_ready = true;
     }
 }
 

@@ -192,9 +192,7 @@ impl<'a> LoopPoint<'a> {
     /// ρ(A_aug) for `gains` and whether its modes within `band` of the unit circle are all
     /// slow real ones ([`slow_modes_only`]).
     pub fn rho_and_slow(&self, gains: &Gains, band: f64) -> Result<(f64, bool), EigenError> {
-        let eig = crate::linalg::eigenvalues(&self.matrix(gains))?;
-        let rho = eig.iter().map(|l| l.norm()).fold(0.0, f64::max);
-        Ok((rho, slow_modes_only(&eig, band)))
+        rho_and_slow_of(&self.matrix(gains), band)
     }
 
     /// ρ for many gain sets, split over `threads` scoped threads (the screening of
@@ -304,6 +302,21 @@ pub enum Regime {
 /// 0.02 rad is one turn in 314 periods (0.16 Hz at 50 Hz), slower than any oscillation a
 /// tracking run can show.
 pub const REAL_ANGLE: f64 = 0.02;
+
+/// ρ of `m` and whether its modes within `band` of the unit circle are all slow real ones;
+/// when the eigenvalues cannot be computed, ρ from Gelfand's formula and whether the
+/// dominant mode is a positive real one (the power iteration sees only that one).
+pub fn rho_and_slow_of(m: &DMatrix<f64>, band: f64) -> Result<(f64, bool), EigenError> {
+    match crate::linalg::eigenvalues(m) {
+        Ok(eig) => {
+            let rho = eig.iter().map(|l| l.norm()).fold(0.0, f64::max);
+            Ok((rho, slow_modes_only(&eig, band)))
+        }
+        Err(e) => crate::linalg::spectral_radius_by_powers(m)
+            .map(|rho| (rho, crate::linalg::dominant_is_positive_real(m, rho)))
+            .ok_or(e),
+    }
+}
 
 /// Whether every eigenvalue of modulus ≥ 1 − `band` is a slow real mode (positive real part,
 /// angle at most [`REAL_ANGLE`]).

@@ -235,6 +235,27 @@ impl Plant for LearnedPlant {
     }
 }
 
+impl crate::linearize::LoopState for LearnedPlant {
+    /// The past residuals of ẑ (its blocks 1 … t_r, 3 t_r) and the tip y (3). The newest
+    /// block is not state: every period rewrites it from y and the command
+    /// ([`LearnedPlant::advance`]), and a state direction nothing reads would add zero
+    /// eigenvalues the eigen solver does not need.
+    fn state(&self) -> Vec<f64> {
+        self.z
+            .iter()
+            .skip(3)
+            .chain(self.y.iter())
+            .copied()
+            .collect()
+    }
+
+    fn set_state(&mut self, x: &[f64]) {
+        let n = self.z.len() - 3;
+        self.z.rows_mut(3, n).copy_from_slice(&x[..n]);
+        self.y = Vector3::new(x[n], x[n + 1], x[n + 2]);
+    }
+}
+
 /// One trajectory to tune on: its reference at every period and where scoring starts.
 #[derive(Debug, Clone)]
 pub struct TuneTask {
@@ -607,6 +628,18 @@ pub enum SelectError {
     /// An eigenvalue computation failed.
     #[error(transparent)]
     Eigen(#[from] EigenError),
+    /// The MPC could not be built.
+    #[error("MPC: {0}")]
+    Mpc(crate::mpc::MpcError),
+    /// The MPC loop could not be linearised.
+    #[error("MPC loop: {0}")]
+    Linearize(String),
+    /// No MPC weights tried are predicted stable on the model.
+    #[error("no MPC weights tried are predicted stable on the model ({tried})")]
+    MpcUnstable {
+        /// The weights tried and their ρ.
+        tried: String,
+    },
     /// Nothing in the search keeps the margins.
     #[error(
         "no diagonal gains with K_P in [{kp_lo}, {kp_hi}] and K_I in [{ki_lo}, {ki_hi}] 1/s are predicted stable with ρ(A_aug) ≤ {margin} and a gain margin of ×{gain_margin}: the learned loop is not robustly stable anywhere in the search (ρ(A) of the residual model {rho_a:.3})"
@@ -745,6 +778,101 @@ pub fn refine_for_task(
     let points = operating_points(model, tasks);
     let result = tune(model, &points, tasks, start, &settings)?;
     Ok((result.best.gains, result.best.predicted_rmse))
+}
+
+/// The spectral radius of the unconstrained `config` MPC closed around the learned model
+/// ([`crate::linearize`]) at each reference of `references` (mm): the worst, and whether
+/// every point's modes within `band` of the unit circle are slow real ones.
+pub fn mpc_rho(
+    model: &LearnedModel,
+    config: &crate::mpc::MpcConfig,
+    references: &[Vector3<f64>],
+    band: f64,
+) -> Result<(f64, bool), SelectError> {
+    let mut mpc = crate::mpc::Mpc::new(
+        *config,
+        model.map.clone(),
+        &model.residual,
+        OfflineInverter::default(),
+    )
+    .map_err(SelectError::Mpc)?;
+    mpc.set_unconstrained(true);
+    let (mut worst, mut slow_all) = (0.0f64, true);
+    for r in references {
+        let lin = crate::linearize::closed_loop_jacobian(model, &mut mpc, r, 3000)
+            .map_err(|e| SelectError::Linearize(e.to_string()))?;
+        let (rho, slow) = crate::stability::rho_and_slow_of(&lin.jacobian, band)?;
+        worst = worst.max(rho);
+        if rho >= 1.0 - band {
+            slow_all &= slow;
+        }
+    }
+    Ok((worst, slow_all))
+}
+
+/// The MPC horizon for a model of period `dt`: 0.3 s (15 periods at 50 Hz, the tuned
+/// default of docs/mpc.md), at least 10 and at most 50 periods.
+pub fn mpc_horizon(dt: f64) -> usize {
+    ((0.3 / dt).round() as usize).clamp(10, 50)
+}
+
+/// Chooses the default MPC of `model` on the model: the default weights of docs/mpc.md at
+/// a 0.3 s horizon, verified predicted stable (ρ of the unconstrained law ≤ 0.98, or < 1
+/// with slow real modes only) at four references along the selection's paths; each time
+/// it is not, λ_ΔP × 3 and the observer gain ÷ 2 (slower, smoother), at most four times.
+pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, SelectError> {
+    let tasks = SELECTION_TASKS
+        .iter()
+        .map(|&(kind, speed)| task(model, kind, speed))
+        .collect::<Result<Vec<_>, _>>()?;
+    let refs: Vec<Vector3<f64>> = operating_pressures(model, &tasks)
+        .into_iter()
+        .step_by(3)
+        .map(|(r, _)| r)
+        .collect();
+    let band = 0.02;
+    let mut config = crate::mpc::MpcConfig {
+        horizon: mpc_horizon(model.dt),
+        p_max: model.p_max,
+        ..crate::mpc::MpcConfig::default()
+    };
+    let mut tried = Vec::new();
+    for attempt in 0..5 {
+        let (rho, slow) = mpc_rho(model, &config, &refs, band)?;
+        tried.push(format!(
+            "λ_ΔP {:.0}, L {:.3}: ρ {rho:.4}",
+            config.lambda_dp, config.observer_gain
+        ));
+        let stable =
+            crate::stability::Regime::classify(rho, slow, band) == crate::stability::Regime::Stable;
+        if stable {
+            return Ok(crate::model::MpcSection {
+                horizon: config.horizon,
+                lambda_dp: config.lambda_dp,
+                lambda_ff: config.lambda_ff,
+                rate_limit: config.rate_limit,
+                observer_gain: config.observer_gain,
+                rho,
+                predicted_rmse: Vec::new(),
+                rule: format!(
+                    "the default weights (docs/mpc.md) at a {:.2} s horizon, verified on the model: ρ of the unconstrained MPC law closed around the learned dynamics at {} references on the selection's paths ({}){}",
+                    config.horizon as f64 * model.dt,
+                    refs.len(),
+                    tried.join("; "),
+                    if attempt > 0 {
+                        ", backed off ×3 on λ_ΔP and ÷2 on the observer gain per attempt"
+                    } else {
+                        ""
+                    }
+                ),
+            });
+        }
+        config.lambda_dp *= 3.0;
+        config.observer_gain *= 0.5;
+    }
+    Err(SelectError::MpcUnstable {
+        tried: tried.join("; "),
+    })
 }
 
 fn rms(v: &[f64]) -> f64 {
