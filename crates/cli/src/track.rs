@@ -584,15 +584,20 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
                 .map(|(r, _)| r)
                 .collect();
         let config = mpc_config(&args.mpc, &model, model.p_max)?;
-        let (rho, slow) = softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND)?;
+        let (rho, slow) = softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND, 1.0)?;
+        let margin = softctl_core::tuning::DEFAULT_GAIN_MARGIN;
+        let (rho_m, _) =
+            softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND, margin)?;
         let regime = softctl_core::stability::Regime::classify(rho, slow, gains::BAND);
-        if regime != softctl_core::stability::Regime::Stable && !args.gains.allow_unstable {
+        if (regime != softctl_core::stability::Regime::Stable || rho_m >= 1.0)
+            && !args.gains.allow_unstable
+        {
             bail!(
-                "refused: the model predicts this MPC {} (ρ of its unconstrained law = {rho:.3}, horizon {}, λ_ΔP {}, observer {}); nothing was sent to the plant. Give --allow-unstable to run it anyway",
-                if regime == softctl_core::stability::Regime::Unstable {
-                    "unstable"
-                } else {
-                    "marginal"
+                "refused: the model predicts this MPC {} (ρ of its unconstrained law = {rho:.3}, {rho_m:.3} with the plant's gain ×{margin}; horizon {}, λ_ΔP {}, observer {}); nothing was sent to the plant. Give --allow-unstable to run it anyway",
+                match regime {
+                    softctl_core::stability::Regime::Unstable => "unstable",
+                    softctl_core::stability::Regime::Marginal => "marginal",
+                    softctl_core::stability::Regime::Stable => "stable without its gain margin",
                 },
                 config.horizon,
                 config.lambda_dp,

@@ -17,7 +17,7 @@ use nalgebra::{DMatrix, Vector3};
 use crate::controller::TrackingController;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;
-use crate::plant::{Plant, PlantError};
+use crate::plant::{Plant, PlantError, PressureCommand};
 use crate::tuning::LearnedPlant;
 
 /// Read and write access to everything a controller or plant carries from one period to
@@ -67,6 +67,23 @@ pub fn closed_loop_jacobian<C>(
 where
     C: TrackingController + LoopState,
 {
+    closed_loop_jacobian_with_gain(model, controller, reference, settle, 1.0)
+}
+
+/// [`closed_loop_jacobian`] with the plant's response to the controller's command changes
+/// scaled by `gain` about the equilibrium (the plant receives `P* + gain·(P − P*)`): the
+/// linear loop with `gain` in it, whose ρ < 1 for `gain` = m is a gain margin of m — the
+/// robustness measure the PI's default gains are chosen with, for any controller.
+pub fn closed_loop_jacobian_with_gain<C>(
+    model: &LearnedModel,
+    controller: &mut C,
+    reference: &Vector3<f64>,
+    settle: usize,
+    gain: f64,
+) -> Result<Linearized, LinearizeError>
+where
+    C: TrackingController + LoopState,
+{
     let dt = model.dt;
     let mut plant = LearnedPlant::new(model, 5.0);
     controller.reset();
@@ -110,7 +127,10 @@ where
         plant.set_state(&x[nc..]);
         let y = Vector3::new(x[n - 3], x[n - 2], x[n - 1]);
         let out = controller.step(&r, &preview, Some(&y), dt);
-        plant.step(out.command)?;
+        let sent = pressure + gain * (out.command.as_vector() - pressure);
+        // deviations stay small: within the bounds of a PressureCommand at an interior P*
+        let sent = PressureCommand::saturate([sent.x, sent.y, sent.z], model.p_max)?;
+        plant.step(sent)?;
         Ok(controller
             .state()
             .into_iter()

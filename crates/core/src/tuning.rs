@@ -781,13 +781,16 @@ pub fn refine_for_task(
 }
 
 /// The spectral radius of the unconstrained `config` MPC closed around the learned model
-/// ([`crate::linearize`]) at each reference of `references` (mm): the worst, and whether
-/// every point's modes within `band` of the unit circle are slow real ones.
+/// ([`crate::linearize`]) at each reference of `references` (mm), with the plant's response
+/// to command changes scaled by `gain` (1: the model itself; a gain margin otherwise): the
+/// worst, and whether every point's modes within `band` of the unit circle are slow real
+/// ones.
 pub fn mpc_rho(
     model: &LearnedModel,
     config: &crate::mpc::MpcConfig,
     references: &[Vector3<f64>],
     band: f64,
+    gain: f64,
 ) -> Result<(f64, bool), SelectError> {
     let mut mpc = crate::mpc::Mpc::new(
         *config,
@@ -799,7 +802,7 @@ pub fn mpc_rho(
     mpc.set_unconstrained(true);
     let (mut worst, mut slow_all) = (0.0f64, true);
     for r in references {
-        let lin = crate::linearize::closed_loop_jacobian(model, &mut mpc, r, 3000)
+        let lin = crate::linearize::closed_loop_jacobian_with_gain(model, &mut mpc, r, 3000, gain)
             .map_err(|e| SelectError::Linearize(e.to_string()))?;
         let (rho, slow) = crate::stability::rho_and_slow_of(&lin.jacobian, band)?;
         worst = worst.max(rho);
@@ -818,8 +821,10 @@ pub fn mpc_horizon(dt: f64) -> usize {
 
 /// Chooses the default MPC of `model` on the model: the default weights of docs/mpc.md at
 /// a 0.3 s horizon, verified predicted stable (ρ of the unconstrained law ≤ 0.98, or < 1
-/// with slow real modes only) at four references along the selection's paths; each time
-/// it is not, λ_ΔP × 3 and the observer gain ÷ 2 (slower, smoother), at most four times.
+/// with slow real modes only) with the PI's gain margin (the plant's response to command
+/// changes × [`DEFAULT_GAIN_MARGIN`] still stable) at four references along the selection's
+/// paths; each time it is not, λ_ΔP × 3 and the observer gain ÷ 2 (slower, smoother), at
+/// most four times.
 pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, SelectError> {
     let tasks = SELECTION_TASKS
         .iter()
@@ -838,13 +843,15 @@ pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, Sele
     };
     let mut tried = Vec::new();
     for attempt in 0..5 {
-        let (rho, slow) = mpc_rho(model, &config, &refs, band)?;
+        let (rho, slow) = mpc_rho(model, &config, &refs, band, 1.0)?;
+        let (rho_m, _) = mpc_rho(model, &config, &refs, band, DEFAULT_GAIN_MARGIN)?;
         tried.push(format!(
-            "λ_ΔP {:.0}, L {:.3}: ρ {rho:.4}",
+            "λ_ΔP {:.0}, L {:.3}: ρ {rho:.4}, ρ with the plant's gain ×{DEFAULT_GAIN_MARGIN} {rho_m:.4}",
             config.lambda_dp, config.observer_gain
         ));
-        let stable =
-            crate::stability::Regime::classify(rho, slow, band) == crate::stability::Regime::Stable;
+        let stable = crate::stability::Regime::classify(rho, slow, band)
+            == crate::stability::Regime::Stable
+            && rho_m < 1.0;
         if stable {
             return Ok(crate::model::MpcSection {
                 horizon: config.horizon,
