@@ -136,8 +136,7 @@ pub fn operating_points(model: &LearnedModel, at: Option<Vector3<f64>>) -> Resul
     let tips: Vec<Vector3<f64>> = match at {
         Some(p) => vec![p],
         None => {
-            let rest = model.map.predict(&Vector3::zeros());
-            let c = validation_circle(model, rest)?;
+            let c = validation_circle(model, model.rest)?;
             (0..12)
                 .map(|i| c.position(c.tracking_start() + f64::from(i) * 10.0 / 12.0))
                 .collect()

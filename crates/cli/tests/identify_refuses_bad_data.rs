@@ -118,6 +118,8 @@ fn good_model(dir: &Scratch) -> (PathBuf, serde_json::Value) {
         model.to_str().unwrap(),
         "--holdout",
         "0",
+        "--history",
+        "2",
         "--json",
     ]);
     assert!(o.status.success(), "identify failed: {}", show(&o));
@@ -214,15 +216,18 @@ fn time_not_increasing() {
 #[test]
 fn wrong_sample_period() {
     let dir = Scratch::new("identify_refuses_period");
-    let text: String = (0..5)
-        .map(|k| format!("{:.6},10,20,30,9,19,29,1.5,-2.5,190\n", 0.01 * k as f64))
+    // without a sidecar the first two rows set the period (0.02 s); the third row is
+    // 0.01 s after the second
+    let text: String = [0.0, 0.02, 0.03, 0.04]
+        .iter()
+        .map(|t| format!("{t:.6},10,20,30,9,19,29,1.5,-2.5,190\n"))
         .collect();
-    let data = write(&dir, "100hz.csv", format!("{HEADER}\n{text}"));
+    let data = write(&dir, "changing.csv", format!("{HEADER}\n{text}"));
     identify_refuses(
         &dir,
         &data,
         &[],
-        &["line 3", "0.01 s apart", "0.02 s period"],
+        &["line 4", "0.01 s apart", "0.02 s period"],
     );
 }
 
@@ -402,7 +407,7 @@ fn good_model_passes_inspect() {
     let dir = Scratch::new("inspect_good_model");
     let (model, value) = good_model(&dir);
     assert_eq!(value["format"], "softctl-model");
-    assert_eq!(value["version"], 1);
+    assert_eq!(value["version"], 2);
     let m = model.to_str().unwrap();
     let o = run(["inspect", "--model", m]);
     assert!(o.status.success(), "{}", show(&o));
@@ -439,13 +444,16 @@ fn model_of_another_version() {
     let dir = Scratch::new("inspect_version");
     let (model, _) = good_model(&dir);
     let text = std::fs::read_to_string(&model).unwrap();
-    assert!(text.contains("\"version\": 1,"), "{text}");
-    let v2 = write(
+    assert!(text.contains("\"version\": 2,"), "{text}");
+    let v3 = write(
         &dir,
-        "v2.json",
-        text.replacen("\"version\": 1,", "\"version\": 2,", 1),
+        "v3.json",
+        text.replacen("\"version\": 2,", "\"version\": 3,", 1),
     );
-    inspect_refuses(&v2, &["version 2 is not supported", "reads version 1"]);
+    inspect_refuses(
+        &v3,
+        &["version 3 is not supported", "reads versions 1 to 2"],
+    );
 }
 
 #[test]
@@ -454,7 +462,7 @@ fn model_version_not_a_number() {
     let (_, mut value) = good_model(&dir);
     value["version"] = serde_json::json!(1.5);
     let f = write_json(&dir, "v15.json", &value);
-    inspect_refuses(&f, &["version", "1.5", "reads version 1"]);
+    inspect_refuses(&f, &["version", "1.5", "reads versions 1 to 2"]);
     value.as_object_mut().unwrap().remove("version");
     let f = write_json(&dir, "nov.json", &value);
     inspect_refuses(&f, &["no `version` field"]);

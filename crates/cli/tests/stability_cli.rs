@@ -21,7 +21,17 @@ fn model(dir: &common::Scratch) -> String {
     let (d, m) = (data.to_str().unwrap(), model.to_str().unwrap());
     let out = common::run(["collect", "--seconds", "300", "--out", d, "--quiet"]);
     assert!(out.status.success());
-    let out = common::run(["identify", "--data", d, "--out", m, "--holdout", "0"]);
+    let out = common::run([
+        "identify",
+        "--data",
+        d,
+        "--out",
+        m,
+        "--holdout",
+        "0",
+        "--history",
+        "2",
+    ]);
     assert!(out.status.success());
     m.to_string()
 }

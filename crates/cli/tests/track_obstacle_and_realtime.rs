@@ -142,8 +142,9 @@ fn realtime_track_stops_cleanly_on_sigint() {
     assert_eq!(s["trip"]["code"], "interrupted");
     let j = &s["jitter"];
     let periods = j["periods"].as_u64().unwrap();
-    // 50 Hz for about 2.5 s (model loading and start-up included)
-    assert!((60..200).contains(&periods), "{periods} periods");
+    // 50 Hz for what is left of 2.5 s after model loading, the refinement of the model's
+    // gains for the circle (about 1 s on a loaded machine) and start-up
+    assert!((20..200).contains(&periods), "{periods} periods");
     assert!(j["p50_us"].as_f64().unwrap() < 1000.0, "{j}");
     let log = std::fs::read_to_string(out.join("log.csv")).unwrap();
     let rows = log.lines().count() - 1;

@@ -51,6 +51,7 @@ fn diverging_gains_are_vented_and_reported() {
         "10",
         "--ki",
         "1",
+        "--allow-unstable",
         "--out",
         run.to_str().unwrap(),
     ]);
@@ -110,4 +111,73 @@ fn ctrl_c_vents_and_keeps_the_log() {
     let last = last_row(&run.join("log.csv"));
     assert_eq!(last[19], "trip:interrupted");
     assert_eq!(&last[13..16], &["0.000", "0.000", "0.000"]);
+}
+
+#[test]
+fn gains_predicted_unstable_are_refused_before_any_command() {
+    let dir = common::Scratch::new("refuse-gains");
+    let m = model(&dir);
+    let log = dir.join("received.log");
+    let plant = format!(
+        "exec:python3 {} {}",
+        common::sh_quote(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/plants/recording_plant.py"
+        )),
+        common::sh_quote(log.to_str().unwrap())
+    );
+    let run = dir.join("run");
+    let out = common::run([
+        "track",
+        "--model",
+        &m,
+        "--plant",
+        &plant,
+        "--trajectory",
+        "circle",
+        "--kp",
+        "10",
+        "--ki",
+        "1",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let line = common::assert_one_error_line(
+        &err,
+        &["refused", "unstable", "ρ(A_aug) =", "--allow-unstable"],
+    );
+    // the ρ in the message is the model's, read back from `softctl stability`
+    let s = common::run([
+        "stability",
+        "--model",
+        &m,
+        "--kp",
+        "10",
+        "--ki",
+        "1",
+        "--json",
+    ]);
+    let rho = serde_json::from_slice::<serde_json::Value>(&s.stdout).unwrap()["rho_A_aug"]
+        .as_f64()
+        .unwrap();
+    assert!(rho > 1.02, "{rho}");
+    let said: f64 = line
+        .split("ρ(A_aug) = ")
+        .nth(1)
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .expect("ρ in the message");
+    // the same model, the points of another path (the run's own circle from the rest pose)
+    assert!(
+        said > 1.02 && (said - rho).abs() < 0.1 * rho,
+        "{line} vs {rho}"
+    );
+    // the plant was never started: nothing was sent to it, not even a hello's answer
+    assert!(
+        std::fs::read_to_string(&log).map_or(true, |t| t.is_empty()),
+        "the plant received commands"
+    );
+    assert!(!run.join("log.csv").exists());
 }

@@ -19,6 +19,21 @@ pub const COLUMNS: [&str; 10] = [
 /// Largest deviation of a row spacing from the sample period, as a fraction of it.
 pub const PERIOD_TOLERANCE: f64 = 0.01;
 
+/// A number with at most six significant digits and no trailing zeros (0.009999999999999998
+/// is written 0.01).
+fn short(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return v.to_string();
+    }
+    let digits = (5 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let t = format!("{v:.digits$}");
+    if t.contains('.') {
+        t.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        t
+    }
+}
+
 /// Largest magnitude of a tip coordinate accepted in a dataset, mm (the actuator is some
 /// 200 mm long; anything near this is an overflow or a unit error, and squared by the
 /// identification it would overflow to infinity).
@@ -163,7 +178,12 @@ pub enum DatasetError {
         previous: f64,
     },
     /// Rows not spaced by the sample period.
-    #[error("{file} line {line}: rows {spacing} s apart, expected the {expected} s period (50 Hz)")]
+    #[error(
+        "{file} line {line}: rows {} s apart, expected the {} s period ({} Hz)",
+        short(*spacing),
+        short(*expected),
+        short(1.0 / *expected)
+    )]
     WrongPeriod {
         /// File name.
         file: String,

@@ -207,6 +207,7 @@ pub fn select_history(
         .collect();
     let stride = (horizon / 2).max(1);
     let mut candidates = Vec::new();
+    let mut first_error: Option<ResidualError> = None;
     for h in 0..=max.min(MAX_HISTORY) {
         let mut sum = 0.0;
         let mut ok = true;
@@ -217,10 +218,14 @@ pub fn select_history(
                 .filter(|(j, _)| *j != i)
                 .map(|(_, b)| b.clone())
                 .collect();
-            let score = fit_residual_model_on(samples, r, &train, h, lambda)
-                .ok()
-                .and_then(|m| multi_step_rmse(samples, r, map, &m, test.clone(), horizon, stride))
-                .filter(|e| e.total.is_finite());
+            let score = match fit_residual_model_on(samples, r, &train, h, lambda) {
+                Ok(m) => multi_step_rmse(samples, r, map, &m, test.clone(), horizon, stride)
+                    .filter(|e| e.total.is_finite()),
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                    None
+                }
+            };
             match score {
                 Some(e) => sum += e.total * e.total,
                 None => {
@@ -236,11 +241,14 @@ pub fn select_history(
         .filter_map(|c| c.1)
         .fold(f64::INFINITY, f64::min);
     if !best.is_finite() {
-        return Err(IdentifyError::Residual(ResidualError::TooFewSnapshots {
-            found: 0,
-            needed: 1,
-            history: 0,
-        }));
+        // no candidate could be fitted on every fold: the first reason why
+        return Err(IdentifyError::Residual(first_error.unwrap_or(
+            ResidualError::TooFewSnapshots {
+                found: 0,
+                needed: 1,
+                history: 0,
+            },
+        )));
     }
     let chosen = candidates
         .iter()
@@ -304,6 +312,9 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         "must be in [0, 0.9)",
     )?;
     check("folds", s.folds as f64, s.folds >= 2, "must be at least 2")?;
+    if !(s.lambda_edmd.is_finite() && s.lambda_edmd >= 0.0) {
+        return Err(ResidualError::BadLambda(s.lambda_edmd).into());
+    }
     check("p_max", s.p_max, s.p_max > 0.0, "must be positive")?;
     let samples = &data.samples;
     let eq = equilibria(samples, data.dt);

@@ -52,12 +52,19 @@ use crate::trajectory::{Kind, Trajectory, TrajectoryConfig};
 pub struct StaticError {
     u: Vec<Vector3<f64>>,
     r: Vec<Vector3<f64>>,
+    /// The smoother on a regular grid of [`STATIC_ERROR_GRID`]³ nodes over the scaled
+    /// pressure cube; [`StaticError::at`] interpolates it trilinearly (the smoother is smooth
+    /// at the bandwidth, so the grid, 0.1 apart, changes it by far less than its own error).
+    grid: Vec<Vector3<f64>>,
     /// The bandwidth chosen, in scaled pressure.
     pub bandwidth: f64,
     /// Its leave-one-out RMS error of `s` (Euclidean), mm; the static map alone has the
     /// Table I error.
     pub loo_rmse: f64,
 }
+
+/// Nodes per axis of [`StaticError`]'s grid.
+pub const STATIC_ERROR_GRID: usize = 11;
 
 /// The bandwidths [`StaticError::fit`] chooses from, in scaled pressure (the equilibria of
 /// a 500 s staircase are about 0.18 apart).
@@ -99,17 +106,47 @@ impl StaticError {
             (f64::NAN, f64::INFINITY),
             |b, c| if c.1 < b.1 { c } else { b },
         );
-        Some(Self {
+        let mut s = Self {
             u,
             r,
+            grid: Vec::new(),
             bandwidth,
             loo_rmse,
-        })
+        };
+        let g = STATIC_ERROR_GRID;
+        let step = 1.0 / (g - 1) as f64;
+        s.grid = (0..g * g * g)
+            .map(|k| {
+                let (i, j, l) = (k % g, (k / g) % g, k / (g * g));
+                s.smooth(&(Vector3::new(i as f64, j as f64, l as f64) * step))
+            })
+            .collect();
+        Some(s)
     }
 
-    /// `s(P)`, mm, at pressure `p` (kPa).
+    /// `s(P)`, mm, at pressure `p` (kPa): the grid, interpolated trilinearly (outside the
+    /// cube, its face).
     pub fn at(&self, p: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
-        let u = p / p_max;
+        let g = STATIC_ERROR_GRID;
+        let n = (g - 1) as f64;
+        let u = (p / p_max).map(|v| (v.clamp(0.0, 1.0)) * n);
+        let i0 = u.map(|v| (v.floor() as usize).min(g - 2));
+        let f = Vector3::from_fn(|a, _| u[a] - i0[a] as f64);
+        let node = |i: usize, j: usize, l: usize| self.grid[i + g * (j + g * l)];
+        let mut out = Vector3::zeros();
+        for (di, wi) in [(0, 1.0 - f.x), (1, f.x)] {
+            for (dj, wj) in [(0, 1.0 - f.y), (1, f.y)] {
+                for (dl, wl) in [(0, 1.0 - f.z), (1, f.z)] {
+                    out += wi * wj * wl * node(i0.x + di, i0.y + dj, i0.z + dl);
+                }
+            }
+        }
+        out
+    }
+
+    /// The kernel smoother itself at scaled pressure `u`.
+    fn smooth(&self, u: &Vector3<f64>) -> Vector3<f64> {
+        let u = *u;
         let h2 = 2.0 * self.bandwidth * self.bandwidth;
         let (mut num, mut den) = (Vector3::zeros(), 0.0);
         for (ui, ri) in self.u.iter().zip(&self.r) {

@@ -122,7 +122,8 @@ fn a_growing_error_trips_vents_and_keeps_the_log() {
 
 #[test]
 fn a_sustained_oscillation_trips() {
-    // 15 mm at 3 Hz: fast-part RMS about 10 mm, above the 8 mm limit
+    // 15 mm at 3 Hz: a high-passed RMS of about 10 mm, above the 5 mm floor of a 100 mm
+    // workspace (the reference is constant: nothing of it explains the error)
     let mut plant = Scripted::new(|k| {
         REF + Vector3::new(
             15.0 * (std::f64::consts::TAU * 3.0 * k as f64 * 0.02).sin(),
@@ -136,8 +137,8 @@ fn a_sustained_oscillation_trips() {
         matches!(trip.reason, TripReason::Oscillation { .. }),
         "{trip:?}"
     );
-    // the window needs 10 + 50 samples before it can judge, then 50 more in a row
-    assert!((109..=120).contains(&rows.len()), "{}", rows.len());
+    // the 1 s window is full at the 50th row, then 50 more rows above the limit: row 99
+    assert_eq!(rows.len(), 99);
     assert_eq!(*plant.commands.last().unwrap(), [0.0; 3]);
 }
 

@@ -69,6 +69,16 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
                 alpha: softctl_core::feedback::ALPHA,
             };
             let rho = point.rho(&gains).unwrap();
+            if rho > 1.0 {
+                // an unstable loop has no equilibrium to settle at: linearised wherever it
+                // went, it must still be unstable
+                assert!(
+                    lin.rho > 1.0,
+                    "t_r = {history}, ({kp}, {ki}): {} vs {rho}",
+                    lin.rho
+                );
+                continue;
+            }
             // 11 of the 12 cases agree to 1e-5; (5, 5) with t_r = 2, whose loop settles at a
             // command 100 kPa above the feedforward (the residual model's input-dependent
             // steady state) with a lightly damped pair at ρ ≈ 0.983, to 6e-4
