@@ -1,117 +1,91 @@
-//! The report's "beyond the paper" section (issue 9): MPC on the learned model and
-//! stability-constrained gain tuning against the paper's PI on the default unit, and a
-//! reduced robustness study over fabricated units (the full one: `softctl robustness`,
-//! docs/robustness.md).
+//! The report's "beyond the paper" section: softctl's own defaults — the PI gains and the
+//! MPC chosen on the learned model, no hand-tuning — against the paper's PI on the same
+//! plant; softctl out of the box on the plant zoo (plants of other structure,
+//! docs/zoo.md); and a reduced robustness study over fabricated units (the full one:
+//! `softctl robustness`, docs/robustness.md).
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Result;
-use nalgebra::Vector3;
 use serde_json::json;
-use softctl_core::feedback::Gains;
-use softctl_core::tuning::{TuneSettings, tune};
 
-use crate::model_io::read_model;
+use crate::gains::GainArgs;
 use crate::plant_spec::PlantArgs;
 use crate::track;
 
-/// Runs the section: `model` is the reproduce model (t_r = 2), `model5` the same record
-/// identified with t_r = 5; `units` fabricated units for the robustness table (0: none).
+/// The arguments of a `softctl track` run of this section.
+fn run_args(
+    model: &Path,
+    plant: &PlantArgs,
+    out: &Path,
+    (name, speed, seed): (&str, f64, u64),
+    controller: track::ControllerArg,
+    gains: GainArgs,
+) -> track::Args {
+    track::Args {
+        model: model.to_path_buf(),
+        plant: plant.clone(),
+        seed,
+        trajectory: name.into(),
+        speed,
+        controller,
+        mpc: track::MpcArgs::default(),
+        mode: track::ModeArg::FfFb,
+        gains,
+        feedback_map: track::MapArg::Jacobian,
+        inversion: track::InversionArg::Offline,
+        plain_pi: false,
+        duration: None,
+        out: out.to_path_buf(),
+        json: false,
+        no_guard: false,
+        obstacle: None,
+        obstacle_distance: track::ObstacleDistanceArg::Reference,
+        realtime: false,
+        spin_us: 500,
+    }
+}
+
+/// Runs the section on `model` (the reproduce model, softctl's default) and `plant`;
+/// `zoo` adds the out-of-the-box table of the zoo's members (each: a `zoo_seconds` staircase,
+/// identify, track), `units` fabricated units for the robustness table (0: none).
 pub fn beyond(
     model: &Path,
-    model5: &Path,
     plant: &PlantArgs,
     runs: &Path,
+    zoo: Option<f64>,
     units: u64,
 ) -> Result<(String, serde_json::Value)> {
-    let (_, learned) = read_model(model)?;
-    let (_, learned5) = read_model(model5)?;
     let mut md = String::new();
     writeln!(
         md,
         "Not in the paper: its Discussion names these as next steps. Same plant, same trajectories, same noise seeds (1-3) as Table II.\n"
     )?;
-    // tuning on the t_r = 5 model, verified and backed off on the plant (softctl tune)
-    let rest = {
-        let (p, _) = crate::plant_spec::open(plant, 1)?;
-        p.info()
-            .initial
-            .tip
-            .unwrap_or_else(|| learned.map.predict(&Vector3::zeros()))
-    };
-    let tasks = crate::tune::tasks(&learned5, "helix:100,lemniscate:100", rest)?;
-    let points = crate::tune::points(&learned5, &tasks);
-    let tuned = tune(
-        &learned5,
-        &points,
-        &tasks,
-        &Gains::default_jacobian(),
-        &TuneSettings::default(),
-    )?;
-    let (g, backoff) = crate::tune::back_off(&tuned.best.gains, 8, |g| {
-        let mut any = false;
-        for t in &tasks {
-            any |= crate::tune::verify(&learned, plant, t, g)?.1;
-        }
-        Ok(any)
-    })?;
-    let mut rho = 0.0f64;
-    for p in &points {
-        rho = rho.max(p.rho(&g)?);
-    }
-    let (kp, ki) = (g.k_p.diagonal().mean(), g.k_i.diagonal().mean());
-    // the four controllers on both trajectories, 3 seeds, through `softctl track`
     let mut rows = Vec::new();
     let mut notes: Vec<String> = Vec::new();
     writeln!(
         md,
-        "| trajectory | PI, paper gains (2, 5) | PI, default (2, 10) | PI, tuned ({kp:.2}, {ki:.1}) | MPC (N = 15) | tuned / paper | MPC / paper | MPC step median / max (wall) |\n|---|---|---|---|---|---|---|---|"
+        "| trajectory | PI, paper gains (2, 5) | PI, softctl's default (the model's gains for the path) | MPC (the model's) | default / paper | MPC / paper | MPC step median / max (wall) |\n|---|---|---|---|---|---|---|"
     )?;
     for (name, speed) in [("helix", 100.0), ("lemniscate", 100.0)] {
-        let mut mean = [0.0f64; 4];
+        let mut mean = [0.0f64; 3];
         let mut step = (0.0f64, 0.0f64);
         for seed in 1..=3u64 {
-            for (i, (ctl, kp_i, ki_i)) in [
-                (track::ControllerArg::Pi, 2.0, 5.0),
-                (
-                    track::ControllerArg::Pi,
-                    softctl_core::feedback::DEFAULT_KP,
-                    softctl_core::feedback::DEFAULT_KI,
-                ),
-                (track::ControllerArg::Pi, kp, ki),
-                (track::ControllerArg::Mpc, 0.0, 0.0),
+            for (i, (controller, gains)) in [
+                (track::ControllerArg::Pi, GainArgs::diagonal(2.0, 5.0)),
+                (track::ControllerArg::Pi, GainArgs::default()),
+                (track::ControllerArg::Mpc, GainArgs::default()),
             ]
             .into_iter()
             .enumerate()
             {
                 let out = runs.join(format!("beyond_{name}_{i}_{seed}"));
-                let args = track::Args {
-                    model: model.to_path_buf(),
-                    plant: plant.clone(),
-                    seed,
-                    trajectory: name.into(),
-                    speed,
-                    controller: ctl,
-                    mpc: track::MpcArgs::default(),
-                    mode: track::ModeArg::FfFb,
-                    gains: crate::gains::GainArgs::diagonal(kp_i, ki_i),
-                    feedback_map: track::MapArg::Jacobian,
-                    inversion: track::InversionArg::Offline,
-                    plain_pi: false,
-                    duration: None,
-                    out: out.clone(),
-                    json: false,
-                    no_guard: false,
-                    obstacle: None,
-                    obstacle_distance: track::ObstacleDistanceArg::Reference,
-                    realtime: false,
-                    spin_us: 500,
-                };
+                let args = run_args(model, plant, &out, (name, speed, seed), controller, gains);
                 match track::track(&args) {
                     Ok((s, _)) => {
                         mean[i] += s.rmse_mm / 3.0;
-                        if i == 3 {
+                        if i == 2 {
                             step.0 = step.0.max(s.step_ns_median);
                             step.1 = step.1.max(s.step_ns_max);
                         }
@@ -122,39 +96,93 @@ pub fn beyond(
                         notes.push(format!("{name}, seed {seed}, controller {i}: {e:#}"));
                     }
                 }
-                if seed > 1 || i != 3 {
+                if seed > 1 || i != 2 {
                     let _ = std::fs::remove_dir_all(&out);
                 }
             }
         }
         writeln!(
             md,
-            "| {name} {speed} mm/s | {:.2} | {:.2} | {:.2} | **{:.2}** | {:.2} | {:.2} | {:.2} / {:.1} ms |",
+            "| {name} {speed} mm/s | {:.2} | {:.2} | **{:.2}** | {:.2} | {:.2} | {:.2} / {:.1} ms |",
             mean[0],
             mean[1],
             mean[2],
-            mean[3],
+            mean[1] / mean[0],
             mean[2] / mean[0],
-            mean[3] / mean[0],
             step.0 / 1e6,
             step.1 / 1e6
         )?;
-        rows.push(json!({"trajectory": name, "speed": speed, "pi_paper": mean[0], "pi_default": mean[1], "pi_tuned": mean[2], "mpc": mean[3], "mpc_step_median_ns": step.0, "mpc_step_max_ns": step.1}));
+        rows.push(json!({"trajectory": name, "speed": speed, "pi_paper": mean[0], "pi_default": mean[1], "mpc": mean[2], "mpc_step_median_ns": step.0, "mpc_step_max_ns": step.1}));
     }
     writeln!(
         md,
-        "\nTuned gains: `softctl tune` on the t_r = 5 model of the same record (predicted ρ(A_aug) {rho:.3} ≤ 0.98, ρ(1.3 K) < 1), verified on the plant{}. The acceptance of issue 9: MPC ≤ 0.7× and tuned PI ≤ 0.85× the paper's PI. MPC: docs/mpc.md (horizon 15 at 50 Hz, clarabel QP with bounds and 2000 kPa/s rate limits; the maximum wall time of a step includes the scheduler of a shared 2-core machine). Run folders of seed 1: `runs/beyond_*_1`.\n",
-        if backoff < 1.0 {
-            format!(" and backed off ×{backoff:.2} until the guard stopped no run")
-        } else {
-            String::new()
-        }
+        "\nsoftctl's default PI: the gains `softctl identify` chose on the learned model (least worst ratio to each task's best predicted RMSE, predicted stable with a ×{} gain margin; docs/stability.md), refined on the model for the trajectory of the run. MPC: docs/mpc.md (its weights verified on the model the same way; clarabel QP with bounds and rate limits; the maximum wall time of a step includes the scheduler of a shared 2-core machine). Run folders of seed 1: `runs/beyond_*_1`.\n",
+        softctl_core::tuning::DEFAULT_GAIN_MARGIN
     )?;
     for n in &notes {
         writeln!(md, "- not scored (NaN above): {n}")?;
     }
     if !notes.is_empty() {
         writeln!(md)?;
+    }
+    let mut zoo_json = serde_json::Value::Null;
+    if let Some(seconds) = zoo {
+        writeln!(
+            md,
+            "### Plants of other structure: the zoo, out of the box\n\nEach member of the plant zoo (docs/zoo.md: a rigid link on a universal joint with modal dynamics, dead time, slow or hysteretic valves, another pressure range, a moved and rotated frame at 100 Hz) as a new user meets it: a {seconds:.0} s staircase, `softctl identify`, `softctl track` with no gains given. RMSE in mm; `trip:` marks a run a guard stopped. The full study (500 s, the MPC, a brute-force gain grid, the stability validation): `softctl study`, docs/zoo.md.\n"
+        )?;
+        let args = crate::study::Args {
+            plants: None,
+            units: 0,
+            seconds,
+            grid: false,
+            validate: 0,
+            light: true,
+            out: runs.join("zoo"),
+        };
+        // the members on both cores, each on its own plant and folder
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let names = softctl_sim::zoo::NAMES;
+        let mut done: Vec<(usize, Result<crate::study::PlantResult>)> =
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = (0..2)
+                    .map(|_| {
+                        let (next, args) = (&next, &args);
+                        scope.spawn(move || {
+                            let mut out = Vec::new();
+                            loop {
+                                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                                let Some(name) = names.get(i) else { break };
+                                let p = format!("zoo:{name}");
+                                out.push((
+                                    i,
+                                    crate::study::plant(args, &p, &runs.join("zoo").join(name)),
+                                ));
+                            }
+                            out
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .flat_map(|h| h.join().unwrap_or_default())
+                    .collect()
+            });
+        done.sort_by_key(|(i, _)| *i);
+        let mut results = Vec::new();
+        let mut failed = Vec::new();
+        for (i, r) in done {
+            match r {
+                Ok(r) => results.push(r),
+                Err(e) => failed.push(format!("zoo:{}: {e:#}", names[i])),
+            }
+        }
+        md.push_str(&crate::study::markdown(&results));
+        for f in &failed {
+            writeln!(md, "- not run: {f}")?;
+        }
+        writeln!(md)?;
+        zoo_json = json!(results);
     }
     let mut robustness = serde_json::Value::Null;
     if units > 0 {
@@ -169,6 +197,6 @@ pub fn beyond(
     }
     Ok((
         md,
-        json!({"gains_tuned": {"kp": kp, "ki": ki, "rho": rho, "backoff": backoff}, "tracking": rows, "robustness": robustness}),
+        json!({"tracking": rows, "zoo": zoo_json, "robustness": robustness}),
     ))
 }

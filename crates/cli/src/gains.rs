@@ -16,9 +16,7 @@ use serde::{Deserialize, Serialize};
 use softctl_core::feedback::{FeedbackMap, Gains};
 use softctl_core::model::LearnedModel;
 use softctl_core::stability::{LoopPoint, Regime};
-use softctl_core::tuning::{
-    TuneTask, assess, default_settings, operating_pressures, select_default,
-};
+use softctl_core::tuning::{TuneTask, default_settings, operating_pressures, select_default};
 
 /// The gain options of every controller-running command.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -208,20 +206,20 @@ pub fn check(
                 (point, tip)
             })
             .collect();
-    let mut worst = (f64::NEG_INFINITY, [0.0; 3]);
+    let mut worst = (f64::NEG_INFINITY, [0.0; 3], 0usize);
     let mut regime = Regime::Stable;
-    for (p, tip) in &points {
+    for (i, (p, tip)) in points.iter().enumerate() {
         let (rho, slow) = p.rho_and_slow(gains, BAND)?;
         let r = Regime::classify(rho, slow, BAND);
         if r != Regime::Stable && (regime == Regime::Stable || r == Regime::Unstable) {
             regime = r;
         }
         if rho > worst.0 {
-            worst = (rho, [tip.x, tip.y, tip.z]);
+            worst = (rho, [tip.x, tip.y, tip.z], i);
         }
     }
-    let only: Vec<LoopPoint<'_>> = points.into_iter().map(|(p, _)| p).collect();
-    let (_, gain_margin) = assess(&only, gains)?;
+    // the gain margin at the worst point (a hundred eigenvalue problems per point)
+    let gain_margin = points[worst.2].0.gain_margin(gains)?;
     let c = Check {
         rho: worst.0,
         gain_margin,

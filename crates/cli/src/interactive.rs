@@ -290,9 +290,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
     let mut b = String::new();
     let _ = writeln!(
         b,
-        "Recorded-like user motions (`core/src/user_motion.rs`: seeded waypoints in the reachable band, quintic transitions, time-scaled to the paper's peak acceleration measured on the 50 Hz samples), tracked with the paper's controller at softctl's default gains (K_P = {}, K_I = {}, real-time Gauss-Newton inversion). Δ = ours − paper.\n",
-        softctl_core::feedback::DEFAULT_KP,
-        softctl_core::feedback::DEFAULT_KI
+        "Recorded-like user motions (`core/src/user_motion.rs`: seeded waypoints in the reachable band, quintic transitions, time-scaled to the paper's peak acceleration measured on the 50 Hz samples), tracked with the paper's controller at softctl's default gains (the model's, refined on the model for each motion; real-time Gauss-Newton inversion) behind the same guards as every run. Δ = ours − paper.\n"
     );
     let mut t = Table::new(
         &[

@@ -28,6 +28,7 @@ mod runlog;
 mod serve;
 mod serve_plant;
 mod stability;
+mod study;
 mod track;
 mod tune;
 mod valvebox_sim;
@@ -48,6 +49,10 @@ enum Command {
     Identify(identify::Args),
     /// Track a reference trajectory with the paper's controller (Section IV-A, Table II).
     Track(track::Args),
+    /// softctl out of the box on many plants: the zoo of other structures and fabricated
+    /// units (collect → identify → track with no gains given), optionally against a
+    /// brute-force gain grid and with the stability prediction validated (docs/zoo.md).
+    Study(study::Args),
     /// Check a model file and print what it holds.
     Inspect(identify::InspectArgs),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
@@ -105,6 +110,7 @@ fn main() -> ExitCode {
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
+        Command::Study(a) => study::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -243,9 +243,9 @@ pub struct Screened {
     pub rho_a_aug: f64,
     /// Predicted regime.
     pub predicted: Regime,
-    /// The smallest gain margin over the operating points (computed for screens of at
-    /// most [`MARGIN_SCREEN_LIMIT`] sets; `None` otherwise or when no bound was found up to
-    /// ×1024).
+    /// The smallest gain margin over the operating points (computed when asked, for
+    /// screens of at most [`MARGIN_SCREEN_LIMIT`] sets: `stability --validate`, `study`;
+    /// `None` otherwise or when no bound was found up to ×1024).
     pub gain_margin: Option<f64>,
     /// What the plant did (with --validate).
     pub observed: Option<Observation>,
@@ -288,6 +288,7 @@ pub fn screen(
     points: &[Operating],
     sets: &[(f64, f64, Gains)],
     band: f64,
+    with_margins: bool,
 ) -> Result<Vec<Screened>> {
     let gains: Vec<Gains> = sets.iter().map(|s| s.2).collect();
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
@@ -305,7 +306,7 @@ pub fn screen(
             *reg = worse(*reg, Regime::classify(rho, slow, band));
         }
     }
-    let margins: Vec<Option<f64>> = if sets.len() <= MARGIN_SCREEN_LIMIT {
+    let margins: Vec<Option<f64>> = if with_margins && sets.len() <= MARGIN_SCREEN_LIMIT {
         let chunk = gains.len().div_ceil(threads).max(1);
         let loops = &loops;
         std::thread::scope(|scope| {
@@ -674,7 +675,7 @@ pub fn run(args: Args) -> Result<()> {
         None => (ki0, ki0),
     };
     let sets = draw(n, kp, ki, args.spread, args.seed);
-    let mut screened = screen(&model, map, &points, &sets, args.band)?;
+    let mut screened = screen(&model, map, &points, &sets, args.band, args.validate)?;
     let mut histories = None;
     if args.validate {
         let bar = crate::progress::bar(n as u64, "validating");

@@ -552,13 +552,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
             && args.mode == ModeArg::FfFb
             && args.feedback_map == MapArg::Jacobian
         {
-            let (g, _) = softctl_core::tuning::refine_for_task(
-                &model,
-                &task,
-                &gains,
-                &softctl_core::tuning::default_settings(),
-            )?;
-            gains = g;
+            gains = refined(&args.model, &model, &task, &gains)?;
             gain_source = GainSource::RefinedForTask;
         }
         Some(gains::check(
@@ -778,6 +772,55 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         crate::guided::figure_obstacle(&args.out, &rows, &obstacle_config)?;
     }
     Ok((s, rows))
+}
+
+/// The model's gains refined for `task` ([`softctl_core::tuning::refine_for_task`]), once
+/// per model file, trajectory and period in a process: the trials of a table (other noise
+/// seeds, the same reference) share the result instead of searching again.
+fn refined(
+    path: &Path,
+    model: &LearnedModel,
+    task: &softctl_core::tuning::TuneTask,
+    start: &softctl_core::feedback::Gains,
+) -> Result<softctl_core::feedback::Gains> {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    type Key = (PathBuf, String, u64, u64);
+    static CACHE: OnceLock<Mutex<HashMap<Key, softctl_core::feedback::Gains>>> = OnceLock::new();
+    // the file's modification time keeps a model rewritten in place from reusing old gains
+    let stamp = std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map_or(0, |d| d.as_nanos() as u64);
+    // the references themselves, by their sum (bit-exact: the same trajectory regenerated)
+    let sum: nalgebra::Vector3<f64> = task.references.iter().sum();
+    let key: Key = (
+        path.to_path_buf(),
+        format!(
+            "{}:{}:{:?}",
+            task.name,
+            task.references.len(),
+            sum.as_slice()
+        ),
+        stamp,
+        task.score_from as u64,
+    );
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    if let Some(g) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+        return Ok(*g);
+    }
+    let (g, _) = softctl_core::tuning::refine_for_task(
+        model,
+        task,
+        start,
+        &softctl_core::tuning::default_settings(),
+    )?;
+    cache
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .insert(key, g);
+    Ok(g)
 }
 
 /// Several owned guards; the first that trips decides.

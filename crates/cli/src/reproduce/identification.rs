@@ -24,8 +24,11 @@ use crate::report::{Section, Table, compare_json, delta, delta_pct, num};
 pub struct Identified {
     /// The paper's model (d = 2, t_r = 2), as written to `model.json`.
     pub file: ModelFile,
-    /// The same record identified with t_r = 5 (`stability/model_tr5.json`).
-    pub long_path: std::path::PathBuf,
+    /// The same record identified with the paper's t_r = 2 (`stability/model_tr2.json`):
+    /// what ρ(A) and the stability section compare with the paper.
+    pub paper_file: ModelFile,
+    /// Its path.
+    pub paper_path: std::path::PathBuf,
     /// Rows of the training record.
     pub rows: usize,
     /// Rows without a tip measurement.
@@ -66,23 +69,24 @@ fn identify_args(
     }
 }
 
-/// Stage 2: `model.json` (t_r = 2), `stability/model_tr5.json` and Figs. 2 and 4.
+/// Stage 2: `model.json` (the default: t_r chosen from the data, the gains and the MPC
+/// chosen on the model), `stability/model_tr2.json` (the paper's t_r = 2) and Figs. 2 and 4.
 pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<Identified> {
-    bar.set_message("t_r = 2 (the paper's)");
+    bar.set_message("the default model (t_r from the data)");
     let (id, file) = identify::identify_file(&identify_args(
         ctx,
-        identify::HistoryArg::Fixed(2),
+        identify::HistoryArg::Auto,
         ctx.model.clone(),
     ))?;
     bar.inc(1);
-    // the same record with a longer residual history, to show what t_r does to the
-    // stability prediction (the controller does not use the residual model)
-    bar.set_message("t_r = 5");
-    let long_path = ctx.out.join("stability").join("model_tr5.json");
-    identify::identify_file(&identify_args(
+    // the same record with the paper's t_r = 2: ρ(A) and the stability predictions as the
+    // paper computed them
+    bar.set_message("t_r = 2 (the paper's)");
+    let paper_path = ctx.out.join("stability").join("model_tr2.json");
+    let (_, paper_file) = identify::identify_file(&identify_args(
         ctx,
-        identify::HistoryArg::Fixed(5),
-        long_path.clone(),
+        identify::HistoryArg::Fixed(2),
+        paper_path.clone(),
     ))?;
     bar.inc(1);
     bar.set_message("figures");
@@ -92,7 +96,8 @@ pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<I
     bar.inc(1);
     Ok(Identified {
         file,
-        long_path,
+        paper_file,
+        paper_path,
         rows: collected.samples.len(),
         missing: collected.samples.iter().filter(|s| s.tip.is_none()).count(),
     })
@@ -193,20 +198,66 @@ pub fn sections(ctx: &Ctx, ident: &Identified) -> Vec<Section> {
     ));
 
     let mut b = String::new();
+    let pr = &ident.paper_file.report;
     let _ = writeln!(
         b,
-        "EDMDc on the residual r = p − Wᵀ Θ(P_cmd) with t_r = {} ({} snapshot pairs), normalised by the training mean and standard deviation, ridge λ = 1e-4.\n",
-        ident.file.residual.history, ident.file.residual.n_snapshots
+        "EDMDc on the residual r = p − Wᵀ Θ(P_cmd), normalised by the training mean and standard deviation, ridge λ = 1e-4: with the paper's t_r = 2 ({} snapshot pairs, [stability/model_tr2.json](stability/model_tr2.json)) and with the history softctl chooses from the data, t_r = {} ({} pairs, [model.json](model.json)): {}.\n",
+        ident.paper_file.residual.n_snapshots,
+        ident.file.residual.history,
+        ident.file.residual.n_snapshots,
+        r.history_selection
+            .as_ref()
+            .map_or("given".to_string(), |h| h.rule.clone())
     );
     let mut t = Table::new(&["quantity", "ours", "paper", "Δ", "Δ %"], 1);
     t.row([
-        "ρ(A)".into(),
-        format!("**{:.4}**", r.rho_a),
+        "ρ(A), t_r = 2".into(),
+        format!("**{:.4}**", pr.rho_a),
         format!("{:.4}", paper::RHO_A),
-        delta(Some(r.rho_a), paper::RHO_A, 4),
-        delta_pct(Some(r.rho_a), paper::RHO_A),
+        delta(Some(pr.rho_a), paper::RHO_A, 4),
+        delta_pct(Some(pr.rho_a), paper::RHO_A),
+    ]);
+    t.row([
+        format!("ρ(A), t_r = {} (the default)", ident.file.residual.history),
+        format!("{:.4}", r.rho_a),
+        "–".into(),
+        "–".into(),
+        "–".into(),
     ]);
     let _ = writeln!(b, "{t}");
+    if let Some(h) = &r.history_selection {
+        let _ = writeln!(
+            b,
+            "Cross-validated {}-step tip prediction RMSE by residual history (mm): {}.\n",
+            h.horizon,
+            h.candidates
+                .iter()
+                .map(|(t_r, e)| format!(
+                    "t_r = {t_r}: {}",
+                    e.map_or("–".into(), |e| format!("{e:.2}"))
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    if let Some(c) = &ident.file.controller {
+        let _ = writeln!(
+            b,
+            "The default controller chosen on the model (no plant): K_P = {:.3} I, K_I = {:.2} I, predicted ρ(A_aug) = {:.3}, gain margin ×{}; {}.\n",
+            c.k_p[0][0],
+            c.k_i[0][0],
+            c.rho,
+            c.gain_margin.map_or("–".into(), |g| format!("{g:.2}")),
+            c.rule
+        );
+    }
+    if let Some(m) = &ident.file.mpc {
+        let _ = writeln!(
+            b,
+            "The default MPC: horizon {}, λ_ΔP = {}, observer gain {}, ρ of its unconstrained law on the model {:.3}; {}.\n",
+            m.horizon, m.lambda_dp, m.observer_gain, m.rho, m.rule
+        );
+    }
     let m = &ident.file.feedback_map_paper;
     let _ = writeln!(
         b,
@@ -304,7 +355,7 @@ pub fn json(ctx: &Ctx, ident: &Identified) -> serde_json::Value {
         })
         .collect();
     v["table1"] = json!(table1);
-    v["rho_A_vs_paper"] = compare_json(Some(r.rho_a), paper::RHO_A);
+    v["rho_A_default"] = json!(r.rho_a);
     v["equilibria_vs_paper"] = compare_json(Some(r.n_equilibria as f64), paper::EQUILIBRIA as f64);
     v["record_seconds"] = json!(ident.rows as f64 * softctl_core::DT);
     v["missing_tip_fraction"] = json!(ident.missing as f64 / ident.rows.max(1) as f64);
@@ -313,7 +364,11 @@ pub fn json(ctx: &Ctx, ident: &Identified) -> serde_json::Value {
         "y": compare_json(Some(2.0 * ws.semi_axes[1]), paper::WORKSPACE[1]),
         "z": compare_json(Some(ws.semi_axes[2]), paper::WORKSPACE[2]),
     });
-    v["model_tr5"] = json!(ident.long_path.display().to_string());
+    v["model_tr2"] = json!(ident.paper_path.display().to_string());
+    v["rho_A_tr2_vs_paper"] = compare_json(Some(ident.paper_file.report.rho_a), paper::RHO_A);
+    v["history_selection"] = json!(r.history_selection);
+    v["controller"] = json!(ident.file.controller);
+    v["mpc"] = json!(ident.file.mpc);
     v
 }
 

@@ -5,8 +5,9 @@
 //! The stages, each with its progress bar and its wall time in the report:
 //!
 //! 1. staircase collection (Section III-A, Fig. 4) → `data/staircase.csv`;
-//! 2. identification: Table I, ρ(A), the workspace (Fig. 2) → `model.json`, and the t_r = 5
-//!    model the stability section compares with → `stability/model_tr5.json`;
+//! 2. identification: Table I, ρ(A), the workspace (Fig. 2) → `model.json` (softctl's
+//!    default: the residual history chosen from the data, the gains and the MPC chosen on
+//!    the model), and the paper's t_r = 2 model → `stability/model_tr2.json`;
 //! 3. Table II with Figs. 7-8 → `runs/table2_*`;
 //! 4. Table III (ablation) → `runs/table3_*`;
 //! 5. stability: the paper's three magnitudes, the random screening and its closed-loop
@@ -209,7 +210,7 @@ pub(crate) struct Ctx {
     pub out: PathBuf,
     /// `out/runs`.
     pub runs: PathBuf,
-    /// `out/model.json` (t_r = 2, the paper's model).
+    /// `out/model.json`: softctl's default model (t_r chosen from the data).
     pub model: PathBuf,
     /// The plant of every stage.
     pub plant: PlantArgs,
@@ -362,7 +363,7 @@ pub fn run(args: Args) -> Result<()> {
         model: args.out.join("model.json"),
         out: args.out.clone(),
         jobs: crate::stability::jobs_for(&args.plant),
-        ground_truth: args.plant.plant == "sim",
+        ground_truth: args.plant.plant == "sim" || args.plant.plant.starts_with("zoo:"),
         plant: args.plant.clone(),
         plan,
         seeds,
@@ -417,22 +418,18 @@ pub fn run(args: Args) -> Result<()> {
     let beyond = if ctx.plan.quick {
         None
     } else {
-        let units = if ctx.ground_truth { 4 } else { 0 };
+        // the robustness over fabricated units is `softctl robustness` (docs/robustness.md):
+        // with the zoo beside the default unit this section stays within the run's minute
+        let units = 0;
         // a failure here is a 'Not run' section, not a lost report
         Some(
-            crate::beyond::beyond(
-                &ctx.model,
-                &ctx.out.join("stability").join("model_tr5.json"),
-                &ctx.plant,
-                &ctx.runs,
-                units,
-            )
-            .unwrap_or_else(|e| {
-                (
-                    format!("Not run: {e:#}\n"),
-                    serde_json::json!({ "error": format!("{e:#}") }),
-                )
-            }),
+            crate::beyond::beyond(&ctx.model, &ctx.plant, &ctx.runs, Some(300.0), units)
+                .unwrap_or_else(|e| {
+                    (
+                        format!("Not run: {e:#}\n"),
+                        serde_json::json!({ "error": format!("{e:#}") }),
+                    )
+                }),
         )
     };
     stages.finish(name, bar, t);
@@ -753,7 +750,7 @@ fn differences(
         let oscillating = m.majority == Some(softctl_core::validation::Observed::Oscillating);
         let _ = writeln!(
             b,
-            "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and their runs were {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while t_r = 5 sees more of it and errs to the safe side (docs/stability.md). {}",
+            "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and their runs were {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while the history softctl chooses from the data sees more of it and errs to the safe side (docs/stability.md). {}",
             if oscillating {
                 "marginal, as in the paper"
             } else {
@@ -812,7 +809,7 @@ fn differences(
     // 5. gains and the feedback map
     let _ = writeln!(
         b,
-        "- **Gains and feedback map.** The paper ran K_P = 2, K_I = 5 with M = C S_z B S_u⁻¹ taken literally. On the simulator that literal M is about 100× smaller than the static map's pressure-to-tip Jacobian, so M⁺ saturates every command (column \"literal `paper` map\" of Table II); softctl's default M is that Jacobian at the feedforward pressure (docs/feedback.md), and its default gains K_P = 2, K_I = 10 are the pair of least predicted ρ(A_aug) (docs/stability.md). The paper's gains are run beside them (column \"paper's gains (2, 5)\")."
+        "- **Gains and feedback map.** The paper ran K_P = 2, K_I = 5 with M = C S_z B S_u⁻¹ taken literally. On the simulator that literal M is about 100× smaller than the static map's pressure-to-tip Jacobian, so M⁺ saturates every command (column \"literal `paper` map\" of Table II); softctl's default M is that Jacobian at the feedforward pressure (docs/feedback.md), and its default gains are chosen on the learned model by `softctl identify` (least worst ratio to each task's best predicted RMSE, predicted stable with a ×1.5 gain margin) and refined on the model for each trajectory (docs/stability.md). The paper's gains are run beside them (column \"paper's gains (2, 5)\")."
     );
     // 6. the static map's z axis
     let z = |d: &str| ident.file.report.static_rmse.get(d).map(|e| e.z);

@@ -1,6 +1,7 @@
 //! Stage 5 of `reproduce`: the stability analysis of Section IV-C validated in closed loop —
 //! the paper's three representative magnitudes (Fig. 11), a random screening with its
-//! confusion matrix, and what a longer residual history (t_r = 5) changes. Files in
+//! confusion matrix, and what softctl's default residual history (chosen from the data)
+//! changes against the paper's t_r = 2. Files in
 //! `stability/`: `screening.csv`, `screening.json`, `rho_map.svg`, `fig11_*.svg`.
 
 use std::fmt::Write as _;
@@ -46,7 +47,7 @@ pub struct Magnitude {
     pub predicted: String,
     /// ρ(A_aug) range with the default map, t_r = 2.
     pub rho_range: String,
-    /// The same with t_r = 5.
+    /// The same with the default model (t_r chosen from the data).
     pub rho_range_long: String,
     /// What the runs did, e.g. "9 converging, 0 oscillating, 1 diverging".
     pub observed: String,
@@ -58,7 +59,7 @@ pub struct Magnitude {
     pub rho_range_paper_map: String,
     /// What the runs with the literal map did.
     pub observed_paper_map: String,
-    /// The sets, for summary.json: default, t_r = 5, literal map.
+    /// The sets, for summary.json: t_r = 2, the default model, literal map.
     pub sets: [Vec<Screened>; 3],
 }
 
@@ -69,11 +70,11 @@ pub struct StabilityResult {
     pub magnitudes: Vec<Magnitude>,
     /// The random screening with t_r = 2, validated.
     pub screened: Vec<Screened>,
-    /// The same sets predicted with t_r = 5 (observations copied).
+    /// The same sets predicted with the default model (observations copied).
     pub screened_long: Vec<Screened>,
     /// Confusion matrix, t_r = 2.
     pub confusion: Confusion,
-    /// Confusion matrix, t_r = 5.
+    /// Confusion matrix, the default model.
     pub confusion_long: Confusion,
 }
 
@@ -129,8 +130,10 @@ fn predicted(v: &[Screened]) -> String {
 
 /// Stage 5.
 pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<StabilityResult> {
-    let (_, model) = crate::model_io::read_model(&ctx.model)?;
-    let (_, long) = crate::model_io::read_model(&ident.long_path)?;
+    // the paper's analysis is on its t_r = 2 model; the default model (t_r from the data)
+    // predicts the same runs beside it
+    let (_, model) = crate::model_io::read_model(&ident.paper_path)?;
+    let (_, long) = crate::model_io::read_model(&ctx.model)?;
     let points = screen_mod::operating_points(&model, None)?;
     let points_long = screen_mod::operating_points(&long, None)?;
     let dir = ctx.out.join("stability");
@@ -147,7 +150,8 @@ pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<Stability
         SPREAD,
         ctx.seeds.screening_draw,
     );
-    let mut screened = screen_mod::screen(&model, FeedbackMap::Jacobian, &points, &sets, BAND)?;
+    let mut screened =
+        screen_mod::screen(&model, FeedbackMap::Jacobian, &points, &sets, BAND, false)?;
     let histories = validate(
         &mut screened,
         FeedbackMap::Jacobian,
@@ -155,8 +159,14 @@ pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<Stability
     )?;
     let confusion = Confusion::of(&screened);
     screen_mod::write_results(&dir, &screened, Some(&histories), &confusion)?;
-    let mut screened_long =
-        screen_mod::screen(&long, FeedbackMap::Jacobian, &points_long, &sets, BAND)?;
+    let mut screened_long = screen_mod::screen(
+        &long,
+        FeedbackMap::Jacobian,
+        &points_long,
+        &sets,
+        BAND,
+        false,
+    )?;
     for (l, s) in screened_long.iter_mut().zip(&screened) {
         l.observed = s.observed;
     }
@@ -172,10 +182,17 @@ pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<Stability
             SPREAD,
             ctx.seeds.magnitude_draws[i],
         );
-        let mut a = screen_mod::screen(&model, FeedbackMap::Jacobian, &points, &sets, BAND)?;
+        let mut a = screen_mod::screen(&model, FeedbackMap::Jacobian, &points, &sets, BAND, false)?;
         validate(&mut a, FeedbackMap::Jacobian, ctx.seeds.magnitude_noise[i])?;
-        let b = screen_mod::screen(&long, FeedbackMap::Jacobian, &points_long, &sets, BAND)?;
-        let mut c = screen_mod::screen(&model, FeedbackMap::Paper, &points, &sets, BAND)?;
+        let b = screen_mod::screen(
+            &long,
+            FeedbackMap::Jacobian,
+            &points_long,
+            &sets,
+            BAND,
+            false,
+        )?;
+        let mut c = screen_mod::screen(&model, FeedbackMap::Paper, &points, &sets, BAND, false)?;
         validate(
             &mut c,
             FeedbackMap::Paper,
@@ -231,7 +248,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
             "ρ(A_aug), t_r = 2",
             "ours: observed",
             "vs paper",
-            "ρ, t_r = 5",
+            "ρ, default t_r",
             "ρ, literal `paper` map",
             "observed with it",
         ],
@@ -317,7 +334,11 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
     );
     for (name, v, c) in [
         ("t_r = 2 (paper)", &r.screened, &r.confusion),
-        ("t_r = 5", &r.screened_long, &r.confusion_long),
+        (
+            "default (t_r from the data)",
+            &r.screened_long,
+            &r.confusion_long,
+        ),
     ] {
         t.row([
             name.into(),
@@ -337,7 +358,7 @@ pub fn sections(ctx: &Ctx, r: &StabilityResult) -> Vec<Section> {
     let _ = writeln!(b, "{t}");
     let _ = writeln!(
         b,
-        "Where the model errs (on the full run of the default unit, docs/stability.md): with the paper's t_r = 2 it places the boundary about half a K_P unit too high at large K_I (sets predicted stable that oscillate); t_r = 5 captures more of the actuator's delay chain (tube, valve, one frame of camera latency) and errs the other way, conservatively. Most sets with ρ within {BAND} of 1 are low-K_I sets whose slowest mode is the integrator's, and they converge.\n"
+        "Where the model errs (docs/stability.md): with the paper's t_r = 2 it places the boundary too high at large K_I on the default unit (sets predicted stable that oscillate), and on plants with a longer delay chain (the zoo's dead-time and moved-frame plants) it calls up to a third of the sets it predicts stable wrongly; the history softctl chooses from the data by cross-validated prediction sees more of the delay and errs to the safe side. Sets with ρ within {BAND} of 1 whose modes there are slow real ones (an integrator settling) are predicted stable: they converge.\n"
     );
     let _ = writeln!(
         b,
@@ -364,25 +385,25 @@ pub fn json(r: &StabilityResult) -> serde_json::Value {
     json!({
         "screened": r.screened.len(),
         "predicted": predicted(&r.screened),
-        "predicted_tr5": predicted(&r.screened_long),
+        "predicted_default_model": predicted(&r.screened_long),
         "confusion": r.confusion,
         "agreement": r.confusion.agreement(),
-        "confusion_tr5": r.confusion_long,
-        "agreement_tr5": r.confusion_long.agreement(),
+        "confusion_default_model": r.confusion_long,
+        "agreement_default_model": r.confusion_long.agreement(),
         "paper_magnitudes": r.magnitudes.iter().map(|m| json!({
             "kp": m.kp,
             "ki": m.ki,
             "paper": m.paper,
             "predicted": m.predicted,
             "rho_range": m.rho_range,
-            "rho_range_tr5": m.rho_range_long,
+            "rho_range_default_model": m.rho_range_long,
             "observed": m.observed,
             "majority_observed": m.majority,
             "same_as_paper": m.same_as_paper,
             "rho_range_paper_map": m.rho_range_paper_map,
             "observed_paper_map": m.observed_paper_map,
             "default": m.sets[0],
-            "default_tr5": m.sets[1],
+            "default_model": m.sets[1],
             "paper_map": m.sets[2],
         })).collect::<Vec<_>>(),
     })

@@ -76,6 +76,20 @@ struct Measured {
     note: Option<String>,
 }
 
+/// The diagonal of the model's stored gains (K_P, K_I), for the report's text ("?" when
+/// the model file cannot be read here).
+pub(crate) fn model_gains(ctx: &Ctx) -> (String, String) {
+    match crate::model_io::read_model(&ctx.model) {
+        Ok((_, m)) => m.gains.map_or(("?".into(), "?".into()), |g| {
+            (
+                format!("{:.2}", g.k_p.diagonal().mean()),
+                format!("{:.2}", g.k_i.diagonal().mean()),
+            )
+        }),
+        Err(_) => ("?".into(), "?".into()),
+    }
+}
+
 fn row_args(
     ctx: &Ctx,
     name: &str,
@@ -346,15 +360,15 @@ pub fn table2_section(ctx: &Ctx, rows: &[Table2Row]) -> Section {
     let mut b = String::new();
     let _ = writeln!(
         b,
-        "RMSE of ‖p_ref − p‖ (mm) over the tracked part of each run, {trials} (noise seeds {}), FF+FB with softctl's default feedback map (the static map's Jacobian, docs/feedback.md) and gains K_P = {}, K_I = {} (least predicted ρ(A_aug), docs/stability.md). Δ on the RMSE. Beside it, the same rows with the paper's gains K_P = 2, K_I = 5 and with the literal map M = C S_z B S_u⁻¹.\n",
+        "RMSE of ‖p_ref − p‖ (mm) over the tracked part of each run, {trials} (noise seeds {}), FF+FB with softctl's default feedback map (the static map's Jacobian, docs/feedback.md) and softctl's default gains: those `softctl identify` chose on the learned model (K_P = {}, K_I = {}), refined on the model for each row's trajectory within the same margins (each run's gains are in its summary.json; docs/stability.md). Δ on the RMSE. Beside it, the same rows with the paper's gains K_P = 2, K_I = 5 and with the literal map M = C S_z B S_u⁻¹.\n",
         ctx.seeds
             .trials
             .iter()
             .map(|s| s.to_string())
             .collect::<Vec<_>>()
             .join(", "),
-        softctl_core::feedback::DEFAULT_KP,
-        softctl_core::feedback::DEFAULT_KI
+        model_gains(ctx).0,
+        model_gains(ctx).1
     );
     let mut t = Table::new(
         &[
