@@ -168,6 +168,8 @@ impl StaticError {
 pub struct LearnedPlant {
     model: LearnedModel,
     static_error: Option<StaticError>,
+    /// Measurement noise: σ per axis (mm) and its stream.
+    noise: Option<(f64, ChaCha8Rng)>,
     z: DVector<f64>,
     y: Vector3<f64>,
     t: f64,
@@ -209,10 +211,22 @@ impl LearnedPlant {
             },
             model: model.clone(),
             static_error,
+            noise: None,
             z,
             y,
             t: 0.0,
         }
+    }
+
+    /// The same plant measured with white Gaussian noise of Euclidean RMS `rms` mm
+    /// (σ = rms/√3 per axis), seeded: the controller sees the noise, so gains that amplify
+    /// it pay for it in the predicted RMSE (scored, as on a plant, against the measured
+    /// tip). `ground_truth` stays the noise-free tip.
+    pub fn with_noise(mut self, rms: f64, seed: u64) -> Self {
+        if rms.is_finite() && rms > 0.0 {
+            self.noise = Some((rms / 3f64.sqrt(), ChaCha8Rng::seed_from_u64(seed)));
+        }
+        self
     }
 
     /// The plant's equilibrium at pressure `p`: f(P), plus s(P) when it has the static
@@ -264,9 +278,19 @@ impl Plant for LearnedPlant {
         if !self.y.iter().all(|v| v.is_finite()) {
             return Err(PlantError::Fault("the learned model diverged".into()));
         }
+        let tip = match &mut self.noise {
+            Some((sigma, rng)) => {
+                let n = Vector3::from_fn(|_, _| {
+                    let v: f64 = StandardNormal.sample(rng);
+                    *sigma * v
+                });
+                self.y + n
+            }
+            None => self.y,
+        };
         Ok(Measurement {
             t: self.t,
-            tip: Some(self.y),
+            tip: Some(tip),
             pressure: p,
         })
     }
@@ -343,8 +367,9 @@ pub struct TuneSettings {
     pub seed: u64,
     /// What is minimised.
     pub objective: Objective,
-    /// RMS of the tip measurement noise, mm: added in quadrature to every predicted RMSE
-    /// by [`Objective::WorstRatio`] (a measured RMSE cannot go below it).
+    /// RMS (Euclidean) of the tip measurement noise, mm, the predicted loop is measured with
+    /// ([`LearnedPlant::with_noise`]): gains that amplify the noise pay for it, and a
+    /// predicted RMSE has the measured RMSE's floor.
     pub noise: f64,
 }
 
@@ -386,9 +411,8 @@ pub enum Objective {
     /// The RMS of the tasks' predicted RMSEs.
     Rms,
     /// The worst ratio of a task's predicted RMSE to the best any admissible grid
-    /// candidate predicts for that task, each with the measurement noise added in
-    /// quadrature (`TuneSettings::noise`): gains that are nowhere far from the best,
-    /// rather than best on the hardest task alone.
+    /// candidate predicts for that task: gains that are nowhere far from the best, rather
+    /// than best on the hardest task alone.
     WorstRatio,
 }
 
@@ -446,7 +470,7 @@ pub fn tune(
             }
         }
         let per = if stable && rho_scaled < 1.0 {
-            per_task(model, static_error.as_ref(), &prepared, g)
+            per_task(model, static_error.as_ref(), settings.noise, &prepared, g)
         } else {
             Vec::new()
         };
@@ -468,13 +492,12 @@ pub fn tune(
             grid.push((g, rho, per));
         }
     }
-    let noise2 = settings.noise * settings.noise;
-    let with_noise = |v: f64| (v * v + noise2).sqrt();
+    // the predicted RMSEs include the measurement noise the loop was simulated with
     let mut best_per_task = vec![f64::INFINITY; tasks.len()];
     for (_, _, per) in &grid {
         for (b, v) in best_per_task.iter_mut().zip(per) {
             if v.is_finite() {
-                *b = b.min(with_noise(*v));
+                *b = b.min(*v);
             }
         }
     }
@@ -487,7 +510,7 @@ pub fn tune(
             Objective::WorstRatio => per
                 .iter()
                 .zip(&best_per_task)
-                .map(|(v, b)| with_noise(*v) / b)
+                .map(|(v, b)| v / b)
                 .fold(0.0, f64::max),
         }
     };
@@ -503,7 +526,13 @@ pub fn tune(
     };
     let (rho0, per0) = evaluate(start)?;
     let start_score = Scored {
-        predicted_rmse: rms(&per_task(model, static_error.as_ref(), &prepared, start)),
+        predicted_rmse: rms(&per_task(
+            model,
+            static_error.as_ref(),
+            settings.noise,
+            &prepared,
+            start,
+        )),
         ..scored(start, rho0, &per0)
     };
     let mut best = scored(start, rho0, &per0);
@@ -569,7 +598,13 @@ pub fn tune(
             }
         }
     }
-    let per = per_task(model, static_error.as_ref(), &prepared, &best.gains);
+    let per = per_task(
+        model,
+        static_error.as_ref(),
+        settings.noise,
+        &prepared,
+        &best.gains,
+    );
     Ok(TuneResult {
         per_task: tasks.iter().map(|t| t.name.clone()).zip(per).collect(),
         best,
@@ -811,6 +846,9 @@ pub fn refine_for_task(
 ) -> Result<(Gains, f64), EigenError> {
     let mut settings = *settings;
     settings.objective = Objective::Rms;
+    if settings.noise == 0.0 {
+        settings.noise = model.noise.unwrap_or(0.0);
+    }
     let tasks = std::slice::from_ref(task);
     let points = operating_points(model, tasks);
     let result = tune(model, &points, tasks, start, &settings)?;
@@ -930,7 +968,7 @@ pub fn predict(model: &LearnedModel, tasks: &[TuneTask], gains: &Gains) -> Vec<f
         .iter()
         .map(|t| {
             let ff = Precomputed::new(&model.map, &t.references, OfflineInverter::default());
-            predicted_rmse(model, s.as_ref(), t, ff, gains)
+            predicted_rmse(model, s.as_ref(), model.noise.unwrap_or(0.0), t, ff, gains)
         })
         .collect()
 }
@@ -939,12 +977,13 @@ pub fn predict(model: &LearnedModel, tasks: &[TuneTask], gains: &Gains) -> Vec<f
 fn per_task(
     model: &LearnedModel,
     s: Option<&StaticError>,
+    noise: f64,
     tasks: &[Prepared],
     gains: &Gains,
 ) -> Vec<f64> {
     tasks
         .iter()
-        .map(|t| predicted_rmse(model, s, &t.task, t.ff.clone(), gains))
+        .map(|t| predicted_rmse(model, s, noise, &t.task, t.ff.clone(), gains))
         .collect()
 }
 
@@ -953,14 +992,17 @@ fn per_task(
 fn predicted_rmse(
     model: &LearnedModel,
     static_error: Option<&StaticError>,
+    noise: f64,
     task: &TuneTask,
     ff: Precomputed<OfflineInverter>,
     gains: &Gains,
 ) -> f64 {
-    let mut plant = match static_error {
+    let plant = match static_error {
         Some(s) => LearnedPlant::with_static_error(model, s, 5.0),
         None => LearnedPlant::new(model, 5.0),
     };
+    // the same noise stream for every candidate: their differences are the gains'
+    let mut plant = plant.with_noise(noise, 1);
     let mut c = Controller::new(
         ControllerConfig {
             gains: *gains,
