@@ -19,8 +19,9 @@
 //!
 //! It trips (the closed loop then vents the plant and logs the reason) when
 //! - **divergence**: ‖e‖ > `bound` = 0.6 `L` for 0.2 s (60 mm on the paper's actuator), or
-//! - **oscillation**: `s_e > max(floor, κ s_r)` for 1 s without a break, with
-//!   `floor = max(0.05 L, 4 σ̂)` and `κ = 2`. A stable loop's fast error is the reference's
+//! - **oscillation**: `s_e > max(floor, κ s_r)` and not decaying (`s_e` at least 0.7 of its
+//!   value one window earlier) for 1 s without a break, with `floor = max(0.07 L, 4 σ̂)`
+//!   and `κ = 2`. A stable loop's fast error is the reference's
 //!   fast part filtered by the loop; its gain above `f_c` stays below κ for the smooth
 //!   references of the paper (measured on every zoo plant, docs/stability.md). An unstable
 //!   loop's is its own.
@@ -117,7 +118,7 @@ pub struct GuardSettings {
     pub bound: f64,
     /// How long the error must stay above it, s.
     pub hold: f64,
-    /// Oscillation floor from the workspace, mm (`0.05 L`).
+    /// Oscillation floor from the workspace, mm (`0.07 L`).
     pub floor: f64,
     /// Multiple of the measurement noise in the floor.
     pub noise_factor: f64,
@@ -129,20 +130,30 @@ pub struct GuardSettings {
     pub window: f64,
     /// How long the oscillation must last, s.
     pub persist: f64,
+    /// An oscillation trips only while its RMS is at least this fraction of the RMS one
+    /// window earlier: a stable loop's transient (pulling in from rest, ringing after a
+    /// step) decays, a self-sustained oscillation does not.
+    pub decay: f64,
 }
 
 impl GuardSettings {
-    /// The settings for a workspace of mean lateral semi-axis `scale` mm (module docs).
+    /// The settings for a workspace of mean lateral semi-axis `scale` mm (module docs). The
+    /// floor (0.07 L, 7.1 mm on the paper's actuator) and the decay test were set on the
+    /// 200-set validation of the default unit (tests/guard_stops_diverging_sets_no_later.rs):
+    /// every set the old 8 mm guard stopped is stopped at the same period or earlier (79 of
+    /// 107 earlier), and of the sets that converge one in 200 is stopped, for the ringing of
+    /// its start-up transient.
     pub fn for_scale(scale: f64) -> Self {
         Self {
             bound: 0.6 * scale,
             hold: 0.2,
-            floor: 0.05 * scale,
+            floor: 0.07 * scale,
             noise_factor: 4.0,
             reference_factor: 2.0,
             cutoff: 1.0,
             window: 1.0,
             persist: 1.0,
+            decay: 0.7,
         }
     }
 }
@@ -162,6 +173,8 @@ pub struct DivergenceGuard {
     second: Window,
     history: [Option<Vector3<f64>>; 2],
     noise_var: Option<f64>,
+    /// The RMS of the fast error over the last window, one entry per sample.
+    rms_history: VecDeque<f64>,
 }
 
 impl DivergenceGuard {
@@ -191,6 +204,7 @@ impl DivergenceGuard {
             second: Window::new(w),
             history: [None; 2],
             noise_var: None,
+            rms_history: VecDeque::with_capacity(w + 1),
         }
     }
 
@@ -254,7 +268,15 @@ impl Guard for DivergenceGuard {
         }
         let rms = self.fast_e.mean().sqrt();
         let limit = self.limit();
-        if rms > limit {
+        // the RMS one window earlier (none yet: not decaying)
+        let earlier = if self.rms_history.len() == self.fast_e.n {
+            self.rms_history.pop_front()
+        } else {
+            None
+        };
+        self.rms_history.push_back(rms);
+        let sustained = earlier.is_none_or(|r| rms >= self.settings.decay * r);
+        if rms > limit && sustained {
             self.oscillating += 1;
         } else {
             self.oscillating = 0;
