@@ -11,7 +11,8 @@ use rand_distr::StandardNormal;
 
 use crate::params::Mocap;
 
-/// Frame period of the cameras, s.
+/// Frame period of the cameras, s (SIMULATOR.md §4: 50 Hz). [`MocapRig::with_frame_period`]
+/// runs them at another rate (a Motive stream at 120 Hz in `softctl rig-sim --rate 120`).
 pub const FRAME_PERIOD: f64 = 0.02;
 
 /// One camera frame as the cameras saw it: the noisy markers in the base frame, m, which
@@ -47,8 +48,17 @@ pub struct MocapRig {
 
 impl MocapRig {
     /// Builds the rig from the mocap parameters: markers 120° apart at radius `r_marker`
-    /// (marker 1 on +X), tip markers `tip_marker_height` above the tip plate.
+    /// (marker 1 on +X), tip markers `tip_marker_height` above the tip plate; cameras at
+    /// [`FRAME_PERIOD`].
     pub fn new(p: &Mocap) -> Self {
+        Self::with_frame_period(p, FRAME_PERIOD)
+    }
+
+    /// As [`MocapRig::new`] with cameras exposing every `period` s. The dropout
+    /// probability is per marker and frame (SIMULATOR.md §4); the occlusion bursts are
+    /// specified in seconds (`occ_rate` per s, mean length `occ_len` s), so their per-frame
+    /// start and stop probabilities scale with the period.
+    pub fn with_frame_period(p: &Mocap, period: f64) -> Self {
         let at = |k: usize, z: f64, err: &[f64; 3]| {
             let a = (120.0 * k as f64).to_radians();
             Vector3::new(
@@ -62,8 +72,8 @@ impl MocapRig {
             tip: std::array::from_fn(|k| at(k, p.tip_marker_height, &p.tip_marker_error[k])),
             sigma: p.sigma,
             drop: p.drop,
-            p_start: p.occ_rate * FRAME_PERIOD,
-            p_stop: (FRAME_PERIOD / p.occ_len).min(1.0),
+            p_start: p.occ_rate * period,
+            p_stop: (period / p.occ_len).min(1.0),
             occluded: [false; 3],
         }
     }
@@ -194,6 +204,34 @@ mod tests {
             (valid - expect).abs() < 0.002,
             "valid {valid} expected {expect}"
         );
+    }
+
+    #[test]
+    fn occlusion_bursts_last_the_same_seconds_at_any_frame_rate() {
+        // a burst every 2 s of mean 100 ms per marker: duty ≈ 0.1 / 2.1, bursts ≈ 0.1 s long
+        let mut p = SimParams::default().mocap;
+        p.drop = 0.0;
+        p.occ_rate = 0.5;
+        let (tip, r) = (Vector3::new(0.0, 0.0, 0.2), Matrix3::identity());
+        for hz in [50.0, 120.0] {
+            let mut rig = MocapRig::with_frame_period(&p, 1.0 / hz);
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let n = (20_000.0 * hz) as usize;
+            let (mut occluded, mut bursts, mut was) = (0usize, 0usize, false);
+            for _ in 0..n {
+                let now = rig.expose_markers(&tip, &r, &mut rng).occluded[0];
+                occluded += usize::from(now);
+                bursts += usize::from(now && !was);
+                was = now;
+            }
+            let duty = occluded as f64 / n as f64;
+            let length = occluded as f64 / hz / bursts as f64;
+            assert!((duty - 0.1 / 2.1).abs() < 0.006, "{hz} Hz: duty {duty}");
+            assert!(
+                (length - 0.1).abs() < 0.012,
+                "{hz} Hz: bursts of {length} s"
+            );
+        }
     }
 
     #[test]

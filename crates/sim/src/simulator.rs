@@ -8,6 +8,12 @@
 //! *delivered* camera frame. Cameras expose at every `t_k`; a frame is delivered
 //! `latency` (8 ms) later, so with the default latency the frame seen at `t_{k+1}` is the
 //! one exposed at `t_k` (zero-order hold of the latest delivered sample, SIMULATOR.md §4).
+//!
+//! The cameras may run at another rate than the 50 Hz plant
+//! ([`Simulator::with_camera_period`], e.g. a Motive stream at 120 Hz for
+//! `softctl rig-sim --rate 120`): frame n is exposed at the first 1 ms step at or after
+//! `n · period` and stamped with `n · period` (a camera's exposure clock is exact; the
+//! state it sees is at most one inner step later).
 
 use std::collections::VecDeque;
 
@@ -18,7 +24,7 @@ use rand_distr::{Distribution, StandardNormal};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 use crate::dynamics::{Model, N_STATE, P, Q, State};
-use crate::mocap::{Exposure, MocapRig};
+use crate::mocap::{Exposure, FRAME_PERIOD, MocapRig};
 use crate::params::{InvalidParam, P_ATM, SimParams};
 
 /// Integration step and inner-loop period, s.
@@ -36,9 +42,10 @@ pub const DEFAULT_PREROLL: f64 = 5.0;
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct MarkerFrame {
     /// Frame number: camera frames since the simulator started (the pre-roll included),
-    /// one every 20 ms.
+    /// one every camera period (20 ms by default).
     pub number: u64,
-    /// Exposure time, s since t = 0 (negative in the pre-roll).
+    /// Exposure time, s since t = 0 (negative in the pre-roll): the frame number times the
+    /// camera period, less the pre-roll.
     pub t: f64,
     /// Base markers β1, β2, β3 with noise, mm.
     pub base: [Vector3<f64>; 3],
@@ -122,6 +129,10 @@ pub struct Simulator {
     /// Inner step at which t = 0.
     k0: u64,
     rig: MocapRig,
+    /// Camera frame period, s.
+    camera_period: f64,
+    /// Number of the next frame to expose.
+    next_frame: u64,
     latency_steps: u64,
     /// Frames on their way: (delivery step, the frame, noise-free tip of the same exposure).
     in_flight: VecDeque<(u64, MarkerFrame, Vector3<f64>)>,
@@ -142,7 +153,48 @@ impl Simulator {
     /// As [`Simulator::new`] with an explicit pre-roll, s (0: start straight and
     /// unpressurised at q = 0, as the prototype does).
     pub fn with_preroll(params: SimParams, seed: u64, preroll: f64) -> Result<Self, InvalidParam> {
+        Self::build(params, seed, preroll, FRAME_PERIOD)
+    }
+
+    /// As [`Simulator::new`] with the cameras exposing every `period` s instead of
+    /// [`FRAME_PERIOD`] (module docs), in [2 ms, 1 s]; the plant's own period stays
+    /// 20 ms (a [`Plant::step`] returns the latest delivered frame). A rig emulator streams
+    /// these frames ([`Simulator::markers`]).
+    ///
+    /// ```
+    /// use softctl_sim::{SimParams, Simulator};
+    /// let mut sim = Simulator::with_camera_period(SimParams::default(), 1, 1.0 / 120.0)?;
+    /// let first = *sim.markers();
+    /// for _ in 0..100 {
+    ///     sim.step_inner_kpa([0.0; 3]); // 100 ms
+    /// }
+    /// let m = sim.markers();
+    /// assert_eq!(m.number - first.number, 12);
+    /// assert!((m.t - first.t - 0.1).abs() < 1e-9);
+    /// # Ok::<(), softctl_sim::InvalidParam>(())
+    /// ```
+    pub fn with_camera_period(
+        params: SimParams,
+        seed: u64,
+        period: f64,
+    ) -> Result<Self, InvalidParam> {
+        Self::build(params, seed, DEFAULT_PREROLL, period)
+    }
+
+    fn build(
+        params: SimParams,
+        seed: u64,
+        preroll: f64,
+        camera_period: f64,
+    ) -> Result<Self, InvalidParam> {
         params.validate()?;
+        if !(camera_period.is_finite() && (2.0 * H..=1.0).contains(&camera_period)) {
+            return Err(InvalidParam {
+                name: "camera_period".into(),
+                value: camera_period,
+                reason: "must be in [0.002, 1] s",
+            });
+        }
         if !(preroll.is_finite() && preroll >= 0.0) {
             return Err(InvalidParam {
                 name: "preroll".into(),
@@ -153,7 +205,7 @@ impl Simulator {
         let model = Model::new(&params, H);
         let x = model.rest_state();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let rig = MocapRig::new(&params.mocap);
+        let rig = MocapRig::with_frame_period(&params.mocap, camera_period);
         let mut sim = Self {
             alpha_v: 1.0 - (-H / params.pneumatics.tau_v).exp(),
             spool_line: DelayLine::new(model.n_delay, [0.0; 3]),
@@ -182,6 +234,8 @@ impl Simulator {
             },
             rng: ChaCha8Rng::seed_from_u64(0),
             rig,
+            camera_period,
+            next_frame: 0,
             model,
             params,
         };
@@ -193,6 +247,7 @@ impl Simulator {
         sim.k0 = preroll_steps;
         // a frame of the initial pose, as if the cameras had been running before t = 0
         let (frame, truth) = sim.expose();
+        sim.next_frame = 1;
         sim.delivered = frame.tip;
         sim.delivered_truth = truth;
         sim.delivered_markers = frame;
@@ -312,8 +367,9 @@ impl Simulator {
         let mut rng = std::mem::replace(&mut self.rng, ChaCha8Rng::seed_from_u64(0));
         self.reading = self.sense(&mut rng);
         self.rng = rng;
-        if self.k % STEPS_PER_SAMPLE == 0 {
+        if self.k >= self.exposure_step(self.next_frame) {
             let (frame, truth) = self.expose();
+            self.next_frame += 1;
             self.in_flight
                 .push_back((self.k + self.latency_steps, frame, truth));
         }
@@ -335,16 +391,26 @@ impl Simulator {
         })
     }
 
-    /// One camera frame: its markers and measured tip (or a dropout), and the noise-free
-    /// tip of the same exposure, mm.
+    /// The camera period, s ([`FRAME_PERIOD`] unless [`Simulator::with_camera_period`]).
+    pub fn camera_period(&self) -> f64 {
+        self.camera_period
+    }
+
+    /// The inner step at which frame `n` is exposed: the first at or after `n · period`
+    /// (the tolerance keeps 20 ms frames on every 20th step despite rounding).
+    fn exposure_step(&self, n: u64) -> u64 {
+        (n as f64 * self.camera_period / H - 1e-6).ceil() as u64
+    }
+
+    /// Camera frame `next_frame`: its markers and measured tip (or a dropout), and the
+    /// noise-free tip of the same exposure, mm.
     fn expose(&mut self) -> (MarkerFrame, Vector3<f64>) {
         let (p, r) = self.model.geometry.tip_pose(&self.configuration());
         let truth = self.rig.ideal(&p, &r) * 1e3;
         let e = self.rig.expose_markers(&p, &r, &mut self.rng);
-        (
-            MarkerFrame::new(self.k / STEPS_PER_SAMPLE, self.time(), &e),
-            truth,
-        )
+        let n = self.next_frame;
+        let t = n as f64 * self.camera_period - self.k0 as f64 * H;
+        (MarkerFrame::new(n, t, &e), truth)
     }
 
     fn deliver(&mut self) {

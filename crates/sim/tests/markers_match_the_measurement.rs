@@ -1,6 +1,7 @@
 //! `Simulator::markers()`: the raw markers behind each measurement. A rig emulator streams
 //! them as motion capture, so they must give back exactly the simulator's own tip, mark
-//! exactly the frames it drops, and arrive one frame per 20 ms on either stepping path.
+//! exactly the frames it drops, and arrive one frame per 20 ms on either stepping path (or
+//! one per camera period at another rate).
 
 use approx::assert_relative_eq;
 use nalgebra::Vector3;
@@ -83,4 +84,45 @@ fn frame_times_count_from_t0() {
     assert_eq!(f.number, 5000 / 20 - 1);
     let rest = sim.info().initial.tip.unwrap();
     assert_relative_eq!(tip_of(f), rest, epsilon = 1e-9);
+}
+
+#[test]
+fn cameras_at_120_hz_stream_every_period_stamped_exactly() {
+    // a Motive stream at 120 Hz (rig-sim --rate 120): frames numbered in order, stamped
+    // n/120 s, each delivered 8 ms after the 1 ms step that exposed it (8 or 9 ms apart)
+    let period = 1.0 / 120.0;
+    let mut sim = Simulator::with_camera_period(SimParams::unit(2), 4, period).unwrap();
+    assert_relative_eq!(sim.camera_period(), period);
+    let first = *sim.markers();
+    assert!(first.t < 0.0 && first.t > -period - 0.009, "{}", first.t);
+    let p = [100.0, 30.0, 0.0];
+    let mut frames = vec![first];
+    let mut arrivals = Vec::new();
+    for ms in 1..=1200 {
+        sim.step_inner_kpa(p);
+        let f = *sim.markers();
+        if f.number != frames.last().unwrap().number {
+            frames.push(f);
+            arrivals.push(ms);
+        }
+    }
+    assert_eq!(frames.len(), 1 + 144, "1.2 s at 120 Hz");
+    for w in frames.windows(2) {
+        assert_eq!(w[1].number, w[0].number + 1);
+        assert_relative_eq!(w[1].t - w[0].t, period, epsilon = 1e-9);
+    }
+    for (f, ms) in frames[1..].iter().zip(&arrivals) {
+        // delivered at the exposure's step (within 1 ms after n/120) plus 8 ms
+        let late = f64::from(*ms) * 1e-3 - f.t; // t = 0 was at ms 0
+        assert!((0.008 - 1e-9..0.009 + 1e-9).contains(&late), "{late}");
+        if let Some(tip) = f.tip {
+            assert_relative_eq!(tip_of(f), tip, epsilon = 1e-9);
+        }
+    }
+    assert!(
+        arrivals
+            .windows(2)
+            .all(|w| (8..=9).contains(&(w[1] - w[0])))
+    );
+    assert!(Simulator::with_camera_period(SimParams::unit(2), 4, 0.001).is_err());
 }
