@@ -26,6 +26,7 @@
 //! naming the line, quoting it and saying what is wrong, never a panic or a hang.
 
 pub mod exec;
+mod inbox;
 pub mod natnet;
 pub mod protocol;
 pub mod rig;

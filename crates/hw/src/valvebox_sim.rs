@@ -31,6 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use softctl_sim::Simulator;
 
+use crate::inbox::Inbox;
 use crate::valvebox::{
     BoxState, Command, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, Mode, P_MAX_KPA, SeqVerdict,
     SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
@@ -695,7 +696,9 @@ impl ValveBoxServer {
         let now_us = |start: Instant| {
             t0.saturating_add(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX))
         };
-        let mut buf = [0u8; RECV_BUF];
+        // the socket's own timeout sleeps in kernel ticks (8 ms for 1 ms): the clock would
+        // advance in jumps and the frames an observer streams come in bunches
+        let inbox = Inbox::spawn(&self.socket, "valvebox-sim-rx", RECV_BUF)?;
         while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed() < d) {
             let wait = if real_time {
                 let now = now_us(start);
@@ -708,35 +711,22 @@ impl ValveBoxServer {
             } else {
                 Duration::from_millis(20)
             };
-            self.socket.set_read_timeout(Some(wait))?;
-            match self.socket.recv_from(&mut buf) {
-                Ok((n, peer)) => {
-                    if real_time {
-                        self.valvebox.advance_to(now_us(start));
-                    }
-                    self.on_datagram(n.min(RECV_BUF), &buf, peer);
-                    if let Some(o) = self.observer.as_mut() {
-                        o.advanced(&self.valvebox);
-                    }
+            if let Some((datagram, peer)) = inbox.recv_until(Instant::now() + wait)? {
+                if real_time {
+                    self.valvebox.advance_to(now_us(start));
                 }
-                Err(e) => match e.kind() {
-                    // an ICMP error from an earlier send to a peer that has gone
-                    io::ErrorKind::WouldBlock
-                    | io::ErrorKind::TimedOut
-                    | io::ErrorKind::Interrupted
-                    | io::ErrorKind::ConnectionRefused
-                    | io::ErrorKind::ConnectionReset => {}
-                    _ => return Err(e),
-                },
+                self.on_datagram(&datagram, peer);
+                if let Some(o) = self.observer.as_mut() {
+                    o.advanced(&self.valvebox);
+                }
             }
         }
         self.valvebox.vent();
         Ok(self.summary())
     }
 
-    fn on_datagram(&mut self, n: usize, buf: &[u8], peer: SocketAddr) {
+    fn on_datagram(&mut self, datagram: &[u8], peer: SocketAddr) {
         self.summary.received += 1;
-        let datagram = &buf[..n];
         if self.faults.deaf() {
             if let Some(o) = self.observer.as_mut() {
                 o.received(datagram, &self.valvebox, None);

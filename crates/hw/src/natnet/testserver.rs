@@ -20,7 +20,8 @@
 //!
 //! Loopback only by design: it binds 127.0.0.1 by default, and multicast leaves through
 //! the 127.0.0.1 interface with TTL 0 (delivered on this host, never transmitted).
-//! A background thread runs it; [`TestServer::stop`] (or drop) ends it within ~20 ms.
+//! A background thread runs it (and one reads its command socket, `crate::inbox`);
+//! [`TestServer::stop`] (or drop) ends them within ~30 ms.
 
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -28,9 +29,9 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::client::recv_until;
 use super::message::{self, MessageKind};
 use super::{Decoder, EchoResponse, Frame, Message, ModelDef, NatNetError, ServerInfo, Version};
+use crate::inbox::Inbox;
 
 /// Longest the server loop sleeps between checks of the stop flag.
 const POLL: Duration = Duration::from_millis(20);
@@ -307,7 +308,11 @@ impl ServerLoop {
     fn run(mut self, stop: &AtomicBool, stats: &Mutex<TestServerStats>) {
         let start = Instant::now();
         let mut tick: u64 = 0;
-        let mut buf = vec![0u8; 65_536];
+        // the socket's own timeout sleeps in kernel ticks (8 ms for 1 ms): a 1 kHz tick
+        // would go out at 125 Hz, frames in bunches (crate::inbox)
+        let Ok(inbox) = Inbox::spawn(&self.command, "natnet-testserver-rx", 65_536) else {
+            return;
+        };
         while !stop.load(Ordering::Relaxed) {
             let next = start
                 + self
@@ -315,11 +320,11 @@ impl ServerLoop {
                     .saturating_mul(u32::try_from(tick).unwrap_or(u32::MAX));
             let wake = next.min(Instant::now() + POLL);
             // Socket errors end the server (the client then times out, as with a dead Motive).
-            let Ok(got) = recv_until(&self.command, &mut buf, wake) else {
+            let Ok(got) = inbox.recv_until(wake) else {
                 return;
             };
-            if let Some((n, src)) = got {
-                self.answer(buf.get(..n).unwrap_or_default(), src, start, stats);
+            if let Some((datagram, src)) = got {
+                self.answer(&datagram, src, start, stats);
             }
             let mut sent = 0;
             while Instant::now()
