@@ -4,11 +4,12 @@
 //! | end | what | built on |
 //! |---|---|---|
 //! | valve box | set-points in, measured pressures out, over the protocol of `docs/valvebox.md` | [`ValveBoxServer`] (the reference box on the simulator's 1 kHz pneumatics), real time |
-//! | motion capture | a NatNet stream of the simulator's own noisy markers, 50 Hz, real packet layout | [`TestServer`] (NAT_CONNECT, MODELDEF, keep-alive, unicast or multicast) |
+//! | motion capture | a NatNet stream of the simulator's own noisy markers at its camera rate (50 Hz, or e.g. 120 Hz: [`Simulator::with_camera_period`]), real packet layout | [`TestServer`] (NAT_CONNECT, MODELDEF, keep-alive, unicast or multicast) |
 //!
 //! The simulator runs once, inside the valve box: its inner loop advances with the wall
 //! clock, 1 ms at a time, holding the set-points the box applies. Every camera frame it
-//! delivers ([`Simulator::markers`]: exposed every 20 ms, delivered 8 ms later) is turned
+//! delivers ([`Simulator::markers`]: exposed every camera period, 20 ms unless the simulator
+//! was built with another, delivered 8 ms later) is turned
 //! into a NAT_FRAMEOFDATA from the box's thread and sent by the NatNet server's within a
 //! few milliseconds. So a controller that closes the loop through both ends closes it
 //! around the same physics, noise and dropouts as the in-process simulator.
@@ -416,6 +417,8 @@ pub struct RigSim {
     natnet_addr: SocketAddr,
     valvebox_addr: SocketAddr,
     multicast: Option<MulticastConfig>,
+    /// The simulator's camera period, s: the stream's frame period.
+    frame_period: f64,
     counts: Arc<Counts>,
     injected: Arc<Mutex<Injected>>,
 }
@@ -441,6 +444,7 @@ impl RigSim {
     ) -> Result<RigSim, RigSimError> {
         config.validate()?;
         let r_marker = sim.params().mocap.r_marker * 1e3;
+        let frame_period = sim.camera_period();
         let mut server_info = ServerInfo::new("softctl rig-sim", config.natnet_version);
         server_info.application_version = crate::natnet::Version::new(3, 1, 0, 0);
         let clock_hz = server_info.high_res_clock_frequency;
@@ -491,6 +495,7 @@ impl RigSim {
             natnet: Some(natnet),
             valvebox: Some(server),
             multicast: config.multicast,
+            frame_period,
             counts,
             injected,
         })
@@ -507,15 +512,21 @@ impl RigSim {
         self.valvebox_addr
     }
 
+    /// The period of the frames streamed, s (the simulator's camera period).
+    pub fn frame_period(&self) -> f64 {
+        self.frame_period
+    }
+
     /// A rig file for this emulator, with the pressure limit `p_max` (kPa) and every other
-    /// setting at its default: the markers it streams (base 1:1-1:3, tip 2:1-2:3), its
-    /// addresses, unicast or its multicast group.
+    /// setting at its default: `dt` the stream's frame period, the markers it streams (base
+    /// 1:1-1:3, tip 2:1-2:3), its addresses, unicast or its multicast group.
     pub fn rig_config(&self, p_max: f64) -> RigConfig {
         let ip = |a: SocketAddr| match a {
             SocketAddr::V4(v) => *v.ip(),
             SocketAddr::V6(_) => Ipv4Addr::LOCALHOST,
         };
         let mut c = RigConfig::new(ip(self.natnet_addr), self.valvebox_addr, p_max);
+        c.dt = self.frame_period;
         c.natnet.command_port = self.natnet_addr.port();
         if let Some(m) = &self.multicast {
             c.natnet.transport = TransportKind::Multicast;

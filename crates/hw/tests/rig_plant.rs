@@ -95,6 +95,59 @@ fn the_rig_steps_on_the_mocap_clock_and_moves_like_the_simulator() {
 }
 
 #[test]
+fn a_120_hz_rig_steps_every_frame_at_its_own_period() {
+    let _serial = serial();
+    let period = 1.0 / 120.0;
+    let sim = Simulator::with_camera_period(SimParams::unit(0), 7, period).unwrap();
+    let rig = RigSim::start(sim, RigSimConfig::default(), None).unwrap();
+    assert_eq!(rig.frame_period().to_bits(), period.to_bits());
+    let c = quick(&rig);
+    assert_eq!(
+        c.dt.to_bits(),
+        period.to_bits(),
+        "the rig file's dt is the stream's"
+    );
+    let mut plant = RigPlant::open(&c, "rig.toml").unwrap();
+    assert_eq!(plant.info().dt.to_bits(), period.to_bits());
+    assert!((plant.frame_period() - period).abs() < 1e-9);
+    let cmd = kpa([150.0, 0.0, 60.0]);
+    let start = Instant::now();
+    let mut t = vec![plant.info().initial.t];
+    let mut tips = 0;
+    for _ in 0..240 {
+        let m = plant.step(cmd).unwrap();
+        t.push(m.t);
+        tips += usize::from(m.tip.is_some());
+    }
+    let wall = start.elapsed().as_secs_f64();
+    // 240 periods of 8.3 ms on the mocap clock: 2 s, never faster than real time
+    assert!((1.9..10.0).contains(&wall), "{wall} s");
+    let gaps: Vec<f64> = t.windows(2).map(|w| (w[1] - w[0]) / period).collect();
+    // every step one frame later (Motive's timestamps are exact multiples; measured 240 of
+    // 240 on a loaded 2-core machine); under load a frame may be passed over (2 periods),
+    // never a fraction of one
+    assert!(
+        gaps.iter()
+            .all(|g| g.round() >= 1.0 && (g - g.round()).abs() < 1e-6),
+        "{gaps:?}"
+    );
+    let single = gaps.iter().filter(|g| g.round() == 1.0).count();
+    eprintln!("120 Hz: {single} of 240 steps one period apart, {wall:.2} s");
+    assert!(single >= 200, "{single} of 240 steps one period apart");
+    assert!(tips >= 220, "{tips} tips in 240 steps");
+    let st = plant.stats();
+    assert_eq!(st.stale, 0, "{st:?}");
+    plant.stop().unwrap();
+    // a 120 Hz stream under a 50 Hz rig file is refused at start, naming the fix
+    let mut c = quick(&rig);
+    c.dt = 0.02;
+    let e = RigPlant::open(&c, "rig.toml").unwrap_err().to_string();
+    assert!(e.contains("(120.0 Hz); dt = 0.02 s needs 50.0 Hz"), "{e}");
+    let s = rig.stop();
+    assert_eq!(s.valvebox.watchdog_trips, 0, "{s:?}");
+}
+
+#[test]
 fn a_frozen_stream_is_stale_then_a_timeout() {
     let _serial = serial();
     let rig = emulator(RigSimConfig {

@@ -1,7 +1,7 @@
 //! The rig file: `--plant rig:CONFIG.toml` (`docs/rig.md`, `docs/rig.example.toml`).
 //!
 //! ```toml
-//! dt = 0.02                                  # s, the control period (Motive: 50 Hz or a multiple)
+//! dt = 0.02                                  # s, the control period: 1/Motive's frame rate or a multiple (1/120 at 120 Hz)
 //!
 //! [natnet]
 //! server = "192.168.0.106"                   # the Motive PC
@@ -37,7 +37,10 @@ pub const WATCHDOG_S: f64 = crate::valvebox::WATCHDOG_US as f64 / 1e6;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
-    /// Control period, s. Default 0.02 (50 Hz). Motive must stream at 1/dt or a multiple.
+    /// Control period, s, in (0, 1]. Default 0.02 (50 Hz). Motive must stream at 1/dt or a
+    /// multiple of it (checked at start from the frames' timestamps): `dt = 0.008333333333333333`
+    /// (1/120) for Motive's default 120 Hz. Everything recorded through the rig (a dataset,
+    /// a model, a run) is at this period; the timeouts below are in seconds, whatever it is.
     #[serde(default = "default_dt")]
     pub dt: f64,
     /// Motion capture.
@@ -105,7 +108,8 @@ pub struct NatNetConfig {
     /// The user's handheld marker (`"MODEL:MARKER"`), a live reference or obstacle source.
     #[serde(default, deserialize_with = "marker_one")]
     pub handheld_marker: Option<MarkerId>,
-    /// Frames averaged for the base frame at start. Default 50 (1 s at 50 Hz).
+    /// Frames averaged for the base frame at start. Default 50 (1 s at 50 Hz, 0.42 s at
+    /// 120 Hz).
     #[serde(default = "calibration_frames")]
     pub calibration_frames: usize,
     /// Longest wait for a new frame in one step, s; then the step returns a stale
@@ -660,6 +664,24 @@ rate_limit = 400
             ])
         );
         assert_eq!(RigConfig::from_toml(&c.to_toml(), "x").unwrap(), c);
+    }
+
+    #[test]
+    fn a_120_hz_rig_keeps_its_period_exactly() {
+        let text = GOOD.replace("dt = 0.02", "dt = 0.008333333333333333");
+        let c = RigConfig::from_toml(&text, "rig.toml").unwrap();
+        assert_eq!(c.dt.to_bits(), (1.0f64 / 120.0).to_bits());
+        let back = RigConfig::from_toml(&c.to_toml(), "x").unwrap();
+        assert_eq!(back.dt.to_bits(), c.dt.to_bits());
+        // the timeouts are seconds: the same defaults at any period
+        assert_eq!(
+            (
+                c.natnet.frame_timeout,
+                c.natnet.lost_after,
+                c.valvebox.reply_timeout
+            ),
+            (0.1, 1.0, 0.02)
+        );
     }
 
     #[test]

@@ -629,14 +629,19 @@ fn frame_period(stamps: &[f64], dt: f64, server: SocketAddr) -> Result<f64, RigE
     let period = d[d.len() / 2];
     let ratio = dt / period;
     if ratio.round() < 1.0 || (ratio - ratio.round()).abs() > 0.1 {
+        // dt as written in a rig file is often 1/120 = 0.008333…: six digits are plenty
+        let dt_short = format!("{dt:.6}");
+        let dt_short = dt_short.trim_end_matches('0').trim_end_matches('.');
         return Err(RigError::FrameRate {
             server,
             reason: format!(
-                "Motive streams every {:.2} ms ({:.1} Hz); dt = {dt} s needs {:.1} Hz or a \
-                 multiple of it (set Motive's camera frame rate)",
+                "Motive streams every {:.2} ms ({:.1} Hz); dt = {dt_short} s needs {:.1} Hz or \
+                 a multiple of it (set Motive's camera frame rate, or the rig file's dt to \
+                 {:.6} s for this stream)",
                 period * 1e3,
                 1.0 / period,
-                1.0 / dt
+                1.0 / dt,
+                period
             ),
         });
     }
@@ -763,6 +768,17 @@ mod tests {
         assert!((p - 0.01).abs() < 1e-9);
         let e = frame_period(&at(120.0, 20), 0.02, server()).unwrap_err();
         assert!(e.to_string().contains("120.0 Hz"), "{e}");
+        assert!(e.to_string().contains("dt to 0.008333 s"), "{e}");
+        // any period: a 120 Hz stream at dt = 1/120, or at 240 Hz (every other frame)
+        let p = frame_period(&at(120.0, 20), 1.0 / 120.0, server()).unwrap();
+        assert!((p - 1.0 / 120.0).abs() < 1e-9);
+        let p = frame_period(&at(240.0, 20), 1.0 / 120.0, server()).unwrap();
+        assert!((p - 1.0 / 240.0).abs() < 1e-9);
+        let e = frame_period(&at(50.0, 20), 1.0 / 120.0, server()).unwrap_err();
+        assert!(
+            e.to_string().contains("dt = 0.008333 s needs 120.0 Hz"),
+            "{e}"
+        );
         let e = frame_period(&at(30.0, 20), 0.02, server()).unwrap_err();
         assert!(e.to_string().contains("needs 50.0 Hz"), "{e}");
         assert!(frame_period(&[1.0, 1.0, 1.0], 0.02, server()).is_err());
