@@ -1,4 +1,5 @@
-//! The training record: one row per 50 Hz sample, CSV layout fixed by DESIGN.md.
+//! The training record: one row per sample (50 Hz unless the record says otherwise), CSV
+//! layout fixed by DESIGN.md.
 //!
 //! Header `t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z`. Row k holds the command applied from
 //! `t_k` until `t_{k+1}` and the pressures (kPa gauge) and tip position (mm) measured at
@@ -18,6 +19,12 @@ pub const COLUMNS: [&str; 10] = [
 
 /// Largest deviation of a row spacing from the sample period, as a fraction of it.
 pub const PERIOD_TOLERANCE: f64 = 0.01;
+
+/// Largest share of a record's samples that may be missing as whole periods (rows `k · dt`
+/// apart, k ≥ 2: frames a rig passed over, [`Dataset::parse_csv`]). More is refused: it is
+/// more likely a record read at the wrong period (every row two periods apart) than a rig
+/// that missed every other frame.
+pub const MAX_MISSED_FRACTION: f64 = 0.1;
 
 /// A number with at most six significant digits and no trailing zeros (0.009999999999999998
 /// is written 0.01).
@@ -177,6 +184,22 @@ pub enum DatasetError {
         /// The previous row's time, s.
         previous: f64,
     },
+    /// Too many whole periods missing between rows ([`MAX_MISSED_FRACTION`]).
+    #[error(
+        "{file}: {missed} of {samples} samples missing between rows a whole number of {} s periods apart (more than {:.0} %): is the period right?",
+        short(*expected),
+        MAX_MISSED_FRACTION * 100.0
+    )]
+    TooManyMissed {
+        /// File name.
+        file: String,
+        /// Samples missing (periods without a row).
+        missed: usize,
+        /// Samples with them.
+        samples: usize,
+        /// Expected period, s.
+        expected: f64,
+    },
     /// Rows not spaced by the sample period.
     #[error(
         "{file} line {line}: rows {} s apart, expected the {} s period ({} Hz)",
@@ -234,6 +257,28 @@ impl Dataset {
     /// `dt` (within [`PERIOD_TOLERANCE`]). `name` is used in the error messages. Blank
     /// lines and a leading UTF-8 byte-order mark are skipped.
     ///
+    /// **Missed samples.** Rows a whole number k ≥ 2 of periods apart are a gap in the
+    /// measurements, not in time: a rig on the mocap clock passes over a frame that came
+    /// while the controller was late (docs/rig.md), and the command of the row before the
+    /// gap was held until the next row. The gap becomes k − 1 samples, each with that
+    /// command (it was applied), no tip (nothing was measured) and the pressures of the row
+    /// before (which identification does not use); so a sample stays one period, a hold
+    /// keeps its real duration, and no snapshot pair spans the gap. At most
+    /// [`MAX_MISSED_FRACTION`] of the samples may be missed that way.
+    ///
+    /// ```
+    /// use softctl_core::dataset::{Dataset, HEADER};
+    /// // 20 samples at 50 Hz; the rig passed over the one at t = 0.1 s
+    /// let mut text = format!("{HEADER}\n");
+    /// for k in (0..20).filter(|&k| k != 5) {
+    ///     text.push_str(&format!("{:.6},10,0,0,0,0,0,1,2,200\n", k as f64 * 0.02));
+    /// }
+    /// let d = Dataset::parse_csv("gap.csv", &text, 0.02).unwrap();
+    /// assert_eq!(d.samples.len(), 20);
+    /// assert!(d.samples[5].tip.is_none());
+    /// assert_eq!(d.samples[5].command, d.samples[4].command);
+    /// ```
+    ///
     /// ```
     /// use softctl_core::dataset::Dataset;
     /// let text = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z\n0,1,2,3,0,0,0,,,\n0.02,1,2,3,1,1,1,0.5,0,200\n";
@@ -250,6 +295,7 @@ impl Dataset {
         let mut samples = Vec::with_capacity(text.len() / 64);
         let mut fields: Vec<&str> = Vec::with_capacity(header.fields);
         let mut values = [0.0f64; 10];
+        let mut missed = 0usize;
         for (line, l) in lines {
             csv::split(name, line, l, &header, &mut fields)?;
             let mut empty = [false; 10];
@@ -280,13 +326,36 @@ impl Dataset {
                         previous: prev,
                     });
                 }
-                if ((t - prev) - dt).abs() > PERIOD_TOLERANCE * dt {
+                let periods = ((t - prev) / dt).round();
+                if periods < 1.0 || ((t - prev) - periods * dt).abs() > PERIOD_TOLERANCE * dt {
                     return Err(DatasetError::WrongPeriod {
                         file: file(),
                         line,
                         spacing: t - prev,
                         expected: dt,
                     });
+                }
+                // whole periods without a row: the command before them was held
+                if periods >= 2.0 {
+                    let before = *samples.last().unwrap_or_else(|| unreachable!());
+                    let k = periods as usize;
+                    missed += k - 1;
+                    // a row is at least 18 bytes, so a record that can pass the check
+                    // below misses at most len/162 samples: refuse ten times as many
+                    // before allocating them
+                    if missed > text.len() / 16 + 1 {
+                        return Err(DatasetError::TooManyMissed {
+                            file: file(),
+                            missed,
+                            samples: samples.len() + k - 1,
+                            expected: dt,
+                        });
+                    }
+                    samples.extend((1..k).map(|j| Sample {
+                        t: before.t + j as f64 * dt,
+                        tip: None,
+                        ..before
+                    }));
                 }
             }
             samples.push(Sample {
@@ -298,6 +367,14 @@ impl Dataset {
         }
         if samples.is_empty() {
             return Err(DatasetError::NoRows { file: file() });
+        }
+        if missed as f64 > MAX_MISSED_FRACTION * samples.len() as f64 {
+            return Err(DatasetError::TooManyMissed {
+                file: file(),
+                missed,
+                samples: samples.len(),
+                expected: dt,
+            });
         }
         Ok(Self {
             name: name.to_owned(),
@@ -362,6 +439,32 @@ mod tests {
     }
 
     #[test]
+    fn frames_passed_over_are_missing_samples_with_the_command_held() {
+        // a 120 Hz rig record, µs timestamps, that passed over 2 frames after row 10
+        let dt = 1.0 / 120.0;
+        let mut body = String::new();
+        for k in (0..30).filter(|k| !(11..13).contains(k)) {
+            let cmd = if k < 20 { 50.0 } else { 90.0 };
+            body.push_str(&format!(
+                "{:.6},{cmd},0,0,{k},0,0,1,2,{}\n",
+                k as f64 * dt,
+                200 + k
+            ));
+        }
+        let d = Dataset::parse_csv("r.csv", &format!("{H}{body}"), dt).unwrap();
+        assert_eq!(d.samples.len(), 30);
+        for (k, s) in d.samples.iter().enumerate() {
+            assert!((s.t - k as f64 * dt).abs() < 2e-6, "sample {k} at {}", s.t);
+            assert_eq!(s.tip.is_none(), (11..13).contains(&k), "sample {k}");
+        }
+        let before = d.samples[10];
+        for s in &d.samples[11..13] {
+            assert_eq!((s.command, s.pressure), (before.command, before.pressure));
+        }
+        assert_eq!(d.samples[13].tip, Some(Vector3::new(1.0, 2.0, 213.0)));
+    }
+
+    #[test]
     fn every_defect_is_named() {
         let e = |body: &str| parse(body).unwrap_err().to_string();
         assert_eq!(
@@ -399,6 +502,24 @@ mod tests {
         assert_eq!(
             e("0,1,2,3,0,0,0,1,2,3\n0.01,1,2,3,0,0,0,1,2,3\n"),
             "d.csv line 3: rows 0.01 s apart, expected the 0.02 s period (50 Hz)"
+        );
+        // 1.5 periods is no whole number of them
+        assert_eq!(
+            e("0,1,2,3,0,0,0,1,2,3\n0.03,1,2,3,0,0,0,1,2,3\n"),
+            "d.csv line 3: rows 0.03 s apart, expected the 0.02 s period (50 Hz)"
+        );
+        // every row two periods apart: read at the wrong period
+        let every_other: String = (0..50)
+            .map(|k| format!("{},1,2,3,0,0,0,1,2,3\n", f64::from(k) * 0.04))
+            .collect();
+        assert_eq!(
+            e(&every_other),
+            "d.csv: 49 of 99 samples missing between rows a whole number of 0.02 s periods apart (more than 10 %): is the period right?"
+        );
+        // one absurd gap is refused before it is allocated
+        assert!(
+            e("0,1,2,3,0,0,0,1,2,3\n100000000,1,2,3,0,0,0,1,2,3\n")
+                .starts_with("d.csv: 4999999999 of 5000000000 samples missing")
         );
         let dup = Dataset::parse_csv("d.csv", "t,t,P1_cmd\n", 0.02).unwrap_err();
         assert!(matches!(
