@@ -4,7 +4,8 @@
 //!
 //! The first two lines on stdout are the bound addresses, `natnet IP:PORT` and
 //! `valvebox IP:PORT`; `--write-config FILE` writes the matching rig file before they are
-//! printed. A one-line summary goes to stderr at the end.
+//! printed. A one-line summary goes to stderr at the end. `--rate` sets Motive's frame
+//! rate (50 Hz by default; 120 Hz is Motive's own default), and with it the rig file's `dt`.
 
 use std::fs::File;
 use std::io::{LineWriter, Write};
@@ -42,6 +43,11 @@ pub struct Args {
     /// instead of unicast.
     #[arg(long, value_name = "PORT")]
     pub multicast_port: Option<u16>,
+    /// Motive's camera frame rate, Hz, in [1, 500]: the NatNet stream's rate (the simulator's
+    /// cameras expose every 1/RATE s) and the written rig file's `dt = 1/RATE`. Motive's
+    /// default is 120.
+    #[arg(long, value_name = "HZ", default_value_t = 50.0)]
+    pub rate: f64,
     /// Simulated unit: 0 is the nominal actuator, others are fabricated with scatter.
     #[arg(long, default_value_t = 0)]
     pub unit: u64,
@@ -174,7 +180,10 @@ pub fn run(args: Args) -> Result<()> {
         sim_params: args.sim_params.clone(),
         ..PlantArgs::default()
     })?;
-    let sim = Simulator::new(params, args.seed)?;
+    if !(args.rate.is_finite() && (1.0..=500.0).contains(&args.rate)) {
+        bail!("--rate must be in [1, 500] Hz, got {}", args.rate);
+    }
+    let sim = Simulator::with_camera_period(params, args.seed, 1.0 / args.rate)?;
     let config = RigSimConfig {
         bind: args.bind,
         natnet_port: args.natnet_port,
