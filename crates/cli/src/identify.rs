@@ -152,6 +152,7 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
 /// Runs identification on a dataset file and writes the model; returns both.
 pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
     let (data, bytes, meta) = read_dataset(&args.data)?;
+    #[allow(clippy::needless_update)] // every field today; new ones take their default
     let settings = IdentifySettings {
         degree: args.degree,
         history: args.history.setting(),

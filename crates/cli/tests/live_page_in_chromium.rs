@@ -79,11 +79,14 @@ fn live_page_streams_drags_and_avoids_an_obstacle_in_chromium() {
     assert_eq!(cdp.eval("softctl.last.source"), json!("marker"));
     // the loop starts vented and idle: nothing is commanded until the page says start
     assert_eq!(cdp.eval("softctl.last.running"), json!(false));
-    assert_eq!(
-        vec3(&cdp.eval("softctl.last.pressure")),
-        [0.0; 3],
-        "pressure commanded before start"
-    );
+    #[allow(clippy::float_cmp)] // a vented loop commands exactly 0 kPa
+    {
+        assert_eq!(
+            vec3(&cdp.eval("softctl.last.pressure")),
+            [0.0; 3],
+            "pressure commanded before start"
+        );
+    }
     cdp.eval("document.getElementById('start').click(), true");
     cdp.wait_for("softctl.last.running === true", Duration::from_secs(5));
 

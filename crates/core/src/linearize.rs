@@ -93,6 +93,7 @@ where
     let mut command = Vector3::zeros();
     // settle: far from the bounds the loop converges (or, unstable, grows slowly enough
     // that the linearisation stays local); keep the last state whose move was small
+    #[allow(clippy::type_complexity)] // (move, controller state, plant state, command)
     let mut best: Option<(f64, Vec<f64>, Vec<f64>, Vector3<f64>)> = None;
     for _ in 0..settle {
         let before = (controller.state(), plant.state());

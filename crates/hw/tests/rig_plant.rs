@@ -131,7 +131,7 @@ fn a_120_hz_rig_steps_every_frame_at_its_own_period() {
             .all(|g| g.round() >= 1.0 && (g - g.round()).abs() < 1e-6),
         "{gaps:?}"
     );
-    let single = gaps.iter().filter(|g| g.round() == 1.0).count();
+    let single = gaps.iter().filter(|g| (*g - 1.0).abs() < 0.5).count();
     eprintln!("120 Hz: {single} of 240 steps one period apart, {wall:.2} s");
     assert!(single >= 200, "{single} of 240 steps one period apart");
     assert!(tips >= 220, "{tips} tips in 240 steps");
