@@ -5,7 +5,7 @@
 //! The emulator runs on the wall clock, so the staircase is short: 60 s (60 s of wall
 //! time), with 2 s holds for 30 equilibria (the default 3 s gives 20, and a d = 2 map of
 //! ten coefficients then cross-validates at 41 mm instead of 18). The whole test takes
-//! about 100 s: collect 60 s, identify 10 s, track 20 s (a helix at 10 mm/s approaches for
+//! 95-115 s: collect 60 s, identify 10-25 s, track 20 s (a helix at 10 mm/s approaches for
 //! 10.7 s, then 9.3 s are scored), and the start-ups.
 //!
 //! `the_same_pipeline_at_50_hz` (ignored: another 90 s) runs it at 50 Hz for comparison.
