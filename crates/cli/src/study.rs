@@ -333,23 +333,31 @@ fn cell_opt(r: &Option<Run>) -> String {
     r.as_ref().map_or("–".into(), cell)
 }
 
-/// The study as a Markdown table.
+/// The study as a Markdown table (the MPC and grid columns only when they were run).
 pub fn markdown(results: &[PlantResult]) -> String {
     let mut s = String::new();
+    let mpc = results.iter().any(|r| r.mpc_lemniscate_100.is_some());
+    let grid = results.iter().any(|r| r.grid.is_some());
+    let _ = write!(
+        s,
+        "| plant | t_r | K_P, K_I (ρ, margin) | helix 10 | lemniscate 100 | FF lemniscate 100 |"
+    );
+    if mpc {
+        let _ = write!(s, " MPC helix / lemniscate 100 (PI) |");
+    }
+    if grid {
+        let _ = write!(s, " grid best helix 10 / lemniscate 100 (ratio) |");
+    }
     let _ = writeln!(
         s,
-        "| plant | t_r | K_P, K_I (ρ, margin) | helix 10 | lemniscate 100 | FF lemniscate 100 | MPC helix / lemniscate 100 (PI) | grid best helix 10 / lemniscate 100 (ratio) |\n|---|---:|---|---:|---:|---:|---|---|"
+        "\n|---|---:|---|---:|---:|---:|{}{}",
+        if mpc { "---|" } else { "" },
+        if grid { "---|" } else { "" }
     );
     for r in results {
-        let grid = r.grid.as_ref().map_or("–".into(), |(h, l)| {
-            format!(
-                "{:.2} at ({}, {}) ({:.2}×) / {:.2} at ({}, {}) ({:.2}×)",
-                h.rmse, h.gains.0, h.gains.1, h.ratio, l.rmse, l.gains.0, l.gains.1, l.ratio
-            )
-        });
-        let _ = writeln!(
+        let _ = write!(
             s,
-            "| {} | {} | {:.3}, {:.2} ({:.3}, ×{}) | {} | {} | {} | {} / {} ({} / {}) | {} |",
+            "| {} | {} | {:.3}, {:.2} ({:.3}, ×{}) | {} | {} | {} |",
             r.plant,
             r.history,
             r.gains.0,
@@ -359,12 +367,27 @@ pub fn markdown(results: &[PlantResult]) -> String {
             cell(&r.helix_10),
             cell(&r.lemniscate_100),
             cell(&r.ff_lemniscate_100),
-            cell_opt(&r.mpc_helix_100),
-            cell_opt(&r.mpc_lemniscate_100),
-            cell_opt(&r.helix_100),
-            cell(&r.lemniscate_100),
-            grid
         );
+        if mpc {
+            let _ = write!(
+                s,
+                " {} / {} ({} / {}) |",
+                cell_opt(&r.mpc_helix_100),
+                cell_opt(&r.mpc_lemniscate_100),
+                cell_opt(&r.helix_100),
+                cell(&r.lemniscate_100),
+            );
+        }
+        if grid {
+            let g = r.grid.as_ref().map_or("–".into(), |(h, l)| {
+                format!(
+                    "{:.2} at ({}, {}) ({:.2}×) / {:.2} at ({}, {}) ({:.2}×)",
+                    h.rmse, h.gains.0, h.gains.1, h.ratio, l.rmse, l.gains.0, l.gains.1, l.ratio
+                )
+            });
+            let _ = write!(s, " {g} |");
+        }
+        s.push('\n');
     }
     if results.iter().any(|r| r.validation.is_some()) {
         let _ = writeln!(
