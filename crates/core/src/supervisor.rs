@@ -9,13 +9,19 @@
 //! | rate limit | each chamber's command moves at most `rate_limit · dt` per period (off by default: the staircase excitation is a step by design) |
 //! | stale measurement (its time has not advanced for more than `stale_after`, 0.1 s) | the tip is withheld (`None`), so the controller holds its integral and keeps its feedforward |
 //! | stale for more than `stale_vent_after` (0.5 s) | vent, [`TripReason::Stale`] |
-//! | marker dropout (no tip) for more than `dropout_vent_after` (1 s) | vent, [`TripReason::Dropout`] |
+//! | marker dropout (no tip, or a tip that is not finite or beyond ±[`MAX_TIP_MM`]) for more than `dropout_vent_after` (1 s) | vent, [`TripReason::Dropout`] |
 //! | the plant fails (timeout, broken pipe, fault) | one vent command is attempted, the error is passed on |
+//! | the supervisor is dropped without [`Plant::stop`] (a panic, an early return) | vent, then the plant's own stop |
 //!
 //! After a trip the plant has been sent 0 kPa on every chamber and every further step
 //! returns [`PlantError::Tripped`]. Divergence of the loop (a growing or oscillating
 //! tracking error) needs the reference and is watched in the closed loop by
 //! [`crate::closed_loop::DivergenceGuard`]; Ctrl-C by [`crate::closed_loop::StopFlag`].
+//!
+//! Every way out of a run vents (docs/supervisor.md, "Every way out of a run"): a trip
+//! here, a guard in the loop, a plant failure (one vent is tried on whatever part of the
+//! link still carries it), a stop, and — through [`Drop`] — a panic or an early return
+//! that never reached [`Plant::stop`].
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -50,13 +56,25 @@ pub enum TripReason {
         /// For how long, s.
         seconds: f64,
     },
-    /// The operator asked to stop (Ctrl-C).
+    /// The operator asked to stop (Ctrl-C, SIGINT).
     Interrupted,
+    /// The process was asked to end (SIGTERM: `kill`, a service manager, a job scheduler).
+    Terminated,
+    /// The controlling terminal or session went away (SIGHUP: a closed terminal, a dropped
+    /// SSH connection).
+    HangUp,
+    /// The plant failed (a timeout, a protocol violation, its process ended): the run ends
+    /// with the error, which is reported beside the trip.
+    PlantFailure,
+    /// softctl could not write its output (the run's log, standard output).
+    OutputFailure,
+    /// softctl itself failed (a panic: a bug).
+    Panic,
 }
 
 impl TripReason {
     /// A short code for logs (no commas): `divergence`, `oscillation`, `stale`, `dropout`,
-    /// `interrupted`.
+    /// `interrupted`, `terminated`, `hangup`, `plant_failure`, `output_failure`, `panic`.
     pub fn code(&self) -> &'static str {
         match self {
             TripReason::Divergence { .. } => "divergence",
@@ -64,7 +82,21 @@ impl TripReason {
             TripReason::Stale { .. } => "stale",
             TripReason::Dropout { .. } => "dropout",
             TripReason::Interrupted => "interrupted",
+            TripReason::Terminated => "terminated",
+            TripReason::HangUp => "hangup",
+            TripReason::PlantFailure => "plant_failure",
+            TripReason::OutputFailure => "output_failure",
+            TripReason::Panic => "panic",
         }
+    }
+
+    /// Whether the operator (or the system on the operator's behalf: a signal) stopped the
+    /// run, rather than a safety check or a failure.
+    pub fn is_stop_request(&self) -> bool {
+        matches!(
+            self,
+            TripReason::Interrupted | TripReason::Terminated | TripReason::HangUp
+        )
     }
 }
 
@@ -86,10 +118,20 @@ impl std::fmt::Display for TripReason {
             TripReason::Dropout { seconds } => {
                 write!(f, "marker dropout: no tip measurement for {seconds:.2} s")
             }
-            TripReason::Interrupted => write!(f, "interrupted by the operator"),
+            TripReason::Interrupted => write!(f, "interrupted by the operator (SIGINT)"),
+            TripReason::Terminated => write!(f, "terminated (SIGTERM)"),
+            TripReason::HangUp => write!(f, "hung up (SIGHUP: the terminal or session closed)"),
+            TripReason::PlantFailure => write!(f, "the plant failed"),
+            TripReason::OutputFailure => write!(f, "softctl could not write its output"),
+            TripReason::Panic => write!(f, "softctl failed (a panic)"),
         }
     }
 }
+
+/// The largest |coordinate| of a tip the supervisor believes, mm (the bound the dataset
+/// and path readers use, [`crate::dataset::MAX_ABS_POSITION_MM`]): a finite tip beyond it
+/// (a motion-capture glitch, a bridge that sends raw counts) is a dropout.
+pub const MAX_TIP_MM: f64 = crate::dataset::MAX_ABS_POSITION_MM;
 
 /// Limits and timeouts of the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -157,13 +199,19 @@ pub struct SupervisorStats {
     pub rate_limited: usize,
     /// Measurements withheld as stale.
     pub stale: usize,
-    /// Measurements without a tip.
+    /// Measurements without a tip (absurd ones included).
     pub dropouts: usize,
+    /// Measurements whose tip was finite but beyond ±[`MAX_TIP_MM`], counted as dropouts.
+    pub absurd: usize,
 }
 
 /// A plant behind the safety supervisor.
+///
+/// Dropping it without [`Plant::stop`] (a panic unwinding through the run, an early
+/// return) vents the plant and stops it: the last command a plant gets from a supervised
+/// session is always the vent.
 #[derive(Debug)]
-pub struct Supervised<P> {
+pub struct Supervised<P: Plant> {
     inner: P,
     config: SupervisorConfig,
     p_max: f64,
@@ -174,6 +222,8 @@ pub struct Supervised<P> {
     missing_for: f64,
     tripped: Option<TripReason>,
     stats: SupervisorStats,
+    /// [`Plant::stop`] has run.
+    stopped: bool,
 }
 
 impl<P: Plant> Supervised<P> {
@@ -195,6 +245,7 @@ impl<P: Plant> Supervised<P> {
             missing_for: 0.0,
             tripped: None,
             stats: SupervisorStats::default(),
+            stopped: false,
         })
     }
 
@@ -279,6 +330,12 @@ impl<P: Plant> Plant for Supervised<P> {
             self.stats.stale += 1;
             m.tip = None;
         }
+        if m.tip
+            .is_some_and(|p| p.iter().all(|v| v.is_finite()) && p.amax() > MAX_TIP_MM)
+        {
+            self.stats.absurd += 1;
+            m.tip = None;
+        }
         if m.tip.is_some_and(|p| p.iter().all(|v| v.is_finite())) {
             self.missing_for = 0.0;
         } else {
@@ -299,10 +356,24 @@ impl<P: Plant> Plant for Supervised<P> {
     }
 
     fn stop(&mut self) -> Result<(), PlantError> {
+        if self.stopped {
+            return Ok(());
+        }
+        self.stopped = true;
         if self.tripped.is_none() {
             let _ = self.inner.step(PressureCommand::ZERO);
         }
         self.inner.stop()
+    }
+}
+
+impl<P: Plant> Drop for Supervised<P> {
+    /// A session that was never stopped (a panic, an early return) is vented and stopped
+    /// here; a stopped one is left alone.
+    fn drop(&mut self) {
+        if !self.stopped {
+            let _ = self.stop();
+        }
     }
 }
 
@@ -423,6 +494,99 @@ mod tests {
             Err(PlantError::Tripped(_))
         ));
         assert_eq!(s.inner().sent.len(), n, "nothing sent after a trip");
+    }
+
+    /// Writes what it is sent into a log that outlives it.
+    #[derive(Debug)]
+    struct Shared {
+        info: PlantInfo,
+        log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+        tip: Vector3<f64>,
+        t: f64,
+    }
+
+    impl Plant for Shared {
+        fn info(&self) -> &PlantInfo {
+            &self.info
+        }
+        fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
+            self.log.lock().unwrap().push(format!("{:?}", c.kpa()));
+            self.t += 0.02;
+            Ok(Measurement {
+                t: self.t,
+                tip: Some(self.tip),
+                pressure: c.as_vector(),
+            })
+        }
+        fn stop(&mut self) -> Result<(), PlantError> {
+            self.log.lock().unwrap().push("stop".into());
+            Ok(())
+        }
+    }
+
+    fn shared(tip: Vector3<f64>) -> (Shared, std::sync::Arc<std::sync::Mutex<Vec<String>>>) {
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let plant = Shared {
+            info: Recorder::new().info,
+            log: log.clone(),
+            tip,
+            t: 0.0,
+        };
+        (plant, log)
+    }
+
+    #[test]
+    fn a_panic_in_the_run_vents_and_stops_the_plant() {
+        let (plant, log) = shared(Vector3::new(0.0, 0.0, 200.0));
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+            let mut s = Supervised::new(plant, SupervisorConfig::default()).unwrap();
+            s.step(cmd([200.0; 3])).unwrap();
+            panic!("a bug in the middle of a run");
+        }));
+        assert!(result.is_err());
+        let log = log.lock().unwrap();
+        assert_eq!(log.len(), 3, "{log:?}");
+        assert_eq!(log[1], format!("{:?}", [0.0; 3]), "{log:?}");
+        assert_eq!(log[2], "stop", "{log:?}");
+    }
+
+    #[test]
+    fn a_stopped_session_is_not_stopped_again_when_dropped() {
+        let (plant, log) = shared(Vector3::new(0.0, 0.0, 200.0));
+        let mut s = Supervised::new(plant, SupervisorConfig::default()).unwrap();
+        s.step(cmd([200.0; 3])).unwrap();
+        s.stop().unwrap();
+        s.stop().unwrap();
+        drop(s);
+        let log = log.lock().unwrap();
+        assert_eq!(log.len(), 3, "{log:?}");
+        assert_eq!(log[2], "stop");
+    }
+
+    #[test]
+    fn a_finite_absurd_tip_is_a_dropout_and_vents_after_the_dropout_time() {
+        let (plant, log) = shared(Vector3::new(0.0, 2.0e6, 200.0));
+        let mut s = Supervised::new(plant, SupervisorConfig::default()).unwrap();
+        let mut held = 0;
+        let err = loop {
+            match s.step(cmd([100.0; 3])) {
+                Ok(m) => {
+                    assert!(m.tip.is_none(), "an absurd tip reached the controller");
+                    held += 1;
+                }
+                Err(e) => break e,
+            }
+        };
+        assert!(
+            matches!(err, PlantError::Tripped(TripReason::Dropout { .. })),
+            "{err}"
+        );
+        assert_eq!(held, 50, "1 s of dropout at 50 Hz");
+        assert_eq!(s.stats().absurd, 51);
+        assert_eq!(
+            log.lock().unwrap().last().unwrap(),
+            &format!("{:?}", [0.0; 3])
+        );
     }
 
     #[test]
