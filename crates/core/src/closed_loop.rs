@@ -12,7 +12,11 @@
 //! A trip — a [`Guard`] on the logged row, or the supervisor inside the plant
 //! ([`PlantError::Tripped`]) — logs its reason in the `event` column, sends the vent
 //! (all chambers 0 kPa) in place of the controller's command, and leaves the loop
-//! venting; [`ClosedLoop::resume`] starts it again (the live view's start button).
+//! venting; [`ClosedLoop::resume`] starts it again (the live view's start button). A plant
+//! that fails (any other [`PlantError`]) ends the run the same way: its row holds
+//! `trip:plant_failure`, then the error is returned. A stop decided outside the loop (a
+//! signal, the caller's output failing) is [`ClosedLoop::abort`]: the vent, then the row
+//! holding its reason. So a log always ends with the row that says why it ended.
 
 use nalgebra::Vector3;
 
@@ -519,15 +523,8 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
                 if tripped.is_none() {
                     let trip_row = LoopRow {
                         row: LogRow {
-                            t: at,
-                            reference: r,
-                            tip: None,
-                            p_ff: Vector3::zeros(),
-                            p_fb: Vector3::zeros(),
-                            command: Vector3::zeros(),
-                            saturated: false,
-                            truth: None,
                             event: Some(reason),
+                            ..Self::vent_row(at, r)
                         },
                         reference,
                     };
@@ -542,12 +539,80 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
                 };
                 return Ok(self.stop_with(trip));
             }
-            Err(source) => return Err(RunError::Plant { t, source }),
+            Err(source) => {
+                // the supervisor has tried its vent; the log gets the row of the failure
+                // (the run's end and its cause), then the error is returned
+                let at = (m.t + self.dt).max(self.t0 + self.k as f64 * self.dt);
+                let reason = tripped.unwrap_or(TripReason::PlantFailure);
+                if tripped.is_none() {
+                    let _ = sink(&LoopRow {
+                        row: LogRow {
+                            event: Some(TripReason::PlantFailure),
+                            ..Self::vent_row(at, r)
+                        },
+                        reference,
+                    });
+                }
+                self.stop_with(Trip { t: at, reason });
+                return Err(RunError::Plant { t, source });
+            }
         }
         Ok(match tripped {
             Some(reason) => self.stop_with(Trip { t: m.t, reason }),
             None => Status::Running,
         })
+    }
+
+    /// A row of the vent at `t` with reference `r`: no tip, zero pressures, no event.
+    fn vent_row(t: f64, r: Vector3<f64>) -> LogRow {
+        LogRow {
+            t,
+            reference: r,
+            tip: None,
+            p_ff: Vector3::zeros(),
+            p_fb: Vector3::zeros(),
+            command: Vector3::zeros(),
+            saturated: false,
+            truth: None,
+            event: None,
+        }
+    }
+
+    /// Ends the run now for `reason`, seen outside the loop (a signal, the live view's
+    /// output failing): the plant is sent the vent ([`PressureCommand::ZERO`]) first, then
+    /// `sink` gets one last row at the loop's clock holding the reason and the vent. The
+    /// loop is left venting with the trip set, as after any trip. A plant that fails on the
+    /// vent does not change the outcome (the vent was tried; `reason` is why the run
+    /// ended); a failing sink is returned after the vent.
+    pub fn abort<P, E>(
+        &mut self,
+        plant: &mut P,
+        sink: &mut dyn FnMut(&LoopRow) -> Result<(), E>,
+        reason: TripReason,
+    ) -> Result<Trip, RunError<E>>
+    where
+        P: Plant + ?Sized,
+        E: std::error::Error + 'static,
+    {
+        let t = self.measurement.t.max(self.t0 + self.k as f64 * self.dt);
+        let reference = self
+            .chain
+            .reference(self.time(), self.measurement.tip.as_ref());
+        if let Ok(next) = plant.step(PressureCommand::ZERO) {
+            self.measurement = next;
+        }
+        let trip = Trip { t, reason };
+        self.stop_with(trip);
+        self.k += 1;
+        sink(&LoopRow {
+            row: LogRow {
+                event: Some(reason),
+                ..Self::vent_row(t, reference.projected)
+            },
+            reference,
+        })
+        .map_err(RunError::Log)?;
+        Ok(trip)
     }
 
     fn stop_with(&mut self, trip: Trip) -> Status {
@@ -699,5 +764,151 @@ struct BorrowedGuard<'g, 'd>(&'g mut (dyn Guard + 'd));
 impl Guard for BorrowedGuard<'_, '_> {
     fn check(&mut self, row: &LogRow) -> Option<TripReason> {
         self.0.check(row)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::ControllerConfig;
+    use crate::inversion::RealTimeInverter;
+    use crate::plant::PlantInfo;
+    use crate::reference::SharedPoint;
+    use crate::static_map::{Basis, StaticMap};
+    use nalgebra::{DMatrix, Matrix3};
+
+    /// A first-order lag that records its commands and fails from step `fail_at` on.
+    struct Lag {
+        info: PlantInfo,
+        tip: Vector3<f64>,
+        sent: Vec<[f64; 3]>,
+        fail_at: usize,
+    }
+
+    impl Plant for Lag {
+        fn info(&self) -> &PlantInfo {
+            &self.info
+        }
+        fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
+            self.sent.push(c.kpa());
+            if self.sent.len() >= self.fail_at {
+                return Err(PlantError::Disconnected("the test plant fell over".into()));
+            }
+            let p = c.as_vector();
+            self.tip += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.tip);
+            Ok(Measurement {
+                t: self.sent.len() as f64 * 0.02,
+                tip: Some(self.tip),
+                pressure: p,
+            })
+        }
+    }
+
+    fn setup(fail_at: usize) -> (Lag, Controller<RealTimeInverter>, SharedPoint) {
+        let rest = Measurement {
+            t: 0.0,
+            tip: Some(Vector3::new(0.0, 0.0, 200.0)),
+            pressure: Vector3::zeros(),
+        };
+        let info = PlantInfo {
+            dt: 0.02,
+            p_max: 241.0,
+            initial: rest,
+            description: "lag".into(),
+        };
+        let plant = Lag {
+            info,
+            tip: Vector3::new(0.0, 0.0, 200.0),
+            sent: Vec::new(),
+            fail_at,
+        };
+        let w = DMatrix::from_row_slice(
+            4,
+            3,
+            &[
+                0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1,
+            ],
+        );
+        let map = StaticMap {
+            basis: Basis::new(1),
+            w,
+            p_max: 241.0,
+        };
+        let controller = Controller::new(
+            ControllerConfig::default(),
+            map,
+            Matrix3::zeros(),
+            RealTimeInverter::default(),
+        );
+        (
+            plant,
+            controller,
+            SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0))),
+        )
+    }
+
+    #[test]
+    fn a_plant_failure_ends_the_log_with_its_row() {
+        let (mut plant, controller, marker) = setup(30);
+        let mut lp = ClosedLoop::new(
+            &plant,
+            controller,
+            ReferenceChain::new(Box::new(marker)),
+            0.0,
+        );
+        let mut rows = Vec::new();
+        let err = lp
+            .run(
+                &mut plant,
+                100,
+                &mut |r: &LoopRow| -> Result<(), std::io::Error> {
+                    rows.push(r.row);
+                    Ok(())
+                },
+            )
+            .unwrap_err();
+        assert!(matches!(err, RunError::Plant { .. }), "{err}");
+        assert_eq!(rows.len(), 31, "30 rows before the failure and its own");
+        let last = rows.last().unwrap();
+        assert_eq!(last.event, Some(TripReason::PlantFailure));
+        assert_eq!(last.command, Vector3::zeros());
+        assert!(
+            last.to_csv_line()
+                .trim_end()
+                .ends_with(",trip:plant_failure")
+        );
+        assert_eq!(
+            lp.summary().trip.map(|t| t.reason),
+            Some(TripReason::PlantFailure)
+        );
+        assert!(lp.venting);
+    }
+
+    #[test]
+    fn abort_vents_first_then_logs_the_reason() {
+        let (mut plant, controller, marker) = setup(usize::MAX);
+        let mut lp = ClosedLoop::new(
+            &plant,
+            controller,
+            ReferenceChain::new(Box::new(marker)),
+            0.0,
+        );
+        let mut rows = Vec::new();
+        let mut sink = |r: &LoopRow| -> Result<(), std::io::Error> {
+            rows.push(r.row);
+            Ok(())
+        };
+        lp.run(&mut plant, 50, &mut sink).unwrap();
+        assert!(plant.sent.last().unwrap().iter().any(|p| *p > 1.0));
+        let trip = lp
+            .abort(&mut plant, &mut sink, TripReason::Terminated)
+            .unwrap();
+        assert_eq!(trip.reason, TripReason::Terminated);
+        assert_eq!(*plant.sent.last().unwrap(), [0.0; 3]);
+        assert_eq!(rows.len(), 51);
+        let last = rows.last().unwrap();
+        assert_eq!(last.event, Some(TripReason::Terminated));
+        assert!(last.t > rows[49].t, "{} after {}", last.t, rows[49].t);
+        assert_eq!(lp.summary().trip, Some(trip));
     }
 }
