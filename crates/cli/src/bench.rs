@@ -300,34 +300,34 @@ pub fn run(args: Args) -> Result<()> {
         identify_scaling: scaling,
     };
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!(
+        outln!(
             "simulator, full 1 kHz physics: {:.0}x real time ({:.1} µs per 20 ms plant step)",
             factor,
             report.sim_step_ns / 1e3
-        );
-        println!("  (500 s staircase in {:.2} s)", 500.0 / factor);
-        println!(
+        )?;
+        outln!("  (500 s staircase in {:.2} s)", 500.0 / factor)?;
+        outln!(
             "control step (GN inversion + feedback): {:.2} µs; offline inversion: {:.1} µs",
             report.control_step_ns / 1e3,
             report.inversion_offline_ns / 1e3
-        );
-        println!(
+        )?;
+        outln!(
             "MPC period (N = 15, 60 s closed loop): median {:.2} ms, longest {:.2} ms (thread CPU: {:.2} / {:.2} ms)",
             report.mpc_step_ns / 1e6,
             report.mpc_step_max_ns / 1e6,
             report.mpc_step_cpu_ns / 1e6,
             report.mpc_step_cpu_max_ns / 1e6
-        );
-        println!(
+        )?;
+        outln!(
             "stability screening: ρ(A_aug) of 10,000 gain sets in {:.0} ms",
             report.screen_10k_ns / 1e6
-        );
-        println!("identification (equilibria, static map d = 2, EDMDc t_r = 2):");
-        println!("  {:>9}  {:>9}  {:>12}", "samples", "time", "ns/sample");
+        )?;
+        outln!("identification (equilibria, static map d = 2, EDMDc t_r = 2):")?;
+        outln!("  {:>9}  {:>9}  {:>12}", "samples", "time", "ns/sample")?;
         for (n, ns) in &report.identify_scaling {
-            println!("  {n:>9}  {:>6.2} ms  {:>12.1}", ns / 1e6, ns / *n as f64);
+            outln!("  {n:>9}  {:>6.2} ms  {:>12.1}", ns / 1e6, ns / *n as f64)?;
         }
     }
     Ok(())

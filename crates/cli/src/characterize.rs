@@ -389,22 +389,22 @@ pub fn run(args: Args) -> Result<()> {
         )
         .with_context(|| format!("cannot write {}", p.display()))?;
     }
-    println!("| pressure step | τ63 chamber | τ63 sensor | 10-90 % | overshoot |");
-    println!("|---|---|---|---|---|");
+    outln!("| pressure step | τ63 chamber | τ63 sensor | 10-90 % | overshoot |")?;
+    outln!("|---|---|---|---|---|")?;
     for s in &c.pressure_steps {
-        println!(
+        outln!(
             "| {} | {:.0} ms | {:.0} ms | {:.0} ms | {:.1} % |",
             s.name,
             s.tau63_chamber * 1e3,
             s.tau63_sensor * 1e3,
             s.rise_10_90 * 1e3,
             s.overshoot_pct
-        );
+        )?;
     }
-    println!("\n| tip step | size | t63 | t90 | settling (±5 %) | at 0.1 / 0.5 / 1 s |");
-    println!("|---|---|---|---|---|---|");
+    outln!("\n| tip step | size | t63 | t90 | settling (±5 %) | at 0.1 / 0.5 / 1 s |")?;
+    outln!("|---|---|---|---|---|---|")?;
     for s in &c.tip_steps {
-        println!(
+        outln!(
             "| {} | {:.1} mm | {:.0} ms | {:.0} ms | {:.2} s | {:.0} / {:.0} / {:.0} % |",
             s.name,
             s.size_mm,
@@ -414,17 +414,19 @@ pub fn run(args: Args) -> Result<()> {
             100.0 * s.fraction_at[0],
             100.0 * s.fraction_at[1],
             100.0 * s.fraction_at[2]
-        );
+        )?;
     }
-    println!("\n| hysteresis | ramp | largest branch gap |");
-    println!("|---|---|---|");
+    outln!("\n| hysteresis | ramp | largest branch gap |")?;
+    outln!("|---|---|---|")?;
     for (name, h) in &c.hysteresis {
-        println!(
+        outln!(
             "| {name} | {:.1} kPa/s | {:.1} mm at {:.0} kPa |",
-            h.rate_kpa_per_s, h.max_gap_mm, h.at_kpa
-        );
+            h.rate_kpa_per_s,
+            h.max_gap_mm,
+            h.at_kpa
+        )?;
     }
-    eprintln!(
+    note!(
         "figures and characterization.json in {}",
         args.out.display()
     );

@@ -4,15 +4,13 @@
 use std::fs::OpenOptions;
 use std::io::LineWriter;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use softctl_core::dataset::{DatasetWriter, HEADER, Sample};
 use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::{Plant, PressureCommand};
+use softctl_core::{Plant, PlantError, PressureCommand};
 
 use crate::plant_spec::{self, PlantArgs, PlantRecord};
 
@@ -64,6 +62,9 @@ pub struct Meta {
     pub complete: bool,
     /// Why the record ended early, if it did.
     pub stopped: Option<String>,
+    /// The code of what ended it early (`interrupted`, `terminated`, `hangup`,
+    /// `plant_failure`, `output_failure`; the `trip:` codes of a run log), if anything did.
+    pub trip: Option<&'static str>,
     /// The seed given on the command line.
     pub seed: u64,
     /// The plant.
@@ -102,17 +103,7 @@ pub fn meta_path(csv: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-static INTERRUPTED: OnceLock<&'static AtomicBool> = OnceLock::new();
-
-/// A flag that turns true on Ctrl-C (installed once per process).
-pub fn interrupt_flag() -> &'static AtomicBool {
-    INTERRUPTED.get_or_init(|| {
-        let flag: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
-        // if a handler cannot be installed, Ctrl-C simply ends the process as usual
-        let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
-        flag
-    })
-}
+pub use crate::limits::{MAX_RECORD_SAMPLES, MAX_RECORD_SECONDS};
 
 fn write_meta(path: &Path, meta: &Meta) -> Result<()> {
     let text = serde_json::to_string_pretty(meta)?;
@@ -159,6 +150,12 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     };
     // the settings are checked before the plant is opened (at the default period; the
     // staircase is built again at the plant's own period and range once it is up)
+    if !(args.seconds.is_finite() && args.seconds <= MAX_RECORD_SECONDS) {
+        bail!(
+            "--seconds {} is too long: a record is at most {MAX_RECORD_SECONDS} s (24 h)",
+            args.seconds
+        );
+    }
     Staircase::new(&config, softctl_core::DT).context("bad staircase")?;
     // open the output before starting anything, so an unwritable path fails at once; but
     // truncate it only once the plant is up, so a plant that fails to start neither leaves
@@ -194,6 +191,19 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
             "--p-max {p} kPa is above the plant's limit of {plant_p_max} kPa: its levels would be clamped, not drawn"
         );
     }
+    let planned = args.seconds / dt;
+    if planned > MAX_RECORD_SAMPLES as f64 {
+        let _ = plant.stop();
+        drop(file);
+        if !existed {
+            let _ = std::fs::remove_file(&args.out);
+        }
+        bail!(
+            "--seconds {} at the plant's period of {dt} s is {planned:.0} samples; a record is at most {MAX_RECORD_SAMPLES} samples ({:.0} s at this period)",
+            args.seconds,
+            MAX_RECORD_SAMPLES as f64 * dt
+        );
+    }
     config.p_max = args.p_max.unwrap_or(plant_p_max);
     let staircase = match Staircase::new(&config, dt) {
         Ok(s) => s,
@@ -214,6 +224,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
         rows: 0,
         complete: false,
         stopped: Some("collection in progress".into()),
+        trip: None,
         seed: args.seed,
         plant: record,
         excitation: Excitation {
@@ -223,8 +234,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
         },
         softctl_version: env!("CARGO_PKG_VERSION"),
     };
-    // from here on Ctrl-C stops the loop cleanly instead of killing the process
-    let interrupted = interrupt_flag();
+    // from here on a signal stops the loop cleanly (the plant holds a signal watch)
     write_meta(&meta_file, &meta)?;
     let mut writer = DatasetWriter::new(LineWriter::new(file))
         .with_context(|| format!("cannot write {}", args.out.display()))?;
@@ -233,24 +243,40 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     let mut measurement = plant.info().initial;
     let p_max = plant_p_max.min(config.p_max);
     let mut failure: Option<anyhow::Error> = None;
+    let mut trip: Option<softctl_core::closed_loop::TripReason> = None;
     for k in 0..staircase.len() {
-        if interrupted.load(Ordering::SeqCst) {
-            failure = Some(anyhow::anyhow!(
-                "interrupted after {} of {} samples",
-                k,
+        let stopped = |reason: softctl_core::closed_loop::TripReason| {
+            anyhow::anyhow!(
+                "{reason} after {k} of {} samples, the plant vented",
                 staircase.len()
-            ));
+            )
+        };
+        if let Some(reason) = crate::signals::pending() {
+            failure = Some(stopped(reason));
+            trip = Some(reason);
             break;
         }
         let command = PressureCommand::saturate(staircase.command(k), p_max)?;
         let sample = Sample::new(&measurement, command);
-        writer
-            .push(&sample)
-            .with_context(|| format!("cannot write {}", args.out.display()))?;
+        if let Err(e) = writer.push(&sample) {
+            failure =
+                Some(anyhow::Error::new(e).context(format!("cannot write {}", args.out.display())));
+            trip = Some(softctl_core::closed_loop::TripReason::OutputFailure);
+            break;
+        }
         samples.push(sample);
         match plant.step(command) {
             Ok(m) => measurement = m,
+            Err(PlantError::Tripped(reason)) if reason.is_stop_request() => {
+                failure = Some(stopped(reason));
+                trip = Some(reason);
+                break;
+            }
             Err(e) => {
+                trip = Some(match e {
+                    PlantError::Tripped(reason) => reason,
+                    _ => softctl_core::closed_loop::TripReason::PlantFailure,
+                });
                 failure = Some(
                     anyhow::Error::new(e)
                         .context(format!("plant failed at t = {:.2} s", measurement.t)),
@@ -264,12 +290,17 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     }
     bar.set_position(samples.len() as u64);
     let _ = plant.stop();
-    writer
+    let finished = writer
         .finish()
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
+        .with_context(|| format!("cannot write {}", args.out.display()));
+    if let (Err(e), None) = (finished, &failure) {
+        failure = Some(e);
+        trip = Some(softctl_core::closed_loop::TripReason::OutputFailure);
+    }
     meta.rows = samples.len();
     meta.complete = failure.is_none();
     meta.stopped = failure.as_ref().map(|e| format!("{e:#}"));
+    meta.trip = trip.map(|t| t.code());
     write_meta(&meta_file, &meta)?;
     match failure {
         None => Ok(Collected { samples, meta }),
@@ -285,7 +316,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
 pub fn run(args: Args) -> Result<()> {
     let done = collect(&args)?;
     let valid = done.samples.iter().filter(|s| s.tip.is_some()).count();
-    eprintln!(
+    note!(
         "wrote {} ({} rows, {:.1} s, {} levels, {:.2} % tip samples missing) and {}",
         args.out.display(),
         done.meta.rows,

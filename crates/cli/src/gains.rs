@@ -87,8 +87,7 @@ impl GainsFile {
 
 /// Reads a gains file; every entry must be finite.
 pub fn read_gains(path: &Path) -> Result<Gains> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
     let f: GainsFile = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a gains file", path.display()))?;
     for (name, m) in [("kp", f.kp), ("ki", f.ki)] {

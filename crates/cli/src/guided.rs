@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use serde::Serialize;
 use softctl_core::closed_loop::LoopRow;
@@ -89,12 +89,14 @@ pub fn obstacle_stats(rows: &[LoopRow], config: &ObstacleConfig, dt: f64) -> Opt
 
 /// Reads an obstacle path file (`t,x,y,z`, the strict reader of path files).
 pub fn read_obstacle(path: &Path) -> Result<Trajectory> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    Ok(Trajectory::from_path_csv(
-        &path.display().to_string(),
-        &text,
-    )?)
+    let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
+    let t = Trajectory::from_path_csv(&path.display().to_string(), &text)?;
+    // the run lasts as long as the obstacle's path (its periods are checked at the plant's)
+    crate::limits::run_seconds(
+        &format!("the obstacle path {}", path.display()),
+        t.duration(),
+    )?;
+    Ok(t)
 }
 
 /// Intervals `[t0, t1)` where the obstacle modification is active (w > 0).

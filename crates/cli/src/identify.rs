@@ -110,7 +110,7 @@ pub fn learn(
     file.mpc = match softctl_core::tuning::select_mpc(&runtime) {
         Ok(m) => Some(m),
         Err(e) => {
-            eprintln!("warning: no default MPC for this model: {e}");
+            note!("warning: no default MPC for this model: {e}");
             None
         }
     };
@@ -151,6 +151,10 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
 
 /// Runs identification on a dataset file and writes the model; returns both.
 pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
+    let max = crate::limits::MAX_FOLDS;
+    if !(2..=max).contains(&args.folds) {
+        anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
+    }
     let (data, bytes, meta) = read_dataset(&args.data)?;
     let settings = IdentifySettings {
         degree: args.degree,
@@ -177,8 +181,18 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
         softctl_version: env!("CARGO_PKG_VERSION").into(),
     };
     let (id, file, _, no_default) = learn(&data, &settings, rest, provenance)?;
+    // a fold without an equilibrium is no fold: its cross-validated RMSE would be the
+    // smaller folds' under another name
+    let n_eq = file.report.n_equilibria;
+    if args.folds > n_eq {
+        anyhow::bail!(
+            "--folds {} is more than the {n_eq} equilibria of {}: every fold needs one; nothing was written",
+            args.folds,
+            args.data.display()
+        );
+    }
     if let Some(e) = no_default {
-        eprintln!(
+        note!(
             "warning: {} has no default controller: {e}; give --kp/--ki to the commands that run one",
             args.out.display()
         );
@@ -295,14 +309,14 @@ pub struct InspectArgs {
 pub fn inspect(args: InspectArgs) -> Result<()> {
     let (file, _) = crate::model_io::read_model(&args.model)?;
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string(&summary_json(&file, &args.model))?
-        );
+        )?;
     } else {
-        print!("{}", summary_table(&file));
+        out!("{}", summary_table(&file))?;
         let p = &file.provenance;
-        println!(
+        outln!(
             "\nTrained on {} ({} rows, sha256 {}…){}{}",
             p.dataset,
             p.rows,
@@ -312,7 +326,7 @@ pub fn inspect(args: InspectArgs) -> Result<()> {
                 .map(|s| format!(", plant {s}"))
                 .unwrap_or_default(),
             p.seed.map(|s| format!(", seed {s}")).unwrap_or_default()
-        );
+        )?;
     }
     Ok(())
 }
@@ -321,13 +335,13 @@ pub fn inspect(args: InspectArgs) -> Result<()> {
 pub fn run(args: Args) -> Result<()> {
     let (_, file) = identify_file(&args)?;
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string(&summary_json(&file, &args.out))?
-        );
+        )?;
     } else {
-        print!("{}", summary_table(&file));
-        eprintln!("wrote {}", args.out.display());
+        out!("{}", summary_table(&file))?;
+        note!("wrote {}", args.out.display());
     }
     Ok(())
 }

@@ -6,6 +6,10 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+#[macro_use]
+mod out;
+
+mod access;
 mod bench;
 mod beyond;
 mod characterize;
@@ -14,6 +18,7 @@ mod gains;
 mod guided;
 mod identify;
 mod interactive;
+mod limits;
 mod model_io;
 mod paper;
 mod plant_spec;
@@ -27,6 +32,7 @@ mod robustness;
 mod runlog;
 mod serve;
 mod serve_plant;
+mod signals;
 mod stability;
 mod track;
 mod tune;
@@ -89,6 +95,8 @@ impl std::fmt::Display for Exit {
 impl std::error::Error for Exit {}
 
 fn main() -> ExitCode {
+    // first, before any thread exists: SIGINT, SIGTERM and SIGHUP stop runs cleanly
+    signals::install();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),
@@ -106,6 +114,15 @@ fn main() -> ExitCode {
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
     };
+    // a signal always ends in a non-zero exit, even where the command ran to its end (a
+    // batch whose runs were each stopped and reported)
+    let result = result.and_then(|()| match signals::pending() {
+        Some(reason) => Err(anyhow::anyhow!(
+            "stopped by {}: {reason}",
+            signals::name(reason)
+        )),
+        None => Ok(()),
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -121,7 +138,7 @@ fn main() -> ExitCode {
                     parts.push(text);
                 }
             }
-            eprintln!("softctl: error: {}", parts.join(": "));
+            note!("softctl: error: {}", parts.join(": "));
             ExitCode::from(1)
         }
     }

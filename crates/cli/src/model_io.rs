@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
-use softctl_core::dataset::Dataset;
+use softctl_core::dataset::{Dataset, DatasetError};
 use softctl_core::model::{LearnedModel, MODEL_VERSION, ModelError, ModelFile, check_header};
 
 /// What identification takes from a dataset's sidecar `<file>.meta.json`, when there is
@@ -62,21 +62,35 @@ pub fn read_meta(csv: &Path) -> Result<DatasetMeta> {
 /// Reads and validates a dataset CSV, at the period its sidecar names (or, without one, the
 /// spacing of its first two rows), with the sidecar's facts.
 pub fn read_dataset(path: &Path) -> Result<(Dataset, Vec<u8>, DatasetMeta)> {
+    use crate::limits::{MAX_DATASET_BYTES, MAX_HEADER_BYTES};
+    use std::io::BufRead;
     let meta = read_meta(path)?;
-    let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let text = std::str::from_utf8(&bytes).map_err(|e| {
-        // name the line, as every other dataset error does
-        let at = e.valid_up_to();
-        let line = 1 + bytes[..at].iter().filter(|&&b| b == b'\n').count();
-        anyhow::anyhow!(
-            "{} line {line}: not UTF-8 text (invalid byte 0x{:02x} at byte offset {at})",
-            path.display(),
-            bytes[at]
-        )
-    })?;
+    let name = path.display().to_string();
+    // the header first: a file that is not a dataset is named by its first line, not read
+    // whole (nor, beyond the size bound, read at all)
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut head = Vec::new();
+    std::io::Read::take(std::io::BufReader::new(&file), MAX_HEADER_BYTES)
+        .read_until(b'\n', &mut head)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    if !head.ends_with(b"\n") && head.len() as u64 >= MAX_HEADER_BYTES {
+        anyhow::bail!(
+            "{name} line 1: no line break in its first {MAX_HEADER_BYTES} bytes: not a dataset (its header is `{}`)",
+            softctl_core::dataset::HEADER
+        );
+    }
+    let head = crate::limits::utf8(path, &head)?;
+    let dt = meta.dt.unwrap_or(softctl_core::DT);
+    match Dataset::parse_csv(&name, head, dt) {
+        Ok(_) | Err(DatasetError::NoRows { .. }) => {}
+        Err(e) => return Err(e.into()),
+    }
+    let bytes = crate::limits::read_bytes(path, MAX_DATASET_BYTES)?;
+    let text = crate::limits::utf8(path, &bytes)?;
     let data = match meta.dt {
-        Some(dt) => Dataset::parse_csv(&path.display().to_string(), text, dt)?,
-        None => Dataset::parse_csv_any_period(&path.display().to_string(), text)?,
+        Some(dt) => Dataset::parse_csv(&name, text, dt)?,
+        None => Dataset::parse_csv_any_period(&name, text)?,
     };
     Ok((data, bytes, meta))
 }
@@ -102,8 +116,7 @@ pub fn write_model(path: &Path, model: &ModelFile) -> Result<()> {
 
 /// Reads a model file: format and version first, then every field, shape and value.
 pub fn read_model(path: &Path) -> Result<(ModelFile, LearnedModel)> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
     let value: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
     let format = value.get("format").and_then(|v| v.as_str());

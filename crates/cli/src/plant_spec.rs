@@ -4,8 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use softctl_core::Plant;
 use softctl_core::supervisor::{Supervised, SupervisorConfig};
+use softctl_core::{Plant, PlantError, PressureCommand};
 use softctl_hw::{ExecConfig, ExecPlant, RigConfig, RigPlant};
 use softctl_sim::zoo::{NAMES, ZooParams, ZooPlant};
 use softctl_sim::{SimParams, Simulator};
@@ -104,8 +104,7 @@ pub enum PlantRecord {
 pub fn sim_params(args: &PlantArgs) -> Result<SimParams> {
     let params = match &args.sim_params {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
+            let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
             serde_json::from_str::<SimParams>(&text)
                 .with_context(|| format!("{} is not a simulator parameter file", path.display()))?
         }
@@ -140,8 +139,7 @@ pub fn zoo_params(name: &str, args: &PlantArgs) -> Result<ZooParams> {
     let params = ZooParams::named(name).map_err(|e| anyhow::anyhow!("{e}"))?;
     let params = match &args.zoo_params {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
+            let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
             let over: serde_json::Value = serde_json::from_str(&text)
                 .with_context(|| format!("{} is not JSON", path.display()))?;
             if !over.is_object() {
@@ -170,10 +168,46 @@ fn seconds(name: &str, v: f64) -> Result<std::time::Duration> {
 /// The periods softctl runs a loop at, s: 1 kHz to 1 Hz.
 pub const PERIOD_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1.0;
 
+/// A supervised plant that hears the signals ([`crate::signals`]): while it is open a
+/// SIGINT, SIGTERM or SIGHUP does not kill the process; from the first one on every step
+/// sends the vent instead of its command and fails with [`PlantError::Tripped`] naming the
+/// signal, so a command that drives the plant stops at its next period, whatever loop it
+/// runs (the closed loop's own guard usually trips first, with the same reason).
+#[derive(Debug)]
+struct Signalled<P: Plant> {
+    inner: P,
+    _watch: crate::signals::Watch,
+}
+
+impl<P: Plant> Plant for Signalled<P> {
+    fn info(&self) -> &softctl_core::PlantInfo {
+        self.inner.info()
+    }
+
+    fn step(&mut self, command: PressureCommand) -> Result<softctl_core::Measurement, PlantError> {
+        if let Some(reason) = crate::signals::pending() {
+            let _ = self.inner.step(PressureCommand::ZERO);
+            return Err(PlantError::Tripped(reason));
+        }
+        self.inner.step(command)
+    }
+
+    fn ground_truth(&self) -> Option<nalgebra::Vector3<f64>> {
+        self.inner.ground_truth()
+    }
+
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.inner.stop()
+    }
+}
+
 /// Opens the plant behind the safety supervisor (core/src/supervisor.rs: pressure and
-/// rate limits, stale and lost measurements → hold, then vent); `noise_seed` seeds the
-/// simulator's measurement noise.
+/// rate limits, stale and lost measurements → hold, then vent; a session dropped without
+/// its stop is vented) and the signals (a SIGINT, SIGTERM or SIGHUP vents it and fails its
+/// next step, [`crate::signals`]); `noise_seed` seeds the simulator's measurement noise.
 pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
+    // watch from before the plant starts, so a signal during its start-up is not lost
+    let watch = crate::signals::Watch::new();
     let (plant, record) = open_unsupervised(args, noise_seed)?;
     let dt = plant.dt();
     if !PERIOD_RANGE.contains(&dt) {
@@ -193,7 +227,13 @@ pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
         ..SupervisorConfig::default()
     };
     let supervised = Supervised::new(plant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok((Box::new(supervised), record))
+    Ok((
+        Box::new(Signalled {
+            inner: supervised,
+            _watch: watch,
+        }),
+        record,
+    ))
 }
 
 /// Opens the plant itself, without the supervisor (for `serve-plant` and tests).
@@ -266,8 +306,9 @@ pub fn open_unsupervised(
         if file.trim().is_empty() {
             bail!("--plant rig: needs a rig file, e.g. --plant rig:rig.toml (docs/rig.md)");
         }
-        let text = std::fs::read_to_string(file)
-            .with_context(|| format!("cannot read the rig file {file}"))?;
+        let text =
+            crate::limits::read_text(std::path::Path::new(file), crate::limits::MAX_TEXT_BYTES)
+                .context("cannot read the rig file")?;
         let config = RigConfig::from_toml(&text, file)?;
         let plant = RigPlant::open(&config, file)?;
         let n = &config.natnet;

@@ -10,7 +10,7 @@ use std::fs::File;
 use std::io::{LineWriter, Write};
 use std::net::Ipv4Addr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
@@ -238,13 +238,13 @@ pub fn run(args: Args) -> Result<()> {
         .context("cannot write the addresses to stdout")?;
     drop(stdout);
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
+    let _watch = crate::signals::Watch::new();
+    let stop = crate::signals::flag();
     let start = Instant::now();
     while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed() < d) {
         if die_after.is_some_and(|d| start.elapsed() >= d) {
-            eprintln!(
+            note!(
                 "rig-sim: dying on purpose after {:.2} s (--die-after), the box not vented",
                 start.elapsed().as_secs_f64()
             );
@@ -262,7 +262,7 @@ pub fn run(args: Args) -> Result<()> {
         std::thread::sleep(Duration::from_millis(10));
     }
     let s = rig.stop();
-    eprintln!(
+    note!(
         "rig-sim: {} frames streamed ({} withheld as frozen; mocap faults: {} dropped, {} \
          duplicated, {} reordered); valve box: {} datagrams, {} invalid, {} answered, {} \
          watchdog trips (faults: {} ignored, {} dropped, {} corrupted, {} duplicated, {} \

@@ -363,6 +363,11 @@ pub fn experiment(
                 scope.spawn(move || {
                     let mut out = Vec::new();
                     loop {
+                        // a signal stops the batch between units (the runs of the unit in
+                        // progress have tripped on it and vented)
+                        if crate::signals::pending().is_some() {
+                            break;
+                        }
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(&(is_drift, u)) = jobs.get(i) else {
                             break;
@@ -384,6 +389,14 @@ pub fn experiment(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
+    if let Some(reason) = crate::signals::pending() {
+        anyhow::bail!(
+            "stopped by {}: {reason}, after {} of {} units",
+            crate::signals::name(reason),
+            done.len(),
+            jobs.len()
+        );
+    }
     done.sort_by_key(|d| d.0);
     let (mut units_out, mut drift_out) = (Vec::new(), Vec::new());
     for (_, r) in done {
@@ -396,19 +409,35 @@ pub fn experiment(
 
 /// `softctl robustness`.
 pub fn run(args: Args) -> Result<()> {
-    anyhow::ensure!(args.units >= 1, "--units must be at least 1");
+    use crate::limits::{MAX_DRIFT_HOURS, MAX_UNITS};
+    // bounded before anything is allocated: the job list alone is 16 bytes a unit
+    anyhow::ensure!(
+        (1..=MAX_UNITS).contains(&args.units),
+        "--units must be within 1 to {MAX_UNITS}, got {}",
+        args.units
+    );
+    anyhow::ensure!(
+        args.drift_units <= MAX_UNITS,
+        "--drift-units must be at most {MAX_UNITS}, got {}",
+        args.drift_units
+    );
     anyhow::ensure!(
         args.drift_hours.is_finite() && args.drift_hours * 3600.0 > 500.0,
         "--drift-hours must exceed the 500 s re-identification record"
+    );
+    anyhow::ensure!(
+        args.drift_hours <= MAX_DRIFT_HOURS,
+        "--drift-hours {} is too long: at most {MAX_DRIFT_HOURS} h of drift are simulated",
+        args.drift_hours
     );
     let bar = crate::progress::bar(args.units + args.drift_units, "units");
     let (units, drift) = experiment(args.units, args.drift_units, args.drift_hours, &bar)?;
     bar.finish_and_clear();
     if args.json {
-        println!("{}", serde_json::json!({ "units": units, "drift": drift }));
+        outln!("{}", serde_json::json!({ "units": units, "drift": drift }))?;
         return Ok(());
     }
-    print!("{}", markdown(&units, &drift));
+    out!("{}", markdown(&units, &drift))?;
     Ok(())
 }
 

@@ -12,6 +12,13 @@
 //! [`ClientMessage`] schema with no unknown fields, finite coordinates within
 //! ±[`MAX_COORDINATE`] mm, and at most [`RATE_LIMIT`] messages per second per connection
 //! (burst [`RATE_BURST`]). A bad message gets an `{"type":"error"}` reply and is dropped.
+//! Before any of that a request must come from the operator's page ([`crate::access`]:
+//! `Host` and `Origin` of the served address, the token on a non-loopback bind, idle
+//! connections closed).
+//!
+//! Every way out vents and ends with a non-zero exit (docs/supervisor.md): a signal or the
+//! server's output failing is a trip row of the log ([`ClosedLoop::abort`]), a plant or log
+//! failure a fault, a panic of the control thread the supervisor's vent on drop.
 //!
 //! The model comes from `--model`, or, without it, is identified at start-up from a
 //! [`--identify-seconds`](Args::identify_seconds) staircase on the simulated unit `--unit`
@@ -20,7 +27,6 @@
 use std::net::{IpAddr, SocketAddr};
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -34,7 +40,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 use softctl_core::closed_loop::{
-    ClosedLoop, DivergenceGuard, LoopRow, RunError, Status, obstacle_log_header,
+    ClosedLoop, DivergenceGuard, LoopRow, RunError, Status, TripReason, obstacle_log_header,
 };
 use softctl_core::controller::{Controller, ControllerConfig};
 use softctl_core::dataset::{Dataset, Sample};
@@ -107,6 +113,11 @@ pub struct Args {
     /// Speed of the helix, lemniscate and staircase, mm/s.
     #[arg(long, default_value_t = 20.0)]
     pub speed: f64,
+    /// Close a connection on which the server has written nothing for this long, s (an
+    /// idle or half-open connection, a request that never completes, a WebSocket client
+    /// that stopped reading; docs/live.md).
+    #[arg(long, default_value_t = crate::access::IDLE_TIMEOUT_S)]
+    pub idle_timeout: f64,
     /// Folder for the session's `log.csv` (the columns of `track --obstacle`'s log; the
     /// rows while vented and idle included).
     #[arg(long, default_value = "serve-run")]
@@ -326,15 +337,57 @@ struct ControlContext {
     obstacle: SharedPoint,
     commands: mpsc::Receiver<Command>,
     state: watch::Sender<Arc<String>>,
-    stop: Arc<AtomicBool>,
+    end: EndCell,
     ready: mpsc::SyncSender<Result<PlantInfo, String>>,
     log: LogWriter,
     gains: Gains,
 }
 
+/// Why the session ends, once decided: set by the server (a signal, its output failing),
+/// by the control thread (a plant or log failure), or — through [`EndOnDrop`] — by a panic
+/// of the control thread. The server shuts down as soon as it is set.
+type EndCell = Arc<std::sync::Mutex<Option<TripReason>>>;
+
+fn end_reason(end: &EndCell) -> Option<TripReason> {
+    *end.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Sets `reason` unless a reason is already set.
+fn end_with(end: &EndCell, reason: TripReason) {
+    let mut e = end
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if e.is_none() {
+        *e = Some(reason);
+    }
+}
+
+/// Marks the session ended by a panic when the control thread unwinds (the plant, dropped
+/// before it, has been vented and stopped by the supervisor), so the server stops too.
+struct EndOnDrop(EndCell);
+
+impl Drop for EndOnDrop {
+    fn drop(&mut self) {
+        end_with(&self.0, TripReason::Panic);
+    }
+}
+
+/// How the control thread ended.
+#[derive(Debug)]
+enum End {
+    /// Asked to (a signal, the server's output failing): the trip row is logged, vented.
+    Stopped(TripReason),
+    /// The plant or the log failed: the message; vented (tried).
+    Fault(String),
+    /// The plant never came up (reported through `ready`).
+    NotStarted,
+}
+
 /// The control thread: opens the plant (it lives and dies on this thread), reports its
-/// facts through `ready`, then runs the loop until `stop`.
-fn control_thread(c: ControlContext) {
+/// facts through `ready`, then runs the loop until the session's end is decided.
+fn control_thread(c: ControlContext) -> End {
+    let _end_on_drop = EndOnDrop(c.end.clone());
     let mut plant = match plant_spec::open(&c.args.plant, c.args.seed).and_then(|(p, _)| {
         plant_spec::same_period(&*p, &c.model, std::path::Path::new("the model"))?;
         Ok(p)
@@ -345,7 +398,7 @@ fn control_thread(c: ControlContext) {
         }
         Err(e) => {
             let _ = c.ready.send(Err(format!("{e:#}")));
-            return;
+            return End::NotStarted;
         }
     };
     let rest = plant.info().initial.tip.unwrap_or(c.model.rest);
@@ -366,7 +419,9 @@ fn control_thread(c: ControlContext) {
             let _ = c.state.send(Arc::new(
                 json!({"type": "fault", "message": e.to_string()}).to_string(),
             ));
-            return;
+            let _ = plant.stop();
+            end_with(&c.end, TripReason::PlantFailure);
+            return End::Fault(e.to_string());
         }
     };
     let policy = crate::realtime::elevate();
@@ -389,7 +444,19 @@ fn control_thread(c: ControlContext) {
     let mut jitter = None;
     let mut k = 0u64;
     let mut trip_text: Option<String> = None;
-    while !c.stop.load(Ordering::SeqCst) {
+    let end = loop {
+        // a signal, or the server's end: vent, and the row that says why
+        if let Some(reason) = crate::signals::pending().or_else(|| end_reason(&c.end)) {
+            if lp.trip().map(|t| t.reason) != Some(reason) {
+                let _ = lp.abort(
+                    &mut *plant,
+                    &mut |row: &LoopRow| log.write_line(row.to_csv_line(true)),
+                    reason,
+                );
+            }
+            end_with(&c.end, reason);
+            break End::Stopped(reason);
+        }
         pacer.wait();
         // commands first, so a drag acts within the period it arrived in
         while let Ok(cmd) = c.commands.try_recv() {
@@ -456,18 +523,24 @@ fn control_thread(c: ControlContext) {
         let status = match status {
             Ok(s) => s,
             Err(e) => {
-                let message = match e {
-                    RunError::Plant { source, .. } => source.to_string(),
+                let (message, reason) = match e {
+                    RunError::Plant { t, source } => (
+                        format!("plant failed at t = {t:.2} s: {source}"),
+                        TripReason::PlantFailure,
+                    ),
                     RunError::Log(e) => {
                         let _ = lp.vent(&mut *plant);
-                        format!("cannot write the log: {e}")
+                        (
+                            format!("cannot write the log: {e}"),
+                            TripReason::OutputFailure,
+                        )
                     }
                 };
                 let _ = c.state.send(Arc::new(
                     json!({"type": "fault", "message": message}).to_string(),
                 ));
-                c.stop.store(true, Ordering::SeqCst);
-                break;
+                end_with(&c.end, reason);
+                break End::Fault(message);
             }
         };
         if let Status::Tripped(t) = status {
@@ -502,11 +575,12 @@ fn control_thread(c: ControlContext) {
         if let Ok(text) = serde_json::to_string(&msg) {
             c.state.send_replace(Arc::new(text));
         }
-    }
-    // clean stop: vent, then end the plant session
-    let _ = lp.vent(&mut *plant);
+    };
+    // the vent was sent (the trip, the abort, or tried by the supervisor on a failure); end
+    // the plant session (one more vent, then `stop`)
     let _ = plant.stop();
     let _ = log.finish();
+    end
 }
 
 /// State shared by the HTTP handlers.
@@ -593,6 +667,13 @@ pub fn run(args: Args) -> Result<()> {
             args.speed
         );
     }
+    if !(args.idle_timeout.is_finite() && (0.1..=600.0).contains(&args.idle_timeout)) {
+        bail!(
+            "--idle-timeout must be within 0.1 to 600 s, got {}",
+            args.idle_timeout
+        );
+    }
+    let idle = Duration::from_secs_f64(args.idle_timeout);
     let (model, model_note) = match &args.model {
         Some(path) => (read_model(path)?.1, format!("model {}", path.display())),
         None => {
@@ -610,9 +691,10 @@ pub fn run(args: Args) -> Result<()> {
                     args.identify_seconds
                 );
             }
-            eprintln!(
+            note!(
                 "no --model: identifying one from a {} s simulated staircase on unit {}",
-                args.identify_seconds, args.plant.unit
+                args.identify_seconds,
+                args.plant.unit
             );
             (
                 identify_on_simulator(args.plant.unit, args.seed, args.identify_seconds)?,
@@ -638,7 +720,7 @@ pub fn run(args: Args) -> Result<()> {
     let (cmd_tx, cmd_rx) = mpsc::sync_channel(256);
     let (state_tx, state_rx) = watch::channel(Arc::new(String::new()));
     let (ready_tx, ready_rx) = mpsc::sync_channel(1);
-    let stop = Arc::new(AtomicBool::new(false));
+    let end: EndCell = Arc::new(std::sync::Mutex::new(None));
     let marker = SharedPoint::new(None);
     let obstacle = SharedPoint::new(None);
     std::fs::create_dir_all(&args.out)
@@ -662,7 +744,7 @@ pub fn run(args: Args) -> Result<()> {
         obstacle,
         commands: cmd_rx,
         state: state_tx,
-        stop: stop.clone(),
+        end: end.clone(),
         ready: ready_tx,
     };
     let control = std::thread::Builder::new()
@@ -716,11 +798,6 @@ pub fn run(args: Args) -> Result<()> {
         state: state_rx,
         commands: cmd_tx,
     };
-    let router = Router::new()
-        .route("/", get(page))
-        .route("/ws", get(ws))
-        .with_state(app);
-    let interrupted = crate::collect::interrupt_flag();
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -731,24 +808,57 @@ pub fn run(args: Args) -> Result<()> {
             .await
             .with_context(|| format!("cannot listen on {addr}"))?;
         let local = listener.local_addr()?;
-        println!(
-            "softctl serve: http://{local}/ ({model_note}; plant: {})",
-            args.plant.plant
+        let access = Arc::new(
+            crate::access::Access::for_bind(local)
+                .context("cannot draw the page's token from /dev/urandom")?,
         );
-        let stop_server = stop.clone();
+        let router = Router::new()
+            .route("/", get(page))
+            .route("/ws", get(ws))
+            .with_state(app)
+            .layer(axum::middleware::from_fn_with_state(
+                access.clone(),
+                crate::access::guard,
+            ));
+        let url = match access.token() {
+            Some(token) => format!("http://{local}/?token={token}"),
+            None => format!("http://{local}/"),
+        };
+        outln!(
+            "softctl serve: {url} ({model_note}; plant: {})",
+            args.plant.plant
+        )?;
+        let listener = crate::access::Guarded::new(listener, idle);
+        let end_server = end.clone();
         axum::serve(listener, router)
             .with_graceful_shutdown(async move {
-                while !interrupted.load(Ordering::SeqCst) && !stop_server.load(Ordering::SeqCst) {
-                    tokio::time::sleep(Duration::from_millis(100)).await;
+                while crate::signals::pending().is_none() && end_reason(&end_server).is_none() {
+                    tokio::time::sleep(Duration::from_millis(50)).await;
                 }
             })
             .await
             .context("server failed")
     });
-    stop.store(true, Ordering::SeqCst);
-    let _ = control.join();
-    eprintln!("stopped: actuator vented");
-    served
+    // the loop ends for the signal, or because the server did (its output, its failure)
+    end_with(
+        &end,
+        crate::signals::pending().unwrap_or(TripReason::OutputFailure),
+    );
+    drop(runtime);
+    let log_note = format!("the log is in {}", log_path.display());
+    match control.join() {
+        Err(_) => {
+            bail!("the control loop failed (a panic), the plant vented and stopped; {log_note}")
+        }
+        Ok(End::Fault(message)) => {
+            bail!("{message}; the plant vented and stopped; {log_note}")
+        }
+        Ok(End::NotStarted) => bail!("the plant was not started"),
+        Ok(End::Stopped(reason)) => {
+            served?;
+            bail!("stopped: {reason}, the plant vented and stopped; {log_note}")
+        }
+    }
 }
 
 #[cfg(test)]

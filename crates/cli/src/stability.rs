@@ -367,6 +367,9 @@ pub struct History {
     pub reference: Vec<(f64, f64, f64)>,
 }
 
+/// The period of the validation circle (0.1 Hz), the window its error is classified over, s.
+pub const CLASSIFY_PERIOD_S: f64 = 10.0;
+
 /// Runs every screened set on the plant: the 0.1 Hz circle for `duration` s, FF+FB with
 /// the set's gains, the standard divergence guard (vent and stop), and classifies
 /// the error history. Noise seed `seed + index`. Up to `jobs` runs at once (each on its
@@ -383,8 +386,19 @@ pub fn validate(
     jobs: usize,
     bar: &indicatif::ProgressBar,
 ) -> Result<Vec<History>> {
+    // the length of each run, before the plant is opened: bounded, and long enough to
+    // classify (one full period of the circle after its approach from the rest pose)
+    let settle = validation_circle(model, model.rest)?.tracking_start();
+    let needed = settle + CLASSIFY_PERIOD_S;
+    if !(duration.is_finite() && duration >= needed) {
+        bail!(
+            "a validation run of {duration} s (--duration) ends before one {CLASSIFY_PERIOD_S} s period of the circle after its approach ({settle:.1} s) is observed: nothing would be classified; give at least {:.0} s",
+            needed.ceil()
+        );
+    }
+    crate::limits::run_length("a validation run (--duration)", duration, model.dt)?;
     // the reference and its feedforward are the same for every run: solve eq. (6) once
-    let (probe, _) = plant_spec::open(plant, seed)?;
+    let (mut probe, _) = plant_spec::open(plant, seed)?;
     let dt = probe.dt();
     let p_max = probe.p_max().min(model.p_max);
     let rest = probe
@@ -392,6 +406,7 @@ pub fn validate(
         .initial
         .tip
         .unwrap_or_else(|| model.map.predict(&Vector3::zeros()));
+    let _ = probe.stop();
     drop(probe);
     let circle = validation_circle(model, rest)?;
     let steps = (duration / dt).ceil() as usize;
@@ -410,6 +425,10 @@ pub fn validate(
                 scope.spawn(move || {
                     let mut out = Vec::new();
                     loop {
+                        // a signal ends the batch (the run in progress has tripped on it)
+                        if crate::signals::pending().is_some() {
+                            break;
+                        }
                         let i = next.fetch_add(1, Ordering::Relaxed);
                         let Some(set) = sets.get(i) else { break };
                         out.push(
@@ -437,6 +456,12 @@ pub fn validate(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
+    if let Some(reason) = crate::signals::pending() {
+        bail!(
+            "validation stopped by {}: {reason}, the plant vented",
+            crate::signals::name(reason)
+        );
+    }
     let mut histories: Vec<Option<History>> = vec![None; sets.len()];
     for r in results {
         let (i, o, h) = r?;
@@ -511,7 +536,13 @@ fn run_one(
         .iter()
         .map(|r| r.tip.map(|p| r.reference - p))
         .collect();
-    let obs = observe(&errors, dt, settle_from, 10.0, summary.trip.is_some());
+    let obs = observe(
+        &errors,
+        dt,
+        settle_from,
+        CLASSIFY_PERIOD_S,
+        summary.trip.is_some(),
+    );
     let history = History {
         error: rows
             .iter()
@@ -574,9 +605,15 @@ impl Confusion {
         self.stable_converging + self.stable_not + self.unstable_converging + self.unstable_not
     }
 
-    /// Fraction of scored sets where prediction and observation agree.
+    /// Fraction of scored sets where prediction and observation agree (0 when none was
+    /// scored; [`Confusion::agreement_scored`] tells the two apart).
     pub fn agreement(&self) -> f64 {
         (self.stable_converging + self.unstable_not) as f64 / self.scored().max(1) as f64
+    }
+
+    /// [`Confusion::agreement`], or `None` when no set was scored.
+    pub fn agreement_scored(&self) -> Option<f64> {
+        (self.scored() > 0).then(|| self.agreement())
     }
 }
 
@@ -631,9 +668,9 @@ pub fn run(args: Args) -> Result<()> {
             gains: GainsFile::from(&gains),
         };
         if args.json {
-            println!("{}", serde_json::to_string(&out)?);
+            outln!("{}", serde_json::to_string(&out)?)?;
         } else {
-            println!(
+            outln!(
                 "ρ(A_aug) = {:.4} ({:?}) at tip ({:.1}, {:.1}, {:.1}) mm, P = ({:.1}, {:.1}, {:.1}) kPa",
                 out.rho_a_aug,
                 out.regime,
@@ -643,10 +680,10 @@ pub fn run(args: Args) -> Result<()> {
                 a.worst.pressure[0],
                 a.worst.pressure[1],
                 a.worst.pressure[2]
-            );
+            )?;
             match out.gain_margin {
-                Some(g) => println!("gain margin: ×{g:.3} on both gains keeps ρ < 1"),
-                None => println!("gain margin: none found up to ×1024"),
+                Some(g) => outln!("gain margin: ×{g:.3} on both gains keeps ρ < 1")?,
+                None => outln!("gain margin: none found up to ×1024")?,
             }
             let shown: Vec<String> = out
                 .eigenvalues
@@ -654,12 +691,18 @@ pub fn run(args: Args) -> Result<()> {
                 .take(6)
                 .map(|e| format!("{:.4}{:+.4}i", e[0], e[1]))
                 .collect();
-            println!("largest eigenvalues: {}", shown.join(", "));
+            outln!("largest eigenvalues: {}", shown.join(", "))?;
         }
         return Ok(());
     };
     if n == 0 {
         bail!("--screen needs at least 1 gain set");
+    }
+    if n > crate::limits::MAX_SCREEN_SETS {
+        bail!(
+            "--screen {n}: at most {} gain sets are screened",
+            crate::limits::MAX_SCREEN_SETS
+        );
     }
     if !(args.spread.is_finite() && args.spread >= 0.0) {
         bail!("--spread must be finite and ≥ 0, got {}", args.spread);
@@ -696,45 +739,54 @@ pub fn run(args: Args) -> Result<()> {
         write_results(dir, &screened, histories.as_deref(), &confusion)?;
     }
     if args.json {
-        println!(
+        outln!(
             "{}",
-            serde_json::json!({ "sets": screened, "confusion": confusion, "agreement": confusion.agreement() })
-        );
+            serde_json::json!({ "sets": screened, "confusion": confusion, "agreement": confusion.agreement_scored() })
+        )?;
     } else {
         let count = |r: Regime| screened.iter().filter(|s| s.predicted == r).count();
-        println!(
+        outln!(
             "{n} sets: predicted {} stable, {} marginal, {} unstable",
             count(Regime::Stable),
             count(Regime::Marginal),
             count(Regime::Unstable)
-        );
+        )?;
         if args.validate {
-            print_confusion(&confusion);
+            print_confusion(&confusion)?;
         }
     }
     Ok(())
 }
 
 /// Prints the confusion matrix.
-pub fn print_confusion(c: &Confusion) {
-    println!("                     observed converging   oscillating/diverging");
-    println!(
+pub fn print_confusion(c: &Confusion) -> Result<()> {
+    outln!("                     observed converging   oscillating/diverging")?;
+    outln!(
         "predicted stable     {:>19}   {:>21}",
-        c.stable_converging, c.stable_not
-    );
-    println!(
+        c.stable_converging,
+        c.stable_not
+    )?;
+    outln!(
         "predicted unstable   {:>19}   {:>21}",
-        c.unstable_converging, c.unstable_not
-    );
-    println!(
-        "agreement {:.1} % of {} non-marginal sets; marginal ({}): {} converging, {} oscillating, {} diverging",
-        100.0 * c.agreement(),
-        c.scored(),
+        c.unstable_converging,
+        c.unstable_not
+    )?;
+    let marginal = format!(
+        "marginal ({}): {} converging, {} oscillating, {} diverging",
         c.marginal.iter().sum::<usize>(),
         c.marginal[0],
         c.marginal[1],
         c.marginal[2]
     );
+    match c.agreement_scored() {
+        Some(a) => outln!(
+            "agreement {:.1} % of {} non-marginal sets; {marginal}",
+            100.0 * a,
+            c.scored()
+        ),
+        // a percentage of nothing is not 0 %
+        None => outln!("agreement: no non-marginal set to score; {marginal}"),
+    }
 }
 
 /// `screening.json`, `screening.csv`, the ρ-vs-magnitude figure and, after validation,
@@ -748,7 +800,7 @@ pub fn write_results(
     let path = dir.join("screening.json");
     std::fs::write(
         &path,
-        serde_json::to_string_pretty(&serde_json::json!({ "sets": sets, "confusion": confusion, "agreement": confusion.agreement() }))? + "\n",
+        serde_json::to_string_pretty(&serde_json::json!({ "sets": sets, "confusion": confusion, "agreement": confusion.agreement_scored() }))? + "\n",
     )
     .with_context(|| format!("cannot write {}", path.display()))?;
     let path = dir.join("screening.csv");

@@ -11,8 +11,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::closed_loop::{
-    ClosedLoop, DivergenceGuard, Guard, LOG_HEADER, LogRow, LoopRow, RunError, RunSummary,
-    StopFlag, obstacle_log_header,
+    ClosedLoop, DivergenceGuard, Guard, LOG_HEADER, LogRow, LoopRow, RunError, RunSummary, Trip,
+    TripReason, obstacle_log_header,
 };
 use softctl_core::controller::{
     ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
@@ -343,7 +343,9 @@ pub struct Args {
 /// `summary.json`.
 #[derive(Debug, Serialize)]
 pub struct Summary {
-    /// Euclidean RMSE over the tracked part, mm.
+    /// Whether the run went to its end: no trip, no failure (plant, log, a panic).
+    pub complete: bool,
+    /// Euclidean RMSE over the tracked part, mm (`null` when no sample was scored).
     pub rmse_mm: f64,
     /// Per-axis RMSE, mm.
     pub rmse_axis_mm: serde_json::Value,
@@ -432,8 +434,10 @@ pub fn trajectory(
     speed: f64,
 ) -> Result<Trajectory> {
     if let Some(path) = spec.strip_prefix("path:") {
-        let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {path}"))?;
-        return Ok(Trajectory::from_path_csv(path, &text)?);
+        let text = crate::limits::read_text(Path::new(path), crate::limits::MAX_TEXT_BYTES)?;
+        let t = Trajectory::from_path_csv(path, &text)?;
+        crate::limits::run_length(&format!("the path {path}"), t.duration(), model.dt)?;
+        return Ok(t);
     }
     let kind = match spec {
         "staircase" => Kind::Staircase,
@@ -456,6 +460,12 @@ pub fn trajectory(
             &TrajectoryConfig::default(),
         )?
     };
+    // a slow speed makes a long run: refused before anything is allocated for it
+    crate::limits::run_length(
+        &format!("the {spec} at {speed} mm/s"),
+        t.duration(),
+        model.dt,
+    )?;
     Ok(t)
 }
 
@@ -494,8 +504,14 @@ pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<Mp
 pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let (s, rows) = track_with_trips(args)?;
     if let Some(t) = &s.trip {
+        let code = t["code"].as_str().unwrap_or("?");
+        let by = if ["interrupted", "terminated", "hangup"].contains(&code) {
+            "stopped"
+        } else {
+            "stopped by a safety trip"
+        };
         bail!(
-            "run stopped at t = {:.2} s by a safety trip, the plant vented: {}; {} holds the log up to it",
+            "run {by} at t = {:.2} s, the plant vented: {}; {} holds the log up to it",
             t["t"].as_f64().unwrap_or(f64::NAN),
             t["reason"].as_str().unwrap_or("?"),
             args.out.join("log.csv").display()
@@ -523,7 +539,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     }
     let (mut gains, mut gain_source) = gains::resolve(&args.gains, &model)?;
     if gain_source == GainSource::SelectedNow {
-        eprintln!(
+        note!(
             "{}: a version-1 model file without default gains; chose K_P {:.3}, K_I {:.3} from the model now (re-run `softctl identify` to store them)",
             args.model.display(),
             gains.k_p.diagonal().mean(),
@@ -539,10 +555,25 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         MapArg::Jacobian => FeedbackMap::Jacobian,
         MapArg::Paper => FeedbackMap::Paper,
     };
+    // the run's length and what it scores, before the plant is opened: a run that would
+    // end before scoring starts would report an RMSE of nothing
+    let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
+    let mut planned_length = planned.duration();
+    if let Some(o) = &obstacle {
+        planned_length = planned_length.max(o.duration());
+    }
+    crate::limits::run_length("the run", planned_length, model.dt)?;
+    if let Some(d) = args.duration {
+        let scored_from = planned.tracking_start();
+        if d <= scored_from {
+            bail!(
+                "--duration {d} s ends before the tracking error is scored (from {scored_from:.2} s, after the approach from the rest pose): the run would score nothing; give more than {scored_from:.2} s"
+            );
+        }
+    }
     // the stability check on the model, along the path from the model's rest pose, before
     // the plant is even opened: refused gains send nothing
     let stability = if args.controller == ControllerArg::Pi && args.mode != ModeArg::Ff {
-        let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
         let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
         // the model's own gains are refined on the model for this very reference (the same
         // margins; only what they are best at changes)
@@ -575,7 +606,6 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     // the MPC: its unconstrained law closed around the learned model, at four references
     // of this path, before the plant is opened
     let mpc_check = if args.controller == ControllerArg::Mpc {
-        let planned = trajectory(&args.trajectory, &model, Some(model.rest), args.speed)?;
         let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
         let refs: Vec<Vector3<f64>> =
             softctl_core::tuning::operating_pressures(&model, std::slice::from_ref(&task))
@@ -682,8 +712,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         chain = chain.with_obstacle(Box::new(o), obstacle_config)?;
     }
     let chain = chain.with_workspace(model.workspace);
-    let stop = crate::collect::interrupt_flag();
-    let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(StopFlag(stop))];
+    let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(crate::signals::SignalGuard)];
     if !args.no_guard {
         guards.push(Box::new(DivergenceGuard::for_workspace(
             &model.workspace,
@@ -693,45 +722,111 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let mut lp = ClosedLoop::new(&*plant, controller, chain, traj.tracking_start())
         .with_guard(Box::new(OwnedGuards(guards)));
     let mut rows: Vec<LoopRow> = Vec::with_capacity(steps.min(1 << 22));
+    // a test hook: a panic in the middle of a run (crates/cli/tests/every_exit_vents.rs)
+    let panic_after: Option<usize> = std::env::var("SOFTCTL_TEST_PANIC_AFTER_ROWS")
+        .ok()
+        .and_then(|v| v.parse().ok());
     let mut sink = |row: &LoopRow| -> std::io::Result<()> {
+        if panic_after == Some(rows.len()) {
+            panic!("SOFTCTL_TEST_PANIC_AFTER_ROWS: a panic in the middle of the run");
+        }
         rows.push(*row);
         log.write_line(row.to_csv_line(with_obstacle))
     };
-    let (jitter, result) = if args.realtime {
-        let o = realtime::run_realtime(
-            &mut lp,
-            &mut *plant,
-            Some(steps),
-            Duration::from_micros(args.spin_us),
-            &mut sink,
-        );
-        (Some(o.jitter), o.result)
-    } else {
-        (None, lp.run(&mut *plant, steps, &mut sink).map(|_| ()))
+    let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        if args.realtime {
+            let o = realtime::run_realtime(
+                &mut lp,
+                &mut *plant,
+                Some(steps),
+                Duration::from_micros(args.spin_us),
+                &mut sink,
+            );
+            (Some(o.jitter), o.result)
+        } else {
+            (None, lp.run(&mut *plant, steps, &mut sink).map(|_| ()))
+        }
+    }));
+    let mut trip = None;
+    let (jitter, result) = match ran {
+        Ok(done) => done,
+        Err(_) => {
+            // the loop's state is unknown after a panic: vent at once, then the row that
+            // says why the run ended, after the last one logged
+            let _ = plant.step(softctl_core::PressureCommand::ZERO);
+            let t = rows.last().map_or(plant.info().initial.t, |r| r.row.t + dt);
+            if let Some(last) = rows.last().copied() {
+                let mut row = last;
+                row.row = LogRow {
+                    t,
+                    tip: None,
+                    p_ff: Vector3::zeros(),
+                    p_fb: Vector3::zeros(),
+                    command: Vector3::zeros(),
+                    saturated: false,
+                    truth: None,
+                    event: Some(TripReason::Panic),
+                    ..last.row
+                };
+                let _ = log.write_line(row.to_csv_line(with_obstacle));
+                rows.push(row);
+            }
+            trip = Some(Trip {
+                t,
+                reason: TripReason::Panic,
+            });
+            (None, Ok(()))
+        }
     };
     let _ = plant.stop();
     let finished = log.finish();
-    result.map_err(|e| match e {
-        RunError::Log(e) => anyhow!(e).context(format!("cannot write {}", log_path.display())),
-        RunError::Plant { t, source } => anyhow!(source).context(format!(
-            "plant failed at t = {t:.2} s; {} holds what was measured before the stop",
+    let mut summary: RunSummary = lp.summary();
+    if let Err(RunError::Log(_)) = &result {
+        trip = Some(Trip {
+            t: rows.last().map_or(0.0, |r| r.row.t),
+            reason: TripReason::OutputFailure,
+        });
+    }
+    if trip.is_some() {
+        summary.trip = trip;
+    }
+    let failure = match result {
+        Ok(()) => None,
+        Err(RunError::Log(e)) => {
+            Some(anyhow!(e).context(format!("cannot write {}", log_path.display())))
+        }
+        Err(RunError::Plant { t, source }) => Some(anyhow!(source).context(format!(
+            "plant failed at t = {t:.2} s, a vent was tried; {} holds what was measured before the stop",
             log_path.display()
-        )),
-    })?;
-    finished.with_context(|| format!("cannot write {}", log_path.display()))?;
-    let summary: RunSummary = lp.summary();
+        ))),
+    };
+    let failure = failure.or_else(|| {
+        finished
+            .err()
+            .map(|e| anyhow!(e).context(format!("cannot write {}", log_path.display())))
+    });
+    let failure = failure.or_else(|| {
+        (trip.is_some_and(|t| t.reason == TripReason::Panic)).then(|| {
+            anyhow!(
+                "softctl failed (a panic) at t = {:.2} s, the plant vented; {} holds the log up to it",
+                trip.map_or(0.0, |t| t.t),
+                log_path.display()
+            )
+        })
+    });
     let (step_ns_median, step_ns_max, max_at) = median_max(&lp.controller.step_ns);
     let (step_cpu_ns_median, step_cpu_ns_max, _) = median_max(&lp.controller.step_cpu_ns);
     let stats = lp.controller.inner.mpc_stats();
-    let interrupted = summary
-        .trip
-        .is_some_and(|t| t.reason == softctl_core::closed_loop::TripReason::Interrupted);
+    let interrupted = summary.trip.is_some_and(|t| t.reason.is_stop_request());
+    // an RMSE of no sample is no number (null in the JSON), not 0
+    let scored = |v: f64| if summary.samples > 0 { v } else { f64::NAN };
     let s = Summary {
-        rmse_mm: summary.rmse,
-        rmse_axis_mm: serde_json::json!({ "x": summary.rmse_axis.x, "y": summary.rmse_axis.y, "z": summary.rmse_axis.z }),
+        complete: summary.trip.is_none() && failure.is_none(),
+        rmse_mm: scored(summary.rmse),
+        rmse_axis_mm: serde_json::json!({ "x": scored(summary.rmse_axis.x), "y": scored(summary.rmse_axis.y), "z": scored(summary.rmse_axis.z) }),
         rmse_true_mm: summary.rmse_true,
         noise_rms_mm: summary.noise_rms,
-        max_error_mm: summary.max_error,
+        max_error_mm: scored(summary.max_error),
         saturation_s: summary.saturation_time,
         samples: summary.samples,
         missing: summary.missing,
@@ -772,6 +867,17 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let path = args.out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&s)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    if s.trip.is_none() && summary.samples == 0 {
+        bail!(
+            "no sample was scored (the run ended at {:.2} s, scoring starts at {:.2} s): no RMSE to report; {} holds the log",
+            s.duration_s,
+            s.scored_from_s,
+            log_path.display()
+        );
+    }
     let plain: Vec<LogRow> = rows.iter().map(|r| r.row).collect();
     figures(&args.out, &plain, &args.trajectory)?;
     if with_obstacle {
@@ -846,9 +952,9 @@ pub fn figures(dir: &Path, rows: &[LogRow], name: &str) -> Result<()> {
 pub fn run_cli(args: Args) -> Result<()> {
     let (s, _) = track(&args)?;
     if args.json {
-        println!("{}", serde_json::to_string(&s)?);
+        outln!("{}", serde_json::to_string(&s)?)?;
     } else {
-        println!(
+        outln!(
             "{} at {} ({}): RMSE {:.2} mm (x {:.2}, y {:.2}, z {:.2}), max {:.1} mm, saturated {:.1} s; step median {:.3} ms, longest {:.2} ms",
             s.trajectory,
             s.speed_mm_s
@@ -868,8 +974,8 @@ pub fn run_cli(args: Args) -> Result<()> {
             s.saturation_s,
             s.step_ns_median / 1e6,
             s.step_ns_max / 1e6
-        );
-        eprintln!("log, summary and figures in {}", args.out.display());
+        )?;
+        note!("log, summary and figures in {}", args.out.display());
     }
     Ok(())
 }

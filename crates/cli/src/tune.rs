@@ -277,11 +277,11 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        outln!("{}", serde_json::to_string(&report)?)?;
         return Ok(());
     }
     let g = &result.best.gains;
-    println!(
+    outln!(
         "tuned ({}, {} candidates): K_P diag ({:.3}, {:.3}, {:.3}), K_I diag ({:.3}, {:.3}, {:.3}); ρ(A_aug) = {:.4} ≤ {}",
         report.structure,
         result.evaluated,
@@ -293,37 +293,37 @@ pub fn run(args: Args) -> Result<()> {
         g.k_i[(2, 2)],
         result.best.rho,
         args.margin
-    );
+    )?;
     if backoff < 1.0 {
-        println!(
+        outln!(
             "  (the model's optimum was stopped by the guard on the plant: backed off ×{backoff:.3})"
-        );
+        )?;
     }
-    println!(
+    outln!(
         "start (K_P {}, K_I {}): predicted {:.2} mm, ρ {:.4}",
         start.k_p[(0, 0)],
         start.k_i[(0, 0)],
         result.start.predicted_rmse,
         result.start.rho
-    );
+    )?;
     let shown = |v: Option<f64>| v.map_or("tripped".to_string(), |v| format!("{v:.2} mm"));
     for r in &report.tasks {
         if !args.verify {
-            println!("  {}: predicted {:.2} mm", r.name, r.predicted_mm);
+            outln!("  {}: predicted {:.2} mm", r.name, r.predicted_mm)?;
             continue;
         }
         let ratio = match (r.measured_mm, r.measured_paper_gains_mm) {
             (Some(m), Some(p)) => format!("; ratio to paper {:.2}", m / p),
             _ => String::new(),
         };
-        println!(
+        outln!(
             "  {}: predicted {:.2} mm; on the plant {} (paper gains {}, the model's default {}{ratio})",
             r.name,
             r.predicted_mm,
             shown(r.measured_mm),
             shown(r.measured_paper_gains_mm),
             shown(r.measured_default_gains_mm),
-        );
+        )?;
     }
     Ok(())
 }

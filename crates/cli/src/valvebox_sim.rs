@@ -6,8 +6,6 @@
 
 use std::io::Write;
 use std::net::SocketAddr;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
@@ -124,13 +122,13 @@ pub fn run(args: Args) -> Result<()> {
         .context("cannot write the address to stdout")?;
     drop(stdout);
 
-    let stop = Arc::new(AtomicBool::new(false));
-    let flag = Arc::clone(&stop);
-    let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
+    // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
+    let _watch = crate::signals::Watch::new();
+    let stop = crate::signals::flag();
     let s = server
         .run(&stop, duration)
         .with_context(|| format!("valve-box emulator on {addr}"))?;
-    eprintln!(
+    note!(
         "valvebox-sim: {} datagrams, {} invalid, {} answered, {} sent, {} watchdog trips; \
          injected: {} ignored, {} dropped, {} corrupted, {} duplicated, {} reordered; \
          box time {:.3} s; vented",
