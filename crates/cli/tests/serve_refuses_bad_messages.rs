@@ -107,9 +107,11 @@ fn serve_streams_acts_on_commands_and_refuses_bad_messages() {
 
     // the page itself
     let mut http = TcpStream::connect(&addr).unwrap();
+    // (with the served address as its Host: any other is refused, see
+    // live_view_answers_its_operator_alone.rs)
     std::io::Write::write_all(
         &mut http,
-        b"GET / HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n",
+        format!("GET / HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
     )
     .unwrap();
     let mut page = String::new();
