@@ -973,3 +973,24 @@ fn fig11(dir: &Path, sets: &[Screened], histories: &[History]) -> Result<()> {
     )?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_agreement_of_no_scored_set_is_none_not_zero() {
+        let none = Confusion {
+            marginal: [2, 1, 0],
+            ..Confusion::default()
+        };
+        assert_eq!(none.scored(), 0);
+        assert_eq!(none.agreement_scored(), None);
+        let some = Confusion {
+            stable_converging: 3,
+            unstable_converging: 1,
+            ..Confusion::default()
+        };
+        assert_eq!(some.agreement_scored(), Some(0.75));
+    }
+}
