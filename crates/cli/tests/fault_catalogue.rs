@@ -240,13 +240,15 @@ fn the_fault_catalogue() {
     eprintln!("frozen stream: tripped at {:.2} s", trip.t);
 
     // a plant that stops answering, or dies: the error is passed on, a vent was tried,
-    // the log holds every row before it
+    // the log holds every row before it and ends with the row of the failure
     for fault in [Fault::Silent, Fault::Dies] {
         let o = run_case(&id, fault, gains, 12.0);
         let err = o.result.as_ref().unwrap_err();
         let rows = check_common(&o);
         assert!(err.contains("plant failed at t = 4.0"), "{err}");
         assert!((200..=203).contains(&rows.len()), "{}", rows.len());
+        assert_eq!(rows.last().unwrap()[19], "trip:plant_failure", "{fault:?}");
+        assert_eq!(&rows.last().unwrap()[13..16], &["0.000", "0.000", "0.000"]);
         assert_eq!(*o.commands.last().unwrap(), [0.0; 3], "vent attempted");
         eprintln!("{fault:?}: {err}; {} rows kept", rows.len());
     }
