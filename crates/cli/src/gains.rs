@@ -77,7 +77,7 @@ impl From<&Gains> for GainsFile {
 
 impl GainsFile {
     /// The gains.
-    pub fn to_gains(&self) -> Gains {
+    pub fn to_gains(self) -> Gains {
         Gains {
             k_p: Matrix3::from_fn(|i, j| self.kp[i][j]),
             k_i: Matrix3::from_fn(|i, j| self.ki[i][j]),

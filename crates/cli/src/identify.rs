@@ -156,6 +156,8 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
         anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
     }
     let (data, bytes, meta) = read_dataset(&args.data)?;
+    // every field is set today; a setting added to the library keeps its default here
+    #[allow(clippy::needless_update)]
     let settings = IdentifySettings {
         degree: args.degree,
         history: args.history.setting(),

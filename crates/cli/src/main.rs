@@ -98,6 +98,11 @@ fn main() -> ExitCode {
     // first, before any thread exists: SIGINT, SIGTERM and SIGHUP stop runs cleanly
     signals::install();
     let cli = Cli::parse();
+    // the emulators are the plant's side: a signal is their ordinary, clean stop
+    let emulator = matches!(
+        cli.command,
+        Command::ValveboxSim(_) | Command::RigSim(_) | Command::ServePlant(_)
+    );
     let result = match cli.command {
         Command::Collect(a) => collect::run(a),
         Command::Identify(a) => identify::run(a),
@@ -116,7 +121,7 @@ fn main() -> ExitCode {
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)
-    let result = result.and_then(|()| match signals::pending() {
+    let result = result.and_then(|()| match signals::pending().filter(|_| !emulator) {
         Some(reason) => Err(anyhow::anyhow!(
             "stopped by {}: {reason}",
             signals::name(reason)

@@ -192,6 +192,7 @@ fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, u
             &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
             Some(&mut guard),
         )?;
+        crate::signals::stop_if_signalled()?;
         sum += s.rmse / 3.0;
         trips += usize::from(s.trip.is_some());
     }

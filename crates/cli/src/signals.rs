@@ -155,6 +155,18 @@ pub fn name(reason: TripReason) -> &'static str {
     }
 }
 
+/// An error once a signal has come: for a batch of runs (verification, validation,
+/// robustness) to stop instead of counting a run the signal stopped as a result.
+pub fn stop_if_signalled() -> anyhow::Result<()> {
+    match pending() {
+        Some(reason) => Err(anyhow::anyhow!(
+            "stopped by {}: {reason}, the plant vented",
+            name(reason)
+        )),
+        None => Ok(()),
+    }
+}
+
 /// A guard of the closed loop that trips on the first signal, naming it.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct SignalGuard;

@@ -532,6 +532,8 @@ fn run_one(
         Some(&mut guard),
     )?;
     let _ = plant.stop();
+    // a run a signal stopped is no observation of the gains
+    crate::signals::stop_if_signalled()?;
     let errors: Vec<Option<Vector3<f64>>> = rows
         .iter()
         .map(|r| r.tip.map(|p| r.reference - p))

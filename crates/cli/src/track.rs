@@ -398,7 +398,7 @@ pub struct Summary {
     /// Period jitter of the real-time loop (`--realtime`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub jitter: Option<crate::realtime::Jitter>,
-    /// Whether Ctrl-C ended the run early (`--realtime`).
+    /// Whether a signal (Ctrl-C, SIGTERM, SIGHUP) ended the run early (`--realtime`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub interrupted: Option<bool>,
     /// `pi` or `mpc`.

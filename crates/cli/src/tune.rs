@@ -140,6 +140,8 @@ pub fn run_on(
         &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
         Some(&mut guard),
     )?;
+    // a run a signal stopped is no verdict on the gains
+    crate::signals::stop_if_signalled()?;
     Ok((s.rmse, s.trip.is_some()))
 }
 

@@ -126,7 +126,7 @@ pub fn run(args: Args) -> Result<()> {
     let _watch = crate::signals::Watch::new();
     let stop = crate::signals::flag();
     let s = server
-        .run(&stop, duration)
+        .run(stop, duration)
         .with_context(|| format!("valve-box emulator on {addr}"))?;
     note!(
         "valvebox-sim: {} datagrams, {} invalid, {} answered, {} sent, {} watchdog trips; \

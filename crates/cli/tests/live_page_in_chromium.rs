@@ -6,6 +6,7 @@
 //! `SOFTCTL_UPDATE_SCREENSHOT=1`).
 //!
 //! Chromium and the DevTools session: `common/chromium.rs`.
+#![allow(clippy::float_cmp)] // a vented command is exactly 0 kPa
 
 #[path = "common/chromium.rs"]
 mod chromium;

@@ -768,6 +768,7 @@ impl Guard for BorrowedGuard<'_, '_> {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // the vent is exactly 0 kPa
 mod tests {
     use super::*;
     use crate::controller::ControllerConfig;
