@@ -313,7 +313,15 @@ fn rig_fault_frozen_mocap_stream() {
     // `frame_timeout` = 0.1 s for a frame
     let (rows, events) = assert_log_intact(&run);
     assert!((50..500).contains(&rows), "{rows} rows before the fault");
-    assert!(events.iter().all(|e| e == "trip:stale"), "{events:?}");
+    // the log ends with the row of whichever came first, the rig's failure or the
+    // supervisor's stale vent
+    assert!(
+        matches!(
+            events.as_slice(),
+            [e] if e == "trip:plant_failure" || e == "trip:stale"
+        ),
+        "{events:?}"
+    );
     assert_setpoints_sane(&sim);
 }
 
