@@ -851,7 +851,7 @@ pub fn run(args: Args) -> Result<()> {
             bail!("the control loop failed (a panic), the plant vented and stopped; {log_note}")
         }
         Ok(End::Fault(message)) => {
-            bail!("{message}; the plant vented and stopped; {log_note}")
+            bail!("{message}; a vent was tried and the plant stopped; {log_note}")
         }
         Ok(End::NotStarted) => bail!("the plant was not started"),
         Ok(End::Stopped(reason)) => {

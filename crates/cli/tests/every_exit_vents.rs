@@ -347,6 +347,41 @@ fn a_full_stdout_ends_serve_with_one_line_and_a_vent() {
     );
 }
 
+#[test]
+fn a_plant_error_ends_serve_with_one_line_and_the_log_says_so() {
+    let dir = Scratch::new("exit-serve-plant-error");
+    let log = dir.join("received.log");
+    let child = softctl([
+        "serve",
+        "--model",
+        model().to_str().unwrap(),
+        "--plant",
+        &plant(&log),
+        "--port",
+        "0",
+        "--out",
+        dir.join("serve-run").to_str().unwrap(),
+    ])
+    .env("RECORDING_PLANT_FAULT", "bad_line@30")
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let o = output_bounded(child, Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_no_panic("", &err);
+    assert_eq!(o.status.code(), Some(1), "{}", common::show(&o));
+    assert_one_error_line(&err, &["plant failed", "vent", "log.csv"]);
+    let (_, event) = last_event(&dir.join("serve-run").join("log.csv"));
+    assert_eq!(event, "trip:plant_failure");
+    let lines = received(&log);
+    assert_eq!(lines.last().unwrap()["type"], "stop");
+    assert_eq!(
+        lines[lines.len() - 2]["pressure_cmd_kpa"],
+        serde_json::json!([0.0, 0.0, 0.0])
+    );
+}
+
 /// Runs `softctl args` with its stdout a pipe nobody reads (closed before it writes).
 fn with_closed_stdout(args: &[&str]) -> std::process::Output {
     let mut child = softctl(args)
