@@ -184,7 +184,7 @@ fn a_signal_during_track_vents_and_ends_the_log_with_its_name() {
         let log = dir.join("received.log");
         let run = dir.join("run");
         let p = plant(&log);
-        let mut child = softctl(track_args(&run, &p))
+        let mut child = common::softctl_with_default_signals(track_args(&run, &p))
             .env("SOFTCTL_TEST_SLOW", "1")
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -218,7 +218,7 @@ fn a_signal_during_collect_vents_and_the_sidecar_says_which() {
         let dir = Scratch::new(&format!("exit-collect-{signal}"));
         let log = dir.join("received.log");
         let out = dir.join("data.csv");
-        let mut child = softctl([
+        let mut child = common::softctl_with_default_signals([
             "collect",
             "--plant",
             &plant(&log),
@@ -264,7 +264,7 @@ fn a_signal_during_collect_vents_and_the_sidecar_says_which() {
 /// `softctl serve` on the recording plant, its stdout given; returns the child once the
 /// plant is up and the page has started control.
 fn serve(dir: &Scratch, log: &Path, stdout: Stdio) -> Child {
-    softctl([
+    common::softctl_with_default_signals([
         "serve",
         "--model",
         model().to_str().unwrap(),
@@ -528,4 +528,45 @@ fn a_panic_in_a_run_vents_and_ends_the_log_with_trip_panic() {
     assert_eq!(event, "trip:panic", "{last:?}");
     assert_eq!(summary(&run)["trip"]["code"], "panic");
     assert_vented_then_stopped(&dir.join("received.log"));
+}
+
+#[test]
+fn a_signal_ignored_at_start_stays_ignored() {
+    // as under `nohup`: SIGHUP ignored when softctl starts; a SIGHUP then changes nothing,
+    // and a SIGTERM still stops the run cleanly
+    let dir = Scratch::new("exit-nohup");
+    let log = dir.join("received.log");
+    let out = dir.join("data.csv");
+    let mut child = Command::new("python3")
+        .args([
+            "-c",
+            "import os, signal, sys\n\
+             signal.signal(signal.SIGHUP, signal.SIG_IGN)\n\
+             signal.signal(signal.SIGTERM, signal.SIG_DFL)\n\
+             os.execv(sys.argv[1], sys.argv[1:])",
+            common::bin(),
+            "collect",
+            "--plant",
+            &plant(&log),
+            "--seconds",
+            "120",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .env("SOFTCTL_TEST_SLOW", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_received(&log, 30, &mut child);
+    kill(&child, "HUP");
+    let n = received_count(&log);
+    wait_received(&log, n + 30, &mut child);
+    kill(&child, "TERM");
+    let o = output_bounded(child, Duration::from_secs(20));
+    assert_eq!(o.status.code(), Some(1), "{}", common::show(&o));
+    let meta = common::read_meta(&out);
+    assert_eq!(meta["trip"], "terminated", "{meta:#}");
+    assert_vented_then_stopped(&log);
 }

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use common::{
     Scratch, assert_no_panic, assert_one_error_line, assert_valid_rows, bin_sh, output_bounded,
-    read_dataset, read_meta, show, softctl,
+    read_dataset, read_meta, show, softctl, softctl_with_default_signals,
 };
 
 #[test]
@@ -16,7 +16,7 @@ fn sigint_stops_cleanly() {
     let dir = Scratch::new("interrupted_collect_sigint");
     let out = dir.join("X.csv");
     let plant = format!("exec:{} serve-plant --realtime", bin_sh());
-    let child = softctl([
+    let child = softctl_with_default_signals([
         "collect",
         "--plant",
         &plant,

@@ -79,7 +79,7 @@ fn ctrl_c_vents_and_keeps_the_log() {
     // the simulator paced in real time through the exec protocol, so there is time to
     // interrupt
     let plant = format!("exec:{} serve-plant --realtime", common::bin_sh());
-    let mut child = common::softctl([
+    let mut child = common::softctl_with_default_signals([
         "track",
         "--model",
         &m,

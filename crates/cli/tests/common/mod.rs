@@ -27,6 +27,28 @@ where
     cmd
 }
 
+/// A `softctl` command with `args` whose SIGINT, SIGTERM and SIGHUP have their default
+/// disposition, whatever the test runner inherited: softctl leaves a signal it was started
+/// with ignored alone (`nohup`, a background job), so a test that sends one must not depend
+/// on how CI started it. (A small Python shim resets them and `exec`s softctl: the child's
+/// pid is softctl's.)
+pub fn softctl_with_default_signals<I, S>(args: I) -> Command
+where
+    I: IntoIterator<Item = S>,
+    S: AsRef<std::ffi::OsStr>,
+{
+    let mut cmd = Command::new("python3");
+    cmd.args([
+        "-c",
+        "import os, signal, sys\n\
+         for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):\n    signal.signal(s, signal.SIG_DFL)\n\
+         os.execv(sys.argv[1], sys.argv[1:])",
+        bin(),
+    ]);
+    cmd.args(args);
+    cmd
+}
+
 /// Runs `softctl args…` to completion.
 pub fn run<I, S>(args: I) -> Output
 where
