@@ -2,11 +2,11 @@
 //! material drift with and without re-identification (beyond the paper, issue 9).
 //!
 //! Per unit (`SimParams::unit(u)`, a different fabricated actuator within SIMULATOR.md's
-//! tolerances): a 500 s staircase on noise seed `u`, identification with the paper's
-//! settings (t_r = 2) and with t_r = 5 (the tuner's model: docs/stability.md shows it
-//! places the stability boundary better), then the 100 mm/s helix and lemniscate, FF+FB,
-//! noise seeds 1-3, with the paper's gains, softctl's default gains, and gains tuned on that
-//! unit's model (`softctl tune`, verified on the unit and backed off if the guard stops them).
+//! tolerances): a 500 s staircase on noise seed `u`, identification as `softctl identify`
+//! does it (t_r chosen from the data, the default gains chosen on the model), then the
+//! 100 mm/s helix and lemniscate, FF+FB, noise seeds 1-3, with the paper's gains, the
+//! model's default gains, and gains tuned on that unit's model for these two paths
+//! (`softctl tune`, verified on the unit and backed off if the guard stops them).
 //!
 //! Drift: a unit with the spec's largest drift (aging a_age = 0.03, rest-length wander
 //! σ = 0.75 mm, SIMULATOR.md §5) is identified at t = 0, then run for an hour of
@@ -223,7 +223,7 @@ fn tuned_gains(
         model5,
         &points,
         tasks,
-        &Gains::default_jacobian(),
+        &model5.gains.unwrap_or_else(Gains::default_jacobian),
         &TuneSettings::default(),
     )?;
     let (g, _) = crate::tune::back_off(&r.best.gains, 12, |g| {
@@ -255,10 +255,12 @@ fn tasks_for(model: &LearnedModel, unit: u64) -> Result<Vec<TuneTask>> {
 pub fn unit(u: u64) -> Result<UnitResult> {
     let mut sim = Simulator::new(SimParams::unit(u), u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, Some(2))?;
-    let model5 = model_of(&data, Some(5))?;
+    let model = model_of(&data, None)?;
     let tasks = tasks_for(&model, u)?;
-    let tuned = tuned_gains(&model5, &model, u, &tasks)?;
+    let tuned = tuned_gains(&model, &model, u, &tasks)?;
+    let default = model
+        .gains
+        .context("identification chose no default gains for this unit")?;
     let mut r = UnitResult {
         unit: u,
         tasks: tasks.iter().map(|t| t.name.clone()).collect(),
@@ -270,7 +272,7 @@ pub fn unit(u: u64) -> Result<UnitResult> {
         trips: [0; 4],
     };
     for t in &tasks {
-        for (i, g) in [Gains::paper(), Gains::default_jacobian(), tuned]
+        for (i, g) in [Gains::paper(), default, tuned]
             .iter()
             .enumerate()
         {
@@ -299,9 +301,11 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     params.drift.wander_sigma = 0.75e-3;
     let mut sim = Simulator::new(params.clone(), 100 + u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, Some(2))?;
+    let model = model_of(&data, None)?;
     let tasks = tasks_for(&model, u)?;
-    let g = Gains::default_jacobian();
+    let g = model
+        .gains
+        .context("identification chose no default gains for this unit")?;
     let before = tasks
         .iter()
         .map(|t| track_on(&mut sim, &model, t, &g).map(|r| r.0))
@@ -309,7 +313,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     // the hour of use: a staircase, the material aging and wandering meanwhile
     let _ = staircase(&mut sim, hours * 3600.0 - 500.0, 1000 + u)?;
     let recent = staircase(&mut sim, 500.0, 2000 + u)?;
-    let fresh = model_of(&recent, Some(2))?;
+    let fresh = model_of(&recent, None)?;
     let after_old_model = tasks
         .iter()
         .map(|t| track_on(&mut sim, &model, t, &g).map(|r| r.0))
