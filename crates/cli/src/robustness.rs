@@ -272,10 +272,7 @@ pub fn unit(u: u64) -> Result<UnitResult> {
         trips: [0; 4],
     };
     for t in &tasks {
-        for (i, g) in [Gains::paper(), default, tuned]
-            .iter()
-            .enumerate()
-        {
+        for (i, g) in [Gains::paper(), default, tuned].iter().enumerate() {
             let (rmse, trips) = track(&model, u, t, g)?;
             r.trips[i] += trips;
             match i {
