@@ -6,7 +6,7 @@
 use libfuzzer_sys::fuzz_target;
 
 softctl_fuzz::limit_allocations!();
-use softctl_core::dataset::{Dataset, MAX_ABS_POSITION_MM, MAX_ABS_PRESSURE_KPA};
+use softctl_core::identify::dataset::{Dataset, MAX_ABS_POSITION_MM, MAX_ABS_PRESSURE_KPA};
 use softctl_core::identify::{IdentifySettings, identify};
 
 fuzz_target!(|data: &[u8]| {

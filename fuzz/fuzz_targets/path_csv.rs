@@ -5,7 +5,7 @@
 use libfuzzer_sys::fuzz_target;
 
 softctl_fuzz::limit_allocations!();
-use softctl_core::trajectory::Trajectory;
+use softctl_core::reference::trajectory::Trajectory;
 
 fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else {

@@ -5,10 +5,10 @@ use std::time::Instant;
 
 use anyhow::Result;
 use serde::Serialize;
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::residual::{fit_residual_model, residuals};
-use softctl_core::static_map::{equilibria, fit_static_map};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::residual::{fit_residual_model, residuals};
+use softctl_core::identify::static_map::{equilibria, fit_static_map};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -81,9 +81,9 @@ fn record(n: usize) -> Result<Dataset> {
 /// saturation) along a circle reference, and of one offline inversion, ns.
 fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     use nalgebra::Vector3;
-    use softctl_core::controller::{Controller, ControllerConfig};
+    use softctl_core::control::controller::{Controller, ControllerConfig};
+    use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::inversion::{Inverter, OfflineInverter, RealTimeInverter};
     let id = identify(
         data,
         &IdentifySettings {
@@ -129,11 +129,11 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
 /// Median and longest wall time of one MPC period over a 60 s closed loop on the default
 /// simulated unit, ns.
 fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
-    use softctl_core::closed_loop::run_tracking;
+    use softctl_core::control::inversion::OfflineInverter;
+    use softctl_core::control::mpc::{Mpc, MpcConfig};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::inversion::OfflineInverter;
-    use softctl_core::mpc::{Mpc, MpcConfig};
-    use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    use softctl_core::runtime::closed_loop::run_tracking;
     let id = identify(
         data,
         &IdentifySettings {
@@ -197,8 +197,8 @@ struct MpcTiming {
 fn screen_ns(data: &Dataset) -> Result<f64> {
     use nalgebra::Vector3;
     use rand::SeedableRng;
+    use softctl_core::analysis::stability::{LoopPoint, draw_gains};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::stability::{LoopPoint, draw_gains};
     let id = identify(
         data,
         &IdentifySettings {
@@ -209,11 +209,11 @@ fn screen_ns(data: &Dataset) -> Result<f64> {
     let j = id.map.jacobian(&Vector3::repeat(120.5));
     let point = LoopPoint {
         model: &id.residual,
-        formulation: softctl_core::feedback::FeedbackMap::Jacobian,
+        formulation: softctl_core::control::feedback::FeedbackMap::Jacobian,
         j,
         m: j,
         dt: data.dt,
-        alpha: softctl_core::feedback::ALPHA,
+        alpha: softctl_core::control::feedback::ALPHA,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let sets: Vec<_> = (0..10_000)

@@ -117,7 +117,7 @@ pub fn beyond(
     writeln!(
         md,
         "\nsoftctl's default PI: the gains `softctl identify` chose on the learned model (least worst ratio to each task's best predicted RMSE, predicted stable with a ×{} gain margin; docs/stability.md), refined on the model for the trajectory of the run. MPC: docs/mpc.md (its weights verified on the model the same way; clarabel QP with bounds and rate limits; the maximum wall time of a step includes the scheduler of a shared 2-core machine). Run folders of seed 1: `runs/beyond_*_1`.\n",
-        softctl_core::tuning::DEFAULT_GAIN_MARGIN
+        softctl_core::analysis::tuning::DEFAULT_GAIN_MARGIN
     )?;
     for n in &notes {
         writeln!(md, "- not scored (NaN above): {n}")?;

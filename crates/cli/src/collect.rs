@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use softctl_core::dataset::{DatasetWriter, HEADER, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::dataset::{DatasetWriter, HEADER, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::{Plant, PlantError, PressureCommand};
 
 use crate::plant_spec::{self, PlantArgs, PlantRecord};
@@ -243,9 +243,9 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
     let mut measurement = plant.info().initial;
     let p_max = plant_p_max.min(config.p_max);
     let mut failure: Option<anyhow::Error> = None;
-    let mut trip: Option<softctl_core::closed_loop::TripReason> = None;
+    let mut trip: Option<softctl_core::runtime::closed_loop::TripReason> = None;
     for k in 0..staircase.len() {
-        let stopped = |reason: softctl_core::closed_loop::TripReason| {
+        let stopped = |reason: softctl_core::runtime::closed_loop::TripReason| {
             anyhow::anyhow!(
                 "{reason} after {k} of {} samples, the plant vented",
                 staircase.len()
@@ -261,7 +261,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
         if let Err(e) = writer.push(&sample) {
             failure =
                 Some(anyhow::Error::new(e).context(format!("cannot write {}", args.out.display())));
-            trip = Some(softctl_core::closed_loop::TripReason::OutputFailure);
+            trip = Some(softctl_core::runtime::closed_loop::TripReason::OutputFailure);
             break;
         }
         samples.push(sample);
@@ -275,7 +275,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
             Err(e) => {
                 trip = Some(match e {
                     PlantError::Tripped(reason) => reason,
-                    _ => softctl_core::closed_loop::TripReason::PlantFailure,
+                    _ => softctl_core::runtime::closed_loop::TripReason::PlantFailure,
                 });
                 failure = Some(
                     anyhow::Error::new(e)
@@ -295,7 +295,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
         .with_context(|| format!("cannot write {}", args.out.display()));
     if let (Err(e), None) = (finished, &failure) {
         failure = Some(e);
-        trip = Some(softctl_core::closed_loop::TripReason::OutputFailure);
+        trip = Some(softctl_core::runtime::closed_loop::TripReason::OutputFailure);
     }
     meta.rows = samples.len();
     meta.complete = failure.is_none();

@@ -13,10 +13,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
-use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::analysis::stability::{LoopPoint, Regime};
+use softctl_core::analysis::tuning::{
+    TuneTask, default_settings, operating_pressures, select_default,
+};
+use softctl_core::control::feedback::{FeedbackMap, Gains};
 use softctl_core::model::LearnedModel;
-use softctl_core::stability::{LoopPoint, Regime};
-use softctl_core::tuning::{TuneTask, default_settings, operating_pressures, select_default};
 
 /// The gain options of every controller-running command.
 #[derive(Debug, Clone, Default, clap::Args)]

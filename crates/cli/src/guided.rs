@@ -6,15 +6,15 @@ use std::path::Path;
 use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use serde::Serialize;
-use softctl_core::closed_loop::LoopRow;
-use softctl_core::obstacle::ObstacleConfig;
-use softctl_core::trajectory::Trajectory;
+use softctl_core::reference::obstacle::ObstacleConfig;
+use softctl_core::reference::trajectory::Trajectory;
+use softctl_core::runtime::closed_loop::LoopRow;
 
 /// What the obstacle layer did in a run (`summary.json` → `obstacle`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ObstacleStats {
     /// Where L was measured from: `measured-tip` (the paper) or `reference`.
-    pub distance_from: softctl_core::obstacle::DistanceFrom,
+    pub distance_from: softctl_core::reference::obstacle::DistanceFrom,
     /// Inner safety distance r_in, mm.
     pub r_in_mm: f64,
     /// Outer safety distance r_out, mm.

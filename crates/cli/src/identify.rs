@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use serde_json::json;
-use softctl_core::dataset::Dataset;
+use softctl_core::analysis::tuning::{SelectError, default_settings, select_default};
+use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::{Identification, IdentifySettings, identify};
 use softctl_core::model::{LearnedModel, ModelFile, Provenance};
-use softctl_core::tuning::{SelectError, default_settings, select_default};
 
 use crate::collect::meta_path;
 use crate::model_io::{read_dataset, sha256_hex, write_model};
@@ -74,10 +74,10 @@ impl std::str::FromStr for HistoryArg {
             return Ok(HistoryArg::Auto);
         }
         match s.parse::<usize>() {
-            Ok(h) if h <= softctl_core::residual::MAX_HISTORY => Ok(HistoryArg::Fixed(h)),
+            Ok(h) if h <= softctl_core::identify::residual::MAX_HISTORY => Ok(HistoryArg::Fixed(h)),
             _ => Err(format!(
                 "`{s}` is not `auto` or a history of 0 to {} periods",
-                softctl_core::residual::MAX_HISTORY
+                softctl_core::identify::residual::MAX_HISTORY
             )),
         }
     }
@@ -107,7 +107,7 @@ pub fn learn(
         Err(e) => Some(e),
     };
     // the MPC's default weights, verified on the model (none when none is predicted stable)
-    file.mpc = match softctl_core::tuning::select_mpc(&runtime) {
+    file.mpc = match softctl_core::analysis::tuning::select_mpc(&runtime) {
         Ok(m) => Some(m),
         Err(e) => {
             note!("warning: no default MPC for this model: {e}");

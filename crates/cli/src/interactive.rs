@@ -15,8 +15,8 @@ use anyhow::{Context, Result};
 use indicatif::ProgressBar;
 use nalgebra::Vector3;
 use serde_json::json;
-use softctl_core::trajectory::{ReachableBand, Trajectory};
-use softctl_core::user_motion::{UserMotionConfig, user_motion};
+use softctl_core::reference::trajectory::{ReachableBand, Trajectory};
+use softctl_core::reference::user_motion::{UserMotionConfig, user_motion};
 
 use crate::guided::ObstacleStats;
 use crate::model_io::read_model;

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
-use softctl_core::dataset::{Dataset, DatasetError};
+use softctl_core::identify::dataset::{Dataset, DatasetError};
 use softctl_core::model::{LearnedModel, MODEL_VERSION, ModelError, ModelFile, check_header};
 
 /// What identification takes from a dataset's sidecar `<file>.meta.json`, when there is
@@ -77,7 +77,7 @@ pub fn read_dataset(path: &Path) -> Result<(Dataset, Vec<u8>, DatasetMeta)> {
     if !head.ends_with(b"\n") && head.len() as u64 >= MAX_HEADER_BYTES {
         anyhow::bail!(
             "{name} line 1: no line break in its first {MAX_HEADER_BYTES} bytes: not a dataset (its header is `{}`)",
-            softctl_core::dataset::HEADER
+            softctl_core::identify::dataset::HEADER
         );
     }
     let head = crate::limits::utf8(path, &head)?;

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use softctl_core::supervisor::{Supervised, SupervisorConfig};
+use softctl_core::runtime::supervisor::{Supervised, SupervisorConfig};
 use softctl_core::{Plant, PlantError, PressureCommand};
 use softctl_hw::{ExecConfig, ExecPlant, RigConfig, RigPlant};
 use softctl_sim::zoo::{NAMES, ZooParams, ZooPlant};

@@ -25,8 +25,8 @@ use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use softctl_core::Plant;
-use softctl_core::closed_loop::{ClosedLoop, LoopRow, RunError, Status};
-use softctl_core::controller::TrackingController;
+use softctl_core::control::controller::TrackingController;
+use softctl_core::runtime::closed_loop::{ClosedLoop, LoopRow, RunError, Status};
 
 /// Asks for `SCHED_FIFO` priority 50 for the calling thread; returns the policy in effect
 /// afterwards (`"fifo"` or `"normal"`, with the reason when the request was refused).

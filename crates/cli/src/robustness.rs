@@ -18,14 +18,14 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use serde::Serialize;
-use softctl_core::closed_loop::{DivergenceGuard, LogRow};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::feedback::Gains;
+use softctl_core::analysis::tuning::{TuneSettings, TuneTask, tune};
+use softctl_core::control::feedback::Gains;
+use softctl_core::control::inversion::{OfflineInverter, Precomputed};
 use softctl_core::identify::IdentifySettings;
-use softctl_core::inversion::{OfflineInverter, Precomputed};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::model::{LearnedModel, Provenance};
-use softctl_core::tuning::{TuneSettings, TuneTask, tune};
+use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -161,7 +161,7 @@ fn track(model: &LearnedModel, unit: u64, task: &TuneTask, gains: &Gains) -> Res
 
 /// Mean RMSE over noise seeds 1-3 of `task` on a fresh `unit` with the MPC, and the trips.
 fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, usize)> {
-    use softctl_core::mpc::{Mpc, MpcConfig};
+    use softctl_core::control::mpc::{Mpc, MpcConfig};
     let plant = PlantArgs {
         unit,
         ..PlantArgs::default()
@@ -182,7 +182,7 @@ fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, u
         let refs = &task.references;
         let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
         let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
-        let s = softctl_core::closed_loop::run_tracking(
+        let s = softctl_core::runtime::closed_loop::run_tracking(
             &mut *p,
             &mut c,
             &reference,
@@ -272,10 +272,7 @@ pub fn unit(u: u64) -> Result<UnitResult> {
         trips: [0; 4],
     };
     for t in &tasks {
-        for (i, g) in [Gains::paper(), default, tuned]
-            .iter()
-            .enumerate()
-        {
+        for (i, g) in [Gains::paper(), default, tuned].iter().enumerate() {
             let (rmse, trips) = track(&model, u, t, g)?;
             r.trips[i] += trips;
             match i {

@@ -39,19 +39,19 @@ use axum::routing::get;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
-use softctl_core::closed_loop::{
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::identify::IdentifySettings;
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::model::LearnedModel;
+use softctl_core::reference::chain::{ReferenceChain, ReferenceSource, SharedPoint};
+use softctl_core::reference::obstacle::ObstacleConfig;
+use softctl_core::reference::trajectory::{Kind, ReachableBand, Trajectory, TrajectoryConfig};
+use softctl_core::runtime::closed_loop::{
     ClosedLoop, DivergenceGuard, LoopRow, RunError, Status, TripReason, obstacle_log_header,
 };
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::feedback::Gains;
-use softctl_core::identify::IdentifySettings;
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::model::LearnedModel;
-use softctl_core::obstacle::ObstacleConfig;
-use softctl_core::reference::{ReferenceChain, ReferenceSource, SharedPoint};
-use softctl_core::trajectory::{Kind, ReachableBand, Trajectory, TrajectoryConfig};
 use softctl_core::{Plant, PlantInfo, PressureCommand};
 use tokio::sync::watch;
 
@@ -712,9 +712,9 @@ pub fn run(args: Args) -> Result<()> {
     let check = crate::gains::check(
         &model,
         &gains,
-        softctl_core::feedback::FeedbackMap::Jacobian,
+        softctl_core::control::feedback::FeedbackMap::Jacobian,
         false,
-        &softctl_core::tuning::task_of(&model, &circle, "circle"),
+        &softctl_core::analysis::tuning::task_of(&model, &circle, "circle"),
         args.gains.allow_unstable,
     )?;
     let (cmd_tx, cmd_rx) = mpsc::sync_channel(256);

@@ -20,7 +20,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
 
-use softctl_core::closed_loop::{Guard, LogRow, TripReason};
+use softctl_core::runtime::closed_loop::{Guard, LogRow, TripReason};
 
 /// The first signal received (its number), 0 before any.
 static RECEIVED: AtomicI32 = AtomicI32::new(0);

@@ -16,10 +16,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use softctl_core::feedback::FeedbackMap;
-use softctl_core::stability::Regime;
-use softctl_core::tuning::DEFAULT_GAIN_MARGIN;
-use softctl_core::validation::Observed;
+use softctl_core::analysis::stability::Regime;
+use softctl_core::analysis::tuning::DEFAULT_GAIN_MARGIN;
+use softctl_core::analysis::validation::Observed;
+use softctl_core::control::feedback::FeedbackMap;
 
 use crate::gains::GainArgs;
 use crate::plant_spec::PlantArgs;

@@ -10,20 +10,20 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
-use softctl_core::closed_loop::{
+use softctl_core::control::controller::{
+    ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
+};
+use softctl_core::control::feedback::FeedbackMap;
+use softctl_core::control::inversion::{OfflineInverter, RealTimeInverter};
+use softctl_core::control::mpc::{Mpc, MpcConfig};
+use softctl_core::model::LearnedModel;
+use softctl_core::reference::chain::ReferenceChain;
+use softctl_core::reference::obstacle::ObstacleConfig;
+use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+use softctl_core::runtime::closed_loop::{
     ClosedLoop, DivergenceGuard, Guard, LOG_HEADER, LogRow, LoopRow, RunError, RunSummary, Trip,
     TripReason, obstacle_log_header,
 };
-use softctl_core::controller::{
-    ControlOutput, Controller, ControllerConfig, FeedforwardSolver, Mode, TrackingController,
-};
-use softctl_core::feedback::FeedbackMap;
-use softctl_core::inversion::{OfflineInverter, RealTimeInverter};
-use softctl_core::model::LearnedModel;
-use softctl_core::mpc::{Mpc, MpcConfig};
-use softctl_core::obstacle::ObstacleConfig;
-use softctl_core::reference::ReferenceChain;
-use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
 
 use crate::gains::{self, Check, GainArgs, GainSource, GainsFile};
 use crate::model_io::read_model;
@@ -74,7 +74,7 @@ pub enum ObstacleDistanceArg {
     Reference,
 }
 
-impl From<ObstacleDistanceArg> for softctl_core::obstacle::DistanceFrom {
+impl From<ObstacleDistanceArg> for softctl_core::reference::obstacle::DistanceFrom {
     fn from(a: ObstacleDistanceArg) -> Self {
         match a {
             ObstacleDistanceArg::Tip => Self::MeasuredTip,
@@ -178,7 +178,7 @@ pub enum AnyController {
 
 impl AnyController {
     /// The MPC's solve counters (MPC only).
-    pub fn mpc_stats(&self) -> Option<softctl_core::mpc::MpcStats> {
+    pub fn mpc_stats(&self) -> Option<softctl_core::control::mpc::MpcStats> {
         match self {
             AnyController::Pi(_) => None,
             AnyController::Mpc(m) => Some(m.stats),
@@ -249,7 +249,7 @@ pub enum Solver {
 impl FeedforwardSolver for Solver {
     fn solve(
         &mut self,
-        map: &softctl_core::static_map::StaticMap,
+        map: &softctl_core::identify::static_map::StaticMap,
         reference: &Vector3<f64>,
     ) -> Vector3<f64> {
         match self {
@@ -482,7 +482,7 @@ pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<Mp
             ..MpcConfig::default()
         },
         None => MpcConfig {
-            horizon: softctl_core::tuning::mpc_horizon(model.dt),
+            horizon: softctl_core::analysis::tuning::mpc_horizon(model.dt),
             ..MpcConfig::default()
         },
     };
@@ -574,7 +574,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     // the stability check on the model, along the path from the model's rest pose, before
     // the plant is even opened: refused gains send nothing
     let stability = if args.controller == ControllerArg::Pi && args.mode != ModeArg::Ff {
-        let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
+        let task = softctl_core::analysis::tuning::task_of(&model, &planned, &args.trajectory);
         // the model's own gains are refined on the model for this very reference (the same
         // margins; only what they are best at changes)
         let own = matches!(gain_source, GainSource::Model | GainSource::SelectedNow);
@@ -600,28 +600,32 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     // the MPC: its unconstrained law closed around the learned model, at four references
     // of this path, before the plant is opened
     let mpc_check = if args.controller == ControllerArg::Mpc {
-        let task = softctl_core::tuning::task_of(&model, &planned, &args.trajectory);
-        let refs: Vec<Vector3<f64>> =
-            softctl_core::tuning::operating_pressures(&model, std::slice::from_ref(&task))
-                .into_iter()
-                .step_by(3)
-                .map(|(r, _)| r)
-                .collect();
+        let task = softctl_core::analysis::tuning::task_of(&model, &planned, &args.trajectory);
+        let refs: Vec<Vector3<f64>> = softctl_core::analysis::tuning::operating_pressures(
+            &model,
+            std::slice::from_ref(&task),
+        )
+        .into_iter()
+        .step_by(3)
+        .map(|(r, _)| r)
+        .collect();
         let config = mpc_config(&args.mpc, &model, model.p_max)?;
-        let (rho, slow) = softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND, 1.0)?;
-        let margin = softctl_core::tuning::DEFAULT_GAIN_MARGIN;
+        let (rho, slow) =
+            softctl_core::analysis::tuning::mpc_rho(&model, &config, &refs, gains::BAND, 1.0)?;
+        let margin = softctl_core::analysis::tuning::DEFAULT_GAIN_MARGIN;
         let (rho_m, _) =
-            softctl_core::tuning::mpc_rho(&model, &config, &refs, gains::BAND, margin)?;
-        let regime = softctl_core::stability::Regime::classify(rho, slow, gains::BAND);
-        if (regime != softctl_core::stability::Regime::Stable || rho_m >= 1.0)
+            softctl_core::analysis::tuning::mpc_rho(&model, &config, &refs, gains::BAND, margin)?;
+        let regime = softctl_core::analysis::stability::Regime::classify(rho, slow, gains::BAND);
+        if (regime != softctl_core::analysis::stability::Regime::Stable || rho_m >= 1.0)
             && !args.gains.allow_unstable
         {
             bail!(
                 "refused: the model predicts this MPC {} (ρ of its unconstrained law = {rho:.3}, {rho_m:.3} with the plant's gain ×{margin}; horizon {}, λ_ΔP {}, observer {}); nothing was sent to the plant. Give --allow-unstable to run it anyway",
                 match regime {
-                    softctl_core::stability::Regime::Unstable => "unstable",
-                    softctl_core::stability::Regime::Marginal => "marginal",
-                    softctl_core::stability::Regime::Stable => "stable without its gain margin",
+                    softctl_core::analysis::stability::Regime::Unstable => "unstable",
+                    softctl_core::analysis::stability::Regime::Marginal => "marginal",
+                    softctl_core::analysis::stability::Regime::Stable =>
+                        "stable without its gain margin",
                 },
                 config.horizon,
                 config.lambda_dp,
@@ -880,19 +884,20 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     Ok((s, rows))
 }
 
-/// The model's gains refined for `task` ([`softctl_core::tuning::refine_for_task`]), once
+/// The model's gains refined for `task` ([`softctl_core::analysis::tuning::refine_for_task`]), once
 /// per model file, trajectory and period in a process: the trials of a table (other noise
 /// seeds, the same reference) share the result instead of searching again.
 fn refined(
     path: &Path,
     model: &LearnedModel,
-    task: &softctl_core::tuning::TuneTask,
-    start: &softctl_core::feedback::Gains,
-) -> Result<softctl_core::feedback::Gains> {
+    task: &softctl_core::analysis::tuning::TuneTask,
+    start: &softctl_core::control::feedback::Gains,
+) -> Result<softctl_core::control::feedback::Gains> {
     use std::collections::HashMap;
     use std::sync::{Mutex, OnceLock};
     type Key = (PathBuf, String, u64, u64);
-    static CACHE: OnceLock<Mutex<HashMap<Key, softctl_core::feedback::Gains>>> = OnceLock::new();
+    static CACHE: OnceLock<Mutex<HashMap<Key, softctl_core::control::feedback::Gains>>> =
+        OnceLock::new();
     // the file's modification time keeps a model rewritten in place from reusing old gains
     let stamp = std::fs::metadata(path)
         .and_then(|m| m.modified())
@@ -916,11 +921,11 @@ fn refined(
     if let Some(g) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
         return Ok(*g);
     }
-    let (g, _) = softctl_core::tuning::refine_for_task(
+    let (g, _) = softctl_core::analysis::tuning::refine_for_task(
         model,
         task,
         start,
-        &softctl_core::tuning::default_settings(),
+        &softctl_core::analysis::tuning::default_settings(),
     )?;
     cache
         .lock()
@@ -933,7 +938,7 @@ fn refined(
 pub struct OwnedGuards(pub Vec<Box<dyn Guard>>);
 
 impl Guard for OwnedGuards {
-    fn check(&mut self, row: &LogRow) -> Option<softctl_core::closed_loop::TripReason> {
+    fn check(&mut self, row: &LogRow) -> Option<softctl_core::runtime::closed_loop::TripReason> {
         self.0.iter_mut().find_map(|g| g.check(row))
     }
 }

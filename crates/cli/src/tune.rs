@@ -7,13 +7,13 @@ use anyhow::{Context, Result, bail};
 use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::Plant;
-use softctl_core::closed_loop::{DivergenceGuard, LogRow, run_guarded};
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::feedback::Gains;
-use softctl_core::inversion::{OfflineInverter, Precomputed};
+use softctl_core::analysis::stability::LoopPoint;
+use softctl_core::analysis::tuning::{Structure, TuneSettings, TuneTask, tune};
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
+use softctl_core::control::inversion::{OfflineInverter, Precomputed};
 use softctl_core::model::LearnedModel;
-use softctl_core::stability::LoopPoint;
-use softctl_core::tuning::{Structure, TuneSettings, TuneTask, tune};
+use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow, run_guarded};
 
 use crate::model_io::read_model;
 use crate::plant_spec::{self, PlantArgs};
@@ -74,7 +74,7 @@ pub fn tasks(model: &LearnedModel, spec: &str, rest: Vector3<f64>) -> Result<Vec
                 .parse()
                 .with_context(|| format!("--trajectories `{item}`: speed is not a number"))?;
             let traj = crate::track::trajectory(name.trim(), model, Some(rest), speed)?;
-            Ok(softctl_core::tuning::task_of(
+            Ok(softctl_core::analysis::tuning::task_of(
                 model,
                 &traj,
                 &format!("{}_{speed}", name.trim()),
@@ -85,7 +85,7 @@ pub fn tasks(model: &LearnedModel, spec: &str, rest: Vector3<f64>) -> Result<Vec
 
 /// Twelve operating points spread over the tasks' references, at their feedforward.
 pub fn points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
-    softctl_core::tuning::operating_points(model, tasks)
+    softctl_core::analysis::tuning::operating_points(model, tasks)
 }
 
 /// One gain set on the plant: mean RMSE over noise seeds 1-3 and whether any run tripped.
@@ -236,7 +236,7 @@ pub fn run(args: Args) -> Result<()> {
             }
             result.best.gains = g;
             result.best.rho = rho;
-            let predicted = softctl_core::tuning::predict(&model, &tasks, &g);
+            let predicted = softctl_core::analysis::tuning::predict(&model, &tasks, &g);
             for (p, v) in result.per_task.iter_mut().zip(predicted) {
                 p.1 = v;
             }

@@ -13,18 +13,18 @@ use std::sync::atomic::AtomicBool;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use softctl_core::closed_loop::{
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::{Identification, IdentifySettings, identify};
+use softctl_core::runtime::closed_loop::{
     DivergenceGuard, Guard, GuardSettings, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag,
     TripReason, run_guarded,
 };
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::feedback::Gains;
-use softctl_core::identify::{Identification, IdentifySettings, identify};
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
-use softctl_core::supervisor::{Supervised, SupervisorConfig};
+use softctl_core::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+use softctl_core::runtime::supervisor::{Supervised, SupervisorConfig};
 use softctl_sim::{SimParams, Simulator};
 
 /// A model identified from a 300 s staircase of the default unit.
@@ -199,7 +199,7 @@ fn check_common(o: &Outcome) -> Vec<Vec<String>> {
 #[test]
 fn the_fault_catalogue() {
     let id = model();
-    let gains = softctl_core::feedback::Gains::default_jacobian();
+    let gains = softctl_core::control::feedback::Gains::default_jacobian();
 
     // baseline: no fault, no trip
     let o = run_case(&id, Fault::None, gains, 12.0);

@@ -14,15 +14,15 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
-use softctl_core::closed_loop::{DivergenceGuard, Guard, LogRow, run};
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
+use softctl_core::analysis::stability::draw_gains;
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::inversion::{OfflineInverter, Precomputed};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::inversion::{OfflineInverter, Precomputed};
 use softctl_core::model::LearnedModel;
-use softctl_core::stability::draw_gains;
-use softctl_core::trajectory::Trajectory;
+use softctl_core::reference::trajectory::Trajectory;
+use softctl_core::runtime::closed_loop::{DivergenceGuard, Guard, LogRow, run};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -171,7 +171,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
                 .iter()
                 .map(|r| r.tip.map(|p| r.reference - p))
                 .collect();
-            let o = softctl_core::validation::observe(
+            let o = softctl_core::analysis::validation::observe(
                 &errors,
                 dt,
                 circle.tracking_start(),
@@ -210,7 +210,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
     // transient rings above the floor for a second before it converges
     let converging = only_new
         .iter()
-        .filter(|s| s.4 == softctl_core::validation::Observed::Converging)
+        .filter(|s| s.4 == softctl_core::analysis::validation::Observed::Converging)
         .count();
     assert!(converging <= 1, "converging sets stopped: {only_new:?}");
 }

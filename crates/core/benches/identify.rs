@@ -8,10 +8,10 @@
 //! with its times shifted, so every size is a realistic staircase record.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use softctl_core::dataset::{Dataset, Sample};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::residual::{fit_residual_model, residuals};
+use softctl_core::identify::static_map::{equilibria, fit_static_map};
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::residual::{fit_residual_model, residuals};
-use softctl_core::static_map::{equilibria, fit_static_map};
 
 fn record(n: usize) -> Dataset {
     let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");

@@ -17,10 +17,10 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix3, Vector3};
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::Dataset;
-use softctl_core::inversion::{Inverter, OfflineInverter, RealTimeInverter};
-use softctl_core::static_map::{StaticMap, equilibria, fit_static_map};
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
 use std::hint::black_box;
 
 fn map() -> StaticMap {

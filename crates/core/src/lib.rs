@@ -8,58 +8,28 @@
 //! Units (DESIGN.md): pressure in kPa gauge, position in mm, time in s. The actuator frame
 //! {X_A, Y_A, Z_A} is defined by the three base markers.
 //!
-//! | module | block of the paper's Fig. 3 |
-//! |---|---|
-//! | [`plant`] | the plant interface: a pressure command in, a measurement out |
-//! | [`closed_loop`] | the one closed loop: reference layers → controller → guards → plant, its log and RMSE |
-//! | [`guard`] | the divergence guard: growth or self-sustained oscillation, told from hard tracking |
-//! | [`controller`] | the learned control core: P = sat(P_FF + P_FB) |
-//! | [`csv`] | the strict CSV reading shared by datasets and path files |
-//! | [`dataset`] | the staircase training record (CSV layout of DESIGN.md) |
-//! | [`excitation`] | the staircase pressure excitation of Section III-A |
-//! | [`stability`] | appendix: A_aug and ρ(A_aug) (the `paper` formulation) |
-//! | [`static_map`] | eq. (1)-(5): polynomial basis Θ(P) and ridge fit of W |
-//! | [`inversion`] | eq. (6): bounded inversion of the static map, real-time Gauss-Newton and offline multi-start LM |
-//! | [`workspace`] | Fig. 2, Section IV-B: half-ellipsoid workspace fit and projection of references |
-//! | [`trajectory`] | Section IV-A, IV-B: reference trajectories (staircase, helix, lemniscate, circle, user path) in the reachable band |
-//! | [`feedback`] | eq. (12)-(15): M⁺ and the task-space PI |
-//! | [`identify`] | Section III-A, III-B end to end: record → W, A, B, M, workspace |
-//! | [`linearize`] | any controller closed around the learned model, linearised by central differences: ρ of the loop it runs (the MPC's) |
-//! | [`linalg`] | bounded eigenvalue computation for nonsymmetric matrices |
-//! | [`model`] | the versioned model file |
-//! | [`mpc`] | beyond the paper: model-predictive control on the learned model (QP per period) |
-//! | [`residual`] | eq. (7)-(11): residual, delay embedding, EDMDc, the literal M |
-//! | [`user_motion`] | Section IV-B, Fig. 9: smooth and step-like user motion with a target peak acceleration |
-//! | [`obstacle`] | Section IV-B, eq. (20): obstacle blending, r_in / r_out, p_safe, w |
-//! | [`reference`] | Section IV-B: source → obstacle blending → workspace projection |
+//! The folders follow the block diagram of the paper's Fig. 3, in the order data flow
+//! through it:
+//!
+//! | folder | block | in → out |
+//! |---|---|---|
+//! | [`identify`] | Section III: identification | staircase record → static map W, residual model A, B, M, workspace |
+//! | [`model`] | the learned model | identification or model file ⇄ runtime model |
+//! | [`reference`] | reference generation | time or a user's target → reachable `p_ref` |
+//! | [`control`] | the learned control core | `p_ref`, measured tip, model → pressure command in `[0, P_max]` |
+//! | [`analysis`] | Section IV-C and beyond | model, gains → ρ(A_aug), default gains, predicted error |
+//! | [`runtime`] | the closed loop | reference, controller, plant → log, RMSE, how the run ended |
+//! | [`linalg`] | — | bounded eigenvalues of small nonsymmetric matrices |
 
-pub mod closed_loop;
-pub mod controller;
-pub mod csv;
-pub mod dataset;
-pub mod excitation;
-pub mod feedback;
-pub mod guard;
+pub mod analysis;
+pub mod control;
 pub mod identify;
-pub mod inversion;
 pub mod linalg;
-pub mod linearize;
 pub mod model;
-pub mod mpc;
-pub mod obstacle;
-pub mod plant;
 pub mod reference;
-pub mod residual;
-pub mod stability;
-pub mod static_map;
-pub mod supervisor;
-pub mod trajectory;
-pub mod tuning;
-pub mod user_motion;
-pub mod validation;
-pub mod workspace;
+pub mod runtime;
 
-pub use plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+pub use runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// Upper pressure limit of every chamber, kPa gauge (35 psi, paper Section III-A).
 pub const P_MAX_KPA: f64 = 241.0;

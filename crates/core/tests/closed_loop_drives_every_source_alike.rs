@@ -4,18 +4,18 @@
 //! the obstacle.
 
 use nalgebra::{Matrix3, Vector3};
-use softctl_core::closed_loop::{
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
+use softctl_core::reference::chain::{ReferenceChain, SharedPoint};
+use softctl_core::reference::obstacle::ObstacleConfig;
+use softctl_core::reference::trajectory::Trajectory;
+use softctl_core::reference::workspace::HalfEllipsoid;
+use softctl_core::runtime::closed_loop::{
     ClosedLoop, LOG_HEADER, LogRow, LoopRow, OBSTACLE_COLUMNS, RunError, RunSummary,
     obstacle_log_header, run,
 };
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::Dataset;
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::obstacle::ObstacleConfig;
-use softctl_core::reference::{ReferenceChain, SharedPoint};
-use softctl_core::static_map::{StaticMap, equilibria, fit_static_map};
-use softctl_core::trajectory::Trajectory;
-use softctl_core::workspace::HalfEllipsoid;
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 fn map() -> StaticMap {

@@ -2,11 +2,13 @@
 #![allow(clippy::float_cmp)] // the vent is exactly 0 kPa
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use softctl_core::closed_loop::{DivergenceGuard, GuardSettings, LogRow, TripReason, run_guarded};
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
-use softctl_core::static_map::{Basis, StaticMap};
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::identify::static_map::{Basis, StaticMap};
+use softctl_core::runtime::closed_loop::{
+    DivergenceGuard, GuardSettings, LogRow, TripReason, run_guarded,
+};
+use softctl_core::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// A plant whose tip follows a scripted path whatever it is told, recording the commands.
 struct Scripted {
@@ -74,7 +76,10 @@ fn controller() -> Controller<RealTimeInverter> {
 
 const REF: Vector3<f64> = Vector3::new(10.0, 5.0, 220.0);
 
-fn go(plant: &mut Scripted, steps: usize) -> (softctl_core::closed_loop::RunSummary, Vec<LogRow>) {
+fn go(
+    plant: &mut Scripted,
+    steps: usize,
+) -> (softctl_core::runtime::closed_loop::RunSummary, Vec<LogRow>) {
     let mut c = controller();
     let mut guard = DivergenceGuard::new(GuardSettings::for_scale(100.0), 0.02);
     let mut rows = Vec::new();

@@ -9,9 +9,11 @@
 
 use nalgebra::DMatrix;
 use serde_json::Value;
-use softctl_core::dataset::Dataset;
-use softctl_core::residual::{fit_residual_model, residuals};
-use softctl_core::static_map::{cross_validated_rmse, equilibria, fit_static_map, static_rmse};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::residual::{fit_residual_model, residuals};
+use softctl_core::identify::static_map::{
+    cross_validated_rmse, equilibria, fit_static_map, static_rmse,
+};
 
 const TOL: f64 = 1e-6;
 

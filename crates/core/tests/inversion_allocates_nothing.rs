@@ -11,11 +11,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Matrix3;
 use nalgebra::Vector3;
-use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
-use softctl_core::dataset::Dataset;
-use softctl_core::feedback::FeedbackMap;
-use softctl_core::inversion::{Inverter, RealTimeInverter};
-use softctl_core::static_map::{equilibria, fit_static_map};
+use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
+use softctl_core::control::feedback::FeedbackMap;
+use softctl_core::control::inversion::{Inverter, RealTimeInverter};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::static_map::{equilibria, fit_static_map};
 
 struct Counting;
 

@@ -23,12 +23,12 @@ use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::Value;
-use softctl_core::dataset::Dataset;
-use softctl_core::inversion::{
+use softctl_core::control::inversion::{
     Inverter, OfflineInverter, OfflineSettings, RealTimeInverter, RealTimeSettings, Regularization,
     Termination,
 };
-use softctl_core::static_map::{Basis, StaticMap, equilibria, fit_static_map};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::static_map::{Basis, StaticMap, equilibria, fit_static_map};
 
 const P_MAX: f64 = 241.0;
 

@@ -4,18 +4,18 @@
 //! decay of a small perturbation of the real (unconstrained) loop, which goes as ρ^k.
 
 use nalgebra::Vector3;
-use softctl_core::controller::{
+use softctl_core::analysis::linearize::{LoopState, closed_loop_jacobian};
+use softctl_core::analysis::stability::LoopPoint;
+use softctl_core::analysis::tuning::LearnedPlant;
+use softctl_core::control::controller::{
     Controller, ControllerConfig, FeedforwardSolver, TrackingController,
 };
-use softctl_core::dataset::Dataset;
-use softctl_core::feedback::{FeedbackMap, Gains};
+use softctl_core::control::feedback::{FeedbackMap, Gains};
+use softctl_core::control::inversion::OfflineInverter;
+use softctl_core::control::mpc::{Mpc, MpcConfig};
+use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::inversion::OfflineInverter;
-use softctl_core::linearize::{LoopState, closed_loop_jacobian};
 use softctl_core::model::LearnedModel;
-use softctl_core::mpc::{Mpc, MpcConfig};
-use softctl_core::stability::LoopPoint;
-use softctl_core::tuning::LearnedPlant;
 use softctl_core::{Plant, PressureCommand};
 
 fn model(history: usize) -> LearnedModel {
@@ -66,7 +66,7 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
                 j: m.map.jacobian(&lin.pressure),
                 m: m.map.jacobian(&p_ff),
                 dt: m.dt,
-                alpha: softctl_core::feedback::ALPHA,
+                alpha: softctl_core::control::feedback::ALPHA,
             };
             let rho = point.rho(&gains).unwrap();
             if rho > 1.0 {

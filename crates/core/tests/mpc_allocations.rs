@@ -16,12 +16,12 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Vector3;
-use softctl_core::controller::TrackingController;
-use softctl_core::dataset::Dataset;
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::mpc::{Mpc, MpcConfig};
-use softctl_core::residual::{fit_residual_model, residuals};
-use softctl_core::static_map::{equilibria, fit_static_map};
+use softctl_core::control::controller::TrackingController;
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::control::mpc::{Mpc, MpcConfig};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::residual::{fit_residual_model, residuals};
+use softctl_core::identify::static_map::{equilibria, fit_static_map};
 
 struct Counting;
 

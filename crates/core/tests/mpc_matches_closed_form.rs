@@ -14,10 +14,10 @@
 
 use approx::assert_relative_eq;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use softctl_core::controller::{FeedforwardSolver, TrackingController};
-use softctl_core::mpc::{Mpc, MpcConfig};
-use softctl_core::residual::ResidualModel;
-use softctl_core::static_map::{Basis, StaticMap};
+use softctl_core::control::controller::{FeedforwardSolver, TrackingController};
+use softctl_core::control::mpc::{Mpc, MpcConfig};
+use softctl_core::identify::residual::ResidualModel;
+use softctl_core::identify::static_map::{Basis, StaticMap};
 
 const P_MAX: f64 = 241.0;
 

@@ -5,12 +5,12 @@
 
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use softctl_core::controller::TrackingController;
-use softctl_core::dataset::Dataset;
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::mpc::{Mpc, MpcConfig};
-use softctl_core::residual::{ResidualModel, fit_residual_model, residuals};
-use softctl_core::static_map::{StaticMap, equilibria, fit_static_map};
+use softctl_core::control::controller::TrackingController;
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::control::mpc::{Mpc, MpcConfig};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::residual::{ResidualModel, fit_residual_model, residuals};
+use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
 
 fn fixture() -> (StaticMap, ResidualModel) {
     let text = include_str!("fixtures/staircase_unit1_150s.csv");

@@ -8,12 +8,12 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde_json::Value;
-use softctl_core::feedback::Gains;
-use softctl_core::residual::ResidualModel;
-use softctl_core::stability::{
+use softctl_core::analysis::stability::{
     augmented_matrix_jacobian, augmented_matrix_paper, spectral_radius_jacobian,
     spectral_radius_paper,
 };
+use softctl_core::control::feedback::Gains;
+use softctl_core::identify::residual::ResidualModel;
 
 fn matrix(v: &Value) -> DMatrix<f64> {
     let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();
@@ -73,7 +73,7 @@ fn rho_of_the_augmented_matrix_matches_numpy() {
 }
 
 /// The fixture's residual model and d = 2 static map.
-fn fixture_model() -> (ResidualModel, softctl_core::static_map::StaticMap) {
+fn fixture_model() -> (ResidualModel, softctl_core::identify::static_map::StaticMap) {
     let r: Value =
         serde_json::from_str(include_str!("fixtures/reference_unit1_150s.json")).unwrap();
     let a = matrix(&r["A"]);
@@ -92,8 +92,8 @@ fn fixture_model() -> (ResidualModel, softctl_core::static_map::StaticMap) {
         lambda: 1e-4,
         n_snapshots: 0,
     };
-    let map = softctl_core::static_map::StaticMap {
-        basis: softctl_core::static_map::Basis::new(2),
+    let map = softctl_core::identify::static_map::StaticMap {
+        basis: softctl_core::identify::static_map::Basis::new(2),
         w: matrix(&r["W"]),
         p_max: 241.0,
     };

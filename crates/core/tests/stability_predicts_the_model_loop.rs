@@ -10,13 +10,13 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde_json::Value;
-use softctl_core::closed_loop::run;
-use softctl_core::controller::{Controller, ControllerConfig, FeedforwardSolver};
-use softctl_core::feedback::Gains;
-use softctl_core::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
-use softctl_core::residual::ResidualModel;
-use softctl_core::stability::spectral_radius_jacobian;
-use softctl_core::static_map::{Basis, StaticMap};
+use softctl_core::analysis::stability::spectral_radius_jacobian;
+use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
+use softctl_core::control::feedback::Gains;
+use softctl_core::identify::residual::ResidualModel;
+use softctl_core::identify::static_map::{Basis, StaticMap};
+use softctl_core::runtime::closed_loop::run;
+use softctl_core::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 fn matrix(v: &Value) -> DMatrix<f64> {
     let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();

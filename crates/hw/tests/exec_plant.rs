@@ -583,7 +583,7 @@ fn python3() -> bool {
 /// that fails, then what the supervisor does on an error (one vent) and `stop`. Returns the
 /// lines the plant received and the error of step 3.
 fn record_after_error(mode: &str) -> (Vec<String>, PlantError) {
-    use softctl_core::supervisor::{Supervised, SupervisorConfig};
+    use softctl_core::runtime::supervisor::{Supervised, SupervisorConfig};
     let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"));
     let script = dir.join("softctl_hw_recording_plant.py");
     std::fs::write(&script, RECORDER).unwrap();

@@ -3,14 +3,14 @@
 //! units gives the paper's workspace within ±25 % and Table I's shape: a degree-1 fit at
 //! least 1.5× worse than degree 2, and degree 4 better than degree 2.
 //!
-//! The fits are the ridge least squares of eq. (5) (`softctl_core::static_map`, itself
+//! The fits are the ridge least squares of eq. (5) (`softctl_core::identify::static_map`, itself
 //! checked against the explicit normal equations); the paper's values are
 //! 21.71 / 12.89 / 10.63 / 9.45 mm and 195 × 200 × 63 mm.
 
 use nalgebra::Vector3;
-use softctl_core::dataset::Sample;
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::static_map::{equilibria, fit_static_map, static_rmse};
+use softctl_core::identify::dataset::Sample;
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::static_map::{equilibria, fit_static_map, static_rmse};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 

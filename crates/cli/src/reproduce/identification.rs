@@ -8,8 +8,8 @@ use std::path::Path;
 use anyhow::Result;
 use indicatif::ProgressBar;
 use serde_json::json;
-use softctl_core::dataset::Sample;
 use softctl_core::identify::Identification;
+use softctl_core::identify::dataset::Sample;
 use softctl_core::model::ModelFile;
 
 use super::Ctx;

@@ -9,9 +9,9 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use indicatif::ProgressBar;
 use serde_json::json;
-use softctl_core::feedback::FeedbackMap;
-use softctl_core::stability::Regime;
-use softctl_core::validation::Observed;
+use softctl_core::analysis::stability::Regime;
+use softctl_core::analysis::validation::Observed;
+use softctl_core::control::feedback::FeedbackMap;
 
 use super::Ctx;
 use super::identification::Identified;

@@ -10,11 +10,11 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::feedback::Gains;
+use crate::control::feedback::Gains;
+use crate::identify::residual::ResidualModel;
+use crate::identify::static_map::{Basis, Rmse, StaticMap};
 use crate::identify::{HistorySelection, Identification, IdentifySettings};
-use crate::residual::ResidualModel;
-use crate::static_map::{Basis, Rmse, StaticMap};
-use crate::workspace::HalfEllipsoid;
+use crate::reference::workspace::HalfEllipsoid;
 
 /// The `format` field of every model file.
 pub const MODEL_FORMAT: &str = "softctl-model";
@@ -214,7 +214,7 @@ pub struct Provenance {
 
 /// The default controller chosen from the model at identification (version 2):
 /// `softctl track`, `serve`, `reproduce` and every other command that runs a controller use
-/// it unless gains are given. Chosen by [`crate::tuning::select_default`].
+/// it unless gains are given. Chosen by [`crate::analysis::tuning::select_default`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerSection {
@@ -412,7 +412,7 @@ fn positive<'a>(
 impl ModelFile {
     /// Builds the file of an identification; `rest` is the rest pose measured at
     /// collection (mm). The default controller is added by the caller
-    /// ([`crate::tuning::select_default`] on the runtime model).
+    /// ([`crate::analysis::tuning::select_default`] on the runtime model).
     pub fn new(id: &Identification, dt: f64, rest: Vector3<f64>, provenance: Provenance) -> Self {
         let map = &id.map;
         let res = &id.residual;
@@ -617,7 +617,7 @@ impl ModelFile {
         finite("static_map.w", sm.w.iter().flatten())?;
         finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
         let r = &self.residual;
-        if r.history > crate::residual::MAX_HISTORY {
+        if r.history > crate::identify::residual::MAX_HISTORY {
             return Err(ModelError::BadValue {
                 field: "residual.history",
                 value: r.history as f64,

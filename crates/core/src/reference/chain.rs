@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! source (trajectory | recorded path | live marker) → p_ref
-//!   → obstacle blending (eq. (20), crate::obstacle)  → p_mod
+//!   → obstacle blending (eq. (20), crate::reference::obstacle)  → p_mod
 //!   → projection onto the fitted half-ellipsoid      → p_proj → controller
 //! ```
 //!
@@ -31,9 +31,9 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::Vector3;
 
-use crate::obstacle::{Blend, DistanceFrom, ObstacleConfig, ObstacleError, blend};
-use crate::trajectory::Trajectory;
-use crate::workspace::HalfEllipsoid;
+use crate::reference::obstacle::{Blend, DistanceFrom, ObstacleConfig, ObstacleError, blend};
+use crate::reference::trajectory::Trajectory;
+use crate::reference::workspace::HalfEllipsoid;
 
 /// A nominal reference: `p_ref(t)`, mm in the actuator frame.
 pub trait ReferenceSource {
@@ -67,7 +67,7 @@ impl ObstacleSource for Trajectory {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::reference::{ReferenceSource, SharedPoint};
+/// use softctl_core::reference::chain::{ReferenceSource, SharedPoint};
 /// let marker = SharedPoint::new(Some(Vector3::new(0.0, 0.0, 215.0)));
 /// let mut source = marker.clone();
 /// marker.set(Some(Vector3::new(10.0, 0.0, 215.0))).unwrap();
@@ -168,9 +168,9 @@ impl ReferenceSample {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::obstacle::ObstacleConfig;
-/// use softctl_core::reference::{ReferenceChain, SharedPoint};
-/// use softctl_core::workspace::HalfEllipsoid;
+/// use softctl_core::reference::obstacle::ObstacleConfig;
+/// use softctl_core::reference::chain::{ReferenceChain, SharedPoint};
+/// use softctl_core::reference::workspace::HalfEllipsoid;
 /// let ws = HalfEllipsoid::new(Vector3::new(0.0, 0.0, 173.0), Vector3::new(100.0, 100.0, 64.0)).unwrap();
 /// let marker = SharedPoint::new(Some(Vector3::new(0.0, 0.0, 300.0))); // far above the dome
 /// let obstacle = SharedPoint::new(None);
@@ -317,7 +317,7 @@ impl<F: FnMut(f64) -> Vector3<f64>> ReferenceSource for FnSource<F> {
 #[allow(clippy::float_cmp)] // exact pass-through checks
 mod tests {
     use super::*;
-    use crate::obstacle::R_IN;
+    use crate::reference::obstacle::R_IN;
     use approx::assert_relative_eq;
     use proptest::prelude::*;
 

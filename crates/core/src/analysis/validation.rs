@@ -5,7 +5,7 @@
 //! circle):
 //!
 //! 1. **diverging** if the run was stopped by the divergence guard
-//!    ([`crate::closed_loop::DivergenceGuard`]: a large error, or a large oscillation, which
+//!    ([`crate::runtime::closed_loop::DivergenceGuard`]: a large error, or a large oscillation, which
 //!    is what instability grows into on a plant whose pressures saturate), or if the fast
 //!    part of the error (below) more than doubled from the second-last to the last period
 //!    while above the oscillation threshold;

@@ -66,8 +66,8 @@ impl Gains {
     /// Diagonal gains `k_p I`, `k_i I`.
     ///
     /// ```
-    /// let g = softctl_core::feedback::Gains::diagonal(2.0, 5.0);
-    /// assert_eq!(g, softctl_core::feedback::Gains::paper());
+    /// let g = softctl_core::control::feedback::Gains::diagonal(2.0, 5.0);
+    /// assert_eq!(g, softctl_core::control::feedback::Gains::paper());
     /// ```
     pub fn diagonal(k_p: f64, k_i: f64) -> Self {
         Self {

@@ -97,10 +97,10 @@ use clarabel::solver::{
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{ControlOutput, FeedforwardSolver, TrackingController};
-use crate::plant::PressureCommand;
-use crate::residual::ResidualModel;
-use crate::static_map::StaticMap;
+use crate::control::controller::{ControlOutput, FeedforwardSolver, TrackingController};
+use crate::identify::residual::ResidualModel;
+use crate::identify::static_map::StaticMap;
+use crate::runtime::plant::PressureCommand;
 
 /// The default horizon N, periods (0.3 s at 50 Hz).
 pub const DEFAULT_HORIZON: usize = 15;
@@ -260,11 +260,11 @@ impl ResidualRows {
 ///
 /// ```
 /// use nalgebra::{DMatrix, DVector, Vector3};
-/// use softctl_core::controller::TrackingController;
-/// use softctl_core::inversion::RealTimeInverter;
-/// use softctl_core::mpc::{Mpc, MpcConfig};
-/// use softctl_core::residual::ResidualModel;
-/// use softctl_core::static_map::{Basis, StaticMap};
+/// use softctl_core::control::controller::TrackingController;
+/// use softctl_core::control::inversion::RealTimeInverter;
+/// use softctl_core::control::mpc::{Mpc, MpcConfig};
+/// use softctl_core::identify::residual::ResidualModel;
+/// use softctl_core::identify::static_map::{Basis, StaticMap};
 ///
 /// // a linear map p = p0 + G u and a first-order residual r_{k+1} = 0.7 r_k
 /// let w = DMatrix::from_row_slice(4, 3, &[
@@ -630,7 +630,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
 
     /// Solves the QP without its bounds and rate limits from now on (`true`) or with them
     /// (`false`, the default): the unconstrained law `δ = −Q⁻¹q` is linear in the state,
-    /// which is what [`crate::linearize`] needs to compute its closed-loop spectral radius.
+    /// which is what [`crate::analysis::linearize`] needs to compute its closed-loop spectral radius.
     /// Not for running a plant.
     pub fn set_unconstrained(&mut self, on: bool) {
         self.unconstrained = on;
@@ -788,7 +788,7 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
     }
 }
 
-impl<S: FeedforwardSolver> crate::linearize::LoopState for Mpc<S> {
+impl<S: FeedforwardSolver> crate::analysis::linearize::LoopState for Mpc<S> {
     /// `P_{k−1}` (3), d̂ (3), the past residuals (3 t_r) and `p̂_{k|k−1}` (3): everything a
     /// period reads besides the measurement and the (exogenous) feedforward.
     fn state(&self) -> Vec<f64> {
@@ -817,15 +817,15 @@ impl<S: FeedforwardSolver> crate::linearize::LoopState for Mpc<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::Dataset;
-    use crate::inversion::RealTimeInverter;
-    use crate::residual::{fit_residual_model, residuals};
-    use crate::static_map::{equilibria, fit_static_map};
+    use crate::control::inversion::RealTimeInverter;
+    use crate::identify::dataset::Dataset;
+    use crate::identify::residual::{fit_residual_model, residuals};
+    use crate::identify::static_map::{equilibria, fit_static_map};
     use approx::assert_relative_eq;
 
     /// The d = 2 map and the t_r = 2 residual model of the committed fixture.
     fn fixture() -> (StaticMap, ResidualModel) {
-        let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
+        let text = include_str!("../../tests/fixtures/staircase_unit1_150s.csv");
         let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
         let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
         let r = residuals(&d.samples, &map);

@@ -101,7 +101,7 @@ pub enum WorkspaceError {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::workspace::HalfEllipsoid;
+/// use softctl_core::reference::workspace::HalfEllipsoid;
 /// let w = HalfEllipsoid::new(Vector3::new(0.0, 0.0, 180.0), Vector3::new(97.5, 100.0, 63.0)).unwrap();
 /// assert!(w.contains(&Vector3::new(0.0, 0.0, 200.0)));
 /// let q = w.project(&Vector3::new(0.0, 0.0, 300.0)); // straight above the apex

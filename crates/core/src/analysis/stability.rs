@@ -41,10 +41,10 @@ use nalgebra::{DMatrix, Matrix3, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::feedback::{FeedbackMap, Gains, regularized_pinv};
+use crate::control::feedback::{FeedbackMap, Gains, regularized_pinv};
+use crate::identify::residual::ResidualModel;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;
-use crate::residual::ResidualModel;
 
 /// The `paper` formulation's A_aug for gains `gains`, sample period `dt` (s) and the
 /// Tikhonov α of M⁺; size n_z + 3.
@@ -170,7 +170,7 @@ impl<'a> LoopPoint<'a> {
             j,
             m: j,
             dt: model.dt,
-            alpha: crate::feedback::ALPHA,
+            alpha: crate::control::feedback::ALPHA,
         }
     }
 

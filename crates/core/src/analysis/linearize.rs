@@ -14,11 +14,11 @@
 
 use nalgebra::{DMatrix, Vector3};
 
-use crate::controller::TrackingController;
+use crate::analysis::tuning::LearnedPlant;
+use crate::control::controller::TrackingController;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;
-use crate::plant::{Plant, PlantError, PressureCommand};
-use crate::tuning::LearnedPlant;
+use crate::runtime::plant::{Plant, PlantError, PressureCommand};
 
 /// Read and write access to everything a controller or plant carries from one period to
 /// the next (what [`closed_loop_jacobian`] perturbs).

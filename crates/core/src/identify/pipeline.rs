@@ -5,17 +5,17 @@
 use nalgebra::{Complex, Matrix3};
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::Dataset;
-use crate::dataset::Sample;
-use crate::residual::{
+use crate::identify::dataset::Dataset;
+use crate::identify::dataset::Sample;
+use crate::identify::residual::{
     MAX_HISTORY, PredictionErrors, ResidualError, ResidualModel, fit_residual_model,
     fit_residual_model_on, multi_step_rmse, prediction_errors, residuals,
 };
-use crate::static_map::{
+use crate::identify::static_map::{
     Equilibrium, Rmse, StaticMap, StaticMapError, cross_validated_rmse, equilibria, fit_static_map,
     static_rmse,
 };
-use crate::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
+use crate::reference::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
 
 /// Settings of an identification (DESIGN.md defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

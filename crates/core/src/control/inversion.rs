@@ -69,8 +69,8 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::controller::FeedforwardSolver;
-use crate::static_map::StaticMap;
+use crate::control::controller::FeedforwardSolver;
+use crate::identify::static_map::StaticMap;
 
 /// Errors of the inversion: bad settings at construction, bad inputs per call.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -587,8 +587,8 @@ fn projected_gradient(u: &Vector3<f64>, g: &Vector3<f64>) -> f64 {
 ///
 /// ```
 /// use nalgebra::{DMatrix, Vector3};
-/// use softctl_core::inversion::{Inverter, RealTimeInverter, RealTimeSettings};
-/// use softctl_core::static_map::{Basis, StaticMap};
+/// use softctl_core::control::inversion::{Inverter, RealTimeInverter, RealTimeSettings};
+/// use softctl_core::identify::static_map::{Basis, StaticMap};
 ///
 /// // a linear map p = p0 + A u: three bellows pulling the tip towards themselves
 /// let w = DMatrix::from_row_slice(4, 3, &[
@@ -835,8 +835,8 @@ impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
 ///
 /// ```
 /// use nalgebra::{DMatrix, Vector3};
-/// use softctl_core::inversion::{Inverter, OfflineInverter, OfflineSettings, Regularization};
-/// use softctl_core::static_map::{Basis, StaticMap};
+/// use softctl_core::control::inversion::{Inverter, OfflineInverter, OfflineSettings, Regularization};
+/// use softctl_core::identify::static_map::{Basis, StaticMap};
 ///
 /// let w = DMatrix::from_row_slice(4, 3, &[
 ///     0.0, 0.0, 180.0,
@@ -973,7 +973,7 @@ impl Inverter for OfflineInverter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::static_map::Basis;
+    use crate::identify::static_map::Basis;
     use nalgebra::DMatrix;
 
     /// A quadratic map with a fold, like an identified one.

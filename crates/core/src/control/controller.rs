@@ -10,9 +10,9 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::feedback::{ALPHA, FeedbackMap, Gains, TaskSpacePi, regularized_pinv};
-use crate::plant::PressureCommand;
-use crate::static_map::StaticMap;
+use crate::control::feedback::{ALPHA, FeedbackMap, Gains, TaskSpacePi, regularized_pinv};
+use crate::identify::static_map::StaticMap;
+use crate::runtime::plant::PressureCommand;
 
 /// Which parts of the controller act (Table III ablation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -54,7 +54,7 @@ pub trait FeedforwardSolver {
 
 /// What the closed loop drives: one control period from the reference, a preview of the
 /// references ahead, and the measurement. The PI [`Controller`] ignores the preview; the
-/// [`Mpc`](crate::mpc::Mpc) tracks it over its horizon.
+/// [`Mpc`](crate::control::mpc::Mpc) tracks it over its horizon.
 pub trait TrackingController {
     /// One period. `reference` is the reference now (mm, as logged), `preview(m)` the
     /// reference m periods ahead (mm; `preview(0) == *reference`), `measurement` the
@@ -247,7 +247,7 @@ impl<S: FeedforwardSolver> TrackingController for Controller<S> {
     }
 }
 
-impl<S: FeedforwardSolver> crate::linearize::LoopState for Controller<S> {
+impl<S: FeedforwardSolver> crate::analysis::linearize::LoopState for Controller<S> {
     /// The integral E (3), mm·s: the PI's only state (the last command is read only as a
     /// fallback for a non-finite computation).
     fn state(&self) -> Vec<f64> {
@@ -262,7 +262,7 @@ impl<S: FeedforwardSolver> crate::linearize::LoopState for Controller<S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::static_map::Basis;
+    use crate::identify::static_map::Basis;
     use approx::assert_relative_eq;
     use nalgebra::DMatrix;
 
@@ -405,13 +405,13 @@ mod tests {
 #[cfg(test)]
 mod properties {
     use super::*;
-    use crate::dataset::Dataset;
-    use crate::inversion::RealTimeInverter;
-    use crate::static_map::{equilibria, fit_static_map};
+    use crate::control::inversion::RealTimeInverter;
+    use crate::identify::dataset::Dataset;
+    use crate::identify::static_map::{equilibria, fit_static_map};
     use proptest::prelude::*;
 
     fn fixture_map() -> StaticMap {
-        let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
+        let text = include_str!("../../tests/fixtures/staircase_unit1_150s.csv");
         let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
         fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap()
     }

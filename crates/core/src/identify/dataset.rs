@@ -9,8 +9,8 @@ use std::io::Write;
 
 use nalgebra::Vector3;
 
-use crate::csv::{self, CsvError};
-use crate::plant::{Measurement, PressureCommand};
+use crate::identify::csv::{self, CsvError};
+use crate::runtime::plant::{Measurement, PressureCommand};
 
 /// The ten columns of a dataset, in order.
 pub const COLUMNS: [&str; 10] = [
@@ -267,7 +267,7 @@ impl Dataset {
     /// [`MAX_MISSED_FRACTION`] of the samples may be missed that way.
     ///
     /// ```
-    /// use softctl_core::dataset::{Dataset, HEADER};
+    /// use softctl_core::identify::dataset::{Dataset, HEADER};
     /// // 20 samples at 50 Hz; the rig passed over the one at t = 0.1 s
     /// let mut text = format!("{HEADER}\n");
     /// for k in (0..20).filter(|&k| k != 5) {
@@ -280,7 +280,7 @@ impl Dataset {
     /// ```
     ///
     /// ```
-    /// use softctl_core::dataset::Dataset;
+    /// use softctl_core::identify::dataset::Dataset;
     /// let text = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z\n0,1,2,3,0,0,0,,,\n0.02,1,2,3,1,1,1,0.5,0,200\n";
     /// let d = Dataset::parse_csv("mem.csv", text, 0.02).unwrap();
     /// assert_eq!(d.samples.len(), 2);

@@ -103,9 +103,9 @@
 
 use nalgebra::Vector3;
 
-use crate::csv::{self, CsvError};
-use crate::dataset::{MAX_ABS_POSITION_MM, MAX_ABS_TIME_S};
-use crate::workspace::HalfEllipsoid;
+use crate::identify::csv::{self, CsvError};
+use crate::identify::dataset::{MAX_ABS_POSITION_MM, MAX_ABS_TIME_S};
+use crate::reference::workspace::HalfEllipsoid;
 
 /// Floor of the reachable band above the rest pose's height, mm.
 pub const FLOOR_MARGIN: f64 = 4.0;
@@ -389,8 +389,8 @@ impl TrajectoryConfig {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::trajectory::ReachableBand;
-/// use softctl_core::workspace::HalfEllipsoid;
+/// use softctl_core::reference::trajectory::ReachableBand;
+/// use softctl_core::reference::workspace::HalfEllipsoid;
 /// let ws = HalfEllipsoid::new(Vector3::new(0.0, 0.0, 173.0), Vector3::new(102.0, 102.0, 64.0)).unwrap();
 /// let band = ReachableBand::new(&ws, Vector3::new(0.0, 0.0, 202.0)).unwrap();
 /// assert!(band.contains(&Vector3::new(0.0, 0.0, 220.0)));
@@ -812,8 +812,8 @@ enum Body {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::trajectory::Trajectory;
-/// use softctl_core::workspace::HalfEllipsoid;
+/// use softctl_core::reference::trajectory::Trajectory;
+/// use softctl_core::reference::workspace::HalfEllipsoid;
 /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
 /// let rest = Vector3::new(0.0, 0.0, 202.0);
 /// let helix = Trajectory::helix(&ws, rest, 10.0).unwrap();
@@ -840,8 +840,8 @@ impl Trajectory {
     ///
     /// ```
     /// use nalgebra::Vector3;
-    /// use softctl_core::trajectory::Trajectory;
-    /// use softctl_core::workspace::HalfEllipsoid;
+    /// use softctl_core::reference::trajectory::Trajectory;
+    /// use softctl_core::reference::workspace::HalfEllipsoid;
     /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
     /// let s = Trajectory::staircase(&ws, Vector3::new(0.0, 0.0, 202.0), 6.5).unwrap();
     /// assert!(s.duration() > 100.0);
@@ -867,8 +867,8 @@ impl Trajectory {
     ///
     /// ```
     /// use nalgebra::Vector3;
-    /// use softctl_core::trajectory::Trajectory;
-    /// use softctl_core::workspace::HalfEllipsoid;
+    /// use softctl_core::reference::trajectory::Trajectory;
+    /// use softctl_core::reference::workspace::HalfEllipsoid;
     /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
     /// let h = Trajectory::helix(&ws, Vector3::new(0.0, 0.0, 202.0), 100.0).unwrap();
     /// assert!(h.duration() - h.tracking_start() >= 20.0);
@@ -893,8 +893,8 @@ impl Trajectory {
     ///
     /// ```
     /// use nalgebra::Vector3;
-    /// use softctl_core::trajectory::Trajectory;
-    /// use softctl_core::workspace::HalfEllipsoid;
+    /// use softctl_core::reference::trajectory::Trajectory;
+    /// use softctl_core::reference::workspace::HalfEllipsoid;
     /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
     /// let l = Trajectory::lemniscate(&ws, Vector3::new(0.0, 0.0, 202.0), 10.0).unwrap();
     /// assert!(l.position(l.duration() + 1.0).iter().all(|v| v.is_finite()));
@@ -919,8 +919,8 @@ impl Trajectory {
     ///
     /// ```
     /// use nalgebra::Vector3;
-    /// use softctl_core::trajectory::Trajectory;
-    /// use softctl_core::workspace::HalfEllipsoid;
+    /// use softctl_core::reference::trajectory::Trajectory;
+    /// use softctl_core::reference::workspace::HalfEllipsoid;
     /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
     /// let c = Trajectory::circle(&ws, Vector3::new(0.0, 0.0, 202.0), 0.1).unwrap();
     /// let v = c.speed().unwrap();
@@ -957,8 +957,8 @@ impl Trajectory {
     ///
     /// ```
     /// use nalgebra::Vector3;
-    /// use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
-    /// use softctl_core::workspace::HalfEllipsoid;
+    /// use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    /// use softctl_core::reference::workspace::HalfEllipsoid;
     /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
     /// let config = TrajectoryConfig { min_tracking: 60.0, ..TrajectoryConfig::default() };
     /// let h = Trajectory::generate(Kind::Helix, &ws, Vector3::new(0.0, 0.0, 202.0), 100.0, &config).unwrap();
@@ -1085,7 +1085,7 @@ impl Trajectory {
     /// line naming the line and column. Blank lines are skipped.
     ///
     /// ```
-    /// use softctl_core::trajectory::Trajectory;
+    /// use softctl_core::reference::trajectory::Trajectory;
     /// let p = Trajectory::from_path_csv("mem.csv", "t,x,y,z\n0,0,0,210\n2,10,0,210\n").unwrap();
     /// assert!((p.position(1.0)[0] - 5.0).abs() < 1e-12);
     /// let err = Trajectory::from_path_csv("mem.csv", "t,x,y,z\n0,0,0,210\n0,1,0,210\n").unwrap_err();

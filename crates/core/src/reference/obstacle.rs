@@ -23,7 +23,7 @@
 //! which is `w` clamped to `[0, 1]`, so `p_mod` is continuous in `L` at both radii.
 //!
 //! The paper then projects the modified reference onto the workspace
-//! ([`crate::reference::ReferenceChain`] does both, in that order).
+//! ([`crate::reference::chain::ReferenceChain`] does both, in that order).
 //!
 //! **Which position `L` is measured from** ([`DistanceFrom`]). The paper takes `p` as the
 //! *measured* tip ([`DistanceFrom::MeasuredTip`], the default). That closes a loop through
@@ -65,7 +65,7 @@ pub enum DistanceFrom {
 /// The two safety radii and where `L` is measured from.
 ///
 /// ```
-/// use softctl_core::obstacle::ObstacleConfig;
+/// use softctl_core::reference::obstacle::ObstacleConfig;
 /// let c = ObstacleConfig::paper();
 /// assert_eq!((c.r_in, c.r_out), (25.0, 100.0));
 /// assert!(ObstacleConfig { r_in: 50.0, r_out: 40.0, ..c }.validate().is_err());
@@ -169,7 +169,7 @@ impl Blend {
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::obstacle::{ObstacleConfig, blend};
+/// use softctl_core::reference::obstacle::{ObstacleConfig, blend};
 /// let c = ObstacleConfig::paper();
 /// let (p_ref, p_o) = (Vector3::new(0.0, 0.0, 210.0), Vector3::new(-40.0, 0.0, 210.0));
 /// // tip 62.5 mm from the obstacle: w = (100 − 62.5) / 75 = 0.5

@@ -18,8 +18,8 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
 
-use crate::dataset::Sample;
-use crate::static_map::{Rmse, StaticMap};
+use crate::identify::dataset::Sample;
+use crate::identify::static_map::{Rmse, StaticMap};
 
 /// Why a residual model cannot be identified.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -377,7 +377,7 @@ pub fn prediction_errors(
 
 /// Errors of `horizon`-step-ahead predictions of the tip by the model run as the plant the
 /// controller sees (the causal reading of docs/stability.md, as
-/// [`crate::tuning::LearnedPlant`] runs it): from every `stride`-th row `k₀` of `range`
+/// [`crate::analysis::tuning::LearnedPlant`] runs it): from every `stride`-th row `k₀` of `range`
 /// whose delay state is measured, with the recorded commands,
 ///
 /// ```text
@@ -455,7 +455,7 @@ pub fn multi_step_rmse(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::static_map::Basis;
+    use crate::identify::static_map::Basis;
     use approx::assert_relative_eq;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;

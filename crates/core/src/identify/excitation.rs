@@ -100,7 +100,7 @@ impl StaircaseConfig {
 /// A staircase of pressure levels, sampled at `dt`.
 ///
 /// ```
-/// use softctl_core::excitation::{Staircase, StaircaseConfig};
+/// use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 /// let s = Staircase::new(&StaircaseConfig { seconds: 9.0, hold: 3.0, ..Default::default() }, 0.02).unwrap();
 /// assert_eq!(s.len(), 450);
 /// assert_eq!(s.command(0), s.command(149));

@@ -131,7 +131,7 @@ pub enum PlantError {
     Fault(String),
     /// The safety supervisor vented the plant and stopped it.
     #[error("safety trip: {0}")]
-    Tripped(crate::supervisor::TripReason),
+    Tripped(crate::runtime::supervisor::TripReason),
 }
 
 /// A plant: something that takes a pressure command for one period and returns a

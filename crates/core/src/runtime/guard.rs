@@ -32,9 +32,9 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 
-use crate::closed_loop::{Guard, LogRow};
-use crate::supervisor::TripReason;
-use crate::workspace::HalfEllipsoid;
+use crate::reference::workspace::HalfEllipsoid;
+use crate::runtime::closed_loop::{Guard, LogRow};
+use crate::runtime::supervisor::TripReason;
 
 /// A second-order Butterworth high-pass on three axes (direct form II transposed).
 #[derive(Debug, Clone, PartialEq)]

@@ -20,11 +20,11 @@
 
 use nalgebra::Vector3;
 
-use crate::controller::{Controller, FeedforwardSolver, TrackingController};
-use crate::plant::{Measurement, Plant, PlantError, PressureCommand};
-use crate::reference::{FnSource, ReferenceChain, ReferenceSample};
-pub use crate::supervisor::TripReason;
-use crate::workspace::HalfEllipsoid;
+use crate::control::controller::{Controller, FeedforwardSolver, TrackingController};
+use crate::reference::chain::{FnSource, ReferenceChain, ReferenceSample};
+use crate::reference::workspace::HalfEllipsoid;
+use crate::runtime::plant::{Measurement, Plant, PlantError, PressureCommand};
+pub use crate::runtime::supervisor::TripReason;
 
 /// One row of `run/log.csv` (DESIGN.md columns).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -153,7 +153,7 @@ impl Guard for Guards<'_> {
     }
 }
 
-pub use crate::guard::{DivergenceGuard, GuardSettings};
+pub use crate::runtime::guard::{DivergenceGuard, GuardSettings};
 
 /// Why a run stopped.
 #[derive(Debug, thiserror::Error)]
@@ -198,8 +198,8 @@ impl LoopRow {
     /// obstacle or on a dropout). With [`DistanceFrom::MeasuredTip`] it is the distance the
     /// blend used; with [`DistanceFrom::Reference`] the blend used the nominal reference's.
     ///
-    /// [`DistanceFrom::MeasuredTip`]: crate::obstacle::DistanceFrom::MeasuredTip
-    /// [`DistanceFrom::Reference`]: crate::obstacle::DistanceFrom::Reference
+    /// [`DistanceFrom::MeasuredTip`]: crate::reference::obstacle::DistanceFrom::MeasuredTip
+    /// [`DistanceFrom::Reference`]: crate::reference::obstacle::DistanceFrom::Reference
     pub fn tip_obstacle_distance(&self) -> Option<f64> {
         Some((self.row.tip? - self.reference.obstacle?).norm())
     }
@@ -339,11 +339,11 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     ///
     /// ```
     /// use nalgebra::{DMatrix, Matrix3, Vector3};
-    /// use softctl_core::closed_loop::ClosedLoop;
-    /// use softctl_core::controller::{Controller, ControllerConfig};
-    /// use softctl_core::inversion::RealTimeInverter;
-    /// use softctl_core::reference::{ReferenceChain, SharedPoint};
-    /// use softctl_core::static_map::{Basis, StaticMap};
+    /// use softctl_core::runtime::closed_loop::ClosedLoop;
+    /// use softctl_core::control::controller::{Controller, ControllerConfig};
+    /// use softctl_core::control::inversion::RealTimeInverter;
+    /// use softctl_core::reference::chain::{ReferenceChain, SharedPoint};
+    /// use softctl_core::identify::static_map::{Basis, StaticMap};
     /// use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
     ///
     /// // a first-order lag towards the linear map f(P) = (0, 0, 200) + 0.1·P (mm, kPa)
@@ -706,7 +706,7 @@ where
 }
 
 /// [`run_guarded`] for any [`TrackingController`] (the PI [`Controller`], the
-/// [`Mpc`](crate::mpc::Mpc), a timing wrapper): the controller gets, besides the reference
+/// [`Mpc`](crate::control::mpc::Mpc), a timing wrapper): the controller gets, besides the reference
 /// at period k, the preview `m ↦` reference at period k + m, evaluated at `(k + m)·dt` and
 /// projected onto `workspace` exactly as the logged reference is (so the preview of one
 /// period and the reference of a later one are bit-identical).
@@ -747,7 +747,7 @@ impl<C: TrackingController + ?Sized> TrackingController for Borrowed<'_, C> {
         preview: &dyn Fn(usize) -> Vector3<f64>,
         measurement: Option<&Vector3<f64>>,
         dt: f64,
-    ) -> crate::controller::ControlOutput {
+    ) -> crate::control::controller::ControlOutput {
         self.0.step(reference, preview, measurement, dt)
     }
     fn reset(&mut self) {
@@ -771,11 +771,11 @@ impl Guard for BorrowedGuard<'_, '_> {
 #[allow(clippy::float_cmp)] // the vent is exactly 0 kPa
 mod tests {
     use super::*;
-    use crate::controller::ControllerConfig;
-    use crate::inversion::RealTimeInverter;
-    use crate::plant::PlantInfo;
-    use crate::reference::SharedPoint;
-    use crate::static_map::{Basis, StaticMap};
+    use crate::control::controller::ControllerConfig;
+    use crate::control::inversion::RealTimeInverter;
+    use crate::identify::static_map::{Basis, StaticMap};
+    use crate::reference::chain::SharedPoint;
+    use crate::runtime::plant::PlantInfo;
     use nalgebra::{DMatrix, Matrix3};
 
     /// A first-order lag that records its commands and fails from step `fail_at` on.

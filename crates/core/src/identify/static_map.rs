@@ -15,7 +15,7 @@
 
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
-use crate::dataset::Sample;
+use crate::identify::dataset::Sample;
 
 /// A monomial basis of total degree ≤ `degree` in the three scaled pressures.
 ///
@@ -24,7 +24,7 @@ use crate::dataset::Sample;
 /// this is exactly the paper's eq. (2): `1, u1, u2, u3, u1², u2², u3², u1u2, u1u3, u2u3`.
 ///
 /// ```
-/// use softctl_core::static_map::Basis;
+/// use softctl_core::identify::static_map::Basis;
 /// let b = Basis::new(2);
 /// assert_eq!(b.len(), 10);
 /// assert_eq!(b.exponents()[4], [2, 0, 0]);

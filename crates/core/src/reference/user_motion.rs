@@ -31,7 +31,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::trajectory::ReachableBand;
+use crate::reference::trajectory::ReachableBand;
 
 /// The kind of user motion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -137,7 +137,7 @@ pub struct UserMotion {
 impl UserMotion {
     /// The samples as a path file, `t,x,y,z` (s, mm), one row a line.
     pub fn to_path_csv(&self) -> String {
-        let mut s = String::from(crate::trajectory::PATH_HEADER);
+        let mut s = String::from(crate::reference::trajectory::PATH_HEADER);
         s.push('\n');
         for (t, p) in &self.samples {
             s.push_str(&format!("{t:.6},{:.4},{:.4},{:.4}\n", p.x, p.y, p.z));
@@ -165,7 +165,7 @@ fn smoothstep(u: f64) -> f64 {
 fn waypoint(band: &ReachableBand, rng: &mut ChaCha8Rng) -> Vector3<f64> {
     let ws = band.workspace();
     let (x0, y0) = band.axis();
-    let r = crate::trajectory::RADIAL_FRACTION;
+    let r = crate::reference::trajectory::RADIAL_FRACTION;
     let (a, b) = (ws.semi_axes[0] * r, ws.semi_axes[1] * r);
     let top = band.ceiling(x0, y0);
     for _ in 0..1000 {
@@ -213,9 +213,9 @@ fn sample(
 ///
 /// ```
 /// use nalgebra::Vector3;
-/// use softctl_core::trajectory::ReachableBand;
-/// use softctl_core::user_motion::{UserMotionConfig, user_motion};
-/// use softctl_core::workspace::HalfEllipsoid;
+/// use softctl_core::reference::trajectory::ReachableBand;
+/// use softctl_core::reference::user_motion::{UserMotionConfig, user_motion};
+/// use softctl_core::reference::workspace::HalfEllipsoid;
 /// let ws = HalfEllipsoid::new(Vector3::new(0.1, 1.1, 173.4), Vector3::new(102.0, 102.0, 64.0)).unwrap();
 /// let band = ReachableBand::new(&ws, Vector3::new(0.0, 0.0, 202.0)).unwrap();
 /// let m = user_motion(&band, &UserMotionConfig::paper_step_like()).unwrap();
@@ -275,7 +275,7 @@ pub fn user_motion(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::workspace::HalfEllipsoid;
+    use crate::reference::workspace::HalfEllipsoid;
 
     fn band() -> ReachableBand {
         let ws = HalfEllipsoid::new(

@@ -16,7 +16,7 @@
 //! After a trip the plant has been sent 0 kPa on every chamber and every further step
 //! returns [`PlantError::Tripped`]. Divergence of the loop (a growing or oscillating
 //! tracking error) needs the reference and is watched in the closed loop by
-//! [`crate::closed_loop::DivergenceGuard`]; Ctrl-C by [`crate::closed_loop::StopFlag`].
+//! [`crate::runtime::closed_loop::DivergenceGuard`]; Ctrl-C by [`crate::runtime::closed_loop::StopFlag`].
 //!
 //! Every way out of a run vents (docs/supervisor.md, "Every way out of a run"): a trip
 //! here, a guard in the loop, a plant failure (one vent is tried on whatever part of the
@@ -26,7 +26,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// Why a run was stopped early.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -129,9 +129,9 @@ impl std::fmt::Display for TripReason {
 }
 
 /// The largest |coordinate| of a tip the supervisor believes, mm (the bound the dataset
-/// and path readers use, [`crate::dataset::MAX_ABS_POSITION_MM`]): a finite tip beyond it
+/// and path readers use, [`crate::identify::dataset::MAX_ABS_POSITION_MM`]): a finite tip beyond it
 /// (a motion-capture glitch, a bridge that sends raw counts) is a dropout.
-pub const MAX_TIP_MM: f64 = crate::dataset::MAX_ABS_POSITION_MM;
+pub const MAX_TIP_MM: f64 = crate::identify::dataset::MAX_ABS_POSITION_MM;
 
 /// Limits and timeouts of the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

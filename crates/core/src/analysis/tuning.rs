@@ -28,16 +28,16 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
-use crate::closed_loop::run;
-use crate::controller::FeedforwardSolver;
-use crate::controller::{Controller, ControllerConfig};
-use crate::feedback::Gains;
-use crate::inversion::{OfflineInverter, Precomputed};
+use crate::analysis::stability::LoopPoint;
+use crate::control::controller::FeedforwardSolver;
+use crate::control::controller::{Controller, ControllerConfig};
+use crate::control::feedback::Gains;
+use crate::control::inversion::{OfflineInverter, Precomputed};
 use crate::linalg::EigenError;
 use crate::model::LearnedModel;
-use crate::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
-use crate::stability::LoopPoint;
-use crate::trajectory::{Kind, Trajectory, TrajectoryConfig};
+use crate::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+use crate::runtime::closed_loop::run;
+use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// The static map's error where the record measured it: a Gaussian-kernel smoother
 /// (Nadaraya-Watson) of the equilibria's residuals `p_i − f(P_i)` over the scaled
@@ -296,7 +296,7 @@ impl Plant for LearnedPlant {
     }
 }
 
-impl crate::linearize::LoopState for LearnedPlant {
+impl crate::analysis::linearize::LoopState for LearnedPlant {
     /// The past residuals of ẑ (its blocks 1 … t_r, 3 t_r) and the tip y (3). The newest
     /// block is not state: every period rewrites it from y and the command
     /// ([`LearnedPlant::advance`]), and a state direction nothing reads would add zero
@@ -463,8 +463,8 @@ pub fn tune(
         for p in points {
             let (r, slow) = p.rho_and_slow(g, band)?;
             rho = rho.max(r);
-            stable &= crate::stability::Regime::classify(r, slow, band)
-                == crate::stability::Regime::Stable;
+            stable &= crate::analysis::stability::Regime::classify(r, slow, band)
+                == crate::analysis::stability::Regime::Stable;
             if stable {
                 rho_scaled = rho_scaled.max(p.rho(&scaled)?);
             }
@@ -620,7 +620,7 @@ pub fn task(
     model: &LearnedModel,
     kind: Kind,
     speed: f64,
-) -> Result<TuneTask, crate::trajectory::TrajectoryError> {
+) -> Result<TuneTask, crate::reference::trajectory::TrajectoryError> {
     let traj = Trajectory::generate(
         kind,
         &model.workspace,
@@ -673,7 +673,9 @@ pub fn operating_pressures(
 pub fn operating_points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
     operating_pressures(model, tasks)
         .iter()
-        .map(|(_, p)| LoopPoint::at_pressure(model, crate::feedback::FeedbackMap::Jacobian, p))
+        .map(|(_, p)| {
+            LoopPoint::at_pressure(model, crate::control::feedback::FeedbackMap::Jacobian, p)
+        })
         .collect()
 }
 
@@ -696,13 +698,13 @@ pub fn assess(points: &[LoopPoint<'_>], gains: &Gains) -> Result<(f64, Option<f6
 pub enum SelectError {
     /// The tasks cannot be built in the model's workspace from its rest pose.
     #[error("cannot build the selection's trajectories: {0}")]
-    Trajectory(#[from] crate::trajectory::TrajectoryError),
+    Trajectory(#[from] crate::reference::trajectory::TrajectoryError),
     /// An eigenvalue computation failed.
     #[error(transparent)]
     Eigen(#[from] EigenError),
     /// The MPC could not be built.
     #[error("MPC: {0}")]
-    Mpc(crate::mpc::MpcError),
+    Mpc(crate::control::mpc::MpcError),
     /// The MPC loop could not be linearised.
     #[error("MPC loop: {0}")]
     Linearize(String),
@@ -737,7 +739,7 @@ pub enum SelectError {
 /// The settings of the default selection: the search of [`tune`] over a wide grid
 /// (K_P 0.05-5, K_I 0.1-40 1/s) for the least worst ratio to each task's best
 /// ([`Objective::WorstRatio`]), predicted stable (ρ(A_aug) ≤ 0.98, or < 1 with only slow
-/// real modes above 0.98: [`crate::stability::Regime::classify`]) with a gain margin of
+/// real modes above 0.98: [`crate::analysis::stability::Regime::classify`]) with a gain margin of
 /// [`DEFAULT_GAIN_MARGIN`]. The robustness is the gain margin's: a ρ close to 1 from a slow
 /// integrator is slow convergence, which the objective already weighs, not a risk.
 pub fn default_settings() -> TuneSettings {
@@ -856,18 +858,18 @@ pub fn refine_for_task(
 }
 
 /// The spectral radius of the unconstrained `config` MPC closed around the learned model
-/// ([`crate::linearize`]) at each reference of `references` (mm), with the plant's response
+/// ([`crate::analysis::linearize`]) at each reference of `references` (mm), with the plant's response
 /// to command changes scaled by `gain` (1: the model itself; a gain margin otherwise): the
 /// worst, and whether every point's modes within `band` of the unit circle are slow real
 /// ones.
 pub fn mpc_rho(
     model: &LearnedModel,
-    config: &crate::mpc::MpcConfig,
+    config: &crate::control::mpc::MpcConfig,
     references: &[Vector3<f64>],
     band: f64,
     gain: f64,
 ) -> Result<(f64, bool), SelectError> {
-    let mut mpc = crate::mpc::Mpc::new(
+    let mut mpc = crate::control::mpc::Mpc::new(
         *config,
         model.map.clone(),
         &model.residual,
@@ -877,9 +879,11 @@ pub fn mpc_rho(
     mpc.set_unconstrained(true);
     let (mut worst, mut slow_all) = (0.0f64, true);
     for r in references {
-        let lin = crate::linearize::closed_loop_jacobian_with_gain(model, &mut mpc, r, 3000, gain)
-            .map_err(|e| SelectError::Linearize(e.to_string()))?;
-        let (rho, slow) = crate::stability::rho_and_slow_of(&lin.jacobian, band)?;
+        let lin = crate::analysis::linearize::closed_loop_jacobian_with_gain(
+            model, &mut mpc, r, 3000, gain,
+        )
+        .map_err(|e| SelectError::Linearize(e.to_string()))?;
+        let (rho, slow) = crate::analysis::stability::rho_and_slow_of(&lin.jacobian, band)?;
         worst = worst.max(rho);
         if rho >= 1.0 - band {
             slow_all &= slow;
@@ -911,10 +915,10 @@ pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, Sele
         .map(|(r, _)| r)
         .collect();
     let band = 0.02;
-    let mut config = crate::mpc::MpcConfig {
+    let mut config = crate::control::mpc::MpcConfig {
         horizon: mpc_horizon(model.dt),
         p_max: model.p_max,
-        ..crate::mpc::MpcConfig::default()
+        ..crate::control::mpc::MpcConfig::default()
     };
     let mut tried = Vec::new();
     for attempt in 0..5 {
@@ -924,8 +928,8 @@ pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, Sele
             "λ_ΔP {:.0}, L {:.3}: ρ {rho:.4}, ρ with the plant's gain ×{DEFAULT_GAIN_MARGIN} {rho_m:.4}",
             config.lambda_dp, config.observer_gain
         ));
-        let stable = crate::stability::Regime::classify(rho, slow, band)
-            == crate::stability::Regime::Stable
+        let stable = crate::analysis::stability::Regime::classify(rho, slow, band)
+            == crate::analysis::stability::Regime::Stable
             && rho_m < 1.0;
         if stable {
             return Ok(crate::model::MpcSection {

@@ -1,0 +1,23 @@
+//! Identification (Section III of the paper): from a staircase record to the learned model.
+//!
+//! In: a record of pressure commands and measured tip positions (CSV, docs/conventions.md).
+//! Out: the static map W, the residual model (A, B), the literal M, the workspace and how
+//! well each fits ([`Identification`]), ready for [`crate::model`].
+//!
+//! | module | what it holds |
+//! |---|---|
+//! | [`excitation`] | Section III-A, Fig. 4: the staircase pressure excitation that collects the record |
+//! | [`csv`] | the strict CSV reading shared by records and path files |
+//! | [`dataset`] | the record: rows, columns, dropouts, equilibria |
+//! | [`static_map`] | eq. (1)-(5): the polynomial basis Θ(P) and the ridge fit of W |
+//! | [`residual`] | eq. (7)-(11): residuals, delay embedding, EDMDc, the literal M |
+//! | [`pipeline`] | the steps end to end, with the history chosen by cross-validation and held-out errors |
+
+pub mod csv;
+pub mod dataset;
+pub mod excitation;
+pub mod pipeline;
+pub mod residual;
+pub mod static_map;
+
+pub use pipeline::*;
