@@ -1,24 +1,28 @@
-//! The model-file reader: serde into `ModelFile`, `check_finite`, `to_runtime`, then the
-//! runtime model evaluated. No panic; a model `to_runtime` accepts gives finite predictions
-//! and Jacobians inside the pressure cube, and an accepted file re-serialises and reads back.
+//! The model-file reader: `ModelFile::from_json` (header first), `check_finite`,
+//! `to_model`, then the runtime model evaluated. No panic; a model `to_model` accepts gives
+//! finite predictions and Jacobians inside the pressure cube, and an accepted model is
+//! written by `LearnedModel::to_json` and reads back.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 
 softctl_fuzz::limit_allocations!();
 use nalgebra::Vector3;
-use softctl_core::model::ModelFile;
+use softctl_core::model::{LearnedModel, ModelError, ModelFile};
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(file) = serde_json::from_slice::<ModelFile>(data) else {
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let Ok(file) = ModelFile::from_json(text) else {
         return;
     };
     let finite = file.check_finite();
-    let Ok(model) = file.to_runtime() else {
+    let Ok(model) = file.to_model() else {
         return;
     };
     if finite.is_err() {
-        // to_runtime does not check the informational fields; nothing else to do
+        // to_model does not check the informational fields; nothing else to do
         return;
     }
     for p in [
@@ -35,7 +39,10 @@ fuzz_target!(|data: &[u8]| {
         }
     }
     let _ = model.residual.spectral_radius();
-    let text = serde_json::to_string(&file).unwrap();
-    let back: ModelFile = serde_json::from_str(&text).unwrap();
-    assert!(back.to_runtime().is_ok());
+    // M is recomputed from A and B on writing: huge finite entries may overflow it, which
+    // the writer refuses (a non-finite number is never written)
+    match model.to_json() {
+        Ok(text) => assert!(LearnedModel::from_json(&text).is_ok()),
+        Err(e) => assert!(matches!(e, ModelError::BadValue { .. }), "{e}"),
+    }
 });

@@ -82,6 +82,7 @@ fn record(n: usize) -> Result<Dataset> {
 fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     use nalgebra::Vector3;
     use softctl_core::control::controller::{Controller, ControllerConfig};
+    use softctl_core::control::feedback::Gains;
     use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
     use softctl_core::identify::{IdentifySettings, identify};
     let id = identify(
@@ -91,12 +92,13 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
             ..IdentifySettings::default()
         },
     )?;
+    // the gains of the paper's Fig. 11a: the step's cost does not depend on them
     let mut c = Controller::new(
-        ControllerConfig::default(),
+        ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0)),
         id.map.clone(),
         id.m_paper,
         RealTimeInverter::default(),
-    );
+    )?;
     let centre = Vector3::new(0.0, 0.0, 216.0);
     let refs: Vec<Vector3<f64>> = (0..2000)
         .map(|k| {
@@ -106,13 +108,13 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
         .collect();
     // warm up, then time batches of 100 steps
     for r in &refs[..200] {
-        std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+        std::hint::black_box(c.control(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
     }
     let mut batches = Vec::new();
     for chunk in refs.chunks(100) {
         let start = Instant::now();
         for r in chunk {
-            std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+            std::hint::black_box(c.control(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
         }
         batches.push(start.elapsed().as_secs_f64() * 1e9 / chunk.len() as f64);
     }

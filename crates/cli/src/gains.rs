@@ -121,20 +121,13 @@ pub enum GainSource {
 /// The model's own gains: stored in the file, or chosen from it now for a file that has
 /// none (version 1).
 pub fn model_gains(model: &LearnedModel) -> Result<(Gains, GainSource)> {
-    if let Some(g) = model.gains {
+    if let Some(g) = model.default_gains() {
         return Ok((g, GainSource::Model));
     }
     let c = select_default(model, &default_settings()).context(
         "the model file stores no default gains and none could be chosen from it; give --kp and --ki",
     )?;
-    let m = |a: &[[f64; 3]; 3]| Matrix3::from_fn(|i, j| a[i][j]);
-    Ok((
-        Gains {
-            k_p: m(&c.k_p),
-            k_i: m(&c.k_i),
-        },
-        GainSource::SelectedNow,
-    ))
+    Ok((c.gains, GainSource::SelectedNow))
 }
 
 /// The gains `args` ask for on `model`.

@@ -9,7 +9,7 @@ use serde_json::json;
 use softctl_core::analysis::tuning::{SelectError, default_settings, select_default};
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::{Identification, IdentifySettings, identify};
-use softctl_core::model::{LearnedModel, ModelFile, Provenance};
+use softctl_core::model::{LearnedModel, ModelFile, Provenance, RecordInfo};
 
 use crate::collect::meta_path;
 use crate::model_io::{read_dataset, sha256_hex, write_model};
@@ -94,28 +94,31 @@ pub fn learn(
     settings: &IdentifySettings,
     rest: Vector3<f64>,
     provenance: Provenance,
-) -> Result<(Identification, ModelFile, LearnedModel, Option<SelectError>)> {
+) -> Result<(Identification, LearnedModel, Option<SelectError>)> {
     let id = identify(data, settings)
         .with_context(|| format!("cannot identify a model from {}", data.name))?;
-    let mut file = ModelFile::new(&id, data.dt, rest, provenance);
-    let runtime = file.to_runtime()?;
-    let no_default = match select_default(&runtime, &default_settings()) {
+    let record = RecordInfo {
+        dt: data.dt,
+        p_max: id.map.p_max,
+        rest,
+    };
+    let mut model = id.clone().into_model(record, provenance);
+    let no_default = match select_default(&model, &default_settings()) {
         Ok(c) => {
-            file.controller = Some(c);
+            model.controller = Some(c);
             None
         }
         Err(e) => Some(e),
     };
     // the MPC's default weights, verified on the model (none when none is predicted stable)
-    file.mpc = match softctl_core::analysis::tuning::select_mpc(&runtime) {
+    model.mpc = match softctl_core::analysis::tuning::select_mpc(&model) {
         Ok(m) => Some(m),
         Err(e) => {
             note!("warning: no default MPC for this model: {e}");
             None
         }
     };
-    let model = file.to_runtime()?;
-    Ok((id, file, model, no_default))
+    Ok((id, model, no_default))
 }
 
 /// Seed and plant from a dataset's sidecar, when it has one.
@@ -150,7 +153,7 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
 }
 
 /// Runs identification on a dataset file and writes the model; returns both.
-pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
+pub fn identify_file(args: &Args) -> Result<(Identification, LearnedModel)> {
     let max = crate::limits::MAX_FOLDS;
     if !(2..=max).contains(&args.folds) {
         anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
@@ -179,13 +182,13 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
         rows: data.samples.len(),
         seed,
         plant,
-        settings: settings.clone(),
+        settings: (&settings).into(),
         softctl_version: env!("CARGO_PKG_VERSION").into(),
     };
-    let (id, file, _, no_default) = learn(&data, &settings, rest, provenance)?;
+    let (id, model, no_default) = learn(&data, &settings, rest, provenance)?;
     // a fold without an equilibrium is no fold: its cross-validated RMSE would be the
     // smaller folds' under another name
-    let n_eq = file.report.n_equilibria;
+    let n_eq = model.report.n_equilibria;
     if args.folds > n_eq {
         anyhow::bail!(
             "--folds {} is more than the {n_eq} equilibria of {}: every fold needs one; nothing was written",
@@ -199,8 +202,8 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
             args.out.display()
         );
     }
-    write_model(&args.out, &file)?;
-    Ok((id, file))
+    write_model(&args.out, &model)?;
+    Ok((id, model))
 }
 
 /// The `--json` summary (DESIGN.md: `n_equilibria`, `static`, `rho_A`, `M`, and more).
@@ -309,7 +312,7 @@ pub struct InspectArgs {
 /// `softctl inspect`: validates a model file (format, version, every shape) and prints
 /// its summary.
 pub fn inspect(args: InspectArgs) -> Result<()> {
-    let (file, _) = crate::model_io::read_model(&args.model)?;
+    let file = ModelFile::from_model(&crate::model_io::read_model(&args.model)?);
     if args.json {
         outln!(
             "{}",
@@ -335,7 +338,7 @@ pub fn inspect(args: InspectArgs) -> Result<()> {
 
 /// `softctl identify`.
 pub fn run(args: Args) -> Result<()> {
-    let (_, file) = identify_file(&args)?;
+    let file = ModelFile::from_model(&identify_file(&args)?.1);
     if args.json {
         outln!(
             "{}",

@@ -169,7 +169,7 @@ enum Done {
 /// run folders go under `runs/` (`user_smooth`, `user_step-like`, `obstacle_circle`,
 /// `obstacle_circle_paper_tip`), each an ordinary `softctl track` run.
 pub fn experiments(ctx: &Ctx, bar: &ProgressBar) -> Result<Interactive> {
-    let (_, learned) = read_model(&ctx.model)?;
+    let learned = read_model(&ctx.model)?;
     let rest = {
         let (plant, _) = crate::plant_spec::open(&ctx.plant, ctx.seeds.interactive_noise)?;
         let tip = plant.info().initial.tip;

@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use softctl_core::identify::dataset::{Dataset, DatasetError};
-use softctl_core::model::{LearnedModel, MODEL_VERSION, ModelError, ModelFile, check_header};
+use softctl_core::model::LearnedModel;
 
 /// What identification takes from a dataset's sidecar `<file>.meta.json`, when there is
 /// one (older sidecars lack some fields).
@@ -106,37 +106,15 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
 
 /// Writes a model file as pretty JSON; refuses (and writes nothing) if any number in it is
 /// not finite, which JSON would turn into `null`.
-pub fn write_model(path: &Path, model: &ModelFile) -> Result<()> {
-    model
-        .check_finite()
+pub fn write_model(path: &Path, model: &LearnedModel) -> Result<()> {
+    let text = model
+        .to_json()
         .with_context(|| format!("refusing to write {}", path.display()))?;
-    let text = serde_json::to_string_pretty(model)?;
-    std::fs::write(path, text + "\n").with_context(|| format!("cannot write {}", path.display()))
+    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Reads a model file: format and version first, then every field, shape and value.
-pub fn read_model(path: &Path) -> Result<(ModelFile, LearnedModel)> {
+pub fn read_model(path: &Path) -> Result<LearnedModel> {
     let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
-    let format = value.get("format").and_then(|v| v.as_str());
-    let version = value.get("version");
-    let in_file = || path.display().to_string();
-    // the format first, then the version: a version that is there but is not a whole number
-    // (1.5, "1") is named as found rather than as a missing one
-    check_header(format, Some(u64::from(MODEL_VERSION))).with_context(in_file)?;
-    if let Some(v) = version.filter(|v| v.as_u64().is_none()) {
-        return Err(ModelError::BadVersion {
-            found: format!("`version` is {v}"),
-            supported: MODEL_VERSION,
-        })
-        .with_context(in_file);
-    }
-    check_header(format, version.and_then(|v| v.as_u64())).with_context(in_file)?;
-    let file: ModelFile = serde_json::from_value(value)
-        .with_context(|| format!("{} is not a valid model file", path.display()))?;
-    let model = file
-        .to_runtime()
-        .with_context(|| path.display().to_string())?;
-    Ok((file, model))
+    LearnedModel::from_json(&text).with_context(|| path.display().to_string())
 }

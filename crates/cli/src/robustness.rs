@@ -126,16 +126,8 @@ fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
         .first()
         .and_then(|s| s.tip)
         .context("the record's first row has no tip: no rest pose")?;
-    let provenance = Provenance {
-        dataset: data.name.clone(),
-        dataset_sha256: String::new(),
-        rows: data.samples.len(),
-        seed: None,
-        plant: None,
-        settings: settings.clone(),
-        softctl_version: env!("CARGO_PKG_VERSION").into(),
-    };
-    let (_, _, model, _) = crate::identify::learn(data, &settings, rest, provenance)?;
+    let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
+    let (_, model, _) = crate::identify::learn(data, &settings, rest, provenance)?;
     Ok(model)
 }
 
@@ -223,7 +215,9 @@ fn tuned_gains(
         model5,
         &points,
         tasks,
-        &model5.gains.unwrap_or_else(Gains::default_jacobian),
+        &model5
+            .default_gains()
+            .unwrap_or_else(Gains::default_jacobian),
         &TuneSettings::default(),
     )?;
     let (g, _) = crate::tune::back_off(&r.best.gains, 12, |g| {
@@ -259,7 +253,7 @@ pub fn unit(u: u64) -> Result<UnitResult> {
     let tasks = tasks_for(&model, u)?;
     let tuned = tuned_gains(&model, &model, u, &tasks)?;
     let default = model
-        .gains
+        .default_gains()
         .context("identification chose no default gains for this unit")?;
     let mut r = UnitResult {
         unit: u,
@@ -301,7 +295,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     let model = model_of(&data, None)?;
     let tasks = tasks_for(&model, u)?;
     let g = model
-        .gains
+        .default_gains()
         .context("identification chose no default gains for this unit")?;
     let before = tasks
         .iter()

@@ -316,15 +316,11 @@ pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<Learn
     };
     let rest = sim.info().initial.tip.unwrap_or_else(Vector3::zeros);
     let provenance = softctl_core::model::Provenance {
-        dataset: data.name.clone(),
-        dataset_sha256: String::new(),
-        rows: data.samples.len(),
         seed: Some(seed),
         plant: Some(format!("sim unit {unit}")),
-        settings: settings.clone(),
-        softctl_version: env!("CARGO_PKG_VERSION").into(),
+        ..softctl_core::model::Provenance::in_memory(&data.name, data.samples.len(), &settings)
     };
-    let (_, _, model, _) = crate::identify::learn(&data, &settings, rest, provenance)
+    let (_, model, _) = crate::identify::learn(&data, &settings, rest, provenance)
         .context("cannot identify the start-up model")?;
     Ok(model)
 }
@@ -403,8 +399,8 @@ fn control_thread(c: ControlContext) -> End {
     };
     let rest = plant.info().initial.tip.unwrap_or(c.model.rest);
     let config = ControllerConfig {
-        gains: c.gains,
-        p_max: plant.p_max().min(c.model.p_max),
+        gains: Some(c.gains),
+        p_max: Some(plant.p_max()),
         ..ControllerConfig::default()
     };
     let obstacle_config = ObstacleConfig {
@@ -425,12 +421,14 @@ fn control_thread(c: ControlContext) -> End {
         }
     };
     let policy = crate::realtime::elevate();
-    let controller = Controller::new(
-        config,
-        c.model.map.clone(),
-        c.model.residual.feedback_map_paper(),
-        RealTimeInverter::default(),
-    );
+    let controller = match Controller::<RealTimeInverter>::from_model(&c.model, config) {
+        Ok(controller) => controller,
+        Err(e) => {
+            let _ = plant.stop();
+            end_with(&c.end, TripReason::PlantFailure);
+            return End::Fault(e.to_string());
+        }
+    };
     let guard = DivergenceGuard::for_workspace(&c.model.workspace, plant.dt());
     let mut lp = ClosedLoop::new(&*plant, controller, chain, 0.0).with_guard(Box::new(guard));
     // the loop starts vented and idle: nothing is commanded until the page says start
@@ -675,7 +673,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let idle = Duration::from_secs_f64(args.idle_timeout);
     let (model, model_note) = match &args.model {
-        Some(path) => (read_model(path)?.1, format!("model {}", path.display())),
+        Some(path) => (read_model(path)?, format!("model {}", path.display())),
         None => {
             if args.plant.plant != "sim" {
                 bail!(

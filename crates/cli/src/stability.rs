@@ -502,8 +502,8 @@ fn run_one(
     let (mut plant, _) = plant_spec::open(plant_args, seed)?;
     let config = ControllerConfig {
         feedback_map: map,
-        gains: *gains,
-        p_max,
+        gains: Some(*gains),
+        p_max: Some(p_max),
         ..ControllerConfig::default()
     };
     let mut c = Controller::new(
@@ -511,7 +511,7 @@ fn run_one(
         model.map.clone(),
         model.residual.feedback_map_paper(),
         ff,
-    );
+    )?;
     let dt = plant.dt();
     let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
     let mut rows: Vec<LogRow> = Vec::with_capacity(refs.len());
@@ -636,7 +636,7 @@ struct Single {
 
 /// `softctl stability`.
 pub fn run(args: Args) -> Result<()> {
-    let (_, model) = read_model(&args.model)?;
+    let model = read_model(&args.model)?;
     let map = match args.feedback_map {
         MapArg::Jacobian => FeedbackMap::Jacobian,
         MapArg::Paper => FeedbackMap::Paper,

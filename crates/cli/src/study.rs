@@ -263,7 +263,7 @@ pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantRes
     Ok(PlantResult {
         plant: plant.into(),
         history: file.residual.history,
-        gains: (c.k_p[0][0], c.k_i[0][0]),
+        gains: (c.gains.k_p[(0, 0)], c.gains.k_i[(0, 0)]),
         rho: c.rho,
         gain_margin: c.gain_margin,
         helix_10,
@@ -281,7 +281,7 @@ pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantRes
 /// `n` random diagonal sets (K_P 0.05-5, K_I 0.1-40 1/s, log-uniform), predicted and run on
 /// the 0.1 Hz circle for 30 s each.
 fn validate(model: &std::path::Path, plant: &PlantArgs, n: usize) -> Result<Validation> {
-    let (_, m) = crate::model_io::read_model(model)?;
+    let m = crate::model_io::read_model(model)?;
     let points = crate::stability::operating_points(&m, None)?;
     let sets = crate::stability::draw(n, (0.05, 5.0), (0.1, 40.0), 0.0, 7);
     let mut screened =

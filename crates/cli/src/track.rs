@@ -528,7 +528,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
 /// or on the wall clock — runs through the one closed loop of the library
 /// ([`ClosedLoop`]) with the same guards and writes the same log.
 pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
-    let (_, model) = read_model(&args.model)?;
+    let model = read_model(&args.model)?;
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
@@ -665,9 +665,9 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let config = ControllerConfig {
         mode: args.mode.into(),
         feedback_map: map_choice,
-        gains,
+        gains: Some(gains),
         anti_windup: !args.plain_pi,
-        p_max: plant.p_max().min(model.p_max),
+        p_max: Some(plant.p_max().min(model.p_max)),
         ..ControllerConfig::default()
     };
     let m_paper = model.residual.feedback_map_paper();
@@ -687,11 +687,11 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     let controller = Timed::new(
         match args.controller {
             ControllerArg::Pi => {
-                AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver))
+                AnyController::Pi(Controller::new(config, model.map.clone(), m_paper, solver)?)
             }
             ControllerArg::Mpc => AnyController::Mpc(
                 Mpc::new(
-                    mpc_config(&args.mpc, &model, config.p_max)?,
+                    mpc_config(&args.mpc, &model, plant.p_max().min(model.p_max))?,
                     model.map.clone(),
                     &model.residual,
                     solver,

@@ -119,14 +119,14 @@ pub fn run_on(
     let dt = plant.dt();
     let mut c = Controller::new(
         ControllerConfig {
-            gains: *gains,
-            p_max: plant.p_max().min(model.p_max),
+            gains: Some(*gains),
+            p_max: Some(plant.p_max().min(model.p_max)),
             ..ControllerConfig::default()
         },
         model.map.clone(),
         model.residual.feedback_map_paper(),
         ff,
-    );
+    )?;
     let refs = &task.references;
     let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];
     let mut guard = DivergenceGuard::for_workspace(&model.workspace, dt);
@@ -193,7 +193,7 @@ struct Report {
 
 /// `softctl tune`.
 pub fn run(args: Args) -> Result<()> {
-    let (_, model) = read_model(&args.model)?;
+    let model = read_model(&args.model)?;
     if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
         bail!("--margin must be in (0, 1), got {}", args.margin);
     }

@@ -133,13 +133,14 @@ fn run_case(id: &Identification, fault: Fault, gains: Gains, seconds: f64) -> Ou
     let mut plant = Supervised::new(faulty, SupervisorConfig::default()).unwrap();
     let mut c = Controller::new(
         ControllerConfig {
-            gains,
+            gains: Some(gains),
             ..ControllerConfig::default()
         },
         id.map.clone(),
         id.m_paper,
         RealTimeInverter::default(),
-    );
+    )
+    .unwrap();
     // a slow circle about the workspace axis at mid height
     let (c0, sa) = (id.workspace.center, id.workspace.semi_axes);
     let centre = Vector3::new(c0[0], c0[1], c0[2] + 0.6 * sa[2]);

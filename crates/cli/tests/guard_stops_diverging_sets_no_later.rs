@@ -20,7 +20,7 @@ use softctl_core::control::inversion::{OfflineInverter, Precomputed};
 use softctl_core::identify::dataset::{Dataset, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::model::LearnedModel;
+use softctl_core::model::{LearnedModel, Provenance, RecordInfo};
 use softctl_core::reference::trajectory::Trajectory;
 use softctl_core::runtime::closed_loop::{DivergenceGuard, Guard, LogRow, run};
 use softctl_core::{Plant, PressureCommand};
@@ -104,16 +104,19 @@ fn model() -> LearnedModel {
         samples,
         dt: 0.02,
     };
-    let id = identify(
-        &data,
-        &IdentifySettings {
-            history: Some(2),
-            holdout: 0.0,
-            ..IdentifySettings::default()
-        },
-    )
-    .unwrap();
-    LearnedModel::from_identification(&id, 0.02, 241.0, rest)
+    let settings = IdentifySettings {
+        history: Some(2),
+        holdout: 0.0,
+        ..IdentifySettings::default()
+    };
+    let id = identify(&data, &settings).unwrap();
+    let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
+    let record = RecordInfo {
+        dt: 0.02,
+        p_max: 241.0,
+        rest,
+    };
+    id.into_model(record, provenance)
 }
 
 #[test]
@@ -139,13 +142,14 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
         let mut plant = Simulator::new(SimParams::unit(0), 1000 + set).unwrap();
         let mut c = Controller::new(
             ControllerConfig {
-                gains,
+                gains: Some(gains),
                 ..ControllerConfig::default()
             },
             model.map.clone(),
             model.residual.feedback_map_paper(),
             ff.clone(),
-        );
+        )
+        .unwrap();
         let mut rows = Vec::new();
         let reference = |t: f64| refs[((t / dt).round() as usize).min(steps - 1)];
         run(

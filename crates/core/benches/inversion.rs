@@ -18,6 +18,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix3, Vector3};
 use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
@@ -86,17 +87,22 @@ fn bench(c: &mut Criterion) {
     // the whole control step the loop runs at 50 Hz: inversion, Jacobian, M⁺, PI, saturation
     let mut g = c.benchmark_group("control");
     let mut controller = Controller::new(
-        ControllerConfig::default(),
+        ControllerConfig::default().with_gains(Gains::default_jacobian()),
         map.clone(),
         Matrix3::identity() * 0.004,
         RealTimeInverter::default(),
-    );
+    )
+    .unwrap();
     g.bench_function("step_ff+fb_jacobian", |b| {
         b.iter(|| {
             k = (k + 1) % steps.len();
             let r = &steps[k].0;
             let measured = r + Vector3::new(0.4, -0.3, 0.2);
-            black_box(controller.step(black_box(r), Some(&measured), 0.02).command)
+            black_box(
+                controller
+                    .control(black_box(r), Some(&measured), 0.02)
+                    .command,
+            )
         })
     });
     g.finish();

@@ -31,6 +31,26 @@ pub mod runtime;
 
 pub use runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
+/// What most programs need, in one `use softctl_core::prelude::*;`: a record to identify, a
+/// model to load or save, the paper's controller or the MPC, a reference and the closed
+/// loop.
+pub mod prelude {
+    pub use crate::analysis::tuning::{select_default, select_mpc};
+    pub use crate::control::controller::{
+        Controller, ControllerConfig, ControllerError, Mode, TrackingController,
+    };
+    pub use crate::control::feedback::{FeedbackMap, Gains};
+    pub use crate::control::inversion::{OfflineInverter, RealTimeInverter};
+    pub use crate::control::mpc::{Mpc, MpcConfig};
+    pub use crate::identify::dataset::Dataset;
+    pub use crate::identify::{Identification, IdentifySettings, identify};
+    pub use crate::model::{LearnedModel, ModelError, Provenance, RecordInfo};
+    pub use crate::reference::chain::ReferenceChain;
+    pub use crate::reference::trajectory::Trajectory;
+    pub use crate::runtime::closed_loop::{ClosedLoop, LogRow, RunSummary};
+    pub use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+}
+
 /// Upper pressure limit of every chamber, kPa gauge (35 psi, paper Section III-A).
 pub const P_MAX_KPA: f64 = 241.0;
 

@@ -5,6 +5,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::RealTimeInverter;
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
@@ -93,11 +94,12 @@ fn run_chain(
 
 fn controller() -> Controller<RealTimeInverter> {
     Controller::new(
-        ControllerConfig::default(),
+        ControllerConfig::default().with_gains(Gains::default_jacobian()),
         map(),
         Matrix3::zeros(),
         RealTimeInverter::default(),
     )
+    .unwrap()
 }
 
 #[test]

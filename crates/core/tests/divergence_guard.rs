@@ -3,6 +3,7 @@
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::RealTimeInverter;
 use softctl_core::identify::static_map::{Basis, StaticMap};
 use softctl_core::runtime::closed_loop::{
@@ -67,11 +68,12 @@ fn controller() -> Controller<RealTimeInverter> {
         p_max: 241.0,
     };
     Controller::new(
-        ControllerConfig::default(),
+        ControllerConfig::default().with_gains(Gains::default_jacobian()),
         map,
         Matrix3::zeros(),
         RealTimeInverter::default(),
     )
+    .unwrap()
 }
 
 const REF: Vector3<f64> = Vector3::new(10.0, 5.0, 220.0);

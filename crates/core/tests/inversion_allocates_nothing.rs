@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::Matrix3;
 use nalgebra::Vector3;
 use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
-use softctl_core::control::feedback::FeedbackMap;
+use softctl_core::control::feedback::{FeedbackMap, Gains};
 use softctl_core::control::inversion::{Inverter, RealTimeInverter};
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::static_map::{equilibria, fit_static_map};
@@ -91,18 +91,19 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
     for map_kind in [FeedbackMap::Jacobian, FeedbackMap::Paper] {
         let config = ControllerConfig {
             feedback_map: map_kind,
+            gains: Some(Gains::default_jacobian()),
             ..ControllerConfig::default()
         };
         let m_paper = Matrix3::new(
             0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007,
         );
         let mut controller =
-            Controller::new(config, map.clone(), m_paper, RealTimeInverter::default());
+            Controller::new(config, map.clone(), m_paper, RealTimeInverter::default()).unwrap();
         let before = ALLOCATIONS.load(Ordering::SeqCst);
         let mut checksum = 0.0;
         for (k, r) in references.iter().enumerate() {
             let measured = (k % 17 != 3).then(|| r + Vector3::new(0.5, -0.3, 0.2));
-            checksum += controller.step(r, measured.as_ref(), 0.02).command.kpa()[0];
+            checksum += controller.control(r, measured.as_ref(), 0.02).command.kpa()[0];
         }
         let after = ALLOCATIONS.load(Ordering::SeqCst);
         assert!(checksum.is_finite());

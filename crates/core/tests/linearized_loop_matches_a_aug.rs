@@ -15,7 +15,7 @@ use softctl_core::control::inversion::OfflineInverter;
 use softctl_core::control::mpc::{Mpc, MpcConfig};
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::model::LearnedModel;
+use softctl_core::model::{LearnedModel, Provenance, RecordInfo};
 use softctl_core::{Plant, PressureCommand};
 
 fn model(history: usize) -> LearnedModel {
@@ -31,7 +31,15 @@ fn model(history: usize) -> LearnedModel {
     )
     .unwrap();
     let rest = d.samples[0].tip.unwrap();
-    LearnedModel::from_identification(&id, d.dt, 241.0, rest)
+    let provenance = Provenance::in_memory(&d.name, d.samples.len(), &IdentifySettings::default());
+    id.into_model(
+        RecordInfo {
+            dt: d.dt,
+            p_max: 241.0,
+            rest,
+        },
+        provenance,
+    )
 }
 
 #[test]
@@ -42,14 +50,12 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
         for (kp, ki) in [(2.0, 5.0), (2.0, 10.0), (1.0, 3.0), (5.0, 5.0)] {
             let gains = Gains::diagonal(kp, ki);
             let mut c = Controller::new(
-                ControllerConfig {
-                    gains,
-                    ..ControllerConfig::default()
-                },
+                ControllerConfig::default().with_gains(gains),
                 m.map.clone(),
                 m.residual.feedback_map_paper(),
                 OfflineInverter::default(),
-            );
+            )
+            .unwrap();
             let lin = closed_loop_jacobian(&m, &mut c, &reference, 20_000).unwrap();
             // A_aug at the same operating point: J at the equilibrium command, M at the
             // feedforward pressure the controller inverts

@@ -148,11 +148,8 @@ fn observed_rate(gains: Gains, steps: usize, from: usize) -> (f64, f64) {
     let rho = spectral_radius_jacobian(&model, &j, &j, &gains, 0.02, 1e-4).unwrap();
     let p0 = Vector3::new(125.0, 118.0, 121.0);
     let mut plant = ModelPlant::new(model.clone(), map.clone(), p0);
-    let config = ControllerConfig {
-        gains,
-        ..ControllerConfig::default()
-    };
-    let mut c = Controller::new(config, map.clone(), Matrix3::zeros(), Exact(map.clone()));
+    let config = ControllerConfig::default().with_gains(gains);
+    let mut c = Controller::new(config, map.clone(), Matrix3::zeros(), Exact(map.clone())).unwrap();
     // the reference is the starting tip: the transient is only the model settling from
     // its training-mean history, and the loop never reaches the pressure bounds
     let reference = plant.info.initial.tip.unwrap();

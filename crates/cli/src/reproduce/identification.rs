@@ -73,7 +73,7 @@ fn identify_args(
 /// chosen on the model), `stability/model_tr2.json` (the paper's t_r = 2) and Figs. 2 and 4.
 pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<Identified> {
     bar.set_message("the default model (t_r from the data)");
-    let (id, file) = identify::identify_file(&identify_args(
+    let (id, model) = identify::identify_file(&identify_args(
         ctx,
         identify::HistoryArg::Auto,
         ctx.model.clone(),
@@ -83,7 +83,7 @@ pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<I
     // paper computed them
     bar.set_message("t_r = 2 (the paper's)");
     let paper_path = ctx.out.join("stability").join("model_tr2.json");
-    let (_, paper_file) = identify::identify_file(&identify_args(
+    let (_, paper_model) = identify::identify_file(&identify_args(
         ctx,
         identify::HistoryArg::Fixed(2),
         paper_path.clone(),
@@ -95,8 +95,8 @@ pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<I
     figure_training(&fig_dir, &collected.samples, &id)?;
     bar.inc(1);
     Ok(Identified {
-        file,
-        paper_file,
+        file: ModelFile::from_model(&model),
+        paper_file: ModelFile::from_model(&paper_model),
         paper_path,
         rows: collected.samples.len(),
         missing: collected.samples.iter().filter(|s| s.tip.is_none()).count(),

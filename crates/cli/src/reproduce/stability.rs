@@ -132,8 +132,8 @@ fn predicted(v: &[Screened]) -> String {
 pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<StabilityResult> {
     // the paper's analysis is on its t_r = 2 model; the default model (t_r from the data)
     // predicts the same runs beside it
-    let (_, model) = crate::model_io::read_model(&ident.paper_path)?;
-    let (_, long) = crate::model_io::read_model(&ctx.model)?;
+    let model = crate::model_io::read_model(&ident.paper_path)?;
+    let long = crate::model_io::read_model(&ctx.model)?;
     let points = screen_mod::operating_points(&model, None)?;
     let points_long = screen_mod::operating_points(&long, None)?;
     let dir = ctx.out.join("stability");

@@ -80,7 +80,7 @@ struct Measured {
 /// the model file cannot be read here).
 pub(crate) fn model_gains(ctx: &Ctx) -> (String, String) {
     match crate::model_io::read_model(&ctx.model) {
-        Ok((_, m)) => m.gains.map_or(("?".into(), "?".into()), |g| {
+        Ok(m) => m.default_gains().map_or(("?".into(), "?".into()), |g| {
             (
                 format!("{:.2}", g.k_p.diagonal().mean()),
                 format!("{:.2}", g.k_i.diagonal().mean()),

@@ -777,7 +777,7 @@ pub const SELECTION_TASKS: [(Kind, f64); 4] = [
 pub fn select_default(
     model: &LearnedModel,
     settings: &TuneSettings,
-) -> Result<crate::model::ControllerSection, SelectError> {
+) -> Result<crate::model::DefaultController, SelectError> {
     let mut settings = *settings;
     if settings.noise == 0.0 {
         settings.noise = model.noise.unwrap_or(0.0);
@@ -803,10 +803,8 @@ pub fn select_default(
     }
     let g = result.best.gains;
     let (rho, gain_margin) = assess(&points, &g)?;
-    let rows = |m: &Matrix3<f64>| [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]));
-    Ok(crate::model::ControllerSection {
-        k_p: rows(&g.k_p),
-        k_i: rows(&g.k_i),
+    Ok(crate::model::DefaultController {
+        gains: g,
         rho,
         gain_margin,
         predicted_rmse: result.per_task,
@@ -904,7 +902,7 @@ pub fn mpc_horizon(dt: f64) -> usize {
 /// changes × [`DEFAULT_GAIN_MARGIN`] still stable) at four references along the selection's
 /// paths; each time it is not, λ_ΔP × 3 and the observer gain ÷ 2 (slower, smoother), at
 /// most four times.
-pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, SelectError> {
+pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::DefaultMpc, SelectError> {
     let tasks = SELECTION_TASKS
         .iter()
         .map(|&(kind, speed)| task(model, kind, speed))
@@ -932,7 +930,7 @@ pub fn select_mpc(model: &LearnedModel) -> Result<crate::model::MpcSection, Sele
             == crate::analysis::stability::Regime::Stable
             && rho_m < 1.0;
         if stable {
-            return Ok(crate::model::MpcSection {
+            return Ok(crate::model::DefaultMpc {
                 horizon: config.horizon,
                 lambda_dp: config.lambda_dp,
                 lambda_ff: config.lambda_ff,
@@ -1007,16 +1005,19 @@ fn predicted_rmse(
     };
     // the same noise stream for every candidate: their differences are the gains'
     let mut plant = plant.with_noise(noise, 1);
-    let mut c = Controller::new(
+    // gains that are not finite predict nothing: no candidate
+    let Ok(mut c) = Controller::new(
         ControllerConfig {
-            gains: *gains,
-            p_max: model.p_max,
+            gains: Some(*gains),
+            p_max: Some(model.p_max),
             ..ControllerConfig::default()
         },
         model.map.clone(),
         model.residual.feedback_map_paper(),
         ff,
-    );
+    ) else {
+        return f64::INFINITY;
+    };
     let dt = model.dt;
     let refs = &task.references;
     let reference = |t: f64| refs[((t / dt).round() as usize).min(refs.len() - 1)];

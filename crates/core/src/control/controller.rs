@@ -76,21 +76,26 @@ pub trait TrackingController {
     }
 }
 
-/// Settings of a [`Controller`].
+/// Settings of a [`Controller`]. Every setting that depends on the actuator is an `Option`
+/// whose `None` means "the model's": a default never comes from a constant that suits one
+/// actuator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ControllerConfig {
     /// Which parts act.
     pub mode: Mode,
     /// Which M the feedback inverts.
     pub feedback_map: FeedbackMap,
-    /// PI gains.
-    pub gains: Gains,
+    /// PI gains; `None`: the default gains stored with the model
+    /// ([`Controller::from_model`]; [`Controller::new`] requires them unless the feedback
+    /// does not act).
+    pub gains: Option<Gains>,
     /// Tikhonov α of M⁺.
     pub alpha: f64,
     /// Conditional integration on saturation (false: the paper's plain PI).
     pub anti_windup: bool,
-    /// Pressure limit, kPa.
-    pub p_max: f64,
+    /// Pressure limit of the commands, kPa; `None`: the model's (the static map's for
+    /// [`Controller::new`]). A plant with a lower limit than the model sets it here.
+    pub p_max: Option<f64>,
 }
 
 impl Default for ControllerConfig {
@@ -98,12 +103,74 @@ impl Default for ControllerConfig {
         Self {
             mode: Mode::FfFb,
             feedback_map: FeedbackMap::Jacobian,
-            gains: Gains::default_jacobian(),
+            gains: None,
             alpha: ALPHA,
             anti_windup: true,
-            p_max: crate::P_MAX_KPA,
+            p_max: None,
         }
     }
+}
+
+impl ControllerConfig {
+    /// These settings with the gains `gains`.
+    pub fn with_gains(self, gains: Gains) -> Self {
+        Self {
+            gains: Some(gains),
+            ..self
+        }
+    }
+}
+
+/// Why a controller cannot be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControllerError {
+    /// No gains were given and the model stores none.
+    #[error(
+        "no PI gains: none were given and the model stores no default (a version-1 file, or none was predicted stable); give gains or re-identify"
+    )]
+    NoGains,
+    /// A gain that is not a finite number.
+    #[error("gain {which}[{row}][{col}] is {value}: every gain must be finite")]
+    BadGain {
+        /// `K_P` or `K_I`.
+        which: &'static str,
+        /// Row.
+        row: usize,
+        /// Column.
+        col: usize,
+        /// The value.
+        value: f64,
+    },
+    /// A setting out of range.
+    #[error("controller setting `{name}` = {value} is invalid: {reason}")]
+    BadSetting {
+        /// Name of the setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+}
+
+/// Checks that every gain is finite.
+pub fn check_gains(gains: &Gains) -> Result<(), ControllerError> {
+    for (which, m) in [("K_P", &gains.k_p), ("K_I", &gains.k_i)] {
+        for row in 0..3 {
+            for col in 0..3 {
+                let value = m[(row, col)];
+                if !value.is_finite() {
+                    return Err(ControllerError::BadGain {
+                        which,
+                        row,
+                        col,
+                        value,
+                    });
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// What one control step produced (the columns of the run log).
@@ -120,32 +187,145 @@ pub struct ControlOutput {
 }
 
 /// The paper's controller.
+///
+/// ```
+/// # fn main() -> Result<(), Box<dyn std::error::Error>> {
+/// use softctl_core::control::controller::{Controller, ControllerConfig};
+/// use softctl_core::control::feedback::Gains;
+/// use softctl_core::control::inversion::RealTimeInverter;
+/// use softctl_core::model::LearnedModel;
+///
+/// let model = LearnedModel::from_json(include_str!("../../tests/fixtures/model_v1.json"))?;
+/// // a version-1 file stores no gains: give them
+/// let config = ControllerConfig::default().with_gains(Gains::diagonal(1.0, 5.0));
+/// let mut pi = Controller::<RealTimeInverter>::from_model(&model, config)?;
+/// let out = pi.control(&model.rest, Some(&model.rest), model.dt);
+/// assert!(out.command.as_vector().iter().all(|p| (0.0..=model.p_max).contains(p)));
+/// # Ok(()) }
+/// ```
 #[derive(Debug, Clone)]
 pub struct Controller<S> {
-    /// Settings.
-    pub config: ControllerConfig,
+    config: ControllerConfig,
+    p_max: f64,
     map: StaticMap,
     paper_pinv: Matrix3<f64>,
     solver: S,
-    /// The PI and its integral state.
-    pub pi: TaskSpacePi,
+    pi: TaskSpacePi,
     /// The last command sent, kPa (the safe fallback if a computation ever went
     /// non-finite).
-    pub last_command: Vector3<f64>,
+    last_command: Vector3<f64>,
+}
+
+impl<S: FeedforwardSolver + Default> Controller<S> {
+    /// The controller of a learned model: its static map, its literal M, its pressure limit
+    /// (or the lower `config.p_max`) and its default gains unless `config` gives some.
+    pub fn from_model(
+        model: &crate::model::LearnedModel,
+        config: ControllerConfig,
+    ) -> Result<Self, ControllerError> {
+        let gains = config.gains.or(model.default_gains());
+        let p_max = config.p_max.map_or(model.p_max, |p| p.min(model.p_max));
+        Self::new(
+            ControllerConfig {
+                gains,
+                p_max: Some(p_max),
+                ..config
+            },
+            model.map.clone(),
+            model.residual.feedback_map_paper(),
+            S::default(),
+        )
+    }
 }
 
 impl<S: FeedforwardSolver> Controller<S> {
     /// A controller on the static map `map`, with the literal M of the residual model
-    /// `m_paper` (used when `config.feedback_map` is `Paper`).
-    pub fn new(config: ControllerConfig, map: StaticMap, m_paper: Matrix3<f64>, solver: S) -> Self {
-        Self {
+    /// `m_paper` (used when `config.feedback_map` is `Paper`). The gains must be given and
+    /// finite; `config.p_max` defaults to the map's.
+    pub fn new(
+        config: ControllerConfig,
+        map: StaticMap,
+        m_paper: Matrix3<f64>,
+        solver: S,
+    ) -> Result<Self, ControllerError> {
+        let gains = match config.gains {
+            Some(g) => g,
+            // feedforward only: the PI does not act, no gains are needed
+            None if !config.mode.has_fb() => Gains::diagonal(0.0, 0.0),
+            None => return Err(ControllerError::NoGains),
+        };
+        check_gains(&gains)?;
+        if !(config.alpha.is_finite() && config.alpha >= 0.0) {
+            return Err(ControllerError::BadSetting {
+                name: "alpha",
+                value: config.alpha,
+                reason: "must be finite and ≥ 0",
+            });
+        }
+        let p_max = config.p_max.unwrap_or(map.p_max);
+        if !(p_max.is_finite() && p_max > 0.0) {
+            return Err(ControllerError::BadSetting {
+                name: "p_max",
+                value: p_max,
+                reason: "must be finite and positive",
+            });
+        }
+        if m_paper.iter().any(|v| !v.is_finite()) {
+            return Err(ControllerError::BadSetting {
+                name: "m_paper",
+                value: m_paper
+                    .iter()
+                    .copied()
+                    .find(|v| !v.is_finite())
+                    .unwrap_or(f64::NAN),
+                reason: "must be finite",
+            });
+        }
+        Ok(Self {
             paper_pinv: regularized_pinv(&m_paper, config.alpha),
-            pi: TaskSpacePi::new(config.gains, config.anti_windup),
-            config,
+            pi: TaskSpacePi::new(gains, config.anti_windup),
+            config: ControllerConfig {
+                gains: None,
+                p_max: Some(p_max),
+                ..config
+            },
+            p_max,
             map,
             solver,
             last_command: Vector3::zeros(),
-        }
+        })
+    }
+
+    /// The settings (the gains are [`gains`](Self::gains), kept once, in the PI).
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The PI gains in use.
+    pub fn gains(&self) -> &Gains {
+        &self.pi.gains
+    }
+
+    /// Replaces the PI gains (the integral is kept).
+    pub fn set_gains(&mut self, gains: Gains) -> Result<(), ControllerError> {
+        check_gains(&gains)?;
+        self.pi.gains = gains;
+        Ok(())
+    }
+
+    /// The pressure limit of the commands, kPa.
+    pub fn p_max(&self) -> f64 {
+        self.p_max
+    }
+
+    /// The integral state E, mm·s.
+    pub fn integral(&self) -> Vector3<f64> {
+        self.pi.integral
+    }
+
+    /// The last command sent, kPa.
+    pub fn last_command(&self) -> Vector3<f64> {
+        self.last_command
     }
 
     /// Clears the integral, the warm start and the last command.
@@ -169,13 +349,15 @@ impl<S: FeedforwardSolver> Controller<S> {
     }
 
     /// One control period: reference (mm), the measured tip (mm) or `None` on a dropout.
-    pub fn step(
+    /// The same as [`TrackingController::step`], which the closed loop calls: the PI looks
+    /// at the reference now only.
+    pub fn control(
         &mut self,
         reference: &Vector3<f64>,
         measurement: Option<&Vector3<f64>>,
         dt: f64,
     ) -> ControlOutput {
-        let p_max = self.config.p_max;
+        let p_max = self.p_max;
         let p_ff = if self.config.mode.has_ff() {
             self.solver.solve(&self.map, reference)
         } else {
@@ -231,7 +413,7 @@ impl<S: FeedforwardSolver> Controller<S> {
 }
 
 impl<S: FeedforwardSolver> TrackingController for Controller<S> {
-    /// [`Controller::step`]; the preview is not used.
+    /// [`Controller::control`]; the preview is not used.
     fn step(
         &mut self,
         reference: &Vector3<f64>,
@@ -239,7 +421,7 @@ impl<S: FeedforwardSolver> TrackingController for Controller<S> {
         measurement: Option<&Vector3<f64>>,
         dt: f64,
     ) -> ControlOutput {
-        Controller::step(self, reference, measurement, dt)
+        Controller::control(self, reference, measurement, dt)
     }
 
     fn reset(&mut self) {
@@ -262,6 +444,7 @@ impl<S: FeedforwardSolver> crate::analysis::linearize::LoopState for Controller<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::inversion::RealTimeInverter;
     use crate::identify::static_map::Basis;
     use approx::assert_relative_eq;
     use nalgebra::DMatrix;
@@ -299,16 +482,16 @@ mod tests {
         let (map, g, p0) = linear();
         let cfg = ControllerConfig {
             mode: Mode::Fb,
-            gains: Gains::diagonal(0.5, 2.0),
+            gains: Some(Gains::diagonal(0.5, 2.0)),
             ..Default::default()
         };
-        let mut c = Controller::new(cfg, map, Matrix3::zeros(), Exact(g, p0));
+        let mut c = Controller::new(cfg, map, Matrix3::zeros(), Exact(g, p0)).unwrap();
         // a first-order plant p_{k+1} = p_k + 0.3 (p0 + G P_k − p_k): FB alone, from zero
         // pressure, converges to the reference through the integral
         let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
         let mut p = p0;
         for _ in 0..3000 {
-            let out = c.step(&reference, Some(&p), 0.02);
+            let out = c.control(&reference, Some(&p), 0.02);
             p += 0.3 * (p0 + g * out.command.as_vector() - p);
         }
         assert_relative_eq!(p, reference, epsilon = 1e-6);
@@ -316,18 +499,19 @@ mod tests {
         let mut c2 = Controller::new(
             ControllerConfig {
                 mode: Mode::Fb,
-                gains: Gains::diagonal(0.5, 0.0),
+                gains: Some(Gains::diagonal(0.5, 0.0)),
                 alpha: 0.0,
                 ..Default::default()
             },
             linear().0,
             Matrix3::zeros(),
             Exact(g, p0),
-        );
+        )
+        .unwrap();
         c2.last_command = Vector3::repeat(100.0);
         let p_now = p0 + g * Vector3::repeat(100.0);
         let target = p_now + Vector3::new(2.0, -1.0, 1.5);
-        let out = c2.step(&target, Some(&p_now), 0.02);
+        let out = c2.control(&target, Some(&p_now), 0.02);
         assert_relative_eq!(g * out.p_fb, 0.5 * (target - p_now), epsilon = 1e-6);
     }
 
@@ -335,22 +519,23 @@ mod tests {
     fn missing_measurement_keeps_feedforward_and_holds_the_integral() {
         let (map, g, p0) = linear();
         let mut c = Controller::new(
-            ControllerConfig::default(),
+            ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
             Matrix3::zeros(),
             Exact(g, p0),
-        );
+        )
+        .unwrap();
         let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
         let off = reference - Vector3::new(1.0, 1.0, 1.0);
-        c.step(&reference, Some(&off), 0.02);
-        let e_before = c.pi.integral;
-        let out = c.step(&reference, None, 0.02);
-        assert_eq!(c.pi.integral, e_before);
+        c.control(&reference, Some(&off), 0.02);
+        let e_before = c.integral();
+        let out = c.control(&reference, None, 0.02);
+        assert_eq!(c.integral(), e_before);
         assert_relative_eq!(out.p_ff, Vector3::new(100.0, 80.0, 120.0), epsilon = 1e-9);
         let m_pinv = regularized_pinv(&g, ALPHA);
         assert_relative_eq!(
             out.p_fb,
-            m_pinv * (c.config.gains.k_i * e_before),
+            m_pinv * (c.gains().k_i * e_before),
             epsilon = 1e-9
         );
     }
@@ -359,17 +544,18 @@ mod tests {
     fn commands_stay_in_bounds_and_finite_for_wild_inputs() {
         let (map, g, p0) = linear();
         let mut c = Controller::new(
-            ControllerConfig::default(),
+            ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
             Matrix3::zeros(),
             Exact(g, p0),
-        );
+        )
+        .unwrap();
         for r in [
             Vector3::repeat(1e9),
             Vector3::repeat(-1e9),
             Vector3::new(f64::NAN, 0.0, 0.0),
         ] {
-            let out = c.step(&r, Some(&Vector3::zeros()), 0.02);
+            let out = c.control(&r, Some(&Vector3::zeros()), 0.02);
             let k = out.command.kpa();
             assert!(
                 k.iter().all(|v| v.is_finite() && (0.0..=241.0).contains(v)),
@@ -377,9 +563,92 @@ mod tests {
             );
         }
         // a NaN measurement neither poisons the integral nor the command
-        let out = c.step(&p0, Some(&Vector3::new(f64::NAN, 1.0, 1.0)), 0.02);
-        assert!(c.pi.integral.iter().all(|v| v.is_finite()));
+        let out = c.control(&p0, Some(&Vector3::new(f64::NAN, 1.0, 1.0)), 0.02);
+        assert!(c.integral().iter().all(|v| v.is_finite()));
         assert!(out.command.kpa().iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    #[allow(clippy::float_cmp)] // the limit is copied, not computed
+    fn a_controller_refuses_gains_that_are_not_numbers_or_absent() {
+        let (map, g, p0) = linear();
+        let build = |gains: Option<Gains>, mode: Mode| {
+            Controller::new(
+                ControllerConfig {
+                    mode,
+                    gains,
+                    ..Default::default()
+                },
+                map.clone(),
+                Matrix3::zeros(),
+                Exact(g, p0),
+            )
+        };
+        let mut nan = Gains::diagonal(1.0, 2.0);
+        nan.k_i[(1, 2)] = f64::NAN;
+        assert!(matches!(
+            build(Some(nan), Mode::FfFb),
+            Err(ControllerError::BadGain {
+                which: "K_I",
+                row: 1,
+                col: 2,
+                ..
+            })
+        ));
+        assert!(matches!(
+            build(None, Mode::FfFb),
+            Err(ControllerError::NoGains)
+        ));
+        assert!(matches!(
+            build(None, Mode::Fb),
+            Err(ControllerError::NoGains)
+        ));
+        // feedforward only needs none
+        assert!(build(None, Mode::Ff).is_ok());
+        let mut c = build(Some(Gains::diagonal(1.0, 2.0)), Mode::FfFb).unwrap();
+        assert!(c.set_gains(nan).is_err());
+        assert_eq!(*c.gains(), Gains::diagonal(1.0, 2.0));
+        // the limit defaults to the map's
+        assert_eq!(c.p_max(), map.p_max);
+    }
+
+    #[test]
+    #[allow(clippy::float_cmp)] // the limits are copied, not computed
+    fn from_model_takes_the_gains_and_limit_of_the_model_unless_given() {
+        let mut model = crate::model::LearnedModel::from_json(include_str!(
+            "../../tests/fixtures/model_v1.json"
+        ))
+        .unwrap();
+        let config = ControllerConfig::default();
+        assert_eq!(
+            Controller::<RealTimeInverter>::from_model(&model, config).unwrap_err(),
+            ControllerError::NoGains
+        );
+        let stored = Gains::diagonal(1.5, 7.0);
+        model.controller = Some(crate::model::DefaultController {
+            gains: stored,
+            rho: 0.9,
+            gain_margin: None,
+            predicted_rmse: Vec::new(),
+            rule: String::new(),
+        });
+        let c = Controller::<RealTimeInverter>::from_model(&model, config).unwrap();
+        assert_eq!(*c.gains(), stored);
+        assert_eq!(c.p_max(), model.p_max);
+        let given = Gains::diagonal(0.5, 1.0);
+        let lower = ControllerConfig {
+            p_max: Some(100.0),
+            ..config.with_gains(given)
+        };
+        let c = Controller::<RealTimeInverter>::from_model(&model, lower).unwrap();
+        assert_eq!((*c.gains(), c.p_max()), (given, 100.0));
+        // a limit above the model's is the model's
+        let higher = ControllerConfig {
+            p_max: Some(1e4),
+            ..config
+        };
+        let c = Controller::<RealTimeInverter>::from_model(&model, higher).unwrap();
+        assert_eq!(c.p_max(), model.p_max);
     }
 
     #[test]
@@ -393,10 +662,11 @@ mod tests {
             map,
             Matrix3::zeros(),
             Exact(g, p0),
-        );
+        )
+        .unwrap();
         let r = p0 + g * Vector3::new(10.0, 20.0, 30.0);
-        let a = c.step(&r, Some(&Vector3::zeros()), 0.02);
-        let b = c.step(&r, None, 0.02);
+        let a = c.control(&r, Some(&Vector3::zeros()), 0.02);
+        let b = c.control(&r, None, 0.02);
         assert_eq!(a.command, b.command);
         assert_eq!(a.p_fb, Vector3::zeros());
     }
@@ -435,17 +705,17 @@ mod properties {
             let config = ControllerConfig {
                 mode,
                 feedback_map: if paper { FeedbackMap::Paper } else { FeedbackMap::Jacobian },
-                gains: Gains::diagonal(kp, ki),
+                gains: Some(Gains::diagonal(kp, ki)),
                 ..ControllerConfig::default()
             };
             let m_paper = Matrix3::new(0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007);
-            let mut c = Controller::new(config, map, m_paper, RealTimeInverter::default());
+            let mut c = Controller::new(config, map, m_paper, RealTimeInverter::default()).unwrap();
             for (r, m) in seq {
-                let out = c.step(&Vector3::from(r), m.map(Vector3::from).as_ref(), 0.02);
+                let out = c.control(&Vector3::from(r), m.map(Vector3::from).as_ref(), 0.02);
                 for v in out.command.kpa() {
                     prop_assert!(v.is_finite() && (0.0..=241.0).contains(&v), "command {v}");
                 }
-                prop_assert!(c.pi.integral.iter().all(|v| v.is_finite()));
+                prop_assert!(c.integral().iter().all(|v| v.is_finite()));
             }
         }
     }

@@ -1,9 +1,13 @@
 //! The model file: everything the controller and the stability analysis need, versioned,
 //! with the training provenance (schema: docs/model-file.md).
 //!
-//! The file is JSON written and read by the binary; this module holds its serde types,
-//! their validation (format, version, every shape and value) and the conversion to and
-//! from the runtime types. Matrices are stored row-major as arrays of rows.
+//! These are the file's own types, apart from the runtime ones
+//! ([`LearnedModel`](crate::model::LearnedModel)): a field added to a runtime type does not
+//! change the format, and every earlier version keeps loading (the golden version-1 file
+//! `tests/fixtures/model_v1.json` is checked by `tests/golden_model_v1_loads.rs`). This
+//! module holds the serde types, their validation (format, version, every shape and value)
+//! and the conversion to and from the runtime model. Matrices are stored row-major as
+//! arrays of rows.
 
 use std::collections::BTreeMap;
 
@@ -14,6 +18,7 @@ use crate::control::feedback::Gains;
 use crate::identify::residual::ResidualModel;
 use crate::identify::static_map::{Basis, Rmse, StaticMap};
 use crate::identify::{HistorySelection, Identification, IdentifySettings};
+use crate::model::learned::{DefaultController, DefaultMpc, LearnedModel};
 use crate::reference::workspace::HalfEllipsoid;
 
 /// The `format` field of every model file.
@@ -26,8 +31,11 @@ pub const MODEL_VERSION: u32 = 2;
 pub const OLDEST_MODEL_VERSION: u32 = 1;
 
 /// Why a model file cannot be used.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum ModelError {
+    /// Not JSON, or JSON that is not a model file of its version.
+    #[error("not a valid model file: {0}")]
+    Json(#[from] serde_json::Error),
     /// Not a softctl model.
     #[error("not a softctl model file (format `{found}`, expected `{MODEL_FORMAT}`)")]
     Format {
@@ -171,7 +179,7 @@ pub struct FitReport {
     /// How the residual history was chosen from the data (version 2; absent when it was
     /// given).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub history_selection: Option<HistorySelection>,
+    pub history_selection: Option<HistorySection>,
     /// RMS of the tip measurement noise in the record, mm (version 2; absent when the
     /// record has too few settled samples).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -192,6 +200,95 @@ pub struct HoldoutReport {
     pub open_loop: RmseEntry,
 }
 
+/// The reachable-workspace half-ellipsoid (Fig. 2) as stored.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WorkspaceSection {
+    /// Centre of the ellipsoid, the centre of the base disk, mm.
+    pub center: [f64; 3],
+    /// Semi-axes along X_A, Y_A, Z_A, mm.
+    pub semi_axes: [f64; 3],
+}
+
+/// The identification settings as stored (version 1 wrote the history as a number; version
+/// 2 writes `null` when it was chosen from the data).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SettingsSection {
+    /// Degree d of the static map's basis.
+    pub degree: usize,
+    /// Residual history t_r as given (`None`: chosen from the data).
+    pub history: Option<usize>,
+    /// Ridge λ of the static map.
+    pub lambda_static: f64,
+    /// Ridge λ of EDMDc.
+    pub lambda_edmd: f64,
+    /// Fraction of the record held out to measure prediction errors.
+    pub holdout: f64,
+    /// Folds of the static map's cross-validated RMSE.
+    pub folds: usize,
+    /// Pressure scale P_max of the basis, kPa.
+    pub p_max: f64,
+}
+
+impl From<&IdentifySettings> for SettingsSection {
+    fn from(s: &IdentifySettings) -> Self {
+        Self {
+            degree: s.degree,
+            history: s.history,
+            lambda_static: s.lambda_static,
+            lambda_edmd: s.lambda_edmd,
+            holdout: s.holdout,
+            folds: s.folds,
+            p_max: s.p_max,
+        }
+    }
+}
+
+impl SettingsSection {
+    /// The settings as identification takes them; a setting the file does not hold keeps
+    /// its default.
+    pub fn to_settings(&self) -> IdentifySettings {
+        IdentifySettings {
+            degree: self.degree,
+            history: self.history,
+            lambda_static: self.lambda_static,
+            lambda_edmd: self.lambda_edmd,
+            holdout: self.holdout,
+            folds: self.folds,
+            p_max: self.p_max,
+        }
+    }
+}
+
+/// How the residual history was chosen, as stored (version 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistorySection {
+    /// The history chosen.
+    pub chosen: usize,
+    /// Prediction horizon, periods.
+    pub horizon: usize,
+    /// Contiguous folds of the record.
+    pub folds: usize,
+    /// Per candidate t_r, its cross-validated prediction RMSE, mm (`None`: not fitted on
+    /// every fold).
+    pub candidates: Vec<(usize, Option<f64>)>,
+    /// The rule, in words.
+    pub rule: String,
+}
+
+impl From<&HistorySelection> for HistorySection {
+    fn from(h: &HistorySelection) -> Self {
+        Self {
+            chosen: h.chosen,
+            horizon: h.horizon,
+            folds: h.folds,
+            candidates: h.candidates.clone(),
+            rule: h.rule.clone(),
+        }
+    }
+}
+
 /// Where the model came from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -207,9 +304,25 @@ pub struct Provenance {
     /// The plant, from the dataset's `.meta.json` when present.
     pub plant: Option<String>,
     /// The identification settings.
-    pub settings: IdentifySettings,
+    pub settings: SettingsSection,
     /// The softctl version that wrote the file.
     pub softctl_version: String,
+}
+
+impl Provenance {
+    /// The provenance of a record that never was a file (identified in memory): its name
+    /// and rows, the settings, no hash (`dataset_sha256` is empty), no seed or plant.
+    pub fn in_memory(name: &str, rows: usize, settings: &IdentifySettings) -> Self {
+        Self {
+            dataset: name.to_owned(),
+            dataset_sha256: String::new(),
+            rows,
+            seed: None,
+            plant: None,
+            settings: settings.into(),
+            softctl_version: env!("CARGO_PKG_VERSION").into(),
+        }
+    }
 }
 
 /// The default controller chosen from the model at identification (version 2):
@@ -275,7 +388,7 @@ pub struct ModelFile {
     /// The literal M = C S_z B S_u⁻¹, 3 rows of 3, mm/kPa.
     pub feedback_map_paper: [[f64; 3]; 3],
     /// The reachable-workspace half-ellipsoid (Fig. 2), mm.
-    pub workspace: HalfEllipsoid,
+    pub workspace: WorkspaceSection,
     /// The actuator's rest pose at zero pressure as measured when the data were recorded,
     /// mm (version 2): where trajectories start.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -290,57 +403,6 @@ pub struct ModelFile {
     pub report: FitReport,
     /// Training provenance.
     pub provenance: Provenance,
-}
-
-/// The runtime form of a model file.
-#[derive(Debug, Clone)]
-pub struct LearnedModel {
-    /// Static map.
-    pub map: StaticMap,
-    /// Residual model.
-    pub residual: ResidualModel,
-    /// Workspace.
-    pub workspace: HalfEllipsoid,
-    /// Sample period, s.
-    pub dt: f64,
-    /// Pressure limit, kPa.
-    pub p_max: f64,
-    /// The rest pose at zero pressure, mm: measured at collection (version 2), or the
-    /// static map's prediction at zero pressure for a version-1 file.
-    pub rest: Vector3<f64>,
-    /// The default PI gains stored with the model, if any (version 2).
-    pub gains: Option<Gains>,
-    /// The default MPC settings stored with the model, if any (version 2).
-    pub mpc: Option<MpcSection>,
-    /// RMS of the tip measurement noise of the record, mm, if known (version 2).
-    pub noise: Option<f64>,
-    /// The equilibria of the record, (pressure kPa, tip mm) (version 2; empty for version 1).
-    pub equilibria: Vec<(Vector3<f64>, Vector3<f64>)>,
-}
-
-impl LearnedModel {
-    /// The runtime model of an identification (no stored controller yet): `dt` the record's
-    /// period (s), `p_max` the actuator's pressure limit (kPa), `rest` its measured rest
-    /// pose (mm).
-    pub fn from_identification(
-        id: &Identification,
-        dt: f64,
-        p_max: f64,
-        rest: Vector3<f64>,
-    ) -> Self {
-        Self {
-            map: id.map.clone(),
-            residual: id.residual.clone(),
-            workspace: id.workspace,
-            dt,
-            p_max,
-            rest,
-            gains: None,
-            mpc: None,
-            noise: id.noise,
-            equilibria: id.equilibria.iter().map(|e| (e.command, e.tip)).collect(),
-        }
-    }
 }
 
 /// Checks the `format` and `version` fields before the rest is parsed, so a file of another
@@ -410,39 +472,56 @@ fn positive<'a>(
 }
 
 impl ModelFile {
-    /// Builds the file of an identification; `rest` is the rest pose measured at
-    /// collection (mm). The default controller is added by the caller
-    /// ([`crate::analysis::tuning::select_default`] on the runtime model).
-    pub fn new(id: &Identification, dt: f64, rest: Vector3<f64>, provenance: Provenance) -> Self {
-        let map = &id.map;
-        let res = &id.residual;
+    /// Reads a model file's JSON: format and version first, so that a file of another
+    /// version gets a version error rather than a confusing field error, then the fields.
+    /// The values are checked by [`to_model`](Self::to_model).
+    pub fn from_json(text: &str) -> Result<Self, ModelError> {
+        let value: serde_json::Value = serde_json::from_str(text)?;
+        let format = value.get("format").and_then(|v| v.as_str());
+        let version = value.get("version");
+        // the format first, then the version: a version that is there but is not a whole
+        // number (1.5, "1") is named as found rather than as a missing one
+        check_header(format, Some(u64::from(MODEL_VERSION)))?;
+        if let Some(v) = version.filter(|v| v.as_u64().is_none()) {
+            return Err(ModelError::BadVersion {
+                found: format!("`version` is {v}"),
+                supported: MODEL_VERSION,
+            });
+        }
+        check_header(format, version.and_then(|v| v.as_u64()))?;
+        Ok(serde_json::from_value(value)?)
+    }
+
+    /// The file as pretty JSON with a final newline, refused if any number is not finite
+    /// ([`check_finite`](Self::check_finite)).
+    pub fn to_json(&self) -> Result<String, ModelError> {
+        self.check_finite()?;
+        Ok(serde_json::to_string_pretty(self)? + "\n")
+    }
+
+    /// The file of a runtime model, at this build's version.
+    pub fn from_model(model: &LearnedModel) -> Self {
+        let map = &model.map;
+        let res = &model.residual;
         let nz = res.n_z();
-        let entry = |f: fn(&crate::identify::TableRow) -> Option<Rmse>| {
-            id.table
-                .iter()
-                .filter_map(|r| f(r).map(|v| (r.degree.to_string(), RmseEntry::from(v))))
-                .collect()
-        };
+        let rest = model.rest;
         Self {
             format: MODEL_FORMAT.into(),
             version: MODEL_VERSION,
-            dt,
-            p_max: map.p_max,
+            dt: model.dt,
+            p_max: model.p_max,
             static_map: StaticMapSection {
                 degree: map.basis.degree(),
                 p_max: map.p_max,
-                lambda: provenance.settings.lambda_static,
+                lambda: model.provenance.settings.lambda_static,
                 exponents: map.basis.exponents().to_vec(),
                 w: (0..map.w.nrows())
                     .map(|i| [map.w[(i, 0)], map.w[(i, 1)], map.w[(i, 2)]])
                     .collect(),
-                equilibria: id
+                equilibria: model
                     .equilibria
                     .iter()
-                    .map(|e| {
-                        let (p, x) = (e.command, e.tip);
-                        [p.x, p.y, p.z, x.x, x.y, x.z]
-                    })
+                    .map(|(p, x)| [p.x, p.y, p.z, x.x, x.y, x.z])
                     .collect(),
             },
             residual: ResidualSection {
@@ -461,27 +540,19 @@ impl ModelFile {
                 mu_u: [res.mu_u.x, res.mu_u.y, res.mu_u.z],
                 s_u: [res.s_u.x, res.s_u.y, res.s_u.z],
             },
-            feedback_map_paper: [0, 1, 2].map(|i| [0, 1, 2].map(|j| id.m_paper[(i, j)])),
-            workspace: id.workspace,
-            rest: Some([rest.x, rest.y, rest.z]),
-            controller: None,
-            mpc: None,
-            report: FitReport {
-                n_equilibria: id.equilibria.len(),
-                static_rmse: entry(|r| Some(r.in_sample)),
-                static_cv_rmse: entry(|r| r.cross_validated),
-                rho_a: id.rho_a,
-                eigenvalues: id.eigenvalues.iter().map(|l| [l.re, l.im]).collect(),
-                holdout: id.holdout.map(|h| HoldoutReport {
-                    rows: id.holdout_rows,
-                    static_only: h.static_only.into(),
-                    one_step: h.one_step.into(),
-                    open_loop: h.open_loop.into(),
-                }),
-                history_selection: id.history_selection.clone(),
-                noise: id.noise,
+            feedback_map_paper: {
+                let m = res.feedback_map_paper();
+                [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]))
             },
-            provenance,
+            workspace: WorkspaceSection {
+                center: model.workspace.center,
+                semi_axes: model.workspace.semi_axes,
+            },
+            rest: Some([rest.x, rest.y, rest.z]),
+            controller: model.controller.as_ref().map(ControllerSection::from),
+            mpc: model.mpc.as_ref().map(MpcSection::from),
+            report: model.report.clone(),
+            provenance: model.provenance.clone(),
         }
     }
 
@@ -586,7 +657,7 @@ impl ModelFile {
     }
 
     /// Checks format, version, every shape and every value, and builds the runtime model.
-    pub fn to_runtime(&self) -> Result<LearnedModel, ModelError> {
+    pub fn to_model(&self) -> Result<LearnedModel, ModelError> {
         check_header(Some(&self.format), Some(self.version as u64))?;
         positive("dt", [&self.dt])?;
         positive("p_max", [&self.p_max])?;
@@ -675,15 +746,11 @@ impl ModelFile {
             }
             None => map.predict(&Vector3::zeros()),
         };
-        let gains = match &self.controller {
+        let controller = match &self.controller {
             Some(c) => {
                 finite("controller.k_p", c.k_p.iter().flatten())?;
                 finite("controller.k_i", c.k_i.iter().flatten())?;
-                let m = |a: &[[f64; 3]; 3]| nalgebra::Matrix3::from_fn(|i, j| a[i][j]);
-                Some(Gains {
-                    k_p: m(&c.k_p),
-                    k_i: m(&c.k_i),
-                })
+                Some(DefaultController::from(c))
             }
             None => None,
         };
@@ -711,8 +778,8 @@ impl ModelFile {
             dt: self.dt,
             p_max: self.p_max,
             rest,
-            gains,
-            mpc: self.mpc.clone(),
+            controller,
+            mpc: self.mpc.as_ref().map(DefaultMpc::from),
             noise: self.report.noise,
             equilibria: sm
                 .equilibria
@@ -724,7 +791,99 @@ impl ModelFile {
                     )
                 })
                 .collect(),
+            report: self.report.clone(),
+            provenance: self.provenance.clone(),
         })
+    }
+}
+
+fn rows(m: &nalgebra::Matrix3<f64>) -> [[f64; 3]; 3] {
+    [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]))
+}
+
+impl From<&DefaultController> for ControllerSection {
+    fn from(c: &DefaultController) -> Self {
+        Self {
+            k_p: rows(&c.gains.k_p),
+            k_i: rows(&c.gains.k_i),
+            rho: c.rho,
+            gain_margin: c.gain_margin,
+            predicted_rmse: c.predicted_rmse.clone(),
+            rule: c.rule.clone(),
+        }
+    }
+}
+
+impl From<&ControllerSection> for DefaultController {
+    fn from(c: &ControllerSection) -> Self {
+        let m = |a: &[[f64; 3]; 3]| nalgebra::Matrix3::from_fn(|i, j| a[i][j]);
+        Self {
+            gains: Gains {
+                k_p: m(&c.k_p),
+                k_i: m(&c.k_i),
+            },
+            rho: c.rho,
+            gain_margin: c.gain_margin,
+            predicted_rmse: c.predicted_rmse.clone(),
+            rule: c.rule.clone(),
+        }
+    }
+}
+
+impl From<&DefaultMpc> for MpcSection {
+    fn from(m: &DefaultMpc) -> Self {
+        Self {
+            horizon: m.horizon,
+            lambda_dp: m.lambda_dp,
+            lambda_ff: m.lambda_ff,
+            rate_limit: m.rate_limit,
+            observer_gain: m.observer_gain,
+            rho: m.rho,
+            predicted_rmse: m.predicted_rmse.clone(),
+            rule: m.rule.clone(),
+        }
+    }
+}
+
+impl From<&MpcSection> for DefaultMpc {
+    fn from(m: &MpcSection) -> Self {
+        Self {
+            horizon: m.horizon,
+            lambda_dp: m.lambda_dp,
+            lambda_ff: m.lambda_ff,
+            rate_limit: m.rate_limit,
+            observer_gain: m.observer_gain,
+            rho: m.rho,
+            predicted_rmse: m.predicted_rmse.clone(),
+            rule: m.rule.clone(),
+        }
+    }
+}
+
+impl FitReport {
+    /// The report of an identification.
+    pub fn of(id: &Identification) -> Self {
+        let entry = |f: fn(&crate::identify::TableRow) -> Option<Rmse>| {
+            id.table
+                .iter()
+                .filter_map(|r| f(r).map(|v| (r.degree.to_string(), RmseEntry::from(v))))
+                .collect()
+        };
+        Self {
+            n_equilibria: id.equilibria.len(),
+            static_rmse: entry(|r| Some(r.in_sample)),
+            static_cv_rmse: entry(|r| r.cross_validated),
+            rho_a: id.rho_a,
+            eigenvalues: id.eigenvalues.iter().map(|l| [l.re, l.im]).collect(),
+            holdout: id.holdout.map(|h| HoldoutReport {
+                rows: id.holdout_rows,
+                static_only: h.static_only.into(),
+                one_step: h.one_step.into(),
+                open_loop: h.open_loop.into(),
+            }),
+            history_selection: id.history_selection.as_ref().map(HistorySection::from),
+            noise: id.noise,
+        }
     }
 }
 
@@ -762,7 +921,7 @@ mod tests {
     fn the_writer_check_names_every_non_finite_field() {
         let ok = small();
         ok.check_finite().unwrap();
-        ok.to_runtime().unwrap();
+        ok.to_model().unwrap();
         type Spoil = fn(&mut ModelFile);
         let cases: [(&str, Spoil); 6] = [
             ("static_map.w", |m| m.static_map.w[2][1] = f64::NAN),
@@ -795,10 +954,10 @@ mod tests {
     #[test]
     fn header_check_names_format_and_version() {
         assert!(check_header(Some("softctl-model"), Some(1)).is_ok());
-        assert_eq!(
-            check_header(Some("x"), Some(1)).unwrap_err(),
-            ModelError::Format { found: "x".into() }
-        );
+        assert!(matches!(
+            check_header(Some("x"), Some(1)),
+            Err(ModelError::Format { found }) if found == "x"
+        ));
         assert_eq!(
             check_header(Some("softctl-model"), Some(7))
                 .unwrap_err()

@@ -341,6 +341,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// use nalgebra::{DMatrix, Matrix3, Vector3};
     /// use softctl_core::runtime::closed_loop::ClosedLoop;
     /// use softctl_core::control::controller::{Controller, ControllerConfig};
+    /// use softctl_core::control::feedback::Gains;
     /// use softctl_core::control::inversion::RealTimeInverter;
     /// use softctl_core::reference::chain::{ReferenceChain, SharedPoint};
     /// use softctl_core::identify::static_map::{Basis, StaticMap};
@@ -361,7 +362,8 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// let mut plant = Lag(info, Vector3::new(0.0, 0.0, 200.0));
     /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);
     /// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
-    /// let controller = Controller::new(ControllerConfig::default(), map, Matrix3::zeros(), RealTimeInverter::default());
+    /// let config = ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0));
+    /// let controller = Controller::new(config, map, Matrix3::zeros(), RealTimeInverter::default()).unwrap();
     /// let marker = SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0)));
     /// let mut lp = ClosedLoop::new(&plant, controller, ReferenceChain::new(Box::new(marker)), 0.0);
     /// let mut log = Vec::new();
@@ -772,6 +774,7 @@ impl Guard for BorrowedGuard<'_, '_> {
 mod tests {
     use super::*;
     use crate::control::controller::ControllerConfig;
+    use crate::control::feedback::Gains;
     use crate::control::inversion::RealTimeInverter;
     use crate::identify::static_map::{Basis, StaticMap};
     use crate::reference::chain::SharedPoint;
@@ -836,11 +839,12 @@ mod tests {
             p_max: 241.0,
         };
         let controller = Controller::new(
-            ControllerConfig::default(),
+            ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
             Matrix3::zeros(),
             RealTimeInverter::default(),
-        );
+        )
+        .unwrap();
         (
             plant,
             controller,
