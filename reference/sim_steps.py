@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Reference trace of the numpy prototype (shared/sim/proto.py) for softctl's simulator test.
+"""Reference trace of the numpy prototype (reference/sim_proto.py) for softctl's simulator test.
 
 Runs the nominal unit with every random disturbance off (no sensor or marker noise, no
 dropouts, no marker placement error) through 4 s of pressure-set-point steps and logs, every
@@ -7,7 +7,7 @@ dropouts, no marker placement error) through 4 s of pressure-set-point steps and
 the noise-free motion-capture tip position. crates/sim/tests/matches_prototype.rs replays
 the same profile on the Rust simulator and compares.
 
-Usage (from the repository root, with shared/ beside it):
+Usage (from the repository root):
     python3 reference/sim_steps.py > crates/sim/tests/fixtures/proto_steps.csv
 """
 import os
@@ -16,8 +16,8 @@ import sys
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, "..", "..", "shared", "sim"))
-import proto  # noqa: E402
+sys.path.insert(0, HERE)
+import sim_proto as proto  # noqa: E402
 
 # (start time s, set-point kPa gauge for chambers 1..3)
 PROFILE = [(0.0, (0, 0, 0)), (0.2, (120, 0, 0)), (1.2, (60, 200, 30)),
