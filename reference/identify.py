@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Independent numpy implementation of softctl's identification (Kumar & Barth eq. 1-11).
 
-Written from the paper and the conventions of shared/DESIGN.md, not from the Rust code, to
+Written from the paper and the conventions of docs/conventions.md, not from the Rust code, to
 produce reference values for crates/core/tests/identification_matches_reference.rs:
 
 - equilibria: a hold is a maximal run of rows with identical command; holds shorter than

@@ -1,10 +1,10 @@
 #!/usr/bin/env python3
 """Independent scipy reference for softctl's static-map inversion (Kumar & Barth eq. 6).
 
-Written from the paper and shared/DESIGN.md, not from the Rust code, to produce the
+Written from the paper and docs/conventions.md, not from the Rust code, to produce the
 fixture of crates/core/tests/inversion_matches_scipy.rs.
 
-Problem, in scaled pressures u = P / 241 (DESIGN.md: "regularizers act on P/P_max"):
+Problem, in scaled pressures u = P / 241 (the regularizers act on P/P_max, docs/conventions.md):
 
     minimise  J(u) = ||f(u) - p_ref||^2 + lam_p ||u||^2 + lam_dp ||u - u_prev||^2
     subject to 0 <= u <= 1,

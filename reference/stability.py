@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Independent numpy computations of the augmented closed-loop matrices (appendix of
-Kumar & Barth, DESIGN.md "Stability", `paper` formulation) for softctl's tests:
+Kumar & Barth, docs/conventions.md "Stability: A_aug", `paper` formulation) for softctl's tests:
 
     A_aug = [[A - B Su^-1 Kp~ C Sz,  B Su^-1 Ki~],
              [-dt C Sz,             I        ]],   K~ = M^+ K,  M^+ = M^T (M M^T + alpha I)^-1,

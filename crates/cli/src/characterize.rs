@@ -1,5 +1,5 @@
 //! `softctl characterize`: the step responses and the hysteresis loop of a simulated unit
-//! (SIMULATOR.md §8), measured the way one would on the bench, with figures.
+//! (docs/simulator.md §8), measured the way one would on the bench, with figures.
 
 use std::path::{Path, PathBuf};
 

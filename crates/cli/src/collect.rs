@@ -1,5 +1,5 @@
 //! `softctl collect`: the staircase excitation of Section III-A on any plant, written as the
-//! dataset CSV of DESIGN.md and its `<file>.meta.json` sidecar.
+//! dataset CSV of docs/conventions.md and its `<file>.meta.json` sidecar.
 
 use std::fs::OpenOptions;
 use std::io::LineWriter;

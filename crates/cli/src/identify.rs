@@ -17,7 +17,7 @@ use crate::model_io::{read_dataset, sha256_hex, write_model};
 /// Arguments of `softctl identify`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct Args {
-    /// Staircase dataset CSV (DESIGN.md layout).
+    /// Staircase dataset CSV (docs/conventions.md layout).
     #[arg(long)]
     pub data: PathBuf,
     /// Model file to write.
@@ -203,7 +203,7 @@ pub fn identify_file(args: &Args) -> Result<(Identification, ModelFile)> {
     Ok((id, file))
 }
 
-/// The `--json` summary (DESIGN.md: `n_equilibria`, `static`, `rho_A`, `M`, and more).
+/// The `--json` summary (docs/conventions.md, "Commands": `n_equilibria`, `static`, `rho_A`, `M`, and more).
 pub fn summary_json(file: &ModelFile, model_path: &Path) -> serde_json::Value {
     let r = &file.report;
     let ws = &file.workspace;

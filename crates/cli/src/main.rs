@@ -1,6 +1,6 @@
 //! `softctl`: learn, control and analyse a soft pneumatic actuator, after Kumar & Barth,
 //! "Control-Oriented Learning for Dynamic Tracking and Stability Analysis of Soft Pneumatic
-//! Actuators". See the README for the workflow and DESIGN.md for the conventions.
+//! Actuators". See the README for the workflow and docs/conventions.md for the conventions.
 
 use std::process::ExitCode;
 

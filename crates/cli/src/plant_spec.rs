@@ -21,7 +21,7 @@ pub struct PlantArgs {
     #[arg(long, default_value = "sim")]
     pub plant: String,
     /// Simulated unit: 0 is the nominal actuator, any other number a differently
-    /// fabricated one within SIMULATOR.md's tolerances (sim only).
+    /// fabricated one within the tolerances of docs/simulator.md §5 (sim only).
     #[arg(long, default_value_t = 0)]
     pub unit: u64,
     /// Simulator parameters as JSON (the layout `softctl characterize --dump-params` writes);

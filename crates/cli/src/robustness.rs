@@ -1,7 +1,7 @@
 //! `softctl robustness`: identify and track on many fabricated units, and the effect of slow
 //! material drift with and without re-identification (beyond the paper, issue 9).
 //!
-//! Per unit (`SimParams::unit(u)`, a different fabricated actuator within SIMULATOR.md's
+//! Per unit (`SimParams::unit(u)`, a different fabricated actuator within docs/simulator.md §5's
 //! tolerances): a 500 s staircase on noise seed `u`, identification as `softctl identify`
 //! does it (t_r chosen from the data, the default gains chosen on the model), then the
 //! 100 mm/s helix and lemniscate, FF+FB, noise seeds 1-3, with the paper's gains, the
@@ -9,7 +9,7 @@
 //! (`softctl tune`, verified on the unit and backed off if the guard stops them).
 //!
 //! Drift: a unit with the spec's largest drift (aging a_age = 0.03, rest-length wander
-//! σ = 0.75 mm, SIMULATOR.md §5) is identified at t = 0, then run for an hour of
+//! σ = 0.75 mm, docs/simulator.md §5) is identified at t = 0, then run for an hour of
 //! staircase; then it tracks with the old model and with a model re-identified on the last
 //! 500 s.
 

@@ -1,6 +1,6 @@
 //! `softctl collect --plant sim` is a pure function of its arguments: the same seed and
 //! unit give byte-identical datasets, another seed or unit a different one, and the file
-//! and its sidecar follow the dataset layout of DESIGN.md.
+//! and its sidecar follow the dataset layout of docs/conventions.md.
 
 mod common;
 

@@ -57,7 +57,7 @@ fn pipeline(plant: &str, tag: &str, bound_mm: f64) {
     eprintln!("{tag}: helix 25 mm/s RMSE {rmse:.2} mm");
     assert!(rmse < bound_mm, "{tag}: RMSE {rmse} mm");
     let log = std::fs::read_to_string(run.join("log.csv")).unwrap();
-    // DESIGN.md's columns first; "more may follow": the noise-free tip, empty on exec plants
+    // the paper's columns first, then those docs/conventions.md adds: the noise-free tip, empty on exec plants
     assert!(log.starts_with(
         "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,"
     ));

@@ -23,7 +23,7 @@ use std::time::Duration;
 
 use common::Scratch;
 
-/// `run/log.csv`'s header (DESIGN.md's columns, the noise-free tip, the supervisor's event).
+/// `run/log.csv`'s header (the columns of docs/conventions.md: the paper's, the noise-free tip, the supervisor's event).
 const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true,event";
 
 /// A `softctl rig-sim` child, killed when dropped.

@@ -1,6 +1,6 @@
 //! `softctl serve-plant` is the in-process simulator over the exec-plant protocol: a
 //! collection through it is byte-identical to one on `--plant sim`, so the protocol carries
-//! every number exactly; and it speaks the protocol of DESIGN.md when driven by hand.
+//! every number exactly; and it speaks the protocol of docs/protocol.md when driven by hand.
 
 mod common;
 

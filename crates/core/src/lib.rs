@@ -5,7 +5,7 @@
 //! Pneumatic Actuators". Nothing in this crate reads the clock or the filesystem: time and
 //! data are passed in, so the simulator, an external plant and a real rig run the same code.
 //!
-//! Units (DESIGN.md): pressure in kPa gauge, position in mm, time in s. The actuator frame
+//! Units (docs/conventions.md): pressure in kPa gauge, position in mm, time in s. The actuator frame
 //! {X_A, Y_A, Z_A} is defined by the three base markers.
 //!
 //! The folders follow the block diagram of the paper's Fig. 3, in the order data flow

@@ -3,7 +3,7 @@
 //! `fixtures/staircase_unit1_150s.csv` is a 150 s staircase on simulated unit 1 (seed 1,
 //! with its dropouts), made by `softctl collect --plant sim --unit 1 --seed 1 --seconds 150`.
 //! `fixtures/reference_unit1_150s.json` is what `reference/identify.py` (numpy, written from
-//! the paper and DESIGN.md, see its docstring) computed on it:
+//! the paper and docs/conventions.md, see its docstring) computed on it:
 //! `python3 reference/identify.py crates/core/tests/fixtures/staircase_unit1_150s.csv 2`.
 //! Every quantity must agree to 1e-6 relative.
 

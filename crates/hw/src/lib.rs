@@ -3,7 +3,7 @@
 //! Plants outside the process, for softctl (Kumar & Barth, "Control-Oriented Learning for
 //! Dynamic Tracking and Stability Analysis of Soft Pneumatic Actuators").
 //!
-//! The external plant protocol (DESIGN.md; `docs/protocol.md` for lab users) lets any
+//! The external plant protocol (`docs/protocol.md`, summarised in docs/conventions.md) lets any
 //! process that speaks JSON lines on stdin/stdout be a plant: another simulator, a lab's own
 //! real-time bridge to a valve box and motion capture. This crate holds both ends:
 //!

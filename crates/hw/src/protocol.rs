@@ -1,4 +1,4 @@
-//! The JSON-lines messages of the external plant protocol (DESIGN.md, "The external plant
+//! The JSON-lines messages of the external plant protocol (docs/conventions.md, "The exec-plant
 //! protocol"; `docs/protocol.md` for lab users) and their validation.
 //!
 //! One JSON object per line, discriminated by its `"type"` field:

@@ -276,7 +276,7 @@ pub fn rig_model_def(r_marker: f64, version: Version) -> ModelDef {
     }
 }
 
-/// The axes of three markers in the order of SIMULATOR.md §4: X towards the first, Z
+/// The axes of three markers in the order of docs/simulator.md §4: X towards the first, Z
 /// normal to their plane; `None` if degenerate.
 fn marker_axes(m: &[Vector3<f64>; 3]) -> Option<UnitQuaternion<f64>> {
     let o = (m[0] + m[1] + m[2]) / 3.0;

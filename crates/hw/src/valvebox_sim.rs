@@ -12,7 +12,7 @@
 //!
 //! The physics is the simulator's, not a copy: the box holds a [`Simulator`] and advances it
 //! one inner step (1 ms) at a time with the set-points it applies. It reports the sensor
-//! reading at the valve end (SIMULATOR.md §3), which is what a real box measures; that
+//! reading at the valve end (docs/simulator.md §3), which is what a real box measures; that
 //! reading lags the chamber by the tube's transport delay (τ63 of a 0 → 120 kPa step: 42 ms
 //! at the sensor, 37 ms in the chamber, docs/simulator.md).
 //!

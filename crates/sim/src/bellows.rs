@@ -1,4 +1,4 @@
-//! The tension law of one TPU bellow (SIMULATOR.md §2):
+//! The tension law of one TPU bellow (docs/simulator.md §2):
 //!
 //! `F = f(e) + Σ_j g_j [f(e) − f(ξ_j)] + α_h |f(e)| w + η k_t(e) ė`
 //!
@@ -98,7 +98,7 @@ mod tests {
 
     #[test]
     fn long_term_full_pressure_extension_is_about_44_mm() {
-        // SIMULATOR.md §7: long-term full-pressure extension 44 mm, tangent stiffness
+        // docs/simulator.md §7: long-term full-pressure extension 44 mm, tangent stiffness
         // 10.9 kN/m there. Long term the Prony branches relax, so A_eff·241 kPa = f(e).
         let force = 5.3e-4 * 241e3;
         let (mut lo, mut hi) = (0.0, 0.1);

@@ -1,4 +1,4 @@
-//! The continuous plant: lumped mechanics in q = (s, θx, θy) (SIMULATOR.md §2) coupled to
+//! The continuous plant: lumped mechanics in q = (s, θx, θy) (docs/simulator.md §2) coupled to
 //! the three chamber pressures (§3), integrated with classical RK4 (§6).
 //!
 //! `M q̈ = Σ_i (A_eff p_i − F_i) J_i − ∂U_b/∂q + Q_g − C q̇`, `J_i = (1, −d cos φ_i, −d sin φ_i)`,

@@ -1,4 +1,4 @@
-//! Constant-curvature kinematics of the three-bellows actuator (SIMULATOR.md §1).
+//! Constant-curvature kinematics of the three-bellows actuator (docs/simulator.md §1).
 //!
 //! Configuration q = (s, θx, θy): s is the mean elongation of the neutral axis (arc length
 //! l = L0 + s), θ = (θx, θy) = θ (cos φ, sin φ) the bending-angle vector (Della Santina et

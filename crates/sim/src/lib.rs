@@ -1,11 +1,11 @@
 //! # softctl-sim
 //!
 //! A physically grounded simulator of the three-bellows TPU soft pneumatic actuator of
-//! Kumar & Barth, following `shared/SIMULATOR.md` (its numpy prototype `sim/proto.py` is the
+//! Kumar & Barth, following `docs/simulator.md` (its numpy prototype `reference/sim_proto.py` is the
 //! numerical reference). It implements [`softctl_core::Plant`], so every tool of softctl
 //! runs on it without hardware.
 //!
-//! | module | SIMULATOR.md | what |
+//! | module | docs/simulator.md | what |
 //! |---|---|---|
 //! | [`params`] | §5, §7 | parameters, per-unit fabrication, drift, validation |
 //! | [`kinematics`] | §1 | constant-curvature kinematics, tip pose |

@@ -1,6 +1,6 @@
-//! The OptiTrack-like motion capture (SIMULATOR.md §4): three base and three tip markers,
+//! The OptiTrack-like motion capture (docs/simulator.md §4): three base and three tip markers,
 //! per-marker noise, i.i.d. dropouts and occlusion bursts, and the tip position computed in
-//! the actuator frame the base markers define (DESIGN.md "Frame").
+//! the actuator frame the base markers define (docs/conventions.md, "The actuator frame").
 //!
 //! Frame: `o = mean(β)`, `x̂ = (β1 − o)/‖·‖`, `ẑ = n̂((β2 − β1) × (β3 − β1))`, `ŷ = ẑ × x̂`;
 //! output `y = R_bᵀ (mean(τ) − o)` with `R_b = [x̂ ŷ ẑ]`.
@@ -11,12 +11,12 @@ use rand_distr::StandardNormal;
 
 use crate::params::Mocap;
 
-/// Frame period of the cameras, s (SIMULATOR.md §4: 50 Hz). [`MocapRig::with_frame_period`]
+/// Frame period of the cameras, s (docs/simulator.md §4: 50 Hz). [`MocapRig::with_frame_period`]
 /// runs them at another rate (a Motive stream at 120 Hz in `softctl rig-sim --rate 120`).
 pub const FRAME_PERIOD: f64 = 0.02;
 
 /// One camera frame as the cameras saw it: the noisy markers in the base frame, m, which
-/// of them were missing, and the tip the frame gives (SIMULATOR.md §4).
+/// of them were missing, and the tip the frame gives (docs/simulator.md §4).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Exposure {
     /// Base markers β1, β2, β3 with noise, m.
@@ -55,7 +55,7 @@ impl MocapRig {
     }
 
     /// As [`MocapRig::new`] with cameras exposing every `period` s. The dropout
-    /// probability is per marker and frame (SIMULATOR.md §4); the occlusion bursts are
+    /// probability is per marker and frame (docs/simulator.md §4); the occlusion bursts are
     /// specified in seconds (`occ_rate` per s, mean length `occ_len` s), so their per-frame
     /// start and stop probabilities scale with the period.
     pub fn with_frame_period(p: &Mocap, period: f64) -> Self {

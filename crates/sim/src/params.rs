@@ -1,8 +1,8 @@
-//! Simulator parameters: the nominal actuator of SIMULATOR.md §7, per-unit fabrication
+//! Simulator parameters: the nominal actuator of docs/simulator.md §7, per-unit fabrication
 //! scatter (§5), drift (§5), and their validation.
 //!
 //! The simulator works in SI internally (m, Pa absolute, kg, s); the [`Plant`] interface
-//! speaks kPa gauge and mm (DESIGN.md). Every field documents its unit.
+//! speaks kPa gauge and mm (docs/conventions.md). Every field documents its unit.
 //!
 //! [`Plant`]: softctl_core::Plant
 
@@ -24,7 +24,7 @@ pub const G: f64 = 9.81;
 /// Speed of sound used for the tube transport delay, m/s.
 pub const C_SOUND: f64 = 343.0;
 
-/// Geometry and mechanics of the three bellows and the plates (SIMULATOR.md §1, §2).
+/// Geometry and mechanics of the three bellows and the plates (docs/simulator.md §1, §2).
 /// Per-bellow quantities are `[bellow 1, bellow 2, bellow 3]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -75,7 +75,7 @@ pub struct Mechanics {
     pub g_sign: f64,
 }
 
-/// Chambers, tubes and proportional valves (SIMULATOR.md §3).
+/// Chambers, tubes and proportional valves (docs/simulator.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Pneumatics {
@@ -105,7 +105,7 @@ pub struct Pneumatics {
     pub null_off: [f64; 3],
 }
 
-/// The SDE5-like pressure sensors and the 1 kHz inner PI loop (SIMULATOR.md §3).
+/// The SDE5-like pressure sensors and the 1 kHz inner PI loop (docs/simulator.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PressureLoop {
@@ -121,7 +121,7 @@ pub struct PressureLoop {
     pub ki: f64,
 }
 
-/// The OptiTrack-like motion capture (SIMULATOR.md §4).
+/// The OptiTrack-like motion capture (docs/simulator.md §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mocap {
@@ -145,7 +145,7 @@ pub struct Mocap {
     pub tip_marker_error: [[f64; 3]; 3],
 }
 
-/// Slow drift (SIMULATOR.md §5); all zero, i.e. off, by default.
+/// Slow drift (docs/simulator.md §5); all zero, i.e. off, by default.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Drift {
@@ -161,7 +161,7 @@ pub struct Drift {
 
 /// All parameters of one simulated actuator ("unit").
 ///
-/// `SimParams::default()` is the nominal actuator of SIMULATOR.md §7 with ideally placed
+/// `SimParams::default()` is the nominal actuator of docs/simulator.md §7 with ideally placed
 /// markers; [`SimParams::unit`] fabricates unit `n` with the scatter of §5.
 ///
 /// ```
@@ -270,7 +270,7 @@ pub struct InvalidParam {
 
 impl SimParams {
     /// Fabricates unit `n`: unit 0 is the nominal actuator; every other `n` draws the
-    /// per-unit scatter of SIMULATOR.md §5 (lognormal multipliers, "global × per-bellow"
+    /// per-unit scatter of docs/simulator.md §5 (lognormal multipliers, "global × per-bellow"
     /// where the table says so) from a ChaCha8 stream seeded with `n`.
     ///
     /// Sensor offsets/gains, null offsets and critical ratios are drawn per valve or sensor

@@ -1,4 +1,4 @@
-//! Chamber pneumatics (SIMULATOR.md §3): ISO 6358 (Sanville) valve flow and the polytropic
+//! Chamber pneumatics (docs/simulator.md §3): ISO 6358 (Sanville) valve flow and the polytropic
 //! chamber pressure dynamics of Richer & Hurmuzlu (2000).
 //!
 //! | symbol | meaning | unit |
@@ -54,7 +54,7 @@ mod tests {
 
     #[test]
     fn choked_flow_at_six_bar_is_2_7_g_per_s() {
-        // SIMULATOR.md §3: choked flow at 6 bar abs supply with C = 3.8e-9 is 2.7 g/s
+        // docs/simulator.md §3: choked flow at 6 bar abs supply with C = 3.8e-9 is 2.7 g/s
         let q = iso6358(3.8e-9, 0.35, 6.0e5, 101_325.0);
         assert!((q - 2.7e-3).abs() < 0.05e-3, "{q}");
     }

@@ -1,13 +1,13 @@
 //! The simulated actuator as a [`Plant`]: 1 kHz inner pressure loop (sensor → PI → spool →
 //! tube delay → valve flow → chamber), RK4 at h = 1 ms, 50 Hz motion capture with latency
-//! (SIMULATOR.md §0, §3, §4, §6).
+//! (docs/simulator.md §0, §3, §4, §6).
 //!
 //! Timing. Sample k of the plant is at `t_k = k · 20 ms`. [`Plant::step`] holds the command
 //! as the inner loop's set-point for 20 steps of 1 ms and returns the measurement at
 //! `t_{k+1}`: the sensor reading the inner loop uses at that instant and the latest
 //! *delivered* camera frame. Cameras expose at every `t_k`; a frame is delivered
 //! `latency` (8 ms) later, so with the default latency the frame seen at `t_{k+1}` is the
-//! one exposed at `t_k` (zero-order hold of the latest delivered sample, SIMULATOR.md §4).
+//! one exposed at `t_k` (zero-order hold of the latest delivered sample, docs/simulator.md §4).
 //!
 //! The cameras may run at another rate than the 50 Hz plant
 //! ([`Simulator::with_camera_period`], e.g. a Motive stream at 120 Hz for
@@ -34,7 +34,7 @@ pub const STEPS_PER_SAMPLE: u64 = 20;
 /// Seconds simulated at zero command before `t = 0`, so the plant starts at its rest pose.
 pub const DEFAULT_PREROLL: f64 = 5.0;
 
-/// One camera frame's raw markers (SIMULATOR.md §4) in the base frame (the frame the base
+/// One camera frame's raw markers (docs/simulator.md §4) in the base frame (the frame the base
 /// plate defines, before the placement errors), mm: what a motion-capture system streams.
 ///
 /// The tip the frame gives, [`MarkerFrame::tip`], is the simulator's own measurement:
@@ -322,7 +322,7 @@ impl Simulator {
         used
     }
 
-    /// The raw markers of the latest delivered camera frame (SIMULATOR.md §4): the one
+    /// The raw markers of the latest delivered camera frame (docs/simulator.md §4): the one
     /// behind the tip of the last measurement. A rig emulator streams these as motion
     /// capture; [`MarkerFrame::number`] tells a new frame from the last one.
     ///

@@ -1,4 +1,4 @@
-//! The Rust simulator against the numpy prototype `shared/sim/proto.py`.
+//! The Rust simulator against the numpy prototype `reference/sim_proto.py`.
 //!
 //! The fixture `fixtures/proto_steps.csv` was made by `reference/sim_steps.py` (nominal unit,
 //! every random disturbance off, ideal marker placement, 4 s of pressure set-point steps;

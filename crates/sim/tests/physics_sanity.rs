@@ -81,7 +81,7 @@ fn equal_pressures_extend_along_z_only() {
     let tip = sim.ideal_tip_mm();
     let d = tip - rest;
     assert!(d.x.abs() < 1e-6 && d.y.abs() < 1e-6, "lateral drift {d}");
-    // SIMULATOR.md §8: common 0 → 150 kPa gives about 33 mm axially after the step
+    // docs/simulator.md §8.1: common 0 → 150 kPa gives about 33 mm axially after the step
     assert!(d.z > 25.0 && d.z < 40.0, "extension {} mm", d.z);
 }
 
@@ -103,7 +103,7 @@ fn one_chamber_bends_away_from_itself() {
             "chamber {}: bends {angle}° off the direction away from it",
             i + 1
         );
-        // SIMULATOR.md §8: about 81 mm lateral for 0 → 120 kPa on one chamber
+        // docs/simulator.md §8.1: about 81 mm lateral for 0 → 120 kPa on one chamber
         assert!(
             lateral.norm() > 65.0 && lateral.norm() < 95.0,
             "chamber {}: {} mm",

@@ -95,7 +95,7 @@ fn default_unit_has_the_papers_workspace_and_table_one_shape() {
 
 #[test]
 fn fabricated_units_stay_within_the_papers_envelope() {
-    // SIMULATOR.md §8 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
+    // docs/simulator.md §8.1 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
     // fabrication scatter alone moves the height by ±25 %, so fabricated units get ±40 %;
     // a stiff unit with strong hysteresis (unit 6) has d1/d2 = 1.3, so the ratio asked is 1.2
     for unit in 1..=6 {

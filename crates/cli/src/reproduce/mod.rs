@@ -603,9 +603,9 @@ fn run_section(ctx: &Ctx, times: &[StageTime], total: f64) -> Section {
                     "{} ({})",
                     ctx.plant.unit,
                     if ctx.plant.unit == 0 {
-                        "the nominal actuator of SIMULATOR.md"
+                        "the nominal actuator of docs/simulator.md §7"
                     } else {
-                        "a fabricated unit within SIMULATOR.md's tolerances"
+                        "a fabricated unit within the tolerances of docs/simulator.md §5"
                     }
                 ),
             },
@@ -739,7 +739,7 @@ fn differences(
     {
         let _ = writeln!(
             b,
-            "- **The low-speed rows of Table II sit on a measurement-noise floor** ([Table II](#table2)). The simulated motion capture recomputes the base-marker frame every frame, and its tilt noise is amplified by the 200 mm lever arm (SIMULATOR.md §4): the measured tip carries {} mm RMS of noise, and errors add in quadrature, so no controller can score below it *as measured*. Helix at 10 mm/s: {} mm measured against the paper's 1.09 mm, but {} mm against the noise-free tip (column \"vs noise-free tip\"). A rig that calibrates the fixed base frame once removes most of this noise (docs/tracking.md).",
+            "- **The low-speed rows of Table II sit on a measurement-noise floor** ([Table II](#table2)). The simulated motion capture recomputes the base-marker frame every frame, and its tilt noise is amplified by the 200 mm lever arm (docs/simulator.md §4): the measured tip carries {} mm RMS of noise, and errors add in quadrature, so no controller can score below it *as measured*. Helix at 10 mm/s: {} mm measured against the paper's 1.09 mm, but {} mm against the noise-free tip (column \"vs noise-free tip\"). A rig that calibrates the fixed base frame once removes most of this noise (docs/tracking.md).",
             num(h.noise, 2),
             num(Some(h.rmse), 2),
             num(h.rmse_true, 2)
@@ -836,7 +836,7 @@ fn differences(
 /// The raw data: every CSV log beside the report, linked.
 fn files_section(ctx: &Ctx) -> Result<Section> {
     let mut b = String::from(
-        "Every number above comes from these files (paths relative to this page). Logs are CSV with a header row; the dataset layout is DESIGN.md's, run logs are `softctl track`'s (docs/tracking.md).\n\n",
+        "Every number above comes from these files (paths relative to this page). Logs are CSV with a header row; the dataset layout is that of docs/conventions.md, run logs are `softctl track`'s (docs/tracking.md).\n\n",
     );
     let mut t = Table::new(&["file", "what"], 2);
     t.row([

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output};
 use std::time::{Duration, Instant};
 
-/// The dataset header DESIGN.md fixes.
+/// The dataset header docs/conventions.md fixes.
 pub const HEADER: &str = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z";
 
 /// Path of the `softctl` binary under test.

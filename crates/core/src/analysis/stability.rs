@@ -2,7 +2,7 @@
 //! Kumar & Barth): the augmented matrix A_aug of the residual dynamics closed by the
 //! task-space PI, and its spectral radius ρ(A_aug) < 1 for local stability.
 //!
-//! `paper` formulation (DESIGN.md "Stability"), state (z̃, E):
+//! `paper` formulation (docs/conventions.md, "Stability: A_aug"), state (z̃, E):
 //!
 //! ```text
 //! A_aug = [ A − B S_u⁻¹ K̃_P C S_z    B S_u⁻¹ K̃_I ]      K̃ = M⁺ K,  M = C S_z B S_u⁻¹

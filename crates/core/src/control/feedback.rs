@@ -9,7 +9,7 @@
 //! | `E` | integral of the error | mm·s |
 //! | `K_P`, `K_I` | 3 × 3 gains (paper: diag(2), diag(5)) | 1, 1/s |
 //!
-//! The two formulations of M (DESIGN.md, derivation in docs/feedback.md):
+//! The two formulations of M (docs/conventions.md, derivation in docs/feedback.md):
 //! - [`FeedbackMap::Paper`]: the text taken literally, `M = C S_z B S_u⁻¹` of the residual
 //!   model: the one-step sensitivity of the residual to the command.
 //! - [`FeedbackMap::Jacobian`] (default): the sensitivity of the *tip* to a sustained change

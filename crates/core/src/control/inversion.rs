@@ -1,8 +1,8 @@
 //! The bounded inversion of the static map, eq. (6) of Kumar & Barth: the feedforward
 //! pressure `P_FF` that puts the tip at `p_ref` at equilibrium.
 //!
-//! In the scaled pressures `u = P / P_max ∈ [0, 1]³` (DESIGN.md: "regularizers act on
-//! P/P_max, λ_P = λ_ΔP = 10 by default") eq. (6) reads
+//! In the scaled pressures `u = P / P_max ∈ [0, 1]³` (the regularizers act on P/P_max,
+//! λ_P = λ_ΔP = 10 by default: docs/conventions.md, "Equation numbers") eq. (6) reads
 //!
 //! ```text
 //! minimise  J(u) = ‖f(u) − p_ref‖² + λ_P ‖u‖² + λ_ΔP ‖u − u_prev‖²   subject to 0 ≤ u ≤ 1,

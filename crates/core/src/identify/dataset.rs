@@ -1,5 +1,5 @@
 //! The training record: one row per sample (50 Hz unless the record says otherwise), CSV
-//! layout fixed by DESIGN.md.
+//! layout fixed by docs/conventions.md.
 //!
 //! Header `t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z`. Row k holds the command applied from
 //! `t_k` until `t_{k+1}` and the pressures (kPa gauge) and tip position (mm) measured at
@@ -61,7 +61,7 @@ fn bound(j: usize) -> (f64, &'static str) {
     }
 }
 
-/// The dataset header, exactly as DESIGN.md fixes it.
+/// The dataset header, exactly as docs/conventions.md fixes it.
 pub const HEADER: &str = "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y,z";
 
 /// One row of the dataset.
@@ -247,7 +247,7 @@ impl Dataset {
         Self::parse_csv(name, text, dt)
     }
 
-    /// Parses a dataset CSV (DESIGN.md layout) whose rows must be `dt` apart.
+    /// Parses a dataset CSV (docs/conventions.md layout) whose rows must be `dt` apart.
     ///
     /// The header must hold the ten columns of [`HEADER`] (in any order; further columns
     /// are allowed and ignored); every row has as many fields as the header; every value

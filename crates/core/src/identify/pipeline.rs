@@ -17,7 +17,7 @@ use crate::identify::static_map::{
 };
 use crate::reference::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
 
-/// Settings of an identification (DESIGN.md defaults).
+/// Settings of an identification (docs/conventions.md defaults).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct IdentifySettings {

@@ -11,7 +11,7 @@
 //! | `A, B` | `z̃_{k+1} = A z̃_k + B ũ_k` in normalised coordinates, eq. (9) | n_z × n_z, n_z × 3 |
 //! | `G` | `[A B] = Z̃₂ Ωᵀ (Ω Ωᵀ + λI)⁻¹`, `Ω = [Z̃₁; Ũ]`, eq. (11) | n_z × (n_z + 3) |
 //! | `C` | `[I₃ 0]`: the current residual from the lifted state | 3 × n_z |
-//! | `M` | `C S_z B S_u⁻¹`, the literal "Δr = M ΔP" (DESIGN.md `paper` map) | 3 × 3, mm/kPa |
+//! | `M` | `C S_z B S_u⁻¹`, the literal "Δr = M ΔP" (docs/conventions.md, the `paper` M) | 3 × 3, mm/kPa |
 //!
 //! Gaps: a snapshot pair (z_k, z_{k+1}) is used only when the tip was measured at every
 //! sample from k − t_r to k + 1; nothing is interpolated across a dropout.

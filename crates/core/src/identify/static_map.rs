@@ -9,7 +9,7 @@
 //! | `Y` | stacked equilibrium tip positions, eq. (4) | m × 3, mm |
 //! | `W` | coefficients, eq. (5) `W = (ΦᵀΦ + λI)⁻¹ΦᵀY` | q × 3, mm |
 //!
-//! Equilibria come from the holds of a staircase record (DESIGN.md "Holds"): a hold is a
+//! Equilibria come from the holds of a staircase record (docs/conventions.md, "Holds and equilibria"): a hold
 //! maximal run of rows with identical command; its equilibrium is the mean tip position
 //! over its final 0.5 s; holds shorter than 1 s are skipped.
 
@@ -19,7 +19,7 @@ use crate::identify::dataset::Sample;
 
 /// A monomial basis of total degree ≤ `degree` in the three scaled pressures.
 ///
-/// Order (DESIGN.md): graded by degree; within a degree, monomials with fewer distinct
+/// Order (docs/conventions.md): graded by degree; within a degree, monomials with fewer distinct
 /// variables first, then lexicographic by descending exponents of (u1, u2, u3). For d = 2
 /// this is exactly the paper's eq. (2): `1, u1, u2, u3, u1², u2², u3², u1u2, u1u3, u2u3`.
 ///
@@ -118,7 +118,7 @@ impl Basis {
     }
 }
 
-/// Per-axis and total RMSE, mm (DESIGN.md: total = √(x² + y² + z²) of the per-axis RMSEs).
+/// Per-axis and total RMSE, mm (docs/conventions.md: total = √(x² + y² + z²) of the per-axis RMSEs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rmse {
     /// RMSE along X_A, Y_A, Z_A, mm.

@@ -22,7 +22,7 @@
 //! surface (the poses with some chamber at zero pressure, through `p_rest`) and the
 //! full-extension dome. Near the axis that is z ∈ [≈202, ≈243] mm on the simulated unit;
 //! (0, 0, 180) is inside the half-ellipsoid but unreachable. On the simulator (static
-//! equilibria of `shared/sim/proto.py` on a 13³ pressure grid and on the faces of the
+//! equilibria of `reference/sim_proto.py` on a 13³ pressure grid and on the faces of the
 //! pressure cube) the lower surface rises at most ≈1 mm above `p_rest,z` (at a radius of
 //! ≈17 mm, where one chamber's extension outweighs the bending drop), comes back to
 //! `p_rest,z` at ≈34 mm and then falls (≈194 mm at 60 mm); the upper surface lies within a
@@ -95,7 +95,7 @@
 //!
 //! # User paths
 //!
-//! [`Trajectory::from_path_csv`] reads the `t,x,y,z` path files of DESIGN.md (s, mm) and
+//! [`Trajectory::from_path_csv`] reads the `t,x,y,z` path files of docs/conventions.md (s, mm) and
 //! interpolates linearly between samples, holding the first point before the first sample
 //! and the last after the last. A path is taken literally: it is not blended from the rest
 //! pose and not checked against the workspace (the controller projects references onto the

@@ -26,7 +26,7 @@ use crate::reference::workspace::HalfEllipsoid;
 use crate::runtime::plant::{Measurement, Plant, PlantError, PressureCommand};
 pub use crate::runtime::supervisor::TripReason;
 
-/// One row of `run/log.csv` (DESIGN.md columns).
+/// One row of `run/log.csv` (docs/conventions.md columns).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LogRow {
     /// Time of the measurement, s.
@@ -49,9 +49,9 @@ pub struct LogRow {
     pub event: Option<TripReason>,
 }
 
-/// The log header (DESIGN.md).
+/// The log header (docs/conventions.md).
 ///
-/// The columns `x_true,y_true,z_true` that follow DESIGN.md's are the noise-free tip when
+/// The columns `x_true,y_true,z_true` that follow the paper's are the noise-free tip when
 /// the plant knows it (the simulator), empty otherwise; `event` is empty except on the row
 /// where a safety trip stopped the run, which holds its reason (`trip:stale`,
 /// `trip:divergence`, …; [`TripReason::code`]).
@@ -84,7 +84,7 @@ impl LogRow {
     }
 }
 
-/// Tracking quality of a run (DESIGN.md: RMS of ‖p_ref − p‖, plus per axis).
+/// Tracking quality of a run (docs/conventions.md: RMS of ‖p_ref − p‖, plus per axis).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunSummary {
     /// Euclidean RMSE, mm.
@@ -229,7 +229,7 @@ impl LoopRow {
     }
 }
 
-/// Running sums of the tracking error (DESIGN.md: RMS of ‖p_ref − p‖, plus per axis).
+/// Running sums of the tracking error (docs/conventions.md: RMS of ‖p_ref − p‖, plus per axis).
 #[derive(Debug, Clone, Copy, Default)]
 struct Scoring {
     se: Vector3<f64>,

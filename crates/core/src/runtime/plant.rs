@@ -2,7 +2,7 @@
 //!
 //! Every plant — the built-in simulator, an `exec:` process speaking the JSON-lines protocol,
 //! a real valve box with motion capture — implements [`Plant`]. The timing convention is the
-//! dataset's (DESIGN.md): the measurement returned by [`Plant::step`] is the one taken at
+//! dataset's (docs/conventions.md): the measurement returned by [`Plant::step`] is the one taken at
 //! `t_{k+1}`, after the command has acted for one period `dt`.
 
 use nalgebra::Vector3;
@@ -11,8 +11,7 @@ use serde::{Deserialize, Serialize};
 /// A pressure command for the three chambers, kPa gauge, finite and within `[0, p_max]`.
 ///
 /// The only ways to build one check or enforce the bounds, so a command that leaves the
-/// library is always valid (DESIGN.md: "Pressure commands leave the library within
-/// [0, P_max], always").
+/// library is always valid (docs/conventions.md, "Pressures and limits").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PressureCommand(Vector3<f64>);
 

@@ -1,6 +1,6 @@
 //! The paper's measurement from a NatNet frame: the tip position in the actuator frame, mm.
 //!
-//! The actuator frame {X_A, Y_A, Z_A} (DESIGN.md "Frame", SIMULATOR.md §4) comes from the
+//! The actuator frame {X_A, Y_A, Z_A} (docs/conventions.md, "The actuator frame") comes from the
 //! three base markers β1, β2, β3 (Motive's frame, converted from m to mm):
 //!
 //! ```text
@@ -196,7 +196,7 @@ pub struct ActuatorFrame {
 }
 
 impl ActuatorFrame {
-    /// The frame of SIMULATOR.md §4 from the base markers β1, β2, β3 (mm, Motive frame).
+    /// The frame of docs/conventions.md ("The actuator frame") from the base markers β1, β2, β3 (mm, Motive frame).
     ///
     /// ```
     /// use nalgebra::Vector3;

@@ -2,7 +2,7 @@
 //!
 //! Motive streams each camera frame as a NAT_FRAMEOFDATA datagram; softctl turns the
 //! three base markers and three tip markers of it into the paper's measurement, the tip
-//! position in the actuator frame in mm (SIMULATOR.md §4, DESIGN.md "Frame").
+//! position in the actuator frame in mm (docs/conventions.md, "The actuator frame").
 //!
 //! | module | what |
 //! |---|---|

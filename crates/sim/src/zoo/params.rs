@@ -1,6 +1,6 @@
 //! The knobs of a zoo plant ([`ZooParams`]), their validation and the zoo's error type.
 //!
-//! Units are the project's (DESIGN.md): pressure in kPa gauge, position in mm, time in s;
+//! Units are the project's (docs/conventions.md): pressure in kPa gauge, position in mm, time in s;
 //! angles are in degrees where a person sets them (`phi0_deg`, `rotation_deg`) and in rad
 //! where they enter the mechanics (`bend_gain`, `bend_max`). Every field states its unit.
 
@@ -127,7 +127,7 @@ pub struct Sensing {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Origin {
-    /// The base (the actuator frame of DESIGN.md; the joint is `pivot_height` above).
+    /// The base (the actuator frame of docs/conventions.md; the joint is `pivot_height` above).
     Base,
     /// The rest pose (zero pressure): the rest pose measures (0, 0, 0).
     Rest,
