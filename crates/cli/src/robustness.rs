@@ -1,5 +1,5 @@
 //! `softctl robustness`: identify and track on many fabricated units, and the effect of slow
-//! material drift with and without re-identification (beyond the paper, issue 9).
+//! material drift with and without re-identification (beyond the paper).
 //!
 //! Per unit (`SimParams::unit(u)`, a different fabricated actuator within docs/simulator.md §5's
 //! tolerances): a 500 s staircase on noise seed `u`, identification as `softctl identify`

@@ -1,4 +1,4 @@
-//! The fault catalogue of issue 7 on the simulated actuator, through the same supervisor
+//! The fault catalogue (docs/supervisor.md) on the simulated actuator, through the same supervisor
 //! (`Supervised`) and guards (`DivergenceGuard`, `StopFlag`) `softctl track` uses. Each
 //! case checks: no NaN or out-of-range command ever reached the plant, the right trip (or
 //! none), and a log that is intact (every line complete) up to the fault.

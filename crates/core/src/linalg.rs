@@ -1,7 +1,7 @@
 //! Eigenvalues of small nonsymmetric matrices, with a bounded iteration.
 //!
 //! nalgebra's `complex_eigenvalues()` runs its Schur iteration without a limit and can loop
-//! forever on companion-like matrices (nalgebra issue #611), which is exactly the shape a
+//! forever on companion-like matrices (github.com/dimforge/nalgebra/issues/611), which is exactly the shape a
 //! delay embedding produces. Here the Schur decomposition is attempted with an iteration
 //! cap; if it does not converge, the matrix is balanced (a diagonal similarity, which keeps
 //! the eigenvalues, Parlett & Reinsch 1969) and tried again, and failing that an error is

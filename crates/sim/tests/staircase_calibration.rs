@@ -1,4 +1,4 @@
-//! The simulated actuator against the paper's numbers (issue 2 acceptance): a 500 s
+//! The simulated actuator against the paper's numbers (its calibration targets): a 500 s
 //! staircase (3 s holds, U(0, 241) kPa per chamber) on the default unit and on fabricated
 //! units gives the paper's workspace within ±25 % and Table I's shape: a degree-1 fit at
 //! least 1.5× worse than degree 2, and degree 4 better than degree 2.

@@ -411,7 +411,7 @@ pub fn run(args: Args) -> Result<()> {
     let inter = crate::interactive::experiments(&ctx, &bar).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
-    // beyond the paper (issue 9): MPC, tuned PI, robustness over fabricated units; not in
+    // beyond the paper: MPC, tuned PI, robustness over fabricated units; not in
     // the --quick plan (its MPC runs alone take longer than the whole quick budget)
     let name = "beyond the paper (MPC, tuning, robustness)";
     let (bar, t) = stages.start(name, 1);

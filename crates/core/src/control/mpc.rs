@@ -1,4 +1,4 @@
-//! Model-predictive control on the learned model: beyond Kumar & Barth (issue 9; the
+//! Model-predictive control on the learned model: beyond Kumar & Barth (the
 //! paper stops at the task-space PI and names predictive control as a next step). The
 //! derivation, the choices and the measurements are in docs/mpc.md.
 //!

@@ -184,7 +184,7 @@ pub struct HistorySelection {
 /// the unsafe side (docs/stability.md, the validation on the plant zoo).
 pub const HISTORY_SLACK: f64 = 0.0;
 
-/// Chooses the residual history t_r from the data (issue: the paper's fixed t_r = 2 sees
+/// Chooses the residual history t_r from the data (the paper's fixed t_r = 2 sees
 /// too little of a longer delay). The record is cut into `folds` contiguous blocks; for
 /// every candidate t_r in `0..=max`, the residual model (eq. 9-11) is fitted on all blocks
 /// but one and scored on the one left out by its `horizon`-step-ahead prediction of the tip

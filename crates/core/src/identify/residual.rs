@@ -311,8 +311,8 @@ impl ResidualModel {
     }
 }
 
-/// Prediction errors of the model on a stretch of record (issue 3: the value of the
-/// dynamics made visible).
+/// Prediction errors of the model on a stretch of record: the static map alone against the
+/// static map with the residual dynamics, so the value of the dynamics is visible.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PredictionErrors {
     /// The static map alone, `p̂_k = Wᵀ Θ(P_cmd,k)`.

@@ -1407,7 +1407,7 @@ mod tests {
         Vector3::new(x, y, z)
     }
 
-    /// The default simulated unit of the brief.
+    /// The workspace of the default simulated unit.
     fn sim_ws() -> HalfEllipsoid {
         HalfEllipsoid::new(v(0.1, 1.1, 173.4), v(102.0, 102.0, 64.0)).unwrap()
     }
