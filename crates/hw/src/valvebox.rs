@@ -1,5 +1,5 @@
 //! The valve-box link: the binary UDP protocol between the controller and the box that
-//! drives the three proportional valves of the actuator (issue 7, item 2), and
+//! drives the three proportional valves of the actuator, and
 //! [`ValveLink`], the controller's side of it. `docs/valvebox.md` is the same protocol
 //! written for the firmware side, with what the box must do.
 //!
@@ -75,7 +75,7 @@ pub const STATUS_MAGIC: [u8; 2] = *b"VS";
 pub const COMMAND_LEN: usize = 32;
 /// Length of a status datagram, bytes.
 pub const STATUS_LEN: usize = 52;
-/// Largest set-point the protocol carries, kPa gauge (DESIGN.md's 0-241 kPa, 0-35 psi). A box
+/// Largest set-point the protocol carries, kPa gauge (the 0-241 kPa, 0-35 psi, of docs/conventions.md). A box
 /// may be configured with a lower limit and clamps to it.
 pub const P_MAX_KPA: f64 = softctl_core::P_MAX_KPA;
 /// Lowest measured pressure a status may carry, kPa gauge: absolute vacuum.

@@ -1,4 +1,4 @@
-//! The simulated actuator against the paper's numbers (issue 2 acceptance): a 500 s
+//! The simulated actuator against the paper's numbers (its calibration targets): a 500 s
 //! staircase (3 s holds, U(0, 241) kPa per chamber) on the default unit and on fabricated
 //! units gives the paper's workspace within ±25 % and Table I's shape: a degree-1 fit at
 //! least 1.5× worse than degree 2, and degree 4 better than degree 2.
@@ -95,7 +95,7 @@ fn default_unit_has_the_papers_workspace_and_table_one_shape() {
 
 #[test]
 fn fabricated_units_stay_within_the_papers_envelope() {
-    // SIMULATOR.md §8 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
+    // docs/simulator.md §8.1 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
     // fabrication scatter alone moves the height by ±25 %, so fabricated units get ±40 %;
     // a stiff unit with strong hysteresis (unit 6) has d1/d2 = 1.3, so the ratio asked is 1.2
     for unit in 1..=6 {
