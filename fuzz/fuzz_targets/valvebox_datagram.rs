@@ -10,8 +10,8 @@ use std::sync::OnceLock;
 use libfuzzer_sys::fuzz_target;
 
 softctl_fuzz::limit_allocations!();
+use softctl_emu::valvebox::{BoxConfig, ValveBoxSim};
 use softctl_hw::valvebox::{BoxState, COMMAND_LEN, Command, Fault, Status};
-use softctl_hw::valvebox_sim::{BoxConfig, ValveBoxSim};
 use softctl_sim::{SimParams, Simulator};
 
 fn fresh_box() -> ValveBoxSim {

@@ -16,10 +16,11 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use softctl_hw::natnet::{MulticastConfig, Version};
-use softctl_hw::rig_sim::{Received, RigSim, RigSimConfig, SetpointLog};
+use softctl_emu::natnet_server::MulticastConfig;
+use softctl_emu::rig::{Received, RigSim, RigSimConfig, SetpointLog};
+use softctl_emu::valvebox::{BoxConfig, Faults};
+use softctl_hw::natnet::Version;
 use softctl_hw::valvebox::Mode;
-use softctl_hw::valvebox_sim::{BoxConfig, Faults};
 use softctl_sim::Simulator;
 
 use crate::plant_spec::{self, PlantArgs};

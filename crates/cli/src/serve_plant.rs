@@ -81,6 +81,6 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn serve<P: Plant, R: BufRead, W: Write>(mut plant: P, input: R, output: W) -> Result<()> {
-    softctl_hw::serve(&mut plant, input, output).context("serve-plant")?;
+    softctl_emu::plant_server::serve(&mut plant, input, output).context("serve-plant")?;
     Ok(())
 }

@@ -9,7 +9,7 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use softctl_hw::valvebox_sim::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
+use softctl_emu::valvebox::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
 use softctl_sim::Simulator;
 
 use crate::plant_spec::{self, PlantArgs};

@@ -1,22 +1,22 @@
 //! # softctl-hw
 //!
-//! Plants outside the process, for softctl (Kumar & Barth, "Control-Oriented Learning for
-//! Dynamic Tracking and Stability Analysis of Soft Pneumatic Actuators").
+//! Drivers for plants outside the process, for softctl (Kumar & Barth, "Control-Oriented
+//! Learning for Dynamic Tracking and Stability Analysis of Soft Pneumatic Actuators"): the
+//! controller's end of every link to a real rig. The emulators of what sits at the other
+//! end (the valve box, the rig, a NatNet server, the exec-protocol plant server) are in
+//! `softctl-emu`, so a deployment on a rig does not compile the simulator.
 //!
 //! The external plant protocol (DESIGN.md; `docs/protocol.md` for lab users) lets any
 //! process that speaks JSON lines on stdin/stdout be a plant: another simulator, a lab's own
-//! real-time bridge to a valve box and motion capture. This crate holds both ends:
+//! real-time bridge to a valve box and motion capture.
 //!
 //! | module | what |
 //! |---|---|
-//! | [`protocol`] | the messages (`hello`, `step`, `measurement`, `stop`) and their validation |
+//! | [`protocol`] | the exec-protocol messages (`hello`, `step`, `measurement`, `stop`) and their validation, for both ends |
 //! | [`exec`] | [`ExecPlant`]: the controller's side, `--plant exec:COMMAND` |
-//! | [`serve`](mod@serve) | [`serve()`]: the plant's side, as `softctl serve-plant` runs it |
 //! | [`valvebox`] | the valve-box UDP protocol (`docs/valvebox.md`) and [`ValveLink`], the controller's end |
-//! | [`valvebox_sim`] | the reference valve box on the simulator's pneumatics, as `softctl valvebox-sim` runs it |
-//! | [`natnet`] | OptiTrack motion capture: NatNet decoding, client, test server, the tip measurement |
+//! | [`natnet`] | OptiTrack motion capture: NatNet decoding and encoding, the client, the tip measurement |
 //! | [`rig`] | [`RigPlant`]: a real rig, NatNet in and valve box out on the mocap clock (`--plant rig:FILE.toml`) |
-//! | [`rig_sim`] | the rig emulator: the simulator behind a valve box and a NatNet stream, as `softctl rig-sim` runs it |
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s. The measurement answering a
 //! step is the one taken at the end of the held period `dt`, as for every
@@ -26,16 +26,11 @@
 //! naming the line, quoting it and saying what is wrong, never a panic or a hang.
 
 pub mod exec;
-mod inbox;
 pub mod natnet;
 pub mod protocol;
 pub mod rig;
-pub mod rig_sim;
-pub mod serve;
 pub mod valvebox;
-pub mod valvebox_sim;
 
 pub use exec::{ExecConfig, ExecPlant};
 pub use rig::{RigConfig, RigError, RigPlant};
-pub use serve::{ServeError, ServeSummary, serve};
 pub use valvebox::{LinkConfig, LinkError, ValveLink};

@@ -782,8 +782,15 @@ impl SequenceFilter {
     }
 }
 
-/// The largest f32 that is not above `x` (finite).
-pub(crate) fn f32_at_most(x: f64) -> f32 {
+/// The largest f32 that is not above `x` (finite): how a pressure limit goes on the wire
+/// without the wire ever carrying more than the limit.
+///
+/// ```
+/// use softctl_hw::valvebox::f32_at_most;
+/// let w = f32_at_most(240.3);
+/// assert!(f64::from(w) <= 240.3 && 240.3 - f64::from(w) < 1e-4);
+/// ```
+pub fn f32_at_most(x: f64) -> f32 {
     let f = x as f32;
     if f64::from(f) <= x {
         f

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Golden datagrams of the valve-box protocol (docs/valvebox.md), made with nothing but
 Python's struct and zlib, as a lab's own tool or a firmware test would make them.
-crates/hw/tests/valvebox.rs checks softctl's encoder against these bytes.
+crates/hw/tests/valvebox_wire.rs checks softctl's encoder against these bytes.
 
     python3 crates/hw/tests/valvebox_golden.py
 """

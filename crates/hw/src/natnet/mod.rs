@@ -11,7 +11,6 @@
 //! | [`model_def`] | [`ModelDef`] (NAT_MODELDEF): marker sets, rigid bodies, skeletons |
 //! | [`frame`] | [`Frame`] (NAT_FRAMEOFDATA) |
 //! | [`client`] | [`NatNetClient`]: unicast with keep-alive, or multicast; frames with a timeout |
-//! | [`testserver`] | [`TestServer`]: a NatNet server on loopback for tests and demos |
 //! | [`measure`] | the actuator frame and the tip position from a frame, [`BaseCalibration`] |
 //!
 //! Versions: NatNet 3.0, 3.1, 4.0 and 4.1 (Motive 2.x and 3.x). The byte layouts are
@@ -28,7 +27,6 @@ pub mod measure;
 pub mod message;
 pub mod model_def;
 pub mod server_info;
-pub mod testserver;
 mod version;
 
 pub use client::{ClientConfig, ClientStats, NatNetClient, Transport};
@@ -46,7 +44,6 @@ pub use model_def::{
     DataSet, MarkerSetDef, ModelDef, RigidBodyDef, RigidBodyMarker, SkeletonDef, SkippedDataSet,
 };
 pub use server_info::ServerInfo;
-pub use testserver::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
 pub use version::Version;
 
 /// Motive's default command port.

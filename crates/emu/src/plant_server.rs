@@ -5,9 +5,9 @@ use std::io::{self, BufRead, Read, Write};
 
 use softctl_core::{Plant, PlantError, PressureCommand};
 
-use crate::exec::MAX_LINE_BYTES;
-use crate::protocol::{
-    Hello, MeasurementMsg, Message, Origin, Problem, ProtocolError, expect_command,
+use softctl_hw::exec::MAX_LINE_BYTES;
+use softctl_hw::protocol::{
+    EXCERPT_CHARS, Hello, MeasurementMsg, Message, Origin, Problem, ProtocolError, expect_command,
 };
 
 /// How a [`serve`] session went.
@@ -93,7 +93,7 @@ fn write_line<W: Write>(output: &mut W, msg: &Message) -> Result<(), ServeError>
 /// # let mut plant = Still(PlantInfo { dt: 0.02, p_max: 241.0, initial, description: "still".into() });
 /// let input = Cursor::new("{\"type\":\"step\",\"pressure_cmd_kpa\":[10,0,0]}\n{\"type\":\"stop\"}\n");
 /// let mut output = Vec::new();
-/// let summary = softctl_hw::serve(&mut plant, input, &mut output).unwrap();
+/// let summary = softctl_emu::plant_server::serve(&mut plant, input, &mut output).unwrap();
 /// assert_eq!(summary.steps, 1);
 /// assert_eq!(String::from_utf8(output).unwrap().lines().count(), 2); // hello, measurement
 /// ```
@@ -122,8 +122,7 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
         summary.input_lines = line_no;
         let err = |line: &str, p| ProtocolError::new(Origin::Input, line_no, line, p);
         if buf.len() > MAX_LINE_BYTES {
-            let start =
-                String::from_utf8_lossy(&buf[..crate::protocol::EXCERPT_CHARS]).into_owned();
+            let start = String::from_utf8_lossy(&buf[..EXCERPT_CHARS]).into_owned();
             return Err(err(&start, Problem::TooLong(MAX_LINE_BYTES)).into());
         }
         let line = match std::str::from_utf8(&buf) {
@@ -184,9 +183,9 @@ fn command_problem(e: PlantError) -> Problem {
 )]
 mod tests {
     use super::*;
-    use crate::protocol::{expect_hello, expect_measurement};
     use nalgebra::Vector3;
     use softctl_core::{Measurement, PlantInfo};
+    use softctl_hw::protocol::{Step, expect_hello, expect_measurement};
     use std::io::Cursor;
 
     /// Tip moves 1 mm in z per kPa of chamber 1; drops the tip every third step.
@@ -240,7 +239,7 @@ mod tests {
     }
 
     fn step(p: [f64; 3]) -> String {
-        Message::Step(crate::protocol::Step {
+        Message::Step(Step {
             pressure_cmd_kpa: p,
         })
         .to_line()

@@ -39,14 +39,15 @@ use std::sync::{Arc, Mutex, PoisonError};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use softctl_sim::{MarkerFrame, Simulator};
 
-use crate::natnet::{
+use softctl_hw::natnet::{
     DataSet, Frame, FrameTiming, LabeledMarker, MarkerId, MarkerSet, MarkerSetDef, ModelDef,
-    MulticastConfig, NatNetError, RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, TestServer,
-    TestServerConfig, TestServerStats, Version,
+    NatNetError, RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, Version,
 };
-use crate::rig::{RigConfig, TransportKind};
-use crate::valvebox::{Command, Mode, Status, WireError};
-use crate::valvebox_sim::{
+use softctl_hw::rig::{RigConfig, TransportKind};
+use softctl_hw::valvebox::{Command, Mode, Status, WireError};
+
+use crate::natnet_server::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
+use crate::valvebox::{
     BoxConfig, ConfigError, FaultInjector, Faults, Injected, Observer, ServerSummary, ServerThread,
     ValveBoxServer, ValveBoxSim,
 };
@@ -428,7 +429,7 @@ impl RigSim {
     /// given, sees every datagram the box receives.
     ///
     /// ```
-    /// use softctl_hw::rig_sim::{RigSim, RigSimConfig};
+    /// use softctl_emu::rig::{RigSim, RigSimConfig};
     /// use softctl_sim::{SimParams, Simulator};
     /// let sim = Simulator::new(SimParams::default(), 0)?;
     /// let rig = RigSim::start(sim, RigSimConfig::default(), None)?;
@@ -446,7 +447,7 @@ impl RigSim {
         let r_marker = sim.params().mocap.r_marker * 1e3;
         let frame_period = sim.camera_period();
         let mut server_info = ServerInfo::new("softctl rig-sim", config.natnet_version);
-        server_info.application_version = crate::natnet::Version::new(3, 1, 0, 0);
+        server_info.application_version = Version::new(3, 1, 0, 0);
         let clock_hz = server_info.high_res_clock_frequency;
         let (tx, rx): (Sender<Vec<u8>>, Receiver<Vec<u8>>) = mpsc::channel();
         let mut injector = FaultInjector::new(config.mocap_faults.clone())?;
@@ -573,8 +574,8 @@ impl Drop for RigSim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::natnet::{MeasureConfig, Measurer};
     use approx::assert_relative_eq;
+    use softctl_hw::natnet::{BaseSource, MeasureConfig, Measurer, PointSource};
     use softctl_sim::SimParams;
 
     fn ids(body: i16) -> [MarkerId; 3] {
@@ -596,8 +597,8 @@ mod tests {
         assert_relative_eq!(got, tip, epsilon = 2e-3);
         // the rigid bodies give the same tip (pivot = centroid) and a tracked base
         let bodies = MeasureConfig {
-            base: crate::natnet::BaseSource::RigidBody { id: BASE_BODY },
-            tip: crate::natnet::PointSource::RigidBody {
+            base: BaseSource::RigidBody { id: BASE_BODY },
+            tip: PointSource::RigidBody {
                 id: TIP_BODY,
                 offset: [0.0; 3],
             },

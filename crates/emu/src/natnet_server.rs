@@ -29,8 +29,12 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::message::{self, MessageKind};
-use super::{Decoder, EchoResponse, Frame, Message, ModelDef, NatNetError, ServerInfo, Version};
+use softctl_hw::natnet::message::{self, MessageKind};
+use softctl_hw::natnet::{
+    DATA_PORT, Decoder, EchoResponse, Frame, MULTICAST_GROUP, Message, ModelDef, NatNetError,
+    ServerInfo, Version,
+};
+
 use crate::inbox::Inbox;
 
 /// Longest the server loop sleeps between checks of the stop flag.
@@ -55,8 +59,8 @@ pub struct MulticastConfig {
 impl Default for MulticastConfig {
     fn default() -> Self {
         MulticastConfig {
-            group: super::MULTICAST_GROUP,
-            port: super::DATA_PORT,
+            group: MULTICAST_GROUP,
+            port: DATA_PORT,
             interface: Ipv4Addr::LOCALHOST,
             ttl: 0,
         }
@@ -172,7 +176,8 @@ impl TestServer {
     /// version; `None` sends nothing that tick (a dropped frame).
     ///
     /// ```
-    /// use softctl_hw::natnet::{ClientConfig, Frame, NatNetClient, TestServer, TestServerConfig};
+    /// use softctl_emu::natnet_server::{TestServer, TestServerConfig};
+    /// use softctl_hw::natnet::{ClientConfig, Frame, NatNetClient};
     /// let server = TestServer::start(TestServerConfig::default(), |k| {
     ///     Some(Frame { frame_number: k as i32, ..Frame::default() })
     /// })?;
@@ -213,10 +218,10 @@ impl TestServer {
         }
         let version = config.server_info.natnet_version;
         let command = UdpSocket::bind(SocketAddrV4::new(config.bind, config.command_port))
-            .map_err(NatNetError::io("bind test server command socket"))?;
+            .map_err(io_error("bind test server command socket"))?;
         let command_addr = command
             .local_addr()
-            .map_err(NatNetError::io("test server command address"))?;
+            .map_err(io_error("test server command address"))?;
         let data = match &config.multicast {
             Some(m) => Some(multicast_sender(config.bind, m)?),
             None => None,
@@ -246,7 +251,7 @@ impl TestServer {
             std::thread::Builder::new()
                 .name("natnet-testserver".to_string())
                 .spawn(move || state.run(&stop, &stats))
-                .map_err(NatNetError::io("spawn test server thread"))?
+                .map_err(io_error("spawn test server thread"))?
         };
         Ok(TestServer {
             command_addr,
@@ -437,18 +442,23 @@ impl ServerLoop {
     }
 }
 
+/// Wraps an I/O error with the operation that failed.
+fn io_error(op: &'static str) -> impl FnOnce(std::io::Error) -> NatNetError {
+    move |source| NatNetError::Io { op, source }
+}
+
 /// A sending socket for `m`, leaving by its interface with its TTL.
 fn multicast_sender(bind: Ipv4Addr, m: &MulticastConfig) -> Result<UdpSocket, NatNetError> {
     use socket2::{Domain, Protocol, Socket, Type};
     let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
-        .map_err(NatNetError::io("create test server data socket"))?;
+        .map_err(io_error("create test server data socket"))?;
     s.set_multicast_if_v4(&m.interface)
-        .map_err(NatNetError::io("set multicast interface"))?;
+        .map_err(io_error("set multicast interface"))?;
     s.set_multicast_ttl_v4(m.ttl)
-        .map_err(NatNetError::io("set multicast TTL"))?;
+        .map_err(io_error("set multicast TTL"))?;
     s.set_multicast_loop_v4(true)
-        .map_err(NatNetError::io("set multicast loop"))?;
+        .map_err(io_error("set multicast loop"))?;
     s.bind(&SocketAddr::V4(SocketAddrV4::new(bind, 0)).into())
-        .map_err(NatNetError::io("bind test server data socket"))?;
+        .map_err(io_error("bind test server data socket"))?;
     Ok(s.into())
 }

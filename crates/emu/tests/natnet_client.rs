@@ -5,11 +5,11 @@
 use std::net::{Ipv4Addr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use softctl_hw::natnet::testserver::MulticastConfig;
+use softctl_emu::natnet_server::{MulticastConfig, TestServer, TestServerConfig};
 use softctl_hw::natnet::{
     Asset, BaseUsed, ClientConfig, Decoder, EchoRequest, Frame, LabeledMarker, MarkerId,
     MeasureConfig, Measurer, Message, MessageKind, ModelDef, NatNetClient, NatNetError, RigidBody,
-    ServerInfo, TestServer, TestServerConfig, Transport, Version,
+    ServerInfo, Transport, Version,
 };
 
 const DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/natnet/");

@@ -31,11 +31,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use softctl_sim::Simulator;
 
-use crate::inbox::Inbox;
-use crate::valvebox::{
+use softctl_hw::valvebox::{
     BoxState, Command, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, Mode, P_MAX_KPA, SeqVerdict,
     SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
 };
+
+use crate::inbox::Inbox;
 
 /// Inner-loop period of the simulator, µs.
 pub const TICK_US: u64 = 1000;
@@ -133,7 +134,7 @@ impl BoxConfig {
 ///
 /// ```
 /// use softctl_hw::valvebox::{BoxState, Command, Mode};
-/// use softctl_hw::valvebox_sim::{BoxConfig, Clocking, ValveBoxSim};
+/// use softctl_emu::valvebox::{BoxConfig, Clocking, ValveBoxSim};
 /// use softctl_sim::{SimParams, Simulator};
 /// let sim = Simulator::new(SimParams::default(), 0).unwrap();
 /// let config = BoxConfig { clocking: Clocking::Stepped, ..BoxConfig::default() };
@@ -631,7 +632,7 @@ pub trait Observer: Send + fmt::Debug {
 /// use std::time::Duration;
 /// use softctl_core::PressureCommand;
 /// use softctl_hw::valvebox::{LinkConfig, ValveLink};
-/// use softctl_hw::valvebox_sim::{BoxConfig, Faults, ValveBoxServer, ValveBoxSim};
+/// use softctl_emu::valvebox::{BoxConfig, Faults, ValveBoxServer, ValveBoxSim};
 /// use softctl_sim::{SimParams, Simulator};
 /// let vb = ValveBoxSim::new(Simulator::new(SimParams::default(), 0)?, BoxConfig::default())?;
 /// let server = ValveBoxServer::bind("127.0.0.1:0".parse()?, vb, Faults::default())?.spawn()?;

@@ -8,12 +8,13 @@ use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
 use softctl_core::{Plant, PlantError, PressureCommand};
+use softctl_emu::natnet_server::MulticastConfig;
+use softctl_emu::rig::{Received, RigSim, RigSimConfig};
+use softctl_emu::valvebox::{BoxConfig, Faults};
 use softctl_hw::RigError;
-use softctl_hw::natnet::{MarkerId, MulticastConfig};
+use softctl_hw::natnet::MarkerId;
 use softctl_hw::rig::{RigConfig, RigPlant};
-use softctl_hw::rig_sim::{Received, RigSim, RigSimConfig};
 use softctl_hw::valvebox::Mode;
-use softctl_hw::valvebox_sim::{BoxConfig, Faults};
 use softctl_sim::{SimParams, Simulator};
 
 fn emulator(config: RigSimConfig) -> RigSim {
