@@ -248,10 +248,10 @@ fn branch_gap(up: &[(f64, f64)], down: &[(f64, f64)]) -> (f64, f64) {
     let mut best = (0.0, 0.0);
     for b in 1..23 {
         let lo = b as f64 * 10.0;
-        if let (Some(a), Some(c)) = (bin(up, lo), bin(down, lo)) {
-            if (a - c).abs() > best.0 {
-                best = ((a - c).abs(), lo + 5.0);
-            }
+        if let (Some(a), Some(c)) = (bin(up, lo), bin(down, lo))
+            && (a - c).abs() > best.0
+        {
+            best = ((a - c).abs(), lo + 5.0);
         }
     }
     best

@@ -171,12 +171,12 @@ fn figures(events: Vec<Event<'_>>) -> Vec<Event<'_>> {
     let mut out = Vec::with_capacity(events.len());
     let mut i = 0;
     while i < events.len() {
-        if matches!(events[i], Event::Start(Tag::Paragraph)) {
-            if let Some((html, next)) = figure_paragraph(&events, i + 1) {
-                out.push(Event::Html(html.into()));
-                i = next;
-                continue;
-            }
+        if matches!(events[i], Event::Start(Tag::Paragraph))
+            && let Some((html, next)) = figure_paragraph(&events, i + 1)
+        {
+            out.push(Event::Html(html.into()));
+            i = next;
+            continue;
         }
         out.push(events[i].clone());
         i += 1;

@@ -548,7 +548,7 @@ fn control_thread(c: ControlContext) -> End {
         }
         let Some(row) = last else { continue };
         k += 1;
-        if k % 50 == 0 {
+        if k.is_multiple_of(50) {
             let mut j = pacer.take_window();
             j.policy.clone_from(&policy);
             jitter = Some(j);
@@ -649,10 +649,10 @@ async fn session(mut socket: WebSocket, app: App) {
                     Some(Ok(Message::Binary(_))) => Some(error_text("binary messages are not accepted; send JSON text")),
                     Some(Ok(_)) => None,
                 };
-                if let Some(r) = reply {
-                    if socket.send(Message::Text(r.into())).await.is_err() {
-                        break;
-                    }
+                if let Some(r) = reply
+                    && socket.send(Message::Text(r.into())).await.is_err()
+                {
+                    break;
                 }
             }
         }

@@ -361,7 +361,7 @@ impl Simulator {
         self.pressure_line
             .push([self.x[P], self.x[P + 1], self.x[P + 2]]);
         self.k += 1;
-        if self.k % 1000 == 0 {
+        if self.k.is_multiple_of(1000) {
             self.drift();
         }
         let mut rng = std::mem::replace(&mut self.rng, ChaCha8Rng::seed_from_u64(0));

@@ -215,10 +215,10 @@ impl<S: FeedforwardSolver> Controller<S> {
                 })
                 .unwrap_or(PressureCommand::ZERO);
         let saturated = command.as_vector() != unsaturated;
-        if let (true, Some(e)) = (self.config.mode.has_fb(), &error) {
-            if e.iter().all(|v| v.is_finite()) {
-                self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
-            }
+        if let (true, Some(e)) = (self.config.mode.has_fb(), &error)
+            && e.iter().all(|v| v.is_finite())
+        {
+            self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
         }
         self.last_command = command.as_vector();
         ControlOutput {

@@ -799,11 +799,11 @@ impl<S: FeedforwardSolver + Clone> Precomputed<S> {
 
 impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
     fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
-        if let Some((r, p)) = self.table.get(self.next) {
-            if r == reference {
-                self.next += 1;
-                return *p;
-            }
+        if let Some((r, p)) = self.table.get(self.next)
+            && r == reference
+        {
+            self.next += 1;
+            return *p;
         }
         self.next = usize::MAX;
         self.fallback.solve(map, reference)

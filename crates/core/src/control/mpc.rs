@@ -715,14 +715,14 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
         let measured = measurement
             .filter(|p| p.iter().all(|v| v.is_finite()))
             .copied();
-        if !self.history_ready {
-            if let Some(y) = measured {
-                // the plant is taken to be at rest under the last command: every past
-                // residual equals the present one
-                let r = y - self.map.predict(&last);
-                self.history.iter_mut().for_each(|h| *h = r);
-                self.history_ready = true;
-            }
+        if !self.history_ready
+            && let Some(y) = measured
+        {
+            // the plant is taken to be at rest under the last command: every past
+            // residual equals the present one
+            let r = y - self.map.predict(&last);
+            self.history.iter_mut().for_each(|h| *h = r);
+            self.history_ready = true;
         }
         let y = if self.history_ready {
             match (measured, self.predicted) {

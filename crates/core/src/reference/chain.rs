@@ -100,14 +100,14 @@ impl SharedPoint {
     /// Stores `p` (mm), or clears the cell with `None`. A non-finite point is refused and
     /// the cell is left unchanged.
     pub fn set(&self, p: Option<Vector3<f64>>) -> Result<(), NonFinitePoint> {
-        if let Some(v) = p {
-            if !v.iter().all(|x| x.is_finite()) {
-                return Err(NonFinitePoint {
-                    x: v.x,
-                    y: v.y,
-                    z: v.z,
-                });
-            }
+        if let Some(v) = p
+            && !v.iter().all(|x| x.is_finite())
+        {
+            return Err(NonFinitePoint {
+                x: v.x,
+                y: v.y,
+                z: v.z,
+            });
         }
         // a writer that panicked cannot leave a torn Vector3 behind: take the value anyway
         *self.0.lock().unwrap_or_else(|e| e.into_inner()) = p;

@@ -1722,11 +1722,11 @@ mod tests {
         let t = Trajectory::staircase(&sim_ws(), rest(), 6.5).unwrap();
         let mut moves = 0;
         for s in segments(&t) {
-            if let Motion::Line { direction, .. } = &s.motion {
-                if s.start >= t.tracking_start() {
-                    assert_eq!(direction.iter().filter(|c| c.abs() > 1e-12).count(), 1);
-                    moves += 1;
-                }
+            if let Motion::Line { direction, .. } = &s.motion
+                && s.start >= t.tracking_start()
+            {
+                assert_eq!(direction.iter().filter(|c| c.abs() > 1e-12).count(), 1);
+                moves += 1;
             }
         }
         assert_eq!(moves, 24);
