@@ -20,7 +20,7 @@ use softctl_emu::natnet_server::MulticastConfig;
 use softctl_emu::rig::{Received, RigSim, RigSimConfig, SetpointLog};
 use softctl_emu::valvebox::{BoxConfig, Faults};
 use softctl_hw::natnet::Version;
-use softctl_hw::valvebox::Mode;
+use softctl_hw::valvebox::CommandMode;
 use softctl_sim::Simulator;
 
 use crate::plant_spec::{self, PlantArgs};
@@ -128,11 +128,11 @@ fn log_line(r: &Received) -> String {
     match &r.command {
         Ok(c) => {
             let mode = match c.mode {
-                Mode::Disarm => "DISARM",
-                Mode::Arm => "ARM",
-                Mode::Vent => "VENT",
-                Mode::Reset => "RESET",
-                Mode::Query => "QUERY",
+                CommandMode::Disarm => "DISARM",
+                CommandMode::Arm => "ARM",
+                CommandMode::Vent => "VENT",
+                CommandMode::Reset => "RESET",
+                CommandMode::Query => "QUERY",
             };
             let [p1, p2, p3] = c.setpoints;
             format!(

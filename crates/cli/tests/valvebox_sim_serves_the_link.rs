@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use common::{assert_no_panic, assert_one_error_line, output_bounded, run, show, softctl};
 use softctl_core::PressureCommand;
-use softctl_hw::valvebox::{BoxState, LinkConfig, LinkError, Mode, ValveLink};
+use softctl_hw::valvebox::{BoxState, CommandMode, LinkConfig, LinkError, ValveLink};
 
 /// Starts `softctl valvebox-sim ARGS` and reads the address from its first stdout line.
 fn spawn_box(args: &[&str]) -> (Child, SocketAddr) {
@@ -104,10 +104,12 @@ fn a_deaf_box_is_a_timeout() {
         },
     )
     .unwrap();
-    link.exchange_at(Mode::Arm, kpa([10.0; 3]), 0).unwrap();
-    link.exchange_at(Mode::Arm, kpa([10.0; 3]), 20_000).unwrap();
+    link.exchange_at(CommandMode::Arm, kpa([10.0; 3]), 0)
+        .unwrap();
+    link.exchange_at(CommandMode::Arm, kpa([10.0; 3]), 20_000)
+        .unwrap();
     let e = link
-        .exchange_at(Mode::Arm, kpa([10.0; 3]), 40_000)
+        .exchange_at(CommandMode::Arm, kpa([10.0; 3]), 40_000)
         .unwrap_err();
     assert!(matches!(e, LinkError::Timeout { seq: 2, .. }), "{e}");
     let out = output_bounded(child, Duration::from_secs(10));
@@ -132,7 +134,7 @@ fn corrupted_replies_are_refused_and_counted() {
     .unwrap();
     for k in 0..3 {
         let e = link
-            .exchange_at(Mode::Query, PressureCommand::ZERO, k * 20_000)
+            .exchange_at(CommandMode::Query, PressureCommand::ZERO, k * 20_000)
             .unwrap_err();
         assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
     }

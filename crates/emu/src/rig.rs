@@ -44,7 +44,7 @@ use softctl_hw::natnet::{
     NatNetError, RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, Version,
 };
 use softctl_hw::rig::{RigConfig, TransportKind};
-use softctl_hw::valvebox::{Command, Mode, Status, WireError};
+use softctl_hw::valvebox::{Command, CommandMode, Status, WireError};
 
 use crate::natnet_server::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
 use crate::valvebox::{
@@ -381,7 +381,7 @@ impl Observer for RigObserver {
     fn received(&mut self, datagram: &[u8], valvebox: &ValveBoxSim, status: Option<&Status>) {
         if let Some(log) = self.log.as_mut() {
             let command = Command::decode(datagram);
-            let applied = matches!(&command, Ok(c) if c.mode == Mode::Arm)
+            let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm)
                 && status.is_some_and(Status::is_applying);
             log(&Received {
                 box_time_us: valvebox.time_us(),

@@ -32,8 +32,8 @@ use rand_chacha::ChaCha8Rng;
 use softctl_sim::Simulator;
 
 use softctl_hw::valvebox::{
-    BoxState, Command, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, Mode, P_MAX_KPA, SeqVerdict,
-    SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
+    BoxState, Command, CommandMode, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, P_MAX_KPA,
+    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
 };
 
 use crate::inbox::Inbox;
@@ -133,7 +133,7 @@ impl BoxConfig {
 /// The emulated valve box: the firmware's rules of `docs/valvebox.md` over the simulator.
 ///
 /// ```
-/// use softctl_hw::valvebox::{BoxState, Command, Mode};
+/// use softctl_hw::valvebox::{BoxState, Command, CommandMode};
 /// use softctl_emu::valvebox::{BoxConfig, Clocking, ValveBoxSim};
 /// use softctl_sim::{SimParams, Simulator};
 /// let sim = Simulator::new(SimParams::default(), 0).unwrap();
@@ -141,7 +141,7 @@ impl BoxConfig {
 /// let mut vb = ValveBoxSim::new(sim, config).unwrap();
 /// let mut status = None;
 /// for k in 0..100u32 {
-///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: Mode::Arm, setpoints: [120.0, 0.0, 0.0] };
+///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 0.0] };
 ///     status = Some(vb.handle(&c.encode().unwrap()).unwrap());
 /// }
 /// let s = status.unwrap();
@@ -318,13 +318,13 @@ impl ValveBoxSim {
     pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, WireError> {
         let cmd = Command::decode(datagram)?;
         let stale = match cmd.mode {
-            Mode::Query => false,
-            Mode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
+            CommandMode::Query => false,
+            CommandMode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
                 self.vent_out_of_sequence();
                 false
             }
             // not a duplicate: a copy of an old RESET must not clear a later latch
-            Mode::Reset
+            CommandMode::Reset
                 if self.state != BoxState::Armed
                     && self.seq.judge(cmd.seq) != SeqVerdict::Duplicate =>
             {
@@ -370,8 +370,8 @@ impl ValveBoxSim {
         }
         self.last_applied_us = self.time_us();
         match cmd.mode {
-            Mode::Query => {}
-            Mode::Reset => {
+            CommandMode::Query => {}
+            CommandMode::Reset => {
                 self.watchdog_latched = false;
                 self.release();
                 match self.detect_fault() {
@@ -386,15 +386,15 @@ impl ValveBoxSim {
                 }
             }
             _ if self.watchdog_latched || self.state == BoxState::Fault => {}
-            Mode::Disarm => {
+            CommandMode::Disarm => {
                 self.state = BoxState::Idle;
                 self.release();
             }
-            Mode::Vent => {
+            CommandMode::Vent => {
                 self.state = BoxState::Vented;
                 self.release();
             }
-            Mode::Arm => {
+            CommandMode::Arm => {
                 // the box's own limit, whatever the controller believes; as an f32 at or
                 // below it, so that the reported `applied` never exceeds it
                 let p_max = f64::from(f32_at_most(self.config.p_max));
@@ -840,7 +840,7 @@ mod tests {
         ValveBoxSim::new(sim, config).unwrap()
     }
 
-    fn cmd(seq: u32, t_ms: u64, mode: Mode, p: [f32; 3]) -> Vec<u8> {
+    fn cmd(seq: u32, t_ms: u64, mode: CommandMode, p: [f32; 3]) -> Vec<u8> {
         Command {
             seq,
             timestamp_us: t_ms * 1000,
@@ -856,7 +856,9 @@ mod tests {
     fn boots_idle_and_arms() {
         let mut vb = stepped();
         assert_eq!(vb.state(), BoxState::Idle);
-        let s = vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(0, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
         assert_eq!(s.applied, [50.0, 0.0, 0.0]);
         assert_eq!(s.echo, 0);
@@ -866,15 +868,20 @@ mod tests {
     #[test]
     fn stale_commands_change_nothing() {
         let mut vb = stepped();
-        vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-        let s = vb.handle(&cmd(9, 1, Mode::Arm, [90.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(10, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
+        let s = vb
+            .handle(&cmd(9, 1, CommandMode::Arm, [90.0, 0.0, 0.0]))
+            .unwrap();
         assert!(s.stale);
         assert_eq!((s.state, s.applied), (BoxState::Armed, [50.0, 0.0, 0.0]));
-        let s = vb.handle(&cmd(10, 2, Mode::Disarm, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(10, 2, CommandMode::Disarm, [0.0; 3]))
+            .unwrap();
         assert!(s.stale);
         assert_eq!(s.state, BoxState::Armed);
         assert_eq!(vb.time_us(), 0, "stale commands do not advance the clock");
-        let s = vb.handle(&cmd(11, 3, Mode::Vent, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(11, 3, CommandMode::Vent, [0.0; 3])).unwrap();
         assert!(!s.stale);
         assert_eq!(s.state, BoxState::Vented);
         assert_eq!(s.box_time_us, 3000);
@@ -884,28 +891,36 @@ mod tests {
     fn a_vent_is_applied_whatever_its_sequence_number() {
         for old in [9, 10, 10 + (1 << 31)] {
             let mut vb = stepped();
-            vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-            let s = vb.handle(&cmd(old, 1, Mode::Vent, [0.0; 3])).unwrap();
+            vb.handle(&cmd(10, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+                .unwrap();
+            let s = vb
+                .handle(&cmd(old, 1, CommandMode::Vent, [0.0; 3]))
+                .unwrap();
             assert!(!s.stale, "seq {old}");
             assert_eq!((s.state, s.applied), (BoxState::Vented, [0.0; 3]));
             assert_eq!(vb.time_us(), 0, "an old vent does not advance the clock");
             // the numbering is unchanged: 10 is still a duplicate, 11 is new
             assert!(
-                vb.handle(&cmd(10, 2, Mode::Arm, [50.0, 0.0, 0.0]))
+                vb.handle(&cmd(10, 2, CommandMode::Arm, [50.0, 0.0, 0.0]))
                     .unwrap()
                     .stale
             );
-            let s = vb.handle(&cmd(11, 3, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+            let s = vb
+                .handle(&cmd(11, 3, CommandMode::Arm, [50.0, 0.0, 0.0]))
+                .unwrap();
             assert_eq!((s.stale, s.state), (false, BoxState::Armed));
             assert_eq!(s.box_time_us, 3000);
         }
         // latched: an old vent changes nothing (the box is vented already)
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-        vb.handle(&cmd(1, 300, Mode::Arm, [50.0, 0.0, 0.0]))
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
+        vb.handle(&cmd(1, 300, CommandMode::Arm, [50.0, 0.0, 0.0]))
             .unwrap();
         assert!(vb.watchdog_latched());
-        let s = vb.handle(&cmd(0, 301, Mode::Vent, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(0, 301, CommandMode::Vent, [0.0; 3]))
+            .unwrap();
         assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
     }
 
@@ -919,7 +934,7 @@ mod tests {
         };
         let mut vb = ValveBoxSim::new(sim, config).unwrap();
         let s = vb
-            .handle(&cmd(0, 0, Mode::Arm, [150.0, 20.0, 0.0]))
+            .handle(&cmd(0, 0, CommandMode::Arm, [150.0, 20.0, 0.0]))
             .unwrap();
         assert!(s.clamped);
         assert_eq!(s.applied, [100.0, 20.0, 0.0]);
@@ -928,15 +943,16 @@ mod tests {
     #[test]
     fn watchdog_trips_in_stepped_time_and_latches() {
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         // 199 ms later: still armed
         let s = vb
-            .handle(&cmd(1, 199, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(1, 199, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Armed);
         // 250 ms gap: tripped at 399 ms, before this command
         let s = vb
-            .handle(&cmd(2, 449, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(2, 449, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Vented);
         assert!(s.watchdog);
@@ -944,14 +960,16 @@ mod tests {
         assert_eq!(vb.watchdog_trips(), 1);
         // ARM is refused until RESET
         let s = vb
-            .handle(&cmd(3, 460, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(3, 460, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Vented);
-        let s = vb.handle(&cmd(4, 470, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(4, 470, CommandMode::Reset, [0.0; 3]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Idle);
         assert!(!s.watchdog);
         let s = vb
-            .handle(&cmd(5, 480, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(5, 480, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Armed);
     }
@@ -959,27 +977,31 @@ mod tests {
     #[test]
     fn reset_restarts_the_sequence_when_not_armed_only() {
         let mut vb = stepped();
-        vb.handle(&cmd(1000, 0, Mode::Arm, [10.0, 0.0, 0.0]))
+        vb.handle(&cmd(1000, 0, CommandMode::Arm, [10.0, 0.0, 0.0]))
             .unwrap();
         // a stale reset while armed is refused
-        let s = vb.handle(&cmd(3, 1, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(3, 1, CommandMode::Reset, [0.0; 3])).unwrap();
         assert!(s.stale);
         assert_eq!(s.state, BoxState::Armed);
-        vb.handle(&cmd(1001, 2, Mode::Disarm, [0.0; 3])).unwrap();
+        vb.handle(&cmd(1001, 2, CommandMode::Disarm, [0.0; 3]))
+            .unwrap();
         // a new session from 0
-        let s = vb.handle(&cmd(0, 3, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(0, 3, CommandMode::Reset, [0.0; 3])).unwrap();
         assert!(!s.stale);
-        let s = vb.handle(&cmd(1, 4, Mode::Arm, [10.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(1, 4, CommandMode::Arm, [10.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
     }
 
     #[test]
     fn queries_do_not_feed_the_watchdog() {
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [60.0, 0.0, 0.0]))
+            .unwrap();
         for t in 1..=250 {
             vb.advance_to(t * 1000);
-            let s = vb.handle(&cmd(0, t, Mode::Query, [0.0; 3])).unwrap();
+            let s = vb.handle(&cmd(0, t, CommandMode::Query, [0.0; 3])).unwrap();
             assert_eq!(s.state == BoxState::Armed, t < 200, "t = {t} ms");
         }
     }
@@ -987,7 +1009,7 @@ mod tests {
     #[test]
     fn invalid_datagrams_are_not_answered() {
         let mut vb = stepped();
-        let mut b = cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0]);
+        let mut b = cmd(0, 0, CommandMode::Arm, [60.0, 0.0, 0.0]);
         b[20] ^= 1;
         assert!(matches!(vb.handle(&b), Err(WireError::Crc { .. })));
         assert_eq!(vb.state(), BoxState::Idle);

@@ -14,7 +14,7 @@ use softctl_emu::valvebox::{BoxConfig, Faults};
 use softctl_hw::RigError;
 use softctl_hw::natnet::MarkerId;
 use softctl_hw::rig::{RigConfig, RigPlant};
-use softctl_hw::valvebox::Mode;
+use softctl_hw::valvebox::CommandMode;
 use softctl_sim::{SimParams, Simulator};
 
 fn emulator(config: RigSimConfig) -> RigSim {
@@ -418,10 +418,10 @@ fn the_emulator_logs_every_set_point_it_received() {
     drop(plant);
     rig.stop();
     let log = log.lock().unwrap();
-    let modes: Vec<Mode> = log.iter().map(|r| r.command.unwrap().mode).collect();
-    assert_eq!(modes[0], Mode::Reset);
-    assert_eq!(modes.iter().filter(|&&m| m == Mode::Arm).count(), 10);
-    assert_eq!(*modes.last().unwrap(), Mode::Vent);
+    let modes: Vec<CommandMode> = log.iter().map(|r| r.command.unwrap().mode).collect();
+    assert_eq!(modes[0], CommandMode::Reset);
+    assert_eq!(modes.iter().filter(|&&m| m == CommandMode::Arm).count(), 10);
+    assert_eq!(*modes.last().unwrap(), CommandMode::Vent);
     for r in log.iter().filter(|r| r.applied) {
         let p = r.command.unwrap().setpoints;
         // saturated to the rig's 200 kPa limit before it left the plant

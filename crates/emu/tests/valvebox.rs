@@ -17,7 +17,7 @@ use softctl_emu::valvebox::{
     BoxConfig, Clocking, Faults, ServerThread, ValveBoxServer, ValveBoxSim,
 };
 use softctl_hw::valvebox::{
-    BoxState, Command, LinkConfig, LinkError, Mode, Status, ValveLink, WireError,
+    BoxState, Command, CommandMode, LinkConfig, LinkError, Status, ValveLink, WireError,
 };
 use softctl_sim::{SimParams, Simulator};
 
@@ -73,7 +73,7 @@ fn a_box_keeps_applying_as_sequence_numbers_wrap() {
     .unwrap();
     for k in 0..12u64 {
         let s = link
-            .exchange_at(Mode::Arm, kpa([50.0, 0.0, 0.0]), k * 20_000)
+            .exchange_at(CommandMode::Arm, kpa([50.0, 0.0, 0.0]), k * 20_000)
             .unwrap();
         assert_eq!(s.echo, (u32::MAX - 5).wrapping_add(k as u32));
         assert!(!s.stale, "command {k} refused as stale: {s:?}");
@@ -94,7 +94,7 @@ fn the_box_applies_only_newer_commands() {
     );
     let sock = UdpSocket::bind(LOOPBACK).unwrap();
     sock.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-    let send = |seq: u32, mode: Mode| {
+    let send = |seq: u32, mode: CommandMode| {
         let c = Command {
             seq,
             timestamp_us: u64::from(seq) * 1000,
@@ -108,22 +108,22 @@ fn the_box_applies_only_newer_commands() {
     };
     // garbage first: refused, not answered, box unchanged
     sock.send_to(b"not a command", srv.addr()).unwrap();
-    let s = send(5, Mode::Arm);
+    let s = send(5, CommandMode::Arm);
     assert_eq!((s.echo, s.stale, s.state), (5, false, BoxState::Armed));
-    let s = send(4, Mode::Disarm); // reordered
+    let s = send(4, CommandMode::Disarm); // reordered
     assert_eq!((s.echo, s.stale, s.state), (4, true, BoxState::Armed));
-    let s = send(5, Mode::Disarm); // duplicate
+    let s = send(5, CommandMode::Disarm); // duplicate
     assert_eq!((s.echo, s.stale, s.state), (5, true, BoxState::Armed));
-    let s = send(6, Mode::Disarm);
+    let s = send(6, CommandMode::Disarm);
     assert_eq!((s.echo, s.stale, s.state), (6, false, BoxState::Idle));
-    let s = send(7, Mode::Arm);
+    let s = send(7, CommandMode::Arm);
     assert_eq!((s.echo, s.stale, s.state), (7, false, BoxState::Armed));
     // a VENT is applied whatever its sequence number, and does not move the numbering
-    let s = send(3, Mode::Vent);
+    let s = send(3, CommandMode::Vent);
     assert_eq!((s.echo, s.stale, s.state), (3, false, BoxState::Vented));
-    let s = send(7, Mode::Arm); // still a duplicate
+    let s = send(7, CommandMode::Arm); // still a duplicate
     assert_eq!((s.echo, s.stale, s.state), (7, true, BoxState::Vented));
-    let s = send(8, Mode::Arm);
+    let s = send(8, CommandMode::Arm);
     assert_eq!((s.echo, s.stale, s.state), (8, false, BoxState::Armed));
     let (summary, _) = srv.stop().unwrap();
     assert_eq!(summary.received, 9);
@@ -146,7 +146,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     let mut link = link(srv.addr(), 1000);
     assert_eq!(link.reset().unwrap().state, BoxState::Idle);
     let s = link
-        .exchange_at(Mode::Arm, kpa([50.0, 50.0, 50.0]), 20_000)
+        .exchange_at(CommandMode::Arm, kpa([50.0, 50.0, 50.0]), 20_000)
         .unwrap();
     assert!(s.is_applying());
     // the spoofer: a valid datagram from another port, 1000 ahead
@@ -157,7 +157,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     let spoof = Command {
         seq: link.next_seq().wrapping_add(1000),
         timestamp_us: 40_000,
-        mode: Mode::Arm,
+        mode: CommandMode::Arm,
         setpoints: [200.0, 200.0, 200.0],
     };
     spoofer
@@ -169,11 +169,11 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     assert_eq!((s.state, s.applied), (BoxState::Armed, [200.0; 3]));
     // the controller's next ARM is refused as stale: it stops and vents
     let s = link
-        .exchange_at(Mode::Arm, kpa([50.0, 50.0, 50.0]), 60_000)
+        .exchange_at(CommandMode::Arm, kpa([50.0, 50.0, 50.0]), 60_000)
         .unwrap();
     assert!(s.stale && !s.is_applying(), "{s:?}");
     let s = link
-        .exchange_at(Mode::Vent, PressureCommand::ZERO, 60_001)
+        .exchange_at(CommandMode::Vent, PressureCommand::ZERO, 60_001)
         .unwrap();
     assert!(!s.stale, "the VENT was refused as stale: {s:?}");
     assert_eq!(s.state, BoxState::Vented);
@@ -185,7 +185,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     assert_eq!((q.state, q.applied), (BoxState::Vented, [0.0; 3]));
     // a copy of an old VENT (reordered, duplicated) vents too: it can only make it safer
     let s = link
-        .exchange_at(Mode::Vent, PressureCommand::ZERO, 60_002)
+        .exchange_at(CommandMode::Vent, PressureCommand::ZERO, 60_002)
         .unwrap();
     assert_eq!((s.stale, s.state), (false, BoxState::Vented));
     let (summary, _) = srv.stop().unwrap();
@@ -222,7 +222,7 @@ fn stepped_box_answers_with_the_simulators_pneumatics() {
     let mut measured = Vec::new();
     for k in 0..=n as u64 {
         let s = link
-            .exchange_at(Mode::Arm, kpa([120.0, 0.0, 0.0]), k * 1000)
+            .exchange_at(CommandMode::Arm, kpa([120.0, 0.0, 0.0]), k * 1000)
             .unwrap();
         assert_eq!(s.box_time_us, k * 1000);
         assert_eq!(s.state, BoxState::Armed);
@@ -364,13 +364,13 @@ fn a_box_that_stops_answering_is_a_timeout() {
     let srv = server(SimParams::default(), 0, Clocking::Stepped, faults);
     let mut link = link(srv.addr(), 200);
     for k in 0..3 {
-        link.exchange_at(Mode::Arm, kpa([30.0; 3]), k * 20_000)
+        link.exchange_at(CommandMode::Arm, kpa([30.0; 3]), k * 20_000)
             .unwrap();
     }
     for k in 3..5 {
         let t = Instant::now();
         let e = link
-            .exchange_at(Mode::Arm, kpa([30.0; 3]), k * 20_000)
+            .exchange_at(CommandMode::Arm, kpa([30.0; 3]), k * 20_000)
             .unwrap_err();
         let waited = t.elapsed();
         assert!(
@@ -414,7 +414,7 @@ fn corrupted_and_dropped_replies_are_counted_and_never_accepted() {
     let mut link = link(srv.addr(), 250);
     let n = 16u64;
     for k in 0..n {
-        match link.exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
+        match link.exchange_at(CommandMode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
             Ok(s) => assert_eq!(u64::from(s.echo), k),
             Err(e) => assert!(matches!(e, LinkError::Timeout { .. }), "{e}"),
         }
@@ -444,7 +444,7 @@ fn reordered_replies_are_late_and_never_accepted() {
     let mut link = link(srv.addr(), 250);
     let n = 20u64;
     for k in 0..n {
-        match link.exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
+        match link.exchange_at(CommandMode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000) {
             Ok(s) => assert_eq!(u64::from(s.echo), k, "accepted a reply to another command"),
             Err(e) => assert!(matches!(e, LinkError::Timeout { .. }), "{e}"),
         }
@@ -472,7 +472,7 @@ fn duplicated_replies_are_counted_once_each() {
     let mut link = link(srv.addr(), 1000);
     for k in 0..10u64 {
         let s = link
-            .exchange_at(Mode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000)
+            .exchange_at(CommandMode::Arm, kpa([20.0, 40.0, 60.0]), k * 20_000)
             .unwrap();
         assert_eq!(u64::from(s.echo), k);
     }
@@ -491,7 +491,7 @@ fn duplicated_replies_are_counted_once_each() {
 // ---------------------------------------------------------------- observer
 
 /// The mode of each datagram (`None`: invalid) and whether it was answered.
-type SeenLog = std::sync::Arc<std::sync::Mutex<Vec<(Option<Mode>, bool)>>>;
+type SeenLog = std::sync::Arc<std::sync::Mutex<Vec<(Option<CommandMode>, bool)>>>;
 
 /// Records what an [`Observer`] sees.
 #[derive(Debug, Default)]
@@ -539,10 +539,10 @@ fn the_observer_sees_every_datagram_and_the_clock() {
     assert_eq!(
         log,
         vec![
-            (Some(Mode::Reset), true),
-            (Some(Mode::Arm), true),
+            (Some(CommandMode::Reset), true),
+            (Some(CommandMode::Arm), true),
             (None, false),
-            (Some(Mode::Query), false),
+            (Some(CommandMode::Query), false),
         ]
     );
     // real time: the clock advanced every few milliseconds over some 250 ms (socket

@@ -11,7 +11,7 @@
 //! |---|---|---|---|---|
 //! | 0 | 2 | `magic` | `b"VC"` | [`COMMAND_MAGIC`] |
 //! | 2 | 1 | `version` | u8 | [`VERSION`] = 1 |
-//! | 3 | 1 | `flags` | u8 | at most one of ARM, VENT, RESET, QUERY ([`Mode`]) |
+//! | 3 | 1 | `flags` | u8 | at most one of ARM, VENT, RESET, QUERY ([`CommandMode`]) |
 //! | 4 | 4 | `seq` | u32 | command sequence number, +1 per command, wraps |
 //! | 8 | 8 | `timestamp` | u64 | controller clock, µs (monotonic, any epoch) |
 //! | 16 | 12 | `setpoint[0..3]` | 3 × f32 | chamber set-points, kPa gauge, in [0, [`P_MAX_KPA`]] |
@@ -291,10 +291,10 @@ pub fn crc32(bytes: &[u8]) -> u32 {
     crc32fast::hash(bytes)
 }
 
-/// What the controller asks of the box; the `flags` byte of a command carries at most one
-/// of these bits.
+/// A command's mode: what the controller asks of the box. The `flags` byte of a command
+/// carries at most one of these bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Mode {
+pub enum CommandMode {
     /// No flag: disarm; the box vents and goes IDLE.
     Disarm,
     /// [`FLAG_ARM`]: apply the set-points.
@@ -307,15 +307,15 @@ pub enum Mode {
     Query,
 }
 
-impl Mode {
+impl CommandMode {
     /// The flags byte of this mode.
     pub fn flags(self) -> u8 {
         match self {
-            Mode::Disarm => 0,
-            Mode::Arm => FLAG_ARM,
-            Mode::Vent => FLAG_VENT,
-            Mode::Reset => FLAG_RESET,
-            Mode::Query => FLAG_QUERY,
+            CommandMode::Disarm => 0,
+            CommandMode::Arm => FLAG_ARM,
+            CommandMode::Vent => FLAG_VENT,
+            CommandMode::Reset => FLAG_RESET,
+            CommandMode::Query => FLAG_QUERY,
         }
     }
 
@@ -325,11 +325,11 @@ impl Mode {
             return Err(WireError::UnknownFlags { bits });
         }
         Ok(match bits {
-            0 => Mode::Disarm,
-            FLAG_ARM => Mode::Arm,
-            FLAG_VENT => Mode::Vent,
-            FLAG_RESET => Mode::Reset,
-            FLAG_QUERY => Mode::Query,
+            0 => CommandMode::Disarm,
+            FLAG_ARM => CommandMode::Arm,
+            FLAG_VENT => CommandMode::Vent,
+            FLAG_RESET => CommandMode::Reset,
+            FLAG_QUERY => CommandMode::Query,
             _ => return Err(WireError::ConflictingFlags { bits }),
         })
     }
@@ -432,8 +432,8 @@ impl fmt::Display for Fault {
 /// A command datagram, controller → box.
 ///
 /// ```
-/// use softctl_hw::valvebox::{Command, Mode, COMMAND_LEN};
-/// let c = Command { seq: 7, timestamp_us: 1_000, mode: Mode::Arm, setpoints: [120.0, 0.0, 35.5] };
+/// use softctl_hw::valvebox::{Command, CommandMode, COMMAND_LEN};
+/// let c = Command { seq: 7, timestamp_us: 1_000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 35.5] };
 /// let bytes = c.encode().unwrap();
 /// assert_eq!(bytes.len(), COMMAND_LEN);
 /// assert_eq!(Command::decode(&bytes).unwrap(), c);
@@ -445,9 +445,9 @@ pub struct Command {
     /// Controller clock, µs.
     pub timestamp_us: u64,
     /// What the box is asked to do.
-    pub mode: Mode,
+    pub mode: CommandMode,
     /// Chamber set-points, kPa gauge, each in [0, [`P_MAX_KPA`]]; applied only with
-    /// [`Mode::Arm`].
+    /// [`CommandMode::Arm`].
     pub setpoints: [f32; 3],
 }
 
@@ -552,7 +552,7 @@ impl Command {
     /// Decodes and validates a datagram.
     pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
         check_frame(bytes, Kind::Command, COMMAND_MAGIC, COMMAND_LEN)?;
-        let mode = Mode::from_flags(bytes[3])?;
+        let mode = CommandMode::from_flags(bytes[3])?;
         let setpoints = read_f32x3(bytes, 16);
         check_setpoints(&setpoints)?;
         Ok(Command {
@@ -994,33 +994,37 @@ impl ValveLink {
     /// refuse it (a latched watchdog trip or fault, a stale sequence number after another
     /// session): see [`Status::is_applying`].
     pub fn set_pressures(&mut self, command: PressureCommand) -> Result<Status, LinkError> {
-        self.exchange(Mode::Arm, command)
+        self.exchange(CommandMode::Arm, command)
     }
 
     /// Vents every chamber (state VENTED). The box applies a VENT whatever its sequence
     /// number (docs/valvebox.md), so this works even after another sender's command
     /// overtook this link's numbering and made its ARMs stale.
     pub fn vent(&mut self) -> Result<Status, LinkError> {
-        self.exchange(Mode::Vent, PressureCommand::ZERO)
+        self.exchange(CommandMode::Vent, PressureCommand::ZERO)
     }
 
     /// Disarms the box (vented, state IDLE).
     pub fn disarm(&mut self) -> Result<Status, LinkError> {
-        self.exchange(Mode::Disarm, PressureCommand::ZERO)
+        self.exchange(CommandMode::Disarm, PressureCommand::ZERO)
     }
 
     /// Clears a latched watchdog trip or fault (state IDLE, or FAULT if the cause persists).
     pub fn reset(&mut self) -> Result<Status, LinkError> {
-        self.exchange(Mode::Reset, PressureCommand::ZERO)
+        self.exchange(CommandMode::Reset, PressureCommand::ZERO)
     }
 
     /// Asks for the status without changing anything (does not feed the box's watchdog).
     pub fn query(&mut self) -> Result<Status, LinkError> {
-        self.exchange(Mode::Query, PressureCommand::ZERO)
+        self.exchange(CommandMode::Query, PressureCommand::ZERO)
     }
 
     /// One exchange stamped with the link's clock (µs since [`ValveLink::connect`]).
-    pub fn exchange(&mut self, mode: Mode, command: PressureCommand) -> Result<Status, LinkError> {
+    pub fn exchange(
+        &mut self,
+        mode: CommandMode,
+        command: PressureCommand,
+    ) -> Result<Status, LinkError> {
         let t = u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX);
         self.exchange_at(mode, command, t)
     }
@@ -1029,7 +1033,7 @@ impl ValveLink {
     /// own clock, and for a stepped emulator, whose time follows these stamps).
     pub fn exchange_at(
         &mut self,
-        mode: Mode,
+        mode: CommandMode,
         command: PressureCommand,
         timestamp_us: u64,
     ) -> Result<Status, LinkError> {
@@ -1210,7 +1214,7 @@ mod tests {
         let c = Command {
             seq: 0x0403_0201,
             timestamp_us: 0x0c0b_0a09_0807_0605,
-            mode: Mode::Vent,
+            mode: CommandMode::Vent,
             setpoints: [1.0, 2.0, 0.0],
         };
         let b = c.encode().unwrap();
@@ -1238,16 +1242,21 @@ mod tests {
 
     #[test]
     fn flags_are_exclusive_and_known() {
-        assert_eq!(Mode::from_flags(0).unwrap(), Mode::Disarm);
-        for m in [Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query] {
-            assert_eq!(Mode::from_flags(m.flags()).unwrap(), m);
+        assert_eq!(CommandMode::from_flags(0).unwrap(), CommandMode::Disarm);
+        for m in [
+            CommandMode::Arm,
+            CommandMode::Vent,
+            CommandMode::Reset,
+            CommandMode::Query,
+        ] {
+            assert_eq!(CommandMode::from_flags(m.flags()).unwrap(), m);
         }
         assert!(matches!(
-            Mode::from_flags(FLAG_ARM | FLAG_VENT),
+            CommandMode::from_flags(FLAG_ARM | FLAG_VENT),
             Err(WireError::ConflictingFlags { .. })
         ));
         assert!(matches!(
-            Mode::from_flags(0x10),
+            CommandMode::from_flags(0x10),
             Err(WireError::UnknownFlags { bits: 0x10 })
         ));
     }

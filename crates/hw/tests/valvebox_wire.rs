@@ -5,8 +5,8 @@
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
 use softctl_hw::valvebox::{
-    BoxState, COMMAND_LEN, Command, Fault, Kind, Mode, STATUS_LEN, SeqVerdict, SequenceFilter,
-    Status, WireError, crc32, seq_newer,
+    BoxState, COMMAND_LEN, Command, CommandMode, Fault, Kind, STATUS_LEN, SeqVerdict,
+    SequenceFilter, Status, WireError, crc32, seq_newer,
 };
 
 /// Rewrites the CRC of a datagram after a test changed its body.
@@ -36,11 +36,11 @@ fn sample_status() -> Status {
 #[test]
 fn commands_and_statuses_round_trip() {
     for mode in [
-        Mode::Disarm,
-        Mode::Arm,
-        Mode::Vent,
-        Mode::Reset,
-        Mode::Query,
+        CommandMode::Disarm,
+        CommandMode::Arm,
+        CommandMode::Vent,
+        CommandMode::Reset,
+        CommandMode::Query,
     ] {
         for (seq, t) in [(0, 0), (u32::MAX, u64::MAX), (0x8000_0000, 1)] {
             let c = Command {
@@ -87,7 +87,7 @@ fn encoding_matches_an_independent_implementation() {
     let c = Command {
         seq: 7,
         timestamp_us: 123_456,
-        mode: Mode::Arm,
+        mode: CommandMode::Arm,
         setpoints: [120.0, 0.5, 241.0],
     };
     assert_eq!(
@@ -118,7 +118,7 @@ fn every_single_byte_corruption_is_detected() {
     let command = Command {
         seq: 42,
         timestamp_us: 1_000_000,
-        mode: Mode::Arm,
+        mode: CommandMode::Arm,
         setpoints: [120.0, 60.0, 0.0],
     }
     .encode()
@@ -156,7 +156,7 @@ fn strict_decoding_names_the_field() {
     let good = Command {
         seq: 1,
         timestamp_us: 2,
-        mode: Mode::Arm,
+        mode: CommandMode::Arm,
         setpoints: [10.0, 20.0, 30.0],
     }
     .encode()
@@ -301,7 +301,7 @@ proptest! {
         seq in any::<u32>(), t in any::<u64>(), mode in 0usize..5,
         p in proptest::array::uniform3(0.0f32..=241.0),
     ) {
-        let mode = [Mode::Disarm, Mode::Arm, Mode::Vent, Mode::Reset, Mode::Query][mode];
+        let mode = [CommandMode::Disarm, CommandMode::Arm, CommandMode::Vent, CommandMode::Reset, CommandMode::Query][mode];
         let c = Command { seq, timestamp_us: t, mode, setpoints: p };
         prop_assert_eq!(Command::decode(&c.encode().unwrap()).unwrap(), c);
     }

@@ -296,9 +296,11 @@ pub enum BaseUsed {
     None,
 }
 
-/// One sample: the paper's measurement and the handheld marker, actuator frame, mm.
+/// One motion-capture sample: the paper's tip measurement and the handheld marker, actuator
+/// frame, mm, with the frame it came from. [`RigPlant`](crate::rig::RigPlant) turns it into
+/// a [`softctl_core::Measurement`] (which adds the chamber pressures).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Measurement {
+pub struct MocapSample {
     /// The frame's number.
     pub frame_number: i32,
     /// Motive's timestamp of the frame, s.
@@ -313,7 +315,7 @@ pub struct Measurement {
     pub base: BaseUsed,
 }
 
-/// Turns frames into [`Measurement`]s.
+/// Turns frames into [`MocapSample`]s.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Measurer {
     config: MeasureConfig,
@@ -369,8 +371,8 @@ impl Measurer {
     }
 
     /// The measurement of one frame.
-    pub fn measure(&self, frame: &Frame) -> Measurement {
-        let mut m = Measurement {
+    pub fn measure(&self, frame: &Frame) -> MocapSample {
+        let mut m = MocapSample {
             frame_number: frame.frame_number,
             timestamp: frame.timing.timestamp,
             tip: None,

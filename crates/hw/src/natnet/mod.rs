@@ -36,8 +36,8 @@ pub use frame::{
     SkippedSection,
 };
 pub use measure::{
-    ActuatorFrame, BaseCalibration, BaseSource, BaseUsed, Dropout, MeasureConfig, Measurement,
-    Measurer, PointSource,
+    ActuatorFrame, BaseCalibration, BaseSource, BaseUsed, Dropout, MeasureConfig, Measurer,
+    MocapSample, PointSource,
 };
 pub use message::{ConnectRequest, Decoder, EchoRequest, EchoResponse, Message, MessageKind};
 pub use model_def::{
