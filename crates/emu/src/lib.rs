@@ -16,13 +16,21 @@
 //!
 //! Units: pressure in kPa gauge, position in mm, time in s (NatNet positions in m, as
 //! Motive streams them).
+//!
+//! **Errors.** Every fallible function of the crate returns [`Error`], one flat enum: a
+//! setting out of range names the field and its value, the plant server names the input
+//! line or the step, a socket error the operation; the cause (an I/O error, the plant's
+//! [`softctl_core::PlantError`], a driver's error from softctl-hw such as a
+//! [`softctl_hw::valvebox::WireError`]) is kept as its source.
 
+mod error;
 mod inbox;
 pub mod natnet_server;
 pub mod plant_server;
 pub mod rig;
 pub mod valvebox;
 
+pub use error::Error;
 pub use natnet_server::{TestServer, TestServerConfig};
 pub use plant_server::ServeSummary;
 pub use rig::{RigSim, RigSimConfig};

@@ -31,10 +31,11 @@ use std::time::{Duration, Instant};
 
 use softctl_hw::natnet::message::{self, MessageKind};
 use softctl_hw::natnet::{
-    DATA_PORT, Decoder, EchoResponse, Frame, MULTICAST_GROUP, Message, ModelDef, NatNetError,
-    ServerInfo, Version,
+    DATA_PORT, Decoder, EchoResponse, Frame, MULTICAST_GROUP, Message, ModelDef, ServerInfo,
+    Version,
 };
 
+use crate::Error;
 use crate::inbox::Inbox;
 
 /// Longest the server loop sleeps between checks of the stop flag.
@@ -106,29 +107,29 @@ impl Default for TestServerConfig {
 
 impl TestServerConfig {
     /// Checks the configuration (called by [`TestServer::start`]).
-    pub fn validate(&self) -> Result<(), NatNetError> {
+    pub fn validate(&self) -> Result<(), Error> {
         self.server_info.natnet_version.check_supported()?;
         if !(self.frame_rate.is_finite() && self.frame_rate > 0.0 && self.frame_rate <= 10_000.0) {
-            return Err(NatNetError::Config {
+            return Err(Error::NatNetConfig {
                 field: "frame_rate",
                 reason: "must be in (0, 10000] Hz",
             });
         }
         if self.client_timeout.is_zero() {
-            return Err(NatNetError::Config {
+            return Err(Error::NatNetConfig {
                 field: "client_timeout",
                 reason: "must be positive",
             });
         }
         if let Some(m) = &self.multicast {
             if !m.group.is_multicast() {
-                return Err(NatNetError::Config {
+                return Err(Error::NatNetConfig {
                     field: "multicast.group",
                     reason: "is not a multicast address (224.0.0.0/4)",
                 });
             }
             if m.port == 0 {
-                return Err(NatNetError::Config {
+                return Err(Error::NatNetConfig {
                     field: "multicast.port",
                     reason: "must not be 0",
                 });
@@ -187,9 +188,9 @@ impl TestServer {
     /// })?;
     /// let f = client.next_frame()?;
     /// assert!(f.frame_number >= 0);
-    /// # Ok::<(), softctl_hw::natnet::NatNetError>(())
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
     /// ```
-    pub fn start<F>(config: TestServerConfig, mut frames: F) -> Result<TestServer, NatNetError>
+    pub fn start<F>(config: TestServerConfig, mut frames: F) -> Result<TestServer, Error>
     where
         F: FnMut(u64) -> Option<Frame> + Send + 'static,
     {
@@ -203,10 +204,7 @@ impl TestServer {
     }
 
     /// Starts a server that sends the raw datagrams `datagrams(k)` at tick `k`.
-    pub fn start_raw<F>(
-        mut config: TestServerConfig,
-        datagrams: F,
-    ) -> Result<TestServer, NatNetError>
+    pub fn start_raw<F>(mut config: TestServerConfig, datagrams: F) -> Result<TestServer, Error>
     where
         F: FnMut(u64) -> Vec<Vec<u8>> + Send + 'static,
     {
@@ -443,12 +441,12 @@ impl ServerLoop {
 }
 
 /// Wraps an I/O error with the operation that failed.
-fn io_error(op: &'static str) -> impl FnOnce(std::io::Error) -> NatNetError {
-    move |source| NatNetError::Io { op, source }
+fn io_error(op: &'static str) -> impl FnOnce(std::io::Error) -> Error {
+    move |source| Error::NatNetIo { op, source }
 }
 
 /// A sending socket for `m`, leaving by its interface with its TTL.
-fn multicast_sender(bind: Ipv4Addr, m: &MulticastConfig) -> Result<UdpSocket, NatNetError> {
+fn multicast_sender(bind: Ipv4Addr, m: &MulticastConfig) -> Result<UdpSocket, Error> {
     use socket2::{Domain, Protocol, Socket, Type};
     let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
         .map_err(io_error("create test server data socket"))?;

@@ -1,14 +1,17 @@
-//! The server side of the protocol: any [`Plant`] offered on a reader/writer pair, as
-//! `softctl serve-plant` does on stdin/stdout.
+//! The plant's side of the exec protocol (`docs/protocol.md`): any [`Plant`] offered on a
+//! reader/writer pair, as `softctl serve-plant` does on stdin/stdout. The controller's side
+//! is [`softctl_hw::ExecPlant`]; both read and write the messages of
+//! [`softctl_hw::protocol`].
 
-use std::io::{self, BufRead, Read, Write};
+use std::io::{BufRead, Read, Write};
 
 use softctl_core::{Plant, PlantError, PressureCommand};
-
 use softctl_hw::exec::MAX_LINE_BYTES;
 use softctl_hw::protocol::{
     EXCERPT_CHARS, Hello, MeasurementMsg, Message, Origin, Problem, ProtocolError, expect_command,
 };
+
+use crate::Error;
 
 /// How a [`serve`] session went.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -21,54 +24,13 @@ pub struct ServeSummary {
     pub input_lines: usize,
 }
 
-/// Why [`serve`] ended early. Each displays as one line naming the input line or step.
-#[derive(Debug, thiserror::Error)]
-pub enum ServeError {
-    /// An input line is not a valid `step` or `stop` (or its command is out of range).
-    #[error(transparent)]
-    Protocol(#[from] ProtocolError),
-    /// Reading the input failed.
-    #[error("could not read input line {line_no}: {source}")]
-    Read {
-        /// The line being read, 1-based.
-        line_no: usize,
-        /// The I/O error.
-        source: io::Error,
-    },
-    /// Writing the output failed (the controller went away: broken pipe).
-    #[error("could not write to the output: {0}")]
-    Write(io::Error),
-    /// The plant's info cannot be announced (non-finite numbers, `dt` not positive, …).
-    #[error("the plant's info cannot be sent as a hello: {0}")]
-    Info(Problem),
-    /// The plant failed to take a step.
-    #[error("plant failed at step {step}: {source}")]
-    Plant {
-        /// The step, 1-based.
-        step: usize,
-        /// The plant's error.
-        source: PlantError,
-    },
-    /// The plant returned a measurement that cannot be sent (a non-finite number).
-    #[error("plant's measurement at step {step} cannot be sent: {problem}")]
-    Measurement {
-        /// The step, 1-based.
-        step: usize,
-        /// What is wrong with it.
-        problem: Problem,
-    },
-    /// The plant failed to stop.
-    #[error("plant failed to stop: {0}")]
-    Stop(PlantError),
-}
-
-fn write_line<W: Write>(output: &mut W, msg: &Message) -> Result<(), ServeError> {
-    let line = msg.to_line().map_err(ServeError::Info)?;
+fn write_line<W: Write>(output: &mut W, msg: &Message) -> Result<(), Error> {
+    let line = msg.to_line().map_err(Error::Info)?;
     output
         .write_all(line.as_bytes())
         .and_then(|()| output.write_all(b"\n"))
         .and_then(|()| output.flush())
-        .map_err(ServeError::Write)
+        .map_err(Error::Write)
 }
 
 /// Serves `plant` over the JSON-lines protocol: writes the hello from `plant.info()`, then
@@ -76,7 +38,7 @@ fn write_line<W: Write>(output: &mut W, msg: &Message) -> Result<(), ServeError>
 /// or end of input, and then calls [`Plant::stop`].
 ///
 /// Blank input lines are ignored. A malformed line, or a command outside `[0, p_max]`,
-/// ends the session with a [`ServeError::Protocol`] naming the input line and quoting it;
+/// ends the session with an [`Error::Protocol`] naming the input line and quoting it;
 /// the plant is not stopped then (the caller drops it).
 ///
 /// ```
@@ -101,7 +63,7 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
     plant: &mut P,
     mut input: R,
     mut output: W,
-) -> Result<ServeSummary, ServeError> {
+) -> Result<ServeSummary, Error> {
     write_line(&mut output, &Message::Hello(Hello::from_info(plant.info())))?;
     let mut summary = ServeSummary {
         steps: 0,
@@ -115,7 +77,7 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
         let n = (&mut input)
             .take(MAX_LINE_BYTES as u64 + 1)
             .read_until(b'\n', &mut buf)
-            .map_err(|source| ServeError::Read { line_no, source })?;
+            .map_err(|source| Error::Read { line_no, source })?;
         if n == 0 {
             break;
         }
@@ -139,10 +101,10 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
                     .map_err(|e| err(line, command_problem(e)))?;
                 let m = plant
                     .step(command)
-                    .map_err(|source| ServeError::Plant { step, source })?;
+                    .map_err(|source| Error::Plant { step, source })?;
                 let msg = Message::Measurement(MeasurementMsg::from_measurement(&m));
                 msg.check()
-                    .map_err(|problem| ServeError::Measurement { step, problem })?;
+                    .map_err(|problem| Error::Measurement { step, problem })?;
                 write_line(&mut output, &msg)?;
                 summary.steps = step;
             }
@@ -152,7 +114,7 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
             }
         }
     }
-    plant.stop().map_err(ServeError::Stop)?;
+    plant.stop().map_err(Error::Stop)?;
     Ok(summary)
 }
 
@@ -186,7 +148,7 @@ mod tests {
     use nalgebra::Vector3;
     use softctl_core::{Measurement, PlantInfo};
     use softctl_hw::protocol::{Step, expect_hello, expect_measurement};
-    use std::io::Cursor;
+    use std::io::{self, Cursor};
 
     /// Tip moves 1 mm in z per kPa of chamber 1; drops the tip every third step.
     struct Fake {
@@ -246,7 +208,7 @@ mod tests {
         .unwrap()
     }
 
-    fn run(input: &str) -> (Result<ServeSummary, ServeError>, Vec<String>, Fake) {
+    fn run(input: &str) -> (Result<ServeSummary, Error>, Vec<String>, Fake) {
         let mut plant = Fake::new();
         let mut out = Vec::new();
         let r = serve(&mut plant, Cursor::new(input.to_string()), &mut out);
@@ -395,6 +357,6 @@ mod tests {
             }
         }
         let e = serve(&mut Fake::new(), Cursor::new(""), Closed).unwrap_err();
-        assert!(matches!(e, ServeError::Write(_)), "{e}");
+        assert!(matches!(e, Error::Write(_)), "{e}");
     }
 }

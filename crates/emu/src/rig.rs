@@ -41,14 +41,15 @@ use softctl_sim::{MarkerFrame, Simulator};
 
 use softctl_hw::natnet::{
     DataSet, Frame, FrameTiming, LabeledMarker, MarkerId, MarkerSet, MarkerSetDef, ModelDef,
-    NatNetError, RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, Version,
+    RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, Version,
 };
 use softctl_hw::rig::{RigConfig, TransportKind};
 use softctl_hw::valvebox::{Command, CommandMode, Status, WireError};
 
+use crate::Error;
 use crate::natnet_server::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
 use crate::valvebox::{
-    BoxConfig, ConfigError, FaultInjector, Faults, Injected, Observer, ServerSummary, ServerThread,
+    BoxConfig, FaultInjector, Faults, Injected, Observer, ServerSummary, ServerThread,
     ValveBoxServer, ValveBoxSim,
 };
 
@@ -151,35 +152,21 @@ impl Default for RigSimConfig {
     }
 }
 
-/// Why the emulator could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum RigSimError {
-    /// A setting is out of range.
-    #[error("{0}")]
-    Config(#[from] ConfigError),
-    /// The NatNet server failed.
-    #[error("rig emulator, NatNet end: {0}")]
-    NatNet(#[from] NatNetError),
-    /// The valve-box socket failed.
-    #[error("rig emulator, valve-box end: {0}")]
-    Io(#[from] std::io::Error),
-}
-
 impl RigSimConfig {
     /// Checks the settings (called by [`RigSim::start`]).
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         self.valvebox.validate()?;
         self.box_faults.validate()?;
         self.mocap_faults.validate()?;
         if self.mocap_faults.corrupt > 0.0 {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "mocap_faults.corrupt",
                 value: self.mocap_faults.corrupt,
                 reason: "is not emulated: NatNet has no checksum (use the box's corrupt)",
             });
         }
         if let Some(n) = self.mocap_faults.stop_answering_after {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "mocap_faults.stop_answering_after",
                 value: n as f64,
                 reason: "is not a stream fault: use freeze_after",
@@ -188,7 +175,7 @@ impl RigSimConfig {
         if let Some(t) = self.freeze_after
             && !(t.is_finite() && t >= 0.0)
         {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "freeze_after",
                 value: t,
                 reason: "must be zero or positive seconds",
@@ -442,7 +429,7 @@ impl RigSim {
         sim: Simulator,
         config: RigSimConfig,
         log: Option<SetpointLog>,
-    ) -> Result<RigSim, RigSimError> {
+    ) -> Result<RigSim, Error> {
         config.validate()?;
         let r_marker = sim.params().mocap.r_marker * 1e3;
         let frame_period = sim.camera_period();
@@ -472,7 +459,8 @@ impl RigSim {
                     *injected.lock().unwrap_or_else(PoisonError::into_inner) = injector.injected();
                     out
                 },
-            )?
+            )
+            .map_err(|e| Error::RigNatNet(Box::new(e)))?
         };
         let counts = Arc::new(Counts::default());
         let observer = RigObserver {
@@ -487,9 +475,9 @@ impl RigSim {
         };
         let valvebox = ValveBoxSim::new(sim, config.valvebox.clone())?;
         let addr = SocketAddr::V4(SocketAddrV4::new(config.bind, config.valvebox_port));
-        let server = ValveBoxServer::bind(addr, valvebox, config.box_faults.clone())?
-            .with_observer(Box::new(observer))
-            .spawn()?;
+        let server = ValveBoxServer::bind(addr, valvebox, config.box_faults.clone())
+            .and_then(|s| s.with_observer(Box::new(observer)).spawn())
+            .map_err(|e| Error::RigValveBox(Box::new(e)))?;
         Ok(RigSim {
             natnet_addr: natnet.command_addr(),
             valvebox_addr: server.addr(),

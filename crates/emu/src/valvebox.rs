@@ -20,7 +20,6 @@
 //! exhaust while the chamber is above atmosphere; a real box opens the exhaust fully.
 
 use std::fmt;
-use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -33,9 +32,10 @@ use softctl_sim::Simulator;
 
 use softctl_hw::valvebox::{
     BoxState, Command, CommandMode, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, P_MAX_KPA,
-    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
+    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, f32_at_most,
 };
 
+use crate::Error;
 use crate::inbox::Inbox;
 
 /// Inner-loop period of the simulator, µs.
@@ -83,44 +83,32 @@ impl Default for BoxConfig {
     }
 }
 
-/// A [`BoxConfig`] or [`Faults`] setting out of range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("valve-box emulator: `{field}` is {value}, {reason}")]
-pub struct ConfigError {
-    /// The field.
-    pub field: &'static str,
-    /// Its value.
-    pub value: f64,
-    /// What it must be.
-    pub reason: &'static str,
-}
-
 impl BoxConfig {
     /// Checks every field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         if !(self.p_max.is_finite() && self.p_max > 0.0 && self.p_max <= P_MAX_KPA) {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "p_max",
                 value: self.p_max,
                 reason: "must be in (0, 241] kPa",
             });
         }
         if self.watchdog_us < TICK_US {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "watchdog_us",
                 value: self.watchdog_us as f64,
                 reason: "must be at least one inner step (1000 µs)",
             });
         }
         if !(self.overpressure_margin.is_finite() && self.overpressure_margin >= 0.0) {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "overpressure_margin",
                 value: self.overpressure_margin,
                 reason: "must be zero or positive",
             });
         }
         if self.max_step_us < TICK_US {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "max_step_us",
                 value: self.max_step_us as f64,
                 reason: "must be at least one inner step (1000 µs)",
@@ -175,7 +163,7 @@ pub struct ValveBoxSim {
 impl ValveBoxSim {
     /// A box around `sim` (the simulator's state at hand-over is the box's boot), IDLE and
     /// vented.
-    pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, ConfigError> {
+    pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, Error> {
         config.validate()?;
         Ok(ValveBoxSim {
             sim,
@@ -304,7 +292,8 @@ impl ValveBoxSim {
     }
 
     /// Handles one datagram at the box's current time and returns the status to send back;
-    /// an invalid datagram (any [`WireError`]) changes nothing and gets no answer.
+    /// an invalid datagram ([`Error::Wire`], any [`WireError`](softctl_hw::valvebox::WireError))
+    /// changes nothing and gets no answer.
     ///
     /// The rules of `docs/valvebox.md`: QUERY only reports. VENT is applied whatever its
     /// sequence number (venting can only make the box safer, and a controller whose
@@ -315,7 +304,7 @@ impl ValveBoxSim {
     /// is applied only if its sequence number is newer than the last applied one; otherwise
     /// the status says STALE. An applied command feeds the watchdog; while a watchdog trip
     /// or a fault is latched, only RESET changes the state.
-    pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, WireError> {
+    pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, Error> {
         let cmd = Command::decode(datagram)?;
         let stale = match cmd.mode {
             CommandMode::Query => false,
@@ -469,7 +458,7 @@ pub struct Faults {
 
 impl Faults {
     /// Checks that each fraction is in [0, 1].
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         for (field, value) in [
             ("drop", self.drop),
             ("corrupt", self.corrupt),
@@ -477,7 +466,7 @@ impl Faults {
             ("reorder", self.reorder),
         ] {
             if !(0.0..=1.0).contains(&value) {
-                return Err(ConfigError {
+                return Err(Error::Config {
                     field,
                     value,
                     reason: "must be a fraction in [0, 1]",
@@ -515,7 +504,7 @@ pub struct FaultInjector {
 
 impl FaultInjector {
     /// An injector; fails if a fraction is out of [0, 1].
-    pub fn new(faults: Faults) -> Result<Self, ConfigError> {
+    pub fn new(faults: Faults) -> Result<Self, Error> {
         faults.validate()?;
         Ok(FaultInjector {
             rng: ChaCha8Rng::seed_from_u64(faults.seed),
@@ -590,7 +579,7 @@ impl FaultInjector {
 pub struct ServerSummary {
     /// Datagrams received.
     pub received: u64,
-    /// Datagrams refused (any [`WireError`]), not answered.
+    /// Datagrams refused (any [`WireError`](softctl_hw::valvebox::WireError)), not answered.
     pub invalid: u64,
     /// Statuses produced (before fault injection).
     pub answered: u64,
@@ -655,9 +644,8 @@ pub struct ValveBoxServer {
 
 impl ValveBoxServer {
     /// Binds `addr` (port 0: an ephemeral port, see [`ValveBoxServer::local_addr`]).
-    pub fn bind(addr: SocketAddr, valvebox: ValveBoxSim, faults: Faults) -> io::Result<Self> {
-        let faults = FaultInjector::new(faults)
-            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+    pub fn bind(addr: SocketAddr, valvebox: ValveBoxSim, faults: Faults) -> Result<Self, Error> {
+        let faults = FaultInjector::new(faults)?;
         Ok(ValveBoxServer {
             socket: UdpSocket::bind(addr)?,
             valvebox,
@@ -674,8 +662,8 @@ impl ValveBoxServer {
     }
 
     /// The bound address.
-    pub fn local_addr(&self) -> io::Result<SocketAddr> {
-        self.socket.local_addr()
+    pub fn local_addr(&self) -> Result<SocketAddr, Error> {
+        Ok(self.socket.local_addr()?)
     }
 
     /// The box.
@@ -690,7 +678,7 @@ impl ValveBoxServer {
         &mut self,
         stop: &AtomicBool,
         duration: Option<Duration>,
-    ) -> io::Result<ServerSummary> {
+    ) -> Result<ServerSummary, Error> {
         let start = Instant::now();
         let t0 = self.valvebox.time_us();
         let real_time = self.valvebox.config.clocking == Clocking::RealTime;
@@ -773,7 +761,7 @@ impl ValveBoxServer {
     }
 
     /// Runs the server on its own thread until [`ServerThread::stop`] or drop.
-    pub fn spawn(mut self) -> io::Result<ServerThread> {
+    pub fn spawn(mut self) -> Result<ServerThread, Error> {
         let addr = self.local_addr()?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
@@ -796,7 +784,7 @@ impl ValveBoxServer {
 pub struct ServerThread {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<io::Result<(ServerSummary, ValveBoxSim)>>>,
+    handle: Option<JoinHandle<Result<(ServerSummary, ValveBoxSim), Error>>>,
 }
 
 impl ServerThread {
@@ -806,12 +794,12 @@ impl ServerThread {
     }
 
     /// Stops the server and returns its summary and the box as it ended.
-    pub fn stop(mut self) -> io::Result<(ServerSummary, ValveBoxSim)> {
+    pub fn stop(mut self) -> Result<(ServerSummary, ValveBoxSim), Error> {
         self.stop.store(true, Ordering::SeqCst);
         match self.handle.take().map(JoinHandle::join) {
             Some(Ok(result)) => result,
-            Some(Err(_)) => Err(io::Error::other("the valve-box server thread panicked")),
-            None => Err(io::Error::other("the valve-box server was already stopped")),
+            Some(Err(_)) => Err(Error::ValveBoxPanicked),
+            None => Err(Error::ValveBoxStopped),
         }
     }
 }
@@ -829,6 +817,7 @@ impl Drop for ServerThread {
 #[allow(clippy::float_cmp)] // set-points the box copies exactly
 mod tests {
     use super::*;
+    use softctl_hw::valvebox::WireError;
     use softctl_sim::SimParams;
 
     fn stepped() -> ValveBoxSim {
@@ -1011,7 +1000,10 @@ mod tests {
         let mut vb = stepped();
         let mut b = cmd(0, 0, CommandMode::Arm, [60.0, 0.0, 0.0]);
         b[20] ^= 1;
-        assert!(matches!(vb.handle(&b), Err(WireError::Crc { .. })));
+        assert!(matches!(
+            vb.handle(&b),
+            Err(Error::Wire(WireError::Crc { .. }))
+        ));
         assert_eq!(vb.state(), BoxState::Idle);
     }
 

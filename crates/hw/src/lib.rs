@@ -24,13 +24,25 @@
 //!
 //! Every line either side reads is validated; a misbehaving peer gets a one-line error
 //! naming the line, quoting it and saying what is wrong, never a panic or a hang.
+//!
+//! **Errors.** Each module has its own error type, precise to what it reads or drives
+//! ([`protocol::ProtocolError`], [`valvebox::WireError`], [`LinkError`],
+//! [`natnet::NatNetError`], [`RigError`]), and its functions return it. [`Error`] is the
+//! crate's one error type over them: each wrapped whole with `#[from]`, so `?` turns any
+//! of them into it, and its message and cause chain stay the wrapped error's. Every message
+//! is one line and names the line, field, peer or address at fault; a cause (an I/O error,
+//! the decoder's own error) stays reachable through [`std::error::Error::source`] rather
+//! than being flattened into text. The plants step through [`softctl_core::Plant`], whose
+//! error is the core's [`softctl_core::PlantError`].
 
+mod error;
 pub mod exec;
 pub mod natnet;
 pub mod protocol;
 pub mod rig;
 pub mod valvebox;
 
+pub use error::Error;
 pub use exec::{ExecConfig, ExecPlant};
 pub use rig::{RigConfig, RigError, RigPlant};
 pub use valvebox::{LinkConfig, LinkError, ValveLink};

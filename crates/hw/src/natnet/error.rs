@@ -184,13 +184,20 @@ pub enum NatNetError {
         /// Norm of the cross product of the two edge vectors, mm².
         cross_norm_mm2: f64,
     },
+    /// A marker id written as text is not `MODEL:MARKER` (a rig file's marker lists).
+    #[error("`{text}` is not a marker id MODEL:MARKER (e.g. \"2:1\")")]
+    MarkerIdSyntax {
+        /// The text as written.
+        text: String,
+    },
     /// A decoder error of a kind this wrapper does not know (the crate may add kinds).
-    #[error("{message}: {detail}")]
+    #[error("{message}: {source}")]
     Other {
         /// The message being decoded or encoded.
         message: MessageKind,
-        /// The decoder's own one-line description.
-        detail: String,
+        /// The decoder's own error.
+        #[source]
+        source: natnet::Error,
     },
 }
 
@@ -266,7 +273,7 @@ impl NatNetError {
             },
             other => NatNetError::Other {
                 message,
-                detail: other.to_string(),
+                source: other,
             },
         }
     }

@@ -27,7 +27,7 @@ use std::net::{Ipv4Addr, SocketAddr};
 use serde::{Deserialize, Deserializer};
 
 use super::RigError;
-use crate::natnet::{BaseSource, MarkerId, MeasureConfig, PointSource};
+use crate::natnet::{BaseSource, MarkerId, MeasureConfig, NatNetError, PointSource};
 
 /// The box's watchdog period, s (`docs/valvebox.md`): the plant must send a command more
 /// often than this, whatever it waits for in between.
@@ -208,11 +208,14 @@ fn p_max() -> f64 {
 /// ```
 /// use softctl_hw::natnet::MarkerId;
 /// use softctl_hw::rig::parse_marker_id;
-/// assert_eq!(parse_marker_id("2:3"), Ok(MarkerId::new(2, 3)));
-/// assert!(parse_marker_id("2-3").is_err());
+/// assert_eq!(parse_marker_id("2:3").unwrap(), MarkerId::new(2, 3));
+/// let e = parse_marker_id("2-3").unwrap_err();
+/// assert_eq!(e.to_string(), "`2-3` is not a marker id MODEL:MARKER (e.g. \"2:1\")");
 /// ```
-pub fn parse_marker_id(s: &str) -> Result<MarkerId, String> {
-    let bad = || format!("`{s}` is not a marker id MODEL:MARKER (e.g. \"2:1\")");
+pub fn parse_marker_id(s: &str) -> Result<MarkerId, NatNetError> {
+    let bad = || NatNetError::MarkerIdSyntax {
+        text: s.to_string(),
+    };
     let (m, k) = s.split_once(':').ok_or_else(bad)?;
     let model = m.trim().parse::<i16>().map_err(|_| bad())?;
     let marker = k.trim().parse::<u16>().map_err(|_| bad())?;

@@ -37,6 +37,15 @@ pub enum RigError {
         /// What is wrong.
         reason: String,
     },
+    /// The rig file's `[natnet]` markers make no measurement.
+    #[error("{file}: natnet: {source}")]
+    Measure {
+        /// The rig file (as given).
+        file: String,
+        /// Why the measurement cannot be built.
+        #[source]
+        source: NatNetError,
+    },
     /// A configured marker or rigid body is not in Motive's stream.
     #[error(
         "{file}: {field}: {what} {id} is not in Motive's model definitions ({known}) nor in the {frames} frames received"

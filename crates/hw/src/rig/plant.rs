@@ -138,11 +138,11 @@ impl RigPlant {
     /// in errors (`rig.toml`).
     pub fn open(config: &RigConfig, file: &str) -> Result<RigPlant, RigError> {
         config.validate(file)?;
-        let measurer = Measurer::new(config.measure_config()).map_err(|e| RigError::Config {
-            file: file.to_string(),
-            field: "natnet".into(),
-            reason: e.to_string(),
-        })?;
+        let measurer =
+            Measurer::new(config.measure_config()).map_err(|source| RigError::Measure {
+                file: file.to_string(),
+                source,
+            })?;
         // 1. the valve box
         let addr = config.valvebox.address;
         let mut link = ValveLink::connect(
