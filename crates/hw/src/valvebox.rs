@@ -1,7 +1,7 @@
 //! The valve-box link: the binary UDP protocol between the controller and the box that
-//! drives the three proportional valves of the actuator (issue 7, item 2), and
-//! [`ValveLink`], the controller's side of it. `docs/valvebox.md` is the same protocol
-//! written for the firmware side, with what the box must do.
+//! drives the three proportional valves of the actuator, and [`ValveLink`], the
+//! controller's side of it. `docs/valvebox.md` is the same protocol written for the firmware
+//! side, with what the box must do.
 //!
 //! One datagram each way per control step, little-endian, fixed length, CRC-32 last:
 //!

@@ -1,6 +1,6 @@
 //! A real rig as a [`softctl_core::Plant`]: OptiTrack motion capture (NatNet) as the
 //! source, the valve box (`docs/valvebox.md`) as the sink, on the mocap clock
-//! (issue 7, item 3; `docs/rig.md`).
+//! (`docs/rig.md`).
 //!
 //! | module | what |
 //! |---|---|
