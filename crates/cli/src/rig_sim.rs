@@ -16,10 +16,11 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use softctl_hw::natnet::{MulticastConfig, Version};
-use softctl_hw::rig_sim::{Received, RigSim, RigSimConfig, SetpointLog};
-use softctl_hw::valvebox::Mode;
-use softctl_hw::valvebox_sim::{BoxConfig, Faults};
+use softctl_emu::natnet_server::MulticastConfig;
+use softctl_emu::rig::{Received, RigSim, RigSimConfig, SetpointLog};
+use softctl_emu::valvebox::{BoxConfig, Faults};
+use softctl_hw::natnet::Version;
+use softctl_hw::valvebox::CommandMode;
 use softctl_sim::Simulator;
 
 use crate::plant_spec::{self, PlantArgs};
@@ -127,11 +128,11 @@ fn log_line(r: &Received) -> String {
     match &r.command {
         Ok(c) => {
             let mode = match c.mode {
-                Mode::Disarm => "DISARM",
-                Mode::Arm => "ARM",
-                Mode::Vent => "VENT",
-                Mode::Reset => "RESET",
-                Mode::Query => "QUERY",
+                CommandMode::Disarm => "DISARM",
+                CommandMode::Arm => "ARM",
+                CommandMode::Vent => "VENT",
+                CommandMode::Reset => "RESET",
+                CommandMode::Query => "QUERY",
             };
             let [p1, p2, p3] = c.setpoints;
             format!(

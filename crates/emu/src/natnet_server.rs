@@ -29,8 +29,13 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::message::{self, MessageKind};
-use super::{Decoder, EchoResponse, Frame, Message, ModelDef, NatNetError, ServerInfo, Version};
+use softctl_hw::natnet::message::{self, MessageKind};
+use softctl_hw::natnet::{
+    DATA_PORT, Decoder, EchoResponse, Frame, MULTICAST_GROUP, Message, ModelDef, ServerInfo,
+    Version,
+};
+
+use crate::Error;
 use crate::inbox::Inbox;
 
 /// Longest the server loop sleeps between checks of the stop flag.
@@ -55,8 +60,8 @@ pub struct MulticastConfig {
 impl Default for MulticastConfig {
     fn default() -> Self {
         MulticastConfig {
-            group: super::MULTICAST_GROUP,
-            port: super::DATA_PORT,
+            group: MULTICAST_GROUP,
+            port: DATA_PORT,
             interface: Ipv4Addr::LOCALHOST,
             ttl: 0,
         }
@@ -102,29 +107,29 @@ impl Default for TestServerConfig {
 
 impl TestServerConfig {
     /// Checks the configuration (called by [`TestServer::start`]).
-    pub fn validate(&self) -> Result<(), NatNetError> {
+    pub fn validate(&self) -> Result<(), Error> {
         self.server_info.natnet_version.check_supported()?;
         if !(self.frame_rate.is_finite() && self.frame_rate > 0.0 && self.frame_rate <= 10_000.0) {
-            return Err(NatNetError::Config {
+            return Err(Error::NatNetConfig {
                 field: "frame_rate",
                 reason: "must be in (0, 10000] Hz",
             });
         }
         if self.client_timeout.is_zero() {
-            return Err(NatNetError::Config {
+            return Err(Error::NatNetConfig {
                 field: "client_timeout",
                 reason: "must be positive",
             });
         }
         if let Some(m) = &self.multicast {
             if !m.group.is_multicast() {
-                return Err(NatNetError::Config {
+                return Err(Error::NatNetConfig {
                     field: "multicast.group",
                     reason: "is not a multicast address (224.0.0.0/4)",
                 });
             }
             if m.port == 0 {
-                return Err(NatNetError::Config {
+                return Err(Error::NatNetConfig {
                     field: "multicast.port",
                     reason: "must not be 0",
                 });
@@ -172,7 +177,8 @@ impl TestServer {
     /// version; `None` sends nothing that tick (a dropped frame).
     ///
     /// ```
-    /// use softctl_hw::natnet::{ClientConfig, Frame, NatNetClient, TestServer, TestServerConfig};
+    /// use softctl_emu::natnet_server::{TestServer, TestServerConfig};
+    /// use softctl_hw::natnet::{ClientConfig, Frame, NatNetClient};
     /// let server = TestServer::start(TestServerConfig::default(), |k| {
     ///     Some(Frame { frame_number: k as i32, ..Frame::default() })
     /// })?;
@@ -182,9 +188,9 @@ impl TestServer {
     /// })?;
     /// let f = client.next_frame()?;
     /// assert!(f.frame_number >= 0);
-    /// # Ok::<(), softctl_hw::natnet::NatNetError>(())
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
     /// ```
-    pub fn start<F>(config: TestServerConfig, mut frames: F) -> Result<TestServer, NatNetError>
+    pub fn start<F>(config: TestServerConfig, mut frames: F) -> Result<TestServer, Error>
     where
         F: FnMut(u64) -> Option<Frame> + Send + 'static,
     {
@@ -198,10 +204,7 @@ impl TestServer {
     }
 
     /// Starts a server that sends the raw datagrams `datagrams(k)` at tick `k`.
-    pub fn start_raw<F>(
-        mut config: TestServerConfig,
-        datagrams: F,
-    ) -> Result<TestServer, NatNetError>
+    pub fn start_raw<F>(mut config: TestServerConfig, datagrams: F) -> Result<TestServer, Error>
     where
         F: FnMut(u64) -> Vec<Vec<u8>> + Send + 'static,
     {
@@ -213,10 +216,10 @@ impl TestServer {
         }
         let version = config.server_info.natnet_version;
         let command = UdpSocket::bind(SocketAddrV4::new(config.bind, config.command_port))
-            .map_err(NatNetError::io("bind test server command socket"))?;
+            .map_err(io_error("bind test server command socket"))?;
         let command_addr = command
             .local_addr()
-            .map_err(NatNetError::io("test server command address"))?;
+            .map_err(io_error("test server command address"))?;
         let data = match &config.multicast {
             Some(m) => Some(multicast_sender(config.bind, m)?),
             None => None,
@@ -246,7 +249,7 @@ impl TestServer {
             std::thread::Builder::new()
                 .name("natnet-testserver".to_string())
                 .spawn(move || state.run(&stop, &stats))
-                .map_err(NatNetError::io("spawn test server thread"))?
+                .map_err(io_error("spawn test server thread"))?
         };
         Ok(TestServer {
             command_addr,
@@ -437,18 +440,23 @@ impl ServerLoop {
     }
 }
 
+/// Wraps an I/O error with the operation that failed.
+fn io_error(op: &'static str) -> impl FnOnce(std::io::Error) -> Error {
+    move |source| Error::NatNetIo { op, source }
+}
+
 /// A sending socket for `m`, leaving by its interface with its TTL.
-fn multicast_sender(bind: Ipv4Addr, m: &MulticastConfig) -> Result<UdpSocket, NatNetError> {
+fn multicast_sender(bind: Ipv4Addr, m: &MulticastConfig) -> Result<UdpSocket, Error> {
     use socket2::{Domain, Protocol, Socket, Type};
     let s = Socket::new(Domain::IPV4, Type::DGRAM, Some(Protocol::UDP))
-        .map_err(NatNetError::io("create test server data socket"))?;
+        .map_err(io_error("create test server data socket"))?;
     s.set_multicast_if_v4(&m.interface)
-        .map_err(NatNetError::io("set multicast interface"))?;
+        .map_err(io_error("set multicast interface"))?;
     s.set_multicast_ttl_v4(m.ttl)
-        .map_err(NatNetError::io("set multicast TTL"))?;
+        .map_err(io_error("set multicast TTL"))?;
     s.set_multicast_loop_v4(true)
-        .map_err(NatNetError::io("set multicast loop"))?;
+        .map_err(io_error("set multicast loop"))?;
     s.bind(&SocketAddr::V4(SocketAddrV4::new(bind, 0)).into())
-        .map_err(NatNetError::io("bind test server data socket"))?;
+        .map_err(io_error("bind test server data socket"))?;
     Ok(s.into())
 }

@@ -20,7 +20,6 @@
 //! exhaust while the chamber is above atmosphere; a real box opens the exhaust fully.
 
 use std::fmt;
-use std::io;
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -31,11 +30,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use softctl_sim::Simulator;
 
-use crate::inbox::Inbox;
-use crate::valvebox::{
-    BoxState, Command, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, Mode, P_MAX_KPA, SeqVerdict,
-    SequenceFilter, Status, WATCHDOG_US, WireError, f32_at_most,
+use softctl_hw::valvebox::{
+    BoxState, Command, CommandMode, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, P_MAX_KPA,
+    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, f32_at_most,
 };
+
+use crate::Error;
+use crate::inbox::Inbox;
 
 /// Inner-loop period of the simulator, µs.
 pub const TICK_US: u64 = 1000;
@@ -82,44 +83,32 @@ impl Default for BoxConfig {
     }
 }
 
-/// A [`BoxConfig`] or [`Faults`] setting out of range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("valve-box emulator: `{field}` is {value}, {reason}")]
-pub struct ConfigError {
-    /// The field.
-    pub field: &'static str,
-    /// Its value.
-    pub value: f64,
-    /// What it must be.
-    pub reason: &'static str,
-}
-
 impl BoxConfig {
     /// Checks every field.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         if !(self.p_max.is_finite() && self.p_max > 0.0 && self.p_max <= P_MAX_KPA) {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "p_max",
                 value: self.p_max,
                 reason: "must be in (0, 241] kPa",
             });
         }
         if self.watchdog_us < TICK_US {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "watchdog_us",
                 value: self.watchdog_us as f64,
                 reason: "must be at least one inner step (1000 µs)",
             });
         }
         if !(self.overpressure_margin.is_finite() && self.overpressure_margin >= 0.0) {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "overpressure_margin",
                 value: self.overpressure_margin,
                 reason: "must be zero or positive",
             });
         }
         if self.max_step_us < TICK_US {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "max_step_us",
                 value: self.max_step_us as f64,
                 reason: "must be at least one inner step (1000 µs)",
@@ -132,15 +121,15 @@ impl BoxConfig {
 /// The emulated valve box: the firmware's rules of `docs/valvebox.md` over the simulator.
 ///
 /// ```
-/// use softctl_hw::valvebox::{BoxState, Command, Mode};
-/// use softctl_hw::valvebox_sim::{BoxConfig, Clocking, ValveBoxSim};
+/// use softctl_hw::valvebox::{BoxState, Command, CommandMode};
+/// use softctl_emu::valvebox::{BoxConfig, Clocking, ValveBoxSim};
 /// use softctl_sim::{SimParams, Simulator};
 /// let sim = Simulator::new(SimParams::default(), 0).unwrap();
 /// let config = BoxConfig { clocking: Clocking::Stepped, ..BoxConfig::default() };
 /// let mut vb = ValveBoxSim::new(sim, config).unwrap();
 /// let mut status = None;
 /// for k in 0..100u32 {
-///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: Mode::Arm, setpoints: [120.0, 0.0, 0.0] };
+///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 0.0] };
 ///     status = Some(vb.handle(&c.encode().unwrap()).unwrap());
 /// }
 /// let s = status.unwrap();
@@ -174,7 +163,7 @@ pub struct ValveBoxSim {
 impl ValveBoxSim {
     /// A box around `sim` (the simulator's state at hand-over is the box's boot), IDLE and
     /// vented.
-    pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, ConfigError> {
+    pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, Error> {
         config.validate()?;
         Ok(ValveBoxSim {
             sim,
@@ -303,7 +292,8 @@ impl ValveBoxSim {
     }
 
     /// Handles one datagram at the box's current time and returns the status to send back;
-    /// an invalid datagram (any [`WireError`]) changes nothing and gets no answer.
+    /// an invalid datagram ([`Error::Wire`], any [`WireError`](softctl_hw::valvebox::WireError))
+    /// changes nothing and gets no answer.
     ///
     /// The rules of `docs/valvebox.md`: QUERY only reports. VENT is applied whatever its
     /// sequence number (venting can only make the box safer, and a controller whose
@@ -314,16 +304,16 @@ impl ValveBoxSim {
     /// is applied only if its sequence number is newer than the last applied one; otherwise
     /// the status says STALE. An applied command feeds the watchdog; while a watchdog trip
     /// or a fault is latched, only RESET changes the state.
-    pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, WireError> {
+    pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, Error> {
         let cmd = Command::decode(datagram)?;
         let stale = match cmd.mode {
-            Mode::Query => false,
-            Mode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
+            CommandMode::Query => false,
+            CommandMode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
                 self.vent_out_of_sequence();
                 false
             }
             // not a duplicate: a copy of an old RESET must not clear a later latch
-            Mode::Reset
+            CommandMode::Reset
                 if self.state != BoxState::Armed
                     && self.seq.judge(cmd.seq) != SeqVerdict::Duplicate =>
             {
@@ -369,8 +359,8 @@ impl ValveBoxSim {
         }
         self.last_applied_us = self.time_us();
         match cmd.mode {
-            Mode::Query => {}
-            Mode::Reset => {
+            CommandMode::Query => {}
+            CommandMode::Reset => {
                 self.watchdog_latched = false;
                 self.release();
                 match self.detect_fault() {
@@ -385,15 +375,15 @@ impl ValveBoxSim {
                 }
             }
             _ if self.watchdog_latched || self.state == BoxState::Fault => {}
-            Mode::Disarm => {
+            CommandMode::Disarm => {
                 self.state = BoxState::Idle;
                 self.release();
             }
-            Mode::Vent => {
+            CommandMode::Vent => {
                 self.state = BoxState::Vented;
                 self.release();
             }
-            Mode::Arm => {
+            CommandMode::Arm => {
                 // the box's own limit, whatever the controller believes; as an f32 at or
                 // below it, so that the reported `applied` never exceeds it
                 let p_max = f64::from(f32_at_most(self.config.p_max));
@@ -468,7 +458,7 @@ pub struct Faults {
 
 impl Faults {
     /// Checks that each fraction is in [0, 1].
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         for (field, value) in [
             ("drop", self.drop),
             ("corrupt", self.corrupt),
@@ -476,7 +466,7 @@ impl Faults {
             ("reorder", self.reorder),
         ] {
             if !(0.0..=1.0).contains(&value) {
-                return Err(ConfigError {
+                return Err(Error::Config {
                     field,
                     value,
                     reason: "must be a fraction in [0, 1]",
@@ -514,7 +504,7 @@ pub struct FaultInjector {
 
 impl FaultInjector {
     /// An injector; fails if a fraction is out of [0, 1].
-    pub fn new(faults: Faults) -> Result<Self, ConfigError> {
+    pub fn new(faults: Faults) -> Result<Self, Error> {
         faults.validate()?;
         Ok(FaultInjector {
             rng: ChaCha8Rng::seed_from_u64(faults.seed),
@@ -589,7 +579,7 @@ impl FaultInjector {
 pub struct ServerSummary {
     /// Datagrams received.
     pub received: u64,
-    /// Datagrams refused (any [`WireError`]), not answered.
+    /// Datagrams refused (any [`WireError`](softctl_hw::valvebox::WireError)), not answered.
     pub invalid: u64,
     /// Statuses produced (before fault injection).
     pub answered: u64,
@@ -631,7 +621,7 @@ pub trait Observer: Send + fmt::Debug {
 /// use std::time::Duration;
 /// use softctl_core::PressureCommand;
 /// use softctl_hw::valvebox::{LinkConfig, ValveLink};
-/// use softctl_hw::valvebox_sim::{BoxConfig, Faults, ValveBoxServer, ValveBoxSim};
+/// use softctl_emu::valvebox::{BoxConfig, Faults, ValveBoxServer, ValveBoxSim};
 /// use softctl_sim::{SimParams, Simulator};
 /// let vb = ValveBoxSim::new(Simulator::new(SimParams::default(), 0)?, BoxConfig::default())?;
 /// let server = ValveBoxServer::bind("127.0.0.1:0".parse()?, vb, Faults::default())?.spawn()?;
@@ -654,9 +644,8 @@ pub struct ValveBoxServer {
 
 impl ValveBoxServer {
     /// Binds `addr` (port 0: an ephemeral port, see [`ValveBoxServer::local_addr`]).
-    pub fn bind(addr: SocketAddr, valvebox: ValveBoxSim, faults: Faults) -> io::Result<Self> {
-        let faults = FaultInjector::new(faults)
-            .map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e))?;
+    pub fn bind(addr: SocketAddr, valvebox: ValveBoxSim, faults: Faults) -> Result<Self, Error> {
+        let faults = FaultInjector::new(faults)?;
         Ok(ValveBoxServer {
             socket: UdpSocket::bind(addr)?,
             valvebox,
@@ -673,8 +662,8 @@ impl ValveBoxServer {
     }
 
     /// The bound address.
-    pub fn local_addr(&self) -> io::Result<SocketAddr> {
-        self.socket.local_addr()
+    pub fn local_addr(&self) -> Result<SocketAddr, Error> {
+        Ok(self.socket.local_addr()?)
     }
 
     /// The box.
@@ -689,7 +678,7 @@ impl ValveBoxServer {
         &mut self,
         stop: &AtomicBool,
         duration: Option<Duration>,
-    ) -> io::Result<ServerSummary> {
+    ) -> Result<ServerSummary, Error> {
         let start = Instant::now();
         let t0 = self.valvebox.time_us();
         let real_time = self.valvebox.config.clocking == Clocking::RealTime;
@@ -772,7 +761,7 @@ impl ValveBoxServer {
     }
 
     /// Runs the server on its own thread until [`ServerThread::stop`] or drop.
-    pub fn spawn(mut self) -> io::Result<ServerThread> {
+    pub fn spawn(mut self) -> Result<ServerThread, Error> {
         let addr = self.local_addr()?;
         let stop = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&stop);
@@ -795,7 +784,7 @@ impl ValveBoxServer {
 pub struct ServerThread {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,
-    handle: Option<JoinHandle<io::Result<(ServerSummary, ValveBoxSim)>>>,
+    handle: Option<JoinHandle<Result<(ServerSummary, ValveBoxSim), Error>>>,
 }
 
 impl ServerThread {
@@ -805,12 +794,12 @@ impl ServerThread {
     }
 
     /// Stops the server and returns its summary and the box as it ended.
-    pub fn stop(mut self) -> io::Result<(ServerSummary, ValveBoxSim)> {
+    pub fn stop(mut self) -> Result<(ServerSummary, ValveBoxSim), Error> {
         self.stop.store(true, Ordering::SeqCst);
         match self.handle.take().map(JoinHandle::join) {
             Some(Ok(result)) => result,
-            Some(Err(_)) => Err(io::Error::other("the valve-box server thread panicked")),
-            None => Err(io::Error::other("the valve-box server was already stopped")),
+            Some(Err(_)) => Err(Error::ValveBoxPanicked),
+            None => Err(Error::ValveBoxStopped),
         }
     }
 }
@@ -828,6 +817,7 @@ impl Drop for ServerThread {
 #[allow(clippy::float_cmp)] // set-points the box copies exactly
 mod tests {
     use super::*;
+    use softctl_hw::valvebox::WireError;
     use softctl_sim::SimParams;
 
     fn stepped() -> ValveBoxSim {
@@ -839,7 +829,7 @@ mod tests {
         ValveBoxSim::new(sim, config).unwrap()
     }
 
-    fn cmd(seq: u32, t_ms: u64, mode: Mode, p: [f32; 3]) -> Vec<u8> {
+    fn cmd(seq: u32, t_ms: u64, mode: CommandMode, p: [f32; 3]) -> Vec<u8> {
         Command {
             seq,
             timestamp_us: t_ms * 1000,
@@ -855,7 +845,9 @@ mod tests {
     fn boots_idle_and_arms() {
         let mut vb = stepped();
         assert_eq!(vb.state(), BoxState::Idle);
-        let s = vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(0, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
         assert_eq!(s.applied, [50.0, 0.0, 0.0]);
         assert_eq!(s.echo, 0);
@@ -865,15 +857,20 @@ mod tests {
     #[test]
     fn stale_commands_change_nothing() {
         let mut vb = stepped();
-        vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-        let s = vb.handle(&cmd(9, 1, Mode::Arm, [90.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(10, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
+        let s = vb
+            .handle(&cmd(9, 1, CommandMode::Arm, [90.0, 0.0, 0.0]))
+            .unwrap();
         assert!(s.stale);
         assert_eq!((s.state, s.applied), (BoxState::Armed, [50.0, 0.0, 0.0]));
-        let s = vb.handle(&cmd(10, 2, Mode::Disarm, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(10, 2, CommandMode::Disarm, [0.0; 3]))
+            .unwrap();
         assert!(s.stale);
         assert_eq!(s.state, BoxState::Armed);
         assert_eq!(vb.time_us(), 0, "stale commands do not advance the clock");
-        let s = vb.handle(&cmd(11, 3, Mode::Vent, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(11, 3, CommandMode::Vent, [0.0; 3])).unwrap();
         assert!(!s.stale);
         assert_eq!(s.state, BoxState::Vented);
         assert_eq!(s.box_time_us, 3000);
@@ -883,28 +880,36 @@ mod tests {
     fn a_vent_is_applied_whatever_its_sequence_number() {
         for old in [9, 10, 10 + (1 << 31)] {
             let mut vb = stepped();
-            vb.handle(&cmd(10, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-            let s = vb.handle(&cmd(old, 1, Mode::Vent, [0.0; 3])).unwrap();
+            vb.handle(&cmd(10, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+                .unwrap();
+            let s = vb
+                .handle(&cmd(old, 1, CommandMode::Vent, [0.0; 3]))
+                .unwrap();
             assert!(!s.stale, "seq {old}");
             assert_eq!((s.state, s.applied), (BoxState::Vented, [0.0; 3]));
             assert_eq!(vb.time_us(), 0, "an old vent does not advance the clock");
             // the numbering is unchanged: 10 is still a duplicate, 11 is new
             assert!(
-                vb.handle(&cmd(10, 2, Mode::Arm, [50.0, 0.0, 0.0]))
+                vb.handle(&cmd(10, 2, CommandMode::Arm, [50.0, 0.0, 0.0]))
                     .unwrap()
                     .stale
             );
-            let s = vb.handle(&cmd(11, 3, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
+            let s = vb
+                .handle(&cmd(11, 3, CommandMode::Arm, [50.0, 0.0, 0.0]))
+                .unwrap();
             assert_eq!((s.stale, s.state), (false, BoxState::Armed));
             assert_eq!(s.box_time_us, 3000);
         }
         // latched: an old vent changes nothing (the box is vented already)
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [50.0, 0.0, 0.0])).unwrap();
-        vb.handle(&cmd(1, 300, Mode::Arm, [50.0, 0.0, 0.0]))
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [50.0, 0.0, 0.0]))
+            .unwrap();
+        vb.handle(&cmd(1, 300, CommandMode::Arm, [50.0, 0.0, 0.0]))
             .unwrap();
         assert!(vb.watchdog_latched());
-        let s = vb.handle(&cmd(0, 301, Mode::Vent, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(0, 301, CommandMode::Vent, [0.0; 3]))
+            .unwrap();
         assert_eq!((s.state, s.watchdog), (BoxState::Vented, true));
     }
 
@@ -918,7 +923,7 @@ mod tests {
         };
         let mut vb = ValveBoxSim::new(sim, config).unwrap();
         let s = vb
-            .handle(&cmd(0, 0, Mode::Arm, [150.0, 20.0, 0.0]))
+            .handle(&cmd(0, 0, CommandMode::Arm, [150.0, 20.0, 0.0]))
             .unwrap();
         assert!(s.clamped);
         assert_eq!(s.applied, [100.0, 20.0, 0.0]);
@@ -927,15 +932,16 @@ mod tests {
     #[test]
     fn watchdog_trips_in_stepped_time_and_latches() {
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [120.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [120.0, 0.0, 0.0]))
+            .unwrap();
         // 199 ms later: still armed
         let s = vb
-            .handle(&cmd(1, 199, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(1, 199, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Armed);
         // 250 ms gap: tripped at 399 ms, before this command
         let s = vb
-            .handle(&cmd(2, 449, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(2, 449, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Vented);
         assert!(s.watchdog);
@@ -943,14 +949,16 @@ mod tests {
         assert_eq!(vb.watchdog_trips(), 1);
         // ARM is refused until RESET
         let s = vb
-            .handle(&cmd(3, 460, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(3, 460, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Vented);
-        let s = vb.handle(&cmd(4, 470, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb
+            .handle(&cmd(4, 470, CommandMode::Reset, [0.0; 3]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Idle);
         assert!(!s.watchdog);
         let s = vb
-            .handle(&cmd(5, 480, Mode::Arm, [120.0, 0.0, 0.0]))
+            .handle(&cmd(5, 480, CommandMode::Arm, [120.0, 0.0, 0.0]))
             .unwrap();
         assert_eq!(s.state, BoxState::Armed);
     }
@@ -958,27 +966,31 @@ mod tests {
     #[test]
     fn reset_restarts_the_sequence_when_not_armed_only() {
         let mut vb = stepped();
-        vb.handle(&cmd(1000, 0, Mode::Arm, [10.0, 0.0, 0.0]))
+        vb.handle(&cmd(1000, 0, CommandMode::Arm, [10.0, 0.0, 0.0]))
             .unwrap();
         // a stale reset while armed is refused
-        let s = vb.handle(&cmd(3, 1, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(3, 1, CommandMode::Reset, [0.0; 3])).unwrap();
         assert!(s.stale);
         assert_eq!(s.state, BoxState::Armed);
-        vb.handle(&cmd(1001, 2, Mode::Disarm, [0.0; 3])).unwrap();
+        vb.handle(&cmd(1001, 2, CommandMode::Disarm, [0.0; 3]))
+            .unwrap();
         // a new session from 0
-        let s = vb.handle(&cmd(0, 3, Mode::Reset, [0.0; 3])).unwrap();
+        let s = vb.handle(&cmd(0, 3, CommandMode::Reset, [0.0; 3])).unwrap();
         assert!(!s.stale);
-        let s = vb.handle(&cmd(1, 4, Mode::Arm, [10.0, 0.0, 0.0])).unwrap();
+        let s = vb
+            .handle(&cmd(1, 4, CommandMode::Arm, [10.0, 0.0, 0.0]))
+            .unwrap();
         assert_eq!(s.state, BoxState::Armed);
     }
 
     #[test]
     fn queries_do_not_feed_the_watchdog() {
         let mut vb = stepped();
-        vb.handle(&cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0])).unwrap();
+        vb.handle(&cmd(0, 0, CommandMode::Arm, [60.0, 0.0, 0.0]))
+            .unwrap();
         for t in 1..=250 {
             vb.advance_to(t * 1000);
-            let s = vb.handle(&cmd(0, t, Mode::Query, [0.0; 3])).unwrap();
+            let s = vb.handle(&cmd(0, t, CommandMode::Query, [0.0; 3])).unwrap();
             assert_eq!(s.state == BoxState::Armed, t < 200, "t = {t} ms");
         }
     }
@@ -986,9 +998,12 @@ mod tests {
     #[test]
     fn invalid_datagrams_are_not_answered() {
         let mut vb = stepped();
-        let mut b = cmd(0, 0, Mode::Arm, [60.0, 0.0, 0.0]);
+        let mut b = cmd(0, 0, CommandMode::Arm, [60.0, 0.0, 0.0]);
         b[20] ^= 1;
-        assert!(matches!(vb.handle(&b), Err(WireError::Crc { .. })));
+        assert!(matches!(
+            vb.handle(&b),
+            Err(Error::Wire(WireError::Crc { .. }))
+        ));
         assert_eq!(vb.state(), BoxState::Idle);
     }
 

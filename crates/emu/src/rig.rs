@@ -39,15 +39,17 @@ use std::sync::{Arc, Mutex, PoisonError};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use softctl_sim::{MarkerFrame, Simulator};
 
-use crate::natnet::{
+use softctl_hw::natnet::{
     DataSet, Frame, FrameTiming, LabeledMarker, MarkerId, MarkerSet, MarkerSetDef, ModelDef,
-    MulticastConfig, NatNetError, RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, TestServer,
-    TestServerConfig, TestServerStats, Version,
+    RigidBody, RigidBodyDef, RigidBodyMarker, ServerInfo, Version,
 };
-use crate::rig::{RigConfig, TransportKind};
-use crate::valvebox::{Command, Mode, Status, WireError};
-use crate::valvebox_sim::{
-    BoxConfig, ConfigError, FaultInjector, Faults, Injected, Observer, ServerSummary, ServerThread,
+use softctl_hw::rig::{RigConfig, TransportKind};
+use softctl_hw::valvebox::{Command, CommandMode, Status, WireError};
+
+use crate::Error;
+use crate::natnet_server::{MulticastConfig, TestServer, TestServerConfig, TestServerStats};
+use crate::valvebox::{
+    BoxConfig, FaultInjector, Faults, Injected, Observer, ServerSummary, ServerThread,
     ValveBoxServer, ValveBoxSim,
 };
 
@@ -150,35 +152,21 @@ impl Default for RigSimConfig {
     }
 }
 
-/// Why the emulator could not start.
-#[derive(Debug, thiserror::Error)]
-pub enum RigSimError {
-    /// A setting is out of range.
-    #[error("{0}")]
-    Config(#[from] ConfigError),
-    /// The NatNet server failed.
-    #[error("rig emulator, NatNet end: {0}")]
-    NatNet(#[from] NatNetError),
-    /// The valve-box socket failed.
-    #[error("rig emulator, valve-box end: {0}")]
-    Io(#[from] std::io::Error),
-}
-
 impl RigSimConfig {
     /// Checks the settings (called by [`RigSim::start`]).
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), Error> {
         self.valvebox.validate()?;
         self.box_faults.validate()?;
         self.mocap_faults.validate()?;
         if self.mocap_faults.corrupt > 0.0 {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "mocap_faults.corrupt",
                 value: self.mocap_faults.corrupt,
                 reason: "is not emulated: NatNet has no checksum (use the box's corrupt)",
             });
         }
         if let Some(n) = self.mocap_faults.stop_answering_after {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "mocap_faults.stop_answering_after",
                 value: n as f64,
                 reason: "is not a stream fault: use freeze_after",
@@ -187,7 +175,7 @@ impl RigSimConfig {
         if let Some(t) = self.freeze_after
             && !(t.is_finite() && t >= 0.0)
         {
-            return Err(ConfigError {
+            return Err(Error::Config {
                 field: "freeze_after",
                 value: t,
                 reason: "must be zero or positive seconds",
@@ -380,7 +368,7 @@ impl Observer for RigObserver {
     fn received(&mut self, datagram: &[u8], valvebox: &ValveBoxSim, status: Option<&Status>) {
         if let Some(log) = self.log.as_mut() {
             let command = Command::decode(datagram);
-            let applied = matches!(&command, Ok(c) if c.mode == Mode::Arm)
+            let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm)
                 && status.is_some_and(Status::is_applying);
             log(&Received {
                 box_time_us: valvebox.time_us(),
@@ -428,7 +416,7 @@ impl RigSim {
     /// given, sees every datagram the box receives.
     ///
     /// ```
-    /// use softctl_hw::rig_sim::{RigSim, RigSimConfig};
+    /// use softctl_emu::rig::{RigSim, RigSimConfig};
     /// use softctl_sim::{SimParams, Simulator};
     /// let sim = Simulator::new(SimParams::default(), 0)?;
     /// let rig = RigSim::start(sim, RigSimConfig::default(), None)?;
@@ -441,12 +429,12 @@ impl RigSim {
         sim: Simulator,
         config: RigSimConfig,
         log: Option<SetpointLog>,
-    ) -> Result<RigSim, RigSimError> {
+    ) -> Result<RigSim, Error> {
         config.validate()?;
         let r_marker = sim.params().mocap.r_marker * 1e3;
         let frame_period = sim.camera_period();
         let mut server_info = ServerInfo::new("softctl rig-sim", config.natnet_version);
-        server_info.application_version = crate::natnet::Version::new(3, 1, 0, 0);
+        server_info.application_version = Version::new(3, 1, 0, 0);
         let clock_hz = server_info.high_res_clock_frequency;
         let (tx, rx): (Sender<Vec<u8>>, Receiver<Vec<u8>>) = mpsc::channel();
         let mut injector = FaultInjector::new(config.mocap_faults.clone())?;
@@ -471,7 +459,8 @@ impl RigSim {
                     *injected.lock().unwrap_or_else(PoisonError::into_inner) = injector.injected();
                     out
                 },
-            )?
+            )
+            .map_err(|e| Error::RigNatNet(Box::new(e)))?
         };
         let counts = Arc::new(Counts::default());
         let observer = RigObserver {
@@ -486,9 +475,9 @@ impl RigSim {
         };
         let valvebox = ValveBoxSim::new(sim, config.valvebox.clone())?;
         let addr = SocketAddr::V4(SocketAddrV4::new(config.bind, config.valvebox_port));
-        let server = ValveBoxServer::bind(addr, valvebox, config.box_faults.clone())?
-            .with_observer(Box::new(observer))
-            .spawn()?;
+        let server = ValveBoxServer::bind(addr, valvebox, config.box_faults.clone())
+            .and_then(|s| s.with_observer(Box::new(observer)).spawn())
+            .map_err(|e| Error::RigValveBox(Box::new(e)))?;
         Ok(RigSim {
             natnet_addr: natnet.command_addr(),
             valvebox_addr: server.addr(),
@@ -573,8 +562,8 @@ impl Drop for RigSim {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::natnet::{MeasureConfig, Measurer};
     use approx::assert_relative_eq;
+    use softctl_hw::natnet::{BaseSource, MeasureConfig, Measurer, PointSource};
     use softctl_sim::SimParams;
 
     fn ids(body: i16) -> [MarkerId; 3] {
@@ -596,8 +585,8 @@ mod tests {
         assert_relative_eq!(got, tip, epsilon = 2e-3);
         // the rigid bodies give the same tip (pivot = centroid) and a tracked base
         let bodies = MeasureConfig {
-            base: crate::natnet::BaseSource::RigidBody { id: BASE_BODY },
-            tip: crate::natnet::PointSource::RigidBody {
+            base: BaseSource::RigidBody { id: BASE_BODY },
+            tip: PointSource::RigidBody {
                 id: TIP_BODY,
                 offset: [0.0; 3],
             },
