@@ -75,7 +75,7 @@ pub const STATUS_MAGIC: [u8; 2] = *b"VS";
 pub const COMMAND_LEN: usize = 32;
 /// Length of a status datagram, bytes.
 pub const STATUS_LEN: usize = 52;
-/// Largest set-point the protocol carries, kPa gauge (DESIGN.md's 0-241 kPa, 0-35 psi). A box
+/// Largest set-point the protocol carries, kPa gauge (the 0-241 kPa, 0-35 psi, of docs/conventions.md). A box
 /// may be configured with a lower limit and clamps to it.
 pub const P_MAX_KPA: f64 = softctl_core::P_MAX_KPA;
 /// Lowest measured pressure a status may carry, kPa gauge: absolute vacuum.
