@@ -161,7 +161,7 @@ fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
         OfflineInverter::default(),
     )?;
     let steps = 3000;
-    let mut timed = crate::track::Timed::new(mpc, steps);
+    let mut timed = softctl_lab::track::Timed::new(mpc, steps);
     run_tracking(
         &mut sim,
         &mut timed,
@@ -177,8 +177,8 @@ fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
         "{} MPC periods fell back to the feedforward",
         timed.inner.stats.fallbacks
     );
-    let (median, max, _) = crate::track::median_max(&timed.step_ns);
-    let (cpu_median, cpu_max, _) = crate::track::median_max(&timed.step_cpu_ns);
+    let (median, max, _) = softctl_lab::track::median_max(&timed.step_ns);
+    let (cpu_median, cpu_max, _) = softctl_lab::track::median_max(&timed.step_cpu_ns);
     Ok(MpcTiming {
         median,
         max,

@@ -5,38 +5,20 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use softctl_lab::{
+    characterize, collect, identify, reproduce, robustness, stability, study, track, tune,
+};
 
 #[macro_use]
 mod out;
 
 mod access;
 mod bench;
-mod beyond;
-mod characterize;
-mod collect;
-mod gains;
-mod guided;
-mod identify;
-mod interactive;
-mod limits;
-mod model_io;
-mod paper;
-mod plant_spec;
-mod plot;
 mod progress;
-mod realtime;
-mod report;
-mod reproduce;
 mod rig_sim;
-mod robustness;
-mod runlog;
 mod serve;
 mod serve_plant;
 mod signals;
-mod stability;
-mod study;
-mod track;
-mod tune;
 mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -109,28 +91,34 @@ fn main() -> ExitCode {
         Command::ValveboxSim(_) | Command::RigSim(_) | Command::ServePlant(_)
     );
     let result = match cli.command {
-        Command::Collect(a) => collect::run(a),
+        Command::Collect(a) => {
+            let bars = progress::Bars { quiet: a.quiet };
+            collect::run(a, &bars)
+        }
         Command::Identify(a) => identify::run(a),
         Command::Track(a) => track::run_cli(a),
         Command::Inspect(a) => identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
-        Command::Stability(a) => stability::run(a),
+        Command::Stability(a) => stability::run(a, &progress::Bars::default()),
         Command::Tune(a) => tune::run(a),
-        Command::Robustness(a) => robustness::run(a),
-        Command::Reproduce(a) => reproduce::run(a),
+        Command::Robustness(a) => robustness::run(a, &progress::Bars::default()),
+        Command::Reproduce(a) => {
+            let bars = progress::Bars { quiet: a.quiet };
+            reproduce::run(a, &bars)
+        }
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
-        Command::Study(a) => study::run(a),
+        Command::Study(a) => study::run(a, &progress::Bars::default()),
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)
-    let result = result.and_then(|()| match signals::pending().filter(|_| !emulator) {
+    let result = result.and_then(|()| match softctl_lab::stop::pending().filter(|_| !emulator) {
         Some(reason) => Err(anyhow::anyhow!(
             "stopped by {}: {reason}",
-            signals::name(reason)
+            softctl_lab::stop::name(reason)
         )),
         None => Ok(()),
     });

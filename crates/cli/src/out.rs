@@ -34,13 +34,6 @@ macro_rules! outln {
     };
 }
 
-/// `print!` that returns `anyhow::Result<()>` instead of panicking ([`write`]).
-macro_rules! out {
-    ($($arg:tt)*) => {
-        $crate::out::write(&format!($($arg)*))
-    };
-}
-
 /// `eprintln!` that never panics ([`note`]).
 macro_rules! note {
     ($($arg:tt)*) => {

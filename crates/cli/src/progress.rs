@@ -1,35 +1,64 @@
-//! Progress bars for long work (indicatif), one style everywhere.
+//! The CLI's [`Observer`]: indicatif bars on stderr, one style everywhere (hidden when stderr
+//! is not a terminal, so logs and `--json` output stay clean), and the stage times of a
+//! multi-stage command as lines on stderr.
 
 use indicatif::{ProgressBar, ProgressStyle};
+use softctl_lab::observe::{Observer, Progress, Silent};
 
-/// A bar of `len` steps labelled `msg`, drawn on stderr (hidden when stderr is not a
-/// terminal, so logs and `--json` output stay clean).
-pub fn bar(len: u64, msg: &str) -> ProgressBar {
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}, {elapsed} elapsed, eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    bar.set_message(msg.to_string());
-    bar
+/// Bars on stderr, or nothing when `quiet`.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Bars {
+    /// Draw no bars (stage times are still printed).
+    pub quiet: bool,
 }
 
-/// The bar of one stage of a multi-stage command (`[2/6] identification [===> ] 1/3`),
-/// or a hidden bar when `quiet`. The stage's current item is shown with
-/// [`ProgressBar::set_message`], after the counts.
-pub fn stage(index: usize, total: usize, name: &str, len: u64, quiet: bool) -> ProgressBar {
-    if quiet {
-        return ProgressBar::hidden();
+/// One bar, cleared when dropped.
+#[derive(Debug)]
+struct Bar(ProgressBar);
+
+impl Drop for Bar {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
     }
-    let bar = ProgressBar::new(len);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} {elapsed}, eta {eta} {wide_msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("[{index}/{total}] {name}"));
-    bar
+}
+
+impl Progress for Bar {
+    fn set_length(&self, len: u64) {
+        self.0.set_length(len);
+    }
+    fn inc(&self, n: u64) {
+        self.0.inc(n);
+    }
+    fn set_position(&self, done: u64) {
+        self.0.set_position(done);
+    }
+    fn set_message(&self, msg: &str) {
+        self.0.set_message(msg.to_owned());
+    }
+}
+
+impl Observer for Bars {
+    fn begin(&self, label: &str, len: u64) -> Box<dyn Progress> {
+        if self.quiet {
+            return Box::new(Silent);
+        }
+        let bar = ProgressBar::new(len);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{prefix} [{bar:30}] {pos}/{len} {elapsed}, eta {eta} {wide_msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(label.to_owned());
+        Box::new(Bar(bar))
+    }
+
+    fn stage_done(&self, index: usize, total: usize, name: &str, seconds: f64) {
+        note!("[{index}/{total}] {name}: {seconds:.1} s");
+    }
+
+    fn note(&self, text: &str) {
+        note!("{text}");
+    }
 }

@@ -23,7 +23,7 @@ use softctl_hw::natnet::Version;
 use softctl_hw::valvebox::CommandMode;
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantArgs};
 
 /// Arguments of `softctl rig-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -249,8 +249,8 @@ pub fn run(args: Args) -> Result<()> {
     drop(stdout);
 
     // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
-    let _watch = crate::signals::Watch::new();
-    let stop = crate::signals::flag();
+    let _watch = softctl_lab::stop::Watch::new();
+    let stop = softctl_lab::stop::flag();
     let start = Instant::now();
     while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed() < d) {
         if die_after.is_some_and(|d| start.elapsed() >= d) {

@@ -2,7 +2,7 @@
 //!
 //! One self-contained page (`assets/live.html`, embedded, no external resources) and a
 //! WebSocket at `/ws` (schema: docs/live.md). The control loop runs on its own thread on the
-//! wall clock at 50 Hz ([`crate::realtime::Pacer`]): reference chain (virtual marker or a
+//! wall clock at 50 Hz ([`softctl_lab::realtime::Pacer`]): reference chain (virtual marker or a
 //! trajectory → obstacle blending → projection onto the workspace) → the paper's controller
 //! → the plant (`--plant sim` by default, or any `exec:` plant). The server never touches
 //! the loop's state: it sends commands over a channel and receives the latest state through
@@ -55,11 +55,11 @@ use softctl_core::runtime::closed_loop::{
 use softctl_core::{Plant, PlantInfo, PressureCommand};
 use tokio::sync::watch;
 
-use crate::model_io::read_model;
-use crate::plant_spec::{self, PlantArgs};
-use crate::realtime::Pacer;
-use crate::runlog::LogWriter;
-use crate::track::ObstacleDistanceArg;
+use softctl_lab::model_io::read_model;
+use softctl_lab::plant_spec::{self, PlantArgs};
+use softctl_lab::realtime::Pacer;
+use softctl_lab::runlog::LogWriter;
+use softctl_lab::track::ObstacleDistanceArg;
 
 /// The page, embedded in the binary.
 pub const PAGE: &str = include_str!("../assets/live.html");
@@ -106,7 +106,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "reference")]
     pub obstacle_distance: ObstacleDistanceArg,
     #[command(flatten)]
-    pub gains: crate::gains::GainArgs,
+    pub gains: softctl_lab::gains::GainArgs,
     /// Busy-wait before each deadline, µs.
     #[arg(long, default_value_t = 500)]
     pub spin_us: u64,
@@ -264,7 +264,7 @@ struct StateMessage {
     source: String,
     /// The safety trip that stopped control, until the next start.
     trip: Option<String>,
-    jitter: Option<crate::realtime::Jitter>,
+    jitter: Option<softctl_lab::realtime::Jitter>,
 }
 
 fn arr(v: &Vector3<f64>) -> [f64; 3] {
@@ -296,7 +296,7 @@ pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<Learn
     let staircase = Staircase::new(&config, dt).context("bad staircase")?;
     let mut sim = softctl_sim::Simulator::new(
         softctl_sim::SimParams::unit(unit),
-        crate::collect::noise_seed(seed),
+        softctl_lab::collect::noise_seed(seed),
     )?;
     let mut m = sim.info().initial;
     let mut samples = Vec::with_capacity(staircase.len());
@@ -320,7 +320,7 @@ pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<Learn
         plant: Some(format!("sim unit {unit}")),
         ..softctl_core::model::Provenance::in_memory(&data.name, data.samples.len(), &settings)
     };
-    let (_, model, _) = crate::identify::learn(&data, &settings, rest, provenance)
+    let (_, model, _) = softctl_lab::identify::learn(&data, &settings, rest, provenance)
         .context("cannot identify the start-up model")?;
     Ok(model)
 }
@@ -420,7 +420,7 @@ fn control_thread(c: ControlContext) -> End {
             return End::Fault(e.to_string());
         }
     };
-    let policy = crate::realtime::elevate();
+    let policy = softctl_lab::realtime::elevate();
     let controller = match Controller::<RealTimeInverter>::from_model(&c.model, config) {
         Ok(controller) => controller,
         Err(e) => {
@@ -444,7 +444,7 @@ fn control_thread(c: ControlContext) -> End {
     let mut trip_text: Option<String> = None;
     let end = loop {
         // a signal, or the server's end: vent, and the row that says why
-        if let Some(reason) = crate::signals::pending().or_else(|| end_reason(&c.end)) {
+        if let Some(reason) = softctl_lab::stop::pending().or_else(|| end_reason(&c.end)) {
             if lp.trip().map(|t| t.reason) != Some(reason) {
                 let _ = lp.abort(
                     &mut *plant,
@@ -705,9 +705,9 @@ pub fn run(args: Args) -> Result<()> {
     };
     // the gains, checked on the model before the plant is opened (on the circle the live
     // view offers, from the model's rest pose)
-    let (gains, _) = crate::gains::resolve(&args.gains, &model)?;
+    let (gains, _) = softctl_lab::gains::resolve(&args.gains, &model)?;
     let circle = Trajectory::circle(&model.workspace, model.rest, 0.1)?;
-    let check = crate::gains::check(
+    let check = softctl_lab::gains::check(
         &model,
         &gains,
         softctl_core::control::feedback::FeedbackMap::Jacobian,
@@ -786,7 +786,7 @@ pub fn run(args: Args) -> Result<()> {
         "trajectories": ["marker", "circle", "helix", "lemniscate", "staircase"],
         "plant": info.description,
         "model": model_note,
-        "gains": crate::gains::GainsFile::from(&gains),
+        "gains": softctl_lab::gains::GainsFile::from(&gains),
         "rho_A_aug": check.rho,
         "limits": {"max_message_bytes": MAX_MESSAGE_BYTES, "rate_per_s": RATE_LIMIT, "burst": RATE_BURST, "max_coordinate": MAX_COORDINATE},
     })
@@ -830,7 +830,7 @@ pub fn run(args: Args) -> Result<()> {
         let end_server = end.clone();
         axum::serve(listener, router)
             .with_graceful_shutdown(async move {
-                while crate::signals::pending().is_none() && end_reason(&end_server).is_none() {
+                while softctl_lab::stop::pending().is_none() && end_reason(&end_server).is_none() {
                     tokio::time::sleep(Duration::from_millis(50)).await;
                 }
             })
@@ -840,7 +840,7 @@ pub fn run(args: Args) -> Result<()> {
     // the loop ends for the signal, or because the server did (its output, its failure)
     end_with(
         &end,
-        crate::signals::pending().unwrap_or(TripReason::OutputFailure),
+        softctl_lab::stop::pending().unwrap_or(TripReason::OutputFailure),
     );
     drop(runtime);
     let log_note = format!("the log is in {}", log_path.display());

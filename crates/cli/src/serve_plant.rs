@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantArgs};
 
 /// Arguments of `softctl serve-plant`.
 #[derive(Debug, Clone, clap::Args)]

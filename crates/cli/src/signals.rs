@@ -7,10 +7,10 @@
 //! the middle of a period, and starts one thread that waits for them (`sigwait`). Child
 //! processes (exec plants) start with an empty mask: the standard library resets it.
 //!
-//! While a plant is open — every plant [`crate::plant_spec::open`] returns holds a
-//! [`Watch`] — a signal sets the stop [`flag`] and names its cause ([`pending`]); the loop
-//! trips at the next period, and the plant itself refuses every further command with the
-//! vent ([`crate::plant_spec::open`]). With no plant open (identification, a report, the
+//! While a plant is open (every plant `softctl_lab::plant_spec::open` returns holds a
+//! `softctl_lab::stop::Watch`) a signal becomes a stop request (`softctl_lab::stop`): the
+//! loop trips at the next period, and the plant itself refuses every further command with
+//! the vent. With no plant open (identification, a report, the
 //! time before the plant is up) nothing is commanded and there is nothing to vent: the
 //! signal ends the process with its default action, as if softctl did not handle it.
 //!
@@ -18,18 +18,7 @@
 //! of a non-interactive shell ignores SIGINT) stays ignored: it is left out of the set.
 //! Why not the `ctrlc` crate: its handler does not say which signal came, and the log must.
 
-use std::sync::atomic::{AtomicBool, AtomicI32, AtomicUsize, Ordering};
-
-use softctl_core::runtime::closed_loop::{Guard, LogRow, TripReason};
-
-/// The first signal received (its number), 0 before any.
-static RECEIVED: AtomicI32 = AtomicI32::new(0);
-
-/// Open plants that will act on a signal ([`Watch`]es alive).
-static WATCHERS: AtomicUsize = AtomicUsize::new(0);
-
-/// Set by any of the three signals.
-static FLAG: AtomicBool = AtomicBool::new(false);
+use softctl_lab::stop::{self, Cause};
 
 /// SIGINT, SIGTERM and SIGHUP.
 #[cfg(unix)]
@@ -38,6 +27,15 @@ const HANDLED: [nix::sys::signal::Signal; 3] = [
     nix::sys::signal::Signal::SIGTERM,
     nix::sys::signal::Signal::SIGHUP,
 ];
+
+#[cfg(unix)]
+fn cause(signal: nix::sys::signal::Signal) -> Cause {
+    match signal {
+        nix::sys::signal::Signal::SIGTERM => Cause::Terminate,
+        nix::sys::signal::Signal::SIGHUP => Cause::HangUp,
+        _ => Cause::Interrupt,
+    }
+}
 
 /// Signals ignored by the process since it started (`SigIgn` of /proc/self/status), as
 /// a mask with bit `n − 1` for signal `n`; none where that file cannot be read.
@@ -74,14 +72,8 @@ pub fn install() {
             .spawn(move || {
                 loop {
                     let Ok(signal) = set.wait() else { continue };
-                    let _ = RECEIVED.compare_exchange(
-                        0,
-                        signal as i32,
-                        Ordering::SeqCst,
-                        Ordering::SeqCst,
-                    );
-                    FLAG.store(true, Ordering::SeqCst);
-                    if WATCHERS.load(Ordering::SeqCst) == 0 {
+                    stop::request(cause(signal));
+                    if !stop::watching() {
                         default_action(signal);
                     }
                 }
@@ -94,10 +86,7 @@ pub fn install() {
     #[cfg(not(unix))]
     {
         // elsewhere Ctrl-C alone, through the console handler
-        let _ = ctrlc::set_handler(|| {
-            let _ = RECEIVED.compare_exchange(0, 2, Ordering::SeqCst, Ordering::SeqCst);
-            FLAG.store(true, Ordering::SeqCst);
-        });
+        let _ = ctrlc::set_handler(|| stop::request(Cause::Interrupt));
     }
 }
 
@@ -110,69 +99,4 @@ fn default_action(signal: nix::sys::signal::Signal) -> ! {
     let _ = nix::sys::signal::raise(signal);
     // not reached when the default action applies; the shell's convention otherwise
     std::process::exit(128 + signal as i32)
-}
-
-/// Keeps signals from ending the process while it lives: they set the [`flag`] instead,
-/// for the run to stop cleanly. Held by every opened plant.
-#[derive(Debug)]
-pub struct Watch(());
-
-impl Watch {
-    /// Starts watching.
-    pub fn new() -> Self {
-        WATCHERS.fetch_add(1, Ordering::SeqCst);
-        Watch(())
-    }
-}
-
-impl Drop for Watch {
-    fn drop(&mut self) {
-        WATCHERS.fetch_sub(1, Ordering::SeqCst);
-    }
-}
-
-/// The flag any of the three signals sets.
-pub fn flag() -> &'static AtomicBool {
-    &FLAG
-}
-
-/// The trip reason of the first signal received, if one was.
-pub fn pending() -> Option<TripReason> {
-    match RECEIVED.load(Ordering::SeqCst) {
-        0 => None,
-        1 => Some(TripReason::HangUp),
-        15 => Some(TripReason::Terminated),
-        _ => Some(TripReason::Interrupted),
-    }
-}
-
-/// The signal's name for messages: `SIGINT`, `SIGTERM`, `SIGHUP`.
-pub fn name(reason: TripReason) -> &'static str {
-    match reason {
-        TripReason::HangUp => "SIGHUP",
-        TripReason::Terminated => "SIGTERM",
-        _ => "SIGINT",
-    }
-}
-
-/// An error once a signal has come: for a batch of runs (verification, validation,
-/// robustness) to stop instead of counting a run the signal stopped as a result.
-pub fn stop_if_signalled() -> anyhow::Result<()> {
-    match pending() {
-        Some(reason) => Err(anyhow::anyhow!(
-            "stopped by {}: {reason}, the plant vented",
-            name(reason)
-        )),
-        None => Ok(()),
-    }
-}
-
-/// A guard of the closed loop that trips on the first signal, naming it.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct SignalGuard;
-
-impl Guard for SignalGuard {
-    fn check(&mut self, _: &LogRow) -> Option<TripReason> {
-        pending()
-    }
 }

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use softctl_emu::valvebox::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantArgs};
 
 /// Arguments of `softctl valvebox-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -123,8 +123,8 @@ pub fn run(args: Args) -> Result<()> {
     drop(stdout);
 
     // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
-    let _watch = crate::signals::Watch::new();
-    let stop = crate::signals::flag();
+    let _watch = softctl_lab::stop::Watch::new();
+    let stop = softctl_lab::stop::flag();
     let s = server
         .run(stop, duration)
         .with_context(|| format!("valve-box emulator on {addr}"))?;

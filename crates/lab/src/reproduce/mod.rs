@@ -27,13 +27,13 @@ mod identification;
 mod stability;
 mod tracking;
 
+use crate::observe::{Observer, Progress};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use indicatif::ProgressBar;
 use serde::Serialize;
 use serde_json::json;
 
@@ -41,28 +41,29 @@ use crate::plant_spec::PlantArgs;
 use crate::report::{Report, Section, Table, num};
 
 /// Arguments of `softctl reproduce`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Report folder (created; files of an earlier report in it are overwritten).
-    #[arg(long, default_value = "report")]
+    #[cfg_attr(feature = "clap", arg(long, default_value = "report"))]
     pub out: PathBuf,
     /// The plant every stage runs on (`--plant sim --unit N` by default, or
     /// `--plant exec:COMMAND`).
-    #[command(flatten)]
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantArgs,
     /// Seed every other seed is derived from (staircase levels, noise, gain draws, user
     /// motions; the report lists them all).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// Reduced run for CI (≤ 10 s): 150 s staircase, 1 trial per table row, 30 screened
     /// gain sets, 3 per magnitude. The report says what it reduced.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub quick: bool,
     /// Length of the training staircase, s (default: the paper's 500, 150 with --quick).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub seconds: Option<f64>,
     /// No progress bars (the stage times are still printed).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub quiet: bool,
 }
 
@@ -258,7 +259,7 @@ impl Ctx {
 pub(crate) fn parallel<T: Sync, R: Send>(
     jobs: usize,
     items: &[T],
-    bar: &ProgressBar,
+    bar: &dyn Progress,
     f: impl Fn(&T) -> Result<R> + Sync,
 ) -> Result<Vec<R>> {
     let next = AtomicUsize::new(0);
@@ -300,30 +301,26 @@ pub struct StageTime {
 }
 
 /// Stage bars and times.
-#[derive(Debug)]
-struct Stages {
+struct Stages<'a> {
     total: usize,
-    quiet: bool,
+    observer: &'a dyn Observer,
     times: Vec<StageTime>,
     started: Instant,
 }
 
-impl Stages {
-    /// The next stage's bar of `len` steps, and its start.
-    fn start(&self, name: &str, len: u64) -> (ProgressBar, Instant) {
-        let bar = crate::progress::stage(self.times.len() + 1, self.total, name, len, self.quiet);
-        (bar, Instant::now())
+impl Stages<'_> {
+    /// The next stage's progress of `len` steps, and its start.
+    fn start(&self, name: &str, len: u64) -> (Box<dyn Progress>, Instant) {
+        let label = format!("[{}/{}] {name}", self.times.len() + 1, self.total);
+        (self.observer.begin(&label, len), Instant::now())
     }
 
-    /// Records and prints the stage's time.
-    fn finish(&mut self, name: &str, bar: ProgressBar, start: Instant) {
-        bar.finish_and_clear();
+    /// Records the stage's time and tells the observer.
+    fn finish(&mut self, name: &str, bar: Box<dyn Progress>, start: Instant) {
+        drop(bar);
         let seconds = start.elapsed().as_secs_f64();
-        eprintln!(
-            "[{}/{}] {name}: {seconds:.1} s",
-            self.times.len() + 1,
-            self.total
-        );
+        self.observer
+            .stage_done(self.times.len() + 1, self.total, name, seconds);
         self.times.push(StageTime {
             name: name.into(),
             seconds,
@@ -344,7 +341,7 @@ pub fn software_version() -> String {
 }
 
 /// `softctl reproduce`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     let started = Instant::now();
     let mut plan = if args.quick {
         Plan::quick()
@@ -374,7 +371,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     let mut stages = Stages {
         total: 8,
-        quiet: args.quiet,
+        observer,
         times: Vec::new(),
         started,
     };
@@ -382,33 +379,33 @@ pub fn run(args: Args) -> Result<()> {
 
     let name = "staircase collection";
     let (bar, t) = stages.start(name, 0);
-    let collected = identification::collect(&ctx, &bar)?;
+    let collected = identification::collect(&ctx, bar.as_ref())?;
     stages.finish(name, bar, t);
 
     let name = "identification";
     let (bar, t) = stages.start(name, 3);
-    let ident = identification::identify(&ctx, &collected, &bar)?;
+    let ident = identification::identify(&ctx, &collected, bar.as_ref())?;
     stages.finish(name, bar, t);
 
     let name = "Table II (tracking)";
     let (bar, t) = stages.start(name, tracking::table2_runs(&ctx) as u64);
-    let table2 = tracking::table2(&ctx, &bar)?;
+    let table2 = tracking::table2(&ctx, bar.as_ref())?;
     stages.finish(name, bar, t);
 
     let name = "Table III (ablation)";
     let (bar, t) = stages.start(name, tracking::table3_runs(&ctx) as u64);
-    let table3 = tracking::table3(&ctx, &bar)?;
+    let table3 = tracking::table3(&ctx, bar.as_ref())?;
     stages.finish(name, bar, t);
 
     let name = "stability (Section IV-C)";
     let (bar, t) = stages.start(name, stability::runs(&ctx) as u64);
     // a stage that fails after the model exists is reported in the page, not fatal
-    let stab = stability::run(&ctx, &ident, &bar).map_err(|e| format!("{e:#}"));
+    let stab = stability::run(&ctx, &ident, bar.as_ref()).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     let name = "user motion and obstacle (Section IV-B)";
     let (bar, t) = stages.start(name, crate::interactive::RUNS as u64);
-    let inter = crate::interactive::experiments(&ctx, &bar).map_err(|e| format!("{e:#}"));
+    let inter = crate::interactive::experiments(&ctx, bar.as_ref()).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     // beyond the paper: MPC, tuned PI, robustness over fabricated units; not in

@@ -13,6 +13,7 @@
 //! staircase; then it tracks with the old model and with a model re-identified on the last
 //! 500 s.
 
+use crate::observe::{Observer, Progress};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result};
@@ -32,19 +33,20 @@ use softctl_sim::{SimParams, Simulator};
 use crate::plant_spec::PlantArgs;
 
 /// Arguments of `softctl robustness`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Fabricated units 1..=N.
-    #[arg(long, default_value_t = 20)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 20))]
     pub units: u64,
     /// Units (from 1) also run through an hour of drift.
-    #[arg(long, default_value_t = 4)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 4))]
     pub drift_units: u64,
     /// Hours of drift.
-    #[arg(long, default_value_t = 1.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1.0))]
     pub drift_hours: f64,
     /// Print one JSON object on stdout.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
 }
 
@@ -184,7 +186,7 @@ fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, u
             &mut |_: &LogRow| -> Result<(), std::convert::Infallible> { Ok(()) },
             Some(&mut guard),
         )?;
-        crate::signals::stop_if_signalled()?;
+        crate::stop::stop_if_requested()?;
         sum += s.rmse / 3.0;
         trips += usize::from(s.trip.is_some());
     }
@@ -343,7 +345,7 @@ pub fn experiment(
     units: u64,
     drift_units: u64,
     hours: f64,
-    bar: &indicatif::ProgressBar,
+    bar: &dyn Progress,
 ) -> Result<(Vec<UnitResult>, Vec<DriftResult>)> {
     let jobs: Vec<(bool, u64)> = (1..=units)
         .map(|u| (false, u))
@@ -361,7 +363,7 @@ pub fn experiment(
                     loop {
                         // a signal stops the batch between units (the runs of the unit in
                         // progress have tripped on it and vented)
-                        if crate::signals::pending().is_some() {
+                        if crate::stop::pending().is_some() {
                             break;
                         }
                         let i = next.fetch_add(1, Ordering::Relaxed);
@@ -385,10 +387,10 @@ pub fn experiment(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
-    if let Some(reason) = crate::signals::pending() {
+    if let Some(reason) = crate::stop::pending() {
         anyhow::bail!(
             "stopped by {}: {reason}, after {} of {} units",
-            crate::signals::name(reason),
+            crate::stop::name(reason),
             done.len(),
             jobs.len()
         );
@@ -404,7 +406,7 @@ pub fn experiment(
 }
 
 /// `softctl robustness`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     use crate::limits::{MAX_DRIFT_HOURS, MAX_UNITS};
     // bounded before anything is allocated: the job list alone is 16 bytes a unit
     anyhow::ensure!(
@@ -426,9 +428,9 @@ pub fn run(args: Args) -> Result<()> {
         "--drift-hours {} is too long: at most {MAX_DRIFT_HOURS} h of drift are simulated",
         args.drift_hours
     );
-    let bar = crate::progress::bar(args.units + args.drift_units, "units");
-    let (units, drift) = experiment(args.units, args.drift_units, args.drift_hours, &bar)?;
-    bar.finish_and_clear();
+    let bar = observer.begin("units", args.units + args.drift_units);
+    let (units, drift) = experiment(args.units, args.drift_units, args.drift_hours, bar.as_ref())?;
+    drop(bar);
     if args.json {
         outln!("{}", serde_json::json!({ "units": units, "drift": drift }))?;
         return Ok(());

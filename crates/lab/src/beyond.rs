@@ -186,8 +186,7 @@ pub fn beyond(
     }
     let mut robustness = serde_json::Value::Null;
     if units > 0 {
-        let bar = indicatif::ProgressBar::hidden();
-        let (res, _) = crate::robustness::experiment(units, 0, 1.0, &bar)?;
+        let (res, _) = crate::robustness::experiment(units, 0, 1.0, &crate::observe::Silent)?;
         writeln!(
             md,
             "### Robustness over {units} fabricated units (reduced; 20 units and drift: docs/robustness.md)\n"

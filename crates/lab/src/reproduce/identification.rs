@@ -2,11 +2,11 @@
 //! identification (Table I, ρ(A), the literal M, held-out prediction, the workspace of
 //! Fig. 2).
 
+use crate::observe::Progress;
 use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Result;
-use indicatif::ProgressBar;
 use serde_json::json;
 use softctl_core::identify::Identification;
 use softctl_core::identify::dataset::Sample;
@@ -36,7 +36,7 @@ pub struct Identified {
 }
 
 /// Stage 1: the staircase on the plant, `data/staircase.csv`.
-pub fn collect(ctx: &Ctx, bar: &ProgressBar) -> Result<Collected> {
+pub fn collect(ctx: &Ctx, bar: &dyn Progress) -> Result<Collected> {
     collect::collect_with(
         &collect::Args {
             plant: ctx.plant.clone(),
@@ -71,7 +71,7 @@ fn identify_args(
 
 /// Stage 2: `model.json` (the default: t_r chosen from the data, the gains and the MPC
 /// chosen on the model), `stability/model_tr2.json` (the paper's t_r = 2) and Figs. 2 and 4.
-pub fn identify(ctx: &Ctx, collected: &Collected, bar: &ProgressBar) -> Result<Identified> {
+pub fn identify(ctx: &Ctx, collected: &Collected, bar: &dyn Progress) -> Result<Identified> {
     bar.set_message("the default model (t_r from the data)");
     let (id, model) = identify::identify_file(&identify_args(
         ctx,

@@ -20,7 +20,8 @@ use crate::plant_spec::{self, PlantArgs};
 use crate::stability::GainsFile;
 
 /// Gain structures on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum StructureArg {
     /// K_P = k_p I, K_I = k_i I.
     Diagonal,
@@ -29,35 +30,37 @@ pub enum StructureArg {
 }
 
 /// Arguments of `softctl tune`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Model file from `softctl identify`.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
     /// Trajectories to tune on, `name:speed` (mm/s), comma separated.
-    #[arg(long, default_value = "helix:100,lemniscate:100")]
+    #[cfg_attr(feature = "clap", arg(long, default_value = "helix:100,lemniscate:100"))]
     pub trajectories: String,
     /// Diagonal or full gains.
-    #[arg(long, value_enum, default_value = "diagonal")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "diagonal"))]
     pub structure: StructureArg,
     /// ρ(A_aug) must stay at or below this.
-    #[arg(long, default_value_t = 0.98)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.98))]
     pub margin: f64,
     /// The gains scaled by this factor must still give ρ(A_aug) < 1 (robustness to model
     /// error; 1 turns it off).
-    #[arg(long, default_value_t = 1.3)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1.3))]
     pub gain_margin: f64,
     /// Run the tuned gains and the paper's (K_P 2, K_I 5) on the plant, three noise seeds
     /// each, and compare.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub verify: bool,
-    #[command(flatten)]
+    /// The plant and its supervisor (`--plant`, `--unit`, …).
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantArgs,
     /// Write the tuned gains as a gains file (`softctl stability --gains`).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: Option<PathBuf>,
     /// Print one JSON object on stdout.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
 }
 
@@ -141,7 +144,7 @@ pub fn run_on(
         Some(&mut guard),
     )?;
     // a run a signal stopped is no verdict on the gains
-    crate::signals::stop_if_signalled()?;
+    crate::stop::stop_if_requested()?;
     Ok((s.rmse, s.trip.is_some()))
 }
 

@@ -1,12 +1,12 @@
 //! `softctl collect`: the staircase excitation of Section III-A on any plant, written as the
 //! dataset CSV of docs/conventions.md and its `<file>.meta.json` sidecar.
 
+use crate::observe::{Observer, Progress};
 use std::fs::OpenOptions;
 use std::io::LineWriter;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 use softctl_core::identify::dataset::{DatasetWriter, HEADER, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
@@ -15,28 +15,30 @@ use softctl_core::{Plant, PlantError, PressureCommand};
 use crate::plant_spec::{self, PlantArgs, PlantRecord};
 
 /// Arguments of `softctl collect`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
-    #[command(flatten)]
+    /// The plant and its supervisor (`--plant`, `--unit`, …).
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantArgs,
     /// Seed of the staircase levels (and of the simulator's measurement noise).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// Length of the record, s.
-    #[arg(long, default_value_t = 500.0, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 500.0, allow_negative_numbers = true))]
     pub seconds: f64,
     /// Hold time of each pressure level, s.
-    #[arg(long, default_value_t = 3.0, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 3.0, allow_negative_numbers = true))]
     pub hold: f64,
     /// Highest pressure level, kPa (the lowest is 0). Default: the plant's own limit (its
     /// `hello`, its rig file, 241 kPa for the simulator); more than that is refused.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub p_max: Option<f64>,
     /// Output dataset CSV; the metadata goes to `<out>.meta.json`.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
     /// No progress bar.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub quiet: bool,
 }
 
@@ -118,29 +120,14 @@ pub fn noise_seed(seed: u64) -> u64 {
 
 /// Runs the collection; on an interruption or a plant failure the CSV holds every row
 /// measured so far, the metadata says why it stopped, and the error is returned.
-pub fn collect(args: &Args) -> Result<Collected> {
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let bar = ProgressBar::new(0);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{msg} [{bar:40}] {pos}/{len} samples, {elapsed} elapsed, eta {eta}",
-            )
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        bar.set_message(format!("collect {}", args.out.display()));
-        bar
-    };
-    let done = collect_with(args, &bar);
-    bar.finish_and_clear();
-    done
+pub fn collect(args: &Args, observer: &dyn Observer) -> Result<Collected> {
+    let bar = observer.begin(&format!("collect {}", args.out.display()), 0);
+    collect_with(args, bar.as_ref())
 }
 
 /// [`collect`] reporting progress on `bar` (its length is set to the number of samples,
 /// `args.quiet` is not consulted), for `reproduce`'s stage bar.
-pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
+pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
     let mut config = StaircaseConfig {
         seconds: args.seconds,
         hold: args.hold,
@@ -251,7 +238,7 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
                 staircase.len()
             )
         };
-        if let Some(reason) = crate::signals::pending() {
+        if let Some(reason) = crate::stop::pending() {
             failure = Some(stopped(reason));
             trip = Some(reason);
             break;
@@ -313,8 +300,8 @@ pub fn collect_with(args: &Args, bar: &ProgressBar) -> Result<Collected> {
 }
 
 /// `softctl collect`.
-pub fn run(args: Args) -> Result<()> {
-    let done = collect(&args)?;
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+    let done = collect(&args, observer)?;
     let valid = done.samples.iter().filter(|s| s.tip.is_some()).count();
     note!(
         "wrote {} ({} rows, {:.1} s, {} levels, {:.2} % tip samples missing) and {}",

@@ -21,26 +21,27 @@ use softctl_core::control::feedback::{FeedbackMap, Gains};
 use softctl_core::model::LearnedModel;
 
 /// The gain options of every controller-running command.
-#[derive(Debug, Clone, Default, clap::Args)]
+#[derive(Debug, Clone, Default)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct GainArgs {
     /// Proportional gain, K_P = kp·I (default: the model's gains, chosen from the learned
     /// model at identification).
-    #[arg(long, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, allow_negative_numbers = true))]
     pub kp: Option<f64>,
     /// Integral gain, K_I = ki·I, 1/s (default: the model's).
-    #[arg(long, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, allow_negative_numbers = true))]
     pub ki: Option<f64>,
     /// Full 3 × 3 gains from a JSON file `{"kp": [[…]×3], "ki": [[…]×3]}` (rows; the file
     /// `softctl tune --out` writes), instead of --kp/--ki.
-    #[arg(long, value_name = "FILE.json", conflicts_with_all = ["kp", "ki"])]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "FILE.json", conflicts_with_all = ["kp", "ki"]))]
     pub gains: Option<PathBuf>,
     /// Run gains that the model predicts unstable or marginal (by default they are refused
     /// before any pressure is applied).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub allow_unstable: bool,
     /// Use the model's stored gains as they are, without refining them on the model for
     /// the trajectory of the run.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub no_refine: bool,
 }
 

@@ -2,6 +2,7 @@
 //! eigenvalues and gain margin; random gain screening; and the validation of the
 //! predictions on the plant (Section IV-C, Fig. 11, the appendix of Kumar & Barth).
 
+use crate::observe::{Observer, Progress};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -27,61 +28,63 @@ use crate::plot::{Chart, Series, chart};
 use crate::track::MapArg;
 
 /// Arguments of `softctl stability`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Model file from `softctl identify`.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
     /// Proportional gain (K_P = kp·I; default: the model's gains); with --screen, the
     /// dominant magnitude.
-    #[arg(long, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, allow_negative_numbers = true))]
     pub kp: Option<f64>,
     /// Integral gain (K_I = ki·I), 1/s (default: the model's); with --screen, the dominant
     /// magnitude.
-    #[arg(long, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, allow_negative_numbers = true))]
     pub ki: Option<f64>,
     /// Full 3 × 3 gains from a JSON file `{"kp": [[…],[…],[…]], "ki": [[…],[…],[…]]}`
     /// (rows), instead of --kp/--ki.
-    #[arg(long, conflicts_with_all = ["kp", "ki"])]
+    #[cfg_attr(feature = "clap", arg(long, conflicts_with_all = ["kp", "ki"]))]
     pub gains: Option<PathBuf>,
     /// Feedback map of the loop analysed.
-    #[arg(long, value_enum, default_value = "jacobian")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "jacobian"))]
     pub feedback_map: MapArg,
     /// Operating point: a tip position `x,y,z` (mm), linearised at its feedforward
     /// pressure. Default: the worst of 12 points along the 0.1 Hz circle of Section IV-C.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub at: Option<String>,
     /// Half-width of the marginal band around ρ = 1.
-    #[arg(long, default_value_t = 0.02)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.02))]
     pub band: f64,
     /// Screen this many random gain sets `K = k (I + σN)` (Section IV-C).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub screen: Option<usize>,
     /// Dominant magnitudes drawn log-uniformly over `lo:hi` for K_P (default: --kp only).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub kp_range: Option<String>,
     /// Dominant magnitudes drawn log-uniformly over `lo:hi` for K_I (default: --ki only).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub ki_range: Option<String>,
     /// Relative spread σ of the random perturbation.
-    #[arg(long, default_value_t = 0.25)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.25))]
     pub spread: f64,
     /// Seed of the gain draws (and the first plant noise seed with --validate).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// Run every screened set on the plant (0.1 Hz circle) and compare.
-    #[arg(long, requires = "screen")]
+    #[cfg_attr(feature = "clap", arg(long, requires = "screen"))]
     pub validate: bool,
-    #[command(flatten)]
+    /// The plant and its supervisor (`--plant`, `--unit`, …).
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantArgs,
     /// Seconds each validation run lasts (diverging runs stop early).
-    #[arg(long, default_value_t = 30.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 30.0))]
     pub duration: f64,
     /// Output folder for screening/validation results and figures.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: Option<PathBuf>,
     /// Print one JSON object on stdout.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
 }
 
@@ -385,7 +388,7 @@ pub fn validate(
     duration: f64,
     seed: u64,
     jobs: usize,
-    bar: &indicatif::ProgressBar,
+    bar: &dyn Progress,
 ) -> Result<Vec<History>> {
     // the length of each run, before the plant is opened: bounded, and long enough to
     // classify (one full period of the circle after its approach from the rest pose)
@@ -427,7 +430,7 @@ pub fn validate(
                     let mut out = Vec::new();
                     loop {
                         // a signal ends the batch (the run in progress has tripped on it)
-                        if crate::signals::pending().is_some() {
+                        if crate::stop::pending().is_some() {
                             break;
                         }
                         let i = next.fetch_add(1, Ordering::Relaxed);
@@ -457,10 +460,10 @@ pub fn validate(
             .flat_map(|h| h.join().unwrap_or_default())
             .collect()
     });
-    if let Some(reason) = crate::signals::pending() {
+    if let Some(reason) = crate::stop::pending() {
         bail!(
             "validation stopped by {}: {reason}, the plant vented",
-            crate::signals::name(reason)
+            crate::stop::name(reason)
         );
     }
     let mut histories: Vec<Option<History>> = vec![None; sets.len()];
@@ -534,7 +537,7 @@ fn run_one(
     )?;
     let _ = plant.stop();
     // a run a signal stopped is no observation of the gains
-    crate::signals::stop_if_signalled()?;
+    crate::stop::stop_if_requested()?;
     let errors: Vec<Option<Vector3<f64>>> = rows
         .iter()
         .map(|r| r.tip.map(|p| r.reference - p))
@@ -635,7 +638,7 @@ struct Single {
 }
 
 /// `softctl stability`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     let model = read_model(&args.model)?;
     let map = match args.feedback_map {
         MapArg::Jacobian => FeedbackMap::Jacobian,
@@ -723,7 +726,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut screened = screen(&model, map, &points, &sets, args.band, args.validate)?;
     let mut histories = None;
     if args.validate {
-        let bar = crate::progress::bar(n as u64, "validating");
+        let bar = observer.begin("validating", n as u64);
         histories = Some(validate(
             &model,
             map,
@@ -732,9 +735,9 @@ pub fn run(args: Args) -> Result<()> {
             args.duration,
             args.seed,
             jobs_for(&args.plant),
-            &bar,
+            bar.as_ref(),
         )?);
-        bar.finish_and_clear();
+        drop(bar);
     }
     let confusion = Confusion::of(&screened);
     if let Some(dir) = &args.out {

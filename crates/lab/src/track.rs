@@ -33,16 +33,17 @@ use crate::realtime;
 use crate::runlog::LogWriter;
 
 /// Controller modes on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ModeArg {
     /// Feedforward only.
-    #[value(name = "ff")]
+    #[cfg_attr(feature = "clap", value(name = "ff"))]
     Ff,
     /// Feedback only.
-    #[value(name = "fb")]
+    #[cfg_attr(feature = "clap", value(name = "fb"))]
     Fb,
     /// Both (the paper's controller).
-    #[value(name = "ff+fb")]
+    #[cfg_attr(feature = "clap", value(name = "ff+fb"))]
     FfFb,
 }
 
@@ -57,7 +58,8 @@ impl From<ModeArg> for Mode {
 }
 
 /// Feedback maps on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum MapArg {
     /// Static-map Jacobian at the feedforward pressure (default; docs/feedback.md).
     Jacobian,
@@ -66,7 +68,8 @@ pub enum MapArg {
 }
 
 /// `--obstacle-distance`: the position L is measured from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ObstacleDistanceArg {
     /// The measured tip (the paper).
     Tip,
@@ -84,7 +87,8 @@ impl From<ObstacleDistanceArg> for softctl_core::reference::obstacle::DistanceFr
 }
 
 /// Controllers on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum ControllerArg {
     /// The paper's feedforward + task-space PI (eq. 6, 12-15).
     Pi,
@@ -95,22 +99,23 @@ pub enum ControllerArg {
 /// The MPC's settings on the command line (used with `--controller mpc`); each one not
 /// given is the model's (chosen and verified on the model at identification), or the
 /// default of docs/mpc.md for a model file without them.
-#[derive(Debug, Clone, Copy, Default, clap::Args)]
+#[derive(Debug, Clone, Copy, Default)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct MpcArgs {
     /// MPC horizon N, periods (default: the model's, 0.3 s).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub horizon: Option<usize>,
     /// MPC weight λ_ΔP of the command changes ‖ΔP/P_max‖², mm².
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub mpc_lambda_dp: Option<f64>,
     /// MPC weight λ_FF of the departure from the feedforward ‖(P − P_FF)/P_max‖², mm².
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub mpc_lambda_ff: Option<f64>,
     /// MPC rate limit per chamber, kPa/s.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub mpc_rate: Option<f64>,
     /// Gain of the MPC's disturbance observer in (0, 1] (1: the last one-step error).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub mpc_observer: Option<f64>,
 }
 
@@ -228,7 +233,8 @@ pub fn median_max(times: &[f64]) -> (f64, f64, usize) {
 }
 
 /// Feedforward solvers on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum InversionArg {
     /// Multi-start bounded Levenberg-Marquardt per point (the paper used fmincon for
     /// precomputed trajectories).
@@ -272,71 +278,75 @@ impl FeedforwardSolver for Solver {
 }
 
 /// Arguments of `softctl track`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Model file from `softctl identify`.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
-    #[command(flatten)]
+    /// The plant and its supervisor (`--plant`, `--unit`, …).
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantArgs,
     /// Noise seed of the simulated plant.
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// staircase | helix | lemniscate | circle | path:FILE.csv (columns t,x,y,z in s, mm).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub trajectory: String,
     /// Path speed, mm/s (circle: ignored, 0.1 Hz).
-    #[arg(long, default_value_t = 10.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 10.0))]
     pub speed: f64,
     /// Controller: the paper's PI (default) or model-predictive control.
-    #[arg(long, value_enum, default_value = "pi")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "pi"))]
     pub controller: ControllerArg,
-    #[command(flatten)]
+    /// The MPC's weights and horizon (with `--controller mpc`).
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub mpc: MpcArgs,
     /// Controller mode (PI only).
-    #[arg(long, value_enum, default_value = "ff+fb")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "ff+fb"))]
     pub mode: ModeArg,
-    #[command(flatten)]
+    /// The PI gains: the model's, a gains file or given ones.
+    #[cfg_attr(feature = "clap", command(flatten))]
     pub gains: GainArgs,
     /// Feedback map.
-    #[arg(long, value_enum, default_value = "jacobian")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "jacobian"))]
     pub feedback_map: MapArg,
     /// Feedforward inversion of eq. (6).
-    #[arg(long, value_enum, default_value = "offline")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "offline"))]
     pub inversion: InversionArg,
     /// The paper's plain PI: integrate even while saturated (no anti-windup).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub plain_pi: bool,
     /// Stop after this many seconds even if the trajectory goes on (a real rig runs in
     /// real time).
-    #[arg(long, value_name = "SECONDS")]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "SECONDS"))]
     pub duration: Option<f64>,
     /// Output folder for log.csv, summary.json and figures.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
     /// Print the summary as one JSON object on stdout.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
     /// Run without the divergence guard (which vents and stops a run whose error grows
     /// past 60 mm or oscillates; docs/stability.md). Ctrl-C still vents.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub no_guard: bool,
     /// Obstacle path, CSV `t,x,y,z` (s, mm): the reference is blended away from it
     /// (Section IV-B, r_in = 25 mm, r_out = 100 mm) and the log gains the columns
     /// x_obs,y_obs,z_obs,L,w,x_nom,y_nom,z_nom.
-    #[arg(long, value_name = "FILE.csv")]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "FILE.csv"))]
     pub obstacle: Option<PathBuf>,
     /// Where the obstacle distance L is measured from: `reference` (the nominal reference:
     /// no loop through the plant, a continuous blended reference; default) or `tip` (the
     /// measured tip, as the paper writes it: docs/live.md shows why it jumps).
-    #[arg(long, value_enum, default_value = "reference")]
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "reference"))]
     pub obstacle_distance: ObstacleDistanceArg,
     /// Run on the wall clock at 50 Hz (the simulator then runs in real time); the summary
     /// gets the period jitter. Ctrl-C stops cleanly: vent, flush the log.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub realtime: bool,
     /// Real-time loop: busy-wait before each deadline, µs.
-    #[arg(long, default_value_t = 500)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 500))]
     pub spin_us: u64,
 }
 
@@ -710,7 +720,7 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
         chain = chain.with_obstacle(Box::new(o), obstacle_config)?;
     }
     let chain = chain.with_workspace(model.workspace);
-    let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(crate::signals::SignalGuard)];
+    let mut guards: Vec<Box<dyn Guard>> = vec![Box::new(crate::stop::StopGuard)];
     if !args.no_guard {
         guards.push(Box::new(DivergenceGuard::for_workspace(
             &model.workspace,
@@ -936,6 +946,12 @@ fn refined(
 
 /// Several owned guards; the first that trips decides.
 pub struct OwnedGuards(pub Vec<Box<dyn Guard>>);
+
+impl std::fmt::Debug for OwnedGuards {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "OwnedGuards({} guards)", self.0.len())
+    }
+}
 
 impl Guard for OwnedGuards {
     fn check(&mut self, row: &LogRow) -> Option<softctl_core::runtime::closed_loop::TripReason> {

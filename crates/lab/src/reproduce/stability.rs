@@ -4,10 +4,10 @@
 //! changes against the paper's t_r = 2. Files in
 //! `stability/`: `screening.csv`, `screening.json`, `rho_map.svg`, `fig11_*.svg`.
 
+use crate::observe::Progress;
 use std::fmt::Write as _;
 
 use anyhow::Result;
-use indicatif::ProgressBar;
 use serde_json::json;
 use softctl_core::analysis::stability::Regime;
 use softctl_core::analysis::validation::Observed;
@@ -129,7 +129,7 @@ fn predicted(v: &[Screened]) -> String {
 }
 
 /// Stage 5.
-pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<StabilityResult> {
+pub fn run(ctx: &Ctx, ident: &Identified, bar: &dyn Progress) -> Result<StabilityResult> {
     // the paper's analysis is on its t_r = 2 model; the default model (t_r from the data)
     // predicts the same runs beside it
     let model = crate::model_io::read_model(&ident.paper_path)?;
@@ -174,7 +174,7 @@ pub fn run(ctx: &Ctx, ident: &Identified, bar: &ProgressBar) -> Result<Stability
     // the paper's three magnitudes, both formulations
     let mut magnitudes = Vec::new();
     for (i, &(kp, ki, paper)) in paper::MAGNITUDES.iter().enumerate() {
-        bar.set_message(format!("K_P ~ {kp}, K_I ~ {ki}"));
+        bar.set_message(&format!("K_P ~ {kp}, K_I ~ {ki}"));
         let sets = screen_mod::draw(
             ctx.plan.sets_per_magnitude,
             (kp, kp),

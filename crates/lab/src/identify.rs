@@ -15,36 +15,37 @@ use crate::collect::meta_path;
 use crate::model_io::{read_dataset, sha256_hex, write_model};
 
 /// Arguments of `softctl identify`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Staircase dataset CSV (docs/conventions.md layout).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub data: PathBuf,
     /// Model file to write.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
     /// Degree d of the static map (1-6; paper: 2).
-    #[arg(long, default_value_t = 2)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 2))]
     pub degree: usize,
     /// Residual history t_r: `auto` (default) chooses it from the data by cross-validated
     /// multi-step prediction (docs/identification.md); a number 0-24 fixes it (the paper's
     /// is 2).
-    #[arg(long, default_value = "auto")]
+    #[cfg_attr(feature = "clap", arg(long, default_value = "auto"))]
     pub history: HistoryArg,
     /// Ridge λ of the static map (scaled basis).
-    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
     pub lambda: f64,
     /// Ridge λ of EDMDc (normalised coordinates).
-    #[arg(long, default_value_t = 1e-4, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
     pub edmd_lambda: f64,
     /// Fraction of the record, at its end, used to measure prediction errors (0: none).
-    #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.2, allow_negative_numbers = true))]
     pub holdout: f64,
     /// Folds of the cross-validated static-map RMSE.
-    #[arg(long, default_value_t = 5)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 5))]
     pub folds: usize,
     /// Print one JSON summary on stdout instead of the table.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
 }
 
@@ -299,13 +300,14 @@ pub fn summary_table(file: &ModelFile) -> String {
 }
 
 /// Arguments of `softctl inspect`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct InspectArgs {
     /// Model file written by `softctl identify`.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
     /// Print one JSON summary on stdout instead of the table.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
 }
 

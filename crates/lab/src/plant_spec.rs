@@ -11,36 +11,37 @@ use softctl_sim::zoo::{NAMES, ZooParams, ZooPlant};
 use softctl_sim::{SimParams, Simulator};
 
 /// The plant options every plant-driving command shares.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct PlantArgs {
     /// `sim` (the built-in simulator), `zoo:NAME` (a simulated actuator of another
     /// structure, docs/zoo.md: modal, deadtime, slowvalve, hysteretic, lowpressure, topframe,
     /// stiff4hz), `exec:COMMAND` (any process speaking the JSON-lines protocol of
     /// docs/protocol.md, run with `sh -c`) or `rig:FILE.toml` (a real rig: OptiTrack NatNet
     /// and a valve box, docs/rig.md).
-    #[arg(long, default_value = "sim")]
+    #[cfg_attr(feature = "clap", arg(long, default_value = "sim"))]
     pub plant: String,
     /// Simulated unit: 0 is the nominal actuator, any other number a differently
     /// fabricated one within the tolerances of docs/simulator.md §5 (sim only).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub unit: u64,
     /// Simulator parameters as JSON (the layout `softctl characterize --dump-params` writes);
     /// overrides `--unit` (sim only).
-    #[arg(long, value_name = "FILE.json")]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "FILE.json"))]
     pub sim_params: Option<PathBuf>,
     /// Zoo knobs as JSON: any subset of the fields of `ZooParams` (docs/zoo.md), laid over
     /// the member `--plant zoo:NAME` names (zoo only).
-    #[arg(long, value_name = "FILE.json")]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "FILE.json"))]
     pub zoo_params: Option<PathBuf>,
     /// Seconds to wait for an exec plant's hello line.
-    #[arg(long, default_value_t = 10.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 10.0))]
     pub hello_timeout: f64,
     /// Seconds to wait for an exec plant's answer to each step.
-    #[arg(long, default_value_t = 2.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 2.0))]
     pub step_timeout: f64,
     /// Safety supervisor: largest command change per chamber, kPa/s (default: none, the
     /// staircase excitation is a step by design; set one on a real rig).
-    #[arg(long, value_name = "KPA_PER_S")]
+    #[cfg_attr(feature = "clap", arg(long, value_name = "KPA_PER_S"))]
     pub rate_limit: Option<f64>,
 }
 
@@ -176,7 +177,7 @@ pub const PERIOD_RANGE: std::ops::RangeInclusive<f64> = 0.001..=1.0;
 #[derive(Debug)]
 struct Signalled<P: Plant> {
     inner: P,
-    _watch: crate::signals::Watch,
+    _watch: crate::stop::Watch,
 }
 
 impl<P: Plant> Plant for Signalled<P> {
@@ -185,7 +186,7 @@ impl<P: Plant> Plant for Signalled<P> {
     }
 
     fn step(&mut self, command: PressureCommand) -> Result<softctl_core::Measurement, PlantError> {
-        if let Some(reason) = crate::signals::pending() {
+        if let Some(reason) = crate::stop::pending() {
             let _ = self.inner.step(PressureCommand::ZERO);
             return Err(PlantError::Tripped(reason));
         }
@@ -207,7 +208,7 @@ impl<P: Plant> Plant for Signalled<P> {
 /// next step, [`crate::signals`]); `noise_seed` seeds the simulator's measurement noise.
 pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
     // watch from before the plant starts, so a signal during its start-up is not lost
-    let watch = crate::signals::Watch::new();
+    let watch = crate::stop::Watch::new();
     let (plant, record) = open_unsupervised(args, noise_seed)?;
     let dt = plant.dt();
     if !PERIOD_RANGE.contains(&dt) {

@@ -8,11 +8,11 @@
 //! `softctl track` run (the user motions as `path:` files, the obstacle as `--obstacle`),
 //! so each can be rerun by hand from the files it leaves.
 
+use crate::observe::Progress;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use indicatif::ProgressBar;
 use nalgebra::Vector3;
 use serde_json::json;
 use softctl_core::reference::trajectory::{ReachableBand, Trajectory};
@@ -168,7 +168,7 @@ enum Done {
 /// Runs the user-guided and obstacle experiments on the context's plant with its model;
 /// run folders go under `runs/` (`user_smooth`, `user_step-like`, `obstacle_circle`,
 /// `obstacle_circle_paper_tip`), each an ordinary `softctl track` run.
-pub fn experiments(ctx: &Ctx, bar: &ProgressBar) -> Result<Interactive> {
+pub(crate) fn experiments(ctx: &Ctx, bar: &dyn Progress) -> Result<Interactive> {
     let learned = read_model(&ctx.model)?;
     let rest = {
         let (plant, _) = crate::plant_spec::open(&ctx.plant, ctx.seeds.interactive_noise)?;

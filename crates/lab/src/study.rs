@@ -11,6 +11,7 @@
 //! confusion matrix of N random diagonal sets, a set counting as predicted stable when it
 //! is with the default gain margin.
 
+use crate::observe::Observer;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -26,29 +27,30 @@ use crate::plant_spec::PlantArgs;
 use crate::track::{self, ControllerArg, ModeArg};
 
 /// Arguments of `softctl study`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Plants, comma separated (`sim`, `zoo:NAME`, `exec:…`; default: the seven zoo
     /// members and the nominal simulator).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub plants: Option<String>,
     /// Fabricated simulator units 1..=N added to the plants.
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub units: u64,
     /// Seconds of staircase per plant.
-    #[arg(long, default_value_t = 500.0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 500.0))]
     pub seconds: f64,
     /// Also run the brute-force grid of diagonal PI gains (7 × 7) on both tasks.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub grid: bool,
     /// Also validate the stability prediction with this many random diagonal gain sets.
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub validate: usize,
     /// Only the PI runs (helix 10, lemniscate 100, feedforward alone): no MPC.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub light: bool,
     /// Output folder: study.json and study.md, one subfolder per plant.
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
 }
 
@@ -165,7 +167,7 @@ pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantRes
             out: data.clone(),
             quiet: true,
         },
-        &indicatif::ProgressBar::hidden(),
+        &crate::observe::Silent,
     )?;
     let model = dir.join("model.json");
     let (_, file) = crate::identify::identify_file(&crate::identify::Args {
@@ -294,7 +296,7 @@ fn validate(model: &std::path::Path, plant: &PlantArgs, n: usize) -> Result<Vali
         30.0,
         7,
         crate::stability::jobs_for(plant),
-        &indicatif::ProgressBar::hidden(),
+        &crate::observe::Silent,
     )?;
     let mut v = Validation {
         sets: screened.len(),
@@ -414,7 +416,7 @@ pub fn markdown(results: &[PlantResult]) -> String {
 }
 
 /// `softctl study`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     if !(args.seconds.is_finite() && (60.0..=3600.0).contains(&args.seconds)) {
         bail!(
             "--seconds must be within 60 to 3600 s, got {}",
@@ -435,10 +437,10 @@ pub fn run(args: Args) -> Result<()> {
     plants.extend((1..=args.units).map(|u| format!("sim:{u}")));
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let bar = crate::progress::bar(plants.len() as u64, "study");
+    let bar = observer.begin("study", plants.len() as u64);
     let mut results = Vec::new();
     for p in &plants {
-        bar.set_message(p.clone());
+        bar.set_message(p);
         let dir = args.out.join(p.replace([':', '/'], "_"));
         let r = plant(&args, p, &dir).with_context(|| format!("plant {p}"))?;
         results.push(r);
@@ -448,7 +450,7 @@ pub fn run(args: Args) -> Result<()> {
             serde_json::to_string_pretty(&results)? + "\n",
         )?;
     }
-    bar.finish_and_clear();
+    drop(bar);
     let md = markdown(&results);
     std::fs::write(args.out.join("study.md"), &md)?;
     print!("{md}");

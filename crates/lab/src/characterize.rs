@@ -11,17 +11,18 @@ use softctl_sim::{SimParams, Simulator};
 use crate::plot::{Chart, Series, chart};
 
 /// Arguments of `softctl characterize`.
-#[derive(Debug, Clone, clap::Args)]
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct Args {
     /// Simulated unit (0 = nominal).
-    #[arg(long, default_value_t = 0)]
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub unit: u64,
     /// Folder for the figures and `characterization.json`.
-    #[arg(long, default_value = "docs/figures")]
+    #[cfg_attr(feature = "clap", arg(long, default_value = "docs/figures"))]
     pub out: PathBuf,
     /// Also write the unit's parameters to `<out>/sim_params.json` (a template for
     /// `--sim-params`).
-    #[arg(long)]
+    #[cfg_attr(feature = "clap", arg(long))]
     pub dump_params: bool,
 }
 

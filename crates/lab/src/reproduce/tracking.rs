@@ -2,11 +2,11 @@
 //! and the ablation of Table III. Every run is an ordinary `softctl track` run whose folder
 //! (`runs/table2_*`, `runs/table3_*`: log.csv, summary.json, figures) is kept for trial 1.
 
+use crate::observe::Progress;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Result;
-use indicatif::ProgressBar;
 use serde_json::json;
 
 use super::{Ctx, parallel};
@@ -145,7 +145,7 @@ fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
 
 /// Runs every job; a run that trips or fails is recorded, not fatal, so one bad gain or
 /// unit does not cost the rest of the report.
-fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &ProgressBar) -> Result<Vec<Measured>> {
+fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &dyn Progress) -> Result<Vec<Measured>> {
     parallel(ctx.jobs, jobs, bar, |job| {
         let who = format!(
             "{} at {} mm/s, {}, {} map, {}, trial {} (seed {})",
@@ -257,7 +257,7 @@ pub fn table3_runs(ctx: &Ctx) -> usize {
 }
 
 /// Stage 3: Table II, three variants per row.
-pub fn table2(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table2Row>> {
+pub fn table2(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table2Row>> {
     let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_II
         .iter()
         .map(|&(name, speed, _)| {
@@ -315,7 +315,7 @@ pub fn table2(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table2Row>> {
 }
 
 /// Stage 4: Table III, FF only, FB only, FF+FB per row.
-pub fn table3(ctx: &Ctx, bar: &ProgressBar) -> Result<Vec<Table3Row>> {
+pub fn table3(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table3Row>> {
     let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_III
         .iter()
         .map(|&(name, speed, _)| {
