@@ -104,7 +104,7 @@ impl Plant for Faulty {
                 });
             }
             Fault::Dies if t > 4.0 => {
-                return Err(PlantError::Disconnected("plant process exited".into()));
+                return Err(PlantError::disconnected("plant process exited"));
             }
             _ => {}
         }

@@ -87,7 +87,7 @@ enum Event {
     /// A line longer than [`MAX_LINE_BYTES`] (its start); the reader stops.
     TooLong(String),
     /// A read error; the reader stops.
-    Error(String),
+    Error(std::io::Error),
 }
 
 /// The last [`STDERR_TAIL_BYTES`] bytes of the plant's stderr, and whether it has been
@@ -208,7 +208,7 @@ fn read_stdout(stdout: ChildStdout, tx: SyncSender<Event>) {
                     Err(e) => Event::NotUtf8(String::from_utf8_lossy(e.as_bytes()).into_owned()),
                 }
             }
-            Err(e) => Event::Error(e.to_string()),
+            Err(e) => Event::Error(e),
         };
         let last = matches!(event, Event::TooLong(_) | Event::Error(_));
         if tx.send(event).is_err() || last {
@@ -295,16 +295,14 @@ impl Session {
         #[cfg(unix)]
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let mut child = cmd.spawn().map_err(|e| {
-            PlantError::Disconnected(format!("could not start `sh -c {command}`: {e}"))
+            PlantError::disconnected_by(format!("could not start `sh -c {command}`"), e)
         })?;
         let (Some(stdin), Some(stdout), Some(stderr)) =
             (child.stdin.take(), child.stdout.take(), child.stderr.take())
         else {
             let _ = child.kill();
             let _ = child.wait();
-            return Err(PlantError::Disconnected(
-                "could not open the plant's pipes".into(),
-            ));
+            return Err(PlantError::disconnected("could not open the plant's pipes"));
         };
         let (line_tx, lines) = mpsc::sync_channel(256);
         let (to_plant, cmd_rx) = mpsc::channel();
@@ -327,9 +325,10 @@ impl Session {
         if let Err(e) = spawned {
             let _ = child.kill();
             let _ = child.wait();
-            return Err(PlantError::Disconnected(format!(
-                "could not start a reader thread: {e}"
-            )));
+            return Err(PlantError::disconnected_by(
+                "could not start a reader thread",
+                e,
+            ));
         }
         Ok(Session {
             command: command.to_string(),
@@ -384,13 +383,11 @@ impl Session {
             None => "plant closed its output (still running)".to_string(),
         };
         let stderr = self.stderr.summary(Duration::from_millis(200));
-        PlantError::Disconnected(format!("{exit} {what}{stderr}"))
+        PlantError::disconnected(format!("{exit} {what}{stderr}"))
     }
 
     fn send(&mut self, msg: &Message, what: &str) -> Result<(), PlantError> {
-        let line = msg
-            .to_line()
-            .map_err(|p| PlantError::Protocol(p.to_string()))?;
+        let line = msg.to_line().map_err(PlantError::protocol)?;
         let sent = self
             .to_plant
             .as_ref()
@@ -404,12 +401,10 @@ impl Session {
             .unwrap_or_else(|e| e.into_inner())
             .clone()
             .unwrap_or_else(|| "its input is closed".into());
-        match self.gone(what) {
-            PlantError::Disconnected(m) => Err(PlantError::Disconnected(format!(
-                "could not write to the plant ({cause}): {m}"
-            ))),
-            other => Err(other),
-        }
+        Err(PlantError::disconnected_by(
+            format!("could not write to the plant ({cause})"),
+            self.gone(what),
+        ))
     }
 
     /// The next non-blank line of the plant's output and its number, within `timeout`.
@@ -436,13 +431,14 @@ impl Session {
                 Event::NotUtf8(line) => (Problem::NotUtf8, line),
                 Event::TooLong(start) => (Problem::TooLong(MAX_LINE_BYTES), start),
                 Event::Error(e) => {
-                    return Err(PlantError::Disconnected(format!(
-                        "could not read the plant's output {what}: {e}"
-                    )));
+                    return Err(PlantError::disconnected_by(
+                        format!("could not read the plant's output {what}"),
+                        e,
+                    ));
                 }
             };
             let e = ProtocolError::new(Origin::PlantOutput, self.line_no, &problem.1, problem.0);
-            return Err(PlantError::Protocol(e.to_string()));
+            return Err(PlantError::protocol(e));
         }
     }
 
@@ -479,7 +475,7 @@ impl Session {
         let timeout = self.config.stop_timeout;
         let result = match wait_timeout(&mut self.child, timeout) {
             Some(status) if status.success() => Ok(()),
-            Some(status) => Err(PlantError::Disconnected(format!(
+            Some(status) => Err(PlantError::disconnected(format!(
                 "plant exited with {} after stop{}",
                 describe(status),
                 self.stderr.summary(Duration::from_millis(200))
@@ -566,8 +562,7 @@ impl ExecPlant {
                 },
                 e => e,
             })?;
-        let protocol =
-            |e: ProtocolError| PlantError::Protocol(e.with_context(" (hello)").to_string());
+        let protocol = |e: ProtocolError| PlantError::protocol(e.with_context(" (hello)"));
         let hello = expect_hello(line_no, &line).map_err(protocol)?;
         if let Some(expected) = session.config.expected_dt {
             let tolerance = session.config.dt_tolerance;
@@ -627,10 +622,7 @@ impl ExecPlant {
                 e => e,
             })?;
         let m = expect_measurement(line_no, &line, self.last_t, self.info.dt).map_err(|e| {
-            PlantError::Protocol(
-                e.with_context(format!(" (answer to step {step})"))
-                    .to_string(),
-            )
+            PlantError::protocol(e.with_context(format!(" (answer to step {step})")))
         })?;
         self.steps = step;
         self.last_t = m.t;
@@ -661,12 +653,12 @@ impl Plant for ExecPlant {
                 && self.session.vent_after_failure();
             let first = self.session.failed.as_deref().unwrap_or_default();
             let note = if vented { " (a vent was sent)" } else { "" };
-            return Err(PlantError::Disconnected(format!(
+            return Err(PlantError::disconnected(format!(
                 "exec plant unusable after an earlier error: {first}{note}"
             )));
         }
         if self.session.finished {
-            return Err(PlantError::Disconnected("exec plant was stopped".into()));
+            return Err(PlantError::disconnected("exec plant was stopped"));
         }
         let p_max = self.info.p_max;
         if let Some((i, &value)) = command.kpa().iter().enumerate().find(|&(_, &v)| v > p_max) {

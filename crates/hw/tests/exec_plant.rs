@@ -99,7 +99,7 @@ fn good_plant_runs_100_steps() {
     plant.stop().unwrap();
     plant.stop().unwrap(); // twice is fine
     let e = plant.step(cmd([0.0; 3])).unwrap_err();
-    assert!(matches!(e, PlantError::Disconnected(_)), "{e}");
+    assert!(matches!(e, PlantError::Disconnected { .. }), "{e}");
     assert_contains(&e.to_string(), &["stopped"]);
 }
 
@@ -224,6 +224,14 @@ fn measurement_with_nan() {
     let bad = r#"{"type":"measurement","t":0.02,"tip_mm":[NaN,0,0],"pressure_kpa":[0,0,0]}"#;
     let e = first_step_err(&answers(HELLO, bad), config());
     assert!(matches!(e, PlantError::Protocol(_)), "{e:?}");
+    // the protocol's own error is the source, not text
+    let source = std::error::Error::source(&e).expect("a source");
+    assert!(
+        source
+            .downcast_ref::<softctl_hw::protocol::ProtocolError>()
+            .is_some(),
+        "{source:?}"
+    );
     assert_contains(
         &e.to_string(),
         &[
@@ -301,7 +309,7 @@ fn plant_that_exits_after_the_hello() {
         format!("printf '%s\\n' '{HELLO}'; echo 'Traceback: valve driver not found' >&2; exit 1");
     let mut plant = ExecPlant::spawn(&script, config()).unwrap();
     let e = plant.step(cmd([1.0, 2.0, 3.0])).unwrap_err();
-    assert!(matches!(e, PlantError::Disconnected(_)), "{e:?}");
+    assert!(matches!(e, PlantError::Disconnected { .. }), "{e:?}");
     assert_eq!(
         e.to_string(),
         "plant exited with status 1 before answering step 1; its stderr ended with: Traceback: valve driver not found"

@@ -796,7 +796,7 @@ mod tests {
         fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
             self.sent.push(c.kpa());
             if self.sent.len() >= self.fail_at {
-                return Err(PlantError::Disconnected("the test plant fell over".into()));
+                return Err(PlantError::disconnected("the test plant fell over"));
             }
             let p = c.as_vector();
             self.tip += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.tip);

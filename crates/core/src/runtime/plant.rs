@@ -119,18 +119,71 @@ pub enum PlantError {
         /// What we were waiting for.
         context: String,
     },
-    /// The plant broke the protocol; the message names the line.
+    /// The plant broke the protocol: the protocol's own error (softctl-hw's
+    /// `ProtocolError`, which names the line and quotes it), kept whole as the source.
     #[error("{0}")]
-    Protocol(String),
-    /// The plant process ended or its pipe broke.
-    #[error("{0}")]
-    Disconnected(String),
-    /// The plant's physics or state went bad (a simulator diverged, a rig reported a fault).
+    Protocol(#[source] Cause),
+    /// The plant process ended, its pipe broke, its link or stream went away.
+    ///
+    /// The message is `context`, followed by `": "` and the cause when there is one (an
+    /// I/O error, a link error, the earlier failure); `context` alone without a cause, the
+    /// cause alone when `context` is empty. Built with [`PlantError::disconnected`] and
+    /// [`PlantError::disconnected_by`].
+    #[error("{}", join(context, source.as_deref()))]
+    Disconnected {
+        /// What was being done, or what happened when there is no cause
+        /// ("could not start `sh -c rig.py`", "the rig was stopped").
+        context: String,
+        /// The typed cause, kept for [`std::error::Error::source`].
+        #[source]
+        source: Option<Cause>,
+    },
+    /// The plant's physics or state went bad (a simulator diverged, a rig reported a
+    /// fault): a description, there is no error underneath.
     #[error("{0}")]
     Fault(String),
     /// The safety supervisor vented the plant and stopped it.
     #[error("safety trip: {0}")]
     Tripped(crate::runtime::supervisor::TripReason),
+}
+
+/// The cause of a [`PlantError`] that comes from outside the core: a protocol error, an
+/// I/O error, a link error. Any error type that is `Send + Sync` converts into it with
+/// `?`/`Box::new`/`.into()`, and stays reachable by [`std::error::Error::source`] and by
+/// downcasting (`cause.downcast_ref::<std::io::Error>()`).
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+impl PlantError {
+    /// A [`PlantError::Disconnected`] that has no error underneath: `what` is the message.
+    pub fn disconnected(what: impl Into<String>) -> Self {
+        PlantError::Disconnected {
+            context: what.into(),
+            source: None,
+        }
+    }
+
+    /// A [`PlantError::Disconnected`] caused by `source`: the message is
+    /// `"{context}: {source}"`, or the source's alone when `context` is empty.
+    pub fn disconnected_by(context: impl Into<String>, source: impl Into<Cause>) -> Self {
+        PlantError::Disconnected {
+            context: context.into(),
+            source: Some(source.into()),
+        }
+    }
+
+    /// A [`PlantError::Protocol`] from the protocol's error `source`.
+    pub fn protocol(source: impl Into<Cause>) -> Self {
+        PlantError::Protocol(source.into())
+    }
+}
+
+/// The message of [`PlantError::Disconnected`].
+fn join(context: &str, source: Option<&(dyn std::error::Error + Send + Sync + 'static)>) -> String {
+    match source {
+        None => context.to_string(),
+        Some(s) if context.is_empty() => s.to_string(),
+        Some(s) => format!("{context}: {s}"),
+    }
 }
 
 /// A plant: something that takes a pressure command for one period and returns a

@@ -419,9 +419,9 @@ impl RigPlant {
                     }
                 }
                 Err(e @ LinkError::Refused { .. }) => {
-                    return Err(self.fail(PlantError::Disconnected(e.to_string())));
+                    return Err(self.fail(PlantError::disconnected_by("", e)));
                 }
-                Err(e) => return Err(self.fail(PlantError::Disconnected(e.to_string()))),
+                Err(e) => return Err(self.fail(PlantError::disconnected_by("", e))),
             }
         }
         let seconds = self.config.valvebox.reply_timeout * f64::from(attempts);
@@ -656,9 +656,9 @@ impl Plant for RigPlant {
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         match &self.state {
             State::Running { .. } => {}
-            State::Stopped => return Err(PlantError::Disconnected("the rig was stopped".into())),
+            State::Stopped => return Err(PlantError::disconnected("the rig was stopped")),
             State::Failed(why) => {
-                return Err(PlantError::Disconnected(format!(
+                return Err(PlantError::disconnected(format!(
                     "the rig failed earlier: {why}"
                 )));
             }
@@ -667,7 +667,7 @@ impl Plant for RigPlant {
         // 0. frames that queued up while the caller was busy were exposed before this
         //    command: pass over them, so the answer is a frame exposed after it
         if let Err(e) = self.pass_queued() {
-            let e = PlantError::Disconnected(format!("NatNet server {}: {e}", self.server));
+            let e = PlantError::disconnected_by(format!("NatNet server {}", self.server), e);
             return Err(self.fail(e));
         }
         // 1. the set-point
@@ -678,7 +678,7 @@ impl Plant for RigPlant {
         let frame = match self.next_new_frame(deadline) {
             Ok(f) => f,
             Err(e) => {
-                let e = PlantError::Disconnected(format!("NatNet server {}: {e}", self.server));
+                let e = PlantError::disconnected_by(format!("NatNet server {}", self.server), e);
                 return Err(self.fail(e));
             }
         };
@@ -714,7 +714,7 @@ impl Plant for RigPlant {
         match self.link.query() {
             Ok(s) => self.pressure = Vector3::from(s.measured_kpa()),
             Err(LinkError::Timeout { .. }) => self.stats.query_lost += 1,
-            Err(e) => return Err(self.fail(PlantError::Disconnected(e.to_string()))),
+            Err(e) => return Err(self.fail(PlantError::disconnected_by("", e))),
         }
         Ok(Measurement {
             t: frame.timing.timestamp - self.t0,
@@ -735,10 +735,10 @@ impl Plant for RigPlant {
                 Err(e) => last = Some(e),
             }
         }
-        Err(PlantError::Disconnected(format!(
-            "could not vent the valve box: {}",
-            last.map_or_else(|| "no attempt".to_string(), |e| e.to_string())
-        )))
+        Err(match last {
+            Some(e) => PlantError::disconnected_by("could not vent the valve box", e),
+            None => PlantError::disconnected("could not vent the valve box: no attempt"),
+        })
     }
 }
 
