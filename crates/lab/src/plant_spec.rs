@@ -227,7 +227,7 @@ pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
         rate_limit: args.rate_limit.or(file_rate),
         ..SupervisorConfig::default()
     };
-    let supervised = Supervised::new(plant, config).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let supervised = Supervised::new(plant, config)?;
     Ok((
         Box::new(Signalled {
             inner: supervised,

@@ -161,16 +161,37 @@ impl Default for SupervisorConfig {
     }
 }
 
+/// A [`SupervisorConfig`] that cannot run; the message names the field.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SupervisorError {
+    /// A limit or timeout that is not finite and positive.
+    #[error("supervisor: {name} must be finite and > 0, got {value}")]
+    NotPositive {
+        /// The field.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The vent comes before the measurement is even called stale.
+    #[error(
+        "supervisor: stale_vent_after ({stale_vent_after}) must be ≥ stale_after ({stale_after})"
+    )]
+    VentBeforeStale {
+        /// [`SupervisorConfig::stale_vent_after`], s.
+        stale_vent_after: f64,
+        /// [`SupervisorConfig::stale_after`], s.
+        stale_after: f64,
+    },
+}
+
 impl SupervisorConfig {
-    /// Checks every field; the message names it.
-    pub fn validate(&self) -> Result<(), String> {
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+    /// Checks every field; the error names it.
+    pub fn validate(&self) -> Result<(), SupervisorError> {
+        let positive = |name: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
                 Ok(())
             } else {
-                Err(format!(
-                    "supervisor: {name} must be finite and > 0, got {v}"
-                ))
+                Err(SupervisorError::NotPositive { name, value })
             }
         };
         positive("p_max", self.p_max)?;
@@ -181,10 +202,10 @@ impl SupervisorConfig {
         positive("stale_vent_after", self.stale_vent_after)?;
         positive("dropout_vent_after", self.dropout_vent_after)?;
         if self.stale_vent_after < self.stale_after {
-            return Err(format!(
-                "supervisor: stale_vent_after ({}) must be ≥ stale_after ({})",
-                self.stale_vent_after, self.stale_after
-            ));
+            return Err(SupervisorError::VentBeforeStale {
+                stale_vent_after: self.stale_vent_after,
+                stale_after: self.stale_after,
+            });
         }
         Ok(())
     }
@@ -228,7 +249,7 @@ pub struct Supervised<P: Plant> {
 
 impl<P: Plant> Supervised<P> {
     /// Wraps `inner`; `config` must be valid ([`SupervisorConfig::validate`]).
-    pub fn new(inner: P, config: SupervisorConfig) -> Result<Self, String> {
+    pub fn new(inner: P, config: SupervisorConfig) -> Result<Self, SupervisorError> {
         config.validate()?;
         let mut info = inner.info().clone();
         let p_max = config.p_max.min(info.p_max);
@@ -606,7 +627,21 @@ mod tests {
             },
         ] {
             let e = Supervised::new(Recorder::new(), bad).unwrap_err();
-            assert!(e.starts_with("supervisor: "), "{e}");
+            assert!(e.to_string().starts_with("supervisor: "), "{e}");
         }
+        let e = SupervisorConfig {
+            rate_limit: Some(f64::NAN),
+            ..SupervisorConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert!(
+            matches!(e, SupervisorError::NotPositive { name: "rate_limit", value } if value.is_nan()),
+            "{e}"
+        );
+        assert_eq!(
+            e.to_string(),
+            "supervisor: rate_limit must be finite and > 0, got NaN"
+        );
     }
 }
