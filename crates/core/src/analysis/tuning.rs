@@ -694,7 +694,7 @@ pub fn assess(points: &[LoopPoint<'_>], gains: &Gains) -> Result<(f64, Option<f6
 }
 
 /// Why no default controller could be chosen.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, thiserror::Error)]
 pub enum SelectError {
     /// The tasks cannot be built in the model's workspace from its rest pose.
     #[error("cannot build the selection's trajectories: {0}")]
@@ -704,10 +704,10 @@ pub enum SelectError {
     Eigen(#[from] EigenError),
     /// The MPC could not be built.
     #[error("MPC: {0}")]
-    Mpc(crate::control::mpc::MpcError),
+    Mpc(#[source] crate::control::mpc::MpcError),
     /// The MPC loop could not be linearised.
     #[error("MPC loop: {0}")]
-    Linearize(String),
+    Linearize(#[source] crate::analysis::linearize::LinearizeError),
     /// No MPC weights tried are predicted stable on the model.
     #[error("no MPC weights tried are predicted stable on the model ({tried})")]
     MpcUnstable {
@@ -880,7 +880,7 @@ pub fn mpc_rho(
         let lin = crate::analysis::linearize::closed_loop_jacobian_with_gain(
             model, &mut mpc, r, 3000, gain,
         )
-        .map_err(|e| SelectError::Linearize(e.to_string()))?;
+        .map_err(SelectError::Linearize)?;
         let (rho, slow) = crate::analysis::stability::rho_and_slow_of(&lin.jacobian, band)?;
         worst = worst.max(rho);
         if rho >= 1.0 - band {

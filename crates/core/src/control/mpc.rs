@@ -142,7 +142,7 @@ impl Default for MpcConfig {
 }
 
 /// Why an [`Mpc`] cannot be built.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum MpcError {
     /// A setting is out of its range.
     #[error("MPC setting {name} = {value} is out of range ({range})")]
@@ -155,12 +155,10 @@ pub enum MpcError {
         range: &'static str,
     },
     /// Clarabel refused the problem structure (a bug if it ever happens: the structure is
-    /// fixed by the horizon alone).
-    #[error("the QP solver refused the problem structure: {reason}")]
-    Setup {
-        /// Clarabel's message.
-        reason: String,
-    },
+    /// fixed by the horizon alone). Clarabel's error is the source, in an `Arc` so the
+    /// error stays `Clone`.
+    #[error("the QP solver refused the problem structure: {0}")]
+    Setup(#[source] std::sync::Arc<clarabel::solver::SolverError>),
 }
 
 impl MpcConfig {
@@ -458,9 +456,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
                 &[NonnegativeConeT(4 * n)],
                 settings,
             )
-            .map_err(|e| MpcError::Setup {
-                reason: e.to_string(),
-            })?,
+            .map_err(|e| MpcError::Setup(std::sync::Arc::new(e)))?,
         );
         mpc.reset_state();
         Ok(mpc)
