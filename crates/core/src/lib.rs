@@ -20,15 +20,36 @@
 //! | [`analysis`] | Section IV-C and beyond | model, gains → ρ(A_aug), default gains, predicted error |
 //! | [`runtime`] | the closed loop | reference, controller, plant → log, RMSE, how the run ended |
 //! | [`linalg`] | — | bounded eigenvalues of small nonsymmetric matrices |
+//!
+//! **Errors.** Each block has its own error types, precise to what it does, and its
+//! functions return them, so a caller can match on the block's error:
+//!
+//! | block | errors |
+//! |---|---|
+//! | [`identify`] | [`IdentifyError`](identify::IdentifyError) (the pipeline, wrapping the three below), [`CsvError`](identify::csv::CsvError), [`DatasetError`](identify::dataset::DatasetError), [`StaticMapError`](identify::static_map::StaticMapError), [`ResidualError`](identify::residual::ResidualError), [`ExcitationError`](identify::excitation::ExcitationError) |
+//! | [`model`] | [`ModelError`](model::ModelError): a model file that does not read |
+//! | [`reference`](mod@reference) | [`TrajectoryError`](reference::trajectory::TrajectoryError), [`WorkspaceError`](reference::workspace::WorkspaceError), [`ObstacleError`](reference::obstacle::ObstacleError), [`UserMotionError`](reference::user_motion::UserMotionError), [`NonFinitePoint`](reference::chain::NonFinitePoint) |
+//! | [`control`] | [`ControllerError`](control::controller::ControllerError), [`InversionError`](control::inversion::InversionError), [`MpcError`](control::mpc::MpcError) |
+//! | [`analysis`] | [`SelectError`](analysis::tuning::SelectError) (gains and MPC chosen on the model), [`LinearizeError`](analysis::linearize::LinearizeError) |
+//! | [`runtime`] | [`PlantError`] (a plant's step or stop), [`SupervisorError`](runtime::supervisor::SupervisorError), [`RunError`](runtime::closed_loop::RunError) (a closed-loop run: the plant or the log) |
+//! | [`linalg`] | [`EigenError`](linalg::EigenError) |
+//!
+//! [`Error`] is the crate's one error type over them: each wrapped whole with `#[from]`,
+//! so `?` turns any of them into it, and its message and cause chain stay the wrapped
+//! error's. A cause from outside the crate (an I/O error under a plant, the protocol's
+//! error, Clarabel's) is kept as a typed source ([`std::error::Error::source`]), not
+//! flattened into text; messages are one line.
 
 pub mod analysis;
 pub mod control;
+mod error;
 pub mod identify;
 pub mod linalg;
 pub mod model;
 pub mod reference;
 pub mod runtime;
 
+pub use error::Error;
 pub use runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// What most programs need, in one `use softctl_core::prelude::*;`: a record to identify, a
