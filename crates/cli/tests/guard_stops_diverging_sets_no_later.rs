@@ -175,7 +175,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
                 .iter()
                 .map(|r| r.tip.map(|p| r.reference - p))
                 .collect();
-            let o = softctl_core::analysis::validation::observe(
+            let o = softctl_core::analysis::outcome::observe(
                 &errors,
                 dt,
                 circle.tracking_start(),
@@ -214,7 +214,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
     // transient rings above the floor for a second before it converges
     let converging = only_new
         .iter()
-        .filter(|s| s.4 == softctl_core::analysis::validation::Observed::Converging)
+        .filter(|s| s.4 == softctl_core::analysis::outcome::Observed::Converging)
         .count();
     assert!(converging <= 1, "converging sets stopped: {only_new:?}");
 }

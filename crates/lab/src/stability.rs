@@ -14,7 +14,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use softctl_core::analysis::stability::{LoopPoint, Regime, draw_gains};
-use softctl_core::analysis::validation::{Observation, Observed, observe};
+use softctl_core::analysis::outcome::{Observation, Observed, observe};
 use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
 use softctl_core::control::feedback::{FeedbackMap, Gains};
 use softctl_core::control::inversion::{OfflineInverter, Precomputed};

@@ -9,9 +9,9 @@
 //! | [`stability`] | the appendix: A_aug of the residual dynamics closed by the PI, and ρ(A_aug) |
 //! | [`linearize`] | any controller closed around the learned model, linearised by central differences |
 //! | [`tuning`] | gains and MPC settings chosen on the model: predicted error, stability margin |
-//! | [`validation`] | what a closed loop did, classified from its tracking-error history (Fig. 11) |
+//! | [`outcome`] | what a closed loop did (converging, oscillating, diverging), classified from its tracking-error history: how the stability predictions are checked on a plant (Fig. 11) |
 
 pub mod linearize;
+pub mod outcome;
 pub mod stability;
 pub mod tuning;
-pub mod validation;

@@ -745,7 +745,7 @@ fn differences(
     // 2. the marginal magnitude
     if let Some(m) = stab.and_then(|s| s.magnitudes.get(1)) {
         let oscillating =
-            m.majority == Some(softctl_core::analysis::validation::Observed::Oscillating);
+            m.majority == Some(softctl_core::analysis::outcome::Observed::Oscillating);
         let _ = writeln!(
             b,
             "- **K_P ~ 5, K_I ~ 5 is {}** ([stability](#stability)). The paper predicted ρ(A_aug) ≈ 1 and saw sustained oscillation; here these sets have ρ {} and their runs were {}. The simulated actuator's delay chain (one camera frame of latency, the fill and exhaust pneumatics, a 4 ms sensor delay) puts the real boundary near K_P ≈ 2.5-3 at K_I ≈ 10; the paper's t_r = 2 residual model sees only part of that delay and places the boundary about half a K_P unit too high, while the history softctl chooses from the data sees more of it and errs to the safe side (docs/stability.md). {}",

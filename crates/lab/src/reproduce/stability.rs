@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use anyhow::Result;
 use serde_json::json;
 use softctl_core::analysis::stability::Regime;
-use softctl_core::analysis::validation::Observed;
+use softctl_core::analysis::outcome::Observed;
 use softctl_core::control::feedback::FeedbackMap;
 
 use super::Ctx;

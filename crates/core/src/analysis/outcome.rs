@@ -1,5 +1,8 @@
-//! Classifying what a closed loop did from its tracking-error history (the validation of
-//! the stability prediction, Section IV-C and Fig. 11 of Kumar & Barth).
+//! The outcome of a closed loop — converging, oscillating or diverging — classified from
+//! its tracking-error history: what the stability prediction is checked against on a plant
+//! (Section IV-C and Fig. 11 of Kumar & Barth). Not to be confused with the cross-validation
+//! that chooses the residual history ([`crate::identify::select_history`]) or with the
+//! `validate` methods that check settings.
 //!
 //! The rule, on the tracking error `e_k = p_ref − p` of a periodic task (the 0.1 Hz
 //! circle):
