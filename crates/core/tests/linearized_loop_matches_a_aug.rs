@@ -4,9 +4,9 @@
 //! decay of a small perturbation of the real (unconstrained) loop, which goes as ρ^k.
 
 use nalgebra::Vector3;
+use softctl_core::analysis::learned_plant::LearnedPlant;
 use softctl_core::analysis::linearize::{LoopState, closed_loop_jacobian};
 use softctl_core::analysis::stability::LoopPoint;
-use softctl_core::analysis::tuning::LearnedPlant;
 use softctl_core::control::controller::{
     Controller, ControllerConfig, FeedforwardSolver, TrackingController,
 };

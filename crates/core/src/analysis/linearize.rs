@@ -14,7 +14,7 @@
 
 use nalgebra::{DMatrix, Vector3};
 
-use crate::analysis::tuning::LearnedPlant;
+use crate::analysis::learned_plant::LearnedPlant;
 use crate::control::controller::TrackingController;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;

@@ -377,7 +377,7 @@ pub fn prediction_errors(
 
 /// Errors of `horizon`-step-ahead predictions of the tip by the model run as the plant the
 /// controller sees (the causal reading of docs/stability.md, as
-/// [`crate::analysis::tuning::LearnedPlant`] runs it): from every `stride`-th row `k₀` of `range`
+/// [`crate::analysis::learned_plant::LearnedPlant`] runs it): from every `stride`-th row `k₀` of `range`
 /// whose delay state is measured, with the recorded commands,
 ///
 /// ```text
