@@ -137,7 +137,7 @@ fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
 
 /// The knobs of zoo member `name`, with `--zoo-params` laid over them, validated.
 pub fn zoo_params(name: &str, args: &PlantArgs) -> Result<ZooParams> {
-    let params = ZooParams::named(name).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let params = ZooParams::named(name)?;
     let params = match &args.zoo_params {
         Some(path) => {
             let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
