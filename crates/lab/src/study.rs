@@ -17,9 +17,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
+use softctl_core::analysis::outcome::Observed;
 use softctl_core::analysis::stability::Regime;
 use softctl_core::analysis::tuning::DEFAULT_GAIN_MARGIN;
-use softctl_core::analysis::outcome::Observed;
 use softctl_core::control::feedback::FeedbackMap;
 
 use crate::gains::GainArgs;

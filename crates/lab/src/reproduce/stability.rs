@@ -9,8 +9,8 @@ use std::fmt::Write as _;
 
 use anyhow::Result;
 use serde_json::json;
-use softctl_core::analysis::stability::Regime;
 use softctl_core::analysis::outcome::Observed;
+use softctl_core::analysis::stability::Regime;
 use softctl_core::control::feedback::FeedbackMap;
 
 use super::Ctx;
