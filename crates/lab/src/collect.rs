@@ -10,7 +10,8 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use softctl_core::identify::dataset::{DatasetWriter, HEADER, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
-use softctl_core::{Plant, PlantError, PressureCommand};
+use softctl_core::runtime::closed_loop::TripReason;
+use softctl_core::{Measurement, Plant, PlantError, PressureCommand};
 
 use crate::plant_spec::{self, PlantArgs, PlantRecord};
 
@@ -156,7 +157,7 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
         .open(&args.out)
         .with_context(cannot_write)?;
     let meta_file = meta_path(&args.out);
-    let (mut plant, record) = match plant_spec::open(&args.plant, noise_seed(args.seed)) {
+    let (mut plant, plant_record) = match plant_spec::open(&args.plant, noise_seed(args.seed)) {
         Ok(opened) => opened,
         Err(e) => {
             drop(file);
@@ -213,7 +214,7 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
         stopped: Some("collection in progress".into()),
         trip: None,
         seed: args.seed,
-        plant: record,
+        plant: plant_record,
         excitation: Excitation {
             kind: "staircase",
             config: config.clone(),
@@ -225,64 +226,34 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
     write_meta(&meta_file, &meta)?;
     let mut writer = DatasetWriter::new(LineWriter::new(file))
         .with_context(|| format!("cannot write {}", args.out.display()))?;
-    bar.set_length(staircase.len() as u64);
-    let mut samples = Vec::with_capacity(staircase.len());
-    let mut measurement = plant.info().initial;
-    let p_max = plant_p_max.min(config.p_max);
-    let mut failure: Option<anyhow::Error> = None;
-    let mut trip: Option<softctl_core::runtime::closed_loop::TripReason> = None;
-    for k in 0..staircase.len() {
-        let stopped = |reason: softctl_core::runtime::closed_loop::TripReason| {
-            anyhow::anyhow!(
-                "{reason} after {k} of {} samples, the plant vented",
-                staircase.len()
-            )
-        };
-        if let Some(reason) = crate::stop::pending() {
-            failure = Some(stopped(reason));
-            trip = Some(reason);
-            break;
-        }
-        let command = PressureCommand::saturate(staircase.command(k), p_max)?;
-        let sample = Sample::new(&measurement, command);
-        if let Err(e) = writer.push(&sample) {
-            failure =
-                Some(anyhow::Error::new(e).context(format!("cannot write {}", args.out.display())));
-            trip = Some(softctl_core::runtime::closed_loop::TripReason::OutputFailure);
-            break;
-        }
-        samples.push(sample);
-        match plant.step(command) {
-            Ok(m) => measurement = m,
-            Err(PlantError::Tripped(reason)) if reason.is_stop_request() => {
-                failure = Some(stopped(reason));
-                trip = Some(reason);
-                break;
-            }
-            Err(e) => {
-                trip = Some(match e {
-                    PlantError::Tripped(reason) => reason,
-                    _ => softctl_core::runtime::closed_loop::TripReason::PlantFailure,
-                });
-                failure = Some(
-                    anyhow::Error::new(e)
-                        .context(format!("plant failed at t = {:.2} s", measurement.t)),
-                );
-                break;
-            }
-        }
-        if k % 250 == 0 {
-            bar.set_position(k as u64);
-        }
-    }
-    bar.set_position(samples.len() as u64);
+    let out = args.out.display().to_string();
+    let start = plant.info().initial;
+    let Recording {
+        samples,
+        interrupted,
+    } = record(
+        plant.as_mut(),
+        &staircase,
+        start,
+        plant_p_max.min(config.p_max),
+        |sample| {
+            writer
+                .push(sample)
+                .with_context(|| format!("cannot write {out}"))
+        },
+        bar,
+    );
+    let (mut failure, mut trip) = match interrupted {
+        Some(Interrupted { trip, error }) => (Some(error), Some(trip)),
+        None => (None, None),
+    };
     let _ = plant.stop();
     let finished = writer
         .finish()
         .with_context(|| format!("cannot write {}", args.out.display()));
     if let (Err(e), None) = (finished, &failure) {
         failure = Some(e);
-        trip = Some(softctl_core::runtime::closed_loop::TripReason::OutputFailure);
+        trip = Some(TripReason::OutputFailure);
     }
     meta.rows = samples.len();
     meta.complete = failure.is_none();
@@ -313,4 +284,96 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         meta_path(&args.out).display()
     );
     Ok(())
+}
+
+/// A staircase recorded on a plant, in memory.
+#[derive(Debug)]
+pub struct Recording {
+    /// The samples measured, `(measurement_k, command_k)` (docs/conventions.md), in order.
+    pub samples: Vec<Sample>,
+    /// Why the recording ended before the staircase did, if it did.
+    pub interrupted: Option<Interrupted>,
+}
+
+/// The early end of a recording: the trip reason the log and the sidecar name, and the
+/// error that says what happened.
+#[derive(Debug)]
+pub struct Interrupted {
+    /// A stop request, the plant's own trip, a plant failure or a failed write.
+    pub trip: TripReason,
+    /// What happened, with its causes.
+    pub error: anyhow::Error,
+}
+
+/// The one staircase loop of every collection (`softctl collect`, the live view's start-up
+/// model, the robustness units): commands `staircase` on `plant` from the measurement
+/// `start`, each saturated to `[0, p_max]`, hands every sample to `sink` before the command
+/// is applied, and stops at a stop request ([`crate::stop`]), a plant error or a failed
+/// `sink`. The plant is left running: stopping it is the caller's.
+pub fn record(
+    plant: &mut dyn Plant,
+    staircase: &Staircase,
+    start: Measurement,
+    p_max: f64,
+    mut sink: impl FnMut(&Sample) -> Result<()>,
+    progress: &dyn Progress,
+) -> Recording {
+    progress.set_length(staircase.len() as u64);
+    let mut samples = Vec::with_capacity(staircase.len());
+    let mut measurement = start;
+    let mut interrupted = None;
+    for k in 0..staircase.len() {
+        let stopped = |trip: TripReason| Interrupted {
+            trip,
+            error: anyhow::anyhow!("{trip} after {k} of {} samples, the plant vented", staircase.len()),
+        };
+        if let Some(reason) = crate::stop::pending() {
+            interrupted = Some(stopped(reason));
+            break;
+        }
+        let command = match PressureCommand::saturate(staircase.command(k), p_max) {
+            Ok(c) => c,
+            Err(e) => {
+                interrupted = Some(Interrupted {
+                    trip: TripReason::PlantFailure,
+                    error: e.into(),
+                });
+                break;
+            }
+        };
+        let sample = Sample::new(&measurement, command);
+        if let Err(error) = sink(&sample) {
+            interrupted = Some(Interrupted {
+                trip: TripReason::OutputFailure,
+                error,
+            });
+            break;
+        }
+        samples.push(sample);
+        match plant.step(command) {
+            Ok(m) => measurement = m,
+            Err(PlantError::Tripped(reason)) if reason.is_stop_request() => {
+                interrupted = Some(stopped(reason));
+                break;
+            }
+            Err(e) => {
+                let trip = match e {
+                    PlantError::Tripped(reason) => reason,
+                    _ => TripReason::PlantFailure,
+                };
+                let error = anyhow::Error::new(e)
+                    .context(format!("plant failed at t = {:.2} s", measurement.t));
+                interrupted = Some(Interrupted { trip, error });
+                break;
+            }
+        }
+        if k % 250 == 0 {
+            progress.set_position(k as u64);
+        }
+    }
+    progress.set_position(samples.len() as u64);
+    Recording {
+        samples,
+        interrupted,
+    }
 }

@@ -13,7 +13,7 @@
 //! staircase; then it tracks with the old model and with a model re-identified on the last
 //! 500 s.
 
-use crate::observe::{Observer, Progress};
+use crate::observe::{Observer, Progress, Silent};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result};
@@ -23,7 +23,7 @@ use softctl_core::analysis::tuning::{TuneSettings, TuneTask, tune};
 use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::{OfflineInverter, Precomputed};
 use softctl_core::identify::IdentifySettings;
-use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::model::{LearnedModel, Provenance};
 use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow};
@@ -88,7 +88,8 @@ pub struct DriftResult {
     pub stiffness_ratio: f64,
 }
 
-/// A staircase record of `seconds` on `sim` (which keeps running).
+/// A staircase record of `seconds` on `sim` (which keeps running), through the one
+/// recording loop of [`crate::collect::record`], its times from the record's start.
 fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
     let stairs = Staircase::new(
         &StaircaseConfig {
@@ -98,15 +99,17 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
         },
         sim.dt(),
     )?;
-    let mut m = sim.step(PressureCommand::ZERO)?;
-    let t0 = m.t;
-    let mut samples = Vec::with_capacity(stairs.len());
-    for k in 0..stairs.len() {
-        let c = PressureCommand::saturate(stairs.command(k), 241.0)?;
-        let mut s = Sample::new(&m, c);
+    // the record starts one period after the drift so far: the unit is vented meanwhile
+    let start = sim.step(PressureCommand::ZERO)?;
+    let t0 = start.t;
+    let p_max = sim.p_max();
+    let recording = crate::collect::record(sim, &stairs, start, p_max, |_| Ok(()), &Silent);
+    if let Some(end) = recording.interrupted {
+        return Err(end.error);
+    }
+    let mut samples = recording.samples;
+    for s in &mut samples {
         s.t -= t0;
-        samples.push(s);
-        m = sim.step(c)?;
     }
     Ok(Dataset {
         name: "robustness".into(),
