@@ -35,6 +35,7 @@ pub use runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureComm
 /// model to load or save, the paper's controller or the MPC, a reference and the closed
 /// loop.
 pub mod prelude {
+    pub use crate::analysis::defaults::{Unchosen, choose_defaults};
     pub use crate::analysis::tuning::{select_default, select_mpc};
     pub use crate::control::controller::{
         Controller, ControllerConfig, ControllerError, Mode, TrackingController,
