@@ -225,7 +225,7 @@ fn pipeline(name: &str, rate: &str) -> Numbers {
             "--trajectory",
             "helix",
             "--duration",
-            "1",
+            "20",
             "--out",
             path(&dir.join("refused")),
         ]);
