@@ -33,7 +33,11 @@ pub const OLDEST_MODEL_VERSION: u32 = 1;
 /// Why a model file cannot be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    /// Not JSON, or JSON that is not a model file of its version.
+    /// Not JSON at all.
+    #[error("not JSON: {0}")]
+    NotJson(#[source] serde_json::Error),
+    /// JSON, but not a model file of its version (a missing or mistyped field), or a model
+    /// that cannot be written as JSON.
     #[error("not a valid model file: {0}")]
     Json(#[from] serde_json::Error),
     /// Not a softctl model.
@@ -476,7 +480,7 @@ impl ModelFile {
     /// version gets a version error rather than a confusing field error, then the fields.
     /// The values are checked by [`to_model`](Self::to_model).
     pub fn from_json(text: &str) -> Result<Self, ModelError> {
-        let value: serde_json::Value = serde_json::from_str(text)?;
+        let value: serde_json::Value = serde_json::from_str(text).map_err(ModelError::NotJson)?;
         let format = value.get("format").and_then(|v| v.as_str());
         let version = value.get("version");
         // the format first, then the version: a version that is there but is not a whole
