@@ -95,8 +95,8 @@ fn main() -> ExitCode {
             let bars = progress::Bars { quiet: a.quiet };
             collect::run(a, &bars)
         }
-        Command::Identify(a) => identify::run(a),
-        Command::Track(a) => track::run_cli(a),
+        Command::Identify(a) => identify::run(a, &progress::Bars::default()),
+        Command::Track(a) => track::run_cli(a, &progress::Bars::default()),
         Command::Inspect(a) => identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
@@ -115,13 +115,15 @@ fn main() -> ExitCode {
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)
-    let result = result.and_then(|()| match softctl_lab::stop::pending().filter(|_| !emulator) {
-        Some(reason) => Err(anyhow::anyhow!(
-            "stopped by {}: {reason}",
-            softctl_lab::stop::name(reason)
-        )),
-        None => Ok(()),
-    });
+    let result = result.and_then(
+        |()| match softctl_lab::stop::pending().filter(|_| !emulator) {
+            Some(reason) => Err(anyhow::anyhow!(
+                "stopped by {}: {reason}",
+                softctl_lab::stop::name(reason)
+            )),
+            None => Ok(()),
+        },
+    );
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -320,8 +320,14 @@ pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<Learn
         plant: Some(format!("sim unit {unit}")),
         ..softctl_core::model::Provenance::in_memory(&data.name, data.samples.len(), &settings)
     };
-    let (_, model, _) = softctl_lab::identify::learn(&data, &settings, rest, provenance)
-        .context("cannot identify the start-up model")?;
+    let (_, model, _) = softctl_lab::identify::learn(
+        &data,
+        &settings,
+        rest,
+        provenance,
+        &crate::progress::Bars::default(),
+    )
+    .context("cannot identify the start-up model")?;
     Ok(model)
 }
 

@@ -11,6 +11,7 @@ use anyhow::Result;
 use serde_json::json;
 
 use crate::gains::GainArgs;
+use crate::observe::Observer;
 use crate::plant_spec::PlantArgs;
 use crate::track;
 
@@ -49,13 +50,15 @@ fn run_args(
 
 /// Runs the section on `model` (the reproduce model, softctl's default) and `plant`;
 /// `zoo` adds the out-of-the-box table of the zoo's members (each: a `zoo_seconds` staircase,
-/// identify, track), `units` fabricated units for the robustness table (0: none).
+/// identify, track), `units` fabricated units for the robustness table (0: none). The
+/// runs' remarks (warnings of an identification) go to `observer`.
 pub fn beyond(
     model: &Path,
     plant: &PlantArgs,
     runs: &Path,
     zoo: Option<f64>,
     units: u64,
+    observer: &dyn Observer,
 ) -> Result<(String, serde_json::Value)> {
     let mut md = String::new();
     writeln!(
@@ -82,7 +85,7 @@ pub fn beyond(
             {
                 let out = runs.join(format!("beyond_{name}_{i}_{seed}"));
                 let args = run_args(model, plant, &out, (name, speed, seed), controller, gains);
-                match track::track(&args) {
+                match track::track(&args, observer) {
                     Ok((s, _)) => {
                         mean[i] += s.rmse_mm / 3.0;
                         if i == 2 {
@@ -156,7 +159,12 @@ pub fn beyond(
                                 let p = format!("zoo:{name}");
                                 out.push((
                                     i,
-                                    crate::study::plant(args, &p, &runs.join("zoo").join(name)),
+                                    crate::study::plant(
+                                        args,
+                                        &p,
+                                        &runs.join("zoo").join(name),
+                                        observer,
+                                    ),
                                 ));
                             }
                             out
@@ -186,7 +194,8 @@ pub fn beyond(
     }
     let mut robustness = serde_json::Value::Null;
     if units > 0 {
-        let (res, _) = crate::robustness::experiment(units, 0, 1.0, &crate::observe::Silent)?;
+        let (res, _) =
+            crate::robustness::experiment(units, 0, 1.0, &crate::observe::Silent, observer)?;
         writeln!(
             md,
             "### Robustness over {units} fabricated units (reduced; 20 units and drift: docs/robustness.md)\n"

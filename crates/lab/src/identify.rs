@@ -13,6 +13,7 @@ use softctl_core::model::{LearnedModel, ModelFile, Provenance, RecordInfo};
 
 use crate::collect::meta_path;
 use crate::model_io::{read_dataset, sha256_hex, write_model};
+use crate::observe::Observer;
 
 /// Arguments of `softctl identify`.
 #[derive(Debug, Clone)]
@@ -33,13 +34,22 @@ pub struct Args {
     #[cfg_attr(feature = "clap", arg(long, default_value = "auto"))]
     pub history: HistoryArg,
     /// Ridge λ of the static map (scaled basis).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
     pub lambda: f64,
     /// Ridge λ of EDMDc (normalised coordinates).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
     pub edmd_lambda: f64,
     /// Fraction of the record, at its end, used to measure prediction errors (0: none).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.2, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 0.2, allow_negative_numbers = true)
+    )]
     pub holdout: f64,
     /// Folds of the cross-validated static-map RMSE.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 5))]
@@ -89,12 +99,14 @@ impl std::str::FromStr for HistoryArg {
 ///
 /// The default PI gains are chosen from the learned model itself
 /// ([`select_default`]); when no set keeps the margins the file is written without them
-/// and the reason is returned beside it.
+/// and the reason is returned beside it. A model without a default MPC (none predicted
+/// stable) is told to `observer` as a warning.
 pub fn learn(
     data: &Dataset,
     settings: &IdentifySettings,
     rest: Vector3<f64>,
     provenance: Provenance,
+    observer: &dyn Observer,
 ) -> Result<(Identification, LearnedModel, Option<SelectError>)> {
     let id = identify(data, settings)
         .with_context(|| format!("cannot identify a model from {}", data.name))?;
@@ -115,7 +127,7 @@ pub fn learn(
     model.mpc = match softctl_core::analysis::tuning::select_mpc(&model) {
         Ok(m) => Some(m),
         Err(e) => {
-            note!("warning: no default MPC for this model: {e}");
+            observer.note(&format!("warning: no default MPC for this model: {e}"));
             None
         }
     };
@@ -153,8 +165,12 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
     (seed, plant)
 }
 
-/// Runs identification on a dataset file and writes the model; returns both.
-pub fn identify_file(args: &Args) -> Result<(Identification, LearnedModel)> {
+/// Runs identification on a dataset file and writes the model; returns both. Warnings (no
+/// default MPC, no default controller) go to `observer` as they arise.
+pub fn identify_file(
+    args: &Args,
+    observer: &dyn Observer,
+) -> Result<(Identification, LearnedModel)> {
     let max = crate::limits::MAX_FOLDS;
     if !(2..=max).contains(&args.folds) {
         anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
@@ -186,7 +202,7 @@ pub fn identify_file(args: &Args) -> Result<(Identification, LearnedModel)> {
         settings: (&settings).into(),
         softctl_version: env!("CARGO_PKG_VERSION").into(),
     };
-    let (id, model, no_default) = learn(&data, &settings, rest, provenance)?;
+    let (id, model, no_default) = learn(&data, &settings, rest, provenance, observer)?;
     // a fold without an equilibrium is no fold: its cross-validated RMSE would be the
     // smaller folds' under another name
     let n_eq = model.report.n_equilibria;
@@ -198,10 +214,10 @@ pub fn identify_file(args: &Args) -> Result<(Identification, LearnedModel)> {
         );
     }
     if let Some(e) = no_default {
-        note!(
+        observer.note(&format!(
             "warning: {} has no default controller: {e}; give --kp/--ki to the commands that run one",
             args.out.display()
-        );
+        ));
     }
     write_model(&args.out, &model)?;
     Ok((id, model))
@@ -339,8 +355,8 @@ pub fn inspect(args: InspectArgs) -> Result<()> {
 }
 
 /// `softctl identify`.
-pub fn run(args: Args) -> Result<()> {
-    let file = ModelFile::from_model(&identify_file(&args)?.1);
+pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+    let file = ModelFile::from_model(&identify_file(&args, observer)?.1);
     if args.json {
         outln!(
             "{}",

@@ -8,7 +8,7 @@
 //! `softctl track` run (the user motions as `path:` files, the obstacle as `--obstacle`),
 //! so each can be rerun by hand from the files it leaves.
 
-use crate::observe::Progress;
+use crate::observe::{Observer, Progress};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -167,8 +167,13 @@ enum Done {
 
 /// Runs the user-guided and obstacle experiments on the context's plant with its model;
 /// run folders go under `runs/` (`user_smooth`, `user_step-like`, `obstacle_circle`,
-/// `obstacle_circle_paper_tip`), each an ordinary `softctl track` run.
-pub(crate) fn experiments(ctx: &Ctx, bar: &dyn Progress) -> Result<Interactive> {
+/// `obstacle_circle_paper_tip`), each an ordinary `softctl track` run; the runs' remarks
+/// go to `observer`.
+pub(crate) fn experiments(
+    ctx: &Ctx,
+    bar: &dyn Progress,
+    observer: &dyn Observer,
+) -> Result<Interactive> {
     let learned = read_model(&ctx.model)?;
     let rest = {
         let (plant, _) = crate::plant_spec::open(&ctx.plant, ctx.seeds.interactive_noise)?;
@@ -239,7 +244,7 @@ pub(crate) fn experiments(ctx: &Ctx, bar: &dyn Progress) -> Result<Interactive> 
             args,
         } => {
             // a guided run, so the summary has the reference step
-            let (s, _) = track_with_trips(args)?;
+            let (s, _) = track_with_trips(args, observer)?;
             Ok(Done::User(UserRun {
                 name,
                 peak: *peak,
@@ -254,7 +259,7 @@ pub(crate) fn experiments(ctx: &Ctx, bar: &dyn Progress) -> Result<Interactive> 
             }))
         }
         Job::Obstacle { variant, args } => {
-            let (s, rows) = track_with_trips(args)?;
+            let (s, rows) = track_with_trips(args, observer)?;
             let stats = s
                 .obstacle
                 .context("the obstacle run reported no obstacle numbers")?;

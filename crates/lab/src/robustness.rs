@@ -116,8 +116,13 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
 }
 
 /// Identifies a runtime model from `data` with residual history `history` (`None`: chosen
-/// from the data), its default gains included, through the one path of `identify`.
-fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
+/// from the data), its default gains included, through the one path of `identify`; its
+/// warnings go to `observer`.
+fn model_of(
+    data: &Dataset,
+    history: Option<usize>,
+    observer: &dyn Observer,
+) -> Result<LearnedModel> {
     let settings = IdentifySettings {
         history,
         holdout: 0.0,
@@ -129,7 +134,7 @@ fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
         .and_then(|s| s.tip)
         .context("the record's first row has no tip: no rest pose")?;
     let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
-    let (_, model, _) = crate::identify::learn(data, &settings, rest, provenance)?;
+    let (_, model, _) = crate::identify::learn(data, &settings, rest, provenance, observer)?;
     Ok(model)
 }
 
@@ -247,11 +252,11 @@ fn tasks_for(model: &LearnedModel, unit: u64) -> Result<Vec<TuneTask>> {
     crate::tune::tasks(model, "helix:100,lemniscate:100", rest)
 }
 
-/// One unit of the experiment.
-pub fn unit(u: u64) -> Result<UnitResult> {
+/// One unit of the experiment; warnings of its identification go to `observer`.
+pub fn unit(u: u64, observer: &dyn Observer) -> Result<UnitResult> {
     let mut sim = Simulator::new(SimParams::unit(u), u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, None)?;
+    let model = model_of(&data, None, observer)?;
     let tasks = tasks_for(&model, u)?;
     let tuned = tuned_gains(&model, &model, u, &tasks)?;
     let default = model
@@ -285,8 +290,8 @@ pub fn unit(u: u64) -> Result<UnitResult> {
 }
 
 /// Drift on one unit: identify, run `hours` of staircase, track with the old model and a
-/// re-identified one (default gains).
-pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
+/// re-identified one (default gains); warnings of the identifications go to `observer`.
+pub fn drift(u: u64, hours: f64, observer: &dyn Observer) -> Result<DriftResult> {
     let mut params = SimParams::unit(u);
     // drift is off in a unit by default (datasets stay comparable); here the spec's
     // upper values: a_age = 0.03 (U(0, 0.03)), rest-length wander σ = 0.75 mm, τ = 120 s
@@ -294,7 +299,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     params.drift.wander_sigma = 0.75e-3;
     let mut sim = Simulator::new(params.clone(), 100 + u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, None)?;
+    let model = model_of(&data, None, observer)?;
     let tasks = tasks_for(&model, u)?;
     let g = model
         .default_gains()
@@ -306,7 +311,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     // the hour of use: a staircase, the material aging and wandering meanwhile
     let _ = staircase(&mut sim, hours * 3600.0 - 500.0, 1000 + u)?;
     let recent = staircase(&mut sim, 500.0, 2000 + u)?;
-    let fresh = model_of(&recent, None)?;
+    let fresh = model_of(&recent, None, observer)?;
     let after_old_model = tasks
         .iter()
         .map(|t| track_on(&mut sim, &model, t, &g).map(|r| r.0))
@@ -340,12 +345,13 @@ pub fn median_p90(v: &[f64]) -> (f64, f64) {
 }
 
 /// The whole experiment: units `1..=units` and drift on `1..=drift_units`, in parallel over
-/// the cores.
+/// the cores; progress on `bar`, the warnings of the identifications to `observer`.
 pub fn experiment(
     units: u64,
     drift_units: u64,
     hours: f64,
     bar: &dyn Progress,
+    observer: &dyn Observer,
 ) -> Result<(Vec<UnitResult>, Vec<DriftResult>)> {
     let jobs: Vec<(bool, u64)> = (1..=units)
         .map(|u| (false, u))
@@ -371,9 +377,9 @@ pub fn experiment(
                             break;
                         };
                         let r = if is_drift {
-                            drift(u, hours).map(|d| (None, Some(d)))
+                            drift(u, hours, observer).map(|d| (None, Some(d)))
                         } else {
-                            unit(u).map(|r| (Some(r), None))
+                            unit(u, observer).map(|r| (Some(r), None))
                         };
                         out.push((i, r.with_context(|| format!("unit {u}"))));
                         bar.inc(1);
@@ -429,7 +435,13 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         args.drift_hours
     );
     let bar = observer.begin("units", args.units + args.drift_units);
-    let (units, drift) = experiment(args.units, args.drift_units, args.drift_hours, bar.as_ref())?;
+    let (units, drift) = experiment(
+        args.units,
+        args.drift_units,
+        args.drift_hours,
+        bar.as_ref(),
+        observer,
+    )?;
     drop(bar);
     if args.json {
         outln!("{}", serde_json::json!({ "units": units, "drift": drift }))?;

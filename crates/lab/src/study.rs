@@ -130,16 +130,21 @@ pub const GRID_KP: [f64; 7] = [0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 3.2];
 /// The grid of `--grid`, 1/s.
 pub const GRID_KI: [f64; 7] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0];
 
-fn run_track(a: &track::Args) -> Result<Run> {
-    let (s, _) = track::track_with_trips(a)?;
+fn run_track(a: &track::Args, observer: &dyn Observer) -> Result<Run> {
+    let (s, _) = track::track_with_trips(a, observer)?;
     Ok(Run {
         rmse: s.rmse_mm,
         trip: s.trip.and_then(|t| t["code"].as_str().map(str::to_owned)),
     })
 }
 
-/// The study of one plant.
-pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantResult> {
+/// The study of one plant; remarks of its identification and runs go to `observer`.
+pub fn plant(
+    args: &Args,
+    plant: &str,
+    dir: &std::path::Path,
+    observer: &dyn Observer,
+) -> Result<PlantResult> {
     let started = std::time::Instant::now();
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // `sim:N` is the simulator's fabricated unit N
@@ -170,17 +175,20 @@ pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantRes
         &crate::observe::Silent,
     )?;
     let model = dir.join("model.json");
-    let (_, file) = crate::identify::identify_file(&crate::identify::Args {
-        data,
-        out: model.clone(),
-        degree: 2,
-        history: crate::identify::HistoryArg::Auto,
-        lambda: 1e-4,
-        edmd_lambda: 1e-4,
-        holdout: 0.2,
-        folds: 5,
-        json: false,
-    })?;
+    let (_, file) = crate::identify::identify_file(
+        &crate::identify::Args {
+            data,
+            out: model.clone(),
+            degree: 2,
+            history: crate::identify::HistoryArg::Auto,
+            lambda: 1e-4,
+            edmd_lambda: 1e-4,
+            holdout: 0.2,
+            folds: 5,
+            json: false,
+        },
+        observer,
+    )?;
     let c = file
         .controller
         .as_ref()
@@ -213,7 +221,7 @@ pub fn plant(args: &Args, plant: &str, dir: &std::path::Path) -> Result<PlantRes
         a.speed = speed;
         a.out = dir.join(name);
         f(&mut a);
-        run_track(&a)
+        run_track(&a, observer)
     };
     let helix_10 = with("helix_10", "helix", 10.0, &|_| {})?;
     let lemniscate_100 = with("lemniscate_100", "lemniscate", 100.0, &|_| {})?;
@@ -442,7 +450,7 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     for p in &plants {
         bar.set_message(p);
         let dir = args.out.join(p.replace([':', '/'], "_"));
-        let r = plant(&args, p, &dir).with_context(|| format!("plant {p}"))?;
+        let r = plant(&args, p, &dir, observer).with_context(|| format!("plant {p}"))?;
         results.push(r);
         bar.inc(1);
         std::fs::write(

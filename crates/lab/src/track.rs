@@ -27,6 +27,7 @@ use softctl_core::runtime::closed_loop::{
 
 use crate::gains::{self, Check, GainArgs, GainSource, GainsFile};
 use crate::model_io::read_model;
+use crate::observe::Observer;
 use crate::plant_spec::{self, PlantArgs};
 use crate::plot::{Chart, Series, chart};
 use crate::realtime;
@@ -510,9 +511,10 @@ pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<Mp
 }
 
 /// Runs one tracking experiment; returns the summary and the log rows. A run stopped by a
-/// safety trip is an error (after its log, summary and figures are written).
-pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
-    let (s, rows) = track_with_trips(args)?;
+/// safety trip is an error (after its log, summary and figures are written). Remarks (gains
+/// chosen now for a model file without them) go to `observer`.
+pub fn track(args: &Args, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
+    let (s, rows) = track_with_trips(args, observer)?;
     if let Some(t) = &s.trip {
         let code = t["code"].as_str().unwrap_or("?");
         let by = if ["interrupted", "terminated", "hangup"].contains(&code) {
@@ -537,7 +539,7 @@ pub fn track(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
 /// Every variant — PI or MPC, with or without an obstacle, as fast as the plant answers
 /// or on the wall clock — runs through the one closed loop of the library
 /// ([`ClosedLoop`]) with the same guards and writes the same log.
-pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
+pub fn track_with_trips(args: &Args, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
     let model = read_model(&args.model)?;
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
         bail!("--duration must be a positive number of seconds, got {d}");
@@ -549,12 +551,12 @@ pub fn track_with_trips(args: &Args) -> Result<(Summary, Vec<LoopRow>)> {
     }
     let (mut gains, mut gain_source) = gains::resolve(&args.gains, &model)?;
     if gain_source == GainSource::SelectedNow {
-        note!(
+        observer.note(&format!(
             "{}: a version-1 model file without default gains; chose K_P {:.3}, K_I {:.3} from the model now (re-run `softctl identify` to store them)",
             args.model.display(),
             gains.k_p.diagonal().mean(),
             gains.k_i.diagonal().mean()
-        );
+        ));
     }
     let obstacle = args
         .obstacle
@@ -1013,8 +1015,8 @@ pub fn figures(dir: &Path, rows: &[LogRow], name: &str) -> Result<()> {
 }
 
 /// `softctl track`.
-pub fn run_cli(args: Args) -> Result<()> {
-    let (s, _) = track(&args)?;
+pub fn run_cli(args: Args, observer: &dyn Observer) -> Result<()> {
+    let (s, _) = track(&args, observer)?;
     if args.json {
         outln!("{}", serde_json::to_string(&s)?)?;
     } else {

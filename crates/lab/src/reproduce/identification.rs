@@ -2,7 +2,7 @@
 //! identification (Table I, ρ(A), the literal M, held-out prediction, the workspace of
 //! Fig. 2).
 
-use crate::observe::Progress;
+use crate::observe::{Observer, Progress};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -71,23 +71,27 @@ fn identify_args(
 
 /// Stage 2: `model.json` (the default: t_r chosen from the data, the gains and the MPC
 /// chosen on the model), `stability/model_tr2.json` (the paper's t_r = 2) and Figs. 2 and 4.
-pub fn identify(ctx: &Ctx, collected: &Collected, bar: &dyn Progress) -> Result<Identified> {
+/// Warnings of the identification go to `observer`.
+pub fn identify(
+    ctx: &Ctx,
+    collected: &Collected,
+    bar: &dyn Progress,
+    observer: &dyn Observer,
+) -> Result<Identified> {
     bar.set_message("the default model (t_r from the data)");
-    let (id, model) = identify::identify_file(&identify_args(
-        ctx,
-        identify::HistoryArg::Auto,
-        ctx.model.clone(),
-    ))?;
+    let (id, model) = identify::identify_file(
+        &identify_args(ctx, identify::HistoryArg::Auto, ctx.model.clone()),
+        observer,
+    )?;
     bar.inc(1);
     // the same record with the paper's t_r = 2: ρ(A) and the stability predictions as the
     // paper computed them
     bar.set_message("t_r = 2 (the paper's)");
     let paper_path = ctx.out.join("stability").join("model_tr2.json");
-    let (_, paper_model) = identify::identify_file(&identify_args(
-        ctx,
-        identify::HistoryArg::Fixed(2),
-        paper_path.clone(),
-    ))?;
+    let (_, paper_model) = identify::identify_file(
+        &identify_args(ctx, identify::HistoryArg::Fixed(2), paper_path.clone()),
+        observer,
+    )?;
     bar.inc(1);
     bar.set_message("figures");
     let fig_dir = ctx.out.join("figures");

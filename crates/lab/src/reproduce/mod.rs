@@ -384,17 +384,17 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
 
     let name = "identification";
     let (bar, t) = stages.start(name, 3);
-    let ident = identification::identify(&ctx, &collected, bar.as_ref())?;
+    let ident = identification::identify(&ctx, &collected, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "Table II (tracking)";
     let (bar, t) = stages.start(name, tracking::table2_runs(&ctx) as u64);
-    let table2 = tracking::table2(&ctx, bar.as_ref())?;
+    let table2 = tracking::table2(&ctx, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "Table III (ablation)";
     let (bar, t) = stages.start(name, tracking::table3_runs(&ctx) as u64);
-    let table3 = tracking::table3(&ctx, bar.as_ref())?;
+    let table3 = tracking::table3(&ctx, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "stability (Section IV-C)";
@@ -405,7 +405,8 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
 
     let name = "user motion and obstacle (Section IV-B)";
     let (bar, t) = stages.start(name, crate::interactive::RUNS as u64);
-    let inter = crate::interactive::experiments(&ctx, bar.as_ref()).map_err(|e| format!("{e:#}"));
+    let inter =
+        crate::interactive::experiments(&ctx, bar.as_ref(), observer).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     // beyond the paper: MPC, tuned PI, robustness over fabricated units; not in
@@ -420,13 +421,20 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         let units = 0;
         // a failure here is a 'Not run' section, not a lost report
         Some(
-            crate::beyond::beyond(&ctx.model, &ctx.plant, &ctx.runs, Some(300.0), units)
-                .unwrap_or_else(|e| {
-                    (
-                        format!("Not run: {e:#}\n"),
-                        serde_json::json!({ "error": format!("{e:#}") }),
-                    )
-                }),
+            crate::beyond::beyond(
+                &ctx.model,
+                &ctx.plant,
+                &ctx.runs,
+                Some(300.0),
+                units,
+                observer,
+            )
+            .unwrap_or_else(|e| {
+                (
+                    format!("Not run: {e:#}\n"),
+                    serde_json::json!({ "error": format!("{e:#}") }),
+                )
+            }),
         )
     };
     stages.finish(name, bar, t);

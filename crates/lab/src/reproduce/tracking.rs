@@ -2,7 +2,7 @@
 //! and the ablation of Table III. Every run is an ordinary `softctl track` run whose folder
 //! (`runs/table2_*`, `runs/table3_*`: log.csv, summary.json, figures) is kept for trial 1.
 
-use crate::observe::Progress;
+use crate::observe::{Observer, Progress};
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
@@ -145,7 +145,12 @@ fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
 
 /// Runs every job; a run that trips or fails is recorded, not fatal, so one bad gain or
 /// unit does not cost the rest of the report.
-fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &dyn Progress) -> Result<Vec<Measured>> {
+fn run_jobs(
+    ctx: &Ctx,
+    jobs: &[Job],
+    bar: &dyn Progress,
+    observer: &dyn Observer,
+) -> Result<Vec<Measured>> {
     parallel(ctx.jobs, jobs, bar, |job| {
         let who = format!(
             "{} at {} mm/s, {}, {} map, {}, trial {} (seed {})",
@@ -167,7 +172,7 @@ fn run_jobs(ctx: &Ctx, jobs: &[Job], bar: &dyn Progress) -> Result<Vec<Measured>
             job.trial + 1,
             job.args.seed
         );
-        let m = match track::track_with_trips(&job.args) {
+        let m = match track::track_with_trips(&job.args, observer) {
             Ok((s, _)) => Measured {
                 rmse: s.rmse_mm,
                 rmse_true: s.rmse_true_mm,
@@ -256,8 +261,8 @@ pub fn table3_runs(ctx: &Ctx) -> usize {
     paper::TABLE_III.len() * 3 * ctx.seeds.trials.len()
 }
 
-/// Stage 3: Table II, three variants per row.
-pub fn table2(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table2Row>> {
+/// Stage 3: Table II, three variants per row; the runs' remarks go to `observer`.
+pub fn table2(ctx: &Ctx, bar: &dyn Progress, observer: &dyn Observer) -> Result<Vec<Table2Row>> {
     let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_II
         .iter()
         .map(|&(name, speed, _)| {
@@ -286,7 +291,7 @@ pub fn table2(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table2Row>> {
         })
         .collect();
     let jobs = jobs(ctx, &rows);
-    let m = run_jobs(ctx, &jobs, bar)?;
+    let m = run_jobs(ctx, &jobs, bar, observer)?;
     Ok(paper::TABLE_II
         .iter()
         .enumerate()
@@ -314,8 +319,8 @@ pub fn table2(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table2Row>> {
         .collect())
 }
 
-/// Stage 4: Table III, FF only, FB only, FF+FB per row.
-pub fn table3(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table3Row>> {
+/// Stage 4: Table III, FF only, FB only, FF+FB per row; the runs' remarks go to `observer`.
+pub fn table3(ctx: &Ctx, bar: &dyn Progress, observer: &dyn Observer) -> Result<Vec<Table3Row>> {
     let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_III
         .iter()
         .map(|&(name, speed, _)| {
@@ -335,7 +340,7 @@ pub fn table3(ctx: &Ctx, bar: &dyn Progress) -> Result<Vec<Table3Row>> {
         })
         .collect();
     let jobs = jobs(ctx, &rows);
-    let m = run_jobs(ctx, &jobs, bar)?;
+    let m = run_jobs(ctx, &jobs, bar, observer)?;
     Ok(paper::TABLE_III
         .iter()
         .enumerate()
