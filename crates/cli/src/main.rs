@@ -14,6 +14,7 @@ mod out;
 
 mod access;
 mod bench;
+mod commands;
 mod progress;
 mod rig_sim;
 mod serve;
@@ -91,13 +92,10 @@ fn main() -> ExitCode {
         Command::ValveboxSim(_) | Command::RigSim(_) | Command::ServePlant(_)
     );
     let result = match cli.command {
-        Command::Collect(a) => {
-            let bars = progress::Bars { quiet: a.quiet };
-            collect::run(a, &bars)
-        }
-        Command::Identify(a) => identify::run(a, &progress::Bars::default()),
-        Command::Track(a) => track::run_cli(a, &progress::Bars::default()),
-        Command::Inspect(a) => identify::inspect(a),
+        Command::Collect(a) => commands::collect::run(a),
+        Command::Identify(a) => commands::identify::run(a),
+        Command::Track(a) => commands::track::run(a),
+        Command::Inspect(a) => commands::identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => stability::run(a, &progress::Bars::default()),

@@ -304,19 +304,3 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
         ))),
     }
 }
-
-/// `softctl collect`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
-    let done = collect(&args, observer)?;
-    let valid = done.samples.iter().filter(|s| s.tip.is_some()).count();
-    note!(
-        "wrote {} ({} rows, {:.1} s, {} levels, {:.2} % tip samples missing) and {}",
-        args.out.display(),
-        done.meta.rows,
-        done.meta.rows as f64 * done.meta.dt,
-        done.meta.excitation.levels,
-        100.0 * (done.meta.rows - valid) as f64 / done.meta.rows.max(1) as f64,
-        meta_path(&args.out).display()
-    );
-    Ok(())
-}

@@ -327,44 +327,10 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
-/// `softctl inspect`: validates a model file (format, version, every shape) and prints
-/// its summary.
-pub fn inspect(args: InspectArgs) -> Result<()> {
-    let file = ModelFile::from_model(&crate::model_io::read_model(&args.model)?);
-    if args.json {
-        outln!(
-            "{}",
-            serde_json::to_string(&summary_json(&file, &args.model))?
-        )?;
-    } else {
-        out!("{}", summary_table(&file))?;
-        let p = &file.provenance;
-        outln!(
-            "\nTrained on {} ({} rows, sha256 {}…){}{}",
-            p.dataset,
-            p.rows,
-            &p.dataset_sha256[..12.min(p.dataset_sha256.len())],
-            p.plant
-                .as_deref()
-                .map(|s| format!(", plant {s}"))
-                .unwrap_or_default(),
-            p.seed.map(|s| format!(", seed {s}")).unwrap_or_default()
-        )?;
-    }
-    Ok(())
-}
-
-/// `softctl identify`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
-    let file = ModelFile::from_model(&identify_file(&args, observer)?.1);
-    if args.json {
-        outln!(
-            "{}",
-            serde_json::to_string(&summary_json(&file, &args.out))?
-        )?;
-    } else {
-        out!("{}", summary_table(&file))?;
-        note!("wrote {}", args.out.display());
-    }
-    Ok(())
+/// `softctl inspect`: reads a model file and validates it (format, version, every shape);
+/// [`summary_table`] and [`summary_json`] render it.
+pub fn inspect(args: &InspectArgs) -> Result<ModelFile> {
+    Ok(ModelFile::from_model(&crate::model_io::read_model(
+        &args.model,
+    )?))
 }

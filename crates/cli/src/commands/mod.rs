@@ -1,0 +1,7 @@
+//! The experiment commands: each hands its parsed spec to `softctl_lab` and renders the
+//! result (stdout through [`outln!`], remarks on stderr through [`note!`]); none holds
+//! experiment logic.
+
+pub mod collect;
+pub mod identify;
+pub mod track;
