@@ -98,7 +98,7 @@ fn main() -> ExitCode {
         Command::Inspect(a) => commands::identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
-        Command::Stability(a) => stability::run(a, &progress::Bars::default()),
+        Command::Stability(a) => commands::stability::run(a),
         Command::Tune(a) => tune::run(a),
         Command::Robustness(a) => robustness::run(a, &progress::Bars::default()),
         Command::Reproduce(a) => {

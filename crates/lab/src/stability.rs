@@ -623,22 +623,62 @@ impl Confusion {
     }
 }
 
-/// `stability --json` for one gain set.
-#[derive(Debug, Serialize)]
-struct Single {
+/// One gain set analysed (`stability` without `--screen`; its `--json` object).
+#[derive(Debug, Clone, Serialize)]
+pub struct Single {
+    /// ρ(A_aug) at the worst operating point.
     #[serde(rename = "rho_A_aug")]
-    rho_a_aug: f64,
-    regime: Regime,
-    feedback_map: String,
-    gain_margin: Option<f64>,
-    eigenvalues: Vec<[f64; 2]>,
-    operating_point: Operating,
-    rho_per_point: Vec<f64>,
-    gains: GainsFile,
+    pub rho_a_aug: f64,
+    /// Regime predicted.
+    pub regime: Regime,
+    /// The feedback map analysed (`jacobian`, `paper`).
+    pub feedback_map: String,
+    /// Gain margin (`null`: none found up to ×1024).
+    pub gain_margin: Option<f64>,
+    /// Eigenvalues of A_aug at the worst point, `[re, im]`, largest modulus first.
+    pub eigenvalues: Vec<[f64; 2]>,
+    /// The worst operating point.
+    pub operating_point: Operating,
+    /// ρ at every operating point, in order.
+    pub rho_per_point: Vec<f64>,
+    /// The gains analysed.
+    pub gains: GainsFile,
 }
 
-/// `softctl stability`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// A screen of random gain sets (`stability --screen N`), validated on the plant with
+/// `--validate`.
+#[derive(Debug, Clone)]
+pub struct Screening {
+    /// Sets drawn (`N`).
+    pub drawn: usize,
+    /// The screened sets, with what the plant did after validation.
+    pub sets: Vec<Screened>,
+    /// Predicted × observed (all zero without validation).
+    pub confusion: Confusion,
+    /// Whether the sets were run on the plant.
+    pub validated: bool,
+}
+
+impl Screening {
+    /// `screening.json` and `stability --screen --json`: the sets, the confusion matrix and
+    /// the agreement.
+    pub fn json(&self) -> serde_json::Value {
+        screening_json(&self.sets, &self.confusion)
+    }
+}
+
+/// What `softctl stability` found.
+#[derive(Debug, Clone)]
+pub enum Stability {
+    /// One gain set (no `--screen`).
+    Single(Single),
+    /// Random gain sets (`--screen`).
+    Screen(Screening),
+}
+
+/// `softctl stability`: analyses one gain set, or screens random ones (and validates them
+/// on the plant, progress to `observer`), writing the results under `--out`.
+pub fn stability(args: &Args, observer: &dyn Observer) -> Result<Stability> {
     let model = read_model(&args.model)?;
     let map = match args.feedback_map {
         MapArg::Jacobian => FeedbackMap::Jacobian,
@@ -663,7 +703,7 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         let eig = softctl_core::linalg::eigenvalues(&lp.matrix(&gains))?;
         let mut eig: Vec<[f64; 2]> = eig.iter().map(|l| [l.re, l.im]).collect();
         eig.sort_by(|a, b| (b[0].hypot(b[1])).total_cmp(&a[0].hypot(a[1])));
-        let out = Single {
+        return Ok(Stability::Single(Single {
             rho_a_aug: a.rho_a_aug,
             regime: a.regime,
             feedback_map: format!("{:?}", args.feedback_map).to_lowercase(),
@@ -672,34 +712,7 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
             operating_point: a.worst,
             rho_per_point: a.rho_per_point,
             gains: GainsFile::from(&gains),
-        };
-        if args.json {
-            outln!("{}", serde_json::to_string(&out)?)?;
-        } else {
-            outln!(
-                "ρ(A_aug) = {:.4} ({:?}) at tip ({:.1}, {:.1}, {:.1}) mm, P = ({:.1}, {:.1}, {:.1}) kPa",
-                out.rho_a_aug,
-                out.regime,
-                a.worst.tip[0],
-                a.worst.tip[1],
-                a.worst.tip[2],
-                a.worst.pressure[0],
-                a.worst.pressure[1],
-                a.worst.pressure[2]
-            )?;
-            match out.gain_margin {
-                Some(g) => outln!("gain margin: ×{g:.3} on both gains keeps ρ < 1")?,
-                None => outln!("gain margin: none found up to ×1024")?,
-            }
-            let shown: Vec<String> = out
-                .eigenvalues
-                .iter()
-                .take(6)
-                .map(|e| format!("{:.4}{:+.4}i", e[0], e[1]))
-                .collect();
-            outln!("largest eigenvalues: {}", shown.join(", "))?;
-        }
-        return Ok(());
+        }));
     };
     if n == 0 {
         bail!("--screen needs at least 1 gain set");
@@ -744,55 +757,17 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         write_results(dir, &screened, histories.as_deref(), &confusion)?;
     }
-    if args.json {
-        outln!(
-            "{}",
-            serde_json::json!({ "sets": screened, "confusion": confusion, "agreement": confusion.agreement_scored() })
-        )?;
-    } else {
-        let count = |r: Regime| screened.iter().filter(|s| s.predicted == r).count();
-        outln!(
-            "{n} sets: predicted {} stable, {} marginal, {} unstable",
-            count(Regime::Stable),
-            count(Regime::Marginal),
-            count(Regime::Unstable)
-        )?;
-        if args.validate {
-            print_confusion(&confusion)?;
-        }
-    }
-    Ok(())
+    Ok(Stability::Screen(Screening {
+        drawn: n,
+        sets: screened,
+        confusion,
+        validated: args.validate,
+    }))
 }
 
-/// Prints the confusion matrix.
-pub fn print_confusion(c: &Confusion) -> Result<()> {
-    outln!("                     observed converging   oscillating/diverging")?;
-    outln!(
-        "predicted stable     {:>19}   {:>21}",
-        c.stable_converging,
-        c.stable_not
-    )?;
-    outln!(
-        "predicted unstable   {:>19}   {:>21}",
-        c.unstable_converging,
-        c.unstable_not
-    )?;
-    let marginal = format!(
-        "marginal ({}): {} converging, {} oscillating, {} diverging",
-        c.marginal.iter().sum::<usize>(),
-        c.marginal[0],
-        c.marginal[1],
-        c.marginal[2]
-    );
-    match c.agreement_scored() {
-        Some(a) => outln!(
-            "agreement {:.1} % of {} non-marginal sets; {marginal}",
-            100.0 * a,
-            c.scored()
-        ),
-        // a percentage of nothing is not 0 %
-        None => outln!("agreement: no non-marginal set to score; {marginal}"),
-    }
+/// The screening's JSON: `{sets, confusion, agreement}`.
+pub fn screening_json(sets: &[Screened], confusion: &Confusion) -> serde_json::Value {
+    serde_json::json!({ "sets": sets, "confusion": confusion, "agreement": confusion.agreement_scored() })
 }
 
 /// `screening.json`, `screening.csv`, the ρ-vs-magnitude figure and, after validation,
@@ -806,7 +781,7 @@ pub fn write_results(
     let path = dir.join("screening.json");
     std::fs::write(
         &path,
-        serde_json::to_string_pretty(&serde_json::json!({ "sets": sets, "confusion": confusion, "agreement": confusion.agreement_scored() }))? + "\n",
+        serde_json::to_string_pretty(&screening_json(sets, confusion))? + "\n",
     )
     .with_context(|| format!("cannot write {}", path.display()))?;
     let path = dir.join("screening.csv");

@@ -4,4 +4,5 @@
 
 pub mod collect;
 pub mod identify;
+pub mod stability;
 pub mod track;
