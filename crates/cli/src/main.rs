@@ -99,7 +99,7 @@ fn main() -> ExitCode {
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => commands::stability::run(a),
-        Command::Tune(a) => tune::run(a),
+        Command::Tune(a) => commands::tune::run(a),
         Command::Robustness(a) => robustness::run(a, &progress::Bars::default()),
         Command::Reproduce(a) => {
             let bars = progress::Bars { quiet: a.quiet };

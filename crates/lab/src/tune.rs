@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use softctl_core::Plant;
 use softctl_core::analysis::stability::LoopPoint;
-use softctl_core::analysis::tuning::{Structure, TuneSettings, TuneTask, tune};
+use softctl_core::analysis::tuning::{self, Structure, TuneSettings, TuneTask};
 use softctl_core::control::controller::{Controller, ControllerConfig};
 use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::{OfflineInverter, Precomputed};
@@ -173,32 +173,64 @@ pub fn back_off(
     Ok((*gains, factor))
 }
 
-#[derive(Debug, Serialize)]
-struct TaskReport {
-    name: String,
-    predicted_mm: f64,
-    predicted_start_mm: f64,
-    measured_mm: Option<f64>,
-    measured_paper_gains_mm: Option<f64>,
-    measured_default_gains_mm: Option<f64>,
-    tripped: Option<bool>,
+/// One task of a [`Report`].
+#[derive(Debug, Clone, Serialize)]
+pub struct TaskReport {
+    /// The task, `name_speed`.
+    pub name: String,
+    /// RMSE the model predicts with the tuned gains, mm.
+    pub predicted_mm: f64,
+    /// Not computed (NaN, `null` in the JSON).
+    pub predicted_start_mm: f64,
+    /// RMSE on the plant with the tuned gains, mean of three seeds (`--verify`; `None`
+    /// when a run was stopped), mm.
+    pub measured_mm: Option<f64>,
+    /// The same with the paper's gains (`None`: stopped or not verified), mm.
+    pub measured_paper_gains_mm: Option<f64>,
+    /// The same with the model's default gains (`None`: stopped or not verified), mm.
+    pub measured_default_gains_mm: Option<f64>,
+    /// Whether a run of the tuned gains was stopped by the guard (`--verify`).
+    pub tripped: Option<bool>,
 }
 
-#[derive(Debug, Serialize)]
-struct Report {
-    gains: GainsFile,
+/// What `softctl tune` found: the `--json` object.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// The tuned gains (also written to `--out`).
+    pub gains: GainsFile,
     /// Factor applied to the model's optimum after verification (1: none needed).
-    backoff: f64,
+    pub backoff: f64,
+    /// Worst ρ(A_aug) of the tuned gains.
     #[serde(rename = "rho_A_aug")]
-    rho_a_aug: f64,
-    margin: f64,
-    structure: String,
-    evaluated: usize,
-    tasks: Vec<TaskReport>,
+    pub rho_a_aug: f64,
+    /// The ρ bound asked for.
+    pub margin: f64,
+    /// `diagonal` or `full`.
+    pub structure: String,
+    /// Candidates evaluated.
+    pub evaluated: usize,
+    /// Per task.
+    pub tasks: Vec<TaskReport>,
 }
 
-/// `softctl tune`.
-pub fn run(args: Args) -> Result<()> {
+/// The result of [`tune`]: the report and the gains it started from.
+#[derive(Debug, Clone)]
+pub struct Tuned {
+    /// The report (`--json`).
+    pub report: Report,
+    /// The tuned gains (backed off when the plant needed it).
+    pub gains: Gains,
+    /// The gains the search started from: the model's.
+    pub start: Gains,
+    /// The start's predicted RMSE, mm (the search's score).
+    pub start_predicted_rmse: f64,
+    /// The start's worst ρ(A_aug).
+    pub start_rho: f64,
+}
+
+/// `softctl tune`: tunes on the model, verifies on the plant with `--verify` (backing off
+/// a set the guard stops), writes the gains to `--out`.
+pub fn tune(args: &Args) -> Result<Tuned> {
     let model = read_model(&args.model)?;
     if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
         bail!("--margin must be in (0, 1), got {}", args.margin);
@@ -219,7 +251,7 @@ pub fn run(args: Args) -> Result<()> {
         ..TuneSettings::default()
     };
     let (start, _) = crate::gains::model_gains(&model)?;
-    let mut result = tune(&model, &points, &tasks, &start, &settings)?;
+    let mut result = tuning::tune(&model, &points, &tasks, &start, &settings)?;
     // verification: every task, three noise seeds; a set the guard stops is backed off
     // (both gains × 0.9) until none is stopped — the model's boundary is not the plant's
     let mut backoff = 1.0;
@@ -284,54 +316,11 @@ pub fn run(args: Args) -> Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&report.gains)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
     }
-    if args.json {
-        outln!("{}", serde_json::to_string(&report)?)?;
-        return Ok(());
-    }
-    let g = &result.best.gains;
-    outln!(
-        "tuned ({}, {} candidates): K_P diag ({:.3}, {:.3}, {:.3}), K_I diag ({:.3}, {:.3}, {:.3}); ρ(A_aug) = {:.4} ≤ {}",
-        report.structure,
-        result.evaluated,
-        g.k_p[(0, 0)],
-        g.k_p[(1, 1)],
-        g.k_p[(2, 2)],
-        g.k_i[(0, 0)],
-        g.k_i[(1, 1)],
-        g.k_i[(2, 2)],
-        result.best.rho,
-        args.margin
-    )?;
-    if backoff < 1.0 {
-        outln!(
-            "  (the model's optimum was stopped by the guard on the plant: backed off ×{backoff:.3})"
-        )?;
-    }
-    outln!(
-        "start (K_P {}, K_I {}): predicted {:.2} mm, ρ {:.4}",
-        start.k_p[(0, 0)],
-        start.k_i[(0, 0)],
-        result.start.predicted_rmse,
-        result.start.rho
-    )?;
-    let shown = |v: Option<f64>| v.map_or("tripped".to_string(), |v| format!("{v:.2} mm"));
-    for r in &report.tasks {
-        if !args.verify {
-            outln!("  {}: predicted {:.2} mm", r.name, r.predicted_mm)?;
-            continue;
-        }
-        let ratio = match (r.measured_mm, r.measured_paper_gains_mm) {
-            (Some(m), Some(p)) => format!("; ratio to paper {:.2}", m / p),
-            _ => String::new(),
-        };
-        outln!(
-            "  {}: predicted {:.2} mm; on the plant {} (paper gains {}, the model's default {}{ratio})",
-            r.name,
-            r.predicted_mm,
-            shown(r.measured_mm),
-            shown(r.measured_paper_gains_mm),
-            shown(r.measured_default_gains_mm),
-        )?;
-    }
-    Ok(())
+    Ok(Tuned {
+        report,
+        gains: result.best.gains,
+        start,
+        start_predicted_rmse: result.start.predicted_rmse,
+        start_rho: result.start.rho,
+    })
 }

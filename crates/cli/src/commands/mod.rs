@@ -6,3 +6,4 @@ pub mod collect;
 pub mod identify;
 pub mod stability;
 pub mod track;
+pub mod tune;
