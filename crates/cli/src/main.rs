@@ -100,7 +100,7 @@ fn main() -> ExitCode {
         Command::Characterize(a) => characterize::run(a),
         Command::Stability(a) => commands::stability::run(a),
         Command::Tune(a) => commands::tune::run(a),
-        Command::Robustness(a) => robustness::run(a, &progress::Bars::default()),
+        Command::Robustness(a) => commands::robustness::run(a),
         Command::Reproduce(a) => {
             let bars = progress::Bars { quiet: a.quiet };
             reproduce::run(a, &bars)
@@ -109,7 +109,7 @@ fn main() -> ExitCode {
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
-        Command::Study(a) => study::run(a, &progress::Bars::default()),
+        Command::Study(a) => commands::study::run(a),
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)

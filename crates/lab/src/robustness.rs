@@ -411,8 +411,30 @@ pub fn experiment(
     Ok((units_out, drift_out))
 }
 
-/// `softctl robustness`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// What `softctl robustness` measured.
+#[derive(Debug, Clone)]
+pub struct Robustness {
+    /// The fabricated units.
+    pub units: Vec<UnitResult>,
+    /// The drift experiments.
+    pub drift: Vec<DriftResult>,
+}
+
+impl Robustness {
+    /// `robustness --json`: `{units, drift}`.
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({ "units": self.units, "drift": self.drift })
+    }
+
+    /// The results as markdown tables ([`markdown`]).
+    pub fn markdown(&self) -> String {
+        markdown(&self.units, &self.drift)
+    }
+}
+
+/// `softctl robustness`: the units and the drift experiments, progress and warnings to
+/// `observer`.
+pub fn robustness(args: &Args, observer: &dyn Observer) -> Result<Robustness> {
     use crate::limits::{MAX_DRIFT_HOURS, MAX_UNITS};
     // bounded before anything is allocated: the job list alone is 16 bytes a unit
     anyhow::ensure!(
@@ -443,12 +465,7 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         observer,
     )?;
     drop(bar);
-    if args.json {
-        outln!("{}", serde_json::json!({ "units": units, "drift": drift }))?;
-        return Ok(());
-    }
-    out!("{}", markdown(&units, &drift))?;
-    Ok(())
+    Ok(Robustness { units, drift })
 }
 
 /// The results as markdown tables.

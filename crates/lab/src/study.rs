@@ -423,8 +423,18 @@ pub fn markdown(results: &[PlantResult]) -> String {
     s
 }
 
-/// `softctl study`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// What `softctl study` measured.
+#[derive(Debug, Clone)]
+pub struct Study {
+    /// Per plant, in order (also `study.json`).
+    pub results: Vec<PlantResult>,
+    /// [`markdown`] of the results (also `study.md`).
+    pub markdown: String,
+}
+
+/// `softctl study`: every plant in turn, `study.json` rewritten after each, `study.md` at
+/// the end; progress and remarks to `observer`.
+pub fn study(args: &Args, observer: &dyn Observer) -> Result<Study> {
     if !(args.seconds.is_finite() && (60.0..=3600.0).contains(&args.seconds)) {
         bail!(
             "--seconds must be within 60 to 3600 s, got {}",
@@ -450,7 +460,7 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     for p in &plants {
         bar.set_message(p);
         let dir = args.out.join(p.replace([':', '/'], "_"));
-        let r = plant(&args, p, &dir, observer).with_context(|| format!("plant {p}"))?;
+        let r = plant(args, p, &dir, observer).with_context(|| format!("plant {p}"))?;
         results.push(r);
         bar.inc(1);
         std::fs::write(
@@ -461,6 +471,8 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
     drop(bar);
     let md = markdown(&results);
     std::fs::write(args.out.join("study.md"), &md)?;
-    print!("{md}");
-    Ok(())
+    Ok(Study {
+        results,
+        markdown: md,
+    })
 }

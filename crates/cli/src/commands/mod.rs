@@ -4,6 +4,8 @@
 
 pub mod collect;
 pub mod identify;
+pub mod robustness;
 pub mod stability;
+pub mod study;
 pub mod track;
 pub mod tune;
