@@ -97,7 +97,7 @@ fn main() -> ExitCode {
         Command::Track(a) => commands::track::run(a),
         Command::Inspect(a) => commands::identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
-        Command::Characterize(a) => characterize::run(a),
+        Command::Characterize(a) => commands::characterize::run(a),
         Command::Stability(a) => commands::stability::run(a),
         Command::Tune(a) => commands::tune::run(a),
         Command::Robustness(a) => commands::robustness::run(a),

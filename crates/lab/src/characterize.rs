@@ -376,8 +376,9 @@ pub fn characterize(unit: u64, out: &Path) -> Result<Characterization> {
     })
 }
 
-/// `softctl characterize`.
-pub fn run(args: Args) -> Result<()> {
+/// `softctl characterize`: [`characterize`] of the unit, then `characterization.json`
+/// (and `sim_params.json` with `--dump-params`) beside the figures.
+pub fn run(args: &Args) -> Result<Characterization> {
     let c = characterize(args.unit, &args.out)?;
     let json = args.out.join("characterization.json");
     std::fs::write(&json, serde_json::to_string_pretty(&c)? + "\n")
@@ -390,46 +391,5 @@ pub fn run(args: Args) -> Result<()> {
         )
         .with_context(|| format!("cannot write {}", p.display()))?;
     }
-    outln!("| pressure step | τ63 chamber | τ63 sensor | 10-90 % | overshoot |")?;
-    outln!("|---|---|---|---|---|")?;
-    for s in &c.pressure_steps {
-        outln!(
-            "| {} | {:.0} ms | {:.0} ms | {:.0} ms | {:.1} % |",
-            s.name,
-            s.tau63_chamber * 1e3,
-            s.tau63_sensor * 1e3,
-            s.rise_10_90 * 1e3,
-            s.overshoot_pct
-        )?;
-    }
-    outln!("\n| tip step | size | t63 | t90 | settling (±5 %) | at 0.1 / 0.5 / 1 s |")?;
-    outln!("|---|---|---|---|---|---|")?;
-    for s in &c.tip_steps {
-        outln!(
-            "| {} | {:.1} mm | {:.0} ms | {:.0} ms | {:.2} s | {:.0} / {:.0} / {:.0} % |",
-            s.name,
-            s.size_mm,
-            s.t63 * 1e3,
-            s.t90 * 1e3,
-            s.settle_5pct,
-            100.0 * s.fraction_at[0],
-            100.0 * s.fraction_at[1],
-            100.0 * s.fraction_at[2]
-        )?;
-    }
-    outln!("\n| hysteresis | ramp | largest branch gap |")?;
-    outln!("|---|---|---|")?;
-    for (name, h) in &c.hysteresis {
-        outln!(
-            "| {name} | {:.1} kPa/s | {:.1} mm at {:.0} kPa |",
-            h.rate_kpa_per_s,
-            h.max_gap_mm,
-            h.at_kpa
-        )?;
-    }
-    note!(
-        "figures and characterization.json in {}",
-        args.out.display()
-    );
-    Ok(())
+    Ok(c)
 }

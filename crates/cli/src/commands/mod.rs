@@ -2,6 +2,7 @@
 //! result (stdout through [`outln!`], remarks on stderr through [`note!`]); none holds
 //! experiment logic.
 
+pub mod characterize;
 pub mod collect;
 pub mod identify;
 pub mod robustness;
