@@ -101,10 +101,7 @@ fn main() -> ExitCode {
         Command::Stability(a) => commands::stability::run(a),
         Command::Tune(a) => commands::tune::run(a),
         Command::Robustness(a) => commands::robustness::run(a),
-        Command::Reproduce(a) => {
-            let bars = progress::Bars { quiet: a.quiet };
-            reproduce::run(a, &bars)
-        }
+        Command::Reproduce(a) => commands::reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),

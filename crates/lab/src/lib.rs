@@ -7,6 +7,10 @@
 //! stop requests come from [`stop`]. Every run drives its plant through the one closed loop
 //! of `softctl_core::runtime`.
 //!
+//! The library prints nothing: what a command shows is returned (a result struct, or the
+//! Markdown or JSON that is itself the product), and remarks such as warnings go to
+//! [`observe::Observer::note`]; the `softctl` binary renders both.
+//!
 //! | module | what it runs | paper |
 //! |---|---|---|
 //! | [`plant_spec`] | which plant: `sim`, `zoo:NAME`, `exec:COMMAND`, `rig:FILE.toml`, under the supervisor | |
@@ -31,9 +35,6 @@
 //! Errors are `anyhow::Error` with a context chain that names the file, line or option:
 //! an experiment fails for reasons of many crates (a CSV, a plant process, a socket, a
 //! model) and its caller shows the chain as one line.
-
-#[macro_use]
-mod out;
 
 pub mod beyond;
 pub mod characterize;

@@ -340,8 +340,22 @@ pub fn software_version() -> String {
     }
 }
 
-/// `softctl reproduce`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// A finished reproduction: where its report is and what it lacks.
+#[derive(Debug, Clone)]
+pub struct Reproduced {
+    /// Wall time of the whole run, s.
+    pub total_seconds: f64,
+    /// The report's page, `<out>/index.html` (beside `README.md` and `summary.json`).
+    pub index: PathBuf,
+    /// The stages or runs that failed (the report says what is missing); empty for a
+    /// complete report.
+    pub failures: Vec<String>,
+}
+
+/// `softctl reproduce`: every stage, the report written under `--out`; progress, stage
+/// times and remarks to `observer`. A stage that fails after the model exists is reported
+/// in the page and in [`Reproduced::failures`], not as an error.
+pub fn reproduce(args: &Args, observer: &dyn Observer) -> Result<Reproduced> {
     let started = Instant::now();
     let mut plan = if args.quick {
         Plan::quick()
@@ -555,17 +569,11 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         &ctx.out.join("summary.json"),
         &(serde_json::to_string_pretty(&summary)? + "\n"),
     )?;
-    eprintln!(
-        "reproduce: {total:.1} s in all; open {}",
-        ctx.out.join("index.html").display()
-    );
-    if !failures.is_empty() {
-        bail!(
-            "the report is incomplete ({}); it says what is missing",
-            failures.join("; ")
-        );
-    }
-    Ok(())
+    Ok(Reproduced {
+        total_seconds: total,
+        index: ctx.out.join("index.html"),
+        failures,
+    })
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
