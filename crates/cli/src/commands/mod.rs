@@ -1,5 +1,5 @@
 //! The experiment commands: each hands its parsed spec to `softctl_lab` and renders the
-//! result (stdout through [`outln!`], remarks on stderr through [`note!`]); none holds
+//! result (stdout through `outln!`, remarks on stderr through `note!`); none holds
 //! experiment logic.
 
 pub mod characterize;
