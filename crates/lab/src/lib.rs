@@ -15,6 +15,7 @@
 //! | [`track`] | a trajectory with PI (FF, FB, FF+FB) or MPC, its log and figures | IV-A, Table II |
 //! | [`guided`] | the obstacle layer's numbers and Fig. 10 of a tracking run | IV-B |
 //! | [`interactive`] | the user-guided experiments | IV-B, Fig. 9-10 |
+//! | [`live`] | the live session: marker, obstacle and trajectories picked by an operator, on the wall clock (`softctl serve`) | IV-B |
 //! | [`stability`] | ρ(A_aug) for gains, random screening, validation on the plant | IV-C, Fig. 11 |
 //! | [`tune`] | gains tuned on the model under a ρ margin, verified on the plant | beyond |
 //! | [`robustness`] | fabricated units and slow drift | beyond |
@@ -43,6 +44,7 @@ pub mod guided;
 pub mod identify;
 pub mod interactive;
 pub mod limits;
+pub mod live;
 pub mod model_io;
 pub mod observe;
 pub mod paper;

@@ -1,0 +1,88 @@
+//! The live session's model: a model file, or one identified at start-up from a staircase on
+//! the simulated unit (as `reproduce` does, in memory).
+
+use anyhow::{Context, Result, bail};
+use nalgebra::Vector3;
+use softctl_core::identify::IdentifySettings;
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::model::LearnedModel;
+use softctl_core::{Plant, PressureCommand};
+
+use super::LiveSpec;
+use crate::model_io::read_model;
+use crate::observe::Observer;
+
+/// Identifies a model from a `seconds` staircase on the simulated unit `unit`, in memory.
+pub fn identify_on_simulator(unit: u64, seed: u64, seconds: f64) -> Result<LearnedModel> {
+    let dt = softctl_core::DT;
+    let config = StaircaseConfig {
+        seconds,
+        hold: 3.0,
+        p_min: 0.0,
+        p_max: softctl_core::P_MAX_KPA,
+        seed,
+    };
+    let staircase = Staircase::new(&config, dt).context("bad staircase")?;
+    let mut sim = softctl_sim::Simulator::new(
+        softctl_sim::SimParams::unit(unit),
+        crate::collect::noise_seed(seed),
+    )?;
+    let mut m = sim.info().initial;
+    let mut samples = Vec::with_capacity(staircase.len());
+    for k in 0..staircase.len() {
+        let command = PressureCommand::saturate(staircase.command(k), softctl_core::P_MAX_KPA)?;
+        samples.push(Sample::new(&m, command));
+        m = sim.step(command)?;
+    }
+    let data = Dataset {
+        name: format!("{seconds} s staircase on sim unit {unit}"),
+        samples,
+        dt,
+    };
+    let settings = IdentifySettings {
+        holdout: 0.0,
+        ..IdentifySettings::default()
+    };
+    let rest = sim.info().initial.tip.unwrap_or_else(Vector3::zeros);
+    let provenance = softctl_core::model::Provenance {
+        seed: Some(seed),
+        plant: Some(format!("sim unit {unit}")),
+        ..softctl_core::model::Provenance::in_memory(&data.name, data.samples.len(), &settings)
+    };
+    let (_, model, _) = crate::identify::learn(&data, &settings, rest, provenance)
+        .context("cannot identify the start-up model")?;
+    Ok(model)
+}
+
+/// The session's model and a note of where it came from: `spec.model`, or — on the
+/// simulator only — one identified from a `spec.identify_seconds` staircase on
+/// `spec.plant.unit` (announced to `observer`).
+pub(super) fn acquire(spec: &LiveSpec, observer: &dyn Observer) -> Result<(LearnedModel, String)> {
+    if let Some(path) = &spec.model {
+        return Ok((read_model(path)?, format!("model {}", path.display())));
+    }
+    if spec.plant.plant != "sim" {
+        bail!(
+            "--plant {} needs --model: a model is identified on the fly only for the simulator",
+            spec.plant.plant
+        );
+    }
+    if !(spec.identify_seconds.is_finite() && (30.0..=3600.0).contains(&spec.identify_seconds)) {
+        bail!(
+            "--identify-seconds must be within 30 to 3600 s, got {}",
+            spec.identify_seconds
+        );
+    }
+    observer.note(&format!(
+        "no --model: identifying one from a {} s simulated staircase on unit {}",
+        spec.identify_seconds, spec.plant.unit
+    ));
+    Ok((
+        identify_on_simulator(spec.plant.unit, spec.seed, spec.identify_seconds)?,
+        format!(
+            "identified at start-up from a {} s staircase on sim unit {}",
+            spec.identify_seconds, spec.plant.unit
+        ),
+    ))
+}
