@@ -12,7 +12,6 @@ use softctl_lab::{
 #[macro_use]
 mod out;
 
-mod access;
 mod bench;
 mod progress;
 mod rig_sim;
