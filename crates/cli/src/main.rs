@@ -114,13 +114,15 @@ fn main() -> ExitCode {
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)
-    let result = result.and_then(|()| match softctl_lab::stop::pending().filter(|_| !emulator) {
-        Some(reason) => Err(anyhow::anyhow!(
-            "stopped by {}: {reason}",
-            softctl_lab::stop::name(reason)
-        )),
-        None => Ok(()),
-    });
+    let result = result.and_then(
+        |()| match softctl_lab::stop::pending().filter(|_| !emulator) {
+            Some(reason) => Err(anyhow::anyhow!(
+                "stopped by {}: {reason}",
+                softctl_lab::stop::name(reason)
+            )),
+            None => Ok(()),
+        },
+    );
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -25,10 +25,16 @@ pub struct Args {
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
     /// Length of the record, s.
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 500.0, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 500.0, allow_negative_numbers = true)
+    )]
     pub seconds: f64,
     /// Hold time of each pressure level, s.
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 3.0, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 3.0, allow_negative_numbers = true)
+    )]
     pub hold: f64,
     /// Highest pressure level, kPa (the lowest is 0). Default: the plant's own limit (its
     /// `hello`, its rig file, 241 kPa for the simulator); more than that is refused.

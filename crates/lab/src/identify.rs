@@ -33,13 +33,22 @@ pub struct Args {
     #[cfg_attr(feature = "clap", arg(long, default_value = "auto"))]
     pub history: HistoryArg,
     /// Ridge λ of the static map (scaled basis).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
     pub lambda: f64,
     /// Ridge λ of EDMDc (normalised coordinates).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 1e-4, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
     pub edmd_lambda: f64,
     /// Fraction of the record, at its end, used to measure prediction errors (0: none).
-    #[cfg_attr(feature = "clap", arg(long, default_value_t = 0.2, allow_negative_numbers = true))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 0.2, allow_negative_numbers = true)
+    )]
     pub holdout: f64,
     /// Folds of the cross-validated static-map RMSE.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 5))]

@@ -37,7 +37,10 @@ pub struct Args {
     #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
     /// Trajectories to tune on, `name:speed` (mm/s), comma separated.
-    #[cfg_attr(feature = "clap", arg(long, default_value = "helix:100,lemniscate:100"))]
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value = "helix:100,lemniscate:100")
+    )]
     pub trajectories: String,
     /// Diagonal or full gains.
     #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "diagonal"))]
