@@ -276,7 +276,6 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
     }
 }
 
-
 /// A staircase recorded on a plant, in memory.
 #[derive(Debug)]
 pub struct Recording {
