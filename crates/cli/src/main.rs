@@ -12,8 +12,8 @@ use softctl_lab::{
 #[macro_use]
 mod out;
 
-mod access;
 mod bench;
+mod commands;
 mod progress;
 mod rig_sim;
 mod serve;
@@ -91,27 +91,21 @@ fn main() -> ExitCode {
         Command::ValveboxSim(_) | Command::RigSim(_) | Command::ServePlant(_)
     );
     let result = match cli.command {
-        Command::Collect(a) => {
-            let bars = progress::Bars { quiet: a.quiet };
-            collect::run(a, &bars)
-        }
-        Command::Identify(a) => identify::run(a),
-        Command::Track(a) => track::run_cli(a),
-        Command::Inspect(a) => identify::inspect(a),
+        Command::Collect(a) => commands::collect::run(a),
+        Command::Identify(a) => commands::identify::run(a),
+        Command::Track(a) => commands::track::run(a),
+        Command::Inspect(a) => commands::identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
-        Command::Characterize(a) => characterize::run(a),
-        Command::Stability(a) => stability::run(a, &progress::Bars::default()),
-        Command::Tune(a) => tune::run(a),
-        Command::Robustness(a) => robustness::run(a, &progress::Bars::default()),
-        Command::Reproduce(a) => {
-            let bars = progress::Bars { quiet: a.quiet };
-            reproduce::run(a, &bars)
-        }
+        Command::Characterize(a) => commands::characterize::run(a),
+        Command::Stability(a) => commands::stability::run(a),
+        Command::Tune(a) => commands::tune::run(a),
+        Command::Robustness(a) => commands::robustness::run(a),
+        Command::Reproduce(a) => commands::reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
-        Command::Study(a) => study::run(a, &progress::Bars::default()),
+        Command::Study(a) => commands::study::run(a),
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)

@@ -7,6 +7,10 @@
 //! stop requests come from [`stop`]. Every run drives its plant through the one closed loop
 //! of `softctl_core::runtime`.
 //!
+//! The library prints nothing: what a command shows is returned (a result struct, or the
+//! Markdown or JSON that is itself the product), and remarks such as warnings go to
+//! [`observe::Observer::note`]; the `softctl` binary renders both.
+//!
 //! | module | what it runs | paper |
 //! |---|---|---|
 //! | [`plant_spec`] | which plant: `sim`, `zoo:NAME`, `exec:COMMAND`, `rig:FILE.toml`, under the supervisor | |
@@ -15,6 +19,7 @@
 //! | [`track`] | a trajectory with PI (FF, FB, FF+FB) or MPC, its log and figures | IV-A, Table II |
 //! | [`guided`] | the obstacle layer's numbers and Fig. 10 of a tracking run | IV-B |
 //! | [`interactive`] | the user-guided experiments | IV-B, Fig. 9-10 |
+//! | [`live`] | the live session: marker, obstacle and trajectories picked by an operator, on the wall clock (`softctl serve`) | IV-B |
 //! | [`stability`] | ρ(A_aug) for gains, random screening, validation on the plant | IV-C, Fig. 11 |
 //! | [`tune`] | gains tuned on the model under a ρ margin, verified on the plant | beyond |
 //! | [`robustness`] | fabricated units and slow drift | beyond |
@@ -32,9 +37,6 @@
 //! an experiment fails for reasons of many crates (a CSV, a plant process, a socket, a
 //! model) and its caller shows the chain as one line.
 
-#[macro_use]
-mod out;
-
 pub mod beyond;
 pub mod characterize;
 pub mod collect;
@@ -43,6 +45,7 @@ pub mod guided;
 pub mod identify;
 pub mod interactive;
 pub mod limits;
+pub mod live;
 pub mod model_io;
 pub mod observe;
 pub mod paper;

@@ -13,7 +13,7 @@
 //! staircase; then it tracks with the old model and with a model re-identified on the last
 //! 500 s.
 
-use crate::observe::{Observer, Progress};
+use crate::observe::{Observer, Progress, Silent};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use anyhow::{Context, Result};
@@ -23,7 +23,7 @@ use softctl_core::analysis::tuning::{TuneSettings, TuneTask, tune};
 use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::{OfflineInverter, Precomputed};
 use softctl_core::identify::IdentifySettings;
-use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::model::{LearnedModel, Provenance};
 use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow};
@@ -88,7 +88,8 @@ pub struct DriftResult {
     pub stiffness_ratio: f64,
 }
 
-/// A staircase record of `seconds` on `sim` (which keeps running).
+/// A staircase record of `seconds` on `sim` (which keeps running), through the one
+/// recording loop of [`crate::collect::record`], its times from the record's start.
 fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
     let stairs = Staircase::new(
         &StaircaseConfig {
@@ -98,15 +99,17 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
         },
         sim.dt(),
     )?;
-    let mut m = sim.step(PressureCommand::ZERO)?;
-    let t0 = m.t;
-    let mut samples = Vec::with_capacity(stairs.len());
-    for k in 0..stairs.len() {
-        let c = PressureCommand::saturate(stairs.command(k), 241.0)?;
-        let mut s = Sample::new(&m, c);
+    // the record starts one period after the drift so far: the unit is vented meanwhile
+    let start = sim.step(PressureCommand::ZERO)?;
+    let t0 = start.t;
+    let p_max = sim.p_max();
+    let recording = crate::collect::record(sim, &stairs, start, p_max, |_| Ok(()), &Silent);
+    if let Some(end) = recording.interrupted {
+        return Err(end.error);
+    }
+    let mut samples = recording.samples;
+    for s in &mut samples {
         s.t -= t0;
-        samples.push(s);
-        m = sim.step(c)?;
     }
     Ok(Dataset {
         name: "robustness".into(),
@@ -116,8 +119,13 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
 }
 
 /// Identifies a runtime model from `data` with residual history `history` (`None`: chosen
-/// from the data), its default gains included, through the one path of `identify`.
-fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
+/// from the data), its default gains included, through the one path of `identify`; its
+/// warnings go to `observer`.
+fn model_of(
+    data: &Dataset,
+    history: Option<usize>,
+    observer: &dyn Observer,
+) -> Result<LearnedModel> {
     let settings = IdentifySettings {
         history,
         holdout: 0.0,
@@ -129,7 +137,7 @@ fn model_of(data: &Dataset, history: Option<usize>) -> Result<LearnedModel> {
         .and_then(|s| s.tip)
         .context("the record's first row has no tip: no rest pose")?;
     let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
-    let (_, model, _) = crate::identify::learn(data, &settings, rest, provenance)?;
+    let (_, model, _) = crate::identify::learn(data, &settings, rest, provenance, observer)?;
     Ok(model)
 }
 
@@ -247,11 +255,11 @@ fn tasks_for(model: &LearnedModel, unit: u64) -> Result<Vec<TuneTask>> {
     crate::tune::tasks(model, "helix:100,lemniscate:100", rest)
 }
 
-/// One unit of the experiment.
-pub fn unit(u: u64) -> Result<UnitResult> {
+/// One unit of the experiment; warnings of its identification go to `observer`.
+pub fn unit(u: u64, observer: &dyn Observer) -> Result<UnitResult> {
     let mut sim = Simulator::new(SimParams::unit(u), u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, None)?;
+    let model = model_of(&data, None, observer)?;
     let tasks = tasks_for(&model, u)?;
     let tuned = tuned_gains(&model, &model, u, &tasks)?;
     let default = model
@@ -285,8 +293,8 @@ pub fn unit(u: u64) -> Result<UnitResult> {
 }
 
 /// Drift on one unit: identify, run `hours` of staircase, track with the old model and a
-/// re-identified one (default gains).
-pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
+/// re-identified one (default gains); warnings of the identifications go to `observer`.
+pub fn drift(u: u64, hours: f64, observer: &dyn Observer) -> Result<DriftResult> {
     let mut params = SimParams::unit(u);
     // drift is off in a unit by default (datasets stay comparable); here the spec's
     // upper values: a_age = 0.03 (U(0, 0.03)), rest-length wander σ = 0.75 mm, τ = 120 s
@@ -294,7 +302,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     params.drift.wander_sigma = 0.75e-3;
     let mut sim = Simulator::new(params.clone(), 100 + u)?;
     let data = staircase(&mut sim, 500.0, u)?;
-    let model = model_of(&data, None)?;
+    let model = model_of(&data, None, observer)?;
     let tasks = tasks_for(&model, u)?;
     let g = model
         .default_gains()
@@ -306,7 +314,7 @@ pub fn drift(u: u64, hours: f64) -> Result<DriftResult> {
     // the hour of use: a staircase, the material aging and wandering meanwhile
     let _ = staircase(&mut sim, hours * 3600.0 - 500.0, 1000 + u)?;
     let recent = staircase(&mut sim, 500.0, 2000 + u)?;
-    let fresh = model_of(&recent, None)?;
+    let fresh = model_of(&recent, None, observer)?;
     let after_old_model = tasks
         .iter()
         .map(|t| track_on(&mut sim, &model, t, &g).map(|r| r.0))
@@ -340,12 +348,13 @@ pub fn median_p90(v: &[f64]) -> (f64, f64) {
 }
 
 /// The whole experiment: units `1..=units` and drift on `1..=drift_units`, in parallel over
-/// the cores.
+/// the cores; progress on `bar`, the warnings of the identifications to `observer`.
 pub fn experiment(
     units: u64,
     drift_units: u64,
     hours: f64,
     bar: &dyn Progress,
+    observer: &dyn Observer,
 ) -> Result<(Vec<UnitResult>, Vec<DriftResult>)> {
     let jobs: Vec<(bool, u64)> = (1..=units)
         .map(|u| (false, u))
@@ -371,9 +380,9 @@ pub fn experiment(
                             break;
                         };
                         let r = if is_drift {
-                            drift(u, hours).map(|d| (None, Some(d)))
+                            drift(u, hours, observer).map(|d| (None, Some(d)))
                         } else {
-                            unit(u).map(|r| (Some(r), None))
+                            unit(u, observer).map(|r| (Some(r), None))
                         };
                         out.push((i, r.with_context(|| format!("unit {u}"))));
                         bar.inc(1);
@@ -405,8 +414,30 @@ pub fn experiment(
     Ok((units_out, drift_out))
 }
 
-/// `softctl robustness`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// What `softctl robustness` measured.
+#[derive(Debug, Clone)]
+pub struct Robustness {
+    /// The fabricated units.
+    pub units: Vec<UnitResult>,
+    /// The drift experiments.
+    pub drift: Vec<DriftResult>,
+}
+
+impl Robustness {
+    /// `robustness --json`: `{units, drift}`.
+    pub fn json(&self) -> serde_json::Value {
+        serde_json::json!({ "units": self.units, "drift": self.drift })
+    }
+
+    /// The results as markdown tables ([`markdown`]).
+    pub fn markdown(&self) -> String {
+        markdown(&self.units, &self.drift)
+    }
+}
+
+/// `softctl robustness`: the units and the drift experiments, progress and warnings to
+/// `observer`.
+pub fn robustness(args: &Args, observer: &dyn Observer) -> Result<Robustness> {
     use crate::limits::{MAX_DRIFT_HOURS, MAX_UNITS};
     // bounded before anything is allocated: the job list alone is 16 bytes a unit
     anyhow::ensure!(
@@ -429,14 +460,15 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         args.drift_hours
     );
     let bar = observer.begin("units", args.units + args.drift_units);
-    let (units, drift) = experiment(args.units, args.drift_units, args.drift_hours, bar.as_ref())?;
+    let (units, drift) = experiment(
+        args.units,
+        args.drift_units,
+        args.drift_hours,
+        bar.as_ref(),
+        observer,
+    )?;
     drop(bar);
-    if args.json {
-        outln!("{}", serde_json::json!({ "units": units, "drift": drift }))?;
-        return Ok(());
-    }
-    out!("{}", markdown(&units, &drift))?;
-    Ok(())
+    Ok(Robustness { units, drift })
 }
 
 /// The results as markdown tables.

@@ -11,7 +11,9 @@
 //! | [`linearize`] | any controller closed around the learned model, linearised by central differences |
 //! | [`tuning`] | gains and MPC settings chosen on the model: predicted error, stability margin |
 //! | [`outcome`] | what a closed loop did (converging, oscillating, diverging), classified from its tracking-error history: how the stability predictions are checked on a plant (Fig. 11) |
+//! | [`defaults`] | the model's default PI gains and MPC, chosen with [`tuning`] and stored in the model |
 
+pub mod defaults;
 pub mod learned_plant;
 pub mod linearize;
 pub mod outcome;

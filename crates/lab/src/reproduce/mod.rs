@@ -340,8 +340,22 @@ pub fn software_version() -> String {
     }
 }
 
-/// `softctl reproduce`.
-pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
+/// A finished reproduction: where its report is and what it lacks.
+#[derive(Debug, Clone)]
+pub struct Reproduced {
+    /// Wall time of the whole run, s.
+    pub total_seconds: f64,
+    /// The report's page, `<out>/index.html` (beside `README.md` and `summary.json`).
+    pub index: PathBuf,
+    /// The stages or runs that failed (the report says what is missing); empty for a
+    /// complete report.
+    pub failures: Vec<String>,
+}
+
+/// `softctl reproduce`: every stage, the report written under `--out`; progress, stage
+/// times and remarks to `observer`. A stage that fails after the model exists is reported
+/// in the page and in [`Reproduced::failures`], not as an error.
+pub fn reproduce(args: &Args, observer: &dyn Observer) -> Result<Reproduced> {
     let started = Instant::now();
     let mut plan = if args.quick {
         Plan::quick()
@@ -384,17 +398,17 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
 
     let name = "identification";
     let (bar, t) = stages.start(name, 3);
-    let ident = identification::identify(&ctx, &collected, bar.as_ref())?;
+    let ident = identification::identify(&ctx, &collected, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "Table II (tracking)";
     let (bar, t) = stages.start(name, tracking::table2_runs(&ctx) as u64);
-    let table2 = tracking::table2(&ctx, bar.as_ref())?;
+    let table2 = tracking::table2(&ctx, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "Table III (ablation)";
     let (bar, t) = stages.start(name, tracking::table3_runs(&ctx) as u64);
-    let table3 = tracking::table3(&ctx, bar.as_ref())?;
+    let table3 = tracking::table3(&ctx, bar.as_ref(), observer)?;
     stages.finish(name, bar, t);
 
     let name = "stability (Section IV-C)";
@@ -405,7 +419,8 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
 
     let name = "user motion and obstacle (Section IV-B)";
     let (bar, t) = stages.start(name, crate::interactive::RUNS as u64);
-    let inter = crate::interactive::experiments(&ctx, bar.as_ref()).map_err(|e| format!("{e:#}"));
+    let inter =
+        crate::interactive::experiments(&ctx, bar.as_ref(), observer).map_err(|e| format!("{e:#}"));
     stages.finish(name, bar, t);
 
     // beyond the paper: MPC, tuned PI, robustness over fabricated units; not in
@@ -420,13 +435,20 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         let units = 0;
         // a failure here is a 'Not run' section, not a lost report
         Some(
-            crate::beyond::beyond(&ctx.model, &ctx.plant, &ctx.runs, Some(300.0), units)
-                .unwrap_or_else(|e| {
-                    (
-                        format!("Not run: {e:#}\n"),
-                        serde_json::json!({ "error": format!("{e:#}") }),
-                    )
-                }),
+            crate::beyond::beyond(
+                &ctx.model,
+                &ctx.plant,
+                &ctx.runs,
+                Some(300.0),
+                units,
+                observer,
+            )
+            .unwrap_or_else(|e| {
+                (
+                    format!("Not run: {e:#}\n"),
+                    serde_json::json!({ "error": format!("{e:#}") }),
+                )
+            }),
         )
     };
     stages.finish(name, bar, t);
@@ -547,17 +569,11 @@ pub fn run(args: Args, observer: &dyn Observer) -> Result<()> {
         &ctx.out.join("summary.json"),
         &(serde_json::to_string_pretty(&summary)? + "\n"),
     )?;
-    eprintln!(
-        "reproduce: {total:.1} s in all; open {}",
-        ctx.out.join("index.html").display()
-    );
-    if !failures.is_empty() {
-        bail!(
-            "the report is incomplete ({}); it says what is missing",
-            failures.join("; ")
-        );
-    }
-    Ok(())
+    Ok(Reproduced {
+        total_seconds: total,
+        index: ctx.out.join("index.html"),
+        failures,
+    })
 }
 
 fn write(path: &Path, text: &str) -> Result<()> {
