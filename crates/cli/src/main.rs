@@ -124,16 +124,8 @@ fn main() -> ExitCode {
             if let Some(Exit(code)) = e.downcast_ref::<Exit>() {
                 return ExitCode::from(*code);
             }
-            // one line: the context chain joined, as a lab user reads it; a cause whose text
-            // its parent already quotes (thiserror's "{0}" wrappers) is not repeated
-            let mut parts: Vec<String> = Vec::new();
-            for c in e.chain() {
-                let text = c.to_string();
-                if !parts.last().is_some_and(|p| p.ends_with(&text)) {
-                    parts.push(text);
-                }
-            }
-            note!("softctl: error: {}", parts.join(": "));
+            // one line: the context chain joined, as a lab user reads it
+            note!("softctl: error: {}", softctl_lab::observe::one_line(&e));
             ExitCode::from(1)
         }
     }

@@ -96,7 +96,10 @@ pub fn beyond(
                     // a run the supervisor stopped is a result, not a crash of the report
                     Err(e) => {
                         mean[i] = f64::NAN;
-                        notes.push(format!("{name}, seed {seed}, controller {i}: {e:#}"));
+                        notes.push(format!(
+                            "{name}, seed {seed}, controller {i}: {}",
+                            crate::observe::one_line(&e)
+                        ));
                     }
                 }
                 if seed > 1 || i != 2 {
@@ -182,7 +185,11 @@ pub fn beyond(
         for (i, r) in done {
             match r {
                 Ok(r) => results.push(r),
-                Err(e) => failed.push(format!("zoo:{}: {e:#}", names[i])),
+                Err(e) => failed.push(format!(
+                    "zoo:{}: {}",
+                    names[i],
+                    crate::observe::one_line(&e)
+                )),
             }
         }
         md.push_str(&crate::study::markdown(&results));

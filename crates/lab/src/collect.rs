@@ -263,7 +263,7 @@ pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
     }
     meta.rows = samples.len();
     meta.complete = failure.is_none();
-    meta.stopped = failure.as_ref().map(|e| format!("{e:#}"));
+    meta.stopped = failure.as_ref().map(crate::observe::one_line);
     meta.trip = trip.map(|t| t.code());
     write_meta(&meta_file, &meta)?;
     match failure {

@@ -36,3 +36,17 @@ impl Observer for Silent {
         Box::new(Silent)
     }
 }
+
+/// An error and its causes as one line, `context: cause: cause`, as an operator reads it
+/// and as the logs and reports record it. A cause whose text its parent already ends with
+/// (an error that quotes its source, as thiserror's `"{0}"` wrappers do) is not repeated.
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for c in e.chain() {
+        let text = c.to_string();
+        if !parts.last().is_some_and(|p| p.ends_with(&text)) {
+            parts.push(text);
+        }
+    }
+    parts.join(": ")
+}

@@ -162,7 +162,7 @@ pub(super) fn run(c: Context) -> Thread {
             p
         }
         Err(e) => {
-            let message = format!("{e:#}");
+            let message = crate::observe::one_line(&e);
             let _ = ready.send(Err(message.clone()));
             return Thread {
                 ending: Ending::Fault(message),

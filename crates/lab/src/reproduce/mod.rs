@@ -414,13 +414,13 @@ pub fn reproduce(args: &Args, observer: &dyn Observer) -> Result<Reproduced> {
     let name = "stability (Section IV-C)";
     let (bar, t) = stages.start(name, stability::runs(&ctx) as u64);
     // a stage that fails after the model exists is reported in the page, not fatal
-    let stab = stability::run(&ctx, &ident, bar.as_ref()).map_err(|e| format!("{e:#}"));
+    let stab = stability::run(&ctx, &ident, bar.as_ref()).map_err(|e| crate::observe::one_line(&e));
     stages.finish(name, bar, t);
 
     let name = "user motion and obstacle (Section IV-B)";
     let (bar, t) = stages.start(name, crate::interactive::RUNS as u64);
-    let inter =
-        crate::interactive::experiments(&ctx, bar.as_ref(), observer).map_err(|e| format!("{e:#}"));
+    let inter = crate::interactive::experiments(&ctx, bar.as_ref(), observer)
+        .map_err(|e| crate::observe::one_line(&e));
     stages.finish(name, bar, t);
 
     // beyond the paper: MPC, tuned PI, robustness over fabricated units; not in
@@ -445,8 +445,8 @@ pub fn reproduce(args: &Args, observer: &dyn Observer) -> Result<Reproduced> {
             )
             .unwrap_or_else(|e| {
                 (
-                    format!("Not run: {e:#}\n"),
-                    serde_json::json!({ "error": format!("{e:#}") }),
+                    format!("Not run: {}\n", crate::observe::one_line(&e)),
+                    serde_json::json!({ "error": crate::observe::one_line(&e) }),
                 )
             }),
         )

@@ -189,7 +189,7 @@ fn run_jobs(
                 rmse: f64::NAN,
                 rmse_true: None,
                 noise: None,
-                note: Some(format!("{who}: did not run: {e:#}")),
+                note: Some(format!("{who}: did not run: {}", crate::observe::one_line(&e))),
             },
         };
         if job.trial > 0 {
