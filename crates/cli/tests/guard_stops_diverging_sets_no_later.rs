@@ -1,4 +1,4 @@
-//! The divergence guard that tells instability from hard tracking (core/src/guard.rs)
+//! The divergence guard that tells instability from hard tracking (core/src/runtime/guard.rs)
 //! stops every diverging gain set of the stability validation, and no later than the
 //! guard it replaced did (measured: 107 of 200 sets, 79 of them earlier, by up to 10 s).
 //!

@@ -14,7 +14,7 @@ use common::{
 };
 use serde_json::Value;
 
-/// `noise_seed` of crates/cli/src/collect.rs: the simulator's noise stream of a collection.
+/// `noise_seed` of crates/lab/src/collect.rs: the simulator's noise stream of a collection.
 fn noise_seed(seed: u64) -> u64 {
     seed ^ 0x6e6f_6973_6521
 }

@@ -1,7 +1,7 @@
 //! Which PI gains a command runs, and the refusal of gains the model predicts unstable.
 //!
 //! Every command that runs a controller takes the gains stored in the model file (chosen
-//! from the learned model at identification, `core/src/tuning.rs` `select_default`)
+//! from the learned model at identification, `core/src/analysis/tuning.rs` `select_default`)
 //! unless the user gives `--kp`/`--ki` (scaled identities) or `--gains FILE.json` (the file
 //! `softctl tune --out` writes). Before any pressure is applied the gains are checked on
 //! the model along the path about to run: a set predicted unstable or marginal

@@ -295,7 +295,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
     let mut b = String::new();
     let _ = writeln!(
         b,
-        "Recorded-like user motions (`core/src/user_motion.rs`: seeded waypoints in the reachable band, quintic transitions, time-scaled to the paper's peak acceleration measured on the 50 Hz samples), tracked with the paper's controller at softctl's default gains (the model's, refined on the model for each motion; real-time Gauss-Newton inversion) behind the same guards as every run. Δ = ours − paper.\n"
+        "Recorded-like user motions (`core/src/reference/user_motion.rs`: seeded waypoints in the reachable band, quintic transitions, time-scaled to the paper's peak acceleration measured on the 50 Hz samples), tracked with the paper's controller at softctl's default gains (the model's, refined on the model for each motion; real-time Gauss-Newton inversion) behind the same guards as every run. Δ = ours − paper.\n"
     );
     let mut t = Table::new(
         &[
@@ -344,7 +344,7 @@ pub fn sections(r: &Interactive) -> Vec<Section> {
     let (r_in, r_out, crossings) = paper::OBSTACLE;
     let _ = writeln!(
         b,
-        "0.1 Hz circle; the obstacle sweeps along X_A through the circle's centre at {OBSTACLE_SPEED} mm/s out to ±{OBSTACLE_REACH} mm and back, crossing the path {crossings} times (`runs/obstacle_circle/obstacle.csv`); r_in = {r_in} mm, r_out = {r_out} mm as in the paper. softctl measures L from the nominal reference (the default): the blended reference is then a continuous function of the reference and the obstacle, never closer than r_in to it. The paper measures L from the measured tip, the second column, which closes a loop through the plant and makes the reference jump when the tip is released (core/src/obstacle.rs and docs/live.md derive it). The paper gives its result in words; its column says what it reports.\n"
+        "0.1 Hz circle; the obstacle sweeps along X_A through the circle's centre at {OBSTACLE_SPEED} mm/s out to ±{OBSTACLE_REACH} mm and back, crossing the path {crossings} times (`runs/obstacle_circle/obstacle.csv`); r_in = {r_in} mm, r_out = {r_out} mm as in the paper. softctl measures L from the nominal reference (the default): the blended reference is then a continuous function of the reference and the obstacle, never closer than r_in to it. The paper measures L from the measured tip, the second column, which closes a loop through the plant and makes the reference jump when the tip is released (core/src/reference/obstacle.rs and docs/live.md derive it). The paper gives its result in words; its column says what it reports.\n"
     );
     let mut t = Table::new(
         &[

@@ -202,7 +202,7 @@ impl<P: Plant> Plant for Signalled<P> {
     }
 }
 
-/// Opens the plant behind the safety supervisor (core/src/supervisor.rs: pressure and
+/// Opens the plant behind the safety supervisor (core/src/runtime/supervisor.rs: pressure and
 /// rate limits, stale and lost measurements → hold, then vent; a session dropped without
 /// its stop is vented) and the signals (a SIGINT, SIGTERM or SIGHUP vents it and fails its
 /// next step, [`crate::signals`]); `noise_seed` seeds the simulator's measurement noise.

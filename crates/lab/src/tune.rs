@@ -1,5 +1,5 @@
 //! `softctl tune`: stability-constrained gain tuning on the learned model, then verified on
-//! the plant (beyond the paper; core/src/tuning.rs has the method).
+//! the plant (beyond the paper; core/src/analysis/tuning.rs has the method).
 
 use std::path::PathBuf;
 

@@ -789,7 +789,7 @@ fn differences(
     if let [def, tip] = obstacle {
         let _ = writeln!(
             b,
-            "- **The obstacle distance L is measured from the nominal reference, not from the measured tip** ([Fig. 10](#obstacle)). Taken literally (L from the measured tip), the blend closes a loop through the plant: the reference jumps when the tip is released at L = r_out (largest step {} mm per sample against {} mm for the nominal circle) and the tip comes within {} mm of the obstacle (r_in = {} mm). Measured from the nominal reference, the blended reference is continuous (largest step {} mm) and the tip stays {} mm away, which is what the paper reports (core/src/obstacle.rs and docs/live.md derive it). Both are in the table.",
+            "- **The obstacle distance L is measured from the nominal reference, not from the measured tip** ([Fig. 10](#obstacle)). Taken literally (L from the measured tip), the blend closes a loop through the plant: the reference jumps when the tip is released at L = r_out (largest step {} mm per sample against {} mm for the nominal circle) and the tip comes within {} mm of the obstacle (r_in = {} mm). Measured from the nominal reference, the blended reference is continuous (largest step {} mm) and the tip stays {} mm away, which is what the paper reports (core/src/reference/obstacle.rs and docs/live.md derive it). Both are in the table.",
             num(tip.max_reference_step, 2),
             num(Some(def.nominal_step), 2),
             num(Some(tip.stats.min_distance_mm), 1),
