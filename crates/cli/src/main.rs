@@ -19,6 +19,8 @@ mod rig_sim;
 mod serve;
 mod serve_plant;
 mod signals;
+#[cfg(test)]
+mod spec_defaults;
 mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -32,32 +34,32 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Record a staircase excitation dataset (paper Section III-A, Fig. 4).
-    Collect(collect::Args),
+    Collect(collect::CollectSpec),
     /// Identify the static map, the EDMDc residual model and the workspace (Section III).
-    Identify(identify::Args),
+    Identify(identify::IdentifySpec),
     /// Track a reference trajectory with the paper's controller (Section IV-A, Table II).
-    Track(track::Args),
+    Track(track::TrackSpec),
     /// softctl out of the box on many plants: the zoo of other structures and fabricated
     /// units (collect → identify → track with no gains given), optionally against a
     /// brute-force gain grid and with the stability prediction validated (docs/zoo.md).
-    Study(study::Args),
+    Study(study::StudySpec),
     /// Check a model file and print what it holds.
-    Inspect(identify::InspectArgs),
+    Inspect(identify::InspectSpec),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
     ServePlant(serve_plant::Args),
     /// Step responses and the hysteresis loop of a simulated unit, with figures.
-    Characterize(characterize::Args),
+    Characterize(characterize::CharacterizeSpec),
     /// ρ(A_aug) of the learned closed loop: check gains, screen random ones, validate on
     /// the plant (Section IV-C, Fig. 11, appendix).
-    Stability(stability::Args),
+    Stability(stability::StabilitySpec),
     /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
     /// (beyond the paper).
-    Tune(tune::Args),
+    Tune(tune::TuneSpec),
     /// Identify and track on many fabricated units, and under slow drift (beyond the paper).
-    Robustness(robustness::Args),
+    Robustness(robustness::RobustnessSpec),
     /// Run every experiment of the paper (on the simulator or any plant) and write the report,
     /// report/index.html (docs/reproduce.md).
-    Reproduce(reproduce::Args),
+    Reproduce(reproduce::ReproduceSpec),
     /// The live view: a browser page with the virtual marker, the obstacle and the
     /// real-time loop (Section IV-B).
     Serve(serve::Args),

@@ -23,7 +23,7 @@ use softctl_hw::natnet::Version;
 use softctl_hw::valvebox::CommandMode;
 use softctl_sim::Simulator;
 
-use softctl_lab::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl rig-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -176,10 +176,10 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.p_max.is_finite() && args.p_max > 0.0 && args.p_max <= softctl_core::P_MAX_KPA) {
         bail!("--p-max must be in (0, 241] kPa, got {}", args.p_max);
     }
-    let params = plant_spec::sim_params(&PlantArgs {
+    let params = plant_spec::sim_params(&PlantSpec {
         unit: args.unit,
         sim_params: args.sim_params.clone(),
-        ..PlantArgs::default()
+        ..PlantSpec::default()
     })?;
     if !(args.rate.is_finite() && (1.0..=500.0).contains(&args.rate)) {
         bail!("--rate must be in [1, 500] Hz, got {}", args.rate);

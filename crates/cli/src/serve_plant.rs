@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 use softctl_sim::Simulator;
 
-use softctl_lab::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl serve-plant`.
 #[derive(Debug, Clone, clap::Args)]
@@ -52,7 +52,7 @@ impl<P: Plant> Plant for Paced<P> {
 
 /// `softctl serve-plant`.
 pub fn run(args: Args) -> Result<()> {
-    let plant_args = PlantArgs {
+    let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use softctl_emu::valvebox::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
 use softctl_sim::Simulator;
 
-use softctl_lab::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl valvebox-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -81,7 +81,7 @@ pub fn run(args: Args) -> Result<()> {
         Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
         Some(s) => bail!("--duration must be a positive number of seconds, got {s}"),
     };
-    let plant_args = PlantArgs {
+    let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),

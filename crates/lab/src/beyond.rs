@@ -10,28 +10,28 @@ use std::path::Path;
 use anyhow::Result;
 use serde_json::json;
 
-use crate::gains::GainArgs;
+use crate::gains::GainSpec;
 use crate::observe::Observer;
-use crate::plant_spec::PlantArgs;
+use crate::plant_spec::PlantSpec;
 use crate::track;
 
 /// The arguments of a `softctl track` run of this section.
 fn run_args(
     model: &Path,
-    plant: &PlantArgs,
+    plant: &PlantSpec,
     out: &Path,
     (name, speed, seed): (&str, f64, u64),
     controller: track::ControllerArg,
-    gains: GainArgs,
-) -> track::Args {
-    track::Args {
+    gains: GainSpec,
+) -> track::TrackSpec {
+    track::TrackSpec {
         model: model.to_path_buf(),
         plant: plant.clone(),
         seed,
         trajectory: name.into(),
         speed,
         controller,
-        mpc: track::MpcArgs::default(),
+        mpc: track::MpcSpec::default(),
         mode: track::ModeArg::FfFb,
         gains,
         feedback_map: track::MapArg::Jacobian,
@@ -54,7 +54,7 @@ fn run_args(
 /// runs' remarks (warnings of an identification) go to `observer`.
 pub fn beyond(
     model: &Path,
-    plant: &PlantArgs,
+    plant: &PlantSpec,
     runs: &Path,
     zoo: Option<f64>,
     units: u64,
@@ -76,9 +76,9 @@ pub fn beyond(
         let mut step = (0.0f64, 0.0f64);
         for seed in 1..=3u64 {
             for (i, (controller, gains)) in [
-                (track::ControllerArg::Pi, GainArgs::diagonal(2.0, 5.0)),
-                (track::ControllerArg::Pi, GainArgs::default()),
-                (track::ControllerArg::Mpc, GainArgs::default()),
+                (track::ControllerArg::Pi, GainSpec::diagonal(2.0, 5.0)),
+                (track::ControllerArg::Pi, GainSpec::default()),
+                (track::ControllerArg::Mpc, GainSpec::default()),
             ]
             .into_iter()
             .enumerate()
@@ -137,7 +137,7 @@ pub fn beyond(
             md,
             "### Plants of other structure: the zoo, out of the box\n\nEach member of the plant zoo (docs/zoo.md: a rigid link on a universal joint with modal dynamics, dead time, slow or hysteretic valves, another pressure range, a moved and rotated frame at 100 Hz) as a new user meets it: a {seconds:.0} s staircase, `softctl identify`, `softctl track` with no gains given. RMSE in mm; `trip:` marks a run a guard stopped. The full study (500 s, the MPC, a brute-force gain grid, the stability validation): `softctl study`, docs/zoo.md.\n"
         )?;
-        let args = crate::study::Args {
+        let args = crate::study::StudySpec {
             plants: None,
             units: 0,
             seconds,

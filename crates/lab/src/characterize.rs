@@ -13,7 +13,7 @@ use crate::plot::{Chart, Series, chart};
 /// Arguments of `softctl characterize`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct CharacterizeSpec {
     /// Simulated unit (0 = nominal).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub unit: u64,
@@ -24,6 +24,18 @@ pub struct Args {
     /// `--sim-params`).
     #[cfg_attr(feature = "clap", arg(long))]
     pub dump_params: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`CharacterizeSpec { field: …, ..Default::default() }`).
+impl Default for CharacterizeSpec {
+    fn default() -> Self {
+        Self {
+            unit: 0,
+            out: PathBuf::from("docs/figures"),
+            dump_params: false,
+        }
+    }
 }
 
 /// A pressure step measured at 1 kHz.
@@ -378,7 +390,7 @@ pub fn characterize(unit: u64, out: &Path) -> Result<Characterization> {
 
 /// `softctl characterize`: [`characterize`] of the unit, then `characterization.json`
 /// (and `sim_params.json` with `--dump-params`) beside the figures.
-pub fn run(args: &Args) -> Result<Characterization> {
+pub fn run(args: &CharacterizeSpec) -> Result<Characterization> {
     let c = characterize(args.unit, &args.out)?;
     let json = args.out.join("characterization.json");
     std::fs::write(&json, serde_json::to_string_pretty(&c)? + "\n")

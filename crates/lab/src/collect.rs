@@ -13,15 +13,15 @@ use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::runtime::closed_loop::TripReason;
 use softctl_core::{Measurement, Plant, PlantError, PressureCommand};
 
-use crate::plant_spec::{self, PlantArgs, PlantRecord};
+use crate::plant_spec::{self, PlantRecord, PlantSpec};
 
 /// Arguments of `softctl collect`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct CollectSpec {
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Seed of the staircase levels (and of the simulator's measurement noise).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
@@ -47,6 +47,22 @@ pub struct Args {
     /// No progress bar.
     #[cfg_attr(feature = "clap", arg(long))]
     pub quiet: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`CollectSpec { field: …, ..Default::default() }`).
+impl Default for CollectSpec {
+    fn default() -> Self {
+        Self {
+            plant: PlantSpec::default(),
+            seed: 0,
+            seconds: 500.0,
+            hold: 3.0,
+            p_max: None,
+            out: PathBuf::new(),
+            quiet: false,
+        }
+    }
 }
 
 /// The sidecar `<file>.meta.json`.
@@ -127,14 +143,14 @@ pub fn noise_seed(seed: u64) -> u64 {
 
 /// Runs the collection; on an interruption or a plant failure the CSV holds every row
 /// measured so far, the metadata says why it stopped, and the error is returned.
-pub fn collect(args: &Args, observer: &dyn Observer) -> Result<Collected> {
+pub fn collect(args: &CollectSpec, observer: &dyn Observer) -> Result<Collected> {
     let bar = observer.begin(&format!("collect {}", args.out.display()), 0);
     collect_with(args, bar.as_ref())
 }
 
 /// [`collect`] reporting progress on `bar` (its length is set to the number of samples,
 /// `args.quiet` is not consulted), for `reproduce`'s stage bar.
-pub fn collect_with(args: &Args, bar: &dyn Progress) -> Result<Collected> {
+pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected> {
     let mut config = StaircaseConfig {
         seconds: args.seconds,
         hold: args.hold,

@@ -23,7 +23,7 @@ use softctl_core::model::LearnedModel;
 /// The gain options of every controller-running command.
 #[derive(Debug, Clone, Default)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct GainArgs {
+pub struct GainSpec {
     /// Proportional gain, K_P = kp·I (default: the model's gains, chosen from the learned
     /// model at identification).
     #[cfg_attr(feature = "clap", arg(long, allow_negative_numbers = true))]
@@ -45,7 +45,7 @@ pub struct GainArgs {
     pub no_refine: bool,
 }
 
-impl GainArgs {
+impl GainSpec {
     /// Scaled-identity gains given on the command line, as `reproduce` and tests set them.
     pub fn diagonal(kp: f64, ki: f64) -> Self {
         Self {
@@ -132,7 +132,7 @@ pub fn model_gains(model: &LearnedModel) -> Result<(Gains, GainSource)> {
 }
 
 /// The gains `args` ask for on `model`.
-pub fn resolve(args: &GainArgs, model: &LearnedModel) -> Result<(Gains, GainSource)> {
+pub fn resolve(args: &GainSpec, model: &LearnedModel) -> Result<(Gains, GainSource)> {
     for (name, v) in [("kp", args.kp), ("ki", args.ki)] {
         if let Some(v) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
             bail!("--{name} must be a finite number ≥ 0, got {v}");

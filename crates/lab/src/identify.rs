@@ -18,7 +18,7 @@ use crate::observe::Observer;
 /// Arguments of `softctl identify`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct IdentifySpec {
     /// Staircase dataset CSV (docs/conventions.md layout).
     #[cfg_attr(feature = "clap", arg(long))]
     pub data: PathBuf,
@@ -57,6 +57,24 @@ pub struct Args {
     /// Print one JSON summary on stdout instead of the table.
     #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`IdentifySpec { field: …, ..Default::default() }`).
+impl Default for IdentifySpec {
+    fn default() -> Self {
+        Self {
+            data: PathBuf::new(),
+            out: PathBuf::new(),
+            degree: 2,
+            history: HistoryArg::Auto,
+            lambda: 1e-4,
+            edmd_lambda: 1e-4,
+            holdout: 0.2,
+            folds: 5,
+            json: false,
+        }
+    }
 }
 
 /// `--history`: `auto` or a history of 0-24 periods.
@@ -168,7 +186,7 @@ fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
 /// Runs identification on a dataset file and writes the model; returns both. Warnings (no
 /// default MPC, no default controller) go to `observer` as they arise.
 pub fn identify_file(
-    args: &Args,
+    args: &IdentifySpec,
     observer: &dyn Observer,
 ) -> Result<(Identification, LearnedModel)> {
     let max = crate::limits::MAX_FOLDS;
@@ -318,7 +336,7 @@ pub fn summary_table(file: &ModelFile) -> String {
 /// Arguments of `softctl inspect`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct InspectArgs {
+pub struct InspectSpec {
     /// Model file written by `softctl identify`.
     #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
@@ -327,9 +345,20 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`InspectSpec { field: …, ..Default::default() }`).
+impl Default for InspectSpec {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::new(),
+            json: false,
+        }
+    }
+}
+
 /// `softctl inspect`: reads a model file and validates it (format, version, every shape);
 /// [`summary_table`] and [`summary_json`] render it.
-pub fn inspect(args: &InspectArgs) -> Result<ModelFile> {
+pub fn inspect(args: &InspectSpec) -> Result<ModelFile> {
     Ok(ModelFile::from_model(&crate::model_io::read_model(
         &args.model,
     )?))

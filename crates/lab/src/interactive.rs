@@ -152,11 +152,11 @@ enum Job {
         paper: (f64, f64),
         peak: f64,
         time_scale: f64,
-        args: Box<track::Args>,
+        args: Box<track::TrackSpec>,
     },
     Obstacle {
         variant: ObstacleDistanceArg,
-        args: Box<track::Args>,
+        args: Box<track::TrackSpec>,
     },
 }
 

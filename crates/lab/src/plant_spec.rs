@@ -13,7 +13,7 @@ use softctl_sim::{SimParams, Simulator};
 /// The plant options every plant-driving command shares.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct PlantArgs {
+pub struct PlantSpec {
     /// `sim` (the built-in simulator), `zoo:NAME` (a simulated actuator of another
     /// structure, docs/zoo.md: modal, deadtime, slowvalve, hysteretic, lowpressure, topframe,
     /// stiff4hz), `exec:COMMAND` (any process speaking the JSON-lines protocol of
@@ -45,7 +45,7 @@ pub struct PlantArgs {
     pub rate_limit: Option<f64>,
 }
 
-impl Default for PlantArgs {
+impl Default for PlantSpec {
     fn default() -> Self {
         Self {
             plant: "sim".into(),
@@ -102,7 +102,7 @@ pub enum PlantRecord {
 }
 
 /// Loads simulator parameters for `args`.
-pub fn sim_params(args: &PlantArgs) -> Result<SimParams> {
+pub fn sim_params(args: &PlantSpec) -> Result<SimParams> {
     let params = match &args.sim_params {
         Some(path) => {
             let text = crate::limits::read_text(path, crate::limits::MAX_TEXT_BYTES)?;
@@ -136,7 +136,7 @@ fn overlay(base: &mut serde_json::Value, over: serde_json::Value) {
 }
 
 /// The knobs of zoo member `name`, with `--zoo-params` laid over them, validated.
-pub fn zoo_params(name: &str, args: &PlantArgs) -> Result<ZooParams> {
+pub fn zoo_params(name: &str, args: &PlantSpec) -> Result<ZooParams> {
     let params = ZooParams::named(name)?;
     let params = match &args.zoo_params {
         Some(path) => {
@@ -206,7 +206,7 @@ impl<P: Plant> Plant for Signalled<P> {
 /// rate limits, stale and lost measurements → hold, then vent; a session dropped without
 /// its stop is vented) and the signals (a SIGINT, SIGTERM or SIGHUP vents it and fails its
 /// next step, [`crate::signals`]); `noise_seed` seeds the simulator's measurement noise.
-pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
+pub fn open(args: &PlantSpec, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
     // watch from before the plant starts, so a signal during its start-up is not lost
     let watch = crate::stop::Watch::new();
     let (plant, record) = open_unsupervised(args, noise_seed)?;
@@ -239,7 +239,7 @@ pub fn open(args: &PlantArgs, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
 
 /// Opens the plant itself, without the supervisor (for `serve-plant` and tests).
 pub fn open_unsupervised(
-    args: &PlantArgs,
+    args: &PlantSpec,
     noise_seed: u64,
 ) -> Result<(Box<dyn Plant>, PlantRecord)> {
     if args.zoo_params.is_some() && !args.plant.starts_with("zoo:") {

@@ -30,12 +30,12 @@ use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
-use crate::plant_spec::PlantArgs;
+use crate::plant_spec::PlantSpec;
 
 /// Arguments of `softctl robustness`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct RobustnessSpec {
     /// Fabricated units 1..=N.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 20))]
     pub units: u64,
@@ -48,6 +48,19 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`RobustnessSpec { field: …, ..Default::default() }`).
+impl Default for RobustnessSpec {
+    fn default() -> Self {
+        Self {
+            units: 20,
+            drift_units: 4,
+            drift_hours: 1.0,
+            json: false,
+        }
+    }
 }
 
 /// Tracking RMSEs of one unit, mm: per trajectory, per controller.
@@ -143,9 +156,9 @@ fn model_of(
 
 /// Mean RMSE over noise seeds 1-3 of `task` on a fresh `unit` with `gains`, and the trips.
 fn track(model: &LearnedModel, unit: u64, task: &TuneTask, gains: &Gains) -> Result<(f64, usize)> {
-    let plant = PlantArgs {
+    let plant = PlantSpec {
         unit,
-        ..PlantArgs::default()
+        ..PlantSpec::default()
     };
     let (mut sum, mut trips) = (0.0, 0);
     for seed in 1..=3 {
@@ -164,9 +177,9 @@ fn track(model: &LearnedModel, unit: u64, task: &TuneTask, gains: &Gains) -> Res
 /// Mean RMSE over noise seeds 1-3 of `task` on a fresh `unit` with the MPC, and the trips.
 fn track_mpc(model: &LearnedModel, unit: u64, task: &TuneTask) -> Result<(f64, usize)> {
     use softctl_core::control::mpc::{Mpc, MpcConfig};
-    let plant = PlantArgs {
+    let plant = PlantSpec {
         unit,
-        ..PlantArgs::default()
+        ..PlantSpec::default()
     };
     let (mut sum, mut trips) = (0.0, 0);
     for seed in 1..=3 {
@@ -242,9 +255,9 @@ fn tuned_gains(
 
 /// The trajectories of the experiment, sized for `model`, from the unit's rest pose.
 fn tasks_for(model: &LearnedModel, unit: u64) -> Result<Vec<TuneTask>> {
-    let plant = PlantArgs {
+    let plant = PlantSpec {
         unit,
-        ..PlantArgs::default()
+        ..PlantSpec::default()
     };
     let (p, _) = crate::plant_spec::open(&plant, 1)?;
     let rest = p
@@ -437,7 +450,7 @@ impl Robustness {
 
 /// `softctl robustness`: the units and the drift experiments, progress and warnings to
 /// `observer`.
-pub fn robustness(args: &Args, observer: &dyn Observer) -> Result<Robustness> {
+pub fn robustness(args: &RobustnessSpec, observer: &dyn Observer) -> Result<Robustness> {
     use crate::limits::{MAX_DRIFT_HOURS, MAX_UNITS};
     // bounded before anything is allocated: the job list alone is 16 bytes a unit
     anyhow::ensure!(

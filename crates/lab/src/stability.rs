@@ -23,14 +23,14 @@ use softctl_core::reference::trajectory::Trajectory;
 use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow, run_guarded};
 
 use crate::model_io::read_model;
-use crate::plant_spec::{self, PlantArgs};
+use crate::plant_spec::{self, PlantSpec};
 use crate::plot::{Chart, Series, chart};
 use crate::track::MapArg;
 
 /// Arguments of `softctl stability`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct StabilitySpec {
     /// Model file from `softctl identify`.
     #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
@@ -76,7 +76,7 @@ pub struct Args {
     pub validate: bool,
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Seconds each validation run lasts (diverging runs stop early).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 30.0))]
     pub duration: f64,
@@ -86,6 +86,32 @@ pub struct Args {
     /// Print one JSON object on stdout.
     #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`StabilitySpec { field: …, ..Default::default() }`).
+impl Default for StabilitySpec {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::new(),
+            kp: None,
+            ki: None,
+            gains: None,
+            feedback_map: MapArg::Jacobian,
+            at: None,
+            band: 0.02,
+            screen: None,
+            kp_range: None,
+            ki_range: None,
+            spread: 0.25,
+            seed: 0,
+            validate: false,
+            plant: PlantSpec::default(),
+            duration: 30.0,
+            out: None,
+            json: false,
+        }
+    }
 }
 
 pub use crate::gains::GainsFile;
@@ -383,7 +409,7 @@ pub const CLASSIFY_PERIOD_S: f64 = 10.0;
 pub fn validate(
     model: &LearnedModel,
     map: FeedbackMap,
-    plant: &PlantArgs,
+    plant: &PlantSpec,
     sets: &mut [Screened],
     duration: f64,
     seed: u64,
@@ -482,7 +508,7 @@ pub fn validate(
 /// How many closed-loop runs may share the plant at once: one per core on the built-in
 /// simulator and the zoo (each run has its own instance), one on an exec plant (which may
 /// be a single rig behind a bridge).
-pub fn jobs_for(plant: &PlantArgs) -> usize {
+pub fn jobs_for(plant: &PlantSpec) -> usize {
     if plant.plant == "sim" || plant.plant.starts_with("zoo:") {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     } else {
@@ -494,7 +520,7 @@ pub fn jobs_for(plant: &PlantArgs) -> usize {
 fn run_one(
     model: &LearnedModel,
     map: FeedbackMap,
-    plant_args: &PlantArgs,
+    plant_args: &PlantSpec,
     gains: &Gains,
     ff: Precomputed<OfflineInverter>,
     refs: &[Vector3<f64>],
@@ -678,7 +704,7 @@ pub enum Stability {
 
 /// `softctl stability`: analyses one gain set, or screens random ones (and validates them
 /// on the plant, progress to `observer`), writing the results under `--out`.
-pub fn stability(args: &Args, observer: &dyn Observer) -> Result<Stability> {
+pub fn stability(args: &StabilitySpec, observer: &dyn Observer) -> Result<Stability> {
     let model = read_model(&args.model)?;
     let map = match args.feedback_map {
         MapArg::Jacobian => FeedbackMap::Jacobian,
@@ -689,7 +715,7 @@ pub fn stability(args: &Args, observer: &dyn Observer) -> Result<Stability> {
     }
     let at = args.at.as_deref().map(parse_point).transpose()?;
     let points = operating_points(&model, at)?;
-    let given = crate::gains::GainArgs {
+    let given = crate::gains::GainSpec {
         kp: args.kp,
         ki: args.ki,
         gains: args.gains.clone(),

@@ -22,14 +22,14 @@ use softctl_core::analysis::stability::Regime;
 use softctl_core::analysis::tuning::DEFAULT_GAIN_MARGIN;
 use softctl_core::control::feedback::FeedbackMap;
 
-use crate::gains::GainArgs;
-use crate::plant_spec::PlantArgs;
+use crate::gains::GainSpec;
+use crate::plant_spec::PlantSpec;
 use crate::track::{self, ControllerArg, ModeArg};
 
 /// Arguments of `softctl study`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct StudySpec {
     /// Plants, comma separated (`sim`, `zoo:NAME`, `exec:…`; default: the seven zoo
     /// members and the nominal simulator).
     #[cfg_attr(feature = "clap", arg(long))]
@@ -52,6 +52,22 @@ pub struct Args {
     /// Output folder: study.json and study.md, one subfolder per plant.
     #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`StudySpec { field: …, ..Default::default() }`).
+impl Default for StudySpec {
+    fn default() -> Self {
+        Self {
+            plants: None,
+            units: 0,
+            seconds: 500.0,
+            grid: false,
+            validate: 0,
+            light: false,
+            out: PathBuf::new(),
+        }
+    }
 }
 
 /// One tracking result.
@@ -130,7 +146,7 @@ pub const GRID_KP: [f64; 7] = [0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 3.2];
 /// The grid of `--grid`, 1/s.
 pub const GRID_KI: [f64; 7] = [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0];
 
-fn run_track(a: &track::Args, observer: &dyn Observer) -> Result<Run> {
+fn run_track(a: &track::TrackSpec, observer: &dyn Observer) -> Result<Run> {
     let (s, _) = track::track_with_trips(a, observer)?;
     Ok(Run {
         rmse: s.rmse_mm,
@@ -140,7 +156,7 @@ fn run_track(a: &track::Args, observer: &dyn Observer) -> Result<Run> {
 
 /// The study of one plant; remarks of its identification and runs go to `observer`.
 pub fn plant(
-    args: &Args,
+    args: &StudySpec,
     plant: &str,
     dir: &std::path::Path,
     observer: &dyn Observer,
@@ -149,21 +165,21 @@ pub fn plant(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     // `sim:N` is the simulator's fabricated unit N
     let plant_args = match plant.strip_prefix("sim:") {
-        Some(u) => PlantArgs {
+        Some(u) => PlantSpec {
             plant: "sim".into(),
             unit: u
                 .parse()
                 .with_context(|| format!("`{plant}`: not a unit number"))?,
-            ..PlantArgs::default()
+            ..PlantSpec::default()
         },
-        None => PlantArgs {
+        None => PlantSpec {
             plant: plant.into(),
-            ..PlantArgs::default()
+            ..PlantSpec::default()
         },
     };
     let data = dir.join("data.csv");
     crate::collect::collect_with(
-        &crate::collect::Args {
+        &crate::collect::CollectSpec {
             plant: plant_args.clone(),
             seed: 0,
             seconds: args.seconds,
@@ -176,7 +192,7 @@ pub fn plant(
     )?;
     let model = dir.join("model.json");
     let (_, file) = crate::identify::identify_file(
-        &crate::identify::Args {
+        &crate::identify::IdentifySpec {
             data,
             out: model.clone(),
             degree: 2,
@@ -193,16 +209,16 @@ pub fn plant(
         .controller
         .as_ref()
         .context("identify chose no default controller")?;
-    let base = track::Args {
+    let base = track::TrackSpec {
         model: model.clone(),
         plant: plant_args.clone(),
         seed: 1,
         trajectory: String::new(),
         speed: 10.0,
         controller: ControllerArg::Pi,
-        mpc: track::MpcArgs::default(),
+        mpc: track::MpcSpec::default(),
         mode: ModeArg::FfFb,
-        gains: GainArgs::default(),
+        gains: GainSpec::default(),
         feedback_map: track::MapArg::Jacobian,
         inversion: track::InversionArg::Offline,
         plain_pi: false,
@@ -215,7 +231,7 @@ pub fn plant(
         realtime: false,
         spin_us: 500,
     };
-    let with = |name: &str, traj: &str, speed: f64, f: &dyn Fn(&mut track::Args)| {
+    let with = |name: &str, traj: &str, speed: f64, f: &dyn Fn(&mut track::TrackSpec)| {
         let mut a = base.clone();
         a.trajectory = traj.into();
         a.speed = speed;
@@ -228,7 +244,7 @@ pub fn plant(
     let ff_lemniscate_100 = with("ff_lemniscate_100", "lemniscate", 100.0, &|a| {
         a.mode = ModeArg::Ff;
     })?;
-    let mpc = |a: &mut track::Args| a.controller = ControllerArg::Mpc;
+    let mpc = |a: &mut track::TrackSpec| a.controller = ControllerArg::Mpc;
     let (helix_100, mpc_helix_100, mpc_lemniscate_100) = if args.light {
         (None, None, None)
     } else {
@@ -244,9 +260,9 @@ pub fn plant(
             for kp in GRID_KP {
                 for ki in GRID_KI {
                     let r = with("grid", traj, *speed, &|a| {
-                        a.gains = GainArgs {
+                        a.gains = GainSpec {
                             allow_unstable: true,
-                            ..GainArgs::diagonal(kp, ki)
+                            ..GainSpec::diagonal(kp, ki)
                         };
                     })?;
                     if r.trip.is_none() && r.rmse < best[t].0 {
@@ -290,7 +306,7 @@ pub fn plant(
 
 /// `n` random diagonal sets (K_P 0.05-5, K_I 0.1-40 1/s, log-uniform), predicted and run on
 /// the 0.1 Hz circle for 30 s each.
-fn validate(model: &std::path::Path, plant: &PlantArgs, n: usize) -> Result<Validation> {
+fn validate(model: &std::path::Path, plant: &PlantSpec, n: usize) -> Result<Validation> {
     let m = crate::model_io::read_model(model)?;
     let points = crate::stability::operating_points(&m, None)?;
     let sets = crate::stability::draw(n, (0.05, 5.0), (0.1, 40.0), 0.0, 7);
@@ -434,7 +450,7 @@ pub struct Study {
 
 /// `softctl study`: every plant in turn, `study.json` rewritten after each, `study.md` at
 /// the end; progress and remarks to `observer`.
-pub fn study(args: &Args, observer: &dyn Observer) -> Result<Study> {
+pub fn study(args: &StudySpec, observer: &dyn Observer) -> Result<Study> {
     if !(args.seconds.is_finite() && (60.0..=3600.0).contains(&args.seconds)) {
         bail!(
             "--seconds must be within 60 to 3600 s, got {}",

@@ -25,10 +25,10 @@ use softctl_core::runtime::closed_loop::{
     TripReason, obstacle_log_header,
 };
 
-use crate::gains::{self, Check, GainArgs, GainSource, GainsFile};
+use crate::gains::{self, Check, GainSource, GainSpec, GainsFile};
 use crate::model_io::read_model;
 use crate::observe::Observer;
-use crate::plant_spec::{self, PlantArgs};
+use crate::plant_spec::{self, PlantSpec};
 use crate::plot::{Chart, Series, chart};
 use crate::realtime;
 use crate::runlog::LogWriter;
@@ -102,7 +102,7 @@ pub enum ControllerArg {
 /// default of docs/mpc.md for a model file without them.
 #[derive(Debug, Clone, Copy, Default)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct MpcArgs {
+pub struct MpcSpec {
     /// MPC horizon N, periods (default: the model's, 0.3 s).
     #[cfg_attr(feature = "clap", arg(long))]
     pub horizon: Option<usize>,
@@ -281,13 +281,13 @@ impl FeedforwardSolver for Solver {
 /// Arguments of `softctl track`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct TrackSpec {
     /// Model file from `softctl identify`.
     #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Noise seed of the simulated plant.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
@@ -302,13 +302,13 @@ pub struct Args {
     pub controller: ControllerArg,
     /// The MPC's weights and horizon (with `--controller mpc`).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub mpc: MpcArgs,
+    pub mpc: MpcSpec,
     /// Controller mode (PI only).
     #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "ff+fb"))]
     pub mode: ModeArg,
     /// The PI gains: the model's, a gains file or given ones.
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub gains: GainArgs,
+    pub gains: GainSpec,
     /// Feedback map.
     #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "jacobian"))]
     pub feedback_map: MapArg,
@@ -349,6 +349,35 @@ pub struct Args {
     /// Real-time loop: busy-wait before each deadline, µs.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 500))]
     pub spin_us: u64,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`TrackSpec { field: …, ..Default::default() }`).
+impl Default for TrackSpec {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::new(),
+            plant: PlantSpec::default(),
+            seed: 0,
+            trajectory: String::new(),
+            speed: 10.0,
+            controller: ControllerArg::Pi,
+            mpc: MpcSpec::default(),
+            mode: ModeArg::FfFb,
+            gains: GainSpec::default(),
+            feedback_map: MapArg::Jacobian,
+            inversion: InversionArg::Offline,
+            plain_pi: false,
+            duration: None,
+            out: PathBuf::new(),
+            json: false,
+            no_guard: false,
+            obstacle: None,
+            obstacle_distance: ObstacleDistanceArg::Reference,
+            realtime: false,
+            spin_us: 500,
+        }
+    }
 }
 
 /// `summary.json`.
@@ -482,7 +511,7 @@ pub fn trajectory(
 
 /// The MPC settings of `args` over the model's (or, for a model without them, the
 /// defaults at the model's 0.3 s horizon), with the pressure limit `p_max` (kPa).
-pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<MpcConfig> {
+pub fn mpc_config(args: &MpcSpec, model: &LearnedModel, p_max: f64) -> Result<MpcConfig> {
     let d = match &model.mpc {
         Some(m) => MpcConfig {
             horizon: m.horizon,
@@ -513,7 +542,7 @@ pub fn mpc_config(args: &MpcArgs, model: &LearnedModel, p_max: f64) -> Result<Mp
 /// Runs one tracking experiment; returns the summary and the log rows. A run stopped by a
 /// safety trip is an error (after its log, summary and figures are written). Remarks (gains
 /// chosen now for a model file without them) go to `observer`.
-pub fn track(args: &Args, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
+pub fn track(args: &TrackSpec, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
     let (s, rows) = track_with_trips(args, observer)?;
     if let Some(t) = &s.trip {
         let code = t["code"].as_str().unwrap_or("?");
@@ -539,7 +568,10 @@ pub fn track(args: &Args, observer: &dyn Observer) -> Result<(Summary, Vec<LoopR
 /// Every variant — PI or MPC, with or without an obstacle, as fast as the plant answers
 /// or on the wall clock — runs through the one closed loop of the library
 /// ([`ClosedLoop`]) with the same guards and writes the same log.
-pub fn track_with_trips(args: &Args, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
+pub fn track_with_trips(
+    args: &TrackSpec,
+    observer: &dyn Observer,
+) -> Result<(Summary, Vec<LoopRow>)> {
     let model = read_model(&args.model)?;
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
         bail!("--duration must be a positive number of seconds, got {d}");

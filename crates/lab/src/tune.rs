@@ -16,7 +16,7 @@ use softctl_core::model::LearnedModel;
 use softctl_core::runtime::closed_loop::{DivergenceGuard, LogRow, run_guarded};
 
 use crate::model_io::read_model;
-use crate::plant_spec::{self, PlantArgs};
+use crate::plant_spec::{self, PlantSpec};
 use crate::stability::GainsFile;
 
 /// Gain structures on the command line.
@@ -32,7 +32,7 @@ pub enum StructureArg {
 /// Arguments of `softctl tune`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct TuneSpec {
     /// Model file from `softctl identify`.
     #[cfg_attr(feature = "clap", arg(long))]
     pub model: PathBuf,
@@ -58,13 +58,31 @@ pub struct Args {
     pub verify: bool,
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Write the tuned gains as a gains file (`softctl stability --gains`).
     #[cfg_attr(feature = "clap", arg(long))]
     pub out: Option<PathBuf>,
     /// Print one JSON object on stdout.
     #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`TuneSpec { field: …, ..Default::default() }`).
+impl Default for TuneSpec {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::new(),
+            trajectories: "helix:100,lemniscate:100".into(),
+            structure: StructureArg::Diagonal,
+            margin: 0.98,
+            gain_margin: 1.3,
+            verify: false,
+            plant: PlantSpec::default(),
+            out: None,
+            json: false,
+        }
+    }
 }
 
 /// The tasks named on the command line, sized for `model`, starting from `rest` (the
@@ -97,7 +115,7 @@ pub fn points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<
 /// One gain set on the plant: mean RMSE over noise seeds 1-3 and whether any run tripped.
 pub fn verify(
     model: &LearnedModel,
-    plant: &PlantArgs,
+    plant: &PlantSpec,
     task: &TuneTask,
     gains: &Gains,
 ) -> Result<(f64, bool)> {
@@ -230,7 +248,7 @@ pub struct Tuned {
 
 /// `softctl tune`: tunes on the model, verifies on the plant with `--verify` (backing off
 /// a set the guard stops), writes the gains to `--out`.
-pub fn tune(args: &Args) -> Result<Tuned> {
+pub fn tune(args: &TuneSpec) -> Result<Tuned> {
     let model = read_model(&args.model)?;
     if !(args.margin.is_finite() && args.margin > 0.0 && args.margin < 1.0) {
         bail!("--margin must be in (0, 1), got {}", args.margin);

@@ -2,10 +2,10 @@
 //! tables.
 
 use anyhow::Result;
-use softctl_lab::characterize::{self, Args, Characterization};
+use softctl_lab::characterize::{self, Characterization, CharacterizeSpec};
 
 /// Runs `softctl characterize`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: CharacterizeSpec) -> Result<()> {
     let c = characterize::run(&args)?;
     tables(&c)?;
     note!(

@@ -2,12 +2,12 @@
 //! was written.
 
 use anyhow::Result;
-use softctl_lab::collect::{self, Args, meta_path};
+use softctl_lab::collect::{self, CollectSpec, meta_path};
 
 use crate::progress::Bars;
 
 /// Runs `softctl collect` (bars unless `--quiet`).
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: CollectSpec) -> Result<()> {
     let done = collect::collect(&args, &Bars { quiet: args.quiet })?;
     let valid = done.samples.iter().filter(|s| s.tip.is_some()).count();
     note!(

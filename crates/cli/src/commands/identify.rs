@@ -3,13 +3,13 @@
 
 use anyhow::Result;
 use softctl_core::model::{ModelFile, Provenance};
-use softctl_lab::identify::{self, Args, InspectArgs, summary_json, summary_table};
+use softctl_lab::identify::{self, IdentifySpec, InspectSpec, summary_json, summary_table};
 
 use crate::progress::Bars;
 
 /// Runs `softctl identify`: the table on stdout and the file written on stderr, or the
 /// JSON summary alone.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: IdentifySpec) -> Result<()> {
     let (_, model) = identify::identify_file(&args, &Bars::default())?;
     let file = ModelFile::from_model(&model);
     if args.json {
@@ -26,7 +26,7 @@ pub fn run(args: Args) -> Result<()> {
 
 /// Runs `softctl inspect`: the model file checked ([`identify::inspect`]), its summary and
 /// what it was trained on.
-pub fn inspect(args: InspectArgs) -> Result<()> {
+pub fn inspect(args: InspectSpec) -> Result<()> {
     let file = identify::inspect(&args)?;
     if args.json {
         outln!(

@@ -2,12 +2,12 @@
 //! where the report is; an incomplete report ends in an error.
 
 use anyhow::{Result, bail};
-use softctl_lab::reproduce::{self, Args};
+use softctl_lab::reproduce::{self, ReproduceSpec};
 
 use crate::progress::Bars;
 
 /// Runs `softctl reproduce`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: ReproduceSpec) -> Result<()> {
     let r = reproduce::reproduce(&args, &Bars { quiet: args.quiet })?;
     note!(
         "reproduce: {:.1} s in all; open {}",

@@ -2,12 +2,12 @@
 //! tables (or one JSON object with `--json`).
 
 use anyhow::Result;
-use softctl_lab::robustness::{self, Args};
+use softctl_lab::robustness::{self, RobustnessSpec};
 
 use crate::progress::Bars;
 
 /// Runs `softctl robustness`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: RobustnessSpec) -> Result<()> {
     let r = robustness::robustness(&args, &Bars::default())?;
     if args.json {
         return outln!("{}", r.json());

@@ -3,12 +3,12 @@
 
 use anyhow::Result;
 use softctl_core::analysis::stability::Regime;
-use softctl_lab::stability::{self, Args, Confusion, Screening, Single, Stability};
+use softctl_lab::stability::{self, Confusion, Screening, Single, Stability, StabilitySpec};
 
 use crate::progress::Bars;
 
 /// Runs `softctl stability`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: StabilitySpec) -> Result<()> {
     match stability::stability(&args, &Bars::default())? {
         Stability::Single(s) if args.json => outln!("{}", serde_json::to_string(&s)?),
         Stability::Single(s) => single(&s),

@@ -2,11 +2,11 @@
 //! as `study.md`).
 
 use anyhow::Result;
-use softctl_lab::study::{self, Args};
+use softctl_lab::study::{self, StudySpec};
 
 use crate::progress::Bars;
 
 /// Runs `softctl study`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: StudySpec) -> Result<()> {
     crate::out::write(&study::study(&args, &Bars::default())?.markdown)
 }

@@ -2,12 +2,12 @@
 //! one JSON object with `--json`).
 
 use anyhow::Result;
-use softctl_lab::track::{self, Args, Summary};
+use softctl_lab::track::{self, Summary, TrackSpec};
 
 use crate::progress::Bars;
 
 /// Runs `softctl track`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: TrackSpec) -> Result<()> {
     let (s, _) = track::track(&args, &Bars::default())?;
     if args.json {
         outln!("{}", serde_json::to_string(&s)?)?;

@@ -2,10 +2,10 @@
 //! task (or the report as one JSON object with `--json`).
 
 use anyhow::Result;
-use softctl_lab::tune::{self, Args};
+use softctl_lab::tune::{self, TuneSpec};
 
 /// Runs `softctl tune`.
-pub fn run(args: Args) -> Result<()> {
+pub fn run(args: TuneSpec) -> Result<()> {
     let t = tune::tune(&args)?;
     let report = &t.report;
     if args.json {

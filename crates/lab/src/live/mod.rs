@@ -42,9 +42,9 @@ use softctl_core::runtime::closed_loop::{TripReason, obstacle_log_header};
 
 pub use model::identify_on_simulator;
 
-use crate::gains::GainArgs;
+use crate::gains::GainSpec;
 use crate::observe::Observer;
-use crate::plant_spec::PlantArgs;
+use crate::plant_spec::PlantSpec;
 use crate::realtime::Jitter;
 use crate::runlog::LogWriter;
 use crate::track::ObstacleDistanceArg;
@@ -56,7 +56,7 @@ use control::{Command, EndCell, Thread};
 pub struct LiveSpec {
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Noise seed of the simulated plant.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
@@ -73,7 +73,7 @@ pub struct LiveSpec {
     pub obstacle_distance: ObstacleDistanceArg,
     /// The PI gains: the model's, a gains file or given ones.
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub gains: GainArgs,
+    pub gains: GainSpec,
     /// Busy-wait before each deadline, µs.
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 500))]
     pub spin_us: u64,
@@ -89,12 +89,12 @@ pub struct LiveSpec {
 impl Default for LiveSpec {
     fn default() -> Self {
         Self {
-            plant: PlantArgs::default(),
+            plant: PlantSpec::default(),
             seed: 0,
             model: None,
             identify_seconds: 300.0,
             obstacle_distance: ObstacleDistanceArg::Reference,
-            gains: GainArgs::default(),
+            gains: GainSpec::default(),
             spin_us: 500,
             speed: 20.0,
             out: PathBuf::from("serve-run"),

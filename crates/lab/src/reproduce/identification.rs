@@ -38,7 +38,7 @@ pub struct Identified {
 /// Stage 1: the staircase on the plant, `data/staircase.csv`.
 pub fn collect(ctx: &Ctx, bar: &dyn Progress) -> Result<Collected> {
     collect::collect_with(
-        &collect::Args {
+        &collect::CollectSpec {
             plant: ctx.plant.clone(),
             seed: ctx.seeds.staircase_levels,
             seconds: ctx.plan.staircase_seconds,
@@ -55,8 +55,8 @@ fn identify_args(
     ctx: &Ctx,
     history: identify::HistoryArg,
     out: std::path::PathBuf,
-) -> identify::Args {
-    identify::Args {
+) -> identify::IdentifySpec {
+    identify::IdentifySpec {
         data: ctx.out.join("data").join("staircase.csv"),
         out,
         degree: 2,

@@ -37,20 +37,20 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use serde_json::json;
 
-use crate::plant_spec::PlantArgs;
+use crate::plant_spec::PlantSpec;
 use crate::report::{Report, Section, Table, num};
 
 /// Arguments of `softctl reproduce`.
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
-pub struct Args {
+pub struct ReproduceSpec {
     /// Report folder (created; files of an earlier report in it are overwritten).
     #[cfg_attr(feature = "clap", arg(long, default_value = "report"))]
     pub out: PathBuf,
     /// The plant every stage runs on (`--plant sim --unit N` by default, or
     /// `--plant exec:COMMAND`).
     #[cfg_attr(feature = "clap", command(flatten))]
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Seed every other seed is derived from (staircase levels, noise, gain draws, user
     /// motions; the report lists them all).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
@@ -65,6 +65,21 @@ pub struct Args {
     /// No progress bars (the stage times are still printed).
     #[cfg_attr(feature = "clap", arg(long))]
     pub quiet: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`ReproduceSpec { field: …, ..Default::default() }`).
+impl Default for ReproduceSpec {
+    fn default() -> Self {
+        Self {
+            out: PathBuf::from("report"),
+            plant: PlantSpec::default(),
+            seed: 0,
+            quick: false,
+            seconds: None,
+            quiet: false,
+        }
+    }
 }
 
 /// How much of the paper a run reproduces.
@@ -214,7 +229,7 @@ pub(crate) struct Ctx {
     /// `out/model.json`: softctl's default model (t_r chosen from the data).
     pub model: PathBuf,
     /// The plant of every stage.
-    pub plant: PlantArgs,
+    pub plant: PlantSpec,
     /// Sizes.
     pub plan: Plan,
     /// Seeds.
@@ -227,20 +242,20 @@ pub(crate) struct Ctx {
 
 impl Ctx {
     /// The plant and noise seed as a `track` run needs them.
-    pub fn track_args(&self) -> crate::track::Args {
-        crate::track::Args {
+    pub fn track_args(&self) -> crate::track::TrackSpec {
+        crate::track::TrackSpec {
             model: self.model.clone(),
             plant: self.plant.clone(),
             seed: 0,
             trajectory: String::new(),
             speed: 10.0,
             mode: crate::track::ModeArg::FfFb,
-            gains: crate::gains::GainArgs::default(),
+            gains: crate::gains::GainSpec::default(),
             feedback_map: crate::track::MapArg::Jacobian,
             inversion: crate::track::InversionArg::Offline,
             plain_pi: false,
             controller: crate::track::ControllerArg::Pi,
-            mpc: crate::track::MpcArgs::default(),
+            mpc: crate::track::MpcSpec::default(),
             duration: None,
             out: PathBuf::new(),
             json: false,
@@ -355,7 +370,7 @@ pub struct Reproduced {
 /// `softctl reproduce`: every stage, the report written under `--out`; progress, stage
 /// times and remarks to `observer`. A stage that fails after the model exists is reported
 /// in the page and in [`Reproduced::failures`], not as an error.
-pub fn reproduce(args: &Args, observer: &dyn Observer) -> Result<Reproduced> {
+pub fn reproduce(args: &ReproduceSpec, observer: &dyn Observer) -> Result<Reproduced> {
     let started = Instant::now();
     let mut plan = if args.quick {
         Plan::quick()

@@ -63,7 +63,7 @@ struct Job {
     row: usize,
     variant: usize,
     trial: usize,
-    args: track::Args,
+    args: track::TrackSpec,
 }
 
 /// What one run measured; `note` says why a run did not finish (a safety trip: its RMSE
@@ -97,14 +97,14 @@ fn row_args(
     mode: ModeArg,
     map: MapArg,
     gains: Option<(f64, f64)>,
-) -> track::Args {
+) -> track::TrackSpec {
     let mut a = ctx.track_args();
     a.trajectory = name.into();
     a.speed = speed;
     a.mode = mode;
     a.feedback_map = map;
     if let Some((kp, ki)) = gains {
-        a.gains = crate::gains::GainArgs::diagonal(kp, ki);
+        a.gains = crate::gains::GainSpec::diagonal(kp, ki);
     }
     // the literal map's loop saturates and chatters, and FB only oscillates for about
     // 1.5 s after the start (docs/tracking.md); they run to the end unguarded so their
@@ -117,7 +117,7 @@ fn row_args(
 
 /// The jobs of every trial of every (row, variant): trial 1 writes into `dir`, the others
 /// into `dir.trialN`, removed once measured.
-fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
+fn jobs(ctx: &Ctx, rows: &[Vec<(track::TrackSpec, PathBuf)>]) -> Vec<Job> {
     let mut out = Vec::new();
     for (row, variants) in rows.iter().enumerate() {
         for (variant, (args, dir)) in variants.iter().enumerate() {
@@ -131,7 +131,7 @@ fn jobs(ctx: &Ctx, rows: &[Vec<(track::Args, PathBuf)>]) -> Vec<Job> {
                     row,
                     variant,
                     trial,
-                    args: track::Args {
+                    args: track::TrackSpec {
                         seed,
                         out: out_dir,
                         ..args.clone()
@@ -263,7 +263,7 @@ pub fn table3_runs(ctx: &Ctx) -> usize {
 
 /// Stage 3: Table II, three variants per row; the runs' remarks go to `observer`.
 pub fn table2(ctx: &Ctx, bar: &dyn Progress, observer: &dyn Observer) -> Result<Vec<Table2Row>> {
-    let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_II
+    let rows: Vec<Vec<(track::TrackSpec, PathBuf)>> = paper::TABLE_II
         .iter()
         .map(|&(name, speed, _)| {
             let t = tag(name, speed);
@@ -321,7 +321,7 @@ pub fn table2(ctx: &Ctx, bar: &dyn Progress, observer: &dyn Observer) -> Result<
 
 /// Stage 4: Table III, FF only, FB only, FF+FB per row; the runs' remarks go to `observer`.
 pub fn table3(ctx: &Ctx, bar: &dyn Progress, observer: &dyn Observer) -> Result<Vec<Table3Row>> {
-    let rows: Vec<Vec<(track::Args, PathBuf)>> = paper::TABLE_III
+    let rows: Vec<Vec<(track::TrackSpec, PathBuf)>> = paper::TABLE_III
         .iter()
         .map(|&(name, speed, _)| {
             [
