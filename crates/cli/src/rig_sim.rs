@@ -72,7 +72,8 @@ pub struct Args {
     /// `box_time,seq,mode,P1,P2,P3,answered,applied,error`.
     #[arg(long, value_name = "FILE.csv")]
     pub log_setpoints: Option<PathBuf>,
-    /// Fault: stream no mocap frame exposed after this many seconds (a frozen stream).
+    /// Fault: stream no mocap frame exposed this many seconds after the valve box's first
+    /// datagram (a stream that freezes once the client is up).
     #[arg(long, value_name = "SECONDS")]
     pub freeze_mocap_after: Option<f64>,
     /// Fault: exit abruptly after this many seconds, without venting (a crash).

@@ -129,7 +129,9 @@ pub struct RigSimConfig {
     /// Faults on the mocap stream: `drop`, `duplicate`, `reorder` (frames);
     /// `corrupt` and `stop_answering_after` are refused (module docs).
     pub mocap_faults: Faults,
-    /// No frame exposed at or after this simulated time is streamed, s (a frozen stream).
+    /// No frame exposed this long (simulated time, s) after the valve box's first datagram
+    /// is streamed: a stream that freezes once a client is up and commanding, however long
+    /// the client took to start.
     pub freeze_after: Option<f64>,
     /// The actuator's pose in Motive's frame. Default [`World::motive`].
     pub world: World,
@@ -344,6 +346,8 @@ struct RigObserver {
     world: World,
     clock_hz: u64,
     freeze_after: Option<f64>,
+    /// Simulated time of the box's first datagram.
+    first_datagram: Option<f64>,
     last: Option<u64>,
     counts: Arc<Counts>,
     log: Option<SetpointLog>,
@@ -366,6 +370,8 @@ struct Counts {
 
 impl Observer for RigObserver {
     fn received(&mut self, datagram: &[u8], valvebox: &ValveBoxSim, status: Option<&Status>) {
+        self.first_datagram
+            .get_or_insert_with(|| valvebox.simulator().time());
         if let Some(log) = self.log.as_mut() {
             let command = Command::decode(datagram);
             let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm)
@@ -385,7 +391,9 @@ impl Observer for RigObserver {
             return;
         }
         self.last = Some(m.number);
-        if self.freeze_after.is_some_and(|t| m.t >= t) {
+        if let (Some(after), Some(t0)) = (self.freeze_after, self.first_datagram)
+            && m.t >= t0 + after
+        {
             self.counts.frozen.fetch_add(1, Ordering::Relaxed);
             return;
         }
@@ -469,6 +477,7 @@ impl RigSim {
             world: config.world,
             clock_hz,
             freeze_after: config.freeze_after,
+            first_datagram: None,
             last: None,
             counts: Arc::clone(&counts),
             log,
