@@ -57,7 +57,7 @@ fn collect_identify_track_on_a_zoo_actuator() {
     // the file written is the model returned
     let loaded = read_model(&model_path).unwrap();
     assert_eq!(loaded.default_gains(), Some(gains));
-    assert_eq!(loaded.dt, model.dt);
+    assert_eq!(loaded.dt.to_bits(), model.dt.to_bits());
 
     // the model's own controller against its feedforward alone, on the same helix
     let run = |mode: ModeArg, out: &str| {
