@@ -13,7 +13,7 @@ use softctl_core::control::inversion::RealTimeInverter;
 use softctl_core::model::LearnedModel;
 use softctl_core::reference::chain::{ReferenceChain, ReferenceSource, SharedPoint};
 use softctl_core::reference::obstacle::ObstacleConfig;
-use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+use softctl_core::reference::trajectory::Trajectory;
 use softctl_core::runtime::closed_loop::{
     ClosedLoop, DivergenceGuard, LoopRow, RunError, Status, TripReason,
 };
@@ -100,29 +100,18 @@ fn arr(v: &Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-/// The trajectory of `source` in `model`'s workspace from `rest` at `speed` (`None`: the
-/// marker, or a trajectory that cannot be built there).
+/// The trajectory of `source` in `model`'s workspace from `rest` at `speed`, as `softctl
+/// track` builds it (`None`: the marker, or a trajectory that cannot be built there).
 fn trajectory(
     source: Source,
     model: &LearnedModel,
     rest: Vector3<f64>,
     speed: f64,
 ) -> Option<Trajectory> {
-    let kind = match source {
-        Source::Marker => return None,
-        Source::Circle => return Trajectory::circle(&model.workspace, rest, 0.1).ok(),
-        Source::Helix => Kind::Helix,
-        Source::Lemniscate => Kind::Lemniscate,
-        Source::Staircase => Kind::Staircase,
-    };
-    Trajectory::generate(
-        kind,
-        &model.workspace,
-        rest,
-        speed,
-        &TrajectoryConfig::default(),
-    )
-    .ok()
+    match source {
+        Source::Marker => None,
+        named => crate::track::trajectory(named.name(), model, Some(rest), speed).ok(),
+    }
 }
 
 /// Stops the plant session (one more vent, then `stop`) and finishes the log.
