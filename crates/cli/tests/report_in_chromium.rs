@@ -39,7 +39,10 @@ fn quick_report_loads_every_figure_and_table_in_chromium() {
     for row in summary["identify"]["table1"].as_array().unwrap() {
         assert!(row["total"]["ours"].is_number() && row["total"]["paper"].is_number());
     }
-    assert_eq!(summary["identify"]["rho_A_vs_paper"]["paper"], json!(0.954));
+    assert_eq!(
+        summary["identify"]["rho_A_tr2_vs_paper"]["paper"],
+        json!(0.954)
+    );
     assert!(summary["identify"]["workspace_vs_paper"]["z"]["delta"].is_number());
     assert_eq!(len(&summary["table2"]), 5);
     assert!(summary["table2"][0]["rmse_true_mm"].is_number());
