@@ -5,10 +5,10 @@ use std::time::Instant;
 
 use anyhow::Result;
 use serde::Serialize;
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::residual::{fit_residual_model, residuals};
-use softctl_core::static_map::{equilibria, fit_static_map};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::residual::{fit_residual_model, residuals};
+use softctl_core::identify::static_map::{equilibria, fit_static_map};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -81,9 +81,10 @@ fn record(n: usize) -> Result<Dataset> {
 /// saturation) along a circle reference, and of one offline inversion, ns.
 fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     use nalgebra::Vector3;
-    use softctl_core::controller::{Controller, ControllerConfig};
+    use softctl_core::control::controller::{Controller, ControllerConfig};
+    use softctl_core::control::feedback::Gains;
+    use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::inversion::{Inverter, OfflineInverter, RealTimeInverter};
     let id = identify(
         data,
         &IdentifySettings {
@@ -91,12 +92,13 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
             ..IdentifySettings::default()
         },
     )?;
+    // the gains of the paper's Fig. 11a: the step's cost does not depend on them
     let mut c = Controller::new(
-        ControllerConfig::default(),
+        ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0)),
         id.map.clone(),
         id.m_paper,
         RealTimeInverter::default(),
-    );
+    )?;
     let centre = Vector3::new(0.0, 0.0, 216.0);
     let refs: Vec<Vector3<f64>> = (0..2000)
         .map(|k| {
@@ -106,13 +108,13 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
         .collect();
     // warm up, then time batches of 100 steps
     for r in &refs[..200] {
-        std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+        std::hint::black_box(c.control(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
     }
     let mut batches = Vec::new();
     for chunk in refs.chunks(100) {
         let start = Instant::now();
         for r in chunk {
-            std::hint::black_box(c.step(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
+            std::hint::black_box(c.control(r, Some(&(r + Vector3::new(0.5, -0.5, 0.2))), 0.02));
         }
         batches.push(start.elapsed().as_secs_f64() * 1e9 / chunk.len() as f64);
     }
@@ -129,11 +131,11 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
 /// Median and longest wall time of one MPC period over a 60 s closed loop on the default
 /// simulated unit, ns.
 fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
-    use softctl_core::closed_loop::run_tracking;
+    use softctl_core::control::inversion::OfflineInverter;
+    use softctl_core::control::mpc::{Mpc, MpcConfig};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::inversion::OfflineInverter;
-    use softctl_core::mpc::{Mpc, MpcConfig};
-    use softctl_core::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
+    use softctl_core::runtime::closed_loop::run_tracking;
     let id = identify(
         data,
         &IdentifySettings {
@@ -159,7 +161,7 @@ fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
         OfflineInverter::default(),
     )?;
     let steps = 3000;
-    let mut timed = crate::track::Timed::new(mpc, steps);
+    let mut timed = softctl_lab::track::Timed::new(mpc, steps);
     run_tracking(
         &mut sim,
         &mut timed,
@@ -175,8 +177,8 @@ fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
         "{} MPC periods fell back to the feedforward",
         timed.inner.stats.fallbacks
     );
-    let (median, max, _) = crate::track::median_max(&timed.step_ns);
-    let (cpu_median, cpu_max, _) = crate::track::median_max(&timed.step_cpu_ns);
+    let (median, max, _) = softctl_lab::track::median_max(&timed.step_ns);
+    let (cpu_median, cpu_max, _) = softctl_lab::track::median_max(&timed.step_cpu_ns);
     Ok(MpcTiming {
         median,
         max,
@@ -197,8 +199,8 @@ struct MpcTiming {
 fn screen_ns(data: &Dataset) -> Result<f64> {
     use nalgebra::Vector3;
     use rand::SeedableRng;
+    use softctl_core::analysis::stability::{LoopPoint, draw_gains};
     use softctl_core::identify::{IdentifySettings, identify};
-    use softctl_core::stability::{LoopPoint, draw_gains};
     let id = identify(
         data,
         &IdentifySettings {
@@ -209,11 +211,11 @@ fn screen_ns(data: &Dataset) -> Result<f64> {
     let j = id.map.jacobian(&Vector3::repeat(120.5));
     let point = LoopPoint {
         model: &id.residual,
-        formulation: softctl_core::feedback::FeedbackMap::Jacobian,
+        formulation: softctl_core::control::feedback::FeedbackMap::Jacobian,
         j,
         m: j,
         dt: data.dt,
-        alpha: softctl_core::feedback::ALPHA,
+        alpha: softctl_core::control::feedback::ALPHA,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
     let sets: Vec<_> = (0..10_000)

@@ -1,42 +1,26 @@
 //! `softctl`: learn, control and analyse a soft pneumatic actuator, after Kumar & Barth,
 //! "Control-Oriented Learning for Dynamic Tracking and Stability Analysis of Soft Pneumatic
-//! Actuators". See the README for the workflow and DESIGN.md for the conventions.
+//! Actuators". See the README for the workflow and docs/conventions.md for the conventions.
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use softctl_lab::{
+    characterize, collect, identify, reproduce, robustness, stability, study, track, tune,
+};
 
 #[macro_use]
 mod out;
 
-mod access;
 mod bench;
-mod beyond;
-mod characterize;
-mod collect;
-mod gains;
-mod guided;
-mod identify;
-mod interactive;
-mod limits;
-mod model_io;
-mod paper;
-mod plant_spec;
-mod plot;
+mod commands;
 mod progress;
-mod realtime;
-mod report;
-mod reproduce;
 mod rig_sim;
-mod robustness;
-mod runlog;
 mod serve;
 mod serve_plant;
 mod signals;
-mod stability;
-mod study;
-mod track;
-mod tune;
+#[cfg(test)]
+mod spec_defaults;
 mod valvebox_sim;
 
 /// softctl: from a new soft pneumatic actuator to task-space control in an afternoon.
@@ -50,32 +34,32 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Record a staircase excitation dataset (paper Section III-A, Fig. 4).
-    Collect(collect::Args),
+    Collect(collect::CollectSpec),
     /// Identify the static map, the EDMDc residual model and the workspace (Section III).
-    Identify(identify::Args),
+    Identify(identify::IdentifySpec),
     /// Track a reference trajectory with the paper's controller (Section IV-A, Table II).
-    Track(track::Args),
+    Track(track::TrackSpec),
     /// softctl out of the box on many plants: the zoo of other structures and fabricated
     /// units (collect → identify → track with no gains given), optionally against a
     /// brute-force gain grid and with the stability prediction validated (docs/zoo.md).
-    Study(study::Args),
+    Study(study::StudySpec),
     /// Check a model file and print what it holds.
-    Inspect(identify::InspectArgs),
+    Inspect(identify::InspectSpec),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
     ServePlant(serve_plant::Args),
     /// Step responses and the hysteresis loop of a simulated unit, with figures.
-    Characterize(characterize::Args),
+    Characterize(characterize::CharacterizeSpec),
     /// ρ(A_aug) of the learned closed loop: check gains, screen random ones, validate on
     /// the plant (Section IV-C, Fig. 11, appendix).
-    Stability(stability::Args),
+    Stability(stability::StabilitySpec),
     /// Tune K_P, K_I on the learned model under ρ(A_aug) ≤ margin, verify on the plant
     /// (beyond the paper).
-    Tune(tune::Args),
+    Tune(tune::TuneSpec),
     /// Identify and track on many fabricated units, and under slow drift (beyond the paper).
-    Robustness(robustness::Args),
+    Robustness(robustness::RobustnessSpec),
     /// Run every experiment of the paper (on the simulator or any plant) and write the report,
     /// report/index.html (docs/reproduce.md).
-    Reproduce(reproduce::Args),
+    Reproduce(reproduce::ReproduceSpec),
     /// The live view: a browser page with the virtual marker, the obstacle and the
     /// real-time loop (Section IV-B).
     Serve(serve::Args),
@@ -109,47 +93,41 @@ fn main() -> ExitCode {
         Command::ValveboxSim(_) | Command::RigSim(_) | Command::ServePlant(_)
     );
     let result = match cli.command {
-        Command::Collect(a) => collect::run(a),
-        Command::Identify(a) => identify::run(a),
-        Command::Track(a) => track::run_cli(a),
-        Command::Inspect(a) => identify::inspect(a),
+        Command::Collect(a) => commands::collect::run(a),
+        Command::Identify(a) => commands::identify::run(a),
+        Command::Track(a) => commands::track::run(a),
+        Command::Inspect(a) => commands::identify::inspect(a),
         Command::ServePlant(a) => serve_plant::run(a),
-        Command::Characterize(a) => characterize::run(a),
-        Command::Stability(a) => stability::run(a),
-        Command::Tune(a) => tune::run(a),
-        Command::Robustness(a) => robustness::run(a),
-        Command::Reproduce(a) => reproduce::run(a),
+        Command::Characterize(a) => commands::characterize::run(a),
+        Command::Stability(a) => commands::stability::run(a),
+        Command::Tune(a) => commands::tune::run(a),
+        Command::Robustness(a) => commands::robustness::run(a),
+        Command::Reproduce(a) => commands::reproduce::run(a),
         Command::Bench(a) => bench::run(a),
         Command::ValveboxSim(a) => valvebox_sim::run(a),
         Command::RigSim(a) => rig_sim::run(a),
         Command::Serve(a) => serve::run(a),
-        Command::Study(a) => study::run(a),
+        Command::Study(a) => commands::study::run(a),
     };
     // a signal always ends in a non-zero exit, even where the command ran to its end (a
     // batch whose runs were each stopped and reported)
-    let result = result.and_then(|()| match signals::pending().filter(|_| !emulator) {
-        Some(reason) => Err(anyhow::anyhow!(
-            "stopped by {}: {reason}",
-            signals::name(reason)
-        )),
-        None => Ok(()),
-    });
+    let result = result.and_then(
+        |()| match softctl_lab::stop::pending().filter(|_| !emulator) {
+            Some(reason) => Err(anyhow::anyhow!(
+                "stopped by {}: {reason}",
+                softctl_lab::stop::name(reason)
+            )),
+            None => Ok(()),
+        },
+    );
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             if let Some(Exit(code)) = e.downcast_ref::<Exit>() {
                 return ExitCode::from(*code);
             }
-            // one line: the context chain joined, as a lab user reads it; a cause whose text
-            // its parent already quotes (thiserror's "{0}" wrappers) is not repeated
-            let mut parts: Vec<String> = Vec::new();
-            for c in e.chain() {
-                let text = c.to_string();
-                if !parts.last().is_some_and(|p| p.ends_with(&text)) {
-                    parts.push(text);
-                }
-            }
-            note!("softctl: error: {}", parts.join(": "));
+            // one line: the context chain joined, as a lab user reads it
+            note!("softctl: error: {}", softctl_lab::observe::one_line(&e));
             ExitCode::from(1)
         }
     }

@@ -16,13 +16,14 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use softctl_hw::natnet::{MulticastConfig, Version};
-use softctl_hw::rig_sim::{Received, RigSim, RigSimConfig, SetpointLog};
-use softctl_hw::valvebox::Mode;
-use softctl_hw::valvebox_sim::{BoxConfig, Faults};
+use softctl_emu::natnet_server::MulticastConfig;
+use softctl_emu::rig::{Received, RigSim, RigSimConfig, SetpointLog};
+use softctl_emu::valvebox::{BoxConfig, Faults};
+use softctl_hw::natnet::Version;
+use softctl_hw::valvebox::CommandMode;
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl rig-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -71,7 +72,8 @@ pub struct Args {
     /// `box_time,seq,mode,P1,P2,P3,answered,applied,error`.
     #[arg(long, value_name = "FILE.csv")]
     pub log_setpoints: Option<PathBuf>,
-    /// Fault: stream no mocap frame exposed after this many seconds (a frozen stream).
+    /// Fault: stream no mocap frame exposed this many seconds after the valve box's first
+    /// datagram (a stream that freezes once the client is up).
     #[arg(long, value_name = "SECONDS")]
     pub freeze_mocap_after: Option<f64>,
     /// Fault: exit abruptly after this many seconds, without venting (a crash).
@@ -127,11 +129,11 @@ fn log_line(r: &Received) -> String {
     match &r.command {
         Ok(c) => {
             let mode = match c.mode {
-                Mode::Disarm => "DISARM",
-                Mode::Arm => "ARM",
-                Mode::Vent => "VENT",
-                Mode::Reset => "RESET",
-                Mode::Query => "QUERY",
+                CommandMode::Disarm => "DISARM",
+                CommandMode::Arm => "ARM",
+                CommandMode::Vent => "VENT",
+                CommandMode::Reset => "RESET",
+                CommandMode::Query => "QUERY",
             };
             let [p1, p2, p3] = c.setpoints;
             format!(
@@ -175,10 +177,10 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.p_max.is_finite() && args.p_max > 0.0 && args.p_max <= softctl_core::P_MAX_KPA) {
         bail!("--p-max must be in (0, 241] kPa, got {}", args.p_max);
     }
-    let params = plant_spec::sim_params(&PlantArgs {
+    let params = plant_spec::sim_params(&PlantSpec {
         unit: args.unit,
         sim_params: args.sim_params.clone(),
-        ..PlantArgs::default()
+        ..PlantSpec::default()
     })?;
     if !(args.rate.is_finite() && (1.0..=500.0).contains(&args.rate)) {
         bail!("--rate must be in [1, 500] Hz, got {}", args.rate);
@@ -248,8 +250,8 @@ pub fn run(args: Args) -> Result<()> {
     drop(stdout);
 
     // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
-    let _watch = crate::signals::Watch::new();
-    let stop = crate::signals::flag();
+    let _watch = softctl_lab::stop::Watch::new();
+    let stop = softctl_lab::stop::flag();
     let start = Instant::now();
     while !stop.load(Ordering::SeqCst) && duration.is_none_or(|d| start.elapsed() < d) {
         if die_after.is_some_and(|d| start.elapsed() >= d) {

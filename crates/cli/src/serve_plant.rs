@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl serve-plant`.
 #[derive(Debug, Clone, clap::Args)]
@@ -52,7 +52,7 @@ impl<P: Plant> Plant for Paced<P> {
 
 /// `softctl serve-plant`.
 pub fn run(args: Args) -> Result<()> {
-    let plant_args = PlantArgs {
+    let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),
@@ -81,6 +81,6 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn serve<P: Plant, R: BufRead, W: Write>(mut plant: P, input: R, output: W) -> Result<()> {
-    softctl_hw::serve(&mut plant, input, output).context("serve-plant")?;
+    softctl_emu::plant_server::serve(&mut plant, input, output).context("serve-plant")?;
     Ok(())
 }

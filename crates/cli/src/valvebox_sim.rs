@@ -9,10 +9,10 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use softctl_hw::valvebox_sim::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
+use softctl_emu::valvebox::{BoxConfig, Clocking, Faults, ValveBoxServer, ValveBoxSim};
 use softctl_sim::Simulator;
 
-use crate::plant_spec::{self, PlantArgs};
+use softctl_lab::plant_spec::{self, PlantSpec};
 
 /// Arguments of `softctl valvebox-sim`.
 #[derive(Debug, Clone, clap::Args)]
@@ -81,7 +81,7 @@ pub fn run(args: Args) -> Result<()> {
         Some(s) if s.is_finite() && s > 0.0 => Some(Duration::from_secs_f64(s)),
         Some(s) => bail!("--duration must be a positive number of seconds, got {s}"),
     };
-    let plant_args = PlantArgs {
+    let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
         sim_params: args.sim_params.clone(),
@@ -123,8 +123,8 @@ pub fn run(args: Args) -> Result<()> {
     drop(stdout);
 
     // SIGINT, SIGTERM and SIGHUP stop the emulator cleanly (vented) instead of killing it
-    let _watch = crate::signals::Watch::new();
-    let stop = crate::signals::flag();
+    let _watch = softctl_lab::stop::Watch::new();
+    let stop = softctl_lab::stop::flag();
     let s = server
         .run(stop, duration)
         .with_context(|| format!("valve-box emulator on {addr}"))?;

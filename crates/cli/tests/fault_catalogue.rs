@@ -1,4 +1,4 @@
-//! The fault catalogue of issue 7 on the simulated actuator, through the same supervisor
+//! The fault catalogue (docs/supervisor.md) on the simulated actuator, through the same supervisor
 //! (`Supervised`) and guards (`DivergenceGuard`, `StopFlag`) `softctl track` uses. Each
 //! case checks: no NaN or out-of-range command ever reached the plant, the right trip (or
 //! none), and a log that is intact (every line complete) up to the fault.
@@ -13,18 +13,18 @@ use std::sync::atomic::AtomicBool;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use softctl_core::closed_loop::{
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::feedback::Gains;
+use softctl_core::control::inversion::RealTimeInverter;
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::{Identification, IdentifySettings, identify};
+use softctl_core::runtime::closed_loop::{
     DivergenceGuard, Guard, GuardSettings, Guards, LOG_HEADER, LogRow, RunSummary, StopFlag,
     TripReason, run_guarded,
 };
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::feedback::Gains;
-use softctl_core::identify::{Identification, IdentifySettings, identify};
-use softctl_core::inversion::RealTimeInverter;
-use softctl_core::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
-use softctl_core::supervisor::{Supervised, SupervisorConfig};
+use softctl_core::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+use softctl_core::runtime::supervisor::{Supervised, SupervisorConfig};
 use softctl_sim::{SimParams, Simulator};
 
 /// A model identified from a 300 s staircase of the default unit.
@@ -104,7 +104,7 @@ impl Plant for Faulty {
                 });
             }
             Fault::Dies if t > 4.0 => {
-                return Err(PlantError::Disconnected("plant process exited".into()));
+                return Err(PlantError::disconnected("plant process exited"));
             }
             _ => {}
         }
@@ -133,13 +133,14 @@ fn run_case(id: &Identification, fault: Fault, gains: Gains, seconds: f64) -> Ou
     let mut plant = Supervised::new(faulty, SupervisorConfig::default()).unwrap();
     let mut c = Controller::new(
         ControllerConfig {
-            gains,
+            gains: Some(gains),
             ..ControllerConfig::default()
         },
         id.map.clone(),
         id.m_paper,
         RealTimeInverter::default(),
-    );
+    )
+    .unwrap();
     // a slow circle about the workspace axis at mid height
     let (c0, sa) = (id.workspace.center, id.workspace.semi_axes);
     let centre = Vector3::new(c0[0], c0[1], c0[2] + 0.6 * sa[2]);
@@ -199,7 +200,7 @@ fn check_common(o: &Outcome) -> Vec<Vec<String>> {
 #[test]
 fn the_fault_catalogue() {
     let id = model();
-    let gains = softctl_core::feedback::Gains::default_jacobian();
+    let gains = softctl_core::control::feedback::Gains::default_jacobian();
 
     // baseline: no fault, no trip
     let o = run_case(&id, Fault::None, gains, 12.0);

@@ -1,4 +1,4 @@
-//! The divergence guard that tells instability from hard tracking (core/src/guard.rs)
+//! The divergence guard that tells instability from hard tracking (core/src/runtime/guard.rs)
 //! stops every diverging gain set of the stability validation, and no later than the
 //! guard it replaced did (measured: 107 of 200 sets, 79 of them earlier, by up to 10 s).
 //!
@@ -14,15 +14,15 @@ use std::collections::VecDeque;
 
 use nalgebra::Vector3;
 use rand::SeedableRng;
-use softctl_core::closed_loop::{DivergenceGuard, Guard, LogRow, run};
-use softctl_core::controller::{Controller, ControllerConfig};
-use softctl_core::dataset::{Dataset, Sample};
-use softctl_core::excitation::{Staircase, StaircaseConfig};
+use softctl_core::analysis::stability::draw_gains;
+use softctl_core::control::controller::{Controller, ControllerConfig};
+use softctl_core::control::inversion::{OfflineInverter, Precomputed};
+use softctl_core::identify::dataset::{Dataset, Sample};
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::identify::{IdentifySettings, identify};
-use softctl_core::inversion::{OfflineInverter, Precomputed};
-use softctl_core::model::LearnedModel;
-use softctl_core::stability::draw_gains;
-use softctl_core::trajectory::Trajectory;
+use softctl_core::model::{LearnedModel, Provenance, RecordInfo};
+use softctl_core::reference::trajectory::Trajectory;
+use softctl_core::runtime::closed_loop::{DivergenceGuard, Guard, LogRow, run};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -104,16 +104,19 @@ fn model() -> LearnedModel {
         samples,
         dt: 0.02,
     };
-    let id = identify(
-        &data,
-        &IdentifySettings {
-            history: Some(2),
-            holdout: 0.0,
-            ..IdentifySettings::default()
-        },
-    )
-    .unwrap();
-    LearnedModel::from_identification(&id, 0.02, 241.0, rest)
+    let settings = IdentifySettings {
+        history: Some(2),
+        holdout: 0.0,
+        ..IdentifySettings::default()
+    };
+    let id = identify(&data, &settings).unwrap();
+    let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
+    let record = RecordInfo {
+        dt: 0.02,
+        p_max: 241.0,
+        rest,
+    };
+    id.into_model(record, provenance)
 }
 
 #[test]
@@ -139,13 +142,14 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
         let mut plant = Simulator::new(SimParams::unit(0), 1000 + set).unwrap();
         let mut c = Controller::new(
             ControllerConfig {
-                gains,
+                gains: Some(gains),
                 ..ControllerConfig::default()
             },
             model.map.clone(),
             model.residual.feedback_map_paper(),
             ff.clone(),
-        );
+        )
+        .unwrap();
         let mut rows = Vec::new();
         let reference = |t: f64| refs[((t / dt).round() as usize).min(steps - 1)];
         run(
@@ -171,7 +175,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
                 .iter()
                 .map(|r| r.tip.map(|p| r.reference - p))
                 .collect();
-            let o = softctl_core::validation::observe(
+            let o = softctl_core::analysis::outcome::observe(
                 &errors,
                 dt,
                 circle.tracking_start(),
@@ -210,7 +214,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
     // transient rings above the floor for a second before it converges
     let converging = only_new
         .iter()
-        .filter(|s| s.4 == softctl_core::validation::Observed::Converging)
+        .filter(|s| s.4 == softctl_core::analysis::outcome::Observed::Converging)
         .count();
     assert!(converging <= 1, "converging sets stopped: {only_new:?}");
 }

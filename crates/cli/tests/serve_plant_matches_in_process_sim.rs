@@ -1,6 +1,6 @@
 //! `softctl serve-plant` is the in-process simulator over the exec-plant protocol: a
 //! collection through it is byte-identical to one on `--plant sim`, so the protocol carries
-//! every number exactly; and it speaks the protocol of DESIGN.md when driven by hand.
+//! every number exactly; and it speaks the protocol of docs/protocol.md when driven by hand.
 
 mod common;
 
@@ -14,7 +14,7 @@ use common::{
 };
 use serde_json::Value;
 
-/// `noise_seed` of crates/cli/src/collect.rs: the simulator's noise stream of a collection.
+/// `noise_seed` of crates/lab/src/collect.rs: the simulator's noise stream of a collection.
 fn noise_seed(seed: u64) -> u64 {
     seed ^ 0x6e6f_6973_6521
 }

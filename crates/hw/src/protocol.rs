@@ -1,4 +1,4 @@
-//! The JSON-lines messages of the external plant protocol (DESIGN.md, "The external plant
+//! The JSON-lines messages of the external plant protocol (docs/conventions.md, "The exec-plant
 //! protocol"; `docs/protocol.md` for lab users) and their validation.
 //!
 //! One JSON object per line, discriminated by its `"type"` field:
@@ -379,6 +379,8 @@ impl fmt::Display for Problem {
         }
     }
 }
+
+impl std::error::Error for Problem {}
 
 /// Which stream a line came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

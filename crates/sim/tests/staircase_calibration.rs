@@ -1,16 +1,16 @@
-//! The simulated actuator against the paper's numbers (issue 2 acceptance): a 500 s
+//! The simulated actuator against the paper's numbers (its calibration targets): a 500 s
 //! staircase (3 s holds, U(0, 241) kPa per chamber) on the default unit and on fabricated
 //! units gives the paper's workspace within ±25 % and Table I's shape: a degree-1 fit at
 //! least 1.5× worse than degree 2, and degree 4 better than degree 2.
 //!
-//! The fits are the ridge least squares of eq. (5) (`softctl_core::static_map`, itself
+//! The fits are the ridge least squares of eq. (5) (`softctl_core::identify::static_map`, itself
 //! checked against the explicit normal equations); the paper's values are
 //! 21.71 / 12.89 / 10.63 / 9.45 mm and 195 × 200 × 63 mm.
 
 use nalgebra::Vector3;
-use softctl_core::dataset::Sample;
-use softctl_core::excitation::{Staircase, StaircaseConfig};
-use softctl_core::static_map::{equilibria, fit_static_map, static_rmse};
+use softctl_core::identify::dataset::Sample;
+use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::static_map::{equilibria, fit_static_map, static_rmse};
 use softctl_core::{Plant, PressureCommand};
 use softctl_sim::{SimParams, Simulator};
 
@@ -95,7 +95,7 @@ fn default_unit_has_the_papers_workspace_and_table_one_shape() {
 
 #[test]
 fn fabricated_units_stay_within_the_papers_envelope() {
-    // SIMULATOR.md §8 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
+    // docs/simulator.md §8.1 reports 183-208 × 189-230 × 57-80 mm over 8 prototype units: the
     // fabrication scatter alone moves the height by ±25 %, so fabricated units get ±40 %;
     // a stiff unit with strong hysteresis (unit 6) has d1/d2 = 1.3, so the ratio asked is 1.2
     for unit in 1..=6 {

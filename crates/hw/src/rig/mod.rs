@@ -1,6 +1,6 @@
 //! A real rig as a [`softctl_core::Plant`]: OptiTrack motion capture (NatNet) as the
 //! source, the valve box (`docs/valvebox.md`) as the sink, on the mocap clock
-//! (issue 7, item 3; `docs/rig.md`).
+//! (`docs/rig.md`).
 //!
 //! | module | what |
 //! |---|---|
@@ -36,6 +36,15 @@ pub enum RigError {
         field: String,
         /// What is wrong.
         reason: String,
+    },
+    /// The rig file's `[natnet]` markers make no measurement.
+    #[error("{file}: natnet: {source}")]
+    Measure {
+        /// The rig file (as given).
+        file: String,
+        /// Why the measurement cannot be built.
+        #[source]
+        source: NatNetError,
     },
     /// A configured marker or rigid body is not in Motive's stream.
     #[error(

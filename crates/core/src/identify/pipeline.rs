@@ -1,0 +1,409 @@
+//! Identification, end to end (Section III-A and III-B of Kumar & Barth): staircase record
+//! → equilibria → static map W (eq. 1-5, Table I) → residuals → EDMDc A, B (eq. 7-11) →
+//! literal M → workspace half-ellipsoid (Fig. 2), with held-out prediction errors.
+
+use nalgebra::{Complex, Matrix3};
+use serde::{Deserialize, Serialize};
+
+use crate::identify::dataset::Dataset;
+use crate::identify::dataset::Sample;
+use crate::identify::residual::{
+    MAX_HISTORY, PredictionErrors, ResidualError, ResidualModel, fit_residual_model,
+    fit_residual_model_on, multi_step_rmse, prediction_errors, residuals,
+};
+use crate::identify::static_map::{
+    Equilibrium, Rmse, StaticMap, StaticMapError, cross_validated_rmse, equilibria, fit_static_map,
+    static_rmse,
+};
+use crate::reference::workspace::{HalfEllipsoid, WorkspaceError, fit_half_ellipsoid};
+
+/// Settings of an identification (docs/conventions.md defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IdentifySettings {
+    /// Degree d of the static map's basis (paper: 2).
+    pub degree: usize,
+    /// Residual history t_r: a number fixes it (the paper's is 2); `None` chooses it from
+    /// the data by cross-validated multi-step prediction ([`select_history`]).
+    pub history: Option<usize>,
+    /// Ridge λ of the static map, in the scaled basis (paper: 1e-4).
+    pub lambda_static: f64,
+    /// Ridge λ of EDMDc, in normalised coordinates (paper: 1e-4).
+    pub lambda_edmd: f64,
+    /// Fraction of the record, at its end, held out to measure prediction errors; the
+    /// returned model is fitted on the whole record regardless. 0 disables.
+    pub holdout: f64,
+    /// Folds of the static map's cross-validated RMSE.
+    pub folds: usize,
+    /// Pressure scale P_max of the basis, kPa.
+    pub p_max: f64,
+}
+
+impl Default for IdentifySettings {
+    fn default() -> Self {
+        Self {
+            degree: 2,
+            history: None,
+            lambda_static: 1e-4,
+            lambda_edmd: 1e-4,
+            holdout: 0.2,
+            folds: 5,
+            p_max: crate::P_MAX_KPA,
+        }
+    }
+}
+
+/// Why identification failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IdentifyError {
+    /// The static map could not be fitted.
+    #[error("static map: {0}")]
+    StaticMap(#[from] StaticMapError),
+    /// The residual model could not be fitted.
+    #[error("residual model: {0}")]
+    Residual(#[from] ResidualError),
+    /// The workspace could not be fitted.
+    #[error("workspace: {0}")]
+    Workspace(#[from] WorkspaceError),
+    /// The head of the record kept for the hold-out check cannot be identified on its own
+    /// (the model of the whole record could be): too few holds before the split.
+    #[error(
+        "hold-out check (model refitted on the first {rows} of {total} rows; holdout = {fraction}, 0 skips the check): {source}"
+    )]
+    Holdout {
+        /// Rows of the head.
+        rows: usize,
+        /// Rows of the record.
+        total: usize,
+        /// The hold-out fraction.
+        fraction: f64,
+        /// Why the head could not be identified.
+        #[source]
+        source: Box<IdentifyError>,
+    },
+    /// A setting out of range.
+    #[error("setting `{name}` = {value} is invalid: {reason}")]
+    BadSetting {
+        /// Name of the setting.
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must be.
+        reason: &'static str,
+    },
+}
+
+/// One row of Table I.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TableRow {
+    /// Degree d.
+    pub degree: usize,
+    /// In-sample RMSE (the paper's Table I), mm.
+    pub in_sample: Rmse,
+    /// k-fold cross-validated RMSE, mm (`None` if too few equilibria for the folds).
+    pub cross_validated: Option<Rmse>,
+}
+
+/// Everything identification produces.
+#[derive(Debug, Clone)]
+pub struct Identification {
+    /// The static map of the chosen degree.
+    pub map: StaticMap,
+    /// The residual model.
+    pub residual: ResidualModel,
+    /// The reachable-workspace half-ellipsoid.
+    pub workspace: HalfEllipsoid,
+    /// The equilibria used.
+    pub equilibria: Vec<Equilibrium>,
+    /// Table I for d = 1-4 (degrees the equilibria cannot support are left out).
+    pub table: Vec<TableRow>,
+    /// Eigenvalues of A.
+    pub eigenvalues: Vec<Complex<f64>>,
+    /// ρ(A).
+    pub rho_a: f64,
+    /// The literal M = C S_z B S_u⁻¹, mm/kPa.
+    pub m_paper: Matrix3<f64>,
+    /// Prediction errors on the held-out end of the record, of a model fitted on the rest.
+    pub holdout: Option<PredictionErrors>,
+    /// Rows in the hold-out.
+    pub holdout_rows: usize,
+    /// How the residual history was chosen (`None` when it was given).
+    pub history_selection: Option<HistorySelection>,
+    /// RMS of the tip measurement noise, mm ([`measurement_noise`]).
+    pub noise: Option<f64>,
+}
+
+/// RMS (Euclidean) of the tip measurement noise of a record, mm: from the second
+/// differences `Δ²p_k = p_k − 2p_{k−1} + p_{k−2}` of measured tips inside holds (the same
+/// command for the three rows, at least 1 s into the hold, so the tip is settled), as
+/// `σ² = E‖Δ²p‖² / 6` (white noise has var(Δ²) = 6σ²; a settled tip has almost none).
+/// `None` without 100 such triples.
+pub fn measurement_noise(samples: &[Sample], dt: f64) -> Option<f64> {
+    let settle = (1.0 / dt).round() as usize;
+    let (mut sum, mut n, mut run) = (0.0, 0usize, 0usize);
+    for k in 0..samples.len() {
+        if k > 0 && samples[k].command == samples[k - 1].command {
+            run += 1;
+        } else {
+            run = 0;
+        }
+        if run < settle.max(2) {
+            continue;
+        }
+        if let (Some(a), Some(b), Some(c)) =
+            (samples[k].tip, samples[k - 1].tip, samples[k - 2].tip)
+        {
+            sum += (a - 2.0 * b + c).norm_squared() / 6.0;
+            n += 1;
+        }
+    }
+    (n >= 100).then(|| (sum / n as f64).sqrt())
+}
+
+/// How [`select_history`] chose the residual history t_r: every candidate's
+/// cross-validated multi-step prediction error and the rule that picked one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HistorySelection {
+    /// The history chosen.
+    pub chosen: usize,
+    /// Prediction horizon, periods.
+    pub horizon: usize,
+    /// Contiguous folds of the record.
+    pub folds: usize,
+    /// Per candidate t_r, the total tip RMSE of its `horizon`-step predictions on the
+    /// held-out folds, mm (`None`: the candidate could not be fitted on every fold).
+    pub candidates: Vec<(usize, Option<f64>)>,
+    /// The rule, in words.
+    pub rule: String,
+}
+
+/// Relative slack of the history rule: the smallest t_r within this fraction of the best
+/// cross-validated error is chosen. It is 0 — the best is chosen — because a slack of 2 %
+/// picked t_r = 3 on the zoo's slow-valve plant, whose stability prediction then erred on
+/// the unsafe side (docs/stability.md, the validation on the plant zoo).
+pub const HISTORY_SLACK: f64 = 0.0;
+
+/// Chooses the residual history t_r from the data (the paper's fixed t_r = 2 sees
+/// too little of a longer delay). The record is cut into `folds` contiguous blocks; for
+/// every candidate t_r in `0..=max`, the residual model (eq. 9-11) is fitted on all blocks
+/// but one and scored on the one left out by its `horizon`-step-ahead prediction of the tip
+/// as the controller's loop sees it ([`multi_step_rmse`]); the score is the RMS over the
+/// folds. The smallest t_r whose score is within [`HISTORY_SLACK`] of the best is chosen.
+#[allow(clippy::too_many_arguments)]
+pub fn select_history(
+    samples: &[Sample],
+    r: &[Option<nalgebra::Vector3<f64>>],
+    map: &StaticMap,
+    max: usize,
+    horizon: usize,
+    folds: usize,
+    lambda: f64,
+) -> Result<HistorySelection, IdentifyError> {
+    let n = samples.len();
+    let folds = folds.clamp(2, 20);
+    let blocks: Vec<std::ops::Range<usize>> = (0..folds)
+        .map(|i| i * n / folds..(i + 1) * n / folds)
+        .collect();
+    let stride = (horizon / 2).max(1);
+    let mut candidates = Vec::new();
+    let mut first_error: Option<ResidualError> = None;
+    for h in 0..=max.min(MAX_HISTORY) {
+        let mut sum = 0.0;
+        let mut ok = true;
+        for (i, test) in blocks.iter().enumerate() {
+            let train: Vec<_> = blocks
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, b)| b.clone())
+                .collect();
+            let score = match fit_residual_model_on(samples, r, &train, h, lambda) {
+                Ok(m) => multi_step_rmse(samples, r, map, &m, test.clone(), horizon, stride)
+                    .filter(|e| e.total.is_finite()),
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                    None
+                }
+            };
+            match score {
+                Some(e) => sum += e.total * e.total,
+                None => {
+                    ok = false;
+                    break;
+                }
+            }
+        }
+        candidates.push((h, ok.then(|| (sum / folds as f64).sqrt())));
+    }
+    let best = candidates
+        .iter()
+        .filter_map(|c| c.1)
+        .fold(f64::INFINITY, f64::min);
+    if !best.is_finite() {
+        // no candidate could be fitted on every fold: the first reason why
+        return Err(IdentifyError::Residual(first_error.unwrap_or(
+            ResidualError::TooFewSnapshots {
+                found: 0,
+                needed: 1,
+                history: 0,
+            },
+        )));
+    }
+    let chosen = candidates
+        .iter()
+        .find(|c| c.1.is_some_and(|e| e <= best * (1.0 + HISTORY_SLACK)))
+        .map_or(0, |c| c.0);
+    Ok(HistorySelection {
+        chosen,
+        horizon,
+        folds,
+        candidates,
+        rule: if HISTORY_SLACK > 0.0 {
+            format!(
+                "the smallest t_r whose {folds}-fold cross-validated {horizon}-step tip prediction RMSE is within {:.0} % of the best ({best:.3} mm)",
+                100.0 * HISTORY_SLACK
+            )
+        } else {
+            format!(
+                "the t_r of the least {folds}-fold cross-validated {horizon}-step tip prediction RMSE ({best:.3} mm)"
+            )
+        },
+    })
+}
+
+fn check(
+    name: &'static str,
+    value: f64,
+    ok: bool,
+    reason: &'static str,
+) -> Result<(), IdentifyError> {
+    if value.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(IdentifyError::BadSetting {
+            name,
+            value,
+            reason,
+        })
+    }
+}
+
+/// Identifies the model of the paper from a staircase record.
+pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, IdentifyError> {
+    check(
+        "degree",
+        s.degree as f64,
+        (1..=6).contains(&s.degree),
+        "must be 1 to 6",
+    )?;
+    if let Some(h) = s.history {
+        check(
+            "history",
+            h as f64,
+            h <= MAX_HISTORY,
+            "must be 0 to 24 (the residual history t_r, in periods)",
+        )?;
+    }
+    check(
+        "holdout",
+        s.holdout,
+        (0.0..0.9).contains(&s.holdout),
+        "must be in [0, 0.9)",
+    )?;
+    check("folds", s.folds as f64, s.folds >= 2, "must be at least 2")?;
+    if !(s.lambda_edmd.is_finite() && s.lambda_edmd >= 0.0) {
+        return Err(ResidualError::BadLambda(s.lambda_edmd).into());
+    }
+    check("p_max", s.p_max, s.p_max > 0.0, "must be positive")?;
+    let samples = &data.samples;
+    let eq = equilibria(samples, data.dt);
+    let map = fit_static_map(&eq, s.degree, s.lambda_static, s.p_max)?;
+    let mut table = Vec::new();
+    for d in 1..=4 {
+        match fit_static_map(&eq, d, s.lambda_static, s.p_max) {
+            Ok(m) => table.push(TableRow {
+                degree: d,
+                in_sample: static_rmse(&m, &eq),
+                cross_validated: cross_validated_rmse(&eq, d, s.lambda_static, s.p_max, s.folds)
+                    .ok(),
+            }),
+            Err(StaticMapError::TooFewEquilibria { .. }) => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let r = residuals(samples, &map);
+    let (history, history_selection) = match s.history {
+        Some(h) => (h, None),
+        None => {
+            let sel = select_history(
+                samples,
+                &r,
+                &map,
+                auto_history_max(data.dt),
+                history_horizon(data.dt),
+                5,
+                s.lambda_edmd,
+            )?;
+            (sel.chosen, Some(sel))
+        }
+    };
+    let residual = fit_residual_model(samples, &r, 0..samples.len(), history, s.lambda_edmd)?;
+    let tips: Vec<_> = eq.iter().map(|e| e.tip).collect();
+    let workspace = fit_half_ellipsoid(&tips)?;
+    // held-out prediction: refit everything on the head of the record, test on its tail
+    let split = ((samples.len() as f64) * (1.0 - s.holdout)).round() as usize;
+    let (holdout, holdout_rows) = if s.holdout > 0.0 && split + 2 < samples.len() {
+        let head = &samples[..split];
+        let in_head = |e: IdentifyError| IdentifyError::Holdout {
+            rows: split,
+            total: samples.len(),
+            fraction: s.holdout,
+            source: Box::new(e),
+        };
+        let eq_head = equilibria(head, data.dt);
+        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)
+            .map_err(|e| in_head(e.into()))?;
+        let r_head = residuals(head, &map_head);
+        let model_head = fit_residual_model(head, &r_head, 0..split, history, s.lambda_edmd)
+            .map_err(|e| in_head(e.into()))?;
+        (
+            Some(prediction_errors(
+                samples,
+                &map_head,
+                &model_head,
+                split..samples.len(),
+            )),
+            samples.len() - split,
+        )
+    } else {
+        (None, 0)
+    };
+    let eigenvalues = residual.eigenvalues()?;
+    Ok(Identification {
+        rho_a: eigenvalues.iter().map(|l| l.norm()).fold(0.0, f64::max),
+        m_paper: residual.feedback_map_paper(),
+        eigenvalues,
+        map,
+        residual,
+        workspace,
+        equilibria: eq,
+        table,
+        holdout,
+        holdout_rows,
+        history_selection,
+        noise: measurement_noise(samples, data.dt),
+    })
+}
+
+/// The longest history [`identify`] tries: 0.2 s of record (10 periods at 50 Hz), at least
+/// 2 and at most [`MAX_HISTORY`].
+pub fn auto_history_max(dt: f64) -> usize {
+    ((0.2 / dt).round() as usize).clamp(2, MAX_HISTORY)
+}
+
+/// The prediction horizon of [`select_history`] in [`identify`]: 0.5 s of record, the
+/// time scale on which a tracking loop's stability is decided.
+pub fn history_horizon(dt: f64) -> usize {
+    ((0.5 / dt).round() as usize).max(2)
+}

@@ -1,0 +1,651 @@
+//! The static equilibrium map, eq. (1)-(5) of Kumar & Barth: `p ≈ Wᵀ Θ(P)`.
+//!
+//! | symbol | meaning | shape / unit |
+//! |---|---|---|
+//! | `P` | chamber pressures | 3, kPa gauge |
+//! | `u` | scaled pressures `P / P_max` | 3, 1 |
+//! | `Θ(u)` | polynomial basis, graded order (see [`Basis`]) | q |
+//! | `Φ` | stacked basis rows of the m equilibria, eq. (3) | m × q |
+//! | `Y` | stacked equilibrium tip positions, eq. (4) | m × 3, mm |
+//! | `W` | coefficients, eq. (5) `W = (ΦᵀΦ + λI)⁻¹ΦᵀY` | q × 3, mm |
+//!
+//! Equilibria come from the holds of a staircase record (docs/conventions.md, "Holds and equilibria"): a hold
+//! maximal run of rows with identical command; its equilibrium is the mean tip position
+//! over its final 0.5 s; holds shorter than 1 s are skipped.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+use crate::identify::dataset::Sample;
+
+/// A monomial basis of total degree ≤ `degree` in the three scaled pressures.
+///
+/// Order (docs/conventions.md): graded by degree; within a degree, monomials with fewer distinct
+/// variables first, then lexicographic by descending exponents of (u1, u2, u3). For d = 2
+/// this is exactly the paper's eq. (2): `1, u1, u2, u3, u1², u2², u3², u1u2, u1u3, u2u3`.
+///
+/// ```
+/// use softctl_core::identify::static_map::Basis;
+/// let b = Basis::new(2);
+/// assert_eq!(b.len(), 10);
+/// assert_eq!(b.exponents()[4], [2, 0, 0]);
+/// assert_eq!(b.exponents()[7], [1, 1, 0]);
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct Basis {
+    degree: usize,
+    exponents: Vec<[u8; 3]>,
+}
+
+impl Basis {
+    /// The basis of total degree ≤ `degree`.
+    pub fn new(degree: usize) -> Self {
+        let mut exponents = Vec::new();
+        for d in 0..=degree {
+            let mut deg: Vec<[u8; 3]> = Vec::new();
+            for a in (0..=d).rev() {
+                for b in (0..=d - a).rev() {
+                    deg.push([a as u8, b as u8, (d - a - b) as u8]);
+                }
+            }
+            // fewer distinct variables first; the stable sort keeps the lexicographic order
+            deg.sort_by_key(|e| e.iter().filter(|&&x| x > 0).count());
+            exponents.extend(deg);
+        }
+        Self { degree, exponents }
+    }
+
+    /// Total degree.
+    pub fn degree(&self) -> usize {
+        self.degree
+    }
+
+    /// Number of basis functions q = C(d + 3, 3).
+    pub fn len(&self) -> usize {
+        self.exponents.len()
+    }
+
+    /// Whether the basis is empty (never: it always holds the constant).
+    pub fn is_empty(&self) -> bool {
+        self.exponents.is_empty()
+    }
+
+    /// Exponents of each basis function, in order.
+    pub fn exponents(&self) -> &[[u8; 3]] {
+        &self.exponents
+    }
+
+    /// Θ(u) for scaled pressures `u`, written into `out` (length q).
+    pub fn eval_into(&self, u: &Vector3<f64>, out: &mut [f64]) {
+        // powers u_v^0..=u_v^d once, then one product of three table entries per monomial
+        let mut pw = [[1.0f64; 7]; 3];
+        for (v, row) in pw.iter_mut().enumerate() {
+            for e in 1..=self.degree.min(6) {
+                row[e] = row[e - 1] * u[v];
+            }
+        }
+        for (o, e) in out.iter_mut().zip(&self.exponents) {
+            *o = pw[0][e[0] as usize] * pw[1][e[1] as usize] * pw[2][e[2] as usize];
+        }
+    }
+
+    /// The analytic Jacobian ∂Θ/∂u (q × 3) at scaled pressures `u`, written into `out`
+    /// (q rows of 3).
+    pub fn jacobian_into(&self, u: &Vector3<f64>, out: &mut [[f64; 3]]) {
+        // the power table of eval_into; dpw[v][e] = e·u_v^(e−1) is the derivative of u_v^e
+        let mut pw = [[1.0f64; 7]; 3];
+        let mut dpw = [[0.0f64; 7]; 3];
+        for v in 0..3 {
+            for e in 1..=self.degree.min(6) {
+                pw[v][e] = pw[v][e - 1] * u[v];
+                dpw[v][e] = e as f64 * pw[v][e - 1];
+            }
+        }
+        for (row, e) in out.iter_mut().zip(&self.exponents) {
+            let (a, b, c) = (e[0] as usize, e[1] as usize, e[2] as usize);
+            *row = [
+                dpw[0][a] * pw[1][b] * pw[2][c],
+                pw[0][a] * dpw[1][b] * pw[2][c],
+                pw[0][a] * pw[1][b] * dpw[2][c],
+            ];
+        }
+    }
+
+    /// Θ(u) for scaled pressures `u`.
+    pub fn eval(&self, u: &Vector3<f64>) -> DVector<f64> {
+        let mut v = DVector::zeros(self.len());
+        self.eval_into(u, v.as_mut_slice());
+        v
+    }
+}
+
+/// Per-axis and total RMSE, mm (docs/conventions.md: total = √(x² + y² + z²) of the per-axis RMSEs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rmse {
+    /// RMSE along X_A, Y_A, Z_A, mm.
+    pub axis: Vector3<f64>,
+    /// √(x² + y² + z²), mm.
+    pub total: f64,
+}
+
+impl Rmse {
+    /// RMSE of the rows of `residual` (m × 3).
+    pub fn of(residual: &DMatrix<f64>) -> Self {
+        let m = residual.nrows().max(1) as f64;
+        let axis = Vector3::from_fn(|j, _| (residual.column(j).norm_squared() / m).sqrt());
+        Self {
+            axis,
+            total: axis.norm(),
+        }
+    }
+}
+
+/// One hold's equilibrium.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Equilibrium {
+    /// The held command, kPa.
+    pub command: Vector3<f64>,
+    /// Mean tip position over the hold's final 0.5 s, mm.
+    pub tip: Vector3<f64>,
+    /// Row index of the hold's first sample.
+    pub first_row: usize,
+    /// Number of valid tip samples averaged.
+    pub samples: usize,
+}
+
+/// Length of the averaging window at the end of each hold, s.
+pub const EQUILIBRIUM_WINDOW: f64 = 0.5;
+/// Holds shorter than this are skipped, s.
+pub const MIN_HOLD: f64 = 1.0;
+
+/// The equilibria of a staircase record sampled at `dt`: one per hold of at least
+/// [`MIN_HOLD`], the mean of the valid tip samples in its final [`EQUILIBRIUM_WINDOW`].
+/// A hold whose window has fewer than half of its samples valid is skipped rather than
+/// averaged over a few survivors.
+pub fn equilibria(samples: &[Sample], dt: f64) -> Vec<Equilibrium> {
+    let window = (EQUILIBRIUM_WINDOW / dt).round() as usize;
+    let min_len = (MIN_HOLD / dt).round() as usize;
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < samples.len() {
+        let cmd = samples[start].command;
+        let mut end = start + 1;
+        while end < samples.len() && samples[end].command == cmd {
+            end += 1;
+        }
+        if end - start >= min_len {
+            let tail = &samples[end - window..end];
+            let valid: Vec<Vector3<f64>> = tail.iter().filter_map(|s| s.tip).collect();
+            if 2 * valid.len() >= window {
+                let tip = valid.iter().sum::<Vector3<f64>>() / valid.len() as f64;
+                out.push(Equilibrium {
+                    command: cmd,
+                    tip,
+                    first_row: start,
+                    samples: valid.len(),
+                });
+            }
+        }
+        start = end;
+    }
+    out
+}
+
+/// Size of the largest basis (degree 6).
+pub const MAX_BASIS: usize = 84;
+
+/// A fitted static map `p = Wᵀ Θ(P / P_max)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StaticMap {
+    /// The basis Θ.
+    pub basis: Basis,
+    /// Coefficients W, q × 3, mm.
+    pub w: DMatrix<f64>,
+    /// Pressure scale P_max, kPa.
+    pub p_max: f64,
+}
+
+impl StaticMap {
+    /// The predicted equilibrium tip position for pressures `p` (kPa), mm: eq. (1).
+    pub fn predict(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        // no allocation: Θ of degree ≤ 6 has at most 84 entries
+        let mut theta = [0.0; MAX_BASIS];
+        let q = self.basis.len();
+        self.basis.eval_into(&(p / self.p_max), &mut theta[..q]);
+        let mut y = Vector3::zeros();
+        for (j, t) in theta[..q].iter().enumerate() {
+            for a in 0..3 {
+                y[a] += self.w[(j, a)] * t;
+            }
+        }
+        y
+    }
+
+    /// The Jacobian ∂p/∂P of eq. (1) at pressures `p` (kPa), mm/kPa:
+    /// `Wᵀ ∂Θ/∂u / P_max`.
+    pub fn jacobian(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        self.predict_with_jacobian(p).1 / self.p_max
+    }
+
+    /// The prediction and the Jacobian with respect to the *scaled* pressures u = P/P_max
+    /// (mm per unit of u), in one pass and without allocating: the kernel of the
+    /// real-time inversion.
+    pub fn predict_with_jacobian(&self, p: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+        let q = self.basis.len();
+        let u = p / self.p_max;
+        let mut theta = [0.0; MAX_BASIS];
+        let mut d = [[0.0; 3]; MAX_BASIS];
+        self.basis.eval_into(&u, &mut theta[..q]);
+        self.basis.jacobian_into(&u, &mut d[..q]);
+        let mut y = Vector3::zeros();
+        let mut j = Matrix3::zeros();
+        for r in 0..q {
+            for out in 0..3 {
+                let w = self.w[(r, out)];
+                y[out] += w * theta[r];
+                for v in 0..3 {
+                    j[(out, v)] += w * d[r][v];
+                }
+            }
+        }
+        (y, j)
+    }
+}
+
+/// Why a static map cannot be fitted.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StaticMapError {
+    /// Fewer equilibria than basis functions (plus one, so the fit is not an interpolation).
+    #[error(
+        "{found} equilibria are too few for a degree-{degree} map ({needed} needed: one more than its {q} basis functions)"
+    )]
+    TooFewEquilibria {
+        /// Equilibria found.
+        found: usize,
+        /// Equilibria needed.
+        needed: usize,
+        /// Degree asked for.
+        degree: usize,
+        /// Basis size.
+        q: usize,
+    },
+    /// The equilibria do not excite every basis function (e.g. a constant pressure).
+    #[error(
+        "the equilibrium pressures span rank {rank} of the {needed} basis functions of degree {degree}: the excitation does not vary every chamber"
+    )]
+    RankDeficient {
+        /// Numerical rank of Φ.
+        rank: usize,
+        /// Basis size.
+        needed: usize,
+        /// Degree asked for.
+        degree: usize,
+    },
+    /// Degree outside 1-6.
+    #[error("degree {0} is not supported (1 to 6)")]
+    BadDegree(usize),
+    /// Ridge parameter negative or not finite.
+    #[error("ridge parameter {0} must be finite and ≥ 0")]
+    BadLambda(f64),
+}
+
+/// Relative singular-value threshold below which Φ is considered rank deficient.
+pub const RANK_TOLERANCE: f64 = 1e-10;
+
+fn design(eq: &[Equilibrium], basis: &Basis, p_max: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (m, q) = (eq.len(), basis.len());
+    let mut phi = DMatrix::zeros(m, q);
+    let mut y = DMatrix::zeros(m, 3);
+    let mut row = vec![0.0; q];
+    for (i, e) in eq.iter().enumerate() {
+        basis.eval_into(&(e.command / p_max), &mut row);
+        for j in 0..q {
+            phi[(i, j)] = row[j];
+        }
+        for k in 0..3 {
+            y[(i, k)] = e.tip[k];
+        }
+    }
+    (phi, y)
+}
+
+fn ridge_solve(phi: &DMatrix<f64>, y: &DMatrix<f64>, lambda: f64) -> DMatrix<f64> {
+    let (m, q) = phi.shape();
+    let mut a = DMatrix::zeros(m + q, q);
+    a.view_mut((0, 0), (m, q)).copy_from(phi);
+    let mut b = DMatrix::zeros(m + q, 3);
+    b.view_mut((0, 0), (m, 3)).copy_from(y);
+    for j in 0..q {
+        a[(m + j, j)] = lambda.sqrt();
+    }
+    // full-column-rank by construction for λ > 0; for λ = 0 the rank check ran first
+    a.svd(true, true)
+        .solve(&b, 0.0)
+        .unwrap_or_else(|_| DMatrix::zeros(q, 3))
+}
+
+/// Fits eq. (5), `W = (ΦᵀΦ + λI)⁻¹ΦᵀY`, without forming the normal matrix: the ridge
+/// problem is the least-squares problem `[Φ; √λ I] W = [Y; 0]`, solved by SVD, which stays
+/// accurate when Φ is ill-conditioned (high degree, clustered pressures).
+///
+/// Refuses a fit with no more equilibria than basis functions, and one whose equilibria
+/// do not excite every basis function (numerical rank of Φ below q; relative tolerance
+/// [`RANK_TOLERANCE`]), since the ridge would then return a meaningless, λ-driven map.
+pub fn fit_static_map(
+    eq: &[Equilibrium],
+    degree: usize,
+    lambda: f64,
+    p_max: f64,
+) -> Result<StaticMap, StaticMapError> {
+    if !(1..=6).contains(&degree) {
+        return Err(StaticMapError::BadDegree(degree));
+    }
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        return Err(StaticMapError::BadLambda(lambda));
+    }
+    let basis = Basis::new(degree);
+    let q = basis.len();
+    if eq.len() < q + 1 {
+        return Err(StaticMapError::TooFewEquilibria {
+            found: eq.len(),
+            needed: q + 1,
+            degree,
+            q,
+        });
+    }
+    let (phi, y) = design(eq, &basis, p_max);
+    let sv = phi.singular_values();
+    let rank = sv
+        .iter()
+        .filter(|&&s| s > RANK_TOLERANCE * sv.max())
+        .count();
+    if rank < q {
+        return Err(StaticMapError::RankDeficient {
+            rank,
+            needed: q,
+            degree,
+        });
+    }
+    let w = ridge_solve(&phi, &y, lambda);
+    Ok(StaticMap { basis, w, p_max })
+}
+
+/// k-fold cross-validated RMSE of the static map: equilibrium i belongs to fold `i % k`
+/// (the staircase levels are independent draws, so interleaved folds are as good as random
+/// ones and need no seed); each fold is predicted by the map fitted on the others.
+pub fn cross_validated_rmse(
+    eq: &[Equilibrium],
+    degree: usize,
+    lambda: f64,
+    p_max: f64,
+    k: usize,
+) -> Result<Rmse, StaticMapError> {
+    let k = k.max(2);
+    // every training set must itself be a valid fit
+    let train_min = eq.len() - eq.len().div_ceil(k);
+    let q = Basis::new(degree).len();
+    if train_min < q + 1 {
+        return Err(StaticMapError::TooFewEquilibria {
+            found: train_min,
+            needed: q + 1,
+            degree,
+            q,
+        });
+    }
+    let mut r = DMatrix::zeros(eq.len(), 3);
+    for f in 0..k {
+        let train: Vec<Equilibrium> = eq
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % k != f)
+            .map(|(_, e)| *e)
+            .collect();
+        let map = fit_static_map(&train, degree, lambda, p_max)?;
+        for (i, e) in eq.iter().enumerate().filter(|(i, _)| i % k == f) {
+            let d = e.tip - map.predict(&e.command);
+            for a in 0..3 {
+                r[(i, a)] = d[a];
+            }
+        }
+    }
+    Ok(Rmse::of(&r))
+}
+
+/// In-sample RMSE of a map over the equilibria it was fitted on (Table I).
+pub fn static_rmse(map: &StaticMap, eq: &[Equilibrium]) -> Rmse {
+    let mut r = DMatrix::zeros(eq.len(), 3);
+    for (i, e) in eq.iter().enumerate() {
+        let d = e.tip - map.predict(&e.command);
+        for k in 0..3 {
+            r[(i, k)] = d[k];
+        }
+    }
+    Rmse::of(&r)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn basis_sizes_are_binomial() {
+        for (d, q) in [(1, 4), (2, 10), (3, 20), (4, 35), (6, 84)] {
+            assert_eq!(Basis::new(d).len(), q);
+        }
+        let b = Basis::new(2);
+        let names: Vec<[u8; 3]> = b.exponents().to_vec();
+        assert_eq!(
+            names,
+            vec![
+                [0, 0, 0],
+                [1, 0, 0],
+                [0, 1, 0],
+                [0, 0, 1],
+                [2, 0, 0],
+                [0, 2, 0],
+                [0, 0, 2],
+                [1, 1, 0],
+                [1, 0, 1],
+                [0, 1, 1]
+            ]
+        );
+    }
+
+    #[test]
+    fn ridge_fit_equals_the_normal_equations() {
+        // an independent computation of eq. (5) by the explicit normal equations, well
+        // conditioned here so both must agree
+        let eq: Vec<Equilibrium> = (0..40)
+            .map(|i| {
+                let c = Vector3::new(
+                    (i * 37 % 241) as f64,
+                    (i * 91 % 241) as f64,
+                    (i * 53 % 241) as f64,
+                );
+                let tip = Vector3::new(
+                    c.x * 0.3 - c.y * 0.1,
+                    (c.y * c.z).sqrt(),
+                    190.0 + 0.001 * c.x * c.x,
+                );
+                Equilibrium {
+                    command: c,
+                    tip,
+                    first_row: 0,
+                    samples: 25,
+                }
+            })
+            .collect();
+        let map = fit_static_map(&eq, 2, 1e-4, 241.0).unwrap();
+        let b = Basis::new(2);
+        let phi = DMatrix::from_fn(eq.len(), 10, |i, j| b.eval(&(eq[i].command / 241.0))[j]);
+        let y = DMatrix::from_fn(eq.len(), 3, |i, k| eq[i].tip[k]);
+        let normal = phi.tr_mul(&phi) + DMatrix::identity(10, 10) * 1e-4;
+        let w = normal.try_inverse().unwrap() * phi.tr_mul(&y);
+        assert_relative_eq!(map.w, w, max_relative = 1e-8, epsilon = 1e-8);
+    }
+
+    #[test]
+    fn exact_quadratic_is_recovered_with_tiny_rmse() {
+        let f = |u: Vector3<f64>| {
+            Vector3::new(3.0 * u.x - u.y * u.z, 10.0 * u.y * u.y, 190.0 + u.x * u.z)
+        };
+        let eq: Vec<Equilibrium> = (0..60)
+            .map(|i| {
+                let c = Vector3::new(
+                    (i * 37 % 241) as f64,
+                    (i * 91 % 241) as f64,
+                    (i * 53 % 241) as f64,
+                );
+                Equilibrium {
+                    command: c,
+                    tip: f(c / 241.0),
+                    first_row: 0,
+                    samples: 25,
+                }
+            })
+            .collect();
+        let map = fit_static_map(&eq, 2, 1e-12, 241.0).unwrap();
+        assert!(static_rmse(&map, &eq).total < 1e-8);
+    }
+
+    #[test]
+    fn basis_jacobian_matches_finite_differences() {
+        let b = Basis::new(5);
+        let u = Vector3::new(0.3, 0.71, 0.52);
+        let mut jac = vec![[0.0; 3]; b.len()];
+        b.jacobian_into(&u, &mut jac);
+        for v in 0..3 {
+            let h = 1e-6;
+            let mut up = u;
+            let mut dn = u;
+            up[v] += h;
+            dn[v] -= h;
+            let fd = (b.eval(&up) - b.eval(&dn)) / (2.0 * h);
+            for r in 0..b.len() {
+                assert_relative_eq!(jac[r][v], fd[r], epsilon = 1e-8);
+            }
+        }
+    }
+
+    #[test]
+    fn map_jacobian_matches_finite_differences() {
+        let eq = synthetic(80);
+        let map = fit_static_map(&eq, 3, 1e-4, 241.0).unwrap();
+        let p = Vector3::new(60.0, 170.0, 120.0);
+        let j = map.jacobian(&p);
+        for v in 0..3 {
+            let mut up = p;
+            let mut dn = p;
+            up[v] += 1e-4;
+            dn[v] -= 1e-4;
+            let fd = (map.predict(&up) - map.predict(&dn)) / 2e-4;
+            for o in 0..3 {
+                assert_relative_eq!(j[(o, v)], fd[o], epsilon = 1e-7, max_relative = 1e-6);
+            }
+        }
+    }
+
+    fn synthetic(n: usize) -> Vec<Equilibrium> {
+        (0..n)
+            .map(|i| {
+                let c = Vector3::new(
+                    (i * 37 % 241) as f64,
+                    (i * 91 % 241) as f64,
+                    (i * 53 % 241) as f64,
+                );
+                let tip = Vector3::new(
+                    c.x * 0.3 - c.y * 0.1,
+                    (c.y * c.z).sqrt(),
+                    190.0 + 0.001 * c.x * c.x,
+                );
+                Equilibrium {
+                    command: c,
+                    tip,
+                    first_row: 0,
+                    samples: 25,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn refuses_too_few_and_rank_deficient_equilibria() {
+        let eq = synthetic(10);
+        assert_eq!(
+            fit_static_map(&eq, 2, 1e-4, 241.0).unwrap_err(),
+            StaticMapError::TooFewEquilibria {
+                found: 10,
+                needed: 11,
+                degree: 2,
+                q: 10
+            }
+        );
+        // chamber 3 never moves: its basis functions are constant or copies of others
+        let flat: Vec<Equilibrium> = synthetic(40)
+            .into_iter()
+            .map(|mut e| {
+                e.command.z = 50.0;
+                e
+            })
+            .collect();
+        assert!(matches!(
+            fit_static_map(&flat, 2, 1e-4, 241.0),
+            Err(StaticMapError::RankDeficient { needed: 10, .. })
+        ));
+        assert!(matches!(
+            fit_static_map(&eq, 7, 1e-4, 241.0),
+            Err(StaticMapError::BadDegree(7))
+        ));
+    }
+
+    #[test]
+    fn cross_validation_is_worse_than_in_sample_and_flags_overfitting() {
+        let eq = synthetic(60);
+        let ins = static_rmse(&fit_static_map(&eq, 2, 1e-4, 241.0).unwrap(), &eq);
+        let cv = cross_validated_rmse(&eq, 2, 1e-4, 241.0, 5).unwrap();
+        assert!(cv.total >= ins.total);
+        // an exact quadratic is predicted out of sample as well as in sample
+        let f = |u: Vector3<f64>| {
+            Vector3::new(3.0 * u.x - u.y * u.z, 10.0 * u.y * u.y, 190.0 + u.x * u.z)
+        };
+        let exact: Vec<Equilibrium> = eq
+            .iter()
+            .map(|e| Equilibrium {
+                tip: f(e.command / 241.0),
+                ..*e
+            })
+            .collect();
+        assert!(
+            cross_validated_rmse(&exact, 2, 1e-12, 241.0, 5)
+                .unwrap()
+                .total
+                < 1e-6
+        );
+    }
+
+    #[test]
+    fn equilibria_average_the_last_half_second_and_skip_short_holds() {
+        let dt = 0.02;
+        let mut rows = Vec::new();
+        let mut t = 0.0;
+        // hold A: 3 s with tip rising linearly, hold B: 0.5 s (skipped), hold C: 2 s constant
+        for (cmd, n) in [(10.0, 150), (20.0, 25), (30.0, 100)] {
+            for k in 0..n {
+                let tip = Vector3::new(k as f64, 0.0, cmd);
+                rows.push(Sample {
+                    t,
+                    command: Vector3::repeat(cmd),
+                    pressure: Vector3::zeros(),
+                    tip: Some(tip),
+                });
+                t += dt;
+            }
+        }
+        let eq = equilibria(&rows, dt);
+        assert_eq!(eq.len(), 2);
+        // rows 125..150 of hold A: mean of k = 125..149 is 137
+        assert_relative_eq!(eq[0].tip.x, 137.0, epsilon = 1e-12);
+        assert_eq!(eq[1].command, Vector3::repeat(30.0));
+        assert_relative_eq!(eq[1].tip.x, 87.0, epsilon = 1e-12);
+    }
+}

@@ -1,0 +1,263 @@
+//! The plant interface: apply a pressure command for one sample period, get a measurement.
+//!
+//! Every plant — the built-in simulator, an `exec:` process speaking the JSON-lines protocol,
+//! a real valve box with motion capture — implements [`Plant`]. The timing convention is the
+//! dataset's (docs/conventions.md): the measurement returned by [`Plant::step`] is the one taken at
+//! `t_{k+1}`, after the command has acted for one period `dt`.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// A pressure command for the three chambers, kPa gauge, finite and within `[0, p_max]`.
+///
+/// The only ways to build one check or enforce the bounds, so a command that leaves the
+/// library is always valid (docs/conventions.md, "Pressures and limits").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PressureCommand(Vector3<f64>);
+
+impl PressureCommand {
+    /// All chambers vented (0 kPa).
+    pub const ZERO: Self = Self(Vector3::new(0.0, 0.0, 0.0));
+
+    /// Saturates `p` (kPa) to `[0, p_max]`.
+    ///
+    /// Returns [`PlantError::NonFiniteCommand`] if any entry is NaN or infinite: a NaN is a
+    /// bug upstream, and sending 0 or `p_max` in its place would hide it.
+    ///
+    /// ```
+    /// use softctl_core::PressureCommand;
+    /// let c = PressureCommand::saturate([-5.0, 120.0, 300.0], 241.0).unwrap();
+    /// assert_eq!(c.kpa(), [0.0, 120.0, 241.0]);
+    /// assert!(PressureCommand::saturate([f64::NAN, 0.0, 0.0], 241.0).is_err());
+    /// ```
+    pub fn saturate(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+        if let Some(i) = p.iter().position(|v| !v.is_finite()) {
+            return Err(PlantError::NonFiniteCommand {
+                channel: i + 1,
+                value: p[i],
+            });
+        }
+        Ok(Self(Vector3::from(p.map(|v| v.clamp(0.0, p_max)))))
+    }
+
+    /// Accepts `p` (kPa) only if it is finite and within `[0, p_max]`.
+    pub fn checked(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+        let c = Self::saturate(p, p_max)?;
+        // exact comparison on purpose: any change by the clamp means out of range
+        #[allow(clippy::float_cmp)]
+        if let Some(i) = (0..3).find(|&i| c.0[i] != p[i]) {
+            return Err(PlantError::CommandOutOfRange {
+                channel: i + 1,
+                value: p[i],
+                p_max,
+            });
+        }
+        Ok(c)
+    }
+
+    /// The command in kPa gauge.
+    pub fn kpa(&self) -> [f64; 3] {
+        [self.0[0], self.0[1], self.0[2]]
+    }
+
+    /// The command as a vector, kPa gauge.
+    pub fn as_vector(&self) -> Vector3<f64> {
+        self.0
+    }
+}
+
+/// One sample of the plant's outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Measurement {
+    /// Time of the sample, s since the plant started.
+    pub t: f64,
+    /// Tip position in the actuator frame, mm; `None` when the motion capture lost a marker.
+    pub tip: Option<Vector3<f64>>,
+    /// Measured chamber pressures, kPa gauge.
+    pub pressure: Vector3<f64>,
+}
+
+/// What a plant tells about itself when it starts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantInfo {
+    /// Sample period, s.
+    pub dt: f64,
+    /// Largest pressure the plant accepts, kPa gauge.
+    pub p_max: f64,
+    /// The measurement at `t = 0`, before any command.
+    pub initial: Measurement,
+    /// A human-readable description ("sim unit 0", "exec: python3 rig.py").
+    pub description: String,
+}
+
+/// Why a plant could not take a step.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantError {
+    /// A command entry was NaN or infinite.
+    #[error("pressure command for chamber {channel} is not finite ({value})")]
+    NonFiniteCommand {
+        /// Chamber, 1-based.
+        channel: usize,
+        /// The offending value.
+        value: f64,
+    },
+    /// A command entry was outside `[0, p_max]`.
+    #[error("pressure command for chamber {channel} is {value} kPa, outside [0, {p_max}]")]
+    CommandOutOfRange {
+        /// Chamber, 1-based.
+        channel: usize,
+        /// The offending value, kPa.
+        value: f64,
+        /// The limit, kPa.
+        p_max: f64,
+    },
+    /// The plant did not answer in time.
+    #[error("plant did not answer within {seconds} s ({context})")]
+    Timeout {
+        /// The time limit, s.
+        seconds: f64,
+        /// What we were waiting for.
+        context: String,
+    },
+    /// The plant broke the protocol: the protocol's own error (softctl-hw's
+    /// `ProtocolError`, which names the line and quotes it), kept whole as the source.
+    #[error("{0}")]
+    Protocol(#[source] Cause),
+    /// The plant process ended, its pipe broke, its link or stream went away.
+    ///
+    /// The message is `context`, followed by `": "` and the cause when there is one (an
+    /// I/O error, a link error, the earlier failure); `context` alone without a cause, the
+    /// cause alone when `context` is empty. Built with [`PlantError::disconnected`] and
+    /// [`PlantError::disconnected_by`].
+    #[error("{}", join(context, source.as_deref()))]
+    Disconnected {
+        /// What was being done, or what happened when there is no cause
+        /// ("could not start `sh -c rig.py`", "the rig was stopped").
+        context: String,
+        /// The typed cause, kept for [`std::error::Error::source`].
+        #[source]
+        source: Option<Cause>,
+    },
+    /// The plant's physics or state went bad (a simulator diverged, a rig reported a
+    /// fault): a description, there is no error underneath.
+    #[error("{0}")]
+    Fault(String),
+    /// The safety supervisor vented the plant and stopped it.
+    #[error("safety trip: {0}")]
+    Tripped(crate::runtime::supervisor::TripReason),
+}
+
+/// The cause of a [`PlantError`] that comes from outside the core: a protocol error, an
+/// I/O error, a link error. Any error type that is `Send + Sync` converts into it with
+/// `?`/`Box::new`/`.into()`, and stays reachable by [`std::error::Error::source`] and by
+/// downcasting (`cause.downcast_ref::<std::io::Error>()`).
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+impl PlantError {
+    /// A [`PlantError::Disconnected`] that has no error underneath: `what` is the message.
+    pub fn disconnected(what: impl Into<String>) -> Self {
+        PlantError::Disconnected {
+            context: what.into(),
+            source: None,
+        }
+    }
+
+    /// A [`PlantError::Disconnected`] caused by `source`: the message is
+    /// `"{context}: {source}"`, or the source's alone when `context` is empty.
+    pub fn disconnected_by(context: impl Into<String>, source: impl Into<Cause>) -> Self {
+        PlantError::Disconnected {
+            context: context.into(),
+            source: Some(source.into()),
+        }
+    }
+
+    /// A [`PlantError::Protocol`] from the protocol's error `source`.
+    pub fn protocol(source: impl Into<Cause>) -> Self {
+        PlantError::Protocol(source.into())
+    }
+}
+
+/// The message of [`PlantError::Disconnected`].
+fn join(context: &str, source: Option<&(dyn std::error::Error + Send + Sync + 'static)>) -> String {
+    match source {
+        None => context.to_string(),
+        Some(s) if context.is_empty() => s.to_string(),
+        Some(s) => format!("{context}: {s}"),
+    }
+}
+
+/// A plant: something that takes a pressure command for one period and returns a
+/// measurement.
+///
+/// One required method advances and measures; [`Plant::info`] is what the plant said when
+/// it started.
+pub trait Plant {
+    /// Static facts about the plant and its first measurement.
+    fn info(&self) -> &PlantInfo;
+
+    /// Holds `command` for one period `dt` and returns the measurement taken at the end of
+    /// it.
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError>;
+
+    /// Sample period, s.
+    fn dt(&self) -> f64 {
+        self.info().dt
+    }
+
+    /// Pressure limit, kPa gauge.
+    fn p_max(&self) -> f64 {
+        self.info().p_max
+    }
+
+    /// The noise-free tip behind the last returned measurement, mm, when the plant knows it
+    /// (a simulator). For diagnostics only — how much of a tracking error is measurement
+    /// noise — never for control.
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        None
+    }
+
+    /// Ends the session cleanly (an external plant is told to stop). Safe to call twice.
+    fn stop(&mut self) -> Result<(), PlantError> {
+        Ok(())
+    }
+}
+
+impl<P: Plant + ?Sized> Plant for Box<P> {
+    fn info(&self) -> &PlantInfo {
+        (**self).info()
+    }
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        (**self).step(command)
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        (**self).stop()
+    }
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        (**self).ground_truth()
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::float_cmp)] // exact results of a clamp
+mod tests {
+    use super::*;
+
+    #[test]
+    fn saturate_clamps_and_rejects_nan() {
+        let c = PressureCommand::saturate([-1.0, 100.0, 1e9], 241.0).unwrap();
+        assert_eq!(c.kpa(), [0.0, 100.0, 241.0]);
+        let e = PressureCommand::saturate([0.0, f64::INFINITY, 0.0], 241.0).unwrap_err();
+        assert!(matches!(e, PlantError::NonFiniteCommand { channel: 2, .. }));
+    }
+
+    #[test]
+    fn checked_refuses_out_of_range() {
+        assert!(PressureCommand::checked([0.0, 241.0, 12.5], 241.0).is_ok());
+        let e = PressureCommand::checked([0.0, 241.5, 12.5], 241.0).unwrap_err();
+        assert!(matches!(
+            e,
+            PlantError::CommandOutOfRange { channel: 2, .. }
+        ));
+        assert!(PressureCommand::checked([-0.1, 0.0, 0.0], 241.0).is_err());
+    }
+}

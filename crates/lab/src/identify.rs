@@ -1,0 +1,365 @@
+//! `softctl identify`: the static map, the EDMDc residual model and the workspace from a
+//! staircase dataset (Section III-A, III-B, Table I, Fig. 2), written as a model file.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use nalgebra::Vector3;
+use serde_json::json;
+use softctl_core::analysis::tuning::{SelectError, default_settings, select_default};
+use softctl_core::identify::dataset::Dataset;
+use softctl_core::identify::{Identification, IdentifySettings, identify};
+use softctl_core::model::{LearnedModel, ModelFile, Provenance, RecordInfo};
+
+use crate::collect::meta_path;
+use crate::model_io::{read_dataset, sha256_hex, write_model};
+use crate::observe::Observer;
+
+/// Arguments of `softctl identify`.
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
+pub struct IdentifySpec {
+    /// Staircase dataset CSV (docs/conventions.md layout).
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub data: PathBuf,
+    /// Model file to write.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub out: PathBuf,
+    /// Degree d of the static map (1-6; paper: 2).
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 2))]
+    pub degree: usize,
+    /// Residual history t_r: `auto` (default) chooses it from the data by cross-validated
+    /// multi-step prediction (docs/identification.md); a number 0-24 fixes it (the paper's
+    /// is 2).
+    #[cfg_attr(feature = "clap", arg(long, default_value = "auto"))]
+    pub history: HistoryArg,
+    /// Ridge λ of the static map (scaled basis).
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
+    pub lambda: f64,
+    /// Ridge λ of EDMDc (normalised coordinates).
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 1e-4, allow_negative_numbers = true)
+    )]
+    pub edmd_lambda: f64,
+    /// Fraction of the record, at its end, used to measure prediction errors (0: none).
+    #[cfg_attr(
+        feature = "clap",
+        arg(long, default_value_t = 0.2, allow_negative_numbers = true)
+    )]
+    pub holdout: f64,
+    /// Folds of the cross-validated static-map RMSE.
+    #[cfg_attr(feature = "clap", arg(long, default_value_t = 5))]
+    pub folds: usize,
+    /// Print one JSON summary on stdout instead of the table.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`IdentifySpec { field: …, ..Default::default() }`).
+impl Default for IdentifySpec {
+    fn default() -> Self {
+        Self {
+            data: PathBuf::new(),
+            out: PathBuf::new(),
+            degree: 2,
+            history: HistoryArg::Auto,
+            lambda: 1e-4,
+            edmd_lambda: 1e-4,
+            holdout: 0.2,
+            folds: 5,
+            json: false,
+        }
+    }
+}
+
+/// `--history`: `auto` or a history of 0-24 periods.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HistoryArg {
+    /// Chosen from the data.
+    Auto,
+    /// Fixed.
+    Fixed(usize),
+}
+
+impl HistoryArg {
+    /// As [`IdentifySettings::history`] takes it.
+    pub fn setting(self) -> Option<usize> {
+        match self {
+            HistoryArg::Auto => None,
+            HistoryArg::Fixed(h) => Some(h),
+        }
+    }
+}
+
+impl std::str::FromStr for HistoryArg {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            return Ok(HistoryArg::Auto);
+        }
+        match s.parse::<usize>() {
+            Ok(h) if h <= softctl_core::identify::residual::MAX_HISTORY => Ok(HistoryArg::Fixed(h)),
+            _ => Err(format!(
+                "`{s}` is not `auto` or a history of 0 to {} periods",
+                softctl_core::identify::residual::MAX_HISTORY
+            )),
+        }
+    }
+}
+
+/// Identification, the model file and its default controller: the one path from a
+/// record to a model (`identify`, `serve` without a model file, `robustness`).
+///
+/// The default PI gains are chosen from the learned model itself
+/// ([`select_default`]); when no set keeps the margins the file is written without them
+/// and the reason is returned beside it. A model without a default MPC (none predicted
+/// stable) is told to `observer` as a warning.
+pub fn learn(
+    data: &Dataset,
+    settings: &IdentifySettings,
+    rest: Vector3<f64>,
+    provenance: Provenance,
+    observer: &dyn Observer,
+) -> Result<(Identification, LearnedModel, Option<SelectError>)> {
+    let id = identify(data, settings)
+        .with_context(|| format!("cannot identify a model from {}", data.name))?;
+    let record = RecordInfo {
+        dt: data.dt,
+        p_max: id.map.p_max,
+        rest,
+    };
+    let mut model = id.clone().into_model(record, provenance);
+    let no_default = match select_default(&model, &default_settings()) {
+        Ok(c) => {
+            model.controller = Some(c);
+            None
+        }
+        Err(e) => Some(e),
+    };
+    // the MPC's default weights, verified on the model (none when none is predicted stable)
+    model.mpc = match softctl_core::analysis::tuning::select_mpc(&model) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            observer.note(&format!("warning: no default MPC for this model: {e}"));
+            None
+        }
+    };
+    Ok((id, model, no_default))
+}
+
+/// Seed and plant from a dataset's sidecar, when it has one.
+fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
+    let Ok(text) = std::fs::read_to_string(meta_path(data)) else {
+        return (None, None);
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return (None, None);
+    };
+    let seed = v.get("seed").and_then(|s| s.as_u64());
+    let plant = v
+        .get("plant")
+        .map(|p| match p.get("kind").and_then(|k| k.as_str()) {
+            Some("sim") => format!(
+                "sim unit {}, noise seed {}",
+                p.get("unit").and_then(|u| u.as_u64()).unwrap_or(0),
+                p.get("noise_seed").and_then(|u| u.as_u64()).unwrap_or(0)
+            ),
+            Some("zoo") => format!(
+                "zoo:{}, noise seed {}",
+                p.get("name").and_then(|n| n.as_str()).unwrap_or("?"),
+                p.get("noise_seed").and_then(|u| u.as_u64()).unwrap_or(0)
+            ),
+            Some("exec") => format!(
+                "exec: {}",
+                p.get("command").and_then(|c| c.as_str()).unwrap_or("?")
+            ),
+            _ => p.to_string(),
+        });
+    (seed, plant)
+}
+
+/// Runs identification on a dataset file and writes the model; returns both. Warnings (no
+/// default MPC, no default controller) go to `observer` as they arise.
+pub fn identify_file(
+    args: &IdentifySpec,
+    observer: &dyn Observer,
+) -> Result<(Identification, LearnedModel)> {
+    let max = crate::limits::MAX_FOLDS;
+    if !(2..=max).contains(&args.folds) {
+        anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
+    }
+    let (data, bytes, meta) = read_dataset(&args.data)?;
+    // every field is set today; a setting added to the library keeps its default here
+    #[allow(clippy::needless_update)]
+    let settings = IdentifySettings {
+        degree: args.degree,
+        history: args.history.setting(),
+        lambda_static: args.lambda,
+        lambda_edmd: args.edmd_lambda,
+        holdout: args.holdout,
+        folds: args.folds,
+        p_max: meta.p_max.unwrap_or(softctl_core::P_MAX_KPA),
+        ..IdentifySettings::default()
+    };
+    let rest = meta
+        .rest
+        .or_else(|| data.samples.first().and_then(|s| s.tip))
+        .unwrap_or_else(Vector3::zeros);
+    let (seed, plant) = provenance_from_meta(&args.data);
+    let provenance = Provenance {
+        dataset: args.data.display().to_string(),
+        dataset_sha256: sha256_hex(&bytes),
+        rows: data.samples.len(),
+        seed,
+        plant,
+        settings: (&settings).into(),
+        softctl_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let (id, model, no_default) = learn(&data, &settings, rest, provenance, observer)?;
+    // a fold without an equilibrium is no fold: its cross-validated RMSE would be the
+    // smaller folds' under another name
+    let n_eq = model.report.n_equilibria;
+    if args.folds > n_eq {
+        anyhow::bail!(
+            "--folds {} is more than the {n_eq} equilibria of {}: every fold needs one; nothing was written",
+            args.folds,
+            args.data.display()
+        );
+    }
+    if let Some(e) = no_default {
+        observer.note(&format!(
+            "warning: {} has no default controller: {e}; give --kp/--ki to the commands that run one",
+            args.out.display()
+        ));
+    }
+    write_model(&args.out, &model)?;
+    Ok((id, model))
+}
+
+/// The `--json` summary (docs/conventions.md, "Commands": `n_equilibria`, `static`, `rho_A`, `M`, and more).
+pub fn summary_json(file: &ModelFile, model_path: &Path) -> serde_json::Value {
+    let r = &file.report;
+    let ws = &file.workspace;
+    json!({
+        "model": model_path.display().to_string(),
+        "n_equilibria": r.n_equilibria,
+        "degree": file.static_map.degree,
+        "history": file.residual.history,
+        "static": r.static_rmse,
+        "static_cv": r.static_cv_rmse,
+        "rho_A": r.rho_a,
+        "eigenvalues": r.eigenvalues,
+        "M": file.feedback_map_paper,
+        "holdout": r.holdout,
+        "workspace": {
+            "center": ws.center,
+            "semi_axes": ws.semi_axes,
+            "extents": [2.0 * ws.semi_axes[0], 2.0 * ws.semi_axes[1], ws.semi_axes[2]],
+        },
+        "n_snapshots": file.residual.n_snapshots,
+    })
+}
+
+/// The human-readable report.
+pub fn summary_table(file: &ModelFile) -> String {
+    use std::fmt::Write;
+    let r = &file.report;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} equilibria, {} snapshot pairs (history t_r = {})\n",
+        r.n_equilibria, file.residual.n_snapshots, file.residual.history
+    );
+    let _ = writeln!(
+        s,
+        "Static map RMSE (Table I), mm        in-sample                        {}-fold CV",
+        file.provenance.settings.folds
+    );
+    let _ = writeln!(
+        s,
+        "  d      x      y      z   total    paper      x      y      z   total"
+    );
+    let paper = [21.71, 12.89, 10.63, 9.45];
+    for (d, e) in &r.static_rmse {
+        let p = d
+            .parse::<usize>()
+            .ok()
+            .and_then(|d| paper.get(d - 1))
+            .map_or("-".into(), |v| format!("{v:.2}"));
+        let _ = write!(
+            s,
+            "  {d} {:6.2} {:6.2} {:6.2} {:7.2} {:>8}",
+            e.x, e.y, e.z, e.total, p
+        );
+        match r.static_cv_rmse.get(d) {
+            Some(c) => {
+                let _ = writeln!(s, " {:6.2} {:6.2} {:6.2} {:7.2}", c.x, c.y, c.z, c.total);
+            }
+            None => s.push('\n'),
+        }
+    }
+    let _ = writeln!(s, "\nResidual model: ρ(A) = {:.4} (paper 0.9540)", r.rho_a);
+    let m = &file.feedback_map_paper;
+    let _ = writeln!(s, "Literal feedback map M = C S_z B S_u⁻¹ [mm/kPa]:");
+    for row in m {
+        let _ = writeln!(s, "  [{:10.6} {:10.6} {:10.6}]", row[0], row[1], row[2]);
+    }
+    if let Some(h) = &r.holdout {
+        let _ = writeln!(
+            s,
+            "\nPrediction on the held-out last {} rows (model fitted on the rest), RMSE mm:",
+            h.rows
+        );
+        let _ = writeln!(s, "  static map alone        {:6.2}", h.static_only.total);
+        let _ = writeln!(s, "  + residual, one step    {:6.2}", h.one_step.total);
+        let _ = writeln!(s, "  + residual, open loop   {:6.2}", h.open_loop.total);
+    }
+    let ws = &file.workspace;
+    let _ = writeln!(
+        s,
+        "\nWorkspace half-ellipsoid: centre ({:.1}, {:.1}, {:.1}) mm, dimensions {:.0} × {:.0} × {:.0} mm (paper 195 × 200 × 63)",
+        ws.center[0],
+        ws.center[1],
+        ws.center[2],
+        2.0 * ws.semi_axes[0],
+        2.0 * ws.semi_axes[1],
+        ws.semi_axes[2]
+    );
+    s
+}
+
+/// Arguments of `softctl inspect`.
+#[derive(Debug, Clone)]
+#[cfg_attr(feature = "clap", derive(clap::Args))]
+pub struct InspectSpec {
+    /// Model file written by `softctl identify`.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub model: PathBuf,
+    /// Print one JSON summary on stdout instead of the table.
+    #[cfg_attr(feature = "clap", arg(long))]
+    pub json: bool,
+}
+
+/// The command's defaults; a required option (a path, a trajectory) is empty and must be
+/// set (`InspectSpec { field: …, ..Default::default() }`).
+impl Default for InspectSpec {
+    fn default() -> Self {
+        Self {
+            model: PathBuf::new(),
+            json: false,
+        }
+    }
+}
+
+/// `softctl inspect`: reads a model file and validates it (format, version, every shape);
+/// [`summary_table`] and [`summary_json`] render it.
+pub fn inspect(args: &InspectSpec) -> Result<ModelFile> {
+    Ok(ModelFile::from_model(&crate::model_io::read_model(
+        &args.model,
+    )?))
+}
