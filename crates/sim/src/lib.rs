@@ -15,8 +15,12 @@
 //! | [`mocap`] | §4 | markers, frame, noise, dropouts |
 //! | [`simulator`] | §0, §3, §6 | the 1 kHz inner loop and the 50 Hz plant |
 //! | [`zoo`] | — | the plant zoo: actuators of other structures (docs/zoo.md) |
+//!
+//! Errors: [`InvalidParam`] (a simulator parameter) and [`zoo::ZooError`] (a zoo knob or
+//! name), each returned by its own constructors and both wrapped whole by [`Error`].
 
 pub mod bellows;
+mod error;
 pub mod dynamics;
 pub mod kinematics;
 pub mod mocap;
@@ -25,6 +29,7 @@ pub mod pneumatics;
 pub mod simulator;
 pub mod zoo;
 
+pub use error::Error;
 pub use params::{InvalidParam, SimParams};
 pub use simulator::{MarkerFrame, Simulator};
 pub use zoo::{ZooParams, ZooPlant};
