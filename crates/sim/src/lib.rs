@@ -20,8 +20,8 @@
 //! name), each returned by its own constructors and both wrapped whole by [`Error`].
 
 pub mod bellows;
-mod error;
 pub mod dynamics;
+mod error;
 pub mod kinematics;
 pub mod mocap;
 pub mod params;
