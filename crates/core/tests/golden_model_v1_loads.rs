@@ -68,6 +68,6 @@ fn another_format_or_version_is_named_before_any_field() {
     assert!(e.to_string().contains("`version` is 1.5"), "{e}");
     assert!(matches!(
         LearnedModel::from_json("[1, 2"),
-        Err(ModelError::Json(_))
+        Err(ModelError::NotJson(_))
     ));
 }
