@@ -63,7 +63,8 @@ enum Command {
     /// The live view: a browser page with the virtual marker, the obstacle and the
     /// real-time loop (Section IV-B).
     Serve(serve::Args),
-    /// Measure the speed of the simulator (and, later, the controller).
+    /// Measure the speed of the simulator, the controller step, the MPC period, the stability
+    /// screening and identification.
     Bench(bench::Args),
     /// Emulate a valve box on UDP (docs/valvebox.md) with the simulator's pneumatics.
     ValveboxSim(valvebox_sim::Args),
