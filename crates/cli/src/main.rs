@@ -45,6 +45,9 @@ enum Command {
     Study(study::StudySpec),
     /// Check a model file and print what it holds.
     Inspect(identify::InspectSpec),
+    /// How well a model predicts a record: the static map alone, one step ahead and open
+    /// loop, RMSE per axis (Section III-B, eq. 12).
+    Predict(softctl_lab::predict::PredictSpec),
     /// Expose the built-in simulator over the exec-plant JSON-lines protocol on stdin/stdout.
     ServePlant(serve_plant::Args),
     /// Step responses and the hysteresis loop of a simulated unit, with figures.
@@ -98,6 +101,7 @@ fn main() -> ExitCode {
         Command::Identify(a) => commands::identify::run(a),
         Command::Track(a) => commands::track::run(a),
         Command::Inspect(a) => commands::identify::inspect(a),
+        Command::Predict(a) => commands::predict::run(a),
         Command::ServePlant(a) => serve_plant::run(a),
         Command::Characterize(a) => commands::characterize::run(a),
         Command::Stability(a) => commands::stability::run(a),

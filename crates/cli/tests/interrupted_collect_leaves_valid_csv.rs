@@ -31,7 +31,9 @@ fn sigint_stops_cleanly() {
     .stderr(Stdio::piped())
     .spawn()
     .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // a running collection: its CSV has rows (the signal before the plant is open would
+    // have its default action, by design)
+    common::wait_for_lines(&out, 50);
     // the collect process only: the plant runs in its own process group
     let kill = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])

@@ -120,8 +120,18 @@ fn realtime_track_stops_cleanly_on_sigint() {
     .stderr(Stdio::piped())
     .spawn()
     .unwrap();
+    // the signal must meet a running loop (before the plant is open it has its default
+    // action, by design): wait for the log's first rows, however long start-up takes
+    let waiting = Instant::now();
+    let log = out.join("log.csv");
+    while std::fs::read_to_string(&log).map_or(0, |t| t.lines().count()) < 25 {
+        assert!(
+            waiting.elapsed() < Duration::from_secs(60),
+            "the run never started"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
     let started = Instant::now();
-    std::thread::sleep(Duration::from_millis(2500));
     let kill = std::process::Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -135,7 +145,7 @@ fn realtime_track_stops_cleanly_on_sigint() {
     assert_eq!(o.status.code(), Some(1), "{}", show(&o));
     assert!(stderr.contains("vented"), "{stderr}");
     assert!(stderr.contains("interrupted"), "{stderr}");
-    assert!(started.elapsed() < Duration::from_secs(12));
+    assert!(started.elapsed() < Duration::from_secs(10));
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["interrupted"], true);

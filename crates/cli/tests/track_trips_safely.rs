@@ -94,7 +94,7 @@ fn ctrl_c_vents_and_keeps_the_log() {
     .stderr(Stdio::piped())
     .spawn()
     .unwrap();
-    std::thread::sleep(Duration::from_secs(3));
+    common::wait_for_lines(&run.join("log.csv"), 50);
     let pid = child.id().to_string();
     assert!(
         std::process::Command::new("kill")

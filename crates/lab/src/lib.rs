@@ -16,6 +16,7 @@
 //! | [`plant_spec`] | which plant: `sim`, `zoo:NAME`, `exec:COMMAND`, `rig:FILE.toml`, under the supervisor | |
 //! | [`collect`] | the staircase excitation, written as a dataset | III-A, Fig. 4 |
 //! | [`identify`] | static map, residual model and workspace from a dataset, into a model file | III, Table I |
+//! | [`predict`] | a model's one-step and open-loop prediction of any record | III-B, eq. 12 |
 //! | [`track`] | a trajectory with PI (FF, FB, FF+FB) or MPC, its log and figures | IV-A, Table II |
 //! | [`guided`] | the obstacle layer's numbers and Fig. 10 of a tracking run | IV-B |
 //! | [`interactive`] | the user-guided experiments | IV-B, Fig. 9-10 |
@@ -51,6 +52,7 @@ pub mod observe;
 pub mod paper;
 pub mod plant_spec;
 pub mod plot;
+pub mod predict;
 pub mod realtime;
 pub mod report;
 pub mod reproduce;

@@ -88,3 +88,73 @@ fn collect_identify_track_on_a_zoo_actuator() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn predict_scores_a_record_the_model_never_saw() {
+    use softctl_lab::model_io::read_dataset;
+    use softctl_lab::predict::{PredictSpec, predict};
+    let dir = scratch("predict");
+    let plant = PlantSpec {
+        plant: "zoo:stiff4hz".into(),
+        ..PlantSpec::default()
+    };
+    let record = |seed: u64, seconds: f64, name: &str| {
+        let out = dir.join(name);
+        let spec = CollectSpec {
+            plant: plant.clone(),
+            seed,
+            seconds,
+            out: out.clone(),
+            ..CollectSpec::default()
+        };
+        collect::collect(&spec, &Silent).unwrap();
+        out
+    };
+    let train = record(0, 300.0, "train.csv");
+    let fresh = record(7, 120.0, "fresh.csv");
+    let model_path = dir.join("model.json");
+    let id = IdentifySpec {
+        data: train,
+        out: model_path.clone(),
+        ..IdentifySpec::default()
+    };
+    identify::identify_file(&id, &Silent).unwrap();
+    let spec = PredictSpec {
+        model: model_path.clone(),
+        data: fresh.clone(),
+        json: false,
+    };
+    let p = predict(&spec).unwrap();
+
+    // the static map's error computed here, row by row, from the file and the model alone
+    let model = read_model(&model_path).unwrap();
+    let (data, _, _) = read_dataset(&fresh).unwrap();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for s in &data.samples {
+        if let Some(tip) = s.tip {
+            sum += (tip - model.map.predict(&s.command)).norm_squared();
+            n += 1;
+        }
+    }
+    let by_hand = (sum / n as f64).sqrt();
+    assert!(
+        (p.static_only.total - by_hand).abs() <= 1e-9 * by_hand,
+        "{} vs {by_hand}",
+        p.static_only.total
+    );
+    assert_eq!(p.rows, data.samples.len());
+    // the residual dynamics predict what the static map cannot, one step ahead
+    assert!(p.samples > p.rows / 2);
+    assert!(
+        p.one_step.total < 0.5 * p.static_only.total,
+        "one step {} vs static {}",
+        p.one_step.total,
+        p.static_only.total
+    );
+    assert!(p.open_loop.total.is_finite());
+    eprintln!(
+        "zoo:stiff4hz, a fresh 120 s record: static {:.2}, one step {:.2}, open loop {:.2} mm",
+        p.static_only.total, p.one_step.total, p.open_loop.total
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

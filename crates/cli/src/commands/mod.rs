@@ -5,6 +5,7 @@
 pub mod characterize;
 pub mod collect;
 pub mod identify;
+pub mod predict;
 pub mod reproduce;
 pub mod robustness;
 pub mod stability;

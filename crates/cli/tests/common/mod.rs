@@ -280,3 +280,19 @@ pub fn output_bounded(mut child: Child, timeout: Duration) -> Output {
         stderr: err_t.join().unwrap(),
     }
 }
+
+/// Waits until `file` holds at least `lines` lines (a run's log or a collection's CSV), so
+/// that a signal sent next meets a running loop and not the start-up before the plant is
+/// open (where it has its default action by design); panics after 60 s.
+#[allow(dead_code)]
+pub fn wait_for_lines(file: &Path, lines: usize) {
+    let start = std::time::Instant::now();
+    while std::fs::read_to_string(file).map_or(0, |t| t.lines().count()) < lines {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "{} never reached {lines} lines",
+            file.display()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
