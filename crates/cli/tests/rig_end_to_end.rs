@@ -14,85 +14,18 @@
 //! reordered datagrams on both ends are survived.
 
 mod common;
+#[path = "common/rig.rs"]
+mod rig;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::mpsc;
+use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 use common::Scratch;
+use rig::RigSim;
 
 /// `run/log.csv`'s header (the columns of docs/conventions.md: the paper's, the noise-free tip, the supervisor's event).
 const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true,event";
-
-/// A `softctl rig-sim` child, killed when dropped.
-struct RigSim {
-    child: Child,
-    config: PathBuf,
-    setpoints: PathBuf,
-}
-
-impl RigSim {
-    /// Starts the emulator with `extra` flags; waits for its two address lines.
-    fn start(dir: &Scratch, extra: &[&str]) -> RigSim {
-        let config = dir.join("rig.toml");
-        let setpoints = dir.join("setpoints.csv");
-        let mut child = Command::new(common::bin())
-            .args(["rig-sim", "--duration", "60", "--unit", "0", "--seed", "3"])
-            .arg("--write-config")
-            .arg(&config)
-            .arg("--log-setpoints")
-            .arg(&setpoints)
-            .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.join("rig-sim.err")).unwrap())
-            .spawn()
-            .expect("cannot start softctl rig-sim");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let mut sim = RigSim {
-            child,
-            config,
-            setpoints,
-        };
-        for want in ["natnet ", "valvebox "] {
-            let line = rx
-                .recv_timeout(Duration::from_secs(15))
-                .unwrap_or_else(|_| {
-                    let _ = sim.child.kill();
-                    panic!("rig-sim printed no `{want}` line")
-                });
-            assert!(line.starts_with(want), "{line}");
-        }
-        // fewer calibration frames than a lab would use: the tests run in real time
-        let text = std::fs::read_to_string(&sim.config).unwrap();
-        std::fs::write(
-            &sim.config,
-            text.replace("calibration_frames = 50", "calibration_frames = 20"),
-        )
-        .unwrap();
-        sim
-    }
-
-    fn plant(&self) -> String {
-        format!("rig:{}", self.config.display())
-    }
-}
-
-impl Drop for RigSim {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn path(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -242,7 +175,7 @@ fn a_helix_on_the_rig_tracks_like_the_in_process_simulator() {
     let _serial = serial();
     let dir = Scratch::new("rig-helix");
     let model = model(&dir);
-    let sim = RigSim::start(&dir, &[]);
+    let sim = RigSim::start(&dir, "60", &[]);
     let rig = track(&model, &sim.plant(), &dir.join("run-rig"), "12");
     let in_process = track(&model, "sim", &dir.join("run-sim"), "12");
     let (r, s) = (rmse(&rig), rmse(&in_process));
@@ -260,7 +193,7 @@ fn a_helix_on_the_rig_tracks_like_the_in_process_simulator() {
 fn collect_runs_on_the_rig() {
     let _serial = serial();
     let dir = Scratch::new("rig-collect");
-    let sim = RigSim::start(&dir, &[]);
+    let sim = RigSim::start(&dir, "60", &[]);
     let data = dir.join("rig.csv");
     let out = common::run([
         "collect",
@@ -303,7 +236,7 @@ fn rig_fault_frozen_mocap_stream() {
     let _serial = serial();
     let dir = Scratch::new("rig-frozen");
     let model = model(&dir);
-    let sim = RigSim::start(&dir, &["--freeze-mocap-after", "3"]);
+    let sim = RigSim::start(&dir, "60", &["--freeze-mocap-after", "3"]);
     let run = dir.join("run");
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["mocap stream frozen", "stale"]);
@@ -331,7 +264,7 @@ fn rig_fault_valve_box_stops_answering() {
     let dir = Scratch::new("rig-deaf");
     let model = model(&dir);
     // RESET, then an ARM and a QUERY per step: about 150 steps, 3 s, before it goes deaf
-    let sim = RigSim::start(&dir, &["--stop-answering-after", "300"]);
+    let sim = RigSim::start(&dir, "60", &["--stop-answering-after", "300"]);
     let run = dir.join("run");
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["valve box"]);
@@ -349,6 +282,7 @@ fn rig_fault_corrupted_and_reordered_datagrams_are_survived() {
     let model = model(&dir);
     let sim = RigSim::start(
         &dir,
+        "60",
         &[
             "--corrupt",
             "0.05",
@@ -378,7 +312,7 @@ fn rig_fault_emulator_killed_mid_run() {
     let _serial = serial();
     let dir = Scratch::new("rig-killed");
     let model = model(&dir);
-    let sim = RigSim::start(&dir, &["--die-after", "4"]);
+    let sim = RigSim::start(&dir, "60", &["--die-after", "4"]);
     let run = dir.join("run");
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["valve box", "natnet"]);

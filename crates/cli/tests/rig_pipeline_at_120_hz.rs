@@ -11,74 +11,15 @@
 //! `the_same_pipeline_at_50_hz` (ignored: another 90 s) runs it at 50 Hz for comparison.
 
 mod common;
+#[path = "common/rig.rs"]
+mod rig;
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::Scratch;
-
-/// A `softctl rig-sim` child, killed when dropped.
-struct RigSim {
-    child: Child,
-    config: PathBuf,
-}
-
-impl RigSim {
-    /// Starts the emulator at `rate` Hz; waits for its two address lines.
-    fn start(dir: &Scratch, rate: &str) -> RigSim {
-        let config = dir.join("rig.toml");
-        let mut child = Command::new(common::bin())
-            .args(["rig-sim", "--rate", rate, "--duration", "300"])
-            .args(["--unit", "0", "--seed", "3"])
-            .arg("--write-config")
-            .arg(&config)
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.join("rig-sim.err")).unwrap())
-            .spawn()
-            .expect("cannot start softctl rig-sim");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let mut sim = RigSim { child, config };
-        for want in ["natnet ", "valvebox "] {
-            let line = rx
-                .recv_timeout(Duration::from_secs(15))
-                .unwrap_or_else(|_| {
-                    let _ = sim.child.kill();
-                    panic!("rig-sim printed no `{want}` line")
-                });
-            assert!(line.starts_with(want), "{line}");
-        }
-        // fewer calibration frames than a lab would use: the test runs in real time
-        let text = std::fs::read_to_string(&sim.config).unwrap();
-        std::fs::write(
-            &sim.config,
-            text.replace("calibration_frames = 50", "calibration_frames = 20"),
-        )
-        .unwrap();
-        sim
-    }
-
-    fn plant(&self) -> String {
-        format!("rig:{}", self.config.display())
-    }
-}
-
-impl Drop for RigSim {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use rig::RigSim;
 
 fn path(p: &Path) -> &str {
     p.to_str().unwrap()
@@ -144,7 +85,7 @@ fn pipeline(name: &str, rate: &str) -> Numbers {
     let started = Instant::now();
     let dt = 1.0 / rate.parse::<f64>().unwrap();
     let dir = Scratch::new(name);
-    let sim = RigSim::start(&dir, rate);
+    let sim = RigSim::start(&dir, "300", &["--rate", rate]);
     let text = std::fs::read_to_string(&sim.config).unwrap();
     assert!(
         text.contains(&format!("dt = {dt:?}\n")),
