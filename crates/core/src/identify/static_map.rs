@@ -455,26 +455,7 @@ mod tests {
     fn ridge_fit_equals_the_normal_equations() {
         // an independent computation of eq. (5) by the explicit normal equations, well
         // conditioned here so both must agree
-        let eq: Vec<Equilibrium> = (0..40)
-            .map(|i| {
-                let c = Vector3::new(
-                    (i * 37 % 241) as f64,
-                    (i * 91 % 241) as f64,
-                    (i * 53 % 241) as f64,
-                );
-                let tip = Vector3::new(
-                    c.x * 0.3 - c.y * 0.1,
-                    (c.y * c.z).sqrt(),
-                    190.0 + 0.001 * c.x * c.x,
-                );
-                Equilibrium {
-                    command: c,
-                    tip,
-                    first_row: 0,
-                    samples: 25,
-                }
-            })
-            .collect();
+        let eq = synthetic(40);
         let map = fit_static_map(&eq, 2, 1e-4, 241.0).unwrap();
         let b = Basis::new(2);
         let phi = DMatrix::from_fn(eq.len(), 10, |i, j| b.eval(&(eq[i].command / 241.0))[j]);
