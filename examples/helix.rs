@@ -2,7 +2,7 @@
 //! only: a 500 s staircase (Section III-A) → identification (static map and residual model,
 //! Section III) → the model's default PI gains (chosen on the model) → a helix at 10 mm/s
 //! in the one closed loop (Section IV-A) → its RMSE. `cargo run -p softctl-examples --example helix`
-use softctl_core::identify::dataset::Sample;
+use softctl_core::identify::dataset::{Layout, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::prelude::*;
 use softctl_core::reference::trajectory::{Kind, TrajectoryConfig};
@@ -21,11 +21,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         samples.push(Sample::new(&m, command)); // (measurement_k, command_k)
         m = sim.step(command)?;
     }
-    let data = Dataset {
-        name: "staircase".into(),
-        samples,
-        dt,
-    };
+    let data = Dataset::from_samples("staircase", samples, dt, Layout::PAPER);
     let settings = IdentifySettings::default();
     let provenance = Provenance::in_memory(&data.name, data.samples.len(), &settings);
     let mut model =

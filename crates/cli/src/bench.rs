@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde::Serialize;
 use softctl_core::identify::dataset::{Dataset, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
@@ -70,11 +70,12 @@ fn record(n: usize) -> Result<Dataset> {
             ..base[k % base.len()]
         })
         .collect();
-    Ok(Dataset {
-        name: "bench".into(),
+    Ok(Dataset::from_samples(
+        "bench",
         samples,
-        dt: 0.02,
-    })
+        0.02,
+        softctl_core::identify::dataset::Layout::PAPER,
+    ))
 }
 
 /// Median wall time of one full control step (real-time inversion, Jacobian, M⁺, PI,
@@ -96,7 +97,9 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     let mut c = Controller::new(
         ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0)),
         id.map.clone(),
-        id.m_paper,
+        id.residual
+            .feedback_map_paper3()
+            .context("the bench's record has three chambers")?,
         RealTimeInverter::default(),
     )?;
     let centre = Vector3::new(0.0, 0.0, 216.0);
@@ -239,9 +242,22 @@ fn identify_ns(data: &Dataset, runs: usize) -> Result<f64> {
     for _ in 0..runs {
         let start = Instant::now();
         let eq = equilibria(&data.samples, data.dt);
-        let map = fit_static_map(&eq, 2, 1e-4, 241.0)?;
+        let map = fit_static_map(
+            &eq,
+            2,
+            1e-4,
+            241.0,
+            softctl_core::chambers::Outputs::SPATIAL,
+        )?;
         let r = residuals(&data.samples, &map);
-        let model = fit_residual_model(&data.samples, &r, 0..data.samples.len(), 2, 1e-4)?;
+        let model = fit_residual_model(
+            &data.samples,
+            &r,
+            0..data.samples.len(),
+            2,
+            1e-4,
+            softctl_core::chambers::Outputs::SPATIAL,
+        )?;
         std::hint::black_box(&model);
         times.push(start.elapsed().as_secs_f64() * 1e9);
     }

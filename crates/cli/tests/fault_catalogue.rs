@@ -45,11 +45,12 @@ fn model() -> Identification {
         samples.push(Sample::new(&m, c));
         m = sim.step(c).unwrap();
     }
-    let data = Dataset {
-        name: "fault catalogue".into(),
+    let data = Dataset::from_samples(
+        "fault catalogue",
         samples,
-        dt: 0.02,
-    };
+        0.02,
+        softctl_core::identify::dataset::Layout::PAPER,
+    );
     identify(
         &data,
         &IdentifySettings {
@@ -90,7 +91,7 @@ impl Plant for Faulty {
         self.sim.info()
     }
     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
-        self.commands.push(c.kpa());
+        self.commands.push(c.kpa_array::<3>().unwrap());
         let mut m = self.sim.step(c)?;
         let t = m.t - self.sim.info().initial.t;
         match self.fault {
@@ -137,7 +138,7 @@ fn run_case(id: &Identification, fault: Fault, gains: Gains, seconds: f64) -> Ou
             ..ControllerConfig::default()
         },
         id.map.clone(),
-        id.m_paper,
+        id.residual.feedback_map_paper3().unwrap(),
         RealTimeInverter::default(),
     )
     .unwrap();

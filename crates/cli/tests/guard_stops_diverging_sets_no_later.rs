@@ -99,11 +99,12 @@ fn model() -> LearnedModel {
         m = sim.step(c).unwrap();
     }
     let rest = samples[0].tip.unwrap();
-    let data = Dataset {
-        name: "staircase".into(),
+    let data = Dataset::from_samples(
+        "staircase",
         samples,
-        dt: 0.02,
-    };
+        0.02,
+        softctl_core::identify::dataset::Layout::PAPER,
+    );
     let settings = IdentifySettings {
         history: Some(2),
         holdout: 0.0,
@@ -146,7 +147,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
                 ..ControllerConfig::default()
             },
             model.map.clone(),
-            model.residual.feedback_map_paper(),
+            model.residual.feedback_map_paper3().unwrap(),
             ff.clone(),
         )
         .unwrap();

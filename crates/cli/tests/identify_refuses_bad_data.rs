@@ -147,10 +147,11 @@ fn header_missing_a_column() {
     let dir = Scratch::new("identify_refuses_missing_column");
     let data = write(
         &dir,
-        "no_z.csv",
-        "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,y\n0,1,2,3,0,0,0,1,2\n",
+        "no_y.csv",
+        "t,P1_cmd,P2_cmd,P3_cmd,P1,P2,P3,x,z\n0,1,2,3,0,0,0,1,2\n",
     );
-    identify_refuses(&dir, &data, &[], &["line 1", "missing column `z`"]);
+    // x and y make a planar tip; x and z alone are no tip
+    identify_refuses(&dir, &data, &[], &["line 1", "the tip has only `x,z`"]);
 }
 
 #[test]
@@ -216,8 +217,8 @@ fn time_not_increasing() {
 #[test]
 fn wrong_sample_period() {
     let dir = Scratch::new("identify_refuses_period");
-    // without a sidecar the first two rows set the period (0.02 s); the third row is
-    // 0.01 s after the second
+    // without a sidecar the median interval sets the period (0.01 s): the first interval
+    // is two of them, one missing sample in five
     let text: String = [0.0, 0.02, 0.03, 0.04]
         .iter()
         .map(|t| format!("{t:.6},10,20,30,9,19,29,1.5,-2.5,190\n"))
@@ -227,7 +228,7 @@ fn wrong_sample_period() {
         &dir,
         &data,
         &[],
-        &["line 4", "0.01 s apart", "0.02 s period"],
+        &["1 of 5 samples missing", "0.01 s periods"],
     );
 }
 
@@ -444,15 +445,15 @@ fn model_of_another_version() {
     let dir = Scratch::new("inspect_version");
     let (model, _) = good_model(&dir);
     let text = std::fs::read_to_string(&model).unwrap();
-    assert!(text.contains("\"version\": 2,"), "{text}");
-    let v3 = write(
+    assert!(text.contains("\"version\": 3,"), "{text}");
+    let v4 = write(
         &dir,
-        "v3.json",
-        text.replacen("\"version\": 2,", "\"version\": 3,", 1),
+        "v4.json",
+        text.replacen("\"version\": 3,", "\"version\": 4,", 1),
     );
     inspect_refuses(
-        &v3,
-        &["version 3 is not supported", "reads versions 1 to 2"],
+        &v4,
+        &["version 4 is not supported", "reads versions 1 to 3"],
     );
 }
 
@@ -462,7 +463,7 @@ fn model_version_not_a_number() {
     let (_, mut value) = good_model(&dir);
     value["version"] = serde_json::json!(1.5);
     let f = write_json(&dir, "v15.json", &value);
-    inspect_refuses(&f, &["version", "1.5", "reads versions 1 to 2"]);
+    inspect_refuses(&f, &["version", "1.5", "reads versions 1 to 3"]);
     value.as_object_mut().unwrap().remove("version");
     let f = write_json(&dir, "nov.json", &value);
     inspect_refuses(&f, &["no `version` field"]);

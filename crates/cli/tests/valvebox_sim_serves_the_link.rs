@@ -134,7 +134,11 @@ fn corrupted_replies_are_refused_and_counted() {
     .unwrap();
     for k in 0..3 {
         let e = link
-            .exchange_at(CommandMode::Query, PressureCommand::ZERO, k * 20_000)
+            .exchange_at(
+                CommandMode::Query,
+                PressureCommand::zero(softctl_core::chambers::Channels::THREE),
+                k * 20_000,
+            )
             .unwrap_err();
         assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
     }

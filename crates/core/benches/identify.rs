@@ -22,19 +22,35 @@ fn record(n: usize) -> Dataset {
             ..base[k % base.len()]
         })
         .collect();
-    Dataset {
-        name: "bench".into(),
+    Dataset::from_samples(
+        "bench",
         samples,
-        dt: 0.02,
-    }
+        0.02,
+        softctl_core::identify::dataset::Layout::PAPER,
+    )
 }
 
 /// The paper's identification: eq. (1)-(5) and (7)-(11).
 fn fit(d: &Dataset) -> f64 {
     let eq = equilibria(&d.samples, d.dt);
-    let map = fit_static_map(&eq, 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &eq,
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let r = residuals(&d.samples, &map);
-    let m = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+    let m = fit_residual_model(
+        &d.samples,
+        &r,
+        0..d.samples.len(),
+        2,
+        1e-4,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     m.a[(0, 0)]
 }
 

@@ -27,7 +27,14 @@ use std::hint::black_box;
 fn map() -> StaticMap {
     let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
     let data = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-    fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, 241.0).unwrap()
+    fit_static_map(
+        &equilibria(&data.samples, data.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap()
 }
 
 /// 500 consecutive tracking steps: (reference, previous command).

@@ -20,9 +20,24 @@ use std::hint::black_box;
 fn bench(c: &mut Criterion) {
     let text = include_str!("../tests/fixtures/staircase_unit1_150s.csv");
     let data = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-    let map = fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &equilibria(&data.samples, data.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let r = residuals(&data.samples, &map);
-    let model = fit_residual_model(&data.samples, &r, 0..data.samples.len(), 2, 1e-4).unwrap();
+    let model = fit_residual_model(
+        &data.samples,
+        &r,
+        0..data.samples.len(),
+        2,
+        1e-4,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let centre = map.predict(&Vector3::repeat(100.0));
     let traj = move |k: usize| {
         let th = 0.02 * k as f64;

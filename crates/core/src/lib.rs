@@ -19,6 +19,7 @@
 //! | [`control`] | the learned control core | `p_ref`, measured tip, model → pressure command in `[0, P_max]` |
 //! | [`analysis`] | Section IV-C and beyond | model, gains → ρ(A_aug), default gains, predicted error |
 //! | [`runtime`] | the closed loop | reference, controller, plant → log, RMSE, how the run ended |
+//! | [`chambers`] | — | the chamber count n and the n pressures |
 //! | [`linalg`] | — | bounded eigenvalues of small nonsymmetric matrices |
 //!
 //! **Errors.** Each block has its own error types, precise to what it does, and its
@@ -41,6 +42,7 @@
 //! flattened into text; messages are one line.
 
 pub mod analysis;
+pub mod chambers;
 pub mod control;
 mod error;
 pub mod identify;
@@ -49,6 +51,7 @@ pub mod model;
 pub mod reference;
 pub mod runtime;
 
+pub use chambers::{Channels, Pressures};
 pub use error::Error;
 pub use runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 

@@ -22,7 +22,14 @@ use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 fn map() -> StaticMap {
     let text = include_str!("fixtures/staircase_unit1_150s.csv");
     let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-    fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap()
+    fit_static_map(
+        &equilibria(&d.samples, d.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap()
 }
 
 /// A first-order lag towards the static map: p_{k+1} = p_k + 0.3 (f(P_k) − p_k).
@@ -43,7 +50,7 @@ impl Lag {
             initial: Measurement {
                 t: 0.0,
                 tip: Some(tip),
-                pressure: Vector3::zeros(),
+                pressure: softctl_core::Pressures::zeros(softctl_core::Channels::THREE),
             },
             description: "lag".into(),
         };
@@ -61,13 +68,13 @@ impl Plant for Lag {
         &self.info
     }
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        let p = command.as_vector();
+        let p = command.pressures().fixed::<3>();
         self.tip += 0.3 * (self.map.predict(&p) - self.tip);
         self.t += 0.02;
         Ok(Measurement {
             t: self.t,
             tip: Some(self.tip),
-            pressure: p,
+            pressure: p.into(),
         })
     }
 }

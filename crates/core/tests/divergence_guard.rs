@@ -28,7 +28,7 @@ impl Scripted {
                 initial: Measurement {
                     t: 0.0,
                     tip: Some(path(0)),
-                    pressure: Vector3::zeros(),
+                    pressure: softctl_core::Pressures::zeros(softctl_core::Channels::THREE),
                 },
                 description: "scripted".into(),
             },
@@ -44,12 +44,12 @@ impl Plant for Scripted {
         &self.info
     }
     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
-        self.commands.push(c.kpa());
+        self.commands.push(c.kpa_array::<3>().unwrap());
         self.k += 1;
         Ok(Measurement {
             t: self.k as f64 * 0.02,
             tip: Some((self.path)(self.k)),
-            pressure: c.as_vector(),
+            pressure: c.pressures(),
         })
     }
 }
@@ -63,7 +63,7 @@ fn controller() -> Controller<RealTimeInverter> {
         |r, c| if r == 0 { p0[c] } else { 241.0 * g[(c, r - 1)] },
     );
     let map = StaticMap {
-        basis: Basis::new(1),
+        basis: Basis::new(softctl_core::chambers::Channels::THREE, 1),
         w,
         p_max: 241.0,
     };

@@ -40,7 +40,7 @@ fn a_version_2_file_without_its_rest_pose_is_refused() {
     assert_eq!(again, file);
 }
 
-/// The runtime model written back is the golden file at version 2 with its rest pose: every
+/// The runtime model written back is the golden file at this version with its rest pose: every
 /// number of the version-1 file is kept, and the JSON loads again to the same model.
 #[test]
 fn the_runtime_model_round_trips_through_json() {

@@ -45,7 +45,14 @@ fn static_map_residual_model_and_table_one_match_numpy() {
 
     // Table I, in sample and 5-fold cross-validated
     for d in 1..=4 {
-        let map = fit_static_map(&eq, d, 1e-4, 241.0).unwrap();
+        let map = fit_static_map(
+            &eq,
+            d,
+            1e-4,
+            241.0,
+            softctl_core::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         let r = static_rmse(&map, &eq);
         let want = &reference["static"][d.to_string()];
         for (axis, got) in [
@@ -60,7 +67,15 @@ fn static_map_residual_model_and_table_one_match_numpy() {
                 want[axis].as_f64().unwrap(),
             );
         }
-        let cv = cross_validated_rmse(&eq, d, 1e-4, 241.0, 5).unwrap();
+        let cv = cross_validated_rmse(
+            &eq,
+            d,
+            1e-4,
+            241.0,
+            softctl_core::chambers::Outputs::SPATIAL,
+            5,
+        )
+        .unwrap();
         close(
             &format!("CV d={d}"),
             cv.total,
@@ -71,7 +86,14 @@ fn static_map_residual_model_and_table_one_match_numpy() {
     }
 
     // W of the d = 2 map
-    let map = fit_static_map(&eq, 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &eq,
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let w = matrix(&reference["W"]);
     assert_eq!(map.w.shape(), w.shape());
     for i in 0..w.nrows() {
@@ -82,7 +104,15 @@ fn static_map_residual_model_and_table_one_match_numpy() {
 
     // EDMDc with t_r = 2 over the whole record
     let r = residuals(&data.samples, &map);
-    let m = fit_residual_model(&data.samples, &r, 0..data.samples.len(), 2, 1e-4).unwrap();
+    let m = fit_residual_model(
+        &data.samples,
+        &r,
+        0..data.samples.len(),
+        2,
+        1e-4,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     assert_eq!(
         m.n_snapshots as u64,
         reference["n_snapshots"].as_u64().unwrap()

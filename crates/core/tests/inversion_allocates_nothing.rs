@@ -49,7 +49,14 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
     // construction may allocate (the fit, the map); the solves may not
     let text = include_str!("fixtures/staircase_unit1_150s.csv");
     let data = Dataset::parse_csv("staircase_unit1_150s.csv", text, 0.02).unwrap();
-    let map = fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &equilibria(&data.samples, data.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let mut gn = RealTimeInverter::default();
     let centre = map.predict(&Vector3::repeat(100.0));
     let references: Vec<Vector3<f64>> = (0..500)

@@ -45,7 +45,7 @@ fn vec3(v: &Value) -> Vector3<f64> {
 fn scipy_map(fx: &Value) -> StaticMap {
     let rows: Vec<Vec<f64>> = serde_json::from_value(fx["W"].clone()).unwrap();
     StaticMap {
-        basis: Basis::new(2),
+        basis: Basis::new(softctl_core::chambers::Channels::THREE, 2),
         w: DMatrix::from_fn(rows.len(), 3, |i, j| rows[i][j]),
         p_max: P_MAX,
     }
@@ -57,7 +57,14 @@ fn identified_map() -> &'static StaticMap {
     MAP.get_or_init(|| {
         let text = include_str!("fixtures/staircase_unit1_150s.csv");
         let data = Dataset::parse_csv("staircase_unit1_150s.csv", text, 0.02).unwrap();
-        fit_static_map(&equilibria(&data.samples, data.dt), 2, 1e-4, P_MAX).unwrap()
+        fit_static_map(
+            &equilibria(&data.samples, data.dt),
+            2,
+            1e-4,
+            P_MAX,
+            softctl_core::chambers::Outputs::SPATIAL,
+        )
+        .unwrap()
     })
 }
 

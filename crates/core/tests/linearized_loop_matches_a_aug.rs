@@ -52,7 +52,7 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
             let mut c = Controller::new(
                 ControllerConfig::default().with_gains(gains),
                 m.map.clone(),
-                m.residual.feedback_map_paper(),
+                m.residual.feedback_map_paper3().unwrap(),
                 OfflineInverter::default(),
             )
             .unwrap();
@@ -162,5 +162,5 @@ fn a_perturbed_mpc_loop_decays_at_its_linearised_rho() {
         "perturbation decays at {rate} per period, linearised ρ = {}",
         lin.rho
     );
-    let _ = PressureCommand::ZERO;
+    let _ = PressureCommand::zero(softctl_core::chambers::Channels::THREE);
 }

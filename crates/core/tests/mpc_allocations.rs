@@ -54,9 +54,24 @@ static GLOBAL: Counting = Counting;
 fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
     let text = include_str!("fixtures/staircase_unit1_150s.csv");
     let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-    let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &equilibria(&d.samples, d.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let r = residuals(&d.samples, &map);
-    let model = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+    let model = fit_residual_model(
+        &d.samples,
+        &r,
+        0..d.samples.len(),
+        2,
+        1e-4,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let centre = map.predict(&Vector3::repeat(100.0));
     let traj = |k: usize| {
         let th = 0.05 * k as f64;

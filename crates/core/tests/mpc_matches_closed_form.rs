@@ -32,7 +32,7 @@ fn linear_map() -> (StaticMap, Matrix3<f64>, Vector3<f64>) {
     );
     (
         StaticMap {
-            basis: Basis::new(1),
+            basis: Basis::new(softctl_core::chambers::Channels::THREE, 1),
             w,
             p_max: P_MAX,
         },
@@ -75,8 +75,8 @@ fn first_order_plant_without_input_weights_gets_the_deadbeat_command() {
         mu_z: DVector::zeros(3),
         mu_z_next: DVector::zeros(3),
         s_z: DVector::repeat(3, 1.0),
-        mu_u: Vector3::zeros(),
-        s_u: Vector3::repeat(1.0),
+        mu_u: nalgebra::DVector::zeros(3),
+        s_u: nalgebra::DVector::repeat(3, 1.0),
         lambda: 0.0,
         n_snapshots: 0,
     };
@@ -94,9 +94,13 @@ fn first_order_plant_without_input_weights_gets_the_deadbeat_command() {
         let deadbeat = g.try_inverse().unwrap() * ((target - (1.0 - alpha) * p_k) / alpha - p0);
         assert!(interior(&deadbeat), "{deadbeat}");
         assert!(mpc.stats.last_solved);
-        assert_relative_eq!(out.command.as_vector(), deadbeat, epsilon = 1e-6);
+        assert_relative_eq!(
+            out.command.pressures().fixed::<3>(),
+            deadbeat,
+            epsilon = 1e-6
+        );
         // and it does reach the target in one period on that plant
-        let p_next = p_k + alpha * (map.predict(&out.command.as_vector()) - p_k);
+        let p_next = p_k + alpha * (map.predict(&out.command.pressures().fixed::<3>()) - p_k);
         assert_relative_eq!(p_next, target, epsilon = 1e-6);
     }
 }
@@ -117,8 +121,8 @@ fn second_order_model() -> ResidualModel {
         mu_z: DVector::from_fn(6, |i, _| 0.3 * i as f64 - 0.5),
         mu_z_next: DVector::from_fn(6, |i, _| 0.28 * i as f64 - 0.45),
         s_z: DVector::from_fn(6, |i, _| 2.0 + 0.5 * i as f64),
-        mu_u: Vector3::new(110.0, 120.0, 100.0),
-        s_u: Vector3::new(60.0, 70.0, 65.0),
+        mu_u: nalgebra::DVector::from_vec(vec![110.0, 120.0, 100.0]),
+        s_u: nalgebra::DVector::from_vec(vec![60.0, 70.0, 65.0]),
         lambda: 0.0,
         n_snapshots: 0,
     }
@@ -242,12 +246,16 @@ fn weighted_problem_with_history_and_disturbance_matches_dense_least_squares() {
             &config,
         );
         assert!(mpc.stats.last_solved);
-        assert_relative_eq!(out0.command.as_vector(), expect0[0], epsilon = 1e-6);
-        assert_relative_eq!(out0.p_ff, ff0[0], epsilon = 1e-12);
+        assert_relative_eq!(
+            out0.command.pressures().fixed::<3>(),
+            expect0[0],
+            epsilon = 1e-6
+        );
+        assert_relative_eq!(out0.p_ff.fixed::<3>(), ff0[0], epsilon = 1e-12);
         // not a trivial answer: the optimum departs from the feedforward
-        assert!((out0.command.as_vector() - ff0[0]).amax() > 0.1);
+        assert!((out0.command.pressures().fixed::<3>() - ff0[0]).amax() > 0.1);
         // the prediction of the next measurement is the simulation's
-        let sent0 = out0.command.as_vector();
+        let sent0 = out0.command.pressures().fixed::<3>();
         let pred1 = simulate(&model, &map, &y0, &r0, &Vector3::zeros(), &[sent0])[0];
         assert_relative_eq!(mpc.prediction().unwrap(), pred1, epsilon = 1e-9);
         // period 1: the measurement departs from it; d̂ = L (y − p̂)
@@ -272,8 +280,15 @@ fn weighted_problem_with_history_and_disturbance_matches_dense_least_squares() {
             assert!((w[1] - w[0]).amax() < 1e5 * 0.02, "a rate would be active");
         }
         assert!(mpc.stats.last_solved);
-        assert!((out1.command.as_vector() - ff1[0]).amax() > 0.1);
-        assert_relative_eq!(out1.command.as_vector(), expect1[0], epsilon = 1e-6);
-        assert_relative_eq!(out1.p_fb, out1.command.as_vector() - out1.p_ff);
+        assert!((out1.command.pressures().fixed::<3>() - ff1[0]).amax() > 0.1);
+        assert_relative_eq!(
+            out1.command.pressures().fixed::<3>(),
+            expect1[0],
+            epsilon = 1e-6
+        );
+        assert_relative_eq!(
+            out1.p_fb.fixed::<3>(),
+            out1.command.pressures().fixed::<3>() - out1.p_ff.fixed::<3>()
+        );
     }
 }

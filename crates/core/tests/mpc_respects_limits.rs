@@ -15,9 +15,24 @@ use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
 fn fixture() -> (StaticMap, ResidualModel) {
     let text = include_str!("fixtures/staircase_unit1_150s.csv");
     let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-    let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
+    let map = fit_static_map(
+        &equilibria(&d.samples, d.dt),
+        2,
+        1e-4,
+        241.0,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     let r = residuals(&d.samples, &map);
-    let model = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+    let model = fit_residual_model(
+        &d.samples,
+        &r,
+        0..d.samples.len(),
+        2,
+        1e-4,
+        softctl_core::chambers::Outputs::SPATIAL,
+    )
+    .unwrap();
     (map, model)
 }
 
@@ -71,12 +86,12 @@ proptest! {
         for (k, offset) in offsets.iter().take(refs.len()).enumerate() {
             let measured = offset.map(|o| at(k) + Vector3::from(o));
             let out = mpc.step(&at(k), &|j| at(k + j), measured.as_ref(), 0.02);
-            let cmd = out.command.as_vector();
+            let cmd = out.command.pressures().fixed::<3>();
             if let Err(e) = check(&cmd, &last, p_max, rate * 0.02) {
                 return Err(TestCaseError::fail(format!("period {k}: {e}")));
             }
             prop_assert!(out.p_ff.iter().all(|v| v.is_finite()));
-            prop_assert_eq!(out.p_fb, cmd - out.p_ff);
+            prop_assert_eq!(out.p_fb, softctl_core::Pressures::from(cmd) - out.p_ff);
             last = cmd;
         }
     }
@@ -102,12 +117,17 @@ fn a_qp_that_does_not_solve_falls_back_to_the_clamped_feedforward() {
         // the feedforward, moved towards at the rate limit
         let step = 500.0 * 0.02;
         let expect = Vector3::from_fn(|i, _| out.p_ff[i].clamp(last[i] - step, last[i] + step));
-        assert_eq!(out.command.as_vector(), expect);
-        assert!(out.saturated || out.command.as_vector() == out.p_ff);
-        last = out.command.as_vector();
+        assert_eq!(out.command.pressures().fixed::<3>(), expect);
+        assert!(out.saturated || out.command.pressures() == out.p_ff);
+        last = out.command.pressures().fixed::<3>();
     }
     // after 40 periods at 10 kPa each the feedforward is reached
-    assert_eq!(last, mpc.step(&target, &|_| target, Some(&rest), 0.02).p_ff);
+    assert_eq!(
+        last,
+        mpc.step(&target, &|_| target, Some(&rest), 0.02)
+            .p_ff
+            .fixed::<3>()
+    );
 
     // non-finite data never reach the solver: a NaN reference falls back too
     let mut mpc = Mpc::new(

@@ -36,8 +36,8 @@ fn rho_of_the_augmented_matrix_matches_numpy() {
         mu_z: DVector::from_vec(vec("mu_z")),
         mu_z_next: DVector::from_vec(vec("mu_z")),
         s_z: DVector::from_vec(vec("s_z")),
-        mu_u: Vector3::from_vec(vec("mu_u")),
-        s_u: Vector3::new(su[0], su[1], su[2]),
+        mu_u: nalgebra::DVector::from_vec(vec("mu_u")),
+        s_u: nalgebra::DVector::from_vec(vec![su[0], su[1], su[2]]),
         lambda: 1e-4,
         n_snapshots: 0,
     };
@@ -87,13 +87,16 @@ fn fixture_model() -> (ResidualModel, softctl_core::identify::static_map::Static
         mu_z: DVector::from_vec(vec("mu_z")),
         mu_z_next: DVector::from_vec(vec("mu_z")),
         s_z: DVector::from_vec(vec("s_z")),
-        mu_u: Vector3::from_vec(vec("mu_u")),
-        s_u: Vector3::new(su[0], su[1], su[2]),
+        mu_u: nalgebra::DVector::from_vec(vec("mu_u")),
+        s_u: nalgebra::DVector::from_vec(vec![su[0], su[1], su[2]]),
         lambda: 1e-4,
         n_snapshots: 0,
     };
     let map = softctl_core::identify::static_map::StaticMap {
-        basis: softctl_core::identify::static_map::Basis::new(2),
+        basis: softctl_core::identify::static_map::Basis::new(
+            softctl_core::chambers::Channels::THREE,
+            2,
+        ),
         w: matrix(&r["W"]),
         p_max: 241.0,
     };

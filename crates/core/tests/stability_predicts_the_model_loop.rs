@@ -37,15 +37,15 @@ fn fixture() -> (ResidualModel, StaticMap) {
         mu_z: DVector::from_vec(vec("mu_z")),
         mu_z_next: DVector::from_vec(vec("mu_z")),
         s_z: DVector::from_vec(vec("s_z")),
-        mu_u: Vector3::from_vec(vec("mu_u")),
-        s_u: Vector3::new(su[0], su[1], su[2]),
+        mu_u: nalgebra::DVector::from_vec(vec("mu_u")),
+        s_u: nalgebra::DVector::from_vec(vec![su[0], su[1], su[2]]),
         lambda: 1e-4,
         n_snapshots: 0,
     };
     // the d = 2 map of the fixture, linearised at the cube centre: a linear map with the
     // same Jacobian there
     let quad = StaticMap {
-        basis: Basis::new(2),
+        basis: Basis::new(softctl_core::chambers::Channels::THREE, 2),
         w: matrix(&r["W"]),
         p_max: 241.0,
     };
@@ -62,7 +62,7 @@ fn fixture() -> (ResidualModel, StaticMap) {
     (
         model,
         StaticMap {
-            basis: Basis::new(1),
+            basis: Basis::new(softctl_core::chambers::Channels::THREE, 1),
             w,
             p_max: 241.0,
         },
@@ -88,7 +88,7 @@ impl ModelPlant {
         let m = Measurement {
             t: 0.0,
             tip: Some(y),
-            pressure: p0,
+            pressure: p0.into(),
         };
         Self {
             model,
@@ -111,7 +111,7 @@ impl Plant for ModelPlant {
         &self.info
     }
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        let p = command.as_vector();
+        let p = command.pressures().fixed::<3>();
         // the newest residual, against the command now applied
         let r = self.y - self.map.predict(&p);
         self.z.rows_mut(0, 3).copy_from(&r);
@@ -125,7 +125,7 @@ impl Plant for ModelPlant {
         Ok(Measurement {
             t: self.t,
             tip: Some(self.y),
-            pressure: p,
+            pressure: p.into(),
         })
     }
 }

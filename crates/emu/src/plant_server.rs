@@ -162,7 +162,7 @@ mod tests {
             let initial = Measurement {
                 t: 0.0,
                 tip: Some(Vector3::new(0.0, 0.0, 150.0)),
-                pressure: Vector3::zeros(),
+                pressure: softctl_core::Pressures::zeros(softctl_core::Channels::THREE),
             };
             Fake {
                 info: PlantInfo {
@@ -191,7 +191,7 @@ mod tests {
             Ok(Measurement {
                 t: self.t,
                 tip,
-                pressure: c.as_vector(),
+                pressure: c.pressures(),
             })
         }
         fn stop(&mut self) -> Result<(), PlantError> {

@@ -87,7 +87,7 @@ fn the_rig_steps_on_the_mocap_clock_and_moves_like_the_simulator() {
     );
     assert!((got - end).norm() < 3.0, "rig {got} vs in-process {end}");
     let m = plant.step(cmd).unwrap();
-    assert!((m.pressure.x - 150.0).abs() < 10.0, "{}", m.pressure);
+    assert!((m.pressure[0] - 150.0).abs() < 10.0, "{:?}", m.pressure);
     plant.stop().unwrap();
     plant.stop().unwrap();
     assert!(plant.step(cmd).is_err(), "a stopped rig takes no steps");

@@ -173,7 +173,11 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
         .unwrap();
     assert!(s.stale && !s.is_applying(), "{s:?}");
     let s = link
-        .exchange_at(CommandMode::Vent, PressureCommand::ZERO, 60_001)
+        .exchange_at(
+            CommandMode::Vent,
+            PressureCommand::zero(softctl_core::chambers::Channels::THREE),
+            60_001,
+        )
         .unwrap();
     assert!(!s.stale, "the VENT was refused as stale: {s:?}");
     assert_eq!(s.state, BoxState::Vented);
@@ -185,7 +189,11 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     assert_eq!((q.state, q.applied), (BoxState::Vented, [0.0; 3]));
     // a copy of an old VENT (reordered, duplicated) vents too: it can only make it safer
     let s = link
-        .exchange_at(CommandMode::Vent, PressureCommand::ZERO, 60_002)
+        .exchange_at(
+            CommandMode::Vent,
+            PressureCommand::zero(softctl_core::chambers::Channels::THREE),
+            60_002,
+        )
         .unwrap();
     assert_eq!((s.stale, s.state), (false, BoxState::Vented));
     let (summary, _) = srv.stop().unwrap();

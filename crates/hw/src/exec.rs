@@ -11,7 +11,7 @@
 //! Every line the plant writes is validated ([`crate::protocol`]); the first violation ends
 //! the session with a one-line error naming the line. After any error the plant is unusable:
 //! later steps fail at once, quoting the first error, with one exception: the first vent
-//! ([`PressureCommand::ZERO`], what the supervisor sends on an error) is still written to the
+//! ([`PressureCommand::zero`], what the supervisor sends on an error) is still written to the
 //! plant if its input is open, so a plant that only timed out or sent one bad line hears it
 //! before the `stop`. Writing it never blocks the caller (the writer thread does the write).
 
@@ -368,7 +368,7 @@ impl Session {
             .unwrap_or_else(|e| e.into_inner())
             .is_none();
         let vent = Message::Step(Step {
-            pressure_cmd_kpa: PressureCommand::ZERO.kpa(),
+            pressure_cmd_kpa: [0.0; 3],
         });
         if let (true, Some(tx), Ok(line)) = (input_open, self.to_plant.as_ref(), vent.to_line()) {
             self.vented = tx.send(line).is_ok();
@@ -607,7 +607,7 @@ impl ExecPlant {
         let step = self.steps + 1;
         let what = format!("before answering step {step}");
         let msg = Message::Step(Step {
-            pressure_cmd_kpa: command.kpa(),
+            pressure_cmd_kpa: command.kpa_array::<3>()?,
         });
         self.session.send(&msg, &what)?;
         let timeout = self.session.config.step_timeout;
@@ -641,14 +641,14 @@ impl Plant for ExecPlant {
     /// [`PlantError::CommandOutOfRange`] before anything is sent (the session stays usable).
     /// Every other error (timeout, protocol violation, the process ending) makes the plant
     /// unusable; later steps fail at once with a [`PlantError::Disconnected`] quoting it.
-    /// The first [`PressureCommand::ZERO`] after such an error is still written to the
+    /// The first [`PressureCommand::zero`] after such an error is still written to the
     /// plant if its input is open (best effort, without waiting for an answer: a vent the
     /// plant may act on before the `stop`), and fails all the same; any other command is
     /// never written.
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         if self.session.failed.is_some() {
             // the vent still goes out (best effort); nothing else does
-            let vented = command == PressureCommand::ZERO
+            let vented = command.kpa().iter().all(|p| *p == 0.0)
                 && !self.session.finished
                 && self.session.vent_after_failure();
             let first = self.session.failed.as_deref().unwrap_or_default();

@@ -23,6 +23,7 @@ use std::fmt;
 use nalgebra::Vector3;
 use serde::{Deserialize, Deserializer, Serialize};
 use serde_json::{Map, Value};
+use softctl_core::chambers::Pressures;
 use softctl_core::{Measurement, PlantInfo};
 
 /// Number of pressure channels (chambers) the protocol carries.
@@ -188,7 +189,7 @@ impl MeasurementMsg {
         Measurement {
             t: self.t,
             tip: self.tip_mm.map(Vector3::from),
-            pressure: Vector3::from(self.pressure_kpa),
+            pressure: Pressures::three(self.pressure_kpa),
         }
     }
 
@@ -876,7 +877,7 @@ mod tests {
         let m = Measurement {
             t: 0.5,
             tip: Some(Vector3::new(1.0, -2.0, 3.0)),
-            pressure: Vector3::new(4.0, 5.0, 6.0),
+            pressure: Pressures::three([4.0, 5.0, 6.0]),
         };
         assert_eq!(MeasurementMsg::from_measurement(&m).to_measurement(), m);
         let none = Measurement { tip: None, ..m };

@@ -64,6 +64,7 @@ use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 use softctl_core::PressureCommand;
+use softctl_core::chambers::Channels;
 
 /// Protocol version this crate speaks, byte 2 of both datagrams.
 pub const VERSION: u8 = 1;
@@ -815,8 +816,11 @@ pub fn f32_at_most(x: f64) -> f32 {
 /// ```
 pub fn setpoints_to_wire(command: &PressureCommand, p_max: f64) -> [f32; 3] {
     let limit = f32_at_most(p_max.clamp(0.0, P_MAX_KPA));
+    // the box has three channels: a command for another count is sent as the vent (the
+    // supervisor refuses it before it gets here)
     command
-        .kpa()
+        .kpa_array::<3>()
+        .unwrap_or([0.0; 3])
         .map(|v| (v.clamp(0.0, P_MAX_KPA) as f32).clamp(0.0, limit))
 }
 
@@ -1001,22 +1005,22 @@ impl ValveLink {
     /// number (docs/valvebox.md), so this works even after another sender's command
     /// overtook this link's numbering and made its ARMs stale.
     pub fn vent(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Vent, PressureCommand::ZERO)
+        self.exchange(CommandMode::Vent, PressureCommand::zero(Channels::THREE))
     }
 
     /// Disarms the box (vented, state IDLE).
     pub fn disarm(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Disarm, PressureCommand::ZERO)
+        self.exchange(CommandMode::Disarm, PressureCommand::zero(Channels::THREE))
     }
 
     /// Clears a latched watchdog trip or fault (state IDLE, or FAULT if the cause persists).
     pub fn reset(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Reset, PressureCommand::ZERO)
+        self.exchange(CommandMode::Reset, PressureCommand::zero(Channels::THREE))
     }
 
     /// Asks for the status without changing anything (does not feed the box's watchdog).
     pub fn query(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Query, PressureCommand::ZERO)
+        self.exchange(CommandMode::Query, PressureCommand::zero(Channels::THREE))
     }
 
     /// One exchange stamped with the link's clock (µs since [`ValveLink::connect`]).

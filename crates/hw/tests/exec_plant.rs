@@ -93,7 +93,7 @@ fn good_plant_runs_100_steps() {
             m.t
         );
         assert_eq!(m.tip.is_none(), k % 10 == 0, "step {k}");
-        assert_eq!([m.pressure.x, m.pressure.y, m.pressure.z], p, "step {k}");
+        assert_eq!([m.pressure[0], m.pressure[1], m.pressure[2]], p, "step {k}");
     }
     assert_eq!(plant.steps(), 100);
     plant.stop().unwrap();
@@ -688,7 +688,12 @@ fn after_an_error_only_a_vent_is_written() {
         &e,
         &["unusable after an earlier error: plant output line 4"],
     );
-    let e = plant.step(PressureCommand::ZERO).unwrap_err().to_string();
+    let e = plant
+        .step(PressureCommand::zero(
+            softctl_core::chambers::Channels::THREE,
+        ))
+        .unwrap_err()
+        .to_string();
     assert_contains(&e, &["unusable after an earlier error", "vent"]);
     plant.stop().unwrap();
     let lines: Vec<String> = std::fs::read_to_string(&log)

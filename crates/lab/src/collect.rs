@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use softctl_core::identify::dataset::{DatasetWriter, HEADER, Sample};
+use softctl_core::identify::dataset::{DatasetWriter, Layout, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
 use softctl_core::runtime::closed_loop::TripReason;
 use softctl_core::{Measurement, Plant, PlantError, PressureCommand};
@@ -73,7 +73,7 @@ pub struct Meta {
     /// Version of this metadata layout.
     pub version: u32,
     /// The CSV header.
-    pub columns: &'static str,
+    pub columns: String,
     /// Sample period, s: the plant's.
     pub dt: f64,
     /// The plant's pressure limit, kPa.
@@ -224,10 +224,15 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         }
     };
     file.set_len(0).with_context(cannot_write)?;
+    // the plants softctl drives measure a tip in space
+    let layout = Layout::new(
+        plant.info().channels(),
+        softctl_core::chambers::Outputs::SPATIAL,
+    );
     let mut meta = Meta {
         format: "softctl-dataset",
         version: 1,
-        columns: HEADER,
+        columns: layout.header(),
         dt,
         p_max: plant_p_max,
         rest: plant.info().initial.tip.map(|p| [p.x, p.y, p.z]),
@@ -246,7 +251,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
     };
     // from here on a signal stops the loop cleanly (the plant holds a signal watch)
     write_meta(&meta_file, &meta)?;
-    let mut writer = DatasetWriter::new(LineWriter::new(file))
+    let mut writer = DatasetWriter::new(LineWriter::new(file), layout)
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     let out = args.out.display().to_string();
     let start = plant.info().initial;

@@ -262,6 +262,9 @@ pub fn summary_json(file: &ModelFile, model_path: &Path) -> serde_json::Value {
             "extents": [2.0 * ws.semi_axes[0], 2.0 * ws.semi_axes[1], ws.semi_axes[2]],
         },
         "n_snapshots": file.residual.n_snapshots,
+        "channels": file.channels,
+        "outputs": file.outputs,
+        "static_source": r.static_source,
     })
 }
 
@@ -272,8 +275,15 @@ pub fn summary_table(file: &ModelFile) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{} equilibria, {} snapshot pairs (history t_r = {})\n",
-        r.n_equilibria, file.residual.n_snapshots, file.residual.history
+        "{} chambers, {} tip coordinates; {} equilibria ({}), {} snapshot pairs (history t_r = {})\n",
+        file.channels,
+        file.outputs,
+        r.n_equilibria,
+        r.static_source
+            .unwrap_or(softctl_core::identify::StaticSource::Holds)
+            .describe(),
+        file.residual.n_snapshots,
+        file.residual.history
     );
     let _ = writeln!(
         s,

@@ -187,7 +187,9 @@ impl<P: Plant> Plant for Signalled<P> {
 
     fn step(&mut self, command: PressureCommand) -> Result<softctl_core::Measurement, PlantError> {
         if let Some(reason) = crate::stop::pending() {
-            let _ = self.inner.step(PressureCommand::ZERO);
+            let _ = self
+                .inner
+                .step(PressureCommand::zero(self.inner.info().channels()));
             return Err(PlantError::Tripped(reason));
         }
         self.inner.step(command)

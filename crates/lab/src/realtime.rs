@@ -18,7 +18,7 @@
 //! sleeps for all but `spin` of each period, so it cannot starve the machine.
 //!
 //! A stop (Ctrl-C) is a guard of the loop: its trip row is logged, the actuator vented (one
-//! period of [`PressureCommand::ZERO`](softctl_core::PressureCommand::ZERO)) and the caller
+//! period of [`PressureCommand::zero(softctl_core::chambers::Channels::THREE)`](softctl_core::PressureCommand::zero(softctl_core::chambers::Channels::THREE))) and the caller
 //! flushes its log.
 
 use std::time::{Duration, Instant};

@@ -113,7 +113,7 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
         sim.dt(),
     )?;
     // the record starts one period after the drift so far: the unit is vented meanwhile
-    let start = sim.step(PressureCommand::ZERO)?;
+    let start = sim.step(PressureCommand::zero(sim.info().channels()))?;
     let t0 = start.t;
     let p_max = sim.p_max();
     let recording = crate::collect::record(sim, &stairs, start, p_max, |_| Ok(()), &Silent);
@@ -124,11 +124,15 @@ fn staircase(sim: &mut Simulator, seconds: f64, seed: u64) -> Result<Dataset> {
     for s in &mut samples {
         s.t -= t0;
     }
-    Ok(Dataset {
-        name: "robustness".into(),
+    Ok(Dataset::from_samples(
+        "robustness",
         samples,
-        dt: sim.dt(),
-    })
+        sim.dt(),
+        softctl_core::identify::dataset::Layout::new(
+            sim.info().channels(),
+            softctl_core::chambers::Outputs::SPATIAL,
+        ),
+    ))
 }
 
 /// Identifies a runtime model from `data` with residual history `history` (`None`: chosen

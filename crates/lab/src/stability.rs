@@ -538,7 +538,7 @@ fn run_one(
     let mut c = Controller::new(
         config,
         model.map.clone(),
-        model.residual.feedback_map_paper(),
+        crate::model_io::paper_feedback_map(model)?,
         ff,
     )?;
     let dt = plant.dt();

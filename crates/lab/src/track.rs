@@ -714,7 +714,7 @@ pub fn track_with_trips(
         p_max: Some(plant.p_max().min(model.p_max)),
         ..ControllerConfig::default()
     };
-    let m_paper = model.residual.feedback_map_paper();
+    let m_paper = crate::model_io::paper_feedback_map(&model)?;
     let solver = match args.inversion {
         InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),
@@ -795,16 +795,17 @@ pub fn track_with_trips(
         Err(_) => {
             // the loop's state is unknown after a panic: vent at once, then the row that
             // says why the run ended, after the last one logged
-            let _ = plant.step(softctl_core::PressureCommand::ZERO);
+            let _ = plant.step(softctl_core::PressureCommand::zero(plant.info().channels()));
             let t = rows.last().map_or(plant.info().initial.t, |r| r.row.t + dt);
+            let zero = softctl_core::Pressures::zeros(plant.info().channels());
             if let Some(last) = rows.last().copied() {
                 let mut row = last;
                 row.row = LogRow {
                     t,
                     tip: None,
-                    p_ff: Vector3::zeros(),
-                    p_fb: Vector3::zeros(),
-                    command: Vector3::zeros(),
+                    p_ff: zero,
+                    p_fb: zero,
+                    command: zero,
                     saturated: false,
                     truth: None,
                     event: Some(TripReason::Panic),

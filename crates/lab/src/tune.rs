@@ -148,7 +148,7 @@ pub fn run_on(
             ..ControllerConfig::default()
         },
         model.map.clone(),
-        model.residual.feedback_map_paper(),
+        crate::model_io::paper_feedback_map(model)?,
         ff,
     )?;
     let refs = &task.references;

@@ -21,6 +21,7 @@ use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use softctl_core::chambers::{Channels, Pressures};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 use crate::dynamics::{Model, N_STATE, P, Q, State};
@@ -228,7 +229,7 @@ impl Simulator {
                 initial: Measurement {
                     t: 0.0,
                     tip: None,
-                    pressure: Vector3::zeros(),
+                    pressure: Pressures::zeros(Channels::THREE),
                 },
                 description: String::new(),
             },
@@ -449,7 +450,7 @@ impl Simulator {
         Measurement {
             t: self.time(),
             tip: self.delivered,
-            pressure: self.sensor_reading_kpa(),
+            pressure: Pressures::from_fixed(&self.sensor_reading_kpa()),
         }
     }
 }
@@ -476,7 +477,7 @@ impl Plant for Simulator {
     }
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        let p_ref = command.kpa().map(|p| p * 1e3);
+        let p_ref = command.kpa_array::<3>()?.map(|p| p * 1e3);
         for _ in 0..STEPS_PER_SAMPLE {
             self.step_inner(p_ref);
         }

@@ -171,7 +171,11 @@ fn measurements_follow_the_sampling_convention() {
     assert!(sim.info().initial.t.abs() < 1e-12);
     let mut missing = 0;
     for k in 1..=5000 {
-        let m = sim.step(PressureCommand::ZERO).unwrap();
+        let m = sim
+            .step(PressureCommand::zero(
+                softctl_core::chambers::Channels::THREE,
+            ))
+            .unwrap();
         assert!((m.t - 0.02 * k as f64).abs() < 1e-9);
         missing += usize::from(m.tip.is_none());
     }

@@ -41,8 +41,20 @@ fn calibrate(unit: u64, seed: u64) -> Calibration {
     let hi = eq
         .iter()
         .fold(Vector3::repeat(f64::NEG_INFINITY), |a, e| a.sup(&e.tip));
-    let rmse =
-        [1, 2, 3, 4].map(|d| static_rmse(&fit_static_map(&eq, d, 1e-4, 241.0).unwrap(), &eq).total);
+    let rmse = [1, 2, 3, 4].map(|d| {
+        static_rmse(
+            &fit_static_map(
+                &eq,
+                d,
+                1e-4,
+                241.0,
+                softctl_core::chambers::Outputs::SPATIAL,
+            )
+            .unwrap(),
+            &eq,
+        )
+        .total
+    });
     Calibration {
         n_eq: eq.len(),
         extent: hi - lo,

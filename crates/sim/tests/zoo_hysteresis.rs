@@ -35,7 +35,7 @@ fn slow_ramp_opens_a_loop_as_wide_as_the_knob_says() {
         let c = PressureCommand::saturate([s * p_max, 0.0, 0.0], p_max).unwrap();
         let m = plant.step(c).unwrap();
         let lateral = -(m.tip.unwrap().y - rest.y);
-        if i <= n { &mut up } else { &mut down }.push((m.pressure.x, lateral));
+        if i <= n { &mut up } else { &mut down }.push((m.pressure[0], lateral));
     }
     // the lateral position at the measured chamber pressure p_max/2 on each branch
     let at = |branch: &[(f64, f64)], rising: bool| {
@@ -64,7 +64,7 @@ fn slow_ramp_opens_a_loop_as_wide_as_the_knob_says() {
     // the modes lag a 2 kPa/s ramp by ≈ 2ζ/ω ≈ 0.05 s: ≈ 0.05 mm on each branch
     assert!((width - expected).abs() < 0.3, "{width} vs {expected}");
     // back at zero pressure the loop has closed: the tip returns to the rest pose
-    let settle = PressureCommand::ZERO;
+    let settle = PressureCommand::zero(softctl_core::chambers::Channels::THREE);
     for _ in 0..250 {
         plant.step(settle).unwrap();
     }

@@ -144,7 +144,11 @@ fn modal_rest_pose_measures_the_origin() {
     let mut sum = Vector3::zeros();
     let mut n = 0;
     for _ in 0..500 {
-        let m = plant.step(PressureCommand::ZERO).unwrap();
+        let m = plant
+            .step(PressureCommand::zero(
+                softctl_core::chambers::Channels::THREE,
+            ))
+            .unwrap();
         assert_eq!(plant.ground_truth(), Some(Vector3::zeros()));
         if let Some(tip) = m.tip {
             // every sample within 5 σ per axis

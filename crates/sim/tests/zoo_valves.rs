@@ -25,7 +25,7 @@ fn record(plant: &mut ZooPlant, p: [f64; 3], n: usize) -> Vec<(f64, f64)> {
     (0..n)
         .map(|_| {
             let m = plant.step(cmd(p)).unwrap();
-            (m.t, m.pressure.x)
+            (m.t, m.pressure[0])
         })
         .collect()
 }

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::chambers::{Channels, Pressures};
 use crate::model::LearnedModel;
 use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
@@ -51,12 +52,16 @@ pub const STATIC_ERROR_BANDWIDTHS: [f64; 5] = [0.06, 0.09, 0.13, 0.18, 0.25];
 
 impl StaticError {
     /// The smoother of `equilibria` (pressure kPa, tip mm) for `model`'s map; `None`
-    /// without 10 equilibria.
-    pub fn fit(model: &LearnedModel, equilibria: &[(Vector3<f64>, Vector3<f64>)]) -> Option<Self> {
-        if equilibria.len() < 10 {
+    /// without 10 equilibria, and for a model of other than three chambers (its grid is
+    /// over the cube of three pressures).
+    pub fn fit(model: &LearnedModel, equilibria: &[(Pressures, Vector3<f64>)]) -> Option<Self> {
+        if equilibria.len() < 10 || equilibria.iter().any(|e| e.0.len() != 3) {
             return None;
         }
-        let u: Vec<Vector3<f64>> = equilibria.iter().map(|e| e.0 / model.map.p_max).collect();
+        let u: Vec<Vector3<f64>> = equilibria
+            .iter()
+            .map(|e| e.0.fixed::<3>() / model.map.p_max)
+            .collect();
         let r: Vec<Vector3<f64>> = equilibria
             .iter()
             .map(|(p, tip)| tip - model.map.predict(p))
@@ -184,7 +189,7 @@ impl LearnedPlant {
                 initial: Measurement {
                     t: 0.0,
                     tip: Some(y),
-                    pressure: zero,
+                    pressure: Pressures::zeros(Channels::THREE),
                 },
                 description: "the learned model".into(),
             },
@@ -245,7 +250,8 @@ impl Plant for LearnedPlant {
     }
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        let p = command.as_vector();
+        let pressure = command.pressures();
+        let p = pressure.fixed::<3>();
         self.y = Self::advance(
             &self.model,
             self.static_error.as_ref(),
@@ -270,7 +276,7 @@ impl Plant for LearnedPlant {
         Ok(Measurement {
             t: self.t,
             tip: Some(tip),
-            pressure: p,
+            pressure,
         })
     }
 }

@@ -98,7 +98,7 @@ where
     for _ in 0..settle {
         let before = (controller.state(), plant.state());
         let out = controller.step(&r, &preview, tip.as_ref(), dt);
-        command = out.command.as_vector();
+        command = out.command.pressures().fixed::<3>();
         tip = plant.step(out.command)?.tip;
         let change = before
             .0
@@ -128,7 +128,7 @@ where
         plant.set_state(&x[nc..]);
         let y = Vector3::new(x[n - 3], x[n - 2], x[n - 1]);
         let out = controller.step(&r, &preview, Some(&y), dt);
-        let sent = pressure + gain * (out.command.as_vector() - pressure);
+        let sent = pressure + gain * (out.command.pressures().fixed::<3>() - pressure);
         // deviations stay small: within the bounds of a PressureCommand at an interior P*
         let sent = PressureCommand::saturate([sent.x, sent.y, sent.z], model.p_max)?;
         plant.step(sent)?;

@@ -55,7 +55,10 @@ pub fn augmented_matrix_paper(
     alpha: f64,
 ) -> DMatrix<f64> {
     let nz = model.n_z();
-    let m_pinv = regularized_pinv(&model.feedback_map_paper(), alpha);
+    let m_pinv = regularized_pinv(
+        &model.feedback_map_paper3().unwrap_or_else(Matrix3::zeros),
+        alpha,
+    );
     let kp = m_pinv * gains.k_p;
     let ki = m_pinv * gains.k_i;
     // B S_u⁻¹ (n_z × 3) and C S_z (3 × n_z)
@@ -364,7 +367,7 @@ pub fn draw_gains<R: Rng + ?Sized>(rng: &mut R, k_p: f64, k_i: f64, spread: f64)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{DVector, Vector3};
+    use nalgebra::DVector;
 
     fn model(nz_hist: usize) -> ResidualModel {
         let nz = 3 * (nz_hist + 1);
@@ -383,8 +386,8 @@ mod tests {
             mu_z: DVector::zeros(nz),
             mu_z_next: DVector::zeros(nz),
             s_z: DVector::from_element(nz, 2.0),
-            mu_u: Vector3::zeros(),
-            s_u: Vector3::repeat(4.0),
+            mu_u: DVector::zeros(3),
+            s_u: DVector::repeat(3, 4.0),
             lambda: 1e-4,
             n_snapshots: 0,
         }

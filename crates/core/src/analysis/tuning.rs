@@ -740,7 +740,10 @@ fn predicted_rmse(
             ..ControllerConfig::default()
         },
         model.map.clone(),
-        model.residual.feedback_map_paper(),
+        model
+            .residual
+            .feedback_map_paper3()
+            .unwrap_or_else(nalgebra::Matrix3::zeros),
         ff,
     ) else {
         return f64::INFINITY;

@@ -10,6 +10,7 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::chambers::{Channels, Pressures};
 use crate::control::feedback::{ALPHA, FeedbackMap, Gains, TaskSpacePi, regularized_pinv};
 use crate::identify::static_map::StaticMap;
 use crate::runtime::plant::PressureCommand;
@@ -141,6 +142,17 @@ pub enum ControllerError {
         /// The value.
         value: f64,
     },
+    /// A model of another chamber count or tip dimension than the controller's kernels
+    /// take in this version.
+    #[error(
+        "the model has {channels} chambers and {outputs} tip coordinates: the PI controller takes 3 and 3 in this version (identify and predict take any)"
+    )]
+    Dimensions {
+        /// n.
+        channels: usize,
+        /// m.
+        outputs: usize,
+    },
     /// A setting out of range.
     #[error("controller setting `{name}` = {value} is invalid: {reason}")]
     BadSetting {
@@ -177,9 +189,9 @@ pub fn check_gains(gains: &Gains) -> Result<(), ControllerError> {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlOutput {
     /// Feedforward pressure, kPa.
-    pub p_ff: Vector3<f64>,
+    pub p_ff: Pressures,
     /// Feedback pressure, kPa.
-    pub p_fb: Vector3<f64>,
+    pub p_fb: Pressures,
     /// The saturated command sent to the plant.
     pub command: PressureCommand,
     /// Whether any chamber was saturated.
@@ -200,7 +212,7 @@ pub struct ControlOutput {
 /// let config = ControllerConfig::default().with_gains(Gains::diagonal(1.0, 5.0));
 /// let mut pi = Controller::<RealTimeInverter>::from_model(&model, config)?;
 /// let out = pi.control(&model.rest, Some(&model.rest), model.dt);
-/// assert!(out.command.as_vector().iter().all(|p| (0.0..=model.p_max).contains(p)));
+/// assert!(out.command.pressures().fixed::<3>().iter().all(|p| (0.0..=model.p_max).contains(p)));
 /// # Ok(()) }
 /// ```
 #[derive(Debug, Clone)]
@@ -232,7 +244,13 @@ impl<S: FeedforwardSolver + Default> Controller<S> {
                 ..config
             },
             model.map.clone(),
-            model.residual.feedback_map_paper(),
+            model
+                .residual
+                .feedback_map_paper3()
+                .ok_or(ControllerError::Dimensions {
+                    channels: model.map.channels().get(),
+                    outputs: model.map.outputs(),
+                })?,
             S::default(),
         )
     }
@@ -395,17 +413,17 @@ impl<S: FeedforwardSolver> Controller<S> {
                         p_max,
                     )
                 })
-                .unwrap_or(PressureCommand::ZERO);
-        let saturated = command.as_vector() != unsaturated;
+                .unwrap_or(PressureCommand::zero(Channels::THREE));
+        let saturated = command.pressures().fixed::<3>() != unsaturated;
         if let (true, Some(e)) = (self.config.mode.has_fb(), &error)
             && e.iter().all(|v| v.is_finite())
         {
             self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
         }
-        self.last_command = command.as_vector();
+        self.last_command = command.pressures().fixed::<3>();
         ControlOutput {
-            p_ff,
-            p_fb,
+            p_ff: Pressures::from_fixed(&p_ff),
+            p_fb: Pressures::from_fixed(&p_fb),
             command,
             saturated,
         }
@@ -461,7 +479,7 @@ mod tests {
         );
         (
             StaticMap {
-                basis: Basis::new(1),
+                basis: Basis::new(crate::chambers::Channels::THREE, 1),
                 w,
                 p_max: 241.0,
             },
@@ -492,7 +510,7 @@ mod tests {
         let mut p = p0;
         for _ in 0..3000 {
             let out = c.control(&reference, Some(&p), 0.02);
-            p += 0.3 * (p0 + g * out.command.as_vector() - p);
+            p += 0.3 * (p0 + g * out.command.pressures().fixed::<3>() - p);
         }
         assert_relative_eq!(p, reference, epsilon = 1e-6);
         // one step of pure P action moves the tip by exactly K_P e (M = G, M⁺ = G⁻¹ for α = 0)
@@ -512,7 +530,11 @@ mod tests {
         let p_now = p0 + g * Vector3::repeat(100.0);
         let target = p_now + Vector3::new(2.0, -1.0, 1.5);
         let out = c2.control(&target, Some(&p_now), 0.02);
-        assert_relative_eq!(g * out.p_fb, 0.5 * (target - p_now), epsilon = 1e-6);
+        assert_relative_eq!(
+            g * out.p_fb.fixed::<3>(),
+            0.5 * (target - p_now),
+            epsilon = 1e-6
+        );
     }
 
     #[test]
@@ -531,10 +553,14 @@ mod tests {
         let e_before = c.integral();
         let out = c.control(&reference, None, 0.02);
         assert_eq!(c.integral(), e_before);
-        assert_relative_eq!(out.p_ff, Vector3::new(100.0, 80.0, 120.0), epsilon = 1e-9);
+        assert_relative_eq!(
+            out.p_ff.fixed::<3>(),
+            Vector3::new(100.0, 80.0, 120.0),
+            epsilon = 1e-9
+        );
         let m_pinv = regularized_pinv(&g, ALPHA);
         assert_relative_eq!(
-            out.p_fb,
+            out.p_fb.fixed::<3>(),
             m_pinv * (c.gains().k_i * e_before),
             epsilon = 1e-9
         );
@@ -668,7 +694,7 @@ mod tests {
         let a = c.control(&r, Some(&Vector3::zeros()), 0.02);
         let b = c.control(&r, None, 0.02);
         assert_eq!(a.command, b.command);
-        assert_eq!(a.p_fb, Vector3::zeros());
+        assert_eq!(a.p_fb.fixed::<3>(), Vector3::zeros());
     }
 }
 
@@ -683,7 +709,14 @@ mod properties {
     fn fixture_map() -> StaticMap {
         let text = include_str!("../../tests/fixtures/staircase_unit1_150s.csv");
         let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-        fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap()
+        fit_static_map(
+            &equilibria(&d.samples, d.dt),
+            2,
+            1e-4,
+            241.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap()
     }
 
     proptest! {
@@ -713,7 +746,7 @@ mod properties {
             for (r, m) in seq {
                 let out = c.control(&Vector3::from(r), m.map(Vector3::from).as_ref(), 0.02);
                 for v in out.command.kpa() {
-                    prop_assert!(v.is_finite() && (0.0..=241.0).contains(&v), "command {v}");
+                    prop_assert!(v.is_finite() && (0.0..=241.0).contains(v), "command {v}");
                 }
                 prop_assert!(c.integral().iter().all(|v| v.is_finite()));
             }

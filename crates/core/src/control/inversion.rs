@@ -597,7 +597,7 @@ fn projected_gradient(u: &Vector3<f64>, g: &Vector3<f64>) -> f64 {
 ///     -87.0, -50.0, 30.0,
 ///     87.0, -50.0, 30.0,
 /// ]);
-/// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+/// let map = StaticMap { basis: Basis::new(softctl_core::chambers::Channels::THREE, 1), w, p_max: 241.0 };
 /// let mut gn = RealTimeInverter::new(RealTimeSettings::default()).unwrap();
 /// let target = map.predict(&Vector3::new(100.0, 50.0, 20.0));
 /// let sol = gn.step(&map, &target).unwrap();
@@ -844,7 +844,7 @@ impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
 ///     -87.0, -50.0, 30.0,
 ///     87.0, -50.0, 30.0,
 /// ]);
-/// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+/// let map = StaticMap { basis: Basis::new(softctl_core::chambers::Channels::THREE, 1), w, p_max: 241.0 };
 /// let settings = OfflineSettings { regularization: Regularization::none(), ..Default::default() };
 /// let lm = OfflineInverter::new(settings).unwrap();
 /// let p = Vector3::new(100.0, 50.0, 20.0);
@@ -988,7 +988,7 @@ mod tests {
             ],
         );
         StaticMap {
-            basis: Basis::new(2),
+            basis: Basis::new(crate::chambers::Channels::THREE, 2),
             w,
             p_max: 241.0,
         }

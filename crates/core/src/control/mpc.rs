@@ -97,6 +97,7 @@ use clarabel::solver::{
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::chambers::{Channels, Pressures};
 use crate::control::controller::{ControlOutput, FeedforwardSolver, TrackingController};
 use crate::identify::residual::ResidualModel;
 use crate::identify::static_map::StaticMap;
@@ -243,7 +244,8 @@ impl ResidualRows {
             .map(|l| Matrix3::from_fn(|i, j| m.s_z[i] * m.a[(i, 3 * l + j)] / m.s_z[3 * l + j]))
             .collect();
         let h = Matrix3::from_fn(|i, j| m.s_z[i] * m.b[(i, j)] / m.s_u[j]);
-        let mut c = Vector3::new(m.mu_z_next[0], m.mu_z_next[1], m.mu_z_next[2]) - h * m.mu_u;
+        let mut c = Vector3::new(m.mu_z_next[0], m.mu_z_next[1], m.mu_z_next[2])
+            - h * Vector3::new(m.mu_u[0], m.mu_u[1], m.mu_u[2]);
         for col in 0..nz {
             let (l, j) = (col / 3, col % 3);
             for i in 0..3 {
@@ -271,7 +273,7 @@ impl ResidualRows {
 ///     -87.0, -50.0, 30.0,
 ///     87.0, -50.0, 30.0,
 /// ]);
-/// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+/// let map = StaticMap { basis: Basis::new(softctl_core::chambers::Channels::THREE, 1), w, p_max: 241.0 };
 /// let residual = ResidualModel {
 ///     history: 0,
 ///     a: DMatrix::identity(3, 3) * 0.7,
@@ -279,8 +281,8 @@ impl ResidualRows {
 ///     mu_z: DVector::zeros(3),
 ///     mu_z_next: DVector::zeros(3),
 ///     s_z: DVector::repeat(3, 1.0),
-///     mu_u: Vector3::zeros(),
-///     s_u: Vector3::repeat(1.0),
+///     mu_u: DVector::zeros(3),
+///     s_u: DVector::repeat(3, 1.0),
 ///     lambda: 0.0,
 ///     n_snapshots: 0,
 /// };
@@ -753,8 +755,8 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
             Vector3::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]))
         };
         let command = PressureCommand::saturate([cmd.x, cmd.y, cmd.z], p_max)
-            .unwrap_or(PressureCommand::ZERO);
-        let sent = command.as_vector();
+            .unwrap_or(PressureCommand::zero(Channels::THREE));
+        let sent = command.pressures().fixed::<3>();
         let saturated =
             solved.is_none() || (0..3).any(|i| sent[i] <= lo[i] + 1e-6 || sent[i] >= hi[i] - 1e-6);
         if let Some(y) = y {
@@ -768,8 +770,8 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
         }
         self.last_command = sent;
         ControlOutput {
-            p_ff,
-            p_fb: sent - p_ff,
+            p_ff: Pressures::from_fixed(&p_ff),
+            p_fb: Pressures::from_fixed(&(sent - p_ff)),
             command,
             saturated,
         }
@@ -823,9 +825,24 @@ mod tests {
     fn fixture() -> (StaticMap, ResidualModel) {
         let text = include_str!("../../tests/fixtures/staircase_unit1_150s.csv");
         let d = Dataset::parse_csv("fixture", text, 0.02).unwrap();
-        let map = fit_static_map(&equilibria(&d.samples, d.dt), 2, 1e-4, 241.0).unwrap();
+        let map = fit_static_map(
+            &equilibria(&d.samples, d.dt),
+            2,
+            1e-4,
+            241.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         let r = residuals(&d.samples, &map);
-        let model = fit_residual_model(&d.samples, &r, 0..d.samples.len(), 2, 1e-4).unwrap();
+        let model = fit_residual_model(
+            &d.samples,
+            &r,
+            0..d.samples.len(),
+            2,
+            1e-4,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         (map, model)
     }
 
@@ -1017,7 +1034,7 @@ mod tests {
         // no measurement yet: the clamped feedforward, nothing predicted
         let first = mpc.step(&target, &|_| target, None, 0.02);
         assert!(!mpc.stats.last_solved && mpc.prediction().is_none());
-        assert_eq!(first.p_fb, first.command.as_vector() - first.p_ff);
+        assert_eq!(first.p_fb, first.command.pressures() - first.p_ff);
         mpc.step(&target, &|_| target, Some(&rest), 0.02);
         mpc.step(
             &target,
@@ -1034,7 +1051,7 @@ mod tests {
         // the residual pushed into the history is the prediction's
         assert_relative_eq!(
             mpc.history[0],
-            predicted - map.predict(&out.command.as_vector()),
+            predicted - map.predict(&out.command.pressures().fixed::<3>()),
             epsilon = 1e-12
         );
     }

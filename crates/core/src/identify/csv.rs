@@ -157,14 +157,25 @@ pub(crate) fn split<'a>(
     header: &Header,
     out: &mut Vec<&'a str>,
 ) -> Result<(), CsvError> {
+    split_fields(file, line, row, header.fields, out)
+}
+
+/// Splits a row into `out` (trimmed fields), checking that there are `fields` of them.
+pub(crate) fn split_fields<'a>(
+    file: &str,
+    line: usize,
+    row: &'a str,
+    fields: usize,
+    out: &mut Vec<&'a str>,
+) -> Result<(), CsvError> {
     out.clear();
     out.extend(row.split(',').map(str::trim));
-    if out.len() != header.fields {
+    if out.len() != fields {
         return Err(CsvError::FieldCount {
             file: file.to_owned(),
             line,
             found: out.len(),
-            expected: header.fields,
+            expected: fields,
         });
     }
     Ok(())

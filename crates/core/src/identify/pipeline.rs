@@ -2,14 +2,16 @@
 //! → equilibria → static map W (eq. 1-5, Table I) → residuals → EDMDc A, B (eq. 7-11) →
 //! literal M → workspace half-ellipsoid (Fig. 2), with held-out prediction errors.
 
-use nalgebra::{Complex, Matrix3};
+use std::ops::Range;
+
+use nalgebra::{Complex, DMatrix};
 use serde::{Deserialize, Serialize};
 
 use crate::identify::dataset::Dataset;
 use crate::identify::dataset::Sample;
 use crate::identify::residual::{
-    MAX_HISTORY, PredictionErrors, ResidualError, ResidualModel, fit_residual_model,
-    fit_residual_model_on, multi_step_rmse, prediction_errors, residuals,
+    MAX_HISTORY, PredictionErrors, ResidualError, ResidualModel, fit_residual_model_on,
+    multi_step_rmse, residuals,
 };
 use crate::identify::static_map::{
     Equilibrium, Rmse, StaticMap, StaticMapError, cross_validated_rmse, equilibria, fit_static_map,
@@ -81,6 +83,25 @@ pub enum IdentifyError {
         #[source]
         source: Box<IdentifyError>,
     },
+    /// An episode too short for the residual history.
+    #[error(
+        "{file} lines {}-{}: episode `{episode}` has {samples} samples, fewer than the {} a residual history of {history} needs",
+        lines.0,
+        lines.1,
+        history + 2
+    )]
+    ShortEpisode {
+        /// The episode's label.
+        episode: String,
+        /// Its file.
+        file: String,
+        /// Its first and last lines.
+        lines: (usize, usize),
+        /// Its samples.
+        samples: usize,
+        /// The history t_r.
+        history: usize,
+    },
     /// A setting out of range.
     #[error("setting `{name}` = {value} is invalid: {reason}")]
     BadSetting {
@@ -121,8 +142,10 @@ pub struct Identification {
     pub eigenvalues: Vec<Complex<f64>>,
     /// ρ(A).
     pub rho_a: f64,
-    /// The literal M = C S_z B S_u⁻¹, mm/kPa.
-    pub m_paper: Matrix3<f64>,
+    /// The literal M = C S_z B S_u⁻¹, mm/kPa (m × n).
+    pub m_paper: DMatrix<f64>,
+    /// Where the static map's points came from.
+    pub static_source: StaticSource,
     /// Prediction errors on the held-out end of the record, of a model fitted on the rest.
     pub holdout: Option<PredictionErrors>,
     /// Rows in the hold-out.
@@ -131,6 +154,127 @@ pub struct Identification {
     pub history_selection: Option<HistorySelection>,
     /// RMS of the tip measurement noise, mm ([`measurement_noise`]).
     pub noise: Option<f64>,
+}
+
+/// Where the static map's equilibria came from (item 3 of the identification: a record
+/// without holds has none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StaticSource {
+    /// The holds of a staircase: each hold's settled tip (the paper's).
+    Holds,
+    /// A record without enough holds (ramps, random steps, chirps): every sample whose
+    /// command changed by at most [`QUASI_STATIC_RATE`] of P_max per second over the last
+    /// [`QUASI_STATIC_WINDOW`] s, an equilibrium of its own.
+    QuasiStatic,
+    /// Too few quasi-static samples either: every sample with a tip. The map then fits the
+    /// mean response along the record, lag included; the residual model carries the rest.
+    AllSamples,
+}
+
+impl StaticSource {
+    /// In words, for a report.
+    pub fn describe(self) -> &'static str {
+        match self {
+            StaticSource::Holds => "the holds' settled tips",
+            StaticSource::QuasiStatic => "the quasi-static samples (the record has too few holds)",
+            StaticSource::AllSamples => {
+                "every sample (the record has too few holds and too few quasi-static samples)"
+            }
+        }
+    }
+}
+
+/// Largest command rate of a quasi-static sample, as a fraction of P_max per second.
+pub const QUASI_STATIC_RATE: f64 = 0.05;
+
+/// The window over which a quasi-static sample's command must have been slow, s.
+pub const QUASI_STATIC_WINDOW: f64 = 0.5;
+
+/// The equilibria of a record, episode by episode, and where they came from: the holds
+/// when there are enough for a map of `degree` (one more than its basis, as
+/// [`fit_static_map`] needs), else the quasi-static samples (when there are four times
+/// the basis), else every sample.
+pub fn static_points(
+    data: &Dataset,
+    range: Range<usize>,
+    degree: usize,
+    p_max: f64,
+) -> (Vec<Equilibrium>, StaticSource) {
+    let parts = within_episodes(data, range);
+    let mut eq = Vec::new();
+    for r in &parts {
+        for mut e in equilibria(&data.samples[r.clone()], data.dt) {
+            e.first_row += r.start;
+            eq.push(e);
+        }
+    }
+    let q = crate::identify::static_map::Basis::size(data.layout.channels.get(), degree);
+    // a record that is mostly holds (a staircase) is fitted on its holds however few:
+    // its samples between holds are transients, not equilibria
+    let min_hold = (crate::identify::static_map::MIN_HOLD / data.dt).round() as usize;
+    let held: usize = parts
+        .iter()
+        .map(|r| {
+            let s = &data.samples[r.clone()];
+            let mut held = 0;
+            let mut start = 0;
+            for k in 1..=s.len() {
+                if k == s.len() || s[k].command != s[start].command {
+                    if k - start >= min_hold {
+                        held += k - start;
+                    }
+                    start = k;
+                }
+            }
+            held
+        })
+        .sum();
+    let total: usize = parts.iter().map(|r| r.len()).sum();
+    if eq.len() > q || 2 * held >= total {
+        return (eq, StaticSource::Holds);
+    }
+    let window = (QUASI_STATIC_WINDOW / data.dt).round().max(1.0) as usize;
+    let limit = QUASI_STATIC_RATE * p_max * QUASI_STATIC_WINDOW;
+    let point = |k: usize| {
+        let s = &data.samples[k];
+        s.tip.map(|tip| Equilibrium {
+            command: s.command,
+            tip,
+            first_row: k,
+            samples: 1,
+        })
+    };
+    let mut quasi = Vec::new();
+    for r in &parts {
+        for k in r.start + window..r.end {
+            let moved = (data.samples[k].command - data.samples[k - window].command).amax();
+            let steady = (k - window..k)
+                .all(|j| (data.samples[j + 1].command - data.samples[j].command).amax() <= limit);
+            if moved <= limit && steady {
+                quasi.extend(point(k));
+            }
+        }
+    }
+    if quasi.len() >= 4 * q + 1 {
+        return (quasi, StaticSource::QuasiStatic);
+    }
+    let all = parts
+        .iter()
+        .flat_map(|r| r.clone())
+        .filter_map(point)
+        .collect();
+    (all, StaticSource::AllSamples)
+}
+
+/// `range` cut at the episode boundaries of `data`: the stretches of it that lie within
+/// one episode each, so that no hold, snapshot pair or fold spans two recordings.
+pub fn within_episodes(data: &Dataset, range: Range<usize>) -> Vec<Range<usize>> {
+    data.episodes
+        .iter()
+        .map(|e| e.samples.start.max(range.start)..e.samples.end.min(range.end))
+        .filter(|r| r.start < r.end)
+        .collect()
 }
 
 /// RMS (Euclidean) of the tip measurement noise of a record, mm: from the second
@@ -185,14 +329,15 @@ pub struct HistorySelection {
 pub const HISTORY_SLACK: f64 = 0.0;
 
 /// Chooses the residual history t_r from the data (the paper's fixed t_r = 2 sees
-/// too little of a longer delay). The record is cut into `folds` contiguous blocks; for
-/// every candidate t_r in `0..=max`, the residual model (eq. 9-11) is fitted on all blocks
-/// but one and scored on the one left out by its `horizon`-step-ahead prediction of the tip
-/// as the controller's loop sees it ([`multi_step_rmse`]); the score is the RMS over the
-/// folds. The smallest t_r whose score is within [`HISTORY_SLACK`] of the best is chosen.
+/// too little of a longer delay). The record is cut into `folds` contiguous blocks (and
+/// every block at the record's episode boundaries); for every candidate t_r in `0..=max`,
+/// the residual model (eq. 9-11) is fitted on all blocks but one and scored on the one left
+/// out by its `horizon`-step-ahead prediction of the tip as the controller's loop sees it
+/// ([`multi_step_rmse`]); the score is the RMS over the folds. The smallest t_r whose score
+/// is within [`HISTORY_SLACK`] of the best is chosen.
 #[allow(clippy::too_many_arguments)]
 pub fn select_history(
-    samples: &[Sample],
+    data: &Dataset,
     r: &[Option<nalgebra::Vector3<f64>>],
     map: &StaticMap,
     max: usize,
@@ -200,10 +345,12 @@ pub fn select_history(
     folds: usize,
     lambda: f64,
 ) -> Result<HistorySelection, IdentifyError> {
+    let samples = &data.samples;
+    let outputs = data.layout.outputs;
     let n = samples.len();
     let folds = folds.clamp(2, 20);
-    let blocks: Vec<std::ops::Range<usize>> = (0..folds)
-        .map(|i| i * n / folds..(i + 1) * n / folds)
+    let blocks: Vec<Vec<Range<usize>>> = (0..folds)
+        .map(|i| within_episodes(data, i * n / folds..(i + 1) * n / folds))
         .collect();
     let stride = (horizon / 2).max(1);
     let mut candidates = Vec::new();
@@ -216,18 +363,21 @@ pub fn select_history(
                 .iter()
                 .enumerate()
                 .filter(|(j, _)| *j != i)
-                .map(|(_, b)| b.clone())
+                .flat_map(|(_, b)| b.iter().cloned())
                 .collect();
-            let score = match fit_residual_model_on(samples, r, &train, h, lambda) {
-                Ok(m) => multi_step_rmse(samples, r, map, &m, test.clone(), horizon, stride)
-                    .filter(|e| e.total.is_finite()),
+            let score = match fit_residual_model_on(samples, r, &train, h, lambda, outputs) {
+                Ok(m) => pooled(test.iter().filter_map(|t| {
+                    multi_step_rmse(samples, r, map, &m, t.clone(), horizon, stride)
+                        .map(|e| (e, t.len()))
+                }))
+                .filter(|e| e.is_finite()),
                 Err(e) => {
                     first_error.get_or_insert(e);
                     None
                 }
             };
             match score {
-                Some(e) => sum += e.total * e.total,
+                Some(e) => sum += e * e,
                 None => {
                     ok = false;
                     break;
@@ -272,6 +422,16 @@ pub fn select_history(
     })
 }
 
+/// The total RMSE over several stretches, each weighted by its length (`None` for none).
+fn pooled(parts: impl Iterator<Item = (Rmse, usize)>) -> Option<f64> {
+    let (mut se, mut w) = (0.0, 0usize);
+    for (e, len) in parts {
+        se += e.total * e.total * len as f64;
+        w += len;
+    }
+    (w > 0).then(|| (se / w as f64).sqrt())
+}
+
 fn check(
     name: &'static str,
     value: f64,
@@ -289,7 +449,8 @@ fn check(
     }
 }
 
-/// Identifies the model of the paper from a staircase record.
+/// Identifies the model of the paper from a record: n chambers and m tip coordinates as
+/// its [`Layout`](crate::identify::dataset::Layout) says, its episodes apart.
 pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, IdentifyError> {
     check(
         "degree",
@@ -317,18 +478,28 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
     }
     check("p_max", s.p_max, s.p_max > 0.0, "must be positive")?;
     let samples = &data.samples;
-    let eq = equilibria(samples, data.dt);
-    let map = fit_static_map(&eq, s.degree, s.lambda_static, s.p_max)?;
+    let outputs = data.layout.outputs;
+    let all = 0..samples.len();
+    let (eq, static_source) = static_points(data, all.clone(), s.degree, s.p_max);
+    let map = fit_static_map(&eq, s.degree, s.lambda_static, s.p_max, outputs)?;
     let mut table = Vec::new();
     for d in 1..=4 {
-        match fit_static_map(&eq, d, s.lambda_static, s.p_max) {
+        match fit_static_map(&eq, d, s.lambda_static, s.p_max, outputs) {
             Ok(m) => table.push(TableRow {
                 degree: d,
                 in_sample: static_rmse(&m, &eq),
-                cross_validated: cross_validated_rmse(&eq, d, s.lambda_static, s.p_max, s.folds)
-                    .ok(),
+                cross_validated: cross_validated_rmse(
+                    &eq,
+                    d,
+                    s.lambda_static,
+                    s.p_max,
+                    outputs,
+                    s.folds,
+                )
+                .ok(),
             }),
-            Err(StaticMapError::TooFewEquilibria { .. }) => {}
+            Err(StaticMapError::TooFewEquilibria { .. } | StaticMapError::BasisTooLarge { .. }) => {
+            }
             Err(e) => return Err(e.into()),
         }
     }
@@ -337,7 +508,7 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         Some(h) => (h, None),
         None => {
             let sel = select_history(
-                samples,
+                data,
                 &r,
                 &map,
                 auto_history_max(data.dt),
@@ -348,31 +519,42 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
             (sel.chosen, Some(sel))
         }
     };
-    let residual = fit_residual_model(samples, &r, 0..samples.len(), history, s.lambda_edmd)?;
-    let tips: Vec<_> = eq.iter().map(|e| e.tip).collect();
-    let workspace = fit_half_ellipsoid(&tips)?;
+    if let Some(e) = data.episodes.iter().find(|e| e.samples.len() < history + 2) {
+        return Err(IdentifyError::ShortEpisode {
+            episode: e.label.clone(),
+            file: e.file.clone(),
+            lines: e.lines,
+            samples: e.samples.len(),
+            history,
+        });
+    }
+    let parts = within_episodes(data, all.clone());
+    let residual = fit_residual_model_on(samples, &r, &parts, history, s.lambda_edmd, outputs)?;
+    let workspace = fit_workspace(&eq, outputs)?;
     // held-out prediction: refit everything on the head of the record, test on its tail
-    let split = ((samples.len() as f64) * (1.0 - s.holdout)).round() as usize;
+    let split = holdout_split(data, s.holdout);
     let (holdout, holdout_rows) = if s.holdout > 0.0 && split + 2 < samples.len() {
-        let head = &samples[..split];
         let in_head = |e: IdentifyError| IdentifyError::Holdout {
             rows: split,
             total: samples.len(),
             fraction: s.holdout,
             source: Box::new(e),
         };
-        let eq_head = equilibria(head, data.dt);
-        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max)
+        let (eq_head, _) = static_points(data, 0..split, s.degree, s.p_max);
+        let map_head = fit_static_map(&eq_head, s.degree, s.lambda_static, s.p_max, outputs)
             .map_err(|e| in_head(e.into()))?;
-        let r_head = residuals(head, &map_head);
-        let model_head = fit_residual_model(head, &r_head, 0..split, history, s.lambda_edmd)
-            .map_err(|e| in_head(e.into()))?;
+        let r_head = residuals(samples, &map_head);
+        let head = within_episodes(data, 0..split);
+        let model_head =
+            fit_residual_model_on(samples, &r_head, &head, history, s.lambda_edmd, outputs)
+                .map_err(|e| in_head(e.into()))?;
+        let tail = within_episodes(data, split..samples.len());
         (
-            Some(prediction_errors(
+            Some(crate::identify::residual::pooled_prediction_errors(
                 samples,
                 &map_head,
                 &model_head,
-                split..samples.len(),
+                &tail,
             )),
             samples.len() - split,
         )
@@ -383,6 +565,7 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
     Ok(Identification {
         rho_a: eigenvalues.iter().map(|l| l.norm()).fold(0.0, f64::max),
         m_paper: residual.feedback_map_paper(),
+        static_source,
         eigenvalues,
         map,
         residual,
@@ -393,6 +576,33 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         holdout_rows,
         history_selection,
         noise: measurement_noise(samples, data.dt),
+    })
+}
+
+/// The first held-out row: with several episodes, the last ⌈holdout · E⌉ of them (at
+/// least one, never all) are held out whole; a single recording keeps its tail.
+fn holdout_split(data: &Dataset, holdout: f64) -> usize {
+    let e = data.episodes.len();
+    if e >= 2 {
+        let held = ((holdout * e as f64).ceil() as usize).clamp(1, e - 1);
+        data.episodes[e - held].samples.start
+    } else {
+        ((data.samples.len() as f64) * (1.0 - holdout)).round() as usize
+    }
+}
+
+/// The workspace of the equilibria's tips: the half-ellipsoid of Fig. 2 for a tip in
+/// space, the covering ellipse in the plane for a planar one
+/// ([`fit_planar_workspace`](crate::reference::workspace::fit_planar_workspace)).
+fn fit_workspace(
+    eq: &[Equilibrium],
+    outputs: crate::chambers::Outputs,
+) -> Result<HalfEllipsoid, IdentifyError> {
+    let tips: Vec<_> = eq.iter().map(|e| e.tip).collect();
+    Ok(if outputs.get() == 2 {
+        crate::reference::workspace::fit_planar_workspace(&tips)?
+    } else {
+        fit_half_ellipsoid(&tips)?
     })
 }
 

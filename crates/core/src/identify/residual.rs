@@ -3,23 +3,27 @@
 //!
 //! | symbol | meaning | shape / unit |
 //! |---|---|---|
-//! | `r_k` | residual `p_k − Wᵀ Θ(P_cmd,k)`, eq. (7) | 3, mm |
+//! | `r_k` | residual `p_k − Wᵀ Θ(P_cmd,k)`, eq. (7) | m, mm |
 //! | `t_r` | residual history length | – |
-//! | `z_k` | delay state `[r_k; r_{k−1}; …; r_{k−t_r}]`, eq. (8) | n_z = 3(t_r + 1), mm |
-//! | `u_k` | input `P_cmd,k` | 3, kPa |
-//! | `μ_z, S_z`, `μ_u, S_u` | training mean and (sample) standard deviation, eq. (10) | n_z, 3 |
-//! | `A, B` | `z̃_{k+1} = A z̃_k + B ũ_k` in normalised coordinates, eq. (9) | n_z × n_z, n_z × 3 |
-//! | `G` | `[A B] = Z̃₂ Ωᵀ (Ω Ωᵀ + λI)⁻¹`, `Ω = [Z̃₁; Ũ]`, eq. (11) | n_z × (n_z + 3) |
-//! | `C` | `[I₃ 0]`: the current residual from the lifted state | 3 × n_z |
-//! | `M` | `C S_z B S_u⁻¹`, the literal "Δr = M ΔP" (docs/conventions.md, the `paper` M) | 3 × 3, mm/kPa |
+//! | `z_k` | delay state `[r_k; r_{k−1}; …; r_{k−t_r}]`, eq. (8) | n_z = m(t_r + 1), mm |
+//! | `u_k` | input `P_cmd,k` | n, kPa |
+//! | `μ_z, S_z`, `μ_u, S_u` | training mean and (sample) standard deviation, eq. (10) | n_z, n |
+//! | `A, B` | `z̃_{k+1} = A z̃_k + B ũ_k` in normalised coordinates, eq. (9) | n_z × n_z, n_z × n |
+//! | `G` | `[A B] = Z̃₂ Ωᵀ (Ω Ωᵀ + λI)⁻¹`, `Ω = [Z̃₁; Ũ]`, eq. (11) | n_z × (n_z + n) |
+//! | `C` | `[I_m 0]`: the current residual from the lifted state | m × n_z |
+//! | `M` | `C S_z B S_u⁻¹`, the literal "Δr = M ΔP" (docs/conventions.md, the `paper` M) | m × n, mm/kPa |
+//!
+//! n is the chamber count and m the tip's coordinate count (3 and 3 in the paper); a
+//! planar tip's residual is its x, y only.
 //!
 //! Gaps: a snapshot pair (z_k, z_{k+1}) is used only when the tip was measured at every
 //! sample from k − t_r to k + 1; nothing is interpolated across a dropout.
 
-use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
+use crate::chambers::Outputs;
 use crate::identify::dataset::Sample;
-use crate::identify::static_map::{Rmse, StaticMap};
+use crate::identify::static_map::{ChamberValues, Rmse, StaticMap};
 
 /// Why a residual model cannot be identified.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -72,7 +76,7 @@ pub struct ResidualModel {
     pub history: usize,
     /// A, n_z × n_z (normalised coordinates).
     pub a: DMatrix<f64>,
-    /// B, n_z × 3 (normalised coordinates).
+    /// B, n_z × n (normalised coordinates).
     pub b: DMatrix<f64>,
     /// μ_z, mean of the Z₁ snapshots, mm (the normalisation of eq. 10).
     pub mu_z: DVector<f64>,
@@ -83,10 +87,10 @@ pub struct ResidualModel {
     pub mu_z_next: DVector<f64>,
     /// Diagonal of S_z, mm.
     pub s_z: DVector<f64>,
-    /// μ_u, kPa.
-    pub mu_u: Vector3<f64>,
-    /// Diagonal of S_u, kPa.
-    pub s_u: Vector3<f64>,
+    /// μ_u, kPa (n).
+    pub mu_u: DVector<f64>,
+    /// Diagonal of S_u, kPa (n).
+    pub s_u: DVector<f64>,
     /// Ridge λ used.
     pub lambda: f64,
     /// Snapshot pairs used.
@@ -115,11 +119,13 @@ fn run_lengths(r: &[Option<Vector3<f64>>]) -> Vec<usize> {
     out
 }
 
-/// Writes z_k into `z` (length 3(t_r + 1)); the caller guarantees r_{k−t_r..=k} exist.
+/// Writes z_k into `z` (length m(t_r + 1), m = `z.len() / (history + 1)`); the caller
+/// guarantees r_{k−t_r..=k} exist.
 fn delay_state(r: &[Option<Vector3<f64>>], k: usize, history: usize, z: &mut [f64]) {
+    let m = z.len() / (history + 1);
     for j in 0..=history {
-        let v = r[k - j].expect("checked by run length");
-        z[3 * j..3 * j + 3].copy_from_slice(v.as_slice());
+        let v = r[k - j].unwrap_or_else(Vector3::zeros);
+        z[m * j..m * j + m].copy_from_slice(&v.as_slice()[..m]);
     }
 }
 
@@ -134,7 +140,8 @@ fn snapshot_indices(
     ((range.start + history)..end.saturating_sub(1)).filter(move |&k| runs[k + 1] >= history + 2)
 }
 
-/// Identifies A and B by EDMDc (eq. 9-11) from the rows `range` of a record.
+/// Identifies A and B by EDMDc (eq. 9-11) from the rows `range` of a record, for a tip of
+/// `outputs` coordinates.
 ///
 /// `residuals` are those of [`residuals`]; `u_k` is the command of row k. Inputs and lifted
 /// states are normalised by the mean and the sample standard deviation (n − 1) of the Z₁
@@ -147,19 +154,21 @@ pub fn fit_residual_model(
     range: std::ops::Range<usize>,
     history: usize,
     lambda: f64,
+    outputs: Outputs,
 ) -> Result<ResidualModel, ResidualError> {
-    fit_residual_model_on(samples, residuals, &[range], history, lambda)
+    fit_residual_model_on(samples, residuals, &[range], history, lambda, outputs)
 }
 
 /// [`fit_residual_model`] on several stretches of the record at once (the training folds
 /// of a cross-validation): snapshot pairs are taken within each range, never across the
-/// gap between two.
+/// gap between two (so each episode of a record is a range of its own).
 pub fn fit_residual_model_on(
     samples: &[Sample],
     residuals: &[Option<Vector3<f64>>],
     ranges: &[std::ops::Range<usize>],
     history: usize,
     lambda: f64,
+    outputs: Outputs,
 ) -> Result<ResidualModel, ResidualError> {
     if history > MAX_HISTORY {
         return Err(ResidualError::BadHistory(history));
@@ -167,8 +176,10 @@ pub fn fit_residual_model_on(
     if !(lambda.is_finite() && lambda >= 0.0) {
         return Err(ResidualError::BadLambda(lambda));
     }
-    let nz = 3 * (history + 1);
-    let n = nz + 3;
+    let m = outputs.get();
+    let nu = samples.first().map_or(3, |s| s.command.len());
+    let nz = m * (history + 1);
+    let n = nz + nu;
     let runs = run_lengths(residuals);
     let needed = 4 * n;
     // pass 1: means and standard deviations of the Z₁ and U snapshots (Welford)
@@ -210,7 +221,7 @@ pub fn fit_residual_model_on(
         let scale = if i < nz { mean[i].abs().max(1.0) } else { 1.0 };
         if std[i].is_nan() || std[i] <= 1e-9 * scale {
             let what = if i < nz {
-                format!("residual {} at lag {}", ["x", "y", "z"][i % 3], i / 3)
+                format!("residual {} at lag {}", ["x", "y", "z"][i % m], i / m)
             } else {
                 format!("input P{}_cmd", i - nz + 1)
             };
@@ -264,12 +275,12 @@ pub fn fit_residual_model_on(
     Ok(ResidualModel {
         history,
         a: g.columns(0, nz).into_owned(),
-        b: g.columns(nz, 3).into_owned(),
+        b: g.columns(nz, nu).into_owned(),
         mu_z: mean.rows(0, nz).into_owned(),
         mu_z_next: mean_next,
         s_z: std.rows(0, nz).into_owned(),
-        mu_u: Vector3::new(mean[nz], mean[nz + 1], mean[nz + 2]),
-        s_u: Vector3::new(std[nz], std[nz + 1], std[nz + 2]),
+        mu_u: mean.rows(nz, nu).into_owned(),
+        s_u: std.rows(nz, nu).into_owned(),
         lambda,
         n_snapshots: count,
     })
@@ -278,12 +289,31 @@ pub fn fit_residual_model_on(
 impl ResidualModel {
     /// Size n_z of the lifted state.
     pub fn n_z(&self) -> usize {
-        3 * (self.history + 1)
+        self.a.nrows()
     }
 
-    /// The literal feedback map of the paper, `M = C S_z B S_u⁻¹` (3 × 3, mm/kPa).
-    pub fn feedback_map_paper(&self) -> Matrix3<f64> {
-        Matrix3::from_fn(|i, j| self.s_z[i] * self.b[(i, j)] / self.s_u[j])
+    /// The tip's coordinate count m.
+    pub fn outputs(&self) -> usize {
+        self.a.nrows() / (self.history + 1)
+    }
+
+    /// The chamber count n.
+    pub fn channels(&self) -> usize {
+        self.b.ncols()
+    }
+
+    /// [`feedback_map_paper`](Self::feedback_map_paper) of a three-chamber, spatial-tip
+    /// model as a fixed 3 × 3 matrix (the control kernels'); `None` for other n, m.
+    pub fn feedback_map_paper3(&self) -> Option<nalgebra::Matrix3<f64>> {
+        (self.outputs() == 3 && self.channels() == 3)
+            .then(|| nalgebra::Matrix3::from_fn(|i, j| self.s_z[i] * self.b[(i, j)] / self.s_u[j]))
+    }
+
+    /// The literal feedback map of the paper, `M = C S_z B S_u⁻¹` (m × n, mm/kPa).
+    pub fn feedback_map_paper(&self) -> DMatrix<f64> {
+        DMatrix::from_fn(self.outputs(), self.channels(), |i, j| {
+            self.s_z[i] * self.b[(i, j)] / self.s_u[j]
+        })
     }
 
     /// Eigenvalues of A (bounded Schur iteration, [`crate::linalg::eigenvalues`]).
@@ -303,12 +333,19 @@ impl ResidualModel {
     /// One step of eq. (9) in physical units:
     /// `z_{k+1} = μ_z' + S_z (A S_z⁻¹ (z_k − μ_z) + B S_u⁻¹ (u_k − μ_u))`, with μ_z' the
     /// mean of the Z₂ snapshots ([`ResidualModel::mu_z_next`]).
-    pub fn step(&self, z: &DVector<f64>, u: &Vector3<f64>) -> DVector<f64> {
+    pub fn step(&self, z: &DVector<f64>, u: &impl ChamberValues) -> DVector<f64> {
         let zn = (z - &self.mu_z).component_div(&self.s_z);
-        let un = (u - self.mu_u).component_div(&self.s_u);
-        let next = &self.a * zn + &self.b * DVector::from_column_slice(un.as_slice());
+        let un = DVector::from_fn(self.channels(), |j, _| {
+            (u.values()[j] - self.mu_u[j]) / self.s_u[j]
+        });
+        let next = &self.a * zn + &self.b * un;
         next.component_mul(&self.s_z) + &self.mu_z_next
     }
+}
+
+/// The current residual `C z` (its first m entries) as a tip-frame vector (z = 0 when planar).
+fn current(z: &DVector<f64>, m: usize) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| if i < m { z[i] } else { 0.0 })
 }
 
 /// Prediction errors of the model on a stretch of record: the static map alone against the
@@ -333,40 +370,54 @@ pub fn prediction_errors(
     model: &ResidualModel,
     range: std::ops::Range<usize>,
 ) -> PredictionErrors {
+    pooled_prediction_errors(samples, map, model, &[range])
+}
+
+/// [`prediction_errors`] over several stretches (the episodes of a record), each predicted
+/// on its own from its own first measured delay state, the errors pooled.
+pub fn pooled_prediction_errors(
+    samples: &[Sample],
+    map: &StaticMap,
+    model: &ResidualModel,
+    ranges: &[std::ops::Range<usize>],
+) -> PredictionErrors {
     let r = residuals(samples, map);
     let runs = run_lengths(&r);
     let nz = model.n_z();
+    let m = model.outputs();
     let h = model.history;
     let (mut e_static, mut e_one, mut e_open) = (Vec::new(), Vec::new(), Vec::new());
     let mut z = DVector::zeros(nz);
-    let mut open: Option<DVector<f64>> = None;
-    let end = range.end.min(samples.len());
-    for k in range.start..end {
-        if let Some(p) = samples[k].tip {
-            e_static.push(p - map.predict(&samples[k].command));
-        }
-        if k + 1 >= end {
-            break;
-        }
-        let next_ff = map.predict(&samples[k + 1].command);
-        if k >= h && runs[k] > h {
-            delay_state(&r, k, h, z.as_mut_slice());
-            if open.is_none() {
-                open = Some(z.clone());
+    for range in ranges {
+        let mut open: Option<DVector<f64>> = None;
+        let end = range.end.min(samples.len());
+        for k in range.start..end {
+            if let Some(p) = samples[k].tip {
+                e_static.push(p - map.predict(&samples[k].command));
             }
-            if let Some(p) = samples[k + 1].tip {
-                let zp = model.step(&z, &samples[k].command);
-                e_one.push(p - (next_ff + Vector3::new(zp[0], zp[1], zp[2])));
+            if k + 1 >= end {
+                break;
             }
-        }
-        if let Some(zo) = open.as_mut() {
-            *zo = model.step(zo, &samples[k].command);
-            if let Some(p) = samples[k + 1].tip {
-                e_open.push(p - (next_ff + Vector3::new(zo[0], zo[1], zo[2])));
+            let next_ff = map.predict(&samples[k + 1].command);
+            if k >= range.start + h && runs[k] > h {
+                delay_state(&r, k, h, z.as_mut_slice());
+                if open.is_none() {
+                    open = Some(z.clone());
+                }
+                if let Some(p) = samples[k + 1].tip {
+                    let zp = model.step(&z, &samples[k].command);
+                    e_one.push(p - (next_ff + current(&zp, m)));
+                }
+            }
+            if let Some(zo) = open.as_mut() {
+                *zo = model.step(zo, &samples[k].command);
+                if let Some(p) = samples[k + 1].tip {
+                    e_open.push(p - (next_ff + current(zo, m)));
+                }
             }
         }
     }
-    let rmse = |v: &[Vector3<f64>]| Rmse::of(&DMatrix::from_fn(v.len(), 3, |i, j| v[i][j]));
+    let rmse = |v: &[Vector3<f64>]| Rmse::of(&DMatrix::from_fn(v.len(), m, |i, j| v[i][j]));
     PredictionErrors {
         static_only: rmse(&e_static),
         one_step: rmse(&e_one),
@@ -401,6 +452,7 @@ pub fn multi_step_rmse(
     let runs = run_lengths(residuals);
     let h = model.history;
     let nz = model.n_z();
+    let m = model.outputs();
     let end = range.end.min(samples.len());
     let (mut se, mut n) = (Vector3::<f64>::zeros(), 0usize);
     let mut z = DVector::zeros(nz);
@@ -418,27 +470,29 @@ pub fn multi_step_rmse(
                     zn[i] = (z[i] - model.mu_z[i]) * inv_sz[i];
                 }
                 next.gemv(1.0, &model.a, &zn, 0.0);
-                for j in 0..3 {
+                for j in 0..u.len() {
                     let un = (u[j] - model.mu_u[j]) / model.s_u[j];
                     next.axpy(un, &model.b.column(j), 1.0);
                 }
                 let f_now = map.predict(u);
                 let p_hat = f_now
-                    + Vector3::new(
-                        next[0] * model.s_z[0] + model.mu_z_next[0],
-                        next[1] * model.s_z[1] + model.mu_z_next[1],
-                        next[2] * model.s_z[2] + model.mu_z_next[2],
-                    );
+                    + Vector3::from_fn(|i, _| {
+                        if i < m {
+                            next[i] * model.s_z[i] + model.mu_z_next[i]
+                        } else {
+                            0.0
+                        }
+                    });
                 if let Some(p) = samples[k + 1].tip {
                     let e = p - p_hat;
                     se += e.component_mul(&e);
                     n += 1;
                 }
-                for i in (3..nz).rev() {
-                    z[i] = z[i - 3];
+                for i in (m..nz).rev() {
+                    z[i] = z[i - m];
                 }
                 let newest = p_hat - map.predict(&samples[k + 1].command);
-                z.rows_mut(0, 3).copy_from(&newest);
+                z.rows_mut(0, m).copy_from(&newest.rows(0, m));
             }
         }
         k0 += stride.max(1);
@@ -457,6 +511,7 @@ mod tests {
     use super::*;
     use crate::identify::static_map::Basis;
     use approx::assert_relative_eq;
+    use nalgebra::Matrix3;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -481,15 +536,15 @@ mod tests {
             let missing = drop_every.is_some_and(|d| k % d == 3);
             samples.push(Sample {
                 t: k as f64 * 0.02,
-                command: u,
-                pressure: u,
+                command: u.into(),
+                pressure: Some(u.into()),
                 tip: (!missing).then_some(r[0]),
             });
             let next = f1 * r[0] + f2 * r[1] + hm * u;
             r = [next, r[0]];
         }
         let map = StaticMap {
-            basis: Basis::new(1),
+            basis: Basis::new(crate::chambers::Channels::THREE, 1),
             w: DMatrix::zeros(4, 3),
             p_max: 241.0,
         };
@@ -515,14 +570,27 @@ mod tests {
     fn edmdc_recovers_a_known_system_from_noiseless_data() {
         let (samples, map, a, b) = linear_record(4000, None);
         let r = residuals(&samples, &map);
-        let m = fit_residual_model(&samples, &r, 0..samples.len(), 1, 0.0).unwrap();
+        let m = fit_residual_model(
+            &samples,
+            &r,
+            0..samples.len(),
+            1,
+            0.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         let (ap, bp) = physical(&m);
         assert_relative_eq!(ap, a, epsilon = 1e-10);
         assert_relative_eq!(bp, b, epsilon = 1e-10);
         // and the literal M is C of the physical B
         assert_relative_eq!(
-            m.feedback_map_paper(),
+            m.feedback_map_paper3().unwrap(),
             Matrix3::from_fn(|i, j| b[(i, j)]),
+            epsilon = 1e-10
+        );
+        assert_relative_eq!(
+            m.feedback_map_paper(),
+            DMatrix::from_fn(3, 3, |i, j| b[(i, j)]),
             epsilon = 1e-10
         );
     }
@@ -532,14 +600,29 @@ mod tests {
         // with every 11th tip missing the fit must still be exact: no pair spans a gap
         let (samples, map, a, b) = linear_record(4000, Some(11));
         let r = residuals(&samples, &map);
-        let m = fit_residual_model(&samples, &r, 0..samples.len(), 1, 0.0).unwrap();
+        let m = fit_residual_model(
+            &samples,
+            &r,
+            0..samples.len(),
+            1,
+            0.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         let (ap, bp) = physical(&m);
         assert_relative_eq!(ap, a, epsilon = 1e-10);
         assert_relative_eq!(bp, b, epsilon = 1e-10);
         // pairs need r_{k−1}, r_k, r_{k+1}: 3 of every 11 indices are lost
-        let full = fit_residual_model(&samples, &r, 0..samples.len(), 1, 0.0)
-            .unwrap()
-            .n_snapshots;
+        let full = fit_residual_model(
+            &samples,
+            &r,
+            0..samples.len(),
+            1,
+            0.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap()
+        .n_snapshots;
         assert!(
             full < 4000 * 8 / 11 + 5 && full > 4000 * 8 / 11 - 5,
             "{full}"
@@ -550,7 +633,15 @@ mod tests {
     fn exact_model_predicts_exactly_one_step_and_open_loop() {
         let (samples, map, _, _) = linear_record(3000, Some(13));
         let r = residuals(&samples, &map);
-        let m = fit_residual_model(&samples, &r, 0..2000, 1, 0.0).unwrap();
+        let m = fit_residual_model(
+            &samples,
+            &r,
+            0..2000,
+            1,
+            0.0,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap();
         let e = prediction_errors(&samples, &map, &m, 2000..3000);
         assert!(e.one_step.total < 1e-9 && e.open_loop.total < 1e-8, "{e:?}");
         assert!(e.static_only.total > 1.0);
@@ -561,15 +652,31 @@ mod tests {
     fn constant_input_is_refused() {
         let (mut samples, map, _, _) = linear_record(500, None);
         for s in &mut samples {
-            s.command.y = 100.0;
+            s.command[1] = 100.0;
         }
         let r = residuals(&samples, &map);
-        let e = fit_residual_model(&samples, &r, 0..samples.len(), 1, 1e-4).unwrap_err();
+        let e = fit_residual_model(
+            &samples,
+            &r,
+            0..samples.len(),
+            1,
+            1e-4,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap_err();
         assert!(
             matches!(&e, ResidualError::ConstantSignal { what, .. } if what == "input P2_cmd"),
             "{e}"
         );
-        let short = fit_residual_model(&samples[..20], &r[..20], 0..20, 1, 1e-4).unwrap_err();
+        let short = fit_residual_model(
+            &samples[..20],
+            &r[..20],
+            0..20,
+            1,
+            1e-4,
+            crate::chambers::Outputs::SPATIAL,
+        )
+        .unwrap_err();
         assert!(matches!(short, ResidualError::TooFewSnapshots { .. }));
     }
 }

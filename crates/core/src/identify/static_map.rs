@@ -13,45 +13,54 @@
 //! maximal run of rows with identical command; its equilibrium is the mean tip position
 //! over its final 0.5 s; holds shorter than 1 s are skipped.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector3};
 
+use crate::chambers::{Channels, MAX_CHANNELS, Outputs, Pressures};
 use crate::identify::dataset::Sample;
 
-/// A monomial basis of total degree ≤ `degree` in the three scaled pressures.
+/// A monomial basis of total degree ≤ `degree` in the n scaled pressures.
 ///
 /// Order (docs/conventions.md): graded by degree; within a degree, monomials with fewer distinct
-/// variables first, then lexicographic by descending exponents of (u1, u2, u3). For d = 2
-/// this is exactly the paper's eq. (2): `1, u1, u2, u3, u1², u2², u3², u1u2, u1u3, u2u3`.
+/// variables first, then lexicographic by descending exponents of (u1, …, un). For n = 3,
+/// d = 2 this is exactly the paper's eq. (2): `1, u1, u2, u3, u1², u2², u3², u1u2, u1u3, u2u3`.
 ///
 /// ```
+/// use softctl_core::chambers::Channels;
 /// use softctl_core::identify::static_map::Basis;
-/// let b = Basis::new(2);
+/// let b = Basis::new(Channels::THREE, 2);
 /// assert_eq!(b.len(), 10);
-/// assert_eq!(b.exponents()[4], [2, 0, 0]);
-/// assert_eq!(b.exponents()[7], [1, 1, 0]);
+/// assert_eq!(b.exponents()[4][..3], [2, 0, 0]);
+/// assert_eq!(b.exponents()[7][..3], [1, 1, 0]);
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct Basis {
     degree: usize,
-    exponents: Vec<[u8; 3]>,
+    channels: Channels,
+    exponents: Vec<[u8; MAX_CHANNELS]>,
 }
 
+/// The highest degree of a static map.
+pub const MAX_DEGREE: usize = 6;
+
 impl Basis {
-    /// The basis of total degree ≤ `degree`.
-    pub fn new(degree: usize) -> Self {
+    /// The basis of total degree ≤ `degree` (at most [`MAX_DEGREE`]) in `channels`
+    /// variables.
+    pub fn new(channels: Channels, degree: usize) -> Self {
+        let n = channels.get();
+        let degree = degree.min(MAX_DEGREE);
         let mut exponents = Vec::new();
         for d in 0..=degree {
-            let mut deg: Vec<[u8; 3]> = Vec::new();
-            for a in (0..=d).rev() {
-                for b in (0..=d - a).rev() {
-                    deg.push([a as u8, b as u8, (d - a - b) as u8]);
-                }
-            }
+            let mut deg: Vec<[u8; MAX_CHANNELS]> = Vec::new();
+            descending(n, d, 0, &mut [0; MAX_CHANNELS], &mut deg);
             // fewer distinct variables first; the stable sort keeps the lexicographic order
             deg.sort_by_key(|e| e.iter().filter(|&&x| x > 0).count());
             exponents.extend(deg);
         }
-        Self { degree, exponents }
+        Self {
+            degree,
+            channels,
+            exponents,
+        }
     }
 
     /// Total degree.
@@ -59,7 +68,12 @@ impl Basis {
         self.degree
     }
 
-    /// Number of basis functions q = C(d + 3, 3).
+    /// The number n of variables.
+    pub fn channels(&self) -> Channels {
+        self.channels
+    }
+
+    /// Number of basis functions q = C(d + n, n).
     pub fn len(&self) -> usize {
         self.exponents.len()
     }
@@ -69,69 +83,156 @@ impl Basis {
         self.exponents.is_empty()
     }
 
-    /// Exponents of each basis function, in order.
-    pub fn exponents(&self) -> &[[u8; 3]] {
+    /// Exponents of each basis function, in order (the first n entries of each are used).
+    pub fn exponents(&self) -> &[[u8; MAX_CHANNELS]] {
         &self.exponents
     }
 
-    /// Θ(u) for scaled pressures `u`, written into `out` (length q).
-    pub fn eval_into(&self, u: &Vector3<f64>, out: &mut [f64]) {
-        // powers u_v^0..=u_v^d once, then one product of three table entries per monomial
-        let mut pw = [[1.0f64; 7]; 3];
-        for (v, row) in pw.iter_mut().enumerate() {
-            for e in 1..=self.degree.min(6) {
-                row[e] = row[e - 1] * u[v];
-            }
+    /// The size C(d + n, n) of the basis of degree `degree` in `n` variables, without
+    /// building it.
+    pub fn size(n: usize, degree: usize) -> usize {
+        // C(d + n, n) by the exact product formula, in u128 (d ≤ 6)
+        let mut c: u128 = 1;
+        for i in 1..=degree as u128 {
+            c = c * (n as u128 + i) / i;
         }
-        for (o, e) in out.iter_mut().zip(&self.exponents) {
-            *o = pw[0][e[0] as usize] * pw[1][e[1] as usize] * pw[2][e[2] as usize];
-        }
+        usize::try_from(c).unwrap_or(usize::MAX)
     }
 
-    /// The analytic Jacobian ∂Θ/∂u (q × 3) at scaled pressures `u`, written into `out`
-    /// (q rows of 3).
-    pub fn jacobian_into(&self, u: &Vector3<f64>, out: &mut [[f64; 3]]) {
-        // the power table of eval_into; dpw[v][e] = e·u_v^(e−1) is the derivative of u_v^e
-        let mut pw = [[1.0f64; 7]; 3];
-        let mut dpw = [[0.0f64; 7]; 3];
-        for v in 0..3 {
-            for e in 1..=self.degree.min(6) {
-                pw[v][e] = pw[v][e - 1] * u[v];
-                dpw[v][e] = e as f64 * pw[v][e - 1];
-            }
-        }
-        for (row, e) in out.iter_mut().zip(&self.exponents) {
-            let (a, b, c) = (e[0] as usize, e[1] as usize, e[2] as usize);
-            *row = [
-                dpw[0][a] * pw[1][b] * pw[2][c],
-                pw[0][a] * dpw[1][b] * pw[2][c],
-                pw[0][a] * pw[1][b] * dpw[2][c],
-            ];
+    /// Θ(u) for scaled pressures `u` (n of them), written into `out` (length q).
+    pub fn eval_into(&self, u: &[f64], out: &mut [f64]) {
+        debug_assert_eq!(u.len(), self.channels.get());
+        let pw = powers(u, self.degree);
+        for (o, e) in out.iter_mut().zip(&self.exponents) {
+            *o = u
+                .iter()
+                .enumerate()
+                .map(|(v, _)| pw[v][e[v] as usize])
+                .product();
         }
     }
 
     /// Θ(u) for scaled pressures `u`.
-    pub fn eval(&self, u: &Vector3<f64>) -> DVector<f64> {
+    pub fn eval(&self, u: &[f64]) -> DVector<f64> {
         let mut v = DVector::zeros(self.len());
         self.eval_into(u, v.as_mut_slice());
         v
+    }
+
+    /// The analytic Jacobian ∂Θ/∂u (q × n) at scaled pressures `u`.
+    pub fn jacobian(&self, u: &[f64]) -> DMatrix<f64> {
+        let n = u.len();
+        let (pw, dpw) = powers_and_derivatives(u, self.degree);
+        let mut out = DMatrix::zeros(self.len(), n);
+        for (r, e) in self.exponents.iter().enumerate() {
+            for v in 0..n {
+                out[(r, v)] = (0..n)
+                    .map(|w| {
+                        if w == v {
+                            dpw[w][e[w] as usize]
+                        } else {
+                            pw[w][e[w] as usize]
+                        }
+                    })
+                    .product();
+            }
+        }
+        out
+    }
+}
+
+/// Every exponent vector of `n` variables, total `d`, from variable `v` on, in descending
+/// lexicographic order.
+fn descending(
+    n: usize,
+    d: usize,
+    v: usize,
+    current: &mut [u8; MAX_CHANNELS],
+    out: &mut Vec<[u8; MAX_CHANNELS]>,
+) {
+    if v + 1 == n {
+        current[v] = d as u8;
+        out.push(*current);
+        current[v] = 0;
+        return;
+    }
+    for a in (0..=d).rev() {
+        current[v] = a as u8;
+        descending(n, d - a, v + 1, current, out);
+    }
+    current[v] = 0;
+}
+
+/// `pw[v][e] = u_v^e` for e ≤ `degree`.
+fn powers(u: &[f64], degree: usize) -> [[f64; MAX_DEGREE + 1]; MAX_CHANNELS] {
+    let mut pw = [[1.0f64; MAX_DEGREE + 1]; MAX_CHANNELS];
+    for (row, &x) in pw.iter_mut().zip(u) {
+        for e in 1..=degree {
+            row[e] = row[e - 1] * x;
+        }
+    }
+    pw
+}
+
+/// [`powers`] and `dpw[v][e] = e u_v^(e−1)`, the derivative of `u_v^e`.
+#[allow(clippy::type_complexity)]
+fn powers_and_derivatives(
+    u: &[f64],
+    degree: usize,
+) -> (
+    [[f64; MAX_DEGREE + 1]; MAX_CHANNELS],
+    [[f64; MAX_DEGREE + 1]; MAX_CHANNELS],
+) {
+    let pw = powers(u, degree);
+    let mut dpw = [[0.0f64; MAX_DEGREE + 1]; MAX_CHANNELS];
+    for v in 0..u.len() {
+        for e in 1..=degree {
+            dpw[v][e] = e as f64 * pw[v][e - 1];
+        }
+    }
+    (pw, dpw)
+}
+
+/// A vector of chamber values the static map takes: [`Pressures`] (any n, dispatched) or a
+/// fixed-size `SVector<f64, N>` (the kernels' own).
+pub trait ChamberValues {
+    /// The n values.
+    fn values(&self) -> &[f64];
+}
+
+impl ChamberValues for Pressures {
+    fn values(&self) -> &[f64] {
+        self.as_slice()
+    }
+}
+
+impl<const N: usize> ChamberValues for SVector<f64, N> {
+    fn values(&self) -> &[f64] {
+        self.as_slice()
     }
 }
 
 /// Per-axis and total RMSE, mm (docs/conventions.md: total = √(x² + y² + z²) of the per-axis RMSEs).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rmse {
-    /// RMSE along X_A, Y_A, Z_A, mm.
+    /// RMSE along X_A, Y_A, Z_A, mm (0 along Z_A for a planar tip).
     pub axis: Vector3<f64>,
     /// √(x² + y² + z²), mm.
     pub total: f64,
 }
 
 impl Rmse {
-    /// RMSE of the rows of `residual` (m × 3).
+    /// RMSE of the rows of `residual` (k × m, m ≤ 3 columns: the tip coordinates).
     pub fn of(residual: &DMatrix<f64>) -> Self {
         let m = residual.nrows().max(1) as f64;
-        let axis = Vector3::from_fn(|j, _| (residual.column(j).norm_squared() / m).sqrt());
+        let cols = residual.ncols().min(3);
+        let axis = Vector3::from_fn(|j, _| {
+            if j < cols {
+                (residual.column(j).norm_squared() / m).sqrt()
+            } else {
+                0.0
+            }
+        });
         Self {
             axis,
             total: axis.norm(),
@@ -143,7 +244,7 @@ impl Rmse {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Equilibrium {
     /// The held command, kPa.
-    pub command: Vector3<f64>,
+    pub command: Pressures,
     /// Mean tip position over the hold's final 0.5 s, mm.
     pub tip: Vector3<f64>,
     /// Row index of the hold's first sample.
@@ -190,60 +291,110 @@ pub fn equilibria(samples: &[Sample], dt: f64) -> Vec<Equilibrium> {
     out
 }
 
-/// Size of the largest basis (degree 6).
-pub const MAX_BASIS: usize = 84;
+/// The largest basis a static map may have (q = C(d + n, n)): degree 6 in three
+/// chambers has 84, degree 4 in six 210, degree 3 in eight 165.
+pub const MAX_BASIS: usize = 210;
 
-/// A fitted static map `p = Wᵀ Θ(P / P_max)`.
+/// A fitted static map `p = Wᵀ Θ(P / P_max)`: n chamber pressures to m tip coordinates.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StaticMap {
-    /// The basis Θ.
+    /// The basis Θ (its n is the map's).
     pub basis: Basis,
-    /// Coefficients W, q × 3, mm.
+    /// Coefficients W, q × m, mm.
     pub w: DMatrix<f64>,
     /// Pressure scale P_max, kPa.
     pub p_max: f64,
 }
 
 impl StaticMap {
-    /// The predicted equilibrium tip position for pressures `p` (kPa), mm: eq. (1).
-    pub fn predict(&self, p: &Vector3<f64>) -> Vector3<f64> {
-        // no allocation: Θ of degree ≤ 6 has at most 84 entries
-        let mut theta = [0.0; MAX_BASIS];
-        let q = self.basis.len();
-        self.basis.eval_into(&(p / self.p_max), &mut theta[..q]);
+    /// The chamber count n.
+    pub fn channels(&self) -> Channels {
+        self.basis.channels
+    }
+
+    /// The number m of tip coordinates (the columns of W; 2 or 3).
+    pub fn outputs(&self) -> usize {
+        self.w.ncols().min(3)
+    }
+
+    /// The predicted equilibrium tip position for pressures `p` (kPa), mm: eq. (1). A
+    /// planar map (m = 2) predicts `z = 0`.
+    pub fn predict(&self, p: &impl ChamberValues) -> Vector3<f64> {
+        let p = p.values();
+        debug_assert_eq!(p.len(), self.basis.channels.get());
+        let mut u = [0.0; MAX_CHANNELS];
+        for (u, p) in u.iter_mut().zip(p) {
+            *u = p / self.p_max;
+        }
+        let pw = powers(&u[..p.len()], self.basis.degree);
+        let m = self.outputs();
         let mut y = Vector3::zeros();
-        for (j, t) in theta[..q].iter().enumerate() {
-            for a in 0..3 {
-                y[a] += self.w[(j, a)] * t;
+        for (r, e) in self.basis.exponents.iter().enumerate() {
+            let theta: f64 = (0..p.len()).map(|v| pw[v][e[v] as usize]).product();
+            for a in 0..m {
+                y[a] += self.w[(r, a)] * theta;
             }
         }
         y
     }
 
     /// The Jacobian ∂p/∂P of eq. (1) at pressures `p` (kPa), mm/kPa:
-    /// `Wᵀ ∂Θ/∂u / P_max`.
-    pub fn jacobian(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+    /// `Wᵀ ∂Θ/∂u / P_max` (3 × N; a planar map's third row is zero).
+    pub fn jacobian<const N: usize>(&self, p: &SVector<f64, N>) -> SMatrix<f64, 3, N> {
         self.predict_with_jacobian(p).1 / self.p_max
+    }
+
+    /// The Jacobian at any n (a `3 × n` matrix), for code that is not a kernel.
+    pub fn jacobian_dyn(&self, p: &Pressures) -> DMatrix<f64> {
+        crate::with_channels!(p.channels(), N => {
+            let j = self.jacobian::<N>(&p.fixed());
+            DMatrix::from_fn(3, N, |a, v| j[(a, v)])
+        })
     }
 
     /// The prediction and the Jacobian with respect to the *scaled* pressures u = P/P_max
     /// (mm per unit of u), in one pass and without allocating: the kernel of the
-    /// real-time inversion.
-    pub fn predict_with_jacobian(&self, p: &Vector3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
-        let q = self.basis.len();
+    /// real-time inversion. `N` must be the map's n.
+    pub fn predict_with_jacobian<const N: usize>(
+        &self,
+        p: &SVector<f64, N>,
+    ) -> (Vector3<f64>, SMatrix<f64, 3, N>) {
+        debug_assert_eq!(N, self.basis.channels.get());
         let u = p / self.p_max;
-        let mut theta = [0.0; MAX_BASIS];
-        let mut d = [[0.0; 3]; MAX_BASIS];
-        self.basis.eval_into(&u, &mut theta[..q]);
-        self.basis.jacobian_into(&u, &mut d[..q]);
+        let degree = self.basis.degree;
+        let mut pw = [[1.0f64; MAX_DEGREE + 1]; N];
+        let mut dpw = [[0.0f64; MAX_DEGREE + 1]; N];
+        for v in 0..N {
+            for e in 1..=degree {
+                pw[v][e] = pw[v][e - 1] * u[v];
+                dpw[v][e] = e as f64 * pw[v][e - 1];
+            }
+        }
+        let m = self.outputs();
         let mut y = Vector3::zeros();
-        let mut j = Matrix3::zeros();
-        for r in 0..q {
-            for out in 0..3 {
-                let w = self.w[(r, out)];
-                y[out] += w * theta[r];
-                for v in 0..3 {
-                    j[(out, v)] += w * d[r][v];
+        let mut j = SMatrix::<f64, 3, N>::zeros();
+        for (r, e) in self.basis.exponents.iter().enumerate() {
+            // θ and ∂θ/∂u_v by prefix and suffix products of the n factors
+            let mut f = [0.0; N];
+            for v in 0..N {
+                f[v] = pw[v][e[v] as usize];
+            }
+            let mut prefix = [1.0; N];
+            for v in 1..N {
+                prefix[v] = prefix[v - 1] * f[v - 1];
+            }
+            let mut suffix = 1.0;
+            let mut d = [0.0; N];
+            for v in (0..N).rev() {
+                d[v] = prefix[v] * suffix * dpw[v][e[v] as usize];
+                suffix *= f[v];
+            }
+            let theta = suffix;
+            for a in 0..m {
+                let w = self.w[(r, a)];
+                y[a] += w * theta;
+                for v in 0..N {
+                    j[(a, v)] += w * d[v];
                 }
             }
         }
@@ -283,6 +434,26 @@ pub enum StaticMapError {
     /// Degree outside 1-6.
     #[error("degree {0} is not supported (1 to 6)")]
     BadDegree(usize),
+    /// A basis larger than [`MAX_BASIS`].
+    #[error(
+        "a degree-{degree} map in {channels} chambers has {q} basis functions, more than the {MAX_BASIS} softctl fits: choose a lower degree"
+    )]
+    BasisTooLarge {
+        /// Degree asked for.
+        degree: usize,
+        /// Chamber count.
+        channels: usize,
+        /// Basis size.
+        q: usize,
+    },
+    /// Equilibria of different chamber counts.
+    #[error("equilibria of {found} chambers among ones of {expected}")]
+    MixedChannels {
+        /// The first equilibrium's count.
+        expected: usize,
+        /// Another's.
+        found: usize,
+    },
     /// Ridge parameter negative or not finite.
     #[error("ridge parameter {0} must be finite and ≥ 0")]
     BadLambda(f64),
@@ -291,18 +462,23 @@ pub enum StaticMapError {
 /// Relative singular-value threshold below which Φ is considered rank deficient.
 pub const RANK_TOLERANCE: f64 = 1e-10;
 
-fn design(eq: &[Equilibrium], basis: &Basis, p_max: f64) -> (DMatrix<f64>, DMatrix<f64>) {
-    let (m, q) = (eq.len(), basis.len());
-    let mut phi = DMatrix::zeros(m, q);
-    let mut y = DMatrix::zeros(m, 3);
+fn design(
+    eq: &[Equilibrium],
+    basis: &Basis,
+    p_max: f64,
+    outputs: Outputs,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let (k, q, m) = (eq.len(), basis.len(), outputs.get());
+    let mut phi = DMatrix::zeros(k, q);
+    let mut y = DMatrix::zeros(k, m);
     let mut row = vec![0.0; q];
     for (i, e) in eq.iter().enumerate() {
-        basis.eval_into(&(e.command / p_max), &mut row);
+        basis.eval_into((e.command / p_max).as_slice(), &mut row);
         for j in 0..q {
             phi[(i, j)] = row[j];
         }
-        for k in 0..3 {
-            y[(i, k)] = e.tip[k];
+        for a in 0..m {
+            y[(i, a)] = e.tip[a];
         }
     }
     (phi, y)
@@ -310,17 +486,18 @@ fn design(eq: &[Equilibrium], basis: &Basis, p_max: f64) -> (DMatrix<f64>, DMatr
 
 fn ridge_solve(phi: &DMatrix<f64>, y: &DMatrix<f64>, lambda: f64) -> DMatrix<f64> {
     let (m, q) = phi.shape();
+    let out = y.ncols();
     let mut a = DMatrix::zeros(m + q, q);
     a.view_mut((0, 0), (m, q)).copy_from(phi);
-    let mut b = DMatrix::zeros(m + q, 3);
-    b.view_mut((0, 0), (m, 3)).copy_from(y);
+    let mut b = DMatrix::zeros(m + q, out);
+    b.view_mut((0, 0), (m, out)).copy_from(y);
     for j in 0..q {
         a[(m + j, j)] = lambda.sqrt();
     }
     // full-column-rank by construction for λ > 0; for λ = 0 the rank check ran first
     a.svd(true, true)
         .solve(&b, 0.0)
-        .unwrap_or_else(|_| DMatrix::zeros(q, 3))
+        .unwrap_or_else(|_| DMatrix::zeros(q, out))
 }
 
 /// Fits eq. (5), `W = (ΦᵀΦ + λI)⁻¹ΦᵀY`, without forming the normal matrix: the ridge
@@ -330,19 +507,16 @@ fn ridge_solve(phi: &DMatrix<f64>, y: &DMatrix<f64>, lambda: f64) -> DMatrix<f64
 /// Refuses a fit with no more equilibria than basis functions, and one whose equilibria
 /// do not excite every basis function (numerical rank of Φ below q; relative tolerance
 /// [`RANK_TOLERANCE`]), since the ridge would then return a meaningless, λ-driven map.
+/// n is the equilibria's; the map has `outputs` tip coordinates.
 pub fn fit_static_map(
     eq: &[Equilibrium],
     degree: usize,
     lambda: f64,
     p_max: f64,
+    outputs: Outputs,
 ) -> Result<StaticMap, StaticMapError> {
-    if !(1..=6).contains(&degree) {
-        return Err(StaticMapError::BadDegree(degree));
-    }
-    if !(lambda.is_finite() && lambda >= 0.0) {
-        return Err(StaticMapError::BadLambda(lambda));
-    }
-    let basis = Basis::new(degree);
+    let channels = check_fit(eq, degree, lambda)?;
+    let basis = Basis::new(channels, degree);
     let q = basis.len();
     if eq.len() < q + 1 {
         return Err(StaticMapError::TooFewEquilibria {
@@ -352,7 +526,7 @@ pub fn fit_static_map(
             q,
         });
     }
-    let (phi, y) = design(eq, &basis, p_max);
+    let (phi, y) = design(eq, &basis, p_max, outputs);
     let sv = phi.singular_values();
     let rank = sv
         .iter()
@@ -369,6 +543,33 @@ pub fn fit_static_map(
     Ok(StaticMap { basis, w, p_max })
 }
 
+/// The chamber count of the equilibria, after checking the degree, the basis size, λ and
+/// that every equilibrium has the same n.
+fn check_fit(eq: &[Equilibrium], degree: usize, lambda: f64) -> Result<Channels, StaticMapError> {
+    if !(1..=MAX_DEGREE).contains(&degree) {
+        return Err(StaticMapError::BadDegree(degree));
+    }
+    if !(lambda.is_finite() && lambda >= 0.0) {
+        return Err(StaticMapError::BadLambda(lambda));
+    }
+    let channels = eq.first().map_or(Channels::THREE, |e| e.command.channels());
+    if let Some(e) = eq.iter().find(|e| e.command.channels() != channels) {
+        return Err(StaticMapError::MixedChannels {
+            expected: channels.get(),
+            found: e.command.channels().get(),
+        });
+    }
+    let q = Basis::size(channels.get(), degree);
+    if q > MAX_BASIS {
+        return Err(StaticMapError::BasisTooLarge {
+            degree,
+            channels: channels.get(),
+            q,
+        });
+    }
+    Ok(channels)
+}
+
 /// k-fold cross-validated RMSE of the static map: equilibrium i belongs to fold `i % k`
 /// (the staircase levels are independent draws, so interleaved folds are as good as random
 /// ones and need no seed); each fold is predicted by the map fitted on the others.
@@ -377,12 +578,14 @@ pub fn cross_validated_rmse(
     degree: usize,
     lambda: f64,
     p_max: f64,
+    outputs: Outputs,
     k: usize,
 ) -> Result<Rmse, StaticMapError> {
     let k = k.max(2);
+    let channels = check_fit(eq, degree, lambda)?;
     // every training set must itself be a valid fit
     let train_min = eq.len() - eq.len().div_ceil(k);
-    let q = Basis::new(degree).len();
+    let q = Basis::size(channels.get(), degree);
     if train_min < q + 1 {
         return Err(StaticMapError::TooFewEquilibria {
             found: train_min,
@@ -391,7 +594,8 @@ pub fn cross_validated_rmse(
             q,
         });
     }
-    let mut r = DMatrix::zeros(eq.len(), 3);
+    let m = outputs.get();
+    let mut r = DMatrix::zeros(eq.len(), m);
     for f in 0..k {
         let train: Vec<Equilibrium> = eq
             .iter()
@@ -399,10 +603,10 @@ pub fn cross_validated_rmse(
             .filter(|(i, _)| i % k != f)
             .map(|(_, e)| *e)
             .collect();
-        let map = fit_static_map(&train, degree, lambda, p_max)?;
+        let map = fit_static_map(&train, degree, lambda, p_max, outputs)?;
         for (i, e) in eq.iter().enumerate().filter(|(i, _)| i % k == f) {
             let d = e.tip - map.predict(&e.command);
-            for a in 0..3 {
+            for a in 0..m {
                 r[(i, a)] = d[a];
             }
         }
@@ -412,10 +616,11 @@ pub fn cross_validated_rmse(
 
 /// In-sample RMSE of a map over the equilibria it was fitted on (Table I).
 pub fn static_rmse(map: &StaticMap, eq: &[Equilibrium]) -> Rmse {
-    let mut r = DMatrix::zeros(eq.len(), 3);
+    let m = map.outputs();
+    let mut r = DMatrix::zeros(eq.len(), m);
     for (i, e) in eq.iter().enumerate() {
         let d = e.tip - map.predict(&e.command);
-        for k in 0..3 {
+        for k in 0..m {
             r[(i, k)] = d[k];
         }
     }
@@ -430,10 +635,10 @@ mod tests {
     #[test]
     fn basis_sizes_are_binomial() {
         for (d, q) in [(1, 4), (2, 10), (3, 20), (4, 35), (6, 84)] {
-            assert_eq!(Basis::new(d).len(), q);
+            assert_eq!(Basis::new(Channels::THREE, d).len(), q);
         }
-        let b = Basis::new(2);
-        let names: Vec<[u8; 3]> = b.exponents().to_vec();
+        let b = Basis::new(Channels::THREE, 2);
+        let names: Vec<[u8; 3]> = b.exponents().iter().map(|e| [e[0], e[1], e[2]]).collect();
         assert_eq!(
             names,
             vec![
@@ -456,9 +661,11 @@ mod tests {
         // an independent computation of eq. (5) by the explicit normal equations, well
         // conditioned here so both must agree
         let eq = synthetic(40);
-        let map = fit_static_map(&eq, 2, 1e-4, 241.0).unwrap();
-        let b = Basis::new(2);
-        let phi = DMatrix::from_fn(eq.len(), 10, |i, j| b.eval(&(eq[i].command / 241.0))[j]);
+        let map = fit_static_map(&eq, 2, 1e-4, 241.0, Outputs::SPATIAL).unwrap();
+        let b = Basis::new(Channels::THREE, 2);
+        let phi = DMatrix::from_fn(eq.len(), 10, |i, j| {
+            b.eval((eq[i].command / 241.0).as_slice())[j]
+        });
         let y = DMatrix::from_fn(eq.len(), 3, |i, k| eq[i].tip[k]);
         let normal = phi.tr_mul(&phi) + DMatrix::identity(10, 10) * 1e-4;
         let w = normal.try_inverse().unwrap() * phi.tr_mul(&y);
@@ -478,32 +685,31 @@ mod tests {
                     (i * 53 % 241) as f64,
                 );
                 Equilibrium {
-                    command: c,
+                    command: c.into(),
                     tip: f(c / 241.0),
                     first_row: 0,
                     samples: 25,
                 }
             })
             .collect();
-        let map = fit_static_map(&eq, 2, 1e-12, 241.0).unwrap();
+        let map = fit_static_map(&eq, 2, 1e-12, 241.0, Outputs::SPATIAL).unwrap();
         assert!(static_rmse(&map, &eq).total < 1e-8);
     }
 
     #[test]
     fn basis_jacobian_matches_finite_differences() {
-        let b = Basis::new(5);
+        let b = Basis::new(Channels::THREE, 5);
         let u = Vector3::new(0.3, 0.71, 0.52);
-        let mut jac = vec![[0.0; 3]; b.len()];
-        b.jacobian_into(&u, &mut jac);
+        let jac = b.jacobian(u.as_slice());
         for v in 0..3 {
             let h = 1e-6;
             let mut up = u;
             let mut dn = u;
             up[v] += h;
             dn[v] -= h;
-            let fd = (b.eval(&up) - b.eval(&dn)) / (2.0 * h);
+            let fd = (b.eval(up.as_slice()) - b.eval(dn.as_slice())) / (2.0 * h);
             for r in 0..b.len() {
-                assert_relative_eq!(jac[r][v], fd[r], epsilon = 1e-8);
+                assert_relative_eq!(jac[(r, v)], fd[r], epsilon = 1e-8);
             }
         }
     }
@@ -511,7 +717,7 @@ mod tests {
     #[test]
     fn map_jacobian_matches_finite_differences() {
         let eq = synthetic(80);
-        let map = fit_static_map(&eq, 3, 1e-4, 241.0).unwrap();
+        let map = fit_static_map(&eq, 3, 1e-4, 241.0, Outputs::SPATIAL).unwrap();
         let p = Vector3::new(60.0, 170.0, 120.0);
         let j = map.jacobian(&p);
         for v in 0..3 {
@@ -540,7 +746,7 @@ mod tests {
                     190.0 + 0.001 * c.x * c.x,
                 );
                 Equilibrium {
-                    command: c,
+                    command: c.into(),
                     tip,
                     first_row: 0,
                     samples: 25,
@@ -553,7 +759,7 @@ mod tests {
     fn refuses_too_few_and_rank_deficient_equilibria() {
         let eq = synthetic(10);
         assert_eq!(
-            fit_static_map(&eq, 2, 1e-4, 241.0).unwrap_err(),
+            fit_static_map(&eq, 2, 1e-4, 241.0, Outputs::SPATIAL).unwrap_err(),
             StaticMapError::TooFewEquilibria {
                 found: 10,
                 needed: 11,
@@ -565,16 +771,16 @@ mod tests {
         let flat: Vec<Equilibrium> = synthetic(40)
             .into_iter()
             .map(|mut e| {
-                e.command.z = 50.0;
+                e.command[2] = 50.0;
                 e
             })
             .collect();
         assert!(matches!(
-            fit_static_map(&flat, 2, 1e-4, 241.0),
+            fit_static_map(&flat, 2, 1e-4, 241.0, Outputs::SPATIAL),
             Err(StaticMapError::RankDeficient { needed: 10, .. })
         ));
         assert!(matches!(
-            fit_static_map(&eq, 7, 1e-4, 241.0),
+            fit_static_map(&eq, 7, 1e-4, 241.0, Outputs::SPATIAL),
             Err(StaticMapError::BadDegree(7))
         ));
     }
@@ -582,8 +788,11 @@ mod tests {
     #[test]
     fn cross_validation_is_worse_than_in_sample_and_flags_overfitting() {
         let eq = synthetic(60);
-        let ins = static_rmse(&fit_static_map(&eq, 2, 1e-4, 241.0).unwrap(), &eq);
-        let cv = cross_validated_rmse(&eq, 2, 1e-4, 241.0, 5).unwrap();
+        let ins = static_rmse(
+            &fit_static_map(&eq, 2, 1e-4, 241.0, Outputs::SPATIAL).unwrap(),
+            &eq,
+        );
+        let cv = cross_validated_rmse(&eq, 2, 1e-4, 241.0, Outputs::SPATIAL, 5).unwrap();
         assert!(cv.total >= ins.total);
         // an exact quadratic is predicted out of sample as well as in sample
         let f = |u: Vector3<f64>| {
@@ -592,12 +801,12 @@ mod tests {
         let exact: Vec<Equilibrium> = eq
             .iter()
             .map(|e| Equilibrium {
-                tip: f(e.command / 241.0),
+                tip: f(e.command.fixed::<3>() / 241.0),
                 ..*e
             })
             .collect();
         assert!(
-            cross_validated_rmse(&exact, 2, 1e-12, 241.0, 5)
+            cross_validated_rmse(&exact, 2, 1e-12, 241.0, Outputs::SPATIAL, 5)
                 .unwrap()
                 .total
                 < 1e-6
@@ -615,8 +824,8 @@ mod tests {
                 let tip = Vector3::new(k as f64, 0.0, cmd);
                 rows.push(Sample {
                     t,
-                    command: Vector3::repeat(cmd),
-                    pressure: Vector3::zeros(),
+                    command: Vector3::repeat(cmd).into(),
+                    pressure: None,
                     tip: Some(tip),
                 });
                 t += dt;
@@ -626,7 +835,7 @@ mod tests {
         assert_eq!(eq.len(), 2);
         // rows 125..150 of hold A: mean of k = 125..149 is 137
         assert_relative_eq!(eq[0].tip.x, 137.0, epsilon = 1e-12);
-        assert_eq!(eq[1].command, Vector3::repeat(30.0));
+        assert_eq!(eq[1].command, Vector3::repeat(30.0).into());
         assert_relative_eq!(eq[1].tip.x, 87.0, epsilon = 1e-12);
     }
 }

@@ -14,6 +14,7 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::chambers::{Channels, Outputs, Pressures};
 use crate::control::feedback::Gains;
 use crate::identify::residual::ResidualModel;
 use crate::identify::static_map::{Basis, Rmse, StaticMap};
@@ -26,7 +27,10 @@ pub const MODEL_FORMAT: &str = "softctl-model";
 /// The version this build writes. It reads this one and every earlier one
 /// ([`OLDEST_MODEL_VERSION`]): a version-1 file (no rest pose, no default controller) loads
 /// with the rest pose predicted by the static map at zero pressure and no stored gains.
-pub const MODEL_VERSION: u32 = 2;
+///
+/// Version 3 adds the chamber count `channels` and the tip's coordinate count `outputs`
+/// (absent: 3 and 3, as every earlier file was); the shapes of the sections follow them.
+pub const MODEL_VERSION: u32 = 3;
 /// The oldest version this build reads.
 pub const OLDEST_MODEL_VERSION: u32 = 1;
 
@@ -128,21 +132,21 @@ pub struct StaticMapSection {
     pub p_max: f64,
     /// Ridge λ used.
     pub lambda: f64,
-    /// Exponents of (P1, P2, P3)/P_max of each basis function, in order (q entries).
-    pub exponents: Vec<[u8; 3]>,
-    /// W, q rows of (x, y, z) coefficients, mm.
-    pub w: Vec<[f64; 3]>,
-    /// The equilibria W was fitted on, rows `[P1, P2, P3, x, y, z]` (kPa, mm) (version 2):
+    /// Exponents of (P1, …, Pn)/P_max of each basis function, in order (q entries of n).
+    pub exponents: Vec<Vec<u8>>,
+    /// W, q rows of m coefficients (x, y[, z]), mm.
+    pub w: Vec<Vec<f64>>,
+    /// The equilibria W was fitted on, rows `[P1, …, Pn, x, y[, z]]` (kPa, mm) (version 2):
     /// where the map's error was measured, which the default gains account for.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub equilibria: Vec<[f64; 6]>,
+    pub equilibria: Vec<Vec<f64>>,
 }
 
 /// The residual model (eq. 7-11), normalised coordinates.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ResidualSection {
-    /// History t_r; n_z = 3(t_r + 1).
+    /// History t_r; n_z = m(t_r + 1).
     pub history: usize,
     /// Ridge λ used.
     pub lambda: f64,
@@ -150,18 +154,18 @@ pub struct ResidualSection {
     pub n_snapshots: usize,
     /// A, n_z rows of n_z.
     pub a: Vec<Vec<f64>>,
-    /// B, n_z rows of 3.
-    pub b: Vec<[f64; 3]>,
+    /// B, n_z rows of n.
+    pub b: Vec<Vec<f64>>,
     /// μ_z, n_z, mm.
     pub mu_z: Vec<f64>,
     /// Mean of the Z₂ snapshots, n_z, mm.
     pub mu_z_next: Vec<f64>,
     /// Diagonal of S_z, n_z, mm.
     pub s_z: Vec<f64>,
-    /// μ_u, kPa.
-    pub mu_u: [f64; 3],
-    /// Diagonal of S_u, kPa.
-    pub s_u: [f64; 3],
+    /// μ_u, n, kPa.
+    pub mu_u: Vec<f64>,
+    /// Diagonal of S_u, n, kPa.
+    pub s_u: Vec<f64>,
 }
 
 /// How well the model fits (for the reader; the controller does not use it).
@@ -188,6 +192,9 @@ pub struct FitReport {
     /// record has too few settled samples).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub noise: Option<f64>,
+    /// What the static map was fitted on (version 3; absent: the holds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub static_source: Option<crate::identify::StaticSource>,
 }
 
 /// Prediction errors on the held-out tail of the record.
@@ -385,12 +392,18 @@ pub struct ModelFile {
     pub dt: f64,
     /// Pressure limit of the actuator, kPa.
     pub p_max: f64,
+    /// The chamber count n (version 3; absent: 3).
+    #[serde(default = "three")]
+    pub channels: usize,
+    /// The tip's coordinate count m, 2 or 3 (version 3; absent: 3).
+    #[serde(default = "three")]
+    pub outputs: usize,
     /// eq. (1)-(5).
     pub static_map: StaticMapSection,
     /// eq. (7)-(11).
     pub residual: ResidualSection,
-    /// The literal M = C S_z B S_u⁻¹, 3 rows of 3, mm/kPa.
-    pub feedback_map_paper: [[f64; 3]; 3],
+    /// The literal M = C S_z B S_u⁻¹, m rows of n, mm/kPa.
+    pub feedback_map_paper: Vec<Vec<f64>>,
     /// The reachable-workspace half-ellipsoid (Fig. 2), mm.
     pub workspace: WorkspaceSection,
     /// The actuator's rest pose at zero pressure as measured when the data were recorded,
@@ -407,6 +420,10 @@ pub struct ModelFile {
     pub report: FitReport,
     /// Training provenance.
     pub provenance: Provenance,
+}
+
+fn three() -> usize {
+    3
 }
 
 /// Checks the `format` and `version` fields before the rest is parsed, so a file of another
@@ -509,23 +526,34 @@ impl ModelFile {
         let res = &model.residual;
         let nz = res.n_z();
         let rest = model.rest;
+        let (n, m) = (map.channels().get(), map.outputs());
+        let rows = |a: &DMatrix<f64>| -> Vec<Vec<f64>> {
+            (0..a.nrows())
+                .map(|i| (0..a.ncols()).map(|j| a[(i, j)]).collect())
+                .collect()
+        };
         Self {
             format: MODEL_FORMAT.into(),
             version: MODEL_VERSION,
             dt: model.dt,
             p_max: model.p_max,
+            channels: n,
+            outputs: m,
             static_map: StaticMapSection {
                 degree: map.basis.degree(),
                 p_max: map.p_max,
                 lambda: model.provenance.settings.lambda_static,
-                exponents: map.basis.exponents().to_vec(),
-                w: (0..map.w.nrows())
-                    .map(|i| [map.w[(i, 0)], map.w[(i, 1)], map.w[(i, 2)]])
+                exponents: map
+                    .basis
+                    .exponents()
+                    .iter()
+                    .map(|e| e[..n].to_vec())
                     .collect(),
+                w: rows(&map.w),
                 equilibria: model
                     .equilibria
                     .iter()
-                    .map(|(p, x)| [p.x, p.y, p.z, x.x, x.y, x.z])
+                    .map(|(p, x)| p.iter().chain(&x.as_slice()[..m]).copied().collect())
                     .collect(),
             },
             residual: ResidualSection {
@@ -535,19 +563,14 @@ impl ModelFile {
                 a: (0..nz)
                     .map(|i| (0..nz).map(|j| res.a[(i, j)]).collect())
                     .collect(),
-                b: (0..nz)
-                    .map(|i| [res.b[(i, 0)], res.b[(i, 1)], res.b[(i, 2)]])
-                    .collect(),
+                b: rows(&res.b),
                 mu_z: res.mu_z.iter().copied().collect(),
                 mu_z_next: res.mu_z_next.iter().copied().collect(),
                 s_z: res.s_z.iter().copied().collect(),
-                mu_u: [res.mu_u.x, res.mu_u.y, res.mu_u.z],
-                s_u: [res.s_u.x, res.s_u.y, res.s_u.z],
+                mu_u: res.mu_u.iter().copied().collect(),
+                s_u: res.s_u.iter().copied().collect(),
             },
-            feedback_map_paper: {
-                let m = res.feedback_map_paper();
-                [0, 1, 2].map(|i| [0, 1, 2].map(|j| m[(i, j)]))
-            },
+            feedback_map_paper: rows(&res.feedback_map_paper()),
             workspace: WorkspaceSection {
                 center: model.workspace.center,
                 semi_axes: model.workspace.semi_axes,
@@ -674,14 +697,38 @@ impl ModelFile {
             });
         }
         positive("static_map.p_max", [&sm.p_max])?;
-        let basis = Basis::new(sm.degree);
+        let channels = Channels::new(self.channels).map_err(|_| ModelError::BadValue {
+            field: "channels",
+            value: self.channels as f64,
+            reason: "must be 1 to 8",
+        })?;
+        let outputs = Outputs::new(self.outputs).map_err(|_| ModelError::BadValue {
+            field: "outputs",
+            value: self.outputs as f64,
+            reason: "must be 2 or 3",
+        })?;
+        let (n, m) = (channels.get(), outputs.get());
+        let q = Basis::size(n, sm.degree);
+        if q > crate::identify::static_map::MAX_BASIS {
+            return Err(ModelError::BadValue {
+                field: "static_map.degree",
+                value: sm.degree as f64,
+                reason: "gives more basis functions than softctl fits for this chamber count",
+            });
+        }
+        let basis = Basis::new(channels, sm.degree);
         shape(
             "static_map.exponents",
             sm.exponents.len(),
             basis.len(),
             "basis functions",
         )?;
-        if sm.exponents.as_slice() != basis.exponents() {
+        if sm
+            .exponents
+            .iter()
+            .zip(basis.exponents())
+            .any(|(a, b)| a.as_slice() != &b[..n])
+        {
             return Err(ModelError::Shape {
                 field: "static_map.exponents",
                 found: "another basis order".into(),
@@ -689,7 +736,18 @@ impl ModelFile {
             });
         }
         shape("static_map.w", sm.w.len(), basis.len(), "rows")?;
+        for row in &sm.w {
+            shape(
+                "static_map.w",
+                row.len(),
+                m,
+                "columns (the tip coordinates)",
+            )?;
+        }
         finite("static_map.w", sm.w.iter().flatten())?;
+        for row in &sm.equilibria {
+            shape("static_map.equilibria", row.len(), n + m, "columns")?;
+        }
         finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
         let r = &self.residual;
         if r.history > crate::identify::residual::MAX_HISTORY {
@@ -699,14 +757,19 @@ impl ModelFile {
                 reason: "must be 0 to 24",
             });
         }
-        let nz = 3 * (r.history + 1);
+        let nz = m * (r.history + 1);
         shape("residual.a", r.a.len(), nz, "rows")?;
         for row in &r.a {
             shape("residual.a", row.len(), nz, "columns")?;
         }
         finite("residual.a", r.a.iter().flatten())?;
         shape("residual.b", r.b.len(), nz, "rows")?;
+        for row in &r.b {
+            shape("residual.b", row.len(), n, "columns")?;
+        }
         finite("residual.b", r.b.iter().flatten())?;
+        shape("residual.mu_u", r.mu_u.len(), n, "entries")?;
+        shape("residual.s_u", r.s_u.len(), n, "entries")?;
         shape("residual.mu_z", r.mu_z.len(), nz, "entries")?;
         shape("residual.mu_z_next", r.mu_z_next.len(), nz, "entries")?;
         shape("residual.s_z", r.s_z.len(), nz, "entries")?;
@@ -716,6 +779,15 @@ impl ModelFile {
         )?;
         positive("residual.s_z", r.s_z.iter())?;
         positive("residual.s_u", r.s_u.iter())?;
+        shape(
+            "feedback_map_paper",
+            self.feedback_map_paper.len(),
+            m,
+            "rows",
+        )?;
+        for row in &self.feedback_map_paper {
+            shape("feedback_map_paper", row.len(), n, "columns")?;
+        }
         finite(
             "feedback_map_paper",
             self.feedback_map_paper.iter().flatten(),
@@ -734,7 +806,7 @@ impl ModelFile {
                 .fold(f64::INFINITY, f64::min),
             reason: "centre must be finite and semi-axes positive",
         })?;
-        let w = DMatrix::from_fn(basis.len(), 3, |i, j| sm.w[i][j]);
+        let w = DMatrix::from_fn(basis.len(), m, |i, j| sm.w[i][j]);
         let map = StaticMap {
             basis,
             w,
@@ -748,7 +820,7 @@ impl ModelFile {
                 finite("rest", r.iter())?;
                 Vector3::from(r)
             }
-            None => map.predict(&Vector3::zeros()),
+            None => map.predict(&Pressures::zeros(channels)),
         };
         let controller = match &self.controller {
             Some(c) => {
@@ -769,12 +841,12 @@ impl ModelFile {
             residual: ResidualModel {
                 history: r.history,
                 a: DMatrix::from_fn(nz, nz, |i, j| r.a[i][j]),
-                b: DMatrix::from_fn(nz, 3, |i, j| r.b[i][j]),
+                b: DMatrix::from_fn(nz, n, |i, j| r.b[i][j]),
                 mu_z: DVector::from_vec(r.mu_z.clone()),
                 mu_z_next: DVector::from_vec(r.mu_z_next.clone()),
                 s_z: DVector::from_vec(r.s_z.clone()),
-                mu_u: Vector3::from(r.mu_u),
-                s_u: Vector3::from(r.s_u),
+                mu_u: DVector::from_vec(r.mu_u.clone()),
+                s_u: DVector::from_vec(r.s_u.clone()),
                 lambda: r.lambda,
                 n_snapshots: r.n_snapshots,
             },
@@ -790,8 +862,8 @@ impl ModelFile {
                 .iter()
                 .map(|e| {
                     (
-                        Vector3::new(e[0], e[1], e[2]),
-                        Vector3::new(e[3], e[4], e[5]),
+                        Pressures::from_fn(channels, |i| e[i]),
+                        Vector3::from_fn(|i, _| if i < m { e[n + i] } else { 0.0 }),
                     )
                 })
                 .collect(),
@@ -887,6 +959,7 @@ impl FitReport {
             }),
             history_selection: id.history_selection.as_ref().map(HistorySection::from),
             noise: id.noise,
+            static_source: Some(id.static_source),
         }
     }
 }
@@ -966,7 +1039,7 @@ mod tests {
             check_header(Some("softctl-model"), Some(7))
                 .unwrap_err()
                 .to_string(),
-            "model file version 7 is not supported (this softctl reads versions 1 to 2); re-run `softctl identify`"
+            "model file version 7 is not supported (this softctl reads versions 1 to 3); re-run `softctl identify`"
         );
         assert!(matches!(
             check_header(None, None),

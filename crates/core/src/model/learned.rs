@@ -95,7 +95,7 @@ pub struct LearnedModel {
     /// RMS of the tip measurement noise of the record, mm, if known (version 2).
     pub noise: Option<f64>,
     /// The equilibria of the record, (pressure kPa, tip mm) (version 2; empty for version 1).
-    pub equilibria: Vec<(Vector3<f64>, Vector3<f64>)>,
+    pub equilibria: Vec<(crate::chambers::Pressures, Vector3<f64>)>,
     /// How well the model fits (Table I, ρ(A), held-out errors); read by people, not by
     /// the controller.
     pub report: FitReport,

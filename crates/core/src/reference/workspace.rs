@@ -356,6 +356,58 @@ pub fn fit_half_ellipsoid(points: &[Vector3<f64>]) -> Result<HalfEllipsoid, Work
     quadric_fit(&select_boundary(points, &first)?, &first)
 }
 
+/// The workspace of a planar tip (m = 2, docs/conventions.md "Outputs"): the smallest
+/// axis-aligned ellipse in the X_A-Y_A plane, centred on the middle of the points' ranges
+/// with semi-axes in the ratio of those ranges, that contains every point. It is held as
+/// a [`HalfEllipsoid`] whose base disk is that ellipse (centre at z = 0, `c_z` the larger
+/// semi-axis): a reference in the plane is inside it exactly when it is inside the
+/// ellipse, and its projection stays in the plane (the ellipsoid is symmetric about it, so
+/// the closest point to a point of the plane lies in the plane).
+///
+/// Errors as [`fit_half_ellipsoid`]; a planar point set must have `z = 0` throughout.
+pub fn fit_planar_workspace(points: &[Vector3<f64>]) -> Result<HalfEllipsoid, WorkspaceError> {
+    if points.len() < MIN_FIT_POINTS {
+        return Err(WorkspaceError::TooFewPoints {
+            found: points.len(),
+            needed: MIN_FIT_POINTS,
+        });
+    }
+    if let Some(index) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(WorkspaceError::NotFinite { index });
+    }
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in points {
+        for i in 0..2 {
+            lo[i] = lo[i].min(p[i]);
+            hi[i] = hi[i].max(p[i]);
+        }
+    }
+    let range = [hi[0] - lo[0], hi[1] - lo[1]];
+    let scale = lo
+        .iter()
+        .chain(&hi)
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(range[0])
+        .max(range[1]);
+    if range.iter().any(|&r| r <= 1e-9 * scale) {
+        return Err(WorkspaceError::Degenerate {
+            reason: "the planar points have no extent along x or y (identical or collinear)",
+        });
+    }
+    let c = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+    let half = [0.5 * range[0], 0.5 * range[1]];
+    // the largest normalised radius over the points scales the range ellipse to cover them
+    let k = points
+        .iter()
+        .map(|p| ((p[0] - c[0]) / half[0]).powi(2) + ((p[1] - c[1]) / half[1]).powi(2))
+        .fold(0.0f64, f64::max)
+        .sqrt()
+        .max(1e-12);
+    let (a, b) = (half[0] * k, half[1] * k);
+    HalfEllipsoid::new(Vector3::new(c[0], c[1], 0.0), Vector3::new(a, b, a.max(b)))
+}
+
 /// Step 1 of the fit: the half-ellipsoid spanned by the ranges of the points.
 fn range_ellipsoid(points: &[Vector3<f64>]) -> Result<HalfEllipsoid, WorkspaceError> {
     let mut lo = Vector3::repeat(f64::INFINITY);

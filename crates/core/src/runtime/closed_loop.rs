@@ -20,6 +20,7 @@
 
 use nalgebra::Vector3;
 
+use crate::chambers::{Channels, Pressures};
 use crate::control::controller::{Controller, FeedforwardSolver, TrackingController};
 use crate::reference::chain::{FnSource, ReferenceChain, ReferenceSample};
 use crate::reference::workspace::HalfEllipsoid;
@@ -36,11 +37,11 @@ pub struct LogRow {
     /// Measured tip, mm, or `None` on a dropout.
     pub tip: Option<Vector3<f64>>,
     /// Feedforward pressure, kPa.
-    pub p_ff: Vector3<f64>,
+    pub p_ff: Pressures,
     /// Feedback pressure, kPa.
-    pub p_fb: Vector3<f64>,
+    pub p_fb: Pressures,
     /// Command sent, kPa.
-    pub command: Vector3<f64>,
+    pub command: Pressures,
     /// Whether the command was saturated.
     pub saturated: bool,
     /// The noise-free tip behind `tip`, mm, when the plant knows it (diagnostics).
@@ -49,7 +50,8 @@ pub struct LogRow {
     pub event: Option<TripReason>,
 }
 
-/// The log header (docs/conventions.md).
+/// The log header of the paper's actuator, n = 3 chambers (docs/conventions.md;
+/// [`log_header`] for any n).
 ///
 /// The columns `x_true,y_true,z_true` that follow the paper's are the noise-free tip when
 /// the plant knows it (the simulator), empty otherwise; `event` is empty except on the row
@@ -57,30 +59,42 @@ pub struct LogRow {
 /// `trip:divergence`, …; [`TripReason::code`]).
 pub const LOG_HEADER: &str = "t,x_ref,y_ref,z_ref,x,y,z,P1_ff,P2_ff,P3_ff,P1_fb,P2_fb,P3_fb,P1_cmd,P2_cmd,P3_cmd,x_true,y_true,z_true,event";
 
+/// The log header for `n` chambers: [`LOG_HEADER`] with `P1_ff..Pn_ff`,
+/// `P1_fb..Pn_fb` and `P1_cmd..Pn_cmd`.
+pub fn log_header(n: Channels) -> String {
+    let p = |suffix: &str| {
+        (1..=n.get())
+            .map(|i| format!("P{i}_{suffix}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    };
+    format!(
+        "t,x_ref,y_ref,z_ref,x,y,z,{},{},{},x_true,y_true,z_true,event",
+        p("ff"),
+        p("fb"),
+        p("cmd")
+    )
+}
+
 impl LogRow {
-    /// The row as one CSV line with its newline; a missing tip is three empty fields.
+    /// The row as one CSV line with its newline (the columns of [`log_header`] for the
+    /// row's chamber count); a missing tip is three empty fields.
     pub fn to_csv_line(&self) -> String {
+        use std::fmt::Write as _;
         let v = |x: &Vector3<f64>| format!("{:.4},{:.4},{:.4}", x[0], x[1], x[2]);
         let tip = self.tip.map_or(",,".to_string(), |p| v(&p));
         let truth = self.truth.map_or(",,".to_string(), |p| v(&p));
-        format!(
-            "{:.6},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{}\n",
-            self.t,
-            v(&self.reference),
-            tip,
-            self.p_ff[0],
-            self.p_ff[1],
-            self.p_ff[2],
-            self.p_fb[0],
-            self.p_fb[1],
-            self.p_fb[2],
-            self.command[0],
-            self.command[1],
-            self.command[2],
-            truth,
-            self.event
-                .map_or(String::new(), |e| format!("trip:{}", e.code()))
-        )
+        let mut s = format!("{:.6},{},{},", self.t, v(&self.reference), tip);
+        for p in [&self.p_ff, &self.p_fb, &self.command] {
+            for x in p.iter() {
+                let _ = write!(s, "{x:.3},");
+            }
+        }
+        let event = self
+            .event
+            .map_or(String::new(), |e| format!("trip:{}", e.code()));
+        let _ = writeln!(s, "{truth},{event}");
+        s
     }
 }
 
@@ -304,7 +318,7 @@ pub struct ClosedLoop<'a, C> {
     pub controller: C,
     /// The reference layers.
     pub chain: ReferenceChain<'a>,
-    /// While true, every period sends [`PressureCommand::ZERO`] (all chambers vented)
+    /// While true, every period sends [`PressureCommand::zero`] (all chambers vented)
     /// instead of the controller's command, the controller is held reset and nothing is
     /// scored. Set after a trip.
     pub venting: bool,
@@ -352,7 +366,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// impl Plant for Lag {
     ///     fn info(&self) -> &PlantInfo { &self.0 }
     ///     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
-    ///         let p = c.as_vector();
+    ///         let p = c.pressures().fixed::<3>();
     ///         self.1 += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.1);
     ///         Ok(Measurement { t: 0.0, tip: Some(self.1), pressure: p })
     ///     }
@@ -361,7 +375,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// let info = PlantInfo { dt: 0.02, p_max: 241.0, initial: rest, description: "lag".into() };
     /// let mut plant = Lag(info, Vector3::new(0.0, 0.0, 200.0));
     /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);
-    /// let map = StaticMap { basis: Basis::new(1), w, p_max: 241.0 };
+    /// let map = StaticMap { basis: Basis::new(softctl_core::chambers::Channels::THREE, 1), w, p_max: 241.0 };
     /// let config = ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0));
     /// let controller = Controller::new(config, map, Matrix3::zeros(), RealTimeInverter::default()).unwrap();
     /// let marker = SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0)));
@@ -459,10 +473,11 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         let r = reference.projected;
         let (p_ff, p_fb, command, saturated) = if self.venting {
             self.controller.reset();
+            let n = m.pressure.channels();
             (
-                Vector3::zeros(),
-                Vector3::zeros(),
-                PressureCommand::ZERO,
+                Pressures::zeros(n),
+                Pressures::zeros(n),
+                PressureCommand::zero(n),
                 false,
             )
         } else {
@@ -486,7 +501,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
             tip: m.tip,
             p_ff,
             p_fb,
-            command: command.as_vector(),
+            command: command.pressures(),
             saturated,
             truth: self.truth,
             event: None,
@@ -499,7 +514,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         if let Some(reason) = tripped {
             // the command of this row is not sent: the vent is
             row.event = Some(reason);
-            row.command = Vector3::zeros();
+            row.command = Pressures::zeros(command.channels());
         }
         if !self.venting {
             self.scoring.add(&row, self.dt, t >= self.score_from - 1e-9);
@@ -508,7 +523,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         sink(&done).map_err(RunError::Log)?;
         self.k += 1;
         let sent = if tripped.is_some() {
-            PressureCommand::ZERO
+            PressureCommand::zero(command.channels())
         } else {
             command
         };
@@ -526,7 +541,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
                     let trip_row = LoopRow {
                         row: LogRow {
                             event: Some(reason),
-                            ..Self::vent_row(at, r)
+                            ..self.vent_row(at, r)
                         },
                         reference,
                     };
@@ -550,7 +565,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
                     let _ = sink(&LoopRow {
                         row: LogRow {
                             event: Some(TripReason::PlantFailure),
-                            ..Self::vent_row(at, r)
+                            ..self.vent_row(at, r)
                         },
                         reference,
                     });
@@ -566,14 +581,15 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     }
 
     /// A row of the vent at `t` with reference `r`: no tip, zero pressures, no event.
-    fn vent_row(t: f64, r: Vector3<f64>) -> LogRow {
+    fn vent_row(&self, t: f64, r: Vector3<f64>) -> LogRow {
+        let zero = Pressures::zeros(self.measurement.pressure.channels());
         LogRow {
             t,
             reference: r,
             tip: None,
-            p_ff: Vector3::zeros(),
-            p_fb: Vector3::zeros(),
-            command: Vector3::zeros(),
+            p_ff: zero,
+            p_fb: zero,
+            command: zero,
             saturated: false,
             truth: None,
             event: None,
@@ -581,7 +597,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     }
 
     /// Ends the run now for `reason`, seen outside the loop (a signal, the live view's
-    /// output failing): the plant is sent the vent ([`PressureCommand::ZERO`]) first, then
+    /// output failing): the plant is sent the vent ([`PressureCommand::zero`]) first, then
     /// `sink` gets one last row at the loop's clock holding the reason and the vent. The
     /// loop is left venting with the trip set, as after any trip. A plant that fails on the
     /// vent does not change the outcome (the vent was tried; `reason` is why the run
@@ -600,7 +616,8 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         let reference = self
             .chain
             .reference(self.time(), self.measurement.tip.as_ref());
-        if let Ok(next) = plant.step(PressureCommand::ZERO) {
+        let n = self.measurement.pressure.channels();
+        if let Ok(next) = plant.step(PressureCommand::zero(n)) {
             self.measurement = next;
         }
         let trip = Trip { t, reason };
@@ -609,7 +626,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         sink(&LoopRow {
             row: LogRow {
                 event: Some(reason),
-                ..Self::vent_row(t, reference.projected)
+                ..self.vent_row(t, reference.projected)
             },
             reference,
         })
@@ -643,11 +660,12 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
         Ok(self.summary())
     }
 
-    /// Vents the actuator: one period of [`PressureCommand::ZERO`], outside the log and the
+    /// Vents the actuator: one period of [`PressureCommand::zero`], outside the log and the
     /// scores (a clean stop).
     pub fn vent<P: Plant + ?Sized>(&mut self, plant: &mut P) -> Result<Measurement, PlantError> {
         self.controller.reset();
-        self.measurement = plant.step(PressureCommand::ZERO)?;
+        let n = self.measurement.pressure.channels();
+        self.measurement = plant.step(PressureCommand::zero(n))?;
         self.truth = plant.ground_truth();
         Ok(self.measurement)
     }
@@ -794,16 +812,16 @@ mod tests {
             &self.info
         }
         fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
-            self.sent.push(c.kpa());
+            self.sent.push(c.kpa_array::<3>()?);
             if self.sent.len() >= self.fail_at {
                 return Err(PlantError::disconnected("the test plant fell over"));
             }
-            let p = c.as_vector();
+            let p = c.pressures().fixed::<3>();
             self.tip += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.tip);
             Ok(Measurement {
                 t: self.sent.len() as f64 * 0.02,
                 tip: Some(self.tip),
-                pressure: p,
+                pressure: p.into(),
             })
         }
     }
@@ -812,7 +830,7 @@ mod tests {
         let rest = Measurement {
             t: 0.0,
             tip: Some(Vector3::new(0.0, 0.0, 200.0)),
-            pressure: Vector3::zeros(),
+            pressure: Pressures::zeros(Channels::THREE),
         };
         let info = PlantInfo {
             dt: 0.02,
@@ -834,7 +852,7 @@ mod tests {
             ],
         );
         let map = StaticMap {
-            basis: Basis::new(1),
+            basis: Basis::new(crate::chambers::Channels::THREE, 1),
             w,
             p_max: 241.0,
         };
@@ -876,7 +894,7 @@ mod tests {
         assert_eq!(rows.len(), 31, "30 rows before the failure and its own");
         let last = rows.last().unwrap();
         assert_eq!(last.event, Some(TripReason::PlantFailure));
-        assert_eq!(last.command, Vector3::zeros());
+        assert_eq!(last.command, Pressures::zeros(Channels::THREE));
         assert!(
             last.to_csv_line()
                 .trim_end()

@@ -8,21 +8,26 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-/// A pressure command for the three chambers, kPa gauge, finite and within `[0, p_max]`.
+use crate::chambers::{Channels, ChannelsError, Pressures};
+
+/// A pressure command for the n chambers, kPa gauge, finite and within `[0, p_max]`.
 ///
 /// The only ways to build one check or enforce the bounds, so a command that leaves the
 /// library is always valid (docs/conventions.md, "Pressures and limits").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PressureCommand(Vector3<f64>);
+pub struct PressureCommand(Pressures);
 
 impl PressureCommand {
-    /// All chambers vented (0 kPa).
-    pub const ZERO: Self = Self(Vector3::new(0.0, 0.0, 0.0));
+    /// All `n` chambers vented (0 kPa).
+    pub fn zero(n: Channels) -> Self {
+        Self(Pressures::zeros(n))
+    }
 
-    /// Saturates `p` (kPa) to `[0, p_max]`.
+    /// Saturates `p` (kPa, one value per chamber) to `[0, p_max]`.
     ///
     /// Returns [`PlantError::NonFiniteCommand`] if any entry is NaN or infinite: a NaN is a
-    /// bug upstream, and sending 0 or `p_max` in its place would hide it.
+    /// bug upstream, and sending 0 or `p_max` in its place would hide it; and
+    /// [`PlantError::Channels`] for no or more than eight values.
     ///
     /// ```
     /// use softctl_core::PressureCommand;
@@ -30,22 +35,25 @@ impl PressureCommand {
     /// assert_eq!(c.kpa(), [0.0, 120.0, 241.0]);
     /// assert!(PressureCommand::saturate([f64::NAN, 0.0, 0.0], 241.0).is_err());
     /// ```
-    pub fn saturate(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+    pub fn saturate(p: impl AsRef<[f64]>, p_max: f64) -> Result<Self, PlantError> {
+        let p = p.as_ref();
         if let Some(i) = p.iter().position(|v| !v.is_finite()) {
             return Err(PlantError::NonFiniteCommand {
                 channel: i + 1,
                 value: p[i],
             });
         }
-        Ok(Self(Vector3::from(p.map(|v| v.clamp(0.0, p_max)))))
+        let v = Pressures::from_slice(p)?;
+        Ok(Self(v.map(|v| v.clamp(0.0, p_max))))
     }
 
     /// Accepts `p` (kPa) only if it is finite and within `[0, p_max]`.
-    pub fn checked(p: [f64; 3], p_max: f64) -> Result<Self, PlantError> {
+    pub fn checked(p: impl AsRef<[f64]>, p_max: f64) -> Result<Self, PlantError> {
+        let p = p.as_ref();
         let c = Self::saturate(p, p_max)?;
         // exact comparison on purpose: any change by the clamp means out of range
         #[allow(clippy::float_cmp)]
-        if let Some(i) = (0..3).find(|&i| c.0[i] != p[i]) {
+        if let Some(i) = (0..p.len()).find(|&i| c.0[i] != p[i]) {
             return Err(PlantError::CommandOutOfRange {
                 channel: i + 1,
                 value: p[i],
@@ -55,14 +63,34 @@ impl PressureCommand {
         Ok(c)
     }
 
-    /// The command in kPa gauge.
-    pub fn kpa(&self) -> [f64; 3] {
-        [self.0[0], self.0[1], self.0[2]]
+    /// The command in kPa gauge, one value per chamber.
+    pub fn kpa(&self) -> &[f64] {
+        self.0.as_slice()
+    }
+
+    /// The command as an array of `N` values, kPa gauge, for a plant of `N` chambers;
+    /// [`PlantError::WrongChannels`] for a command of another count.
+    pub fn kpa_array<const N: usize>(&self) -> Result<[f64; N], PlantError> {
+        <[f64; N]>::try_from(self.kpa()).map_err(|_| PlantError::WrongChannels {
+            expected: N,
+            found: self.kpa().len(),
+        })
     }
 
     /// The command as a vector, kPa gauge.
-    pub fn as_vector(&self) -> Vector3<f64> {
+    pub fn pressures(&self) -> Pressures {
         self.0
+    }
+
+    /// The chamber count.
+    pub fn channels(&self) -> Channels {
+        self.0.channels()
+    }
+}
+
+impl AsRef<[f64]> for Pressures {
+    fn as_ref(&self) -> &[f64] {
+        self.as_slice()
     }
 }
 
@@ -73,8 +101,8 @@ pub struct Measurement {
     pub t: f64,
     /// Tip position in the actuator frame, mm; `None` when the motion capture lost a marker.
     pub tip: Option<Vector3<f64>>,
-    /// Measured chamber pressures, kPa gauge.
-    pub pressure: Vector3<f64>,
+    /// Measured chamber pressures, kPa gauge (the command when the plant measures none).
+    pub pressure: Pressures,
 }
 
 /// What a plant tells about itself when it starts.
@@ -90,9 +118,19 @@ pub struct PlantInfo {
     pub description: String,
 }
 
+impl PlantInfo {
+    /// The plant's chamber count (that of its first measurement's pressures).
+    pub fn channels(&self) -> Channels {
+        self.initial.pressure.channels()
+    }
+}
+
 /// Why a plant could not take a step.
 #[derive(Debug, thiserror::Error)]
 pub enum PlantError {
+    /// A command with no or too many chambers.
+    #[error("pressure command: {0}")]
+    Channels(#[from] ChannelsError),
     /// A command entry was NaN or infinite.
     #[error("pressure command for chamber {channel} is not finite ({value})")]
     NonFiniteCommand {
@@ -100,6 +138,14 @@ pub enum PlantError {
         channel: usize,
         /// The offending value.
         value: f64,
+    },
+    /// A command for another chamber count than the plant's.
+    #[error("a pressure command for {found} chambers sent to a plant with {expected}")]
+    WrongChannels {
+        /// The plant's chamber count.
+        expected: usize,
+        /// The command's.
+        found: usize,
     },
     /// A command entry was outside `[0, p_max]`.
     #[error("pressure command for chamber {channel} is {value} kPa, outside [0, {p_max}]")]

@@ -26,6 +26,7 @@
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+use crate::chambers::Pressures;
 use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 /// Why a run was stopped early.
@@ -237,7 +238,7 @@ pub struct Supervised<P: Plant> {
     config: SupervisorConfig,
     p_max: f64,
     info: PlantInfo,
-    last_command: Vector3<f64>,
+    last_command: Pressures,
     last_fresh_t: f64,
     stale_for: f64,
     missing_for: f64,
@@ -287,15 +288,15 @@ impl<P: Plant> Supervised<P> {
 
     /// The command that is sent for `wanted`: clamped, then rate limited.
     fn limit(&mut self, wanted: PressureCommand) -> PressureCommand {
-        let w = wanted.as_vector();
+        let w = wanted.pressures();
         let mut c = w.map(|p| p.clamp(0.0, self.p_max));
         if c != w {
             self.stats.clamped += 1;
         }
         if let Some(rate) = self.config.rate_limit {
             let step = rate * self.info.dt;
-            let limited = Vector3::from_fn(|i, _| {
-                c[i].clamp(self.last_command[i] - step, self.last_command[i] + step)
+            let limited = c.zip_map(&self.last_command, |c, last| {
+                c.clamp(last - step, last + step)
             });
             if limited != c {
                 self.stats.rate_limited += 1;
@@ -303,13 +304,18 @@ impl<P: Plant> Supervised<P> {
             c = limited;
         }
         // finite and in range by construction; the fallback is the vent
-        PressureCommand::checked([c.x, c.y, c.z], self.p_max).unwrap_or(PressureCommand::ZERO)
+        PressureCommand::checked(c, self.p_max).unwrap_or(PressureCommand::zero(c.channels()))
+    }
+
+    /// The vent: every chamber of the plant at 0 kPa.
+    fn vent(&self) -> PressureCommand {
+        PressureCommand::zero(self.info.channels())
     }
 
     /// Vents and records the trip.
     fn trip(&mut self, reason: TripReason) -> PlantError {
-        let _ = self.inner.step(PressureCommand::ZERO);
-        self.last_command = Vector3::zeros();
+        let _ = self.inner.step(self.vent());
+        self.last_command = Pressures::zeros(self.info.channels());
         self.tripped = Some(reason);
         PlantError::Tripped(reason)
     }
@@ -324,17 +330,26 @@ impl<P: Plant> Plant for Supervised<P> {
         if let Some(reason) = self.tripped {
             return Err(PlantError::Tripped(reason));
         }
+        if command.channels() != self.info.channels() {
+            // a controller built for another actuator: nothing it says can be sent
+            let _ = self.inner.step(self.vent());
+            self.last_command = Pressures::zeros(self.info.channels());
+            return Err(PlantError::WrongChannels {
+                expected: self.info.channels().get(),
+                found: command.channels().get(),
+            });
+        }
         let sent = self.limit(command);
         let mut m = match self.inner.step(sent) {
             Ok(m) => m,
             Err(e) => {
                 // the plant may still hear a vent (a timeout, a fault report); try once
-                let _ = self.inner.step(PressureCommand::ZERO);
-                self.last_command = Vector3::zeros();
+                let _ = self.inner.step(self.vent());
+                self.last_command = Pressures::zeros(self.info.channels());
                 return Err(e);
             }
         };
-        self.last_command = sent.as_vector();
+        self.last_command = sent.pressures();
         let dt = self.info.dt;
         if m.t > self.last_fresh_t {
             self.last_fresh_t = m.t;
@@ -382,7 +397,7 @@ impl<P: Plant> Plant for Supervised<P> {
         }
         self.stopped = true;
         if self.tripped.is_none() {
-            let _ = self.inner.step(PressureCommand::ZERO);
+            let _ = self.inner.step(self.vent());
         }
         self.inner.stop()
     }
@@ -407,7 +422,7 @@ mod tests {
     #[derive(Debug)]
     struct Recorder {
         info: PlantInfo,
-        sent: Vec<[f64; 3]>,
+        sent: Vec<Vec<f64>>,
         frozen: bool,
         t: f64,
     }
@@ -421,7 +436,7 @@ mod tests {
                     initial: Measurement {
                         t: 0.0,
                         tip: Some(Vector3::new(0.0, 0.0, 200.0)),
-                        pressure: Vector3::zeros(),
+                        pressure: Pressures::zeros(crate::chambers::Channels::THREE),
                     },
                     description: "recorder".into(),
                 },
@@ -437,14 +452,14 @@ mod tests {
             &self.info
         }
         fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
-            self.sent.push(c.kpa());
+            self.sent.push(c.kpa().to_vec());
             if !self.frozen {
                 self.t += 0.02;
             }
             Ok(Measurement {
                 t: self.t,
                 tip: Some(Vector3::new(0.0, 0.0, 200.0)),
-                pressure: c.as_vector(),
+                pressure: c.pressures(),
             })
         }
     }
@@ -536,7 +551,7 @@ mod tests {
             Ok(Measurement {
                 t: self.t,
                 tip: Some(self.tip),
-                pressure: c.as_vector(),
+                pressure: c.pressures(),
             })
         }
         fn stop(&mut self) -> Result<(), PlantError> {

@@ -40,6 +40,7 @@ use std::net::{SocketAddr, SocketAddrV4};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
+use softctl_core::chambers::Pressures;
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 use super::{RigConfig, RigError, TransportKind};
@@ -122,7 +123,7 @@ pub struct RigPlant {
     last_arrival: Instant,
     /// Motive's frame period, s (from the calibration frames).
     frame_period: f64,
-    pressure: Vector3<f64>,
+    pressure: Pressures,
     handheld: Option<Vector3<f64>>,
     state: State,
     stats: RigStats,
@@ -250,7 +251,7 @@ impl RigPlant {
                 initial: Measurement {
                     t: 0.0,
                     tip: None,
-                    pressure: Vector3::from(status.measured_kpa()),
+                    pressure: Pressures::three(status.measured_kpa()),
                 },
                 description: format!(
                     "rig {file}: NatNet {server}, valve box {addr}, p_max {} kPa",
@@ -262,7 +263,7 @@ impl RigPlant {
             t0: 0.0,
             last_arrival: Instant::now(),
             frame_period,
-            pressure: Vector3::from(status.measured_kpa()),
+            pressure: Pressures::three(status.measured_kpa()),
             handheld: None,
             state: State::Running { armed: false },
             stats: RigStats::default(),
@@ -672,7 +673,7 @@ impl Plant for RigPlant {
         }
         // 1. the set-point
         let status = self.arm(command)?;
-        self.pressure = Vector3::from(status.measured_kpa());
+        self.pressure = Pressures::three(status.measured_kpa());
         // 2. the next new frame
         let deadline = Instant::now() + secs(self.config.natnet.frame_timeout);
         let frame = match self.next_new_frame(deadline) {
@@ -712,7 +713,7 @@ impl Plant for RigPlant {
         self.stats.dropouts += u64::from(tip.is_none());
         // 4. the pressures now
         match self.link.query() {
-            Ok(s) => self.pressure = Vector3::from(s.measured_kpa()),
+            Ok(s) => self.pressure = Pressures::three(s.measured_kpa()),
             Err(LinkError::Timeout { .. }) => self.stats.query_lost += 1,
             Err(e) => return Err(self.fail(PlantError::disconnected_by("", e))),
         }

@@ -180,10 +180,10 @@ pub struct LiveState {
     pub distance: Option<f64>,
     /// The blend weight w.
     pub w: f64,
-    /// The commanded pressures.
-    pub pressure: [f64; 3],
-    /// The measured pressures.
-    pub pressure_measured: [f64; 3],
+    /// The commanded pressures, one per chamber.
+    pub pressure: Vec<f64>,
+    /// The measured pressures, one per chamber.
+    pub pressure_measured: Vec<f64>,
     /// |projected reference − tip|.
     pub error: Option<f64>,
     /// Whether control is on (false: vented).

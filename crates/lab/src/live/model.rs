@@ -39,11 +39,15 @@ pub fn identify_on_simulator(
     if let Some(end) = recording.interrupted {
         return Err(end.error.context("the start-up staircase stopped"));
     }
-    let data = Dataset {
-        name: format!("{seconds} s staircase on sim unit {unit}"),
-        samples: recording.samples,
+    let data = Dataset::from_samples(
+        &format!("{seconds} s staircase on sim unit {unit}"),
+        recording.samples,
         dt,
-    };
+        softctl_core::identify::dataset::Layout::new(
+            sim.info().channels(),
+            softctl_core::chambers::Outputs::SPATIAL,
+        ),
+    );
     let settings = IdentifySettings {
         holdout: 0.0,
         ..IdentifySettings::default()

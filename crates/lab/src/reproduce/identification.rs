@@ -454,7 +454,9 @@ fn figure_training(dir: &Path, samples: &[Sample], id: &Identification) -> Resul
     for i in 0..3 {
         pressure.push(Series::line(
             format!("P{} measured", i + 1),
-            seg.iter().map(|s| (s.t, s.pressure[i])).collect(),
+            seg.iter()
+                .filter_map(|s| s.pressure.map(|p| (s.t, p[i])))
+                .collect(),
         ));
     }
     chart(

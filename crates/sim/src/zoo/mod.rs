@@ -43,6 +43,7 @@ use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use softctl_core::chambers::{Channels, Pressures};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 pub use members::NAMES;
@@ -121,7 +122,7 @@ impl ZooPlant {
                 initial: Measurement {
                     t: 0.0,
                     tip: None,
-                    pressure: Vector3::zeros(),
+                    pressure: Pressures::zeros(Channels::THREE),
                 },
                 description: "softctl zoo plant".into(),
             },
@@ -131,7 +132,7 @@ impl ZooPlant {
         plant.info.initial = Measurement {
             t: 0.0,
             tip: Some(tip),
-            pressure,
+            pressure: Pressures::from_fixed(&pressure),
         };
         Ok(plant)
     }
@@ -229,7 +230,7 @@ impl Plant for ZooPlant {
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         let p_max = self.params.p_max;
-        let u = command.kpa().map(|p| p.clamp(0.0, p_max));
+        let u = command.kpa_array::<3>()?.map(|p| p.clamp(0.0, p_max));
         for _ in 0..self.params.steps_per_period() {
             self.step_inner(u);
         }
@@ -248,7 +249,7 @@ impl Plant for ZooPlant {
         Ok(Measurement {
             t: self.time(),
             tip: (!dropped).then_some(tip),
-            pressure,
+            pressure: Pressures::from_fixed(&pressure),
         })
     }
 }
