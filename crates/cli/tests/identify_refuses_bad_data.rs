@@ -408,7 +408,7 @@ fn good_model_passes_inspect() {
     let dir = Scratch::new("inspect_good_model");
     let (model, value) = good_model(&dir);
     assert_eq!(value["format"], "softctl-model");
-    assert_eq!(value["version"], 2);
+    assert_eq!(value["version"], 3);
     let m = model.to_str().unwrap();
     let o = run(["inspect", "--model", m]);
     assert!(o.status.success(), "{}", show(&o));

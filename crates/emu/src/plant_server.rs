@@ -51,7 +51,7 @@ fn write_line<W: Write>(output: &mut W, msg: &Message) -> Result<(), Error> {
 /// #         Ok(Measurement { t: self.0.initial.t + self.0.dt, ..self.0.initial })
 /// #     }
 /// # }
-/// # let initial = Measurement { t: 0.0, tip: None, pressure: nalgebra::Vector3::zeros() };
+/// # let initial = Measurement { t: 0.0, tip: None, pressure: softctl_core::Pressures::zeros(softctl_core::Channels::THREE) };
 /// # let mut plant = Still(PlantInfo { dt: 0.02, p_max: 241.0, initial, description: "still".into() });
 /// let input = Cursor::new("{\"type\":\"step\",\"pressure_cmd_kpa\":[10,0,0]}\n{\"type\":\"stop\"}\n");
 /// let mut output = Vec::new();

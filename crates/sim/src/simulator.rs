@@ -110,7 +110,7 @@ impl DelayLine {
 /// for _ in 0..50 {
 ///     sim.step(cmd).unwrap();
 /// }
-/// assert!(sim.step(cmd).unwrap().pressure.x > 100.0);
+/// assert!(sim.step(cmd).unwrap().pressure[0] > 100.0);
 /// ```
 #[derive(Debug, Clone)]
 pub struct Simulator {

@@ -368,10 +368,10 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     ///     fn step(&mut self, c: PressureCommand) -> Result<Measurement, PlantError> {
     ///         let p = c.pressures().fixed::<3>();
     ///         self.1 += 0.3 * (Vector3::new(0.0, 0.0, 200.0) + 0.1 * p - self.1);
-    ///         Ok(Measurement { t: 0.0, tip: Some(self.1), pressure: p })
+    ///         Ok(Measurement { t: 0.0, tip: Some(self.1), pressure: p.into() })
     ///     }
     /// }
-    /// let rest = Measurement { t: 0.0, tip: Some(Vector3::new(0.0, 0.0, 200.0)), pressure: Vector3::zeros() };
+    /// let rest = Measurement { t: 0.0, tip: Some(Vector3::new(0.0, 0.0, 200.0)), pressure: softctl_core::Pressures::zeros(softctl_core::Channels::THREE) };
     /// let info = PlantInfo { dt: 0.02, p_max: 241.0, initial: rest, description: "lag".into() };
     /// let mut plant = Lag(info, Vector3::new(0.0, 0.0, 200.0));
     /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);

@@ -102,7 +102,7 @@ enum State {
 /// let config = RigConfig::from_toml(&text, "rig.toml")?;
 /// let mut rig = RigPlant::open(&config, "rig.toml")?;
 /// let m = rig.step(PressureCommand::saturate([20.0, 20.0, 20.0], rig.p_max())?)?;
-/// println!("t = {} s, tip {:?} mm, pressures {} kPa", m.t, m.tip, m.pressure);
+/// println!("t = {} s, tip {:?} mm, pressures {:?} kPa", m.t, m.tip, m.pressure);
 /// rig.stop()?;
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
