@@ -97,9 +97,7 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     let mut c = Controller::new(
         ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0)),
         id.map.clone(),
-        id.residual
-            .feedback_map_paper3()
-            .context("the bench's record has three chambers")?,
+        id.residual.feedback_map_paper(),
         RealTimeInverter::default(),
     )?;
     let centre = Vector3::new(0.0, 0.0, 216.0);
@@ -125,7 +123,11 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
     let mut offline = Vec::new();
     for r in refs.iter().step_by(40) {
         let start = Instant::now();
-        std::hint::black_box(off.invert(&id.map, r, &Vector3::repeat(100.0))?);
+        std::hint::black_box(off.invert(
+            &id.map,
+            r,
+            &softctl_core::chambers::Pressures::from(Vector3::repeat(100.0)),
+        )?);
         offline.push(start.elapsed().as_secs_f64() * 1e9);
     }
     Ok((median(batches), median(offline)))
@@ -212,11 +214,12 @@ fn screen_ns(data: &Dataset) -> Result<f64> {
         },
     )?;
     let j = id.map.jacobian(&Vector3::repeat(120.5));
+    let j = nalgebra::DMatrix::from_fn(3, 3, |r, c| j[(r, c)]);
     let point = LoopPoint {
         model: &id.residual,
         formulation: softctl_core::control::feedback::FeedbackMap::Jacobian,
+        m: j.clone(),
         j,
-        m: j,
         dt: data.dt,
         alpha: softctl_core::control::feedback::ALPHA,
     };

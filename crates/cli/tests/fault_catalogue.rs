@@ -138,7 +138,7 @@ fn run_case(id: &Identification, fault: Fault, gains: Gains, seconds: f64) -> Ou
             ..ControllerConfig::default()
         },
         id.map.clone(),
-        id.residual.feedback_map_paper3().unwrap(),
+        id.residual.feedback_map_paper(),
         RealTimeInverter::default(),
     )
     .unwrap();

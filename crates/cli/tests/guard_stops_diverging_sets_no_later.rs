@@ -147,7 +147,7 @@ fn every_set_the_old_guard_stopped_is_stopped_no_later() {
                 ..ControllerConfig::default()
             },
             model.map.clone(),
-            model.residual.feedback_map_paper3().unwrap(),
+            model.residual.feedback_map_paper(),
             ff.clone(),
         )
         .unwrap();

@@ -17,6 +17,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix3, Vector3};
+use softctl_core::chambers::{Channels, Pressures};
 use softctl_core::control::controller::{Controller, ControllerConfig};
 use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::{Inverter, OfflineInverter, RealTimeInverter};
@@ -38,7 +39,7 @@ fn map() -> StaticMap {
 }
 
 /// 500 consecutive tracking steps: (reference, previous command).
-fn tracking(map: &StaticMap) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+fn tracking(map: &StaticMap) -> Vec<(Vector3<f64>, Pressures)> {
     let centre = map.predict(&Vector3::repeat(100.0));
     let mut gn = RealTimeInverter::default();
     (0..500)
@@ -61,7 +62,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("kernel/predict_with_jacobian", |b| {
         b.iter(|| {
             k = (k + 1) % steps.len();
-            black_box(map.predict_with_jacobian(black_box(&steps[k].1)))
+            black_box(map.predict_with_jacobian(black_box(&steps[k].1.fixed::<3>())))
         })
     });
     g.bench_function("real_time/tracking_step", |b| {
@@ -74,12 +75,12 @@ fn bench(c: &mut Criterion) {
     g.bench_function("real_time/cold_start", |b| {
         b.iter(|| {
             k = (k + 1) % steps.len();
-            let zero = Vector3::zeros();
+            let zero = Pressures::zeros(Channels::THREE);
             black_box(gn.invert(&map, black_box(&steps[k].0), &zero).unwrap().cost)
         })
     });
     let far = map.predict(&Vector3::repeat(120.0)) + Vector3::new(250.0, 0.0, 0.0);
-    let centre = Vector3::repeat(120.5);
+    let centre = Pressures::repeat(Channels::THREE, 120.5);
     g.bench_function("real_time/outside", |b| {
         b.iter(|| black_box(gn.invert(&map, black_box(&far), &centre).unwrap().cost))
     });
@@ -96,7 +97,7 @@ fn bench(c: &mut Criterion) {
     let mut controller = Controller::new(
         ControllerConfig::default().with_gains(Gains::default_jacobian()),
         map.clone(),
-        Matrix3::identity() * 0.004,
+        nalgebra::DMatrix::identity(3, 3) * 0.004,
         RealTimeInverter::default(),
     )
     .unwrap();

@@ -70,7 +70,7 @@ fn controller() -> Controller<RealTimeInverter> {
     Controller::new(
         ControllerConfig::default().with_gains(Gains::default_jacobian()),
         map,
-        Matrix3::zeros(),
+        nalgebra::DMatrix::zeros(3, 3),
         RealTimeInverter::default(),
     )
     .unwrap()

@@ -79,9 +79,9 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
     }
     Inverter::reset(&mut gn);
     checksum += gn.step(&map, &references[0]).unwrap().cost;
-    checksum += FeedforwardSolver::solve(&mut gn, &map, &references[1]).x;
+    checksum += FeedforwardSolver::solve(&mut gn, &map, &references[1])[0];
     let error = gn.step(&map, &nan).is_err();
-    checksum += FeedforwardSolver::solve(&mut gn, &map, &nan).x;
+    checksum += FeedforwardSolver::solve(&mut gn, &map, &nan)[0];
     let after = ALLOCATIONS.load(Ordering::SeqCst);
 
     assert!(error && checksum.is_finite());
@@ -101,8 +101,12 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
             gains: Some(Gains::default_jacobian()),
             ..ControllerConfig::default()
         };
-        let m_paper = Matrix3::new(
-            0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007,
+        let m_paper = nalgebra::DMatrix::from_row_slice(
+            3,
+            3,
+            &[
+                0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007,
+            ],
         );
         let mut controller =
             Controller::new(config, map.clone(), m_paper, RealTimeInverter::default()).unwrap();

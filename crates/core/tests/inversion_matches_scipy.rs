@@ -114,10 +114,14 @@ fn offline_inversion_reaches_the_scipy_optimum_on_every_case() {
         let (p_ref, u_prev) = (vec3(&case["p_ref"]), vec3(&case["u_prev"]));
         let (u_want, cost_want) = (vec3(&case["u"]), case["cost"].as_f64().unwrap());
         let sol = offline(regularization(case))
-            .invert(&map, &p_ref, &(u_prev * P_MAX))
+            .invert(
+                &map,
+                &p_ref,
+                &softctl_core::chambers::Pressures::from((u_prev * P_MAX)),
+            )
             .unwrap();
         let rel = (sol.cost - cost_want).abs() / cost_want.max(1e-300);
-        let du = (sol.u - u_want).amax();
+        let du = (sol.u.fixed::<3>() - u_want).amax();
         let unique = case["unique"].as_bool().unwrap();
         eprintln!(
             "{name:>20}: J = {:<14.8e} scipy {cost_want:<14.8e} ΔJ/J = {rel:.1e}  |Δu| = {du:.1e}{}  {} it {:?}",
@@ -130,7 +134,11 @@ fn offline_inversion_reaches_the_scipy_optimum_on_every_case() {
             failures.push(format!("{name}: cost {} vs scipy {cost_want}", sol.cost));
         }
         if unique && du > 1e-5 {
-            failures.push(format!("{name}: u {:?} vs scipy {:?}", sol.u, u_want));
+            failures.push(format!(
+                "{name}: u {:?} vs scipy {:?}",
+                sol.u.fixed::<3>(),
+                u_want
+            ));
         }
         if cost_want > 1e-6 {
             worst_cost = worst_cost.max(rel);
@@ -138,7 +146,12 @@ fn offline_inversion_reaches_the_scipy_optimum_on_every_case() {
         if unique {
             worst_u = worst_u.max(du);
         }
-        assert!(sol.pressure.iter().all(|p| (0.0..=P_MAX).contains(p)));
+        assert!(
+            sol.pressure
+                .fixed::<3>()
+                .iter()
+                .all(|p| (0.0..=P_MAX).contains(p))
+        );
     }
     eprintln!(
         "worst relative cost gap {worst_cost:.1e} (J > 1e-6), worst |Δu| {worst_u:.1e} (unique)"
@@ -159,7 +172,9 @@ fn real_time_inversion_reaches_the_optimum_on_inside_cases_within_its_budget() {
         let gn = real_time(regularization(case));
         let mut costs = Vec::new();
         let sol = gn
-            .invert_observed(&map, &p_ref, &(u_prev * P_MAX), |it| costs.push(it.cost))
+            .invert_observed(&map, &p_ref, &(u_prev * P_MAX).into(), |it| {
+                costs.push(it.cost)
+            })
             .unwrap();
         let is_inside = case["kind"].as_str() == Some("inside");
         eprintln!(
@@ -200,7 +215,9 @@ fn real_time_inversion_tracks_a_slow_circle_in_few_iterations() {
         let p_ref = centre + Vector3::new(30.0 * th.cos(), 30.0 * th.sin(), 0.0);
         let prev = gn.previous;
         let sol = gn.step(&map, &p_ref).unwrap();
-        let best = lm.invert(&map, &p_ref, &prev).unwrap();
+        let best = lm
+            .invert(&map, &p_ref, &softctl_core::chambers::Pressures::from(prev))
+            .unwrap();
         assert_eq!(sol.termination, Termination::Converged, "step {k}: {sol:?}");
         assert!(
             cost_close(sol.cost, best.cost, 1e-6),
@@ -227,8 +244,20 @@ fn inversion_bias_with_the_paper_weights_is_small_on_the_identified_map() {
     for _ in 0..200 {
         let u_star = Vector3::from_fn(|_, _| rng.random_range(0.1..0.9));
         let p_ref = map.predict(&(u_star * P_MAX));
-        let a = gn.invert(&map, &p_ref, &(u_star * P_MAX)).unwrap();
-        let b = lm.invert(&map, &p_ref, &(u_star * P_MAX)).unwrap();
+        let a = gn
+            .invert(
+                &map,
+                &p_ref,
+                &softctl_core::chambers::Pressures::from((u_star * P_MAX)),
+            )
+            .unwrap();
+        let b = lm
+            .invert(
+                &map,
+                &p_ref,
+                &softctl_core::chambers::Pressures::from((u_star * P_MAX)),
+            )
+            .unwrap();
         // rigorous: J(û) ≤ J(u*) = λ_P ‖u*‖² for both (GN starts at u* and never goes up)
         let bound = (10.0 * u_star.norm_squared()).sqrt();
         for sol in [a, b] {
@@ -292,13 +321,13 @@ proptest! {
         let prev = u_prev * P_MAX;
         let mut costs = [f64::NAN; 16];
         let mut n = 0;
-        let a = real_time(reg).invert_observed(&map, &p_ref, &prev, |it| {
+        let a = real_time(reg).invert_observed(&map, &p_ref, &prev.into(), |it| {
             costs[n] = it.cost;
             n += 1;
         }).unwrap();
-        let b = offline(reg).invert(&map, &p_ref, &prev).unwrap();
+        let b = offline(reg).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from(prev)).unwrap();
         for sol in [a, b] {
-            prop_assert!(sol.pressure.iter().all(|p| p.is_finite() && (0.0..=P_MAX).contains(p)));
+            prop_assert!(sol.pressure.fixed::<3>().iter().all(|p| p.is_finite() && (0.0..=P_MAX).contains(p)));
             prop_assert!(sol.cost.is_finite() && sol.cost <= sol.initial_cost);
         }
         prop_assert!(n >= 1 && n == a.iterations + 1);
@@ -311,7 +340,7 @@ proptest! {
     ) {
         let map = identified_map().clone();
         let p_ref = map.predict(&(u_star * P_MAX));
-        let sol = offline(Regularization::none()).invert(&map, &p_ref, &(u_prev * P_MAX)).unwrap();
+        let sol = offline(Regularization::none()).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from((u_prev * P_MAX))).unwrap();
         prop_assert!((sol.tip - p_ref).norm() < 1e-6, "{:?} for u* = {:?}", sol, u_star);
     }
 
@@ -322,18 +351,18 @@ proptest! {
         let map = identified_map().clone();
         let p_ref = map.predict(&(u_star * P_MAX));
         let reg = Regularization::paper();
-        let sol = offline(reg).invert(&map, &p_ref, &(u_prev * P_MAX)).unwrap();
+        let sol = offline(reg).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from((u_prev * P_MAX))).unwrap();
         let e = (sol.tip - p_ref).norm();
         // J(û) ≤ J(u*): ‖e‖² ≤ λ_P ‖u*‖² + λ_ΔP ‖u* − u_prev‖²  (≤ 7.4 mm here)
         let cost_bound = (reg.lambda_p * u_star.norm_squared()
             + reg.lambda_dp * (u_star - u_prev).norm_squared()).sqrt();
         prop_assert!(e <= cost_bound * (1.0 + 1e-9) + 1e-9, "{} > {}", e, cost_bound);
         // interior stationarity: J_fᵀ e = −(λ_P û + λ_ΔP (û − u_prev)) exactly
-        let interior = sol.u.iter().all(|&v| v > 1e-9 && v < 1.0 - 1e-9);
-        let (_, jf) = map.predict_with_jacobian(&sol.pressure);
+        let interior = sol.u.fixed::<3>().iter().all(|&v| v > 1e-9 && v < 1.0 - 1e-9);
+        let (_, jf) = map.predict_with_jacobian(&sol.pressure.fixed::<3>());
         let s = sigma_min(&jf);
         if interior && s > 1.0 {
-            let g_reg = sol.u * reg.lambda_p + (sol.u - u_prev) * reg.lambda_dp;
+            let g_reg = sol.u.fixed::<3>() * reg.lambda_p + (sol.u.fixed::<3>() - u_prev) * reg.lambda_dp;
             let stationary_bound = g_reg.norm() / s;
             prop_assert!(e <= stationary_bound * (1.0 + 1e-6) + 1e-7,
                 "{} > {} (σ_min {})", e, stationary_bound, s);

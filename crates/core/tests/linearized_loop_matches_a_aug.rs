@@ -52,7 +52,7 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
             let mut c = Controller::new(
                 ControllerConfig::default().with_gains(gains),
                 m.map.clone(),
-                m.residual.feedback_map_paper3().unwrap(),
+                m.residual.feedback_map_paper(),
                 OfflineInverter::default(),
             )
             .unwrap();
@@ -62,15 +62,15 @@ fn the_pi_loop_linearised_by_differences_is_a_aug() {
             // the feedforward the controller converged to: eq. (6) with its λ_ΔP term is
             // solved from the previous solution, as in the loop
             let mut inv = OfflineInverter::default();
-            let mut p_ff = Vector3::zeros();
+            let mut p_ff = softctl_core::Pressures::zeros(m.map.channels());
             for _ in 0..3000 {
                 p_ff = inv.solve(&m.map, &reference);
             }
             let point = LoopPoint {
                 model: &m.residual,
                 formulation: FeedbackMap::Jacobian,
-                j: m.map.jacobian(&lin.pressure),
-                m: m.map.jacobian(&p_ff),
+                j: softctl_core::analysis::stability::map_jacobian(&m, &lin.pressure),
+                m: softctl_core::analysis::stability::map_jacobian(&m, &p_ff),
                 dt: m.dt,
                 alpha: softctl_core::control::feedback::ALPHA,
             };

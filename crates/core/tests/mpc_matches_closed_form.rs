@@ -44,8 +44,10 @@ fn linear_map() -> (StaticMap, Matrix3<f64>, Vector3<f64>) {
 /// The exact inverse of the linear map (no regularisation), clamped to the cube.
 struct Exact(Matrix3<f64>, Vector3<f64>);
 impl FeedforwardSolver for Exact {
-    fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
-        (self.0.try_inverse().unwrap() * (r - self.1)).map(|v| v.clamp(0.0, P_MAX))
+    fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> softctl_core::Pressures {
+        (self.0.try_inverse().unwrap() * (r - self.1))
+            .map(|v| v.clamp(0.0, P_MAX))
+            .into()
     }
 }
 

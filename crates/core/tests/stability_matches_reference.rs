@@ -134,6 +134,8 @@ fn jacobian_formulation_matches_numpy() {
             k_p: g("kp"),
             k_i: g("ki"),
         };
+        let dyn3 = |a: &Matrix3<f64>| nalgebra::DMatrix::from_fn(3, 3, |r, col| a[(r, col)]);
+        let (j, m) = (dyn3(&j), dyn3(&m));
         let aug = augmented_matrix_jacobian(&model, &j, &m, &gains, 0.02, 1e-4);
         let want = matrix(&c["a_aug"]);
         assert_eq!(aug.shape(), want.shape());

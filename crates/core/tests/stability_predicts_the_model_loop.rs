@@ -133,10 +133,12 @@ impl Plant for ModelPlant {
 /// The exact inverse of the linear map, clamped (the reference is well inside).
 struct Exact(StaticMap);
 impl FeedforwardSolver for Exact {
-    fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
+    fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> softctl_core::Pressures {
         let c = Vector3::repeat(120.5);
         let (f, j) = self.0.predict_with_jacobian(&c);
-        (c + j.try_inverse().unwrap() * (r - f)).map(|v| v.clamp(0.0, 241.0))
+        (c + j.try_inverse().unwrap() * (r - f))
+            .map(|v| v.clamp(0.0, 241.0))
+            .into()
     }
 }
 
@@ -145,11 +147,18 @@ impl FeedforwardSolver for Exact {
 fn observed_rate(gains: Gains, steps: usize, from: usize) -> (f64, f64) {
     let (model, map) = fixture();
     let j = map.jacobian(&Vector3::repeat(120.5));
+    let j = nalgebra::DMatrix::from_fn(3, 3, |r, c| j[(r, c)]);
     let rho = spectral_radius_jacobian(&model, &j, &j, &gains, 0.02, 1e-4).unwrap();
     let p0 = Vector3::new(125.0, 118.0, 121.0);
     let mut plant = ModelPlant::new(model.clone(), map.clone(), p0);
     let config = ControllerConfig::default().with_gains(gains);
-    let mut c = Controller::new(config, map.clone(), Matrix3::zeros(), Exact(map.clone())).unwrap();
+    let mut c = Controller::new(
+        config,
+        map.clone(),
+        nalgebra::DMatrix::zeros(3, 3),
+        Exact(map.clone()),
+    )
+    .unwrap();
     // the reference is the starting tip: the transient is only the model settling from
     // its training-mean history, and the loop never reaches the pressure bounds
     let reference = plant.info.initial.tip.unwrap();

@@ -188,7 +188,10 @@ pub fn check(
     task: &TuneTask,
     allow: bool,
 ) -> Result<Check> {
-    let centre = model.map.jacobian(&Vector3::repeat(0.5 * model.p_max));
+    let centre = softctl_core::analysis::stability::map_jacobian(
+        model,
+        &softctl_core::Pressures::repeat(model.map.channels(), 0.5 * model.p_max),
+    );
     let points: Vec<(LoopPoint<'_>, Vector3<f64>)> =
         operating_pressures(model, std::slice::from_ref(task))
             .into_iter()
@@ -196,7 +199,7 @@ pub fn check(
                 let mut point = LoopPoint::at_pressure(model, formulation, &p);
                 if fb_only {
                     // FB only inverts the Jacobian at the centre of the pressure cube
-                    point.m = centre;
+                    point.m = centre.clone();
                 }
                 (point, tip)
             })

@@ -7,19 +7,6 @@ use nalgebra::Vector3;
 use softctl_core::identify::dataset::{Dataset, DatasetError};
 use softctl_core::model::LearnedModel;
 
-/// The literal M of a model the controllers take: three chambers and a tip in space. A
-/// model of other n or m is identified and predicted in this version, not yet controlled;
-/// the error says so.
-pub fn paper_feedback_map(model: &LearnedModel) -> Result<nalgebra::Matrix3<f64>> {
-    model.residual.feedback_map_paper3().ok_or_else(|| {
-        anyhow::anyhow!(
-            "the model has {} chambers and {} tip coordinates: track, stability, tune and the live view take 3 and 3 in this version (identify and predict take any)",
-            model.map.channels(),
-            model.map.outputs()
-        )
-    })
-}
-
 /// What identification takes from a dataset's sidecar `<file>.meta.json`, when there is
 /// one (older sidecars lack some fields).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

@@ -147,12 +147,12 @@ fn parse_range(s: &str, name: &str) -> Result<(f64, f64)> {
 }
 
 /// An operating point: a tip position and its feedforward pressure.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Serialize)]
 pub struct Operating {
     /// Tip, mm.
     pub tip: [f64; 3],
     /// Feedforward pressure, kPa.
-    pub pressure: [f64; 3],
+    pub pressure: Vec<f64>,
 }
 
 /// The 0.1 Hz circle of the validation, sized for `model`, from `rest`.
@@ -178,7 +178,7 @@ pub fn operating_points(model: &LearnedModel, at: Option<Vector3<f64>>) -> Resul
             let p = solver.solve(&model.map, t);
             Operating {
                 tip: [t.x, t.y, t.z],
-                pressure: [p.x, p.y, p.z],
+                pressure: p.as_slice().to_vec(),
             }
         })
         .collect())
@@ -201,7 +201,10 @@ pub struct Analysis {
 }
 
 fn loop_point<'a>(model: &'a LearnedModel, map: FeedbackMap, op: &Operating) -> LoopPoint<'a> {
-    LoopPoint::at_pressure(model, map, &Vector3::from(op.pressure))
+    // the operating pressures come from this model's inversion: its chamber count
+    let p = softctl_core::Pressures::from_slice(&op.pressure)
+        .unwrap_or_else(|_| softctl_core::Pressures::zeros(model.map.channels()));
+    LoopPoint::at_pressure(model, map, &p)
 }
 
 /// The worse of two regimes (unstable over marginal over stable).
@@ -251,7 +254,7 @@ pub fn analyse(
         rho_a_aug: worst,
         regime,
         rho_per_point: rho.clone(),
-        worst: points[worst_i],
+        worst: points[worst_i].clone(),
         gain_margin,
     })
 }
@@ -538,7 +541,7 @@ fn run_one(
     let mut c = Controller::new(
         config,
         model.map.clone(),
-        crate::model_io::paper_feedback_map(model)?,
+        model.residual.feedback_map_paper(),
         ff,
     )?;
     let dt = plant.dt();

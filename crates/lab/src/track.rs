@@ -258,7 +258,7 @@ impl FeedforwardSolver for Solver {
         &mut self,
         map: &softctl_core::identify::static_map::StaticMap,
         reference: &Vector3<f64>,
-    ) -> Vector3<f64> {
+    ) -> softctl_core::Pressures {
         match self {
             Solver::Offline(s) => s.solve(map, reference),
             Solver::Realtime(s) => s.solve(map, reference),
@@ -270,7 +270,7 @@ impl FeedforwardSolver for Solver {
             Solver::Realtime(s) => FeedforwardSolver::reset(s),
         }
     }
-    fn warm_start(&mut self, previous: &Vector3<f64>) {
+    fn warm_start(&mut self, previous: &softctl_core::Pressures) {
         match self {
             Solver::Offline(s) => s.warm_start(previous),
             Solver::Realtime(s) => s.warm_start(previous),
@@ -714,7 +714,7 @@ pub fn track_with_trips(
         p_max: Some(plant.p_max().min(model.p_max)),
         ..ControllerConfig::default()
     };
-    let m_paper = crate::model_io::paper_feedback_map(&model)?;
+    let m_paper = model.residual.feedback_map_paper();
     let solver = match args.inversion {
         InversionArg::Offline => Solver::Offline(OfflineInverter::default()),
         InversionArg::Realtime => Solver::Realtime(RealTimeInverter::default()),

@@ -148,7 +148,7 @@ pub fn run_on(
             ..ControllerConfig::default()
         },
         model.map.clone(),
-        crate::model_io::paper_feedback_map(model)?,
+        model.residual.feedback_map_paper(),
         ff,
     )?;
     let refs = &task.references;

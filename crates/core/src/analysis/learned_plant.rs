@@ -15,7 +15,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::chambers::{Channels, Pressures};
+use crate::chambers::Pressures;
 use crate::model::LearnedModel;
 use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
@@ -146,6 +146,11 @@ impl StaticError {
     }
 }
 
+/// The current residual `C z` as a tip-frame vector (z = 0 for a planar tip).
+fn current(z: &DVector<f64>, m: usize) -> Vector3<f64> {
+    Vector3::from_fn(|i, _| if i < m { z[i] } else { 0.0 })
+}
+
 /// The learned model run as a plant (see the module docs). Starts at rest: zero pressure,
 /// the residual history settled for `preroll` s at zero pressure.
 #[derive(Debug, Clone)]
@@ -175,9 +180,9 @@ impl LearnedPlant {
     fn build(model: &LearnedModel, static_error: Option<StaticError>, preroll: f64) -> Self {
         let r = &model.residual;
         let mut z = DVector::from_fn(r.n_z(), |i, _| r.mu_z[i]);
-        let zero = Vector3::zeros();
+        let zero = Pressures::zeros(model.map.channels());
         let f0 = Self::equilibrium(model, static_error.as_ref(), &zero);
-        let mut y = f0 + z.fixed_rows::<3>(0);
+        let mut y = f0 + current(&z, r.outputs());
         let steps = (preroll / model.dt).round().max(0.0) as usize;
         for _ in 0..steps {
             y = Self::advance(model, static_error.as_ref(), &mut z, &y, &zero);
@@ -189,7 +194,7 @@ impl LearnedPlant {
                 initial: Measurement {
                     t: 0.0,
                     tip: Some(y),
-                    pressure: Pressures::zeros(Channels::THREE),
+                    pressure: zero,
                 },
                 description: "the learned model".into(),
             },
@@ -203,25 +208,26 @@ impl LearnedPlant {
     }
 
     /// The same plant measured with white Gaussian noise of Euclidean RMS `rms` mm
-    /// (σ = rms/√3 per axis), seeded: the controller sees the noise, so gains that amplify
+    /// (σ = rms/√m per axis, m the tip's coordinates), seeded: the controller sees the noise, so gains that amplify
     /// it pay for it in the predicted RMSE (scored, as on a plant, against the measured
     /// tip). `ground_truth` stays the noise-free tip.
     pub fn with_noise(mut self, rms: f64, seed: u64) -> Self {
         if rms.is_finite() && rms > 0.0 {
-            self.noise = Some((rms / 3f64.sqrt(), ChaCha8Rng::seed_from_u64(seed)));
+            let m = self.model.residual.outputs() as f64;
+            self.noise = Some((rms / m.sqrt(), ChaCha8Rng::seed_from_u64(seed)));
         }
         self
     }
 
     /// The plant's equilibrium at pressure `p`: f(P), plus s(P) when it has the static
     /// error.
-    fn equilibrium(
-        model: &LearnedModel,
-        s: Option<&StaticError>,
-        p: &Vector3<f64>,
-    ) -> Vector3<f64> {
+    fn equilibrium(model: &LearnedModel, s: Option<&StaticError>, p: &Pressures) -> Vector3<f64> {
         let f = model.map.predict(p);
-        s.map_or(f, |s| f + s.at(p, model.map.p_max))
+        match s {
+            // the smoother is over three pressures ([`StaticError::fit`])
+            Some(s) if p.len() == 3 => f + s.at(&p.fixed::<3>(), model.map.p_max),
+            _ => f,
+        }
     }
 
     /// One period: the newest residual against the command now applied, the model's
@@ -231,16 +237,17 @@ impl LearnedPlant {
         s: Option<&StaticError>,
         z: &mut DVector<f64>,
         y: &Vector3<f64>,
-        p: &Vector3<f64>,
+        p: &Pressures,
     ) -> Vector3<f64> {
+        let m = model.residual.outputs();
         let f = Self::equilibrium(model, s, p);
-        z.rows_mut(0, 3).copy_from(&(y - f));
+        z.rows_mut(0, m).copy_from(&(y - f).rows(0, m));
         let next = model.residual.step(z, p);
         let n = z.len();
-        for i in (3..n).rev() {
-            z[i] = z[i - 3];
+        for i in (m..n).rev() {
+            z[i] = z[i - m];
         }
-        f + next.fixed_rows::<3>(0)
+        f + current(&next, m)
     }
 }
 
@@ -251,13 +258,18 @@ impl Plant for LearnedPlant {
 
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         let pressure = command.pressures();
-        let p = pressure.fixed::<3>();
+        if pressure.channels() != self.model.map.channels() {
+            return Err(PlantError::WrongChannels {
+                expected: self.model.map.channels().get(),
+                found: pressure.len(),
+            });
+        }
         self.y = Self::advance(
             &self.model,
             self.static_error.as_ref(),
             &mut self.z,
             &self.y,
-            &p,
+            &pressure,
         );
         self.t += self.model.dt;
         if !self.y.iter().all(|v| v.is_finite()) {
@@ -265,7 +277,11 @@ impl Plant for LearnedPlant {
         }
         let tip = match &mut self.noise {
             Some((sigma, rng)) => {
-                let n = Vector3::from_fn(|_, _| {
+                let m = self.model.residual.outputs();
+                let n = Vector3::from_fn(|i, _| {
+                    if i >= m {
+                        return 0.0;
+                    }
                     let v: f64 = StandardNormal.sample(rng);
                     *sigma * v
                 });
@@ -287,17 +303,19 @@ impl crate::analysis::linearize::LoopState for LearnedPlant {
     /// ([`LearnedPlant::advance`]), and a state direction nothing reads would add zero
     /// eigenvalues the eigen solver does not need.
     fn state(&self) -> Vec<f64> {
+        let m = self.model.residual.outputs();
         self.z
             .iter()
-            .skip(3)
-            .chain(self.y.iter())
+            .skip(m)
+            .chain(self.y.iter().take(m))
             .copied()
             .collect()
     }
 
     fn set_state(&mut self, x: &[f64]) {
-        let n = self.z.len() - 3;
-        self.z.rows_mut(3, n).copy_from_slice(&x[..n]);
-        self.y = Vector3::new(x[n], x[n + 1], x[n + 2]);
+        let m = self.model.residual.outputs();
+        let n = self.z.len() - m;
+        self.z.rows_mut(m, n).copy_from_slice(&x[..n]);
+        self.y = Vector3::from_fn(|i, _| if i < m { x[n + i] } else { 0.0 });
     }
 }

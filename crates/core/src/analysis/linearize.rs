@@ -15,6 +15,7 @@
 use nalgebra::{DMatrix, Vector3};
 
 use crate::analysis::learned_plant::LearnedPlant;
+use crate::chambers::Pressures;
 use crate::control::controller::TrackingController;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;
@@ -48,7 +49,7 @@ pub struct Linearized {
     /// Its spectral radius.
     pub rho: f64,
     /// The command at the equilibrium, kPa.
-    pub pressure: Vector3<f64>,
+    pub pressure: Pressures,
 }
 
 /// Runs `controller` around the learned model at the constant `reference` (mm) for up to
@@ -90,15 +91,15 @@ where
     let r = *reference;
     let preview = move |_: usize| r;
     let mut tip = plant.info().initial.tip;
-    let mut command = Vector3::zeros();
+    let mut command = Pressures::zeros(model.map.channels());
     // settle: far from the bounds the loop converges (or, unstable, grows slowly enough
     // that the linearisation stays local); keep the last state whose move was small
     #[allow(clippy::type_complexity)] // (move, controller state, plant state, command)
-    let mut best: Option<(f64, Vec<f64>, Vec<f64>, Vector3<f64>)> = None;
+    let mut best: Option<(f64, Vec<f64>, Vec<f64>, Pressures)> = None;
     for _ in 0..settle {
         let before = (controller.state(), plant.state());
         let out = controller.step(&r, &preview, tip.as_ref(), dt);
-        command = out.command.pressures().fixed::<3>();
+        command = out.command.pressures();
         tip = plant.step(out.command)?.tip;
         let change = before
             .0
@@ -126,11 +127,13 @@ where
     let mut phi = |x: &[f64]| -> Result<Vec<f64>, LinearizeError> {
         controller.set_state(&x[..nc]);
         plant.set_state(&x[nc..]);
-        let y = Vector3::new(x[n - 3], x[n - 2], x[n - 1]);
+        // the plant's state ends with the tip's m coordinates
+        let m = model.residual.outputs();
+        let y = Vector3::from_fn(|i, _| if i < m { x[n - m + i] } else { 0.0 });
         let out = controller.step(&r, &preview, Some(&y), dt);
-        let sent = pressure + gain * (out.command.pressures().fixed::<3>() - pressure);
+        let sent = pressure + (out.command.pressures() - pressure) * gain;
         // deviations stay small: within the bounds of a PressureCommand at an interior P*
-        let sent = PressureCommand::saturate([sent.x, sent.y, sent.z], model.p_max)?;
+        let sent = PressureCommand::saturate(sent, model.p_max)?;
         plant.step(sent)?;
         Ok(controller
             .state()

@@ -15,10 +15,13 @@
 //!
 //! | symbol | meaning | shape |
 //! |---|---|---|
-//! | `A, B` | residual model, normalised | n_z × n_z, n_z × 3 |
-//! | `S_z, S_u` | normalisation scales (diagonal) | n_z, 3 |
-//! | `C` | `[I₃ 0]` | 3 × n_z |
-//! | `K_P, K_I` | task-space gains (full 3 × 3) | 3 × 3 |
+//! | `A, B` | residual model, normalised | n_z × n_z, n_z × n |
+//! | `S_z, S_u` | normalisation scales (diagonal) | n_z, n |
+//! | `C` | `[I_m 0]` | m × n_z |
+//! | `K_P, K_I` | task-space gains (the m × m block of the 3 × 3 gains) | m × m |
+//!
+//! n is the chamber count and m the tip's coordinate count (3 and 3 in the paper); a
+//! planar tip's loop has only its x and y error and integral.
 //!
 //! `jacobian` formulation (the default; derivation in docs/stability.md), state
 //! (δz_k, δP_k, δE_{k+1}) about an equilibrium at pressure P*, with J = ∂f/∂P(P*) the
@@ -37,7 +40,7 @@
 //! measurement against the *current* command, `p_{k+1} − f(P_k)`. That makes the loop
 //! causal (the measurement that the next command reacts to does not depend on it).
 
-use nalgebra::{DMatrix, Matrix3, Vector3};
+use nalgebra::{DMatrix, Matrix3};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
@@ -46,8 +49,27 @@ use crate::identify::residual::ResidualModel;
 use crate::linalg::{EigenError, spectral_radius};
 use crate::model::LearnedModel;
 
+/// `M⁺` (n × m) of an m × n map, with Tikhonov α: [`regularized_pinv`] on the map padded
+/// to three rows (a planar map's z row is zero, and adds nothing).
+pub fn pinv_dyn(m: &DMatrix<f64>, alpha: f64) -> DMatrix<f64> {
+    let (rows, n) = m.shape();
+    let n = crate::chambers::Channels::new(n).unwrap_or(crate::chambers::Channels::THREE);
+    crate::with_channels!(n, N => {
+        let padded = nalgebra::SMatrix::<f64, 3, N>::from_fn(|i, j| {
+            if i < rows && j < m.ncols() { m[(i, j)] } else { 0.0 }
+        });
+        let p = regularized_pinv(&padded, alpha);
+        DMatrix::from_fn(N, rows, |i, j| p[(i, j)])
+    })
+}
+
+/// The m × m task-space block of the gains.
+fn gain_block(k: &Matrix3<f64>, m: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(m, m, |i, j| k[(i, j)])
+}
+
 /// The `paper` formulation's A_aug for gains `gains`, sample period `dt` (s) and the
-/// Tikhonov α of M⁺; size n_z + 3.
+/// Tikhonov α of M⁺; size n_z + m.
 pub fn augmented_matrix_paper(
     model: &ResidualModel,
     gains: &Gains,
@@ -55,23 +77,20 @@ pub fn augmented_matrix_paper(
     alpha: f64,
 ) -> DMatrix<f64> {
     let nz = model.n_z();
-    let m_pinv = regularized_pinv(
-        &model.feedback_map_paper3().unwrap_or_else(Matrix3::zeros),
-        alpha,
-    );
-    let kp = m_pinv * gains.k_p;
-    let ki = m_pinv * gains.k_i;
-    // B S_u⁻¹ (n_z × 3) and C S_z (3 × n_z)
-    let b_su = DMatrix::from_fn(nz, 3, |i, j| model.b[(i, j)] / model.s_u[j]);
-    let c_sz = DMatrix::from_fn(3, nz, |i, j| if i == j { model.s_z[j] } else { 0.0 });
-    let to_d = |m: &Matrix3<f64>| DMatrix::from_fn(3, 3, |i, j| m[(i, j)]);
-    let mut a = DMatrix::zeros(nz + 3, nz + 3);
-    let top_left = &model.a - &b_su * to_d(&kp) * &c_sz;
+    let (m, n) = (model.outputs(), model.channels());
+    let m_pinv = pinv_dyn(&model.feedback_map_paper(), alpha);
+    let kp = &m_pinv * gain_block(&gains.k_p, m);
+    let ki = &m_pinv * gain_block(&gains.k_i, m);
+    // B S_u⁻¹ (n_z × n) and C S_z (m × n_z)
+    let b_su = DMatrix::from_fn(nz, n, |i, j| model.b[(i, j)] / model.s_u[j]);
+    let c_sz = DMatrix::from_fn(m, nz, |i, j| if i == j { model.s_z[j] } else { 0.0 });
+    let mut a = DMatrix::zeros(nz + m, nz + m);
+    let top_left = &model.a - &b_su * &kp * &c_sz;
     a.view_mut((0, 0), (nz, nz)).copy_from(&top_left);
-    a.view_mut((0, nz), (nz, 3)).copy_from(&(&b_su * to_d(&ki)));
-    a.view_mut((nz, 0), (3, nz)).copy_from(&(-dt * &c_sz));
-    a.view_mut((nz, nz), (3, 3))
-        .copy_from(&DMatrix::identity(3, 3));
+    a.view_mut((0, nz), (nz, m)).copy_from(&(&b_su * &ki));
+    a.view_mut((nz, 0), (m, nz)).copy_from(&(-dt * &c_sz));
+    a.view_mut((nz, nz), (m, m))
+        .copy_from(&DMatrix::identity(m, m));
     a
 }
 
@@ -85,61 +104,69 @@ pub fn spectral_radius_paper(
     spectral_radius(&augmented_matrix_paper(model, gains, dt, alpha))
 }
 
-/// The default (`jacobian`) formulation's A_aug, size n_z + 6, for the plant's static-map
-/// Jacobian `j` at the operating pressure, the Jacobian `m` the controller inverts (the
-/// same `j` with feedforward; the pressure-cube centre's in FB-only mode), gains `gains`,
-/// period `dt` (s) and Tikhonov α. State order (δz, δP, δE).
+/// The default (`jacobian`) formulation's A_aug, size n_z + n + m, for the plant's
+/// static-map Jacobian `j` (m × n) at the operating pressure, the Jacobian `mj` the
+/// controller inverts (the same `j` with feedforward; the pressure-cube centre's in FB-only
+/// mode), gains `gains`, period `dt` (s) and Tikhonov α. State order (δz, δP, δE).
 pub fn augmented_matrix_jacobian(
     model: &ResidualModel,
-    j: &Matrix3<f64>,
-    m: &Matrix3<f64>,
+    j: &DMatrix<f64>,
+    mj: &DMatrix<f64>,
     gains: &Gains,
     dt: f64,
     alpha: f64,
 ) -> DMatrix<f64> {
     let nz = model.n_z();
-    let n = nz + 6;
-    let m_pinv = regularized_pinv(m, alpha);
-    let kp = m_pinv * gains.k_p;
-    let ki = m_pinv * gains.k_i;
-    // δp_{k+1} = y_z δz + y_u δP: C A_p (3 × n_z) and J + C B_p (3 × 3)
-    let y_z = DMatrix::from_fn(3, nz, |i, c| model.s_z[i] * model.a[(i, c)] / model.s_z[c]);
-    let y_u = j + Matrix3::from_fn(|i, c| model.s_z[i] * model.b[(i, c)] / model.s_u[c]);
-    let to_d = |m: &Matrix3<f64>| DMatrix::from_fn(3, 3, |i, c| m[(i, c)]);
+    let (m, nu) = (model.outputs(), model.channels());
+    let n = nz + nu + m;
+    let m_pinv = pinv_dyn(mj, alpha);
+    let kp = &m_pinv * gain_block(&gains.k_p, m);
+    let ki = &m_pinv * gain_block(&gains.k_i, m);
+    // δp_{k+1} = y_z δz + y_u δP: C A_p (m × n_z) and J + C B_p (m × n)
+    let y_z = DMatrix::from_fn(m, nz, |i, c| model.s_z[i] * model.a[(i, c)] / model.s_z[c]);
+    let y_u = DMatrix::from_fn(m, nu, |i, c| {
+        j[(i, c)] + model.s_z[i] * model.b[(i, c)] / model.s_u[c]
+    });
     // the row block of δp_{k+1} over the whole state
-    let mut y = DMatrix::zeros(3, n);
-    y.view_mut((0, 0), (3, nz)).copy_from(&y_z);
-    y.view_mut((0, nz), (3, 3)).copy_from(&to_d(&y_u));
+    let mut y = DMatrix::zeros(m, n);
+    y.view_mut((0, 0), (m, nz)).copy_from(&y_z);
+    y.view_mut((0, nz), (m, nu)).copy_from(&y_u);
     // δP_{k+1} = −M⁺K_P δp_{k+1} + M⁺K_I δE_{k+1}
-    let mut u = -to_d(&kp) * &y;
-    let mut ki_part = u.view_mut((0, nz + 3), (3, 3));
-    ki_part += to_d(&ki);
+    let mut u = -&kp * &y;
+    let mut ki_part = u.view_mut((0, nz + nu), (nu, m));
+    ki_part += &ki;
     // δE_{k+2} = δE_{k+1} − dt δp_{k+1}
     let mut e = -dt * &y;
-    let mut e_part = e.view_mut((0, nz + 3), (3, 3));
-    e_part += DMatrix::identity(3, 3);
+    let mut e_part = e.view_mut((0, nz + nu), (m, m));
+    e_part += DMatrix::identity(m, m);
     // newest residual δp_{k+1} − J δP_{k+1}
-    let r = &y - to_d(j) * &u;
+    let r = &y - j * &u;
     let mut a = DMatrix::zeros(n, n);
-    a.view_mut((0, 0), (3, n)).copy_from(&r);
-    for i in 3..nz {
-        a[(i, i - 3)] = 1.0;
+    a.view_mut((0, 0), (m, n)).copy_from(&r);
+    for i in m..nz {
+        a[(i, i - m)] = 1.0;
     }
-    a.view_mut((nz, 0), (3, n)).copy_from(&u);
-    a.view_mut((nz + 3, 0), (3, n)).copy_from(&e);
+    a.view_mut((nz, 0), (nu, n)).copy_from(&u);
+    a.view_mut((nz + nu, 0), (m, n)).copy_from(&e);
     a
 }
 
 /// ρ(A_aug) of the `jacobian` formulation (arguments as [`augmented_matrix_jacobian`]).
 pub fn spectral_radius_jacobian(
     model: &ResidualModel,
-    j: &Matrix3<f64>,
-    m: &Matrix3<f64>,
+    j: &DMatrix<f64>,
+    mj: &DMatrix<f64>,
     gains: &Gains,
     dt: f64,
     alpha: f64,
 ) -> Result<f64, EigenError> {
-    spectral_radius(&augmented_matrix_jacobian(model, j, m, gains, dt, alpha))
+    spectral_radius(&augmented_matrix_jacobian(model, j, mj, gains, dt, alpha))
+}
+
+/// The static map's Jacobian at `p` as an m × n matrix (mm/kPa).
+pub fn map_jacobian(model: &LearnedModel, p: &crate::chambers::Pressures) -> DMatrix<f64> {
+    let full = model.map.jacobian_dyn(p);
+    full.rows(0, model.map.outputs()).into_owned()
 }
 
 /// Where and how a closed loop is linearised: everything A_aug needs besides the gains.
@@ -149,10 +176,10 @@ pub struct LoopPoint<'a> {
     pub model: &'a ResidualModel,
     /// Which M the controller inverts.
     pub formulation: FeedbackMap,
-    /// The static map's Jacobian at the operating pressure, mm/kPa.
-    pub j: Matrix3<f64>,
+    /// The static map's Jacobian at the operating pressure, m × n, mm/kPa.
+    pub j: DMatrix<f64>,
     /// The Jacobian the controller inverts (the same `j` in FF+FB mode).
-    pub m: Matrix3<f64>,
+    pub m: DMatrix<f64>,
     /// Sample period, s.
     pub dt: f64,
     /// Tikhonov α of M⁺.
@@ -164,14 +191,14 @@ impl<'a> LoopPoint<'a> {
     pub fn at_pressure(
         model: &'a LearnedModel,
         formulation: FeedbackMap,
-        p: &Vector3<f64>,
+        p: &crate::chambers::Pressures,
     ) -> Self {
-        let j = model.map.jacobian(p);
+        let j = map_jacobian(model, p);
         Self {
             model: &model.residual,
             formulation,
+            m: j.clone(),
             j,
-            m: j,
             dt: model.dt,
             alpha: crate::control::feedback::ALPHA,
         }
@@ -428,8 +455,8 @@ mod tests {
         LoopPoint {
             model: m,
             formulation: FeedbackMap::Jacobian,
-            j: Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07),
-            m: Matrix3::new(0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07),
+            j: DMatrix::from_row_slice(3, 3, &[0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07]),
+            m: DMatrix::from_row_slice(3, 3, &[0.5, -0.2, 0.1, 0.1, 0.4, -0.3, 0.05, 0.06, 0.07]),
             dt: 0.02,
             alpha: 1e-4,
         }

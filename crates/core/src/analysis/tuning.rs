@@ -23,6 +23,8 @@
 //!    diagonal set, accepting only improvements within the margin.
 
 use nalgebra::{Matrix3, Vector3};
+
+use crate::chambers::Pressures;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -380,11 +382,11 @@ pub fn task_of(model: &LearnedModel, traj: &Trajectory, name: &str) -> TuneTask 
 pub fn operating_pressures(
     model: &LearnedModel,
     tasks: &[TuneTask],
-) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+) -> Vec<(Vector3<f64>, Pressures)> {
     let all: Vec<&Vector3<f64>> = tasks.iter().flat_map(|t| &t.references).collect();
     let mut solver = OfflineInverter::default();
     if all.is_empty() {
-        let p = Vector3::repeat(0.5 * model.p_max);
+        let p = Pressures::repeat(model.map.channels(), 0.5 * model.p_max);
         return vec![(model.map.predict(&p), p)];
     }
     (0..12)
@@ -740,10 +742,7 @@ fn predicted_rmse(
             ..ControllerConfig::default()
         },
         model.map.clone(),
-        model
-            .residual
-            .feedback_map_paper3()
-            .unwrap_or_else(nalgebra::Matrix3::zeros),
+        model.residual.feedback_map_paper(),
         ff,
     ) else {
         return f64::INFINITY;

@@ -7,10 +7,10 @@
 //! feedforward is kept, the integral is held, the proportional term is dropped (there is
 //! no error to act on), so the feedback pressure is `M⁺ K_I E` of the held integral.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{DMatrix, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::chambers::{Channels, Pressures};
+use crate::chambers::Pressures;
 use crate::control::feedback::{ALPHA, FeedbackMap, Gains, TaskSpacePi, regularized_pinv};
 use crate::identify::static_map::StaticMap;
 use crate::runtime::plant::PressureCommand;
@@ -43,14 +43,15 @@ impl Mode {
 
 /// Anything that turns a tip reference into an equilibrium pressure (eq. 6).
 pub trait FeedforwardSolver {
-    /// The feedforward pressure for `reference` (mm), kPa in `[0, map.p_max]`, finite.
-    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64>;
+    /// The feedforward pressure for `reference` (mm), kPa in `[0, map.p_max]`, finite, one
+    /// per chamber of `map`.
+    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Pressures;
     /// Forgets any warm start.
     fn reset(&mut self) {}
     /// Sets the warm start (the previous solution, kPa) for the next [`solve`](Self::solve):
     /// a caller that solves references out of their time order (the MPC's horizon when its
     /// preview changes) says which solution the next reference follows. Default: nothing.
-    fn warm_start(&mut self, _previous: &Vector3<f64>) {}
+    fn warm_start(&mut self, _previous: &Pressures) {}
 }
 
 /// What the closed loop drives: one control period from the reference, a preview of the
@@ -142,16 +143,19 @@ pub enum ControllerError {
         /// The value.
         value: f64,
     },
-    /// A model of another chamber count or tip dimension than the controller's kernels
-    /// take in this version.
+    /// A literal M whose shape is not the static map's (m × n).
     #[error(
-        "the model has {channels} chambers and {outputs} tip coordinates: the PI controller takes 3 and 3 in this version (identify and predict take any)"
+        "the literal M is {outputs} × {channels}, but the static map has {map_outputs} tip coordinates and {map_channels} chambers"
     )]
     Dimensions {
-        /// n.
+        /// Columns of M.
         channels: usize,
-        /// m.
+        /// Rows of M.
         outputs: usize,
+        /// The map's n.
+        map_channels: usize,
+        /// The map's m.
+        map_outputs: usize,
     },
     /// A setting out of range.
     #[error("controller setting `{name}` = {value} is invalid: {reason}")]
@@ -220,12 +224,13 @@ pub struct Controller<S> {
     config: ControllerConfig,
     p_max: f64,
     map: StaticMap,
-    paper_pinv: Matrix3<f64>,
+    /// M⁺ of the literal M (n × 3; its z column zero for a planar tip).
+    paper_pinv: DMatrix<f64>,
     solver: S,
     pi: TaskSpacePi,
     /// The last command sent, kPa (the safe fallback if a computation ever went
     /// non-finite).
-    last_command: Vector3<f64>,
+    last_command: Pressures,
 }
 
 impl<S: FeedforwardSolver + Default> Controller<S> {
@@ -244,13 +249,7 @@ impl<S: FeedforwardSolver + Default> Controller<S> {
                 ..config
             },
             model.map.clone(),
-            model
-                .residual
-                .feedback_map_paper3()
-                .ok_or(ControllerError::Dimensions {
-                    channels: model.map.channels().get(),
-                    outputs: model.map.outputs(),
-                })?,
+            model.residual.feedback_map_paper(),
             S::default(),
         )
     }
@@ -258,12 +257,12 @@ impl<S: FeedforwardSolver + Default> Controller<S> {
 
 impl<S: FeedforwardSolver> Controller<S> {
     /// A controller on the static map `map`, with the literal M of the residual model
-    /// `m_paper` (used when `config.feedback_map` is `Paper`). The gains must be given and
+    /// `m_paper` (m × n, used when `config.feedback_map` is `Paper`). The gains must be given and
     /// finite; `config.p_max` defaults to the map's.
     pub fn new(
         config: ControllerConfig,
         map: StaticMap,
-        m_paper: Matrix3<f64>,
+        m_paper: DMatrix<f64>,
         solver: S,
     ) -> Result<Self, ControllerError> {
         let gains = match config.gains {
@@ -299,8 +298,24 @@ impl<S: FeedforwardSolver> Controller<S> {
                 reason: "must be finite",
             });
         }
+        let n = map.channels();
+        if m_paper.ncols() != n.get() || m_paper.nrows() != map.outputs() {
+            return Err(ControllerError::Dimensions {
+                channels: m_paper.ncols(),
+                outputs: m_paper.nrows(),
+                map_channels: n.get(),
+                map_outputs: map.outputs(),
+            });
+        }
+        let paper_pinv = crate::with_channels!(n, N => {
+            let m = SMatrix::<f64, 3, N>::from_fn(|i, j| {
+                if i < m_paper.nrows() { m_paper[(i, j)] } else { 0.0 }
+            });
+            let p = regularized_pinv(&m, config.alpha);
+            DMatrix::from_fn(N, 3, |i, j| p[(i, j)])
+        });
         Ok(Self {
-            paper_pinv: regularized_pinv(&m_paper, config.alpha),
+            paper_pinv,
             pi: TaskSpacePi::new(gains, config.anti_windup),
             config: ControllerConfig {
                 gains: None,
@@ -310,7 +325,7 @@ impl<S: FeedforwardSolver> Controller<S> {
             p_max,
             map,
             solver,
-            last_command: Vector3::zeros(),
+            last_command: Pressures::zeros(n),
         })
     }
 
@@ -342,7 +357,7 @@ impl<S: FeedforwardSolver> Controller<S> {
     }
 
     /// The last command sent, kPa.
-    pub fn last_command(&self) -> Vector3<f64> {
+    pub fn last_command(&self) -> Pressures {
         self.last_command
     }
 
@@ -350,7 +365,7 @@ impl<S: FeedforwardSolver> Controller<S> {
     pub fn reset(&mut self) {
         self.pi.reset();
         self.solver.reset();
-        self.last_command = Vector3::zeros();
+        self.last_command = Pressures::zeros(self.map.channels());
     }
 
     /// The static map in use.
@@ -358,10 +373,10 @@ impl<S: FeedforwardSolver> Controller<S> {
         &self.map
     }
 
-    /// M⁺ at linearisation point `p` (kPa).
-    fn m_pinv(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+    /// M⁺ at linearisation point `p` (kPa): n × 3.
+    fn m_pinv<const N: usize>(&self, p: &SVector<f64, N>) -> SMatrix<f64, N, 3> {
         match self.config.feedback_map {
-            FeedbackMap::Paper => self.paper_pinv,
+            FeedbackMap::Paper => SMatrix::from_fn(|i, j| self.paper_pinv[(i, j)]),
             FeedbackMap::Jacobian => regularized_pinv(&self.map.jacobian(p), self.config.alpha),
         }
     }
@@ -375,11 +390,23 @@ impl<S: FeedforwardSolver> Controller<S> {
         measurement: Option<&Vector3<f64>>,
         dt: f64,
     ) -> ControlOutput {
+        crate::with_channels!(self.map.channels(), N => {
+            self.control_n::<N>(reference, measurement, dt)
+        })
+    }
+
+    /// [`control`](Self::control) for `N` chambers: fixed-size, no allocation.
+    fn control_n<const N: usize>(
+        &mut self,
+        reference: &Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
         let p_max = self.p_max;
-        let p_ff = if self.config.mode.has_ff() {
-            self.solver.solve(&self.map, reference)
+        let p_ff: SVector<f64, N> = if self.config.mode.has_ff() {
+            self.solver.solve(&self.map, reference).fixed()
         } else {
-            Vector3::zeros()
+            SVector::zeros()
         };
         // FB only has no feedforward pressure to linearise at; a moving linearisation point
         // would make the same integral mean another pressure at every step, so it uses the
@@ -387,40 +414,31 @@ impl<S: FeedforwardSolver> Controller<S> {
         let lin = if self.config.mode.has_ff() {
             p_ff
         } else {
-            Vector3::repeat(0.5 * p_max)
+            SVector::repeat(0.5 * p_max)
         };
         let m_pinv = self.m_pinv(&lin);
         let error = measurement.map(|p| reference - p);
-        let p_fb = if self.config.mode.has_fb() {
+        let p_fb: SVector<f64, N> = if self.config.mode.has_fb() {
             let correction = match &error {
                 Some(e) => self.pi.correction(e),
                 None => self.pi.gains.k_i * self.pi.integral,
             };
             m_pinv * correction
         } else {
-            Vector3::zeros()
+            SVector::zeros()
         };
         let unsaturated = p_ff + p_fb;
-        let command =
-            PressureCommand::saturate([unsaturated.x, unsaturated.y, unsaturated.z], p_max)
-                .or_else(|_| {
-                    PressureCommand::saturate(
-                        [
-                            self.last_command.x,
-                            self.last_command.y,
-                            self.last_command.z,
-                        ],
-                        p_max,
-                    )
-                })
-                .unwrap_or(PressureCommand::zero(Channels::THREE));
-        let saturated = command.pressures().fixed::<3>() != unsaturated;
+        let n = self.map.channels();
+        let command = PressureCommand::saturate(unsaturated.as_slice(), p_max)
+            .or_else(|_| PressureCommand::saturate(self.last_command, p_max))
+            .unwrap_or(PressureCommand::zero(n));
+        let saturated = command.pressures().fixed::<N>() != unsaturated;
         if let (true, Some(e)) = (self.config.mode.has_fb(), &error)
             && e.iter().all(|v| v.is_finite())
         {
             self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
         }
-        self.last_command = command.pressures().fixed::<3>();
+        self.last_command = command.pressures();
         ControlOutput {
             p_ff: Pressures::from_fixed(&p_ff),
             p_fb: Pressures::from_fixed(&p_fb),
@@ -466,6 +484,7 @@ mod tests {
     use crate::identify::static_map::Basis;
     use approx::assert_relative_eq;
     use nalgebra::DMatrix;
+    use nalgebra::Matrix3;
 
     /// A linear static map p = p0 + G P (degree 1), and its exact inverse as the solver.
     fn linear() -> (StaticMap, Matrix3<f64>, Vector3<f64>) {
@@ -490,8 +509,10 @@ mod tests {
 
     struct Exact(Matrix3<f64>, Vector3<f64>);
     impl FeedforwardSolver for Exact {
-        fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
-            (self.0.try_inverse().unwrap() * (r - self.1)).map(|v| v.clamp(0.0, 241.0))
+        fn solve(&mut self, _: &StaticMap, r: &Vector3<f64>) -> Pressures {
+            (self.0.try_inverse().unwrap() * (r - self.1))
+                .map(|v| v.clamp(0.0, 241.0))
+                .into()
         }
     }
 
@@ -503,7 +524,7 @@ mod tests {
             gains: Some(Gains::diagonal(0.5, 2.0)),
             ..Default::default()
         };
-        let mut c = Controller::new(cfg, map, Matrix3::zeros(), Exact(g, p0)).unwrap();
+        let mut c = Controller::new(cfg, map, DMatrix::zeros(3, 3), Exact(g, p0)).unwrap();
         // a first-order plant p_{k+1} = p_k + 0.3 (p0 + G P_k − p_k): FB alone, from zero
         // pressure, converges to the reference through the integral
         let reference = p0 + g * Vector3::new(100.0, 80.0, 120.0);
@@ -522,11 +543,11 @@ mod tests {
                 ..Default::default()
             },
             linear().0,
-            Matrix3::zeros(),
+            DMatrix::zeros(3, 3),
             Exact(g, p0),
         )
         .unwrap();
-        c2.last_command = Vector3::repeat(100.0);
+        c2.last_command = Vector3::repeat(100.0).into();
         let p_now = p0 + g * Vector3::repeat(100.0);
         let target = p_now + Vector3::new(2.0, -1.0, 1.5);
         let out = c2.control(&target, Some(&p_now), 0.02);
@@ -543,7 +564,7 @@ mod tests {
         let mut c = Controller::new(
             ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
-            Matrix3::zeros(),
+            DMatrix::zeros(3, 3),
             Exact(g, p0),
         )
         .unwrap();
@@ -572,7 +593,7 @@ mod tests {
         let mut c = Controller::new(
             ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
-            Matrix3::zeros(),
+            DMatrix::zeros(3, 3),
             Exact(g, p0),
         )
         .unwrap();
@@ -606,7 +627,7 @@ mod tests {
                     ..Default::default()
                 },
                 map.clone(),
-                Matrix3::zeros(),
+                DMatrix::zeros(3, 3),
                 Exact(g, p0),
             )
         };
@@ -686,7 +707,7 @@ mod tests {
                 ..Default::default()
             },
             map,
-            Matrix3::zeros(),
+            DMatrix::zeros(3, 3),
             Exact(g, p0),
         )
         .unwrap();
@@ -741,7 +762,8 @@ mod properties {
                 gains: Some(Gains::diagonal(kp, ki)),
                 ..ControllerConfig::default()
             };
-            let m_paper = Matrix3::new(0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007);
+            let m_paper = nalgebra::Matrix3::new(0.0004, 0.0044, -0.0039, -0.0036, 0.0024, 0.0026, 0.0008, 0.0007, 0.0007);
+            let m_paper = DMatrix::from_fn(3, 3, |i, j| m_paper[(i, j)]);
             let mut c = Controller::new(config, map, m_paper, RealTimeInverter::default()).unwrap();
             for (r, m) in seq {
                 let out = c.control(&Vector3::from(r), m.map(Vector3::from).as_ref(), 0.02);

@@ -17,7 +17,7 @@
 //!   feedforward pressure the tip moves by `∂f/∂P · ΔP` once the residual transient has
 //!   decayed, so `M = ∂f/∂P (P_FF)`, the static map's analytic Jacobian.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The default proportional gain (see [`Gains::default_jacobian`]).
@@ -77,14 +77,27 @@ impl Gains {
     }
 }
 
-/// `M⁺ = Mᵀ(MMᵀ + αI)⁻¹`. `MMᵀ + αI` is symmetric positive definite for α > 0, so the
-/// Cholesky factorisation always exists; for α = 0 and a singular M the result is zero
-/// rather than infinite.
-pub fn regularized_pinv(m: &Matrix3<f64>, alpha: f64) -> Matrix3<f64> {
-    let g = m * m.transpose() + Matrix3::identity() * alpha;
+/// `M⁺ = Mᵀ(MMᵀ + αI)⁻¹` for an R × C map M (task space × chambers, 3 × n; or the
+/// reverse). `MMᵀ + αI` is symmetric positive definite for α > 0, so the Cholesky
+/// factorisation always exists; for α = 0 and a singular M the result is zero rather than
+/// infinite.
+///
+/// A row of M that is exactly zero — the z row of a planar tip (m = 2, z ≡ 0,
+/// docs/conventions.md "Outputs") — gets 1 instead of α on its diagonal: it adds nothing to
+/// M⁺ either way (its column of M⁺ is `Mᵀ e_i / (·) = 0`), and with α = 0 the planar map is
+/// inverted exactly instead of being declared singular.
+pub fn regularized_pinv<const R: usize, const C: usize>(
+    m: &SMatrix<f64, R, C>,
+    alpha: f64,
+) -> SMatrix<f64, C, R> {
+    let mut g = m * m.transpose();
+    for i in 0..R {
+        let unused = (0..C).all(|j| m[(i, j)] == 0.0);
+        g[(i, i)] += if unused { 1.0 } else { alpha };
+    }
     match g.cholesky() {
         Some(c) => m.transpose() * c.inverse(),
-        None => Matrix3::zeros(),
+        None => SMatrix::zeros(),
     }
 }
 
@@ -133,12 +146,12 @@ impl TaskSpacePi {
     /// `(M⁺ K_I)⁺ dP`: integration stops for the saturated chamber only, so one chamber at
     /// 0 kPa cannot freeze the correction of the others. Returns whether the update was
     /// the full `dt·e`.
-    pub fn integrate(
+    pub fn integrate<const N: usize>(
         &mut self,
         e: &Vector3<f64>,
         dt: f64,
-        unsaturated: &Vector3<f64>,
-        m_pinv: &Matrix3<f64>,
+        unsaturated: &SVector<f64, N>,
+        m_pinv: &SMatrix<f64, N, 3>,
         p_max: f64,
     ) -> bool {
         let de = e * dt;
@@ -146,7 +159,7 @@ impl TaskSpacePi {
             let gain = m_pinv * self.gains.k_i;
             let mut dp = gain * de;
             let mut clipped = false;
-            for i in 0..3 {
+            for i in 0..N {
                 if (unsaturated[i] >= p_max && dp[i] > 0.0)
                     || (unsaturated[i] <= 0.0 && dp[i] < 0.0)
                 {

@@ -66,7 +66,9 @@
 //! most over 300 random cases, but it grows near the fold where σ_min → 0. Both bounds are
 //! tested (`tests/inversion_matches_scipy.rs`).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{SMatrix, SVector, Vector3};
+
+use crate::chambers::{Channels, Pressures};
 use serde::{Deserialize, Serialize};
 
 use crate::control::controller::FeedforwardSolver;
@@ -105,7 +107,7 @@ pub enum InversionError {
     #[error("the previous command {previous:?} kPa is not finite")]
     NonFinitePrevious {
         /// The previous command, kPa.
-        previous: [f64; 3],
+        previous: Pressures,
     },
     /// The map's pressure scale is not finite and positive.
     #[error("the static map's pressure scale {0} kPa must be finite and > 0")]
@@ -296,9 +298,9 @@ pub enum Termination {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Inversion {
     /// The feedforward pressure `P_FF = P_max u`, kPa, finite and within `[0, P_max]`.
-    pub pressure: Vector3<f64>,
-    /// The scaled pressure u in `[0, 1]³`.
-    pub u: Vector3<f64>,
+    pub pressure: Pressures,
+    /// The scaled pressure u in `[0, 1]ⁿ`.
+    pub u: Pressures,
     /// The static map's tip position at the solution, `f(u)`, mm.
     pub tip: Vector3<f64>,
     /// J at the solution, mm².
@@ -318,7 +320,7 @@ pub struct Iterate {
     /// 0 for the warm start, then 1, 2, … after each accepted step.
     pub iteration: usize,
     /// The scaled pressure.
-    pub u: Vector3<f64>,
+    pub u: Pressures,
     /// J there, mm².
     pub cost: f64,
 }
@@ -331,18 +333,21 @@ pub trait Inverter {
     ///
     /// Errors: [`InversionError::NonFiniteReference`], [`InversionError::NonFinitePrevious`],
     /// [`InversionError::BadPressureScale`], [`InversionError::NonFiniteCost`].
+    ///
+    /// A `previous` of another chamber count than the map's is no warm start: the solve
+    /// starts vented (0 kPa).
     fn invert(
         &self,
         map: &StaticMap,
         p_ref: &Vector3<f64>,
-        previous: &Vector3<f64>,
+        previous: &Pressures,
     ) -> Result<Inversion, InversionError>;
 
     /// The previous command `P_{k−1}`, kPa.
-    fn previous(&self) -> Vector3<f64>;
+    fn previous(&self) -> Pressures;
 
     /// Sets the previous command, kPa (e.g. to the command actually applied, FF + FB).
-    fn set_previous(&mut self, previous: Vector3<f64>);
+    fn set_previous(&mut self, previous: Pressures);
 
     /// One update: solves from the stored previous command and stores the result as the
     /// next one. On error the state is left as it was.
@@ -354,17 +359,22 @@ pub trait Inverter {
 
     /// Forgets the warm start: the previous command becomes 0 kPa (vented).
     fn reset(&mut self) {
-        self.set_previous(Vector3::zeros());
+        let n = self.previous().channels();
+        self.set_previous(Pressures::zeros(n));
     }
 }
 
-/// The previous command made safe to hand out: finite, within `[0, p_max]`.
-fn held(previous: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
+/// The previous command made safe to hand out for a map of `n` chambers: finite, within
+/// `[0, p_max]`, 0 kPa when it was for another chamber count.
+fn held(previous: &Pressures, p_max: f64, n: Channels) -> Pressures {
     let p_max = if p_max.is_finite() && p_max > 0.0 {
         p_max
     } else {
         crate::P_MAX_KPA
     };
+    if previous.channels() != n {
+        return Pressures::zeros(n);
+    }
     previous.map(|v| {
         if v.is_finite() {
             v.clamp(0.0, p_max)
@@ -374,32 +384,42 @@ fn held(previous: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
     })
 }
 
+/// `previous` as the `N` values of a map of `N` chambers: itself, or 0 kPa when it was for
+/// another count (no warm start).
+fn warm<const N: usize>(previous: &Pressures) -> SVector<f64, N> {
+    if previous.len() == N {
+        previous.fixed()
+    } else {
+        SVector::zeros()
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // The problem and its kernels, shared by both solvers.
 
-/// Eq. (6) for one reference.
-struct Problem<'a> {
+/// Eq. (6) for one reference, in `N` scaled pressures.
+struct Problem<'a, const N: usize> {
     map: &'a StaticMap,
     p_ref: Vector3<f64>,
-    u_prev: Vector3<f64>,
+    u_prev: SVector<f64, N>,
     lambda_p: f64,
     lambda_dp: f64,
 }
 
 /// A point with everything the solvers need there.
 #[derive(Clone, Copy)]
-struct Point {
-    u: Vector3<f64>,
+struct Point<const N: usize> {
+    u: SVector<f64, N>,
     tip: Vector3<f64>,
-    jf: Matrix3<f64>,
+    jf: SMatrix<f64, 3, N>,
     cost: f64,
 }
 
-impl<'a> Problem<'a> {
+impl<'a, const N: usize> Problem<'a, N> {
     fn new(
         map: &'a StaticMap,
         p_ref: &Vector3<f64>,
-        previous: &Vector3<f64>,
+        previous: &SVector<f64, N>,
         reg: &Regularization,
     ) -> Result<Self, InversionError> {
         if !p_ref.iter().all(|v| v.is_finite()) {
@@ -409,7 +429,7 @@ impl<'a> Problem<'a> {
         }
         if !previous.iter().all(|v| v.is_finite()) {
             return Err(InversionError::NonFinitePrevious {
-                previous: [previous.x, previous.y, previous.z],
+                previous: Pressures::from_fixed(previous),
             });
         }
         if !(map.p_max.is_finite() && map.p_max > 0.0) {
@@ -425,7 +445,7 @@ impl<'a> Problem<'a> {
     }
 
     /// f, J_f and J at `u` (inside the box).
-    fn at(&self, u: Vector3<f64>) -> Point {
+    fn at(&self, u: SVector<f64, N>) -> Point<N> {
         let (tip, jf) = self.map.predict_with_jacobian(&(u * self.map.p_max));
         let cost = (tip - self.p_ref).norm_squared()
             + self.lambda_p * u.norm_squared()
@@ -434,16 +454,16 @@ impl<'a> Problem<'a> {
     }
 
     /// g = ½∇J.
-    fn gradient(&self, pt: &Point) -> Vector3<f64> {
+    fn gradient(&self, pt: &Point<N>) -> SVector<f64, N> {
         pt.jf.tr_mul(&(pt.tip - self.p_ref))
             + pt.u * self.lambda_p
             + (pt.u - self.u_prev) * self.lambda_dp
     }
 
     /// H = J_rᵀ J_r.
-    fn gauss_newton(&self, pt: &Point) -> Matrix3<f64> {
+    fn gauss_newton(&self, pt: &Point<N>) -> SMatrix<f64, N, N> {
         let mut h = pt.jf.tr_mul(&pt.jf);
-        for i in 0..3 {
+        for i in 0..N {
             h[(i, i)] += self.lambda_p + self.lambda_dp;
         }
         h
@@ -451,15 +471,15 @@ impl<'a> Problem<'a> {
 
     fn solution(
         &self,
-        pt: &Point,
+        pt: &Point<N>,
         initial_cost: f64,
         iterations: usize,
         termination: Termination,
     ) -> Inversion {
         Inversion {
             // u ∈ [0, 1] exactly, so u·P_max ∈ [0, P_max] exactly (monotone rounding)
-            pressure: pt.u * self.map.p_max,
-            u: pt.u,
+            pressure: Pressures::from_fixed(&(pt.u * self.map.p_max)),
+            u: Pressures::from_fixed(&pt.u),
             tip: pt.tip,
             cost: pt.cost,
             initial_cost,
@@ -469,10 +489,10 @@ impl<'a> Problem<'a> {
     }
 }
 
-/// Π: the projection onto the box `[0, 1]³`; a NaN entry keeps the coordinate of `from`,
+/// Π: the projection onto the box `[0, 1]ⁿ`; a NaN entry keeps the coordinate of `from`,
 /// so an iterate can never leave the box or become NaN.
-fn project(v: &Vector3<f64>, from: &Vector3<f64>) -> Vector3<f64> {
-    Vector3::from_fn(|i, _| {
+fn project<const N: usize>(v: &SVector<f64, N>, from: &SVector<f64, N>) -> SVector<f64, N> {
+    SVector::from_fn(|i, _| {
         if v[i].is_nan() {
             from[i]
         } else {
@@ -482,19 +502,24 @@ fn project(v: &Vector3<f64>, from: &Vector3<f64>) -> Vector3<f64> {
 }
 
 /// Whether variable i sits at a bound with the descent direction `d` pointing out of the box.
-fn blocked(u: &Vector3<f64>, i: usize, d: f64) -> bool {
+fn blocked<const N: usize>(u: &SVector<f64, N>, i: usize, d: f64) -> bool {
     (u[i] <= 0.0 && d < 0.0) || (u[i] >= 1.0 && d > 0.0)
 }
 
-/// Solves `(H + μI)_FF s_F = −g_F`, `s = 0` off F, in 3 × 3 form: the rows and columns of
+/// Solves `(H + μI)_FF s_F = −g_F`, `s = 0` off F, in n × n form: the rows and columns of
 /// the fixed variables are replaced by those of the identity.
-fn solve_free(h: &Matrix3<f64>, g: &Vector3<f64>, free: &[bool; 3], mu: f64) -> Vector3<f64> {
+fn solve_free<const N: usize>(
+    h: &SMatrix<f64, N, N>,
+    g: &SVector<f64, N>,
+    free: &[bool; N],
+    mu: f64,
+) -> SVector<f64, N> {
     let mut a = *h;
     let mut b = -g;
-    for i in 0..3 {
+    for i in 0..N {
         a[(i, i)] += mu;
         if !free[i] {
-            for j in 0..3 {
+            for j in 0..N {
                 a[(i, j)] = 0.0;
                 a[(j, i)] = 0.0;
             }
@@ -508,44 +533,77 @@ fn solve_free(h: &Matrix3<f64>, g: &Vector3<f64>, free: &[bool; 3], mu: f64) -> 
     // singular H_FF (λ = 0 on the fold of the map): a tiny Levenberg shift, then, if even
     // that fails, the scaled gradient
     let scale = a.trace().abs().max(f64::MIN_POSITIVE);
-    for i in 0..3 {
+    for i in 0..N {
         a[(i, i)] += 1e-10 * scale;
     }
     cholesky_solve(&a, &b).unwrap_or(b / scale)
 }
 
-/// Solves `a x = b` for a symmetric positive definite 3 × 3 `a` by `LDLᵀ`, written out
-/// with three divisions and no square root (nalgebra's generic `cholesky()` costs as much as
-/// an evaluation of the map); `None` if a pivot is below 1e-14 of the trace (numerically
-/// singular) or not finite.
-fn cholesky_solve(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
-    let floor = 1e-14 * (a[(0, 0)].abs() + a[(1, 1)].abs() + a[(2, 2)].abs());
-    let reciprocal = |d: f64| (d > floor && d.is_finite()).then(|| 1.0 / d);
-    let (a10, a20, a21) = (a[(1, 0)], a[(2, 0)], a[(2, 1)]);
-    let r0 = reciprocal(a[(0, 0)])?;
-    let (l10, l20) = (a10 * r0, a20 * r0);
-    let r1 = reciprocal(a[(1, 1)] - l10 * a10)?;
-    let c21 = a21 - l20 * a10;
-    let l21 = c21 * r1;
-    let r2 = reciprocal(a[(2, 2)] - l20 * a20 - l21 * c21)?;
-    // L y = b, D z = y, Lᵀ x = z
-    let y1 = b[1] - l10 * b[0];
-    let y2 = b[2] - l20 * b[0] - l21 * y1;
-    let x2 = y2 * r2;
-    let x1 = y1 * r1 - l21 * x2;
-    let x0 = b[0] * r0 - l10 * x1 - l20 * x2;
-    Some(Vector3::new(x0, x1, x2))
+/// Solves `a x = b` for a symmetric positive definite n × n `a` by `LDLᵀ`, without a
+/// square root (nalgebra's generic `cholesky()` costs as much as an evaluation of the map;
+/// for n = 3 this loop unrolls to the three divisions written out before); `None` if a
+/// pivot is below 1e-14 of the trace (numerically singular) or not finite.
+fn cholesky_solve<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SVector<f64, N>,
+) -> Option<SVector<f64, N>> {
+    let floor = 1e-14 * (0..N).map(|i| a[(i, i)].abs()).sum::<f64>();
+    // L (unit lower, below the diagonal) and 1/D
+    let mut l = SMatrix::<f64, N, N>::zeros();
+    let mut r = [0.0; N];
+    for j in 0..N {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)] * r[k];
+        }
+        if !(d > floor && d.is_finite()) {
+            return None;
+        }
+        r[j] = 1.0 / d;
+        for i in j + 1..N {
+            let mut c = a[(i, j)];
+            for k in 0..j {
+                c -= l[(i, k)] * l[(j, k)] * r[k];
+            }
+            // store c = L_ij D_j; L_ij = c r_j
+            l[(i, j)] = c;
+        }
+    }
+    // with c_ij = L_ij D_j: L y = b, D z = y, Lᵀ x = z
+    let mut y = *b;
+    for i in 0..N {
+        for k in 0..i {
+            y[i] -= l[(i, k)] * r[k] * y[k];
+        }
+    }
+    let mut x = SVector::<f64, N>::zeros();
+    for i in (0..N).rev() {
+        let mut v = y[i] * r[i];
+        for k in i + 1..N {
+            v -= l[(k, i)] * r[i] * x[k];
+        }
+        x[i] = v;
+    }
+    Some(x)
 }
 
 /// The active-set step: variables at a bound whose gradient points out of the box are
 /// fixed; the reduced system is solved; a free variable at a bound whose step would leave
 /// the box is fixed too and the system solved again (at most three more times).
-fn active_set_step(h: &Matrix3<f64>, g: &Vector3<f64>, u: &Vector3<f64>, mu: f64) -> Vector3<f64> {
-    let mut free = [0, 1, 2].map(|i| !blocked(u, i, -g[i]));
+fn active_set_step<const N: usize>(
+    h: &SMatrix<f64, N, N>,
+    g: &SVector<f64, N>,
+    u: &SVector<f64, N>,
+    mu: f64,
+) -> SVector<f64, N> {
+    let mut free = [true; N];
+    for (i, f) in free.iter_mut().enumerate() {
+        *f = !blocked(u, i, -g[i]);
+    }
     loop {
         let s = solve_free(h, g, &free, mu);
         let mut changed = false;
-        for i in 0..3 {
+        for i in 0..N {
             if free[i] && blocked(u, i, s[i]) {
                 free[i] = false;
                 changed = true;
@@ -558,7 +616,7 @@ fn active_set_step(h: &Matrix3<f64>, g: &Vector3<f64>, u: &Vector3<f64>, mu: f64
 }
 
 /// The projected-gradient first-order measure `‖Π(u − g) − u‖∞`, mm² (0 at a KKT point).
-fn projected_gradient(u: &Vector3<f64>, g: &Vector3<f64>) -> f64 {
+fn projected_gradient<const N: usize>(u: &SVector<f64, N>, g: &SVector<f64, N>) -> f64 {
     (project(&(u - g), u) - u).amax()
 }
 
@@ -605,7 +663,7 @@ fn projected_gradient(u: &Vector3<f64>, g: &Vector3<f64>) -> f64 {
 /// assert!(sol.pressure.iter().all(|p| (0.0..=241.0).contains(p)));
 /// assert_eq!(gn.previous, sol.pressure); // the next warm start
 /// gn.reset();
-/// assert_eq!(gn.previous, Vector3::zeros());
+/// assert_eq!(gn.previous.as_slice(), &[0.0; 3]);
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct RealTimeInverter {
@@ -613,7 +671,7 @@ pub struct RealTimeInverter {
     /// The previous command `P_{k−1}`, kPa: the warm start and the centre of the λ_ΔP term.
     /// [`Inverter::step`] stores its result here; a controller that wants the λ_ΔP term
     /// on the applied command (FF + FB) overwrites it before the next step.
-    pub previous: Vector3<f64>,
+    pub previous: Pressures,
 }
 
 impl RealTimeInverter {
@@ -622,7 +680,7 @@ impl RealTimeInverter {
         settings.validate()?;
         Ok(Self {
             settings,
-            previous: Vector3::zeros(),
+            previous: Pressures::zeros(Channels::THREE),
         })
     }
 
@@ -637,11 +695,24 @@ impl RealTimeInverter {
         &self,
         map: &StaticMap,
         p_ref: &Vector3<f64>,
-        previous: &Vector3<f64>,
+        previous: &Pressures,
         mut observer: impl FnMut(&Iterate),
     ) -> Result<Inversion, InversionError> {
+        crate::with_channels!(map.channels(), N => {
+            self.invert_n::<N>(map, p_ref, &warm::<N>(previous), &mut observer)
+        })
+    }
+
+    /// [`invert_observed`](Self::invert_observed) for a map of `N` chambers.
+    fn invert_n<const N: usize>(
+        &self,
+        map: &StaticMap,
+        p_ref: &Vector3<f64>,
+        previous: &SVector<f64, N>,
+        observer: &mut impl FnMut(&Iterate),
+    ) -> Result<Inversion, InversionError> {
         let s = &self.settings;
-        let prob = Problem::new(map, p_ref, previous, &s.regularization)?;
+        let prob = Problem::<N>::new(map, p_ref, previous, &s.regularization)?;
         let mut pt = prob.at(prob.u_prev);
         let initial_cost = pt.cost;
         if !initial_cost.is_finite() {
@@ -649,7 +720,7 @@ impl RealTimeInverter {
         }
         observer(&Iterate {
             iteration: 0,
-            u: pt.u,
+            u: Pressures::from_fixed(&pt.u),
             cost: pt.cost,
         });
         let mut termination = Termination::MaxIterations;
@@ -670,7 +741,7 @@ impl RealTimeInverter {
             // 4. projected Armijo search, the scaled gradient as the fallback direction
             let next = self.line_search(&prob, &pt, &g, &step).or_else(|| {
                 let scale = h.trace().max(f64::MIN_POSITIVE);
-                let d = Vector3::from_fn(|i, _| {
+                let d = SVector::<f64, N>::from_fn(|i, _| {
                     if blocked(&pt.u, i, -g[i]) {
                         0.0
                     } else {
@@ -687,7 +758,7 @@ impl RealTimeInverter {
             iterations += 1;
             observer(&Iterate {
                 iteration: iterations,
-                u: pt.u,
+                u: Pressures::from_fixed(&pt.u),
                 cost: pt.cost,
             });
         }
@@ -695,13 +766,13 @@ impl RealTimeInverter {
     }
 
     /// Armijo backtracking along `Π(u + α d)`.
-    fn line_search(
+    fn line_search<const N: usize>(
         &self,
-        prob: &Problem<'_>,
-        pt: &Point,
-        g: &Vector3<f64>,
-        d: &Vector3<f64>,
-    ) -> Option<Point> {
+        prob: &Problem<'_, N>,
+        pt: &Point<N>,
+        g: &SVector<f64, N>,
+        d: &SVector<f64, N>,
+    ) -> Option<Point<N>> {
         let mut alpha = 1.0;
         for _ in 0..=self.settings.max_halvings {
             let u = project(&(pt.u + d * alpha), &pt.u);
@@ -722,7 +793,7 @@ impl Default for RealTimeInverter {
     fn default() -> Self {
         Self {
             settings: RealTimeSettings::default(),
-            previous: Vector3::zeros(),
+            previous: Pressures::zeros(Channels::THREE),
         }
     }
 }
@@ -732,16 +803,16 @@ impl Inverter for RealTimeInverter {
         &self,
         map: &StaticMap,
         p_ref: &Vector3<f64>,
-        previous: &Vector3<f64>,
+        previous: &Pressures,
     ) -> Result<Inversion, InversionError> {
         self.invert_observed(map, p_ref, previous, |_| {})
     }
 
-    fn previous(&self) -> Vector3<f64> {
+    fn previous(&self) -> Pressures {
         self.previous
     }
 
-    fn set_previous(&mut self, previous: Vector3<f64>) {
+    fn set_previous(&mut self, previous: Pressures) {
         self.previous = previous;
     }
 }
@@ -749,10 +820,10 @@ impl Inverter for RealTimeInverter {
 /// Every inverter is a feedforward solver for the controller: [`Inverter::step`], and on
 /// an error (non-finite reference) the previous command is held.
 impl<T: Inverter> FeedforwardSolver for T {
-    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
+    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Pressures {
         match self.step(map, reference) {
             Ok(sol) => sol.pressure,
-            Err(_) => held(&self.previous(), map.p_max),
+            Err(_) => held(&self.previous(), map.p_max, map.channels()),
         }
     }
 
@@ -760,7 +831,7 @@ impl<T: Inverter> FeedforwardSolver for T {
         Inverter::reset(self);
     }
 
-    fn warm_start(&mut self, previous: &Vector3<f64>) {
+    fn warm_start(&mut self, previous: &Pressures) {
         self.set_previous(*previous);
     }
 }
@@ -775,7 +846,7 @@ impl<T: Inverter> FeedforwardSolver for T {
 /// that of a real solve.
 #[derive(Debug, Clone)]
 pub struct Precomputed<S> {
-    table: std::sync::Arc<[(Vector3<f64>, Vector3<f64>)]>,
+    table: std::sync::Arc<[(Vector3<f64>, Pressures)]>,
     next: usize,
     fallback: S,
 }
@@ -798,7 +869,7 @@ impl<S: FeedforwardSolver + Clone> Precomputed<S> {
 }
 
 impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
-    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Vector3<f64> {
+    fn solve(&mut self, map: &StaticMap, reference: &Vector3<f64>) -> Pressures {
         if let Some((r, p)) = self.table.get(self.next)
             && r == reference
         {
@@ -848,15 +919,19 @@ impl<S: FeedforwardSolver> FeedforwardSolver for Precomputed<S> {
 /// let settings = OfflineSettings { regularization: Regularization::none(), ..Default::default() };
 /// let lm = OfflineInverter::new(settings).unwrap();
 /// let p = Vector3::new(100.0, 50.0, 20.0);
-/// let sol = lm.invert(&map, &map.predict(&p), &Vector3::zeros()).unwrap();
-/// assert!((sol.pressure - p).amax() < 1e-6);
+/// let sol = lm.invert(&map, &map.predict(&p), &softctl_core::Pressures::zeros(softctl_core::Channels::THREE)).unwrap();
+/// assert!((sol.pressure.fixed::<3>() - p).amax() < 1e-6);
 /// ```
 #[derive(Debug, Clone, PartialEq)]
 pub struct OfflineInverter {
     settings: OfflineSettings,
     /// The previous command `P_{k−1}`, kPa: the first start and the centre of the λ_ΔP term.
-    pub previous: Vector3<f64>,
+    pub previous: Pressures,
 }
+
+/// The most starts of [`OfflineInverter`]: the warm start, the centre, and 2ⁿ corners
+/// (n ≤ 3) or 2n axis points (n > 3).
+const MAX_STARTS: usize = 2 + 2 * crate::chambers::MAX_CHANNELS;
 
 impl OfflineInverter {
     /// A solver with `settings` (validated) and the previous command 0 kPa.
@@ -864,7 +939,7 @@ impl OfflineInverter {
         settings.validate()?;
         Ok(Self {
             settings,
-            previous: Vector3::zeros(),
+            previous: Pressures::zeros(Channels::THREE),
         })
     }
 
@@ -873,23 +948,36 @@ impl OfflineInverter {
         &self.settings
     }
 
-    /// The starts for the warm start `u_prev` (scaled), in order.
-    fn starts(&self, u_prev: &Vector3<f64>) -> [Vector3<f64>; 10] {
+    /// The starts for the warm start `u_prev` (scaled), in order, and their count: the
+    /// warm start, the centre, then for n ≤ 3 the 2ⁿ corners of `[c, 1 − c]ⁿ`, for n > 3
+    /// (2ⁿ corners would be up to 256 solves) the 2n points `½ ± (½ − c)` along each axis.
+    fn starts<const N: usize>(
+        &self,
+        u_prev: &SVector<f64, N>,
+    ) -> ([SVector<f64, N>; MAX_STARTS], usize) {
         let (lo, hi) = (self.settings.corner, 1.0 - self.settings.corner);
-        let mut s = [Vector3::repeat(0.5); 10];
+        let mut s = [SVector::repeat(0.5); MAX_STARTS];
         s[0] = *u_prev;
-        for (k, start) in s[2..].iter_mut().enumerate() {
-            *start = Vector3::from_fn(|i, _| if k >> i & 1 == 1 { hi } else { lo });
+        if N <= 3 {
+            for (k, start) in s[2..2 + (1 << N)].iter_mut().enumerate() {
+                *start = SVector::from_fn(|i, _| if k >> i & 1 == 1 { hi } else { lo });
+            }
+            (s, 2 + (1 << N))
+        } else {
+            for i in 0..N {
+                s[2 + 2 * i][i] = lo;
+                s[3 + 2 * i][i] = hi;
+            }
+            (s, 2 + 2 * N)
         }
-        s
     }
 
     /// Bounded Levenberg-Marquardt from `start`: the final point, iterations, why it stopped.
-    fn levenberg_marquardt(
+    fn levenberg_marquardt<const N: usize>(
         &self,
-        prob: &Problem<'_>,
-        start: &Vector3<f64>,
-    ) -> (Point, usize, Termination) {
+        prob: &Problem<'_, N>,
+        start: &SVector<f64, N>,
+    ) -> (Point<N>, usize, Termination) {
         let s = &self.settings;
         let mut pt = prob.at(*start);
         let mut g = prob.gradient(&pt);
@@ -933,8 +1021,34 @@ impl Default for OfflineInverter {
     fn default() -> Self {
         Self {
             settings: OfflineSettings::default(),
-            previous: Vector3::zeros(),
+            previous: Pressures::zeros(Channels::THREE),
         }
+    }
+}
+
+impl OfflineInverter {
+    /// [`Inverter::invert`] for a map of `N` chambers.
+    fn invert_n<const N: usize>(
+        &self,
+        map: &StaticMap,
+        p_ref: &Vector3<f64>,
+        previous: &SVector<f64, N>,
+    ) -> Result<Inversion, InversionError> {
+        let prob = Problem::<N>::new(map, p_ref, previous, &self.settings.regularization)?;
+        let initial_cost = prob.at(prob.u_prev).cost;
+        if !initial_cost.is_finite() {
+            return Err(InversionError::NonFiniteCost { cost: initial_cost });
+        }
+        let (starts, count) = self.starts(&prob.u_prev);
+        let mut best = self.levenberg_marquardt(&prob, &starts[0]);
+        for start in &starts[1..count] {
+            let run = self.levenberg_marquardt(&prob, start);
+            if run.0.cost < best.0.cost {
+                best = run;
+            }
+        }
+        let (pt, iterations, termination) = best;
+        Ok(prob.solution(&pt, initial_cost, iterations, termination))
     }
 }
 
@@ -943,29 +1057,18 @@ impl Inverter for OfflineInverter {
         &self,
         map: &StaticMap,
         p_ref: &Vector3<f64>,
-        previous: &Vector3<f64>,
+        previous: &Pressures,
     ) -> Result<Inversion, InversionError> {
-        let prob = Problem::new(map, p_ref, previous, &self.settings.regularization)?;
-        let initial_cost = prob.at(prob.u_prev).cost;
-        if !initial_cost.is_finite() {
-            return Err(InversionError::NonFiniteCost { cost: initial_cost });
-        }
-        let mut best: Option<(Point, usize, Termination)> = None;
-        for start in self.starts(&prob.u_prev) {
-            let run = self.levenberg_marquardt(&prob, &start);
-            if best.as_ref().is_none_or(|b| run.0.cost < b.0.cost) {
-                best = Some(run);
-            }
-        }
-        let (pt, iterations, termination) = best.expect("ten starts");
-        Ok(prob.solution(&pt, initial_cost, iterations, termination))
+        crate::with_channels!(map.channels(), N => {
+            self.invert_n::<N>(map, p_ref, &warm::<N>(previous))
+        })
     }
 
-    fn previous(&self) -> Vector3<f64> {
+    fn previous(&self) -> Pressures {
         self.previous
     }
 
-    fn set_previous(&mut self, previous: Vector3<f64>) {
+    fn set_previous(&mut self, previous: Pressures) {
         self.previous = previous;
     }
 }
@@ -974,7 +1077,7 @@ impl Inverter for OfflineInverter {
 mod tests {
     use super::*;
     use crate::identify::static_map::Basis;
-    use nalgebra::DMatrix;
+    use nalgebra::{DMatrix, Matrix3};
 
     /// A quadratic map with a fold, like an identified one.
     fn map() -> StaticMap {
@@ -1067,7 +1170,7 @@ mod tests {
     fn bad_inputs_are_errors_and_leave_the_state_alone() {
         let m = map();
         let mut gn = RealTimeInverter {
-            previous: Vector3::new(10.0, 20.0, 30.0),
+            previous: Vector3::new(10.0, 20.0, 30.0).into(),
             ..Default::default()
         };
         let nan = Vector3::new(f64::NAN, 0.0, 200.0);
@@ -1075,52 +1178,77 @@ mod tests {
             gn.step(&m, &nan),
             Err(InversionError::NonFiniteReference { .. })
         ));
-        assert_eq!(gn.previous, Vector3::new(10.0, 20.0, 30.0));
+        assert_eq!(gn.previous.fixed::<3>(), Vector3::new(10.0, 20.0, 30.0));
         // the controller interface holds the previous command instead
         assert_eq!(
-            FeedforwardSolver::solve(&mut gn, &m, &nan),
+            FeedforwardSolver::solve(&mut gn, &m, &nan).fixed::<3>(),
             Vector3::new(10.0, 20.0, 30.0)
         );
         let inf_prev = Vector3::new(0.0, f64::INFINITY, 0.0);
         let p = Vector3::new(0.0, 0.0, 200.0);
         assert!(matches!(
-            gn.invert(&m, &p, &inf_prev),
+            gn.invert(&m, &p, &crate::chambers::Pressures::from(inf_prev)),
             Err(InversionError::NonFinitePrevious { .. })
         ));
         let lm = OfflineInverter::default();
         assert!(matches!(
-            lm.invert(&m, &nan, &Vector3::zeros()),
+            lm.invert(
+                &m,
+                &nan,
+                &crate::chambers::Pressures::from(Vector3::zeros())
+            ),
             Err(InversionError::NonFiniteReference { .. })
         ));
         let mut bad = m.clone();
         bad.p_max = 0.0;
         assert!(matches!(
-            gn.invert(&bad, &p, &Vector3::zeros()),
+            gn.invert(
+                &bad,
+                &p,
+                &crate::chambers::Pressures::from(Vector3::zeros())
+            ),
             Err(InversionError::BadPressureScale(_))
         ));
         // a finite reference whose square overflows: an error, and the controller holds
         let absurd = Vector3::new(1e200, 0.0, 0.0);
         assert!(matches!(
-            gn.invert(&m, &absurd, &Vector3::zeros()),
+            gn.invert(
+                &m,
+                &absurd,
+                &crate::chambers::Pressures::from(Vector3::zeros())
+            ),
             Err(InversionError::NonFiniteCost { .. })
         ));
         let mut held_gn = gn.clone();
-        held_gn.previous = Vector3::new(1.0, 2.0, 3.0);
+        held_gn.previous = Vector3::new(1.0, 2.0, 3.0).into();
         assert_eq!(
-            FeedforwardSolver::solve(&mut held_gn, &m, &absurd),
+            FeedforwardSolver::solve(&mut held_gn, &m, &absurd).fixed::<3>(),
             Vector3::new(1.0, 2.0, 3.0)
         );
         let mut nan_map = m.clone();
         nan_map.w[(3, 1)] = f64::NAN;
         assert!(matches!(
-            lm.invert(&nan_map, &p, &Vector3::zeros()),
+            lm.invert(
+                &nan_map,
+                &p,
+                &crate::chambers::Pressures::from(Vector3::zeros())
+            ),
             Err(InversionError::NonFiniteCost { .. })
         ));
         // an out-of-range previous command is clamped, not refused
         let sol = gn
-            .invert(&m, &p, &Vector3::new(-50.0, 400.0, 100.0))
+            .invert(
+                &m,
+                &p,
+                &crate::chambers::Pressures::from(Vector3::new(-50.0, 400.0, 100.0)),
+            )
             .unwrap();
-        assert!(sol.pressure.iter().all(|v| (0.0..=241.0).contains(v)));
+        assert!(
+            sol.pressure
+                .fixed::<3>()
+                .iter()
+                .all(|v| (0.0..=241.0).contains(v))
+        );
     }
 
     #[test]
@@ -1134,7 +1262,13 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let sol = gn.invert(&m, &target, &(p + Vector3::repeat(5.0))).unwrap();
+        let sol = gn
+            .invert(
+                &m,
+                &target,
+                &crate::chambers::Pressures::from(p + Vector3::repeat(5.0)),
+            )
+            .unwrap();
         assert_eq!(sol.termination, Termination::Converged);
         assert!((sol.tip - target).norm() < 1e-6, "{sol:?}");
         let lm = OfflineInverter::new(OfflineSettings {
@@ -1142,7 +1276,13 @@ mod tests {
             ..Default::default()
         })
         .unwrap();
-        let sol = lm.invert(&m, &target, &Vector3::zeros()).unwrap();
+        let sol = lm
+            .invert(
+                &m,
+                &target,
+                &crate::chambers::Pressures::from(Vector3::zeros()),
+            )
+            .unwrap();
         assert!((sol.tip - target).norm() < 1e-6, "{sol:?}");
     }
 
@@ -1154,8 +1294,20 @@ mod tests {
         let far = Vector3::new(0.0, 0.0, 400.0);
         let gn = RealTimeInverter::default();
         let lm = OfflineInverter::default();
-        let a = gn.invert(&m, &far, &Vector3::repeat(120.0)).unwrap();
-        let b = lm.invert(&m, &far, &Vector3::repeat(120.0)).unwrap();
+        let a = gn
+            .invert(
+                &m,
+                &far,
+                &crate::chambers::Pressures::from(Vector3::repeat(120.0)),
+            )
+            .unwrap();
+        let b = lm
+            .invert(
+                &m,
+                &far,
+                &crate::chambers::Pressures::from(Vector3::repeat(120.0)),
+            )
+            .unwrap();
         assert!(b.cost <= a.cost * (1.0 + 1e-9));
         for sol in [a, b] {
             assert!(sol.u.iter().any(|&v| v >= 1.0), "{sol:?}");
@@ -1178,6 +1330,14 @@ mod tests {
         // and the reduced solve falls back to something finite
         let s = solve_free(&singular, &b, &[true; 3], 0.0);
         assert!(s.iter().all(|v| v.is_finite()));
+        // the same LDLᵀ for six chambers against nalgebra's Cholesky, on a random SPD matrix
+        let x = nalgebra::SMatrix::<f64, 6, 6>::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
+        let a6 = x * x.transpose() + nalgebra::SMatrix::<f64, 6, 6>::identity() * 0.5;
+        let b6 = nalgebra::SVector::<f64, 6>::from_fn(|i, _| i as f64 - 2.5);
+        let want = a6.cholesky().unwrap().solve(&b6);
+        let got = cholesky_solve(&a6, &b6).unwrap();
+        assert!((got - want).amax() <= 1e-10 * want.amax(), "{got} {want}");
+        assert!(cholesky_solve(&(x * 0.0), &b6).is_none());
     }
 
     #[test]
@@ -1209,7 +1369,7 @@ mod tests {
             })
             .collect();
         let mut online = OfflineInverter::default();
-        let want: Vec<Vector3<f64>> = refs.iter().map(|r| online.solve(&map, r)).collect();
+        let want: Vec<Pressures> = refs.iter().map(|r| online.solve(&map, r)).collect();
         let mut pre = Precomputed::new(&map, &refs, OfflineInverter::default());
         for _ in 0..2 {
             for (r, w) in refs.iter().zip(&want) {

@@ -160,6 +160,17 @@ pub enum MpcError {
     /// error stays `Clone`.
     #[error("the QP solver refused the problem structure: {0}")]
     Setup(#[source] std::sync::Arc<clarabel::solver::SolverError>),
+    /// A model of another chamber count or tip dimension than the MPC takes in this
+    /// version (the PI takes any).
+    #[error(
+        "the MPC takes a model of 3 chambers and a tip in space in this version; this one has {channels} chambers and {outputs} tip coordinates (the PI controller takes any)"
+    )]
+    Dimensions {
+        /// n.
+        channels: usize,
+        /// m.
+        outputs: usize,
+    },
 }
 
 impl MpcConfig {
@@ -400,6 +411,12 @@ impl<S: FeedforwardSolver> Mpc<S> {
         solver: S,
     ) -> Result<Self, MpcError> {
         config.validate()?;
+        if map.channels().get() != 3 || map.outputs() != 3 || residual.outputs() != 3 {
+            return Err(MpcError::Dimensions {
+                channels: map.channels().get(),
+                outputs: map.outputs(),
+            });
+        }
         let horizon = config.horizon;
         let n = 3 * horizon;
         let model = ResidualRows::of(residual);
@@ -503,15 +520,16 @@ impl<S: FeedforwardSolver> Mpc<S> {
             m += 1;
         }
         if m > 0 {
-            self.solver.warm_start(&self.ff_p[m - 1]);
+            self.solver
+                .warm_start(&Pressures::from_fixed(&self.ff_p[m - 1]));
         } else if let Some(p) = first_before {
-            self.solver.warm_start(&p);
+            self.solver.warm_start(&Pressures::from_fixed(&p));
         }
         let p_max = self.config.p_max;
         for j in m..horizon {
             let r = preview(j + 1);
             self.ff_ref[j] = r;
-            self.ff_p[j] = self.solver.solve(&self.map, &r).map(|v| {
+            self.ff_p[j] = self.solver.solve(&self.map, &r).fixed::<3>().map(|v| {
                 if v.is_finite() {
                     v.clamp(0.0, p_max)
                 } else {
@@ -924,12 +942,12 @@ mod tests {
         warm: Vec<Vector3<f64>>,
     }
     impl FeedforwardSolver for Counting {
-        fn solve(&mut self, map: &StaticMap, r: &Vector3<f64>) -> Vector3<f64> {
+        fn solve(&mut self, map: &StaticMap, r: &Vector3<f64>) -> Pressures {
             self.solves += 1;
             self.inner.solve(map, r)
         }
-        fn warm_start(&mut self, p: &Vector3<f64>) {
-            self.warm.push(*p);
+        fn warm_start(&mut self, p: &Pressures) {
+            self.warm.push(p.fixed::<3>());
             self.inner.warm_start(p);
         }
     }

@@ -1049,7 +1049,7 @@ mod tests {
             check_header(Some("softctl-model"), None)
                 .unwrap_err()
                 .to_string(),
-            "model file has no usable version (no `version` field; this softctl reads versions 1 to 2); re-run `softctl identify`"
+            "model file has no usable version (no `version` field; this softctl reads versions 1 to 3); re-run `softctl identify`"
         );
     }
 }

@@ -352,7 +352,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// scored from `score_from` s on.
     ///
     /// ```
-    /// use nalgebra::{DMatrix, Matrix3, Vector3};
+    /// use nalgebra::{DMatrix, Vector3};
     /// use softctl_core::runtime::closed_loop::ClosedLoop;
     /// use softctl_core::control::controller::{Controller, ControllerConfig};
     /// use softctl_core::control::feedback::Gains;
@@ -377,7 +377,7 @@ impl<'a, C: TrackingController> ClosedLoop<'a, C> {
     /// let w = DMatrix::from_row_slice(4, 3, &[0.0, 0.0, 200.0, 24.1, 0.0, 0.0, 0.0, 24.1, 0.0, 0.0, 0.0, 24.1]);
     /// let map = StaticMap { basis: Basis::new(softctl_core::chambers::Channels::THREE, 1), w, p_max: 241.0 };
     /// let config = ControllerConfig::default().with_gains(Gains::diagonal(2.0, 10.0));
-    /// let controller = Controller::new(config, map, Matrix3::zeros(), RealTimeInverter::default()).unwrap();
+    /// let controller = Controller::new(config, map, DMatrix::zeros(3, 3), RealTimeInverter::default()).unwrap();
     /// let marker = SharedPoint::new(Some(Vector3::new(3.0, 2.0, 210.0)));
     /// let mut lp = ClosedLoop::new(&plant, controller, ReferenceChain::new(Box::new(marker)), 0.0);
     /// let mut log = Vec::new();
@@ -859,7 +859,7 @@ mod tests {
         let controller = Controller::new(
             ControllerConfig::default().with_gains(Gains::default_jacobian()),
             map,
-            Matrix3::zeros(),
+            nalgebra::DMatrix::zeros(3, 3),
             RealTimeInverter::default(),
         )
         .unwrap();
