@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use serde::Serialize;
 use softctl_core::identify::dataset::{Dataset, Sample};
 use softctl_core::identify::excitation::{Staircase, StaircaseConfig};

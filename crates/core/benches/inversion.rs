@@ -16,7 +16,7 @@
 //! under it.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use softctl_core::chambers::{Channels, Pressures};
 use softctl_core::control::controller::{Controller, ControllerConfig};
 use softctl_core::control::feedback::Gains;

@@ -410,6 +410,7 @@ impl<'de> Deserialize<'de> for Pressures {
 }
 
 #[cfg(test)]
+#[allow(clippy::float_cmp)] // sums of small integers and halves: exact
 mod tests {
     use super::*;
 

@@ -3,7 +3,7 @@
 //! scores. With an obstacle, the log gains its columns and the reference moves away from
 //! the obstacle.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use softctl_core::control::controller::{Controller, ControllerConfig};
 use softctl_core::control::feedback::Gains;
 use softctl_core::control::inversion::RealTimeInverter;

@@ -126,4 +126,46 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
             references.len()
         );
     }
+    // the same for one, six and eight chambers: the kernels are fixed-size for every n
+    {
+        use softctl_core::chambers::{Channels, Pressures};
+        use softctl_core::identify::static_map::StaticMap;
+        for n in [1, 6, 8] {
+            let map = StaticMap::example(Channels::new(n).unwrap(), 241.0);
+            let centre = map.predict(&Pressures::repeat(map.channels(), 100.0));
+            let references: Vec<Vector3<f64>> = (0..400)
+                .map(|k| {
+                    let th = 0.05 * k as f64;
+                    centre + Vector3::new(8.0 * th.cos(), 8.0 * th.sin(), 0.0)
+                })
+                .collect();
+            for map_kind in [FeedbackMap::Jacobian, FeedbackMap::Paper] {
+                let config = ControllerConfig {
+                    feedback_map: map_kind,
+                    gains: Some(Gains::default_jacobian()),
+                    ..ControllerConfig::default()
+                };
+                let m_paper = nalgebra::DMatrix::from_fn(3, n, |i, j| 0.001 * (1 + i + j) as f64);
+                let mut controller =
+                    Controller::new(config, map.clone(), m_paper, RealTimeInverter::default())
+                        .unwrap();
+                let before = ALLOCATIONS.load(Ordering::SeqCst);
+                let mut checksum = 0.0;
+                for (k, r) in references.iter().enumerate() {
+                    let measured = (k % 17 != 3).then(|| r + Vector3::new(0.5, -0.3, 0.2));
+                    let out = controller.control(r, measured.as_ref(), 0.02);
+                    checksum += out.command.kpa().iter().sum::<f64>();
+                }
+                let after = ALLOCATIONS.load(Ordering::SeqCst);
+                assert!(checksum.is_finite());
+                assert_eq!(
+                    after - before,
+                    0,
+                    "n = {n}, {map_kind:?}: {} allocations in {} control steps",
+                    after - before,
+                    references.len()
+                );
+            }
+        }
+    }
 }

@@ -117,7 +117,7 @@ fn offline_inversion_reaches_the_scipy_optimum_on_every_case() {
             .invert(
                 &map,
                 &p_ref,
-                &softctl_core::chambers::Pressures::from((u_prev * P_MAX)),
+                &softctl_core::chambers::Pressures::from(u_prev * P_MAX),
             )
             .unwrap();
         let rel = (sol.cost - cost_want).abs() / cost_want.max(1e-300);
@@ -215,9 +215,7 @@ fn real_time_inversion_tracks_a_slow_circle_in_few_iterations() {
         let p_ref = centre + Vector3::new(30.0 * th.cos(), 30.0 * th.sin(), 0.0);
         let prev = gn.previous;
         let sol = gn.step(&map, &p_ref).unwrap();
-        let best = lm
-            .invert(&map, &p_ref, &softctl_core::chambers::Pressures::from(prev))
-            .unwrap();
+        let best = lm.invert(&map, &p_ref, &prev).unwrap();
         assert_eq!(sol.termination, Termination::Converged, "step {k}: {sol:?}");
         assert!(
             cost_close(sol.cost, best.cost, 1e-6),
@@ -248,14 +246,14 @@ fn inversion_bias_with_the_paper_weights_is_small_on_the_identified_map() {
             .invert(
                 &map,
                 &p_ref,
-                &softctl_core::chambers::Pressures::from((u_star * P_MAX)),
+                &softctl_core::chambers::Pressures::from(u_star * P_MAX),
             )
             .unwrap();
         let b = lm
             .invert(
                 &map,
                 &p_ref,
-                &softctl_core::chambers::Pressures::from((u_star * P_MAX)),
+                &softctl_core::chambers::Pressures::from(u_star * P_MAX),
             )
             .unwrap();
         // rigorous: J(û) ≤ J(u*) = λ_P ‖u*‖² for both (GN starts at u* and never goes up)
@@ -340,7 +338,7 @@ proptest! {
     ) {
         let map = identified_map().clone();
         let p_ref = map.predict(&(u_star * P_MAX));
-        let sol = offline(Regularization::none()).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from((u_prev * P_MAX))).unwrap();
+        let sol = offline(Regularization::none()).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from(u_prev * P_MAX)).unwrap();
         prop_assert!((sol.tip - p_ref).norm() < 1e-6, "{:?} for u* = {:?}", sol, u_star);
     }
 
@@ -351,7 +349,7 @@ proptest! {
         let map = identified_map().clone();
         let p_ref = map.predict(&(u_star * P_MAX));
         let reg = Regularization::paper();
-        let sol = offline(reg).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from((u_prev * P_MAX))).unwrap();
+        let sol = offline(reg).invert(&map, &p_ref, &softctl_core::chambers::Pressures::from(u_prev * P_MAX)).unwrap();
         let e = (sol.tip - p_ref).norm();
         // J(û) ≤ J(u*): ‖e‖² ≤ λ_P ‖u*‖² + λ_ΔP ‖u* − u_prev‖²  (≤ 7.4 mm here)
         let cost_bound = (reg.lambda_p * u_star.norm_squared()

@@ -8,7 +8,7 @@
 //! of the measurement `y_{k+1} − y_k` evolve with A_aug itself, so their norm shrinks or
 //! grows like ρ^k whatever the equilibrium: `(‖Δy_{k2}‖ / ‖Δy_{k1}‖)^{1/(k2−k1)} → ρ`.
 
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Vector3};
 use serde_json::Value;
 use softctl_core::analysis::stability::spectral_radius_jacobian;
 use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};

@@ -563,8 +563,9 @@ struct Row {
     sample: Sample,
 }
 
-/// Reads `n` numbers of the columns `cols` (named `names`) of a row; `Ok(None)` when all
-/// are empty and `may_be_empty`.
+/// Reads the numbers of the columns `cols` (named `names`, bounded by `bound`) of a row
+/// into `out`; `Ok(false)` when all are empty and `may_be_empty`.
+#[allow(clippy::too_many_arguments)] // the row, its fields, and the group's three facts
 fn group(
     file: &str,
     line: usize,
@@ -738,20 +739,19 @@ impl Dataset {
             if let Some(prev) = rows
                 .last()
                 .filter(|_| starts.last().is_some_and(|s| s.1 < rows.len()))
+                && sample.t <= prev.sample.t
             {
-                if sample.t <= prev.sample.t {
-                    return Err(DatasetError::TimeNotIncreasing {
-                        file: file(),
-                        line,
-                        t: sample.t,
-                        previous: prev.sample.t,
-                        hint: if cols.episode.is_none() {
-                            " (a record whose time restarts needs an `episode` column)"
-                        } else {
-                            ""
-                        },
-                    });
-                }
+                return Err(DatasetError::TimeNotIncreasing {
+                    file: file(),
+                    line,
+                    t: sample.t,
+                    previous: prev.sample.t,
+                    hint: if cols.episode.is_none() {
+                        " (a record whose time restarts needs an `episode` column)"
+                    } else {
+                        ""
+                    },
+                });
             }
             rows.push(Row { line, sample });
         }

@@ -256,7 +256,7 @@ pub fn static_points(
             }
         }
     }
-    if quasi.len() >= 4 * q + 1 {
+    if quasi.len() > 4 * q {
         return (quasi, StaticSource::QuasiStatic);
     }
     let all = parts

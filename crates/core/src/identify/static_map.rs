@@ -402,6 +402,52 @@ impl StaticMap {
     }
 }
 
+impl StaticMap {
+    /// An example map of degree 2 for `channels` bellows evenly spaced at
+    /// φ_i = 90° + 360° (i − 1)/n (the paper's layout for n = 3), scale `p_max`: each chamber
+    /// pulls the tip 60 mm away from itself at full pressure (easing off quadratically), and
+    /// every chamber lengthens the actuator; the rest pose is 200 mm below the base. For
+    /// examples, tests and benchmarks of any chamber count: it is not an identified map.
+    ///
+    /// ```
+    /// use softctl_core::chambers::{Channels, Pressures};
+    /// use softctl_core::identify::static_map::StaticMap;
+    /// let map = StaticMap::example(Channels::new(6).unwrap(), 241.0);
+    /// let rest = map.predict(&Pressures::zeros(map.channels()));
+    /// assert_eq!(rest.z, 200.0);
+    /// // equal pressures in every chamber: no bending
+    /// let even = map.predict(&Pressures::repeat(map.channels(), 120.0));
+    /// assert!(even.x.abs() < 1e-9 && even.y.abs() < 1e-9 && even.z > rest.z);
+    /// ```
+    pub fn example(channels: Channels, p_max: f64) -> Self {
+        let basis = Basis::new(channels, 2);
+        let n = channels.get();
+        let phi =
+            |v: usize| std::f64::consts::FRAC_PI_2 + std::f64::consts::TAU * v as f64 / n as f64;
+        let mut w = DMatrix::zeros(basis.len(), 3);
+        for (r, e) in basis.exponents().iter().enumerate() {
+            let vars: Vec<usize> = (0..n).filter(|&v| e[v] > 0).collect();
+            let degree: u8 = e[..n].iter().sum();
+            match (degree, vars.as_slice()) {
+                (0, _) => w[(r, 2)] = 200.0,
+                (1, [v]) => {
+                    w[(r, 0)] = -60.0 * phi(*v).cos();
+                    w[(r, 1)] = -60.0 * phi(*v).sin();
+                    w[(r, 2)] = 90.0 / n as f64;
+                }
+                (2, [v]) => {
+                    w[(r, 0)] = 15.0 * phi(*v).cos();
+                    w[(r, 1)] = 15.0 * phi(*v).sin();
+                    w[(r, 2)] = -15.0 / n as f64;
+                }
+                (2, [_, _]) => w[(r, 2)] = -10.0 / (n * n) as f64,
+                _ => {}
+            }
+        }
+        Self { basis, w, p_max }
+    }
+}
+
 /// Why a static map cannot be fitted.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum StaticMapError {

@@ -797,7 +797,7 @@ mod tests {
     use crate::identify::static_map::{Basis, StaticMap};
     use crate::reference::chain::SharedPoint;
     use crate::runtime::plant::PlantInfo;
-    use nalgebra::{DMatrix, Matrix3};
+    use nalgebra::DMatrix;
 
     /// A first-order lag that records its commands and fails from step `fail_at` on.
     struct Lag {
