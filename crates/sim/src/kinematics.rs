@@ -1,4 +1,4 @@
-//! Constant-curvature kinematics of the three-bellows actuator (docs/simulator.md §1).
+//! Constant-curvature kinematics of the n-bellows actuator (docs/simulator.md §1).
 //!
 //! Configuration q = (s, θx, θy): s is the mean elongation of the neutral axis (arc length
 //! l = L0 + s), θ = (θx, θy) = θ (cos φ, sin φ) the bending-angle vector (Della Santina et
@@ -10,8 +10,14 @@
 //! | `l` | arc length of the neutral axis | m |
 //! | `p_arc` | arc end point, `l [θx C(θ), θy C(θ), S(θ)]` | m |
 //! | `R` | tip-plate rotation, `exp([ω]×)` with ω = (−θy, θx, 0) | 1 |
+//!
+//! The chambers enter only through their angles φ_i (any count n = 1..=8); the tip pose is
+//! that of the neutral axis and the same for every n.
 
 use nalgebra::{Matrix3, Vector3};
+use softctl_core::chambers::Channels;
+
+use crate::params::PerChamber;
 
 /// S(θ) = sin θ / θ, with its Taylor series below 1e-3.
 pub fn sinc(th: f64) -> f64 {
@@ -51,25 +57,50 @@ pub struct Geometry {
     pub h_tip: f64,
     /// Bellow circle radius d, m.
     pub d: f64,
-    /// cos φ_i of the three bellows.
-    pub cos_phi: [f64; 3],
-    /// sin φ_i of the three bellows.
-    pub sin_phi: [f64; 3],
+    /// cos φ_i of the n bellows.
+    pub cos_phi: PerChamber,
+    /// sin φ_i of the n bellows.
+    pub sin_phi: PerChamber,
 }
 
 impl Geometry {
-    /// Bellow elongations e_i = s − d (θx cos φ_i + θy sin φ_i), m.
-    pub fn elongations(&self, q: &[f64; 3]) -> [f64; 3] {
-        std::array::from_fn(|i| q[0] - self.d * (q[1] * self.cos_phi[i] + q[2] * self.sin_phi[i]))
+    /// The chamber count n.
+    pub fn channels(&self) -> Channels {
+        self.cos_phi.channels()
     }
 
-    /// Inverse map (Webster & Jones' robot-specific map): from the three bellow lengths
-    /// `l_i = L0 + e_i` back to q = (s, θx, θy).
-    pub fn configuration_from_lengths(&self, l: &[f64; 3]) -> [f64; 3] {
-        let mean = (l[0] + l[1] + l[2]) / 3.0;
-        let k = -2.0 / (3.0 * self.d);
-        let tx = k * (0..3).map(|i| l[i] * self.cos_phi[i]).sum::<f64>();
-        let ty = k * (0..3).map(|i| l[i] * self.sin_phi[i]).sum::<f64>();
+    /// Bellow elongations e_i = s − d (θx cos φ_i + θy sin φ_i), m, one per bellow.
+    pub fn elongations(&self, q: &[f64; 3]) -> PerChamber {
+        PerChamber::from_fn(self.channels(), |i| {
+            q[0] - self.d * (q[1] * self.cos_phi[i] + q[2] * self.sin_phi[i])
+        })
+    }
+
+    /// Inverse map (Webster & Jones' robot-specific map, for n evenly spaced bellows): from
+    /// the bellow lengths `l_i = L0 + e_i` back to q = (s, θx, θy).
+    ///
+    /// - n ≥ 3: `s = Σ l_i / n − L0`, `θx = −(2/(n d)) Σ l_i cos φ_i`,
+    ///   `θy = −(2/(n d)) Σ l_i sin φ_i` (exact for evenly spaced angles, where
+    ///   Σ cos² φ_i = Σ sin² φ_i = n/2 and every cross sum vanishes).
+    /// - n = 2 (two bellows facing each other): the same with `1/(n d)`: θ along their
+    ///   line is exact; θ across it changes no length and comes back 0 (the least-squares,
+    ///   minimum-norm inverse), which is every pose two pressures reach.
+    /// - n = 1 (on the axis): `s = l_1 − L0`, θ = 0; one bellows only extends.
+    ///
+    /// # Panics
+    ///
+    /// If `l` does not hold one length per bellow.
+    pub fn configuration_from_lengths(&self, l: &[f64]) -> [f64; 3] {
+        let n = self.channels().get();
+        assert_eq!(l.len(), n, "{} lengths for {n} bellows", l.len());
+        let mean = l.iter().sum::<f64>() / n as f64;
+        let k = match n {
+            1 => return [mean - self.l0, 0.0, 0.0],
+            2 => -1.0 / (n as f64 * self.d),
+            _ => -2.0 / (n as f64 * self.d),
+        };
+        let tx = k * (0..n).map(|i| l[i] * self.cos_phi[i]).sum::<f64>();
+        let ty = k * (0..n).map(|i| l[i] * self.sin_phi[i]).sum::<f64>();
         [mean - self.l0, tx, ty]
     }
 
@@ -116,16 +147,21 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    fn geometry() -> Geometry {
-        let phi = [90f64, 210.0, 330.0].map(f64::to_radians);
+    fn geometry_n(n: usize) -> Geometry {
+        let c = Channels::new(n).unwrap();
+        let phi = crate::params::evenly_spaced_deg(c).map(f64::to_radians);
         Geometry {
             l0: 0.176,
             h_base: 0.01,
             h_tip: 0.01,
-            d: 0.02,
+            d: if n == 1 { 0.0 } else { 0.02 },
             cos_phi: phi.map(f64::cos),
             sin_phi: phi.map(f64::sin),
         }
+    }
+
+    fn geometry() -> Geometry {
+        geometry_n(3)
     }
 
     #[test]
@@ -133,10 +169,44 @@ mod tests {
         let g = geometry();
         let q = [0.013, -0.4, 0.7];
         let l = g.elongations(&q).map(|e| g.l0 + e);
-        let back = g.configuration_from_lengths(&l);
+        let back = g.configuration_from_lengths(l.as_slice());
         for i in 0..3 {
             assert_relative_eq!(back[i], q[i], epsilon = 1e-12);
         }
+    }
+
+    #[test]
+    fn lengths_round_trip_for_every_chamber_count() {
+        // n ≥ 3: any configuration; n = 2 (bellows on ±Y): bending about x only, θ = (0, θy);
+        // n = 1 (on the axis): extension only
+        let qs = [
+            [0.013, -0.4, 0.7],
+            [-0.02, 0.9, 0.1],
+            [0.03, 0.0, -1.2],
+            [0.0, 0.0, 0.0],
+        ];
+        for n in 1..=8 {
+            let g = geometry_n(n);
+            for q in qs {
+                let q = match n {
+                    1 => [q[0], 0.0, 0.0],
+                    2 => [q[0], 0.0, q[2]],
+                    _ => q,
+                };
+                let l = g.elongations(&q).map(|e| g.l0 + e);
+                assert_eq!(l.len(), n);
+                let back = g.configuration_from_lengths(l.as_slice());
+                for i in 0..3 {
+                    assert_relative_eq!(back[i], q[i], epsilon = 1e-12);
+                }
+            }
+        }
+        // two bellows: bending across their line changes no length
+        let g = geometry_n(2);
+        let l = g.elongations(&[0.01, 0.5, 0.0]).map(|e| g.l0 + e);
+        assert_relative_eq!(l[0], l[1], epsilon = 1e-15);
+        let back = g.configuration_from_lengths(l.as_slice());
+        assert_relative_eq!(back[1], 0.0, epsilon = 1e-15);
     }
 
     #[test]
@@ -145,6 +215,7 @@ mod tests {
         let g = geometry();
         let q = [0.02, 0.3, -0.5];
         let l = g.elongations(&q).map(|e| g.l0 + e);
+        let l = [l[0], l[1], l[2]];
         let sum = l[0] + l[1] + l[2];
         let kappa = 2.0
             * (l[0] * l[0] + l[1] * l[1] + l[2] * l[2] - l[0] * l[1] - l[0] * l[2] - l[1] * l[2])

@@ -5,6 +5,10 @@
 //! numerical reference). It implements [`softctl_core::Plant`], so every tool of softctl
 //! runs on it without hardware.
 //!
+//! The bellows count is a parameter, n = 1 to 8 evenly spaced on the bellow circle
+//! ([`SimParams::nominal`], [`SimParams::unit_with_channels`]; docs/simulator.md §1,
+//! "n chambers"); three, the paper's, is the default and is bit for bit what it always was.
+//!
 //! | module | docs/simulator.md | what |
 //! |---|---|---|
 //! | [`params`] | §5, §7 | parameters, per-unit fabrication, drift, validation |

@@ -10,6 +10,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+use softctl_core::chambers::{Channels, Pressures};
 
 /// Atmospheric pressure, Pa absolute.
 pub const P_ATM: f64 = 101_325.0;
@@ -24,8 +25,14 @@ pub const G: f64 = 9.81;
 /// Speed of sound used for the tube transport delay, m/s.
 pub const C_SOUND: f64 = 343.0;
 
-/// Geometry and mechanics of the three bellows and the plates (docs/simulator.md §1, §2).
-/// Per-bellow quantities are `[bellow 1, bellow 2, bellow 3]`.
+/// One value per chamber (bellow, valve, sensor), chamber i + 1 at index i: the core's
+/// [`Pressures`], which holds any per-chamber quantity on the stack. Serialises as a list of
+/// n numbers, so a three-chamber parameter file reads as it always did.
+pub type PerChamber = Pressures;
+
+/// Geometry and mechanics of the n bellows and the plates (docs/simulator.md §1, §2).
+/// Per-bellow quantities are [`PerChamber`]: `[bellow 1, …, bellow n]`; the chamber count n
+/// is their length (that of `phi_deg`), the same for every per-chamber field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Mechanics {
@@ -35,24 +42,26 @@ pub struct Mechanics {
     pub h_base: f64,
     /// Tip plate thickness h_t, m (the tip point is the top of the tip plate).
     pub h_tip: f64,
-    /// Radius d of the circle carrying the bellow axes, m.
+    /// Radius d of the circle carrying the bellow axes, m (0 for a single bellows, which
+    /// sits on the axis).
     pub d: f64,
-    /// Angular positions φ_i of the bellows about Z_A, degrees (bellow 1 on +Y_A).
-    pub phi_deg: [f64; 3],
+    /// Angular positions φ_i of the bellows about Z_A, degrees (bellow 1 on +Y_A; nominally
+    /// `90° + (i − 1) 360°/n`).
+    pub phi_deg: PerChamber,
     /// Effective pressure area A_eff per bellow, m².
-    pub a_eff: [f64; 3],
+    pub a_eff: PerChamber,
     /// Linear-core axial stiffness k0 per bellow, N/m.
-    pub k0: [f64; 3],
+    pub k0: PerChamber,
     /// Extension knee e_ke (folds fully open), m.
-    pub e_knee_ext: [f64; 3],
+    pub e_knee_ext: PerChamber,
     /// Extension stiffening length ℓ_e, m.
-    pub es_ext: [f64; 3],
+    pub es_ext: PerChamber,
     /// Compression knee e_kc (folds touch), m.
-    pub e_knee_cmp: [f64; 3],
+    pub e_knee_cmp: PerChamber,
     /// Compression stiffening length ℓ_c, m.
-    pub es_cmp: [f64; 3],
+    pub es_cmp: PerChamber,
     /// Bending stiffness EI of one bellow, N m².
-    pub ei: [f64; 3],
+    pub ei: PerChamber,
     /// Relative strengths g_j of the quasi-linear-viscoelastic Prony branches, 1.
     pub g: [f64; 3],
     /// Time constants τ_j of the Prony branches, s.
@@ -84,7 +93,7 @@ pub struct Pneumatics {
     /// Supply pressure P_s, Pa absolute.
     pub p_supply: f64,
     /// Bellow inner volume at zero elongation V0, m³.
-    pub v0: [f64; 3],
+    pub v0: PerChamber,
     /// Tube length, m (sets the tube volume and the transport delay L/c).
     pub l_tube: f64,
     /// Tube inner diameter, m.
@@ -92,9 +101,9 @@ pub struct Pneumatics {
     /// Fittings and valve dead volume, m³.
     pub v_fit: f64,
     /// Sonic conductance C of the fully open valve, m³/(s Pa), per valve.
-    pub c_max: [f64; 3],
+    pub c_max: PerChamber,
     /// Critical pressure ratio b of each valve, 1.
-    pub b_crit: [f64; 3],
+    pub b_crit: PerChamber,
     /// Centre-position leakage of each path, relative to C_max, 1.
     pub c_leak_rel: f64,
     /// Spool overlap x_lap (normalised spool position), 1.
@@ -102,7 +111,7 @@ pub struct Pneumatics {
     /// Spool first-order time constant τ_v, s.
     pub tau_v: f64,
     /// Spool null offset of each valve (normalised), 1.
-    pub null_off: [f64; 3],
+    pub null_off: PerChamber,
 }
 
 /// The SDE5-like pressure sensors and the 1 kHz inner PI loop (docs/simulator.md §3).
@@ -112,9 +121,9 @@ pub struct PressureLoop {
     /// Sensor noise standard deviation σ_p, Pa.
     pub sens_sigma: f64,
     /// Sensor offset b_s of each sensor, Pa.
-    pub sens_off: [f64; 3],
+    pub sens_off: PerChamber,
     /// Sensor gain (1 + ε_g) of each sensor, 1.
-    pub sens_gain: [f64; 3],
+    pub sens_gain: PerChamber,
     /// Proportional gain K_p, 1/Pa (normalised spool per Pa of error).
     pub kp: f64,
     /// Integral gain K_i, 1/(Pa s).
@@ -162,15 +171,23 @@ pub struct Drift {
 /// All parameters of one simulated actuator ("unit").
 ///
 /// `SimParams::default()` is the nominal actuator of docs/simulator.md §7 with ideally placed
-/// markers; [`SimParams::unit`] fabricates unit `n` with the scatter of §5.
+/// markers: three bellows. [`SimParams::nominal`] is the same actuator with n bellows evenly
+/// spaced on the circle of radius d; [`SimParams::unit`] and
+/// [`SimParams::unit_with_channels`] fabricate unit `k` with the scatter of §5.
 ///
 /// ```
+/// use softctl_core::chambers::Channels;
 /// use softctl_sim::SimParams;
 /// let nominal = SimParams::default();
 /// nominal.validate().unwrap();
 /// let unit3 = SimParams::unit(3);
 /// assert_ne!(nominal.mechanics.k0, unit3.mechanics.k0);
 /// assert_eq!(SimParams::unit(0), nominal);
+/// // six bellows, 60° apart from +Y on
+/// let six = SimParams::unit_with_channels(3, Channels::new(6).unwrap());
+/// assert_eq!(six.channels().get(), 6);
+/// assert_eq!(SimParams::nominal(Channels::new(6).unwrap()).mechanics.phi_deg[1], 150.0);
+/// six.validate().unwrap();
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -188,21 +205,57 @@ pub struct SimParams {
 }
 
 impl Default for SimParams {
+    /// The paper's actuator: [`SimParams::nominal`] with three bellows.
     fn default() -> Self {
+        Self::nominal(Channels::THREE)
+    }
+}
+
+/// The nominal angles of n evenly spaced bellows, degrees: `90° + (i − 1) 360°/n`
+/// (bellow 1 on +Y; 90°, 210°, 330° for n = 3).
+pub fn evenly_spaced_deg(channels: Channels) -> PerChamber {
+    let n = channels.get() as f64;
+    PerChamber::from_fn(channels, |i| 90.0 + i as f64 * 360.0 / n)
+}
+
+/// A parameter outside its physical range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("simulator parameter `{name}` = {value} is invalid: {reason}")]
+pub struct InvalidParam {
+    /// Dotted path of the field, e.g. `mechanics.k0[1]`.
+    pub name: String,
+    /// The offending value.
+    pub value: f64,
+    /// What it must be.
+    pub reason: &'static str,
+}
+
+impl SimParams {
+    /// The nominal actuator of docs/simulator.md §7 with `channels` = n bellows, each the
+    /// paper's bellow with its own valve, tube and sensor, at the angles of
+    /// [`evenly_spaced_deg`] on the circle of radius d = 20 mm. The plates, masses, damping
+    /// ratio, tube length and motion capture are those of the three-bellows actuator.
+    ///
+    /// A single bellows (n = 1) sits on the axis (d = 0): it only extends. Two (n = 2) face
+    /// each other across the axis on ±Y and bend the actuator in the y-z plane only. More
+    /// than three bellows of the paper's size would not fit on a 20 mm circle; the model
+    /// does not check the packing (set d for a buildable design).
+    pub fn nominal(channels: Channels) -> Self {
+        let each = |v: f64| PerChamber::repeat(channels, v);
         Self {
             mechanics: Mechanics {
                 l0: 0.176,
                 h_base: 0.010,
                 h_tip: 0.010,
-                d: 0.020,
-                phi_deg: [90.0, 210.0, 330.0],
-                a_eff: [5.3e-4; 3],
-                k0: [1881.0; 3],
-                e_knee_ext: [0.030; 3],
-                es_ext: [0.008; 3],
-                e_knee_cmp: [0.030; 3],
-                es_cmp: [0.008; 3],
-                ei: [0.008; 3],
+                d: if channels.get() == 1 { 0.0 } else { 0.020 },
+                phi_deg: evenly_spaced_deg(channels),
+                a_eff: each(5.3e-4),
+                k0: each(1881.0),
+                e_knee_ext: each(0.030),
+                es_ext: each(0.008),
+                e_knee_cmp: each(0.030),
+                es_cmp: each(0.008),
+                ei: each(0.008),
                 g: [0.50, 0.08, 0.05],
                 tau: [0.18, 10.0, 100.0],
                 alpha_h: 0.17,
@@ -217,21 +270,21 @@ impl Default for SimParams {
             pneumatics: Pneumatics {
                 n_poly: 1.2,
                 p_supply: 6.0e5,
-                v0: [80e-6; 3],
+                v0: each(80e-6),
                 l_tube: 1.5,
                 d_tube: 0.004,
                 v_fit: 2e-6,
-                c_max: [3.8e-9; 3],
-                b_crit: [0.35; 3],
+                c_max: each(3.8e-9),
+                b_crit: each(0.35),
                 c_leak_rel: 0.01,
                 lap: 0.02,
                 tau_v: 0.0016,
-                null_off: [0.0; 3],
+                null_off: each(0.0),
             },
             pressure_loop: PressureLoop {
                 sens_sigma: 500.0,
-                sens_off: [0.0; 3],
-                sens_gain: [1.0; 3],
+                sens_off: each(0.0),
+                sens_gain: each(1.0),
                 kp: 2.0e-5,
                 ki: 1.0e-4,
             },
@@ -254,56 +307,72 @@ impl Default for SimParams {
             },
         }
     }
-}
 
-/// A parameter outside its physical range.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("simulator parameter `{name}` = {value} is invalid: {reason}")]
-pub struct InvalidParam {
-    /// Dotted path of the field, e.g. `mechanics.k0[1]`.
-    pub name: String,
-    /// The offending value.
-    pub value: f64,
-    /// What it must be.
-    pub reason: &'static str,
-}
+    /// The chamber count n: the length of the per-chamber fields (that of
+    /// `mechanics.phi_deg`; [`SimParams::validate`] checks that the others agree).
+    pub fn channels(&self) -> Channels {
+        self.mechanics.phi_deg.channels()
+    }
 
-impl SimParams {
-    /// Fabricates unit `n`: unit 0 is the nominal actuator; every other `n` draws the
-    /// per-unit scatter of docs/simulator.md §5 (lognormal multipliers, "global × per-bellow"
-    /// where the table says so) from a ChaCha8 stream seeded with `n`.
+    /// Fabricates three-bellows unit `n`: unit 0 is the nominal actuator; every other `n`
+    /// draws the per-unit scatter of docs/simulator.md §5 (lognormal multipliers, "global ×
+    /// per-bellow" where the table says so) from a ChaCha8 stream seeded with `n`.
     ///
     /// Sensor offsets/gains, null offsets and critical ratios are drawn per valve or sensor
     /// (the prototype shares one per unit; three separate parts differ in reality). Marker
     /// placement errors are drawn per marker, N(0, 0.5 mm) on each axis.
+    ///
+    /// The same as `SimParams::unit_with_channels(n, Channels::THREE)`.
     pub fn unit(n: u64) -> Self {
-        let mut p = Self::default();
-        if n == 0 {
+        Self::unit_with_channels(n, Channels::THREE)
+    }
+
+    /// Fabricates unit `unit` of the n-bellows actuator ([`SimParams::nominal`]); unit 0 is
+    /// the nominal one.
+    ///
+    /// The stream is drawn as for three bellows first, in the same order: a bellow beyond
+    /// n (for n < 3) draws its values and drops them. Bellows 4 to n then draw theirs, each
+    /// in the order of §5's table, with the global factors of the first pass. So every
+    /// number of a three-bellows unit is the same as [`SimParams::unit`]'s always was, and
+    /// unit k shares its plates, masses, tube and markers (and its first bellows) across n.
+    pub fn unit_with_channels(unit: u64, channels: Channels) -> Self {
+        let mut p = Self::nominal(channels);
+        if unit == 0 {
             return p;
         }
+        let n = channels.get();
         let mut rng =
-            ChaCha8Rng::seed_from_u64(0x5eed_0fa1_u64 ^ n.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+            ChaCha8Rng::seed_from_u64(0x5eed_0fa1_u64 ^ unit.wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let mut normal = move || -> f64 { StandardNormal.sample(&mut rng) };
         let mul = |sigma: f64, normal: &mut dyn FnMut() -> f64| (sigma * normal()).exp();
-        let m = &mut p.mechanics;
+        // global factor × per-bellow factor for bellows 1..=3 (the three-bellows draws);
+        // returns the global factor for the bellows beyond the third
         let global_and_each =
-            |v: &mut [f64; 3], sg: f64, sb: f64, normal: &mut dyn FnMut() -> f64| {
+            |v: &mut PerChamber, sg: f64, sb: f64, normal: &mut dyn FnMut() -> f64| -> f64 {
                 let g = (sg * normal()).exp();
-                for x in v.iter_mut() {
-                    *x *= g * if sb > 0.0 { (sb * normal()).exp() } else { 1.0 };
+                for i in 0..3 {
+                    let f = g * if sb > 0.0 { (sb * normal()).exp() } else { 1.0 };
+                    if i < v.len() {
+                        v[i] *= f;
+                    }
                 }
+                g
             };
-        global_and_each(&mut m.k0, 0.12, 0.06, &mut normal);
-        global_and_each(&mut m.e_knee_ext, 0.10, 0.04, &mut normal);
-        global_and_each(&mut m.es_ext, 0.10, 0.0, &mut normal);
-        global_and_each(&mut m.es_cmp, 0.10, 0.0, &mut normal);
-        global_and_each(&mut m.e_knee_cmp, 0.10, 0.0, &mut normal);
-        global_and_each(&mut m.ei, 0.20, 0.05, &mut normal);
-        global_and_each(&mut m.a_eff, 0.04, 0.02, &mut normal);
+        let m = &mut p.mechanics;
+        let g_k0 = global_and_each(&mut m.k0, 0.12, 0.06, &mut normal);
+        let g_ke = global_and_each(&mut m.e_knee_ext, 0.10, 0.04, &mut normal);
+        let g_le = global_and_each(&mut m.es_ext, 0.10, 0.0, &mut normal);
+        let g_lc = global_and_each(&mut m.es_cmp, 0.10, 0.0, &mut normal);
+        let g_kc = global_and_each(&mut m.e_knee_cmp, 0.10, 0.0, &mut normal);
+        let g_ei = global_and_each(&mut m.ei, 0.20, 0.05, &mut normal);
+        let g_a = global_and_each(&mut m.a_eff, 0.04, 0.02, &mut normal);
         m.d *= mul(0.03, &mut normal);
         m.l0 += 0.002 * normal();
-        for x in m.phi_deg.iter_mut() {
-            *x += 2.0 * normal();
+        for i in 0..3 {
+            let dphi = 2.0 * normal();
+            if i < n {
+                m.phi_deg[i] += dphi;
+            }
         }
         for x in m.g.iter_mut().chain(m.tau.iter_mut()) {
             *x *= mul(0.25, &mut normal);
@@ -314,18 +383,33 @@ impl SimParams {
         m.m_th *= mul(0.10, &mut normal);
         m.zeta *= mul(0.30, &mut normal);
         m.eta *= mul(0.30, &mut normal);
-        let q = &mut p.pneumatics;
+        // valve, tube and sensor of chamber i: drawn whether or not it exists
+        let valve = |q: &mut Pneumatics, i: usize, normal: &mut dyn FnMut() -> f64| {
+            let v0 = mul(0.05, normal);
+            let c = mul(0.10, normal);
+            let db = 0.03 * normal();
+            let du = 0.01 * normal();
+            if i < n {
+                q.v0[i] *= v0;
+                q.c_max[i] *= c;
+                q.b_crit[i] = (q.b_crit[i] + db).clamp(0.2, 0.5);
+                q.null_off[i] += du;
+            }
+        };
+        let sensor = |s: &mut PressureLoop, i: usize, normal: &mut dyn FnMut() -> f64| {
+            let off = 2000.0 * normal();
+            let gain = 1.0 + 0.01 * normal();
+            if i < n {
+                s.sens_off[i] += off;
+                s.sens_gain[i] *= gain;
+            }
+        };
         for i in 0..3 {
-            q.v0[i] *= mul(0.05, &mut normal);
-            q.c_max[i] *= mul(0.10, &mut normal);
-            q.b_crit[i] = (q.b_crit[i] + 0.03 * normal()).clamp(0.2, 0.5);
-            q.null_off[i] += 0.01 * normal();
+            valve(&mut p.pneumatics, i, &mut normal);
         }
-        q.l_tube *= mul(0.15, &mut normal);
-        let s = &mut p.pressure_loop;
+        p.pneumatics.l_tube *= mul(0.15, &mut normal);
         for i in 0..3 {
-            s.sens_off[i] += 2000.0 * normal();
-            s.sens_gain[i] *= 1.0 + 0.01 * normal();
+            sensor(&mut p.pressure_loop, i, &mut normal);
         }
         let mc = &mut p.mocap;
         for e in mc
@@ -336,6 +420,20 @@ impl SimParams {
             for x in e.iter_mut() {
                 *x = 0.5e-3 * normal();
             }
+        }
+        // bellows 4..=n, after every three-bellows draw
+        for i in 3..n {
+            let m = &mut p.mechanics;
+            m.k0[i] *= g_k0 * mul(0.06, &mut normal);
+            m.e_knee_ext[i] *= g_ke * mul(0.04, &mut normal);
+            m.es_ext[i] *= g_le;
+            m.es_cmp[i] *= g_lc;
+            m.e_knee_cmp[i] *= g_kc;
+            m.ei[i] *= g_ei * mul(0.05, &mut normal);
+            m.a_eff[i] *= g_a * mul(0.02, &mut normal);
+            m.phi_deg[i] += 2.0 * normal();
+            valve(&mut p.pneumatics, i, &mut normal);
+            sensor(&mut p.pressure_loop, i, &mut normal);
         }
         p
     }
@@ -377,16 +475,50 @@ impl SimParams {
         }
         let pos = |name: &str, v: f64| check(name, v, v > 0.0, "must be positive");
         let nonneg = |name: &str, v: f64| check(name, v, v >= 0.0, "must be zero or positive");
-        let pos3 = |name: &str, v: &[f64; 3]| -> Result<(), InvalidParam> {
+        let pos_each = |name: &str, v: &[f64]| -> Result<(), InvalidParam> {
             for (i, &x) in v.iter().enumerate() {
                 pos(&format!("{name}[{i}]"), x)?;
             }
             Ok(())
         };
+        // every per-chamber field has one value per chamber: as many as phi_deg
+        let n = self.channels().get();
+        for (name, v) in [
+            ("mechanics.a_eff", &m.a_eff),
+            ("mechanics.k0", &m.k0),
+            ("mechanics.e_knee_ext", &m.e_knee_ext),
+            ("mechanics.es_ext", &m.es_ext),
+            ("mechanics.e_knee_cmp", &m.e_knee_cmp),
+            ("mechanics.es_cmp", &m.es_cmp),
+            ("mechanics.ei", &m.ei),
+            ("pneumatics.v0", &q.v0),
+            ("pneumatics.c_max", &q.c_max),
+            ("pneumatics.b_crit", &q.b_crit),
+            ("pneumatics.null_off", &q.null_off),
+            ("pressure_loop.sens_off", &s.sens_off),
+            ("pressure_loop.sens_gain", &s.sens_gain),
+        ] {
+            if v.len() != n {
+                return Err(InvalidParam {
+                    name: name.to_owned(),
+                    value: v.len() as f64,
+                    reason: "must have one value per chamber (as many as mechanics.phi_deg)",
+                });
+            }
+        }
         pos("mechanics.l0", m.l0)?;
         nonneg("mechanics.h_base", m.h_base)?;
         nonneg("mechanics.h_tip", m.h_tip)?;
-        pos("mechanics.d", m.d)?;
+        if n == 1 {
+            check(
+                "mechanics.d",
+                m.d,
+                m.d == 0.0,
+                "must be 0: a single bellows sits on the axis",
+            )?;
+        } else {
+            pos("mechanics.d", m.d)?;
+        }
         for (i, &x) in m.phi_deg.iter().enumerate() {
             check(
                 &format!("mechanics.phi_deg[{i}]"),
@@ -395,29 +527,43 @@ impl SimParams {
                 "must be an angle in degrees",
             )?;
         }
-        // three bellows must not be (nearly) collinear: the bending map needs them spread
         let (ci, si) = (
             m.phi_deg.map(|a| a.to_radians().cos()),
             m.phi_deg.map(|a| a.to_radians().sin()),
         );
-        let spread = ((ci[1] - ci[0]) * (si[2] - si[0]) - (ci[2] - ci[0]) * (si[1] - si[0])).abs();
-        check(
-            "mechanics.phi_deg",
-            spread,
-            spread > 0.5,
-            "bellows must be spread around the axis",
-        )?;
-        pos3("mechanics.a_eff", &m.a_eff)?;
-        pos3("mechanics.k0", &m.k0)?;
-        pos3("mechanics.e_knee_ext", &m.e_knee_ext)?;
-        pos3("mechanics.es_ext", &m.es_ext)?;
-        pos3("mechanics.e_knee_cmp", &m.e_knee_cmp)?;
-        pos3("mechanics.es_cmp", &m.es_cmp)?;
-        pos3("mechanics.ei", &m.ei)?;
+        if n == 2 {
+            // the inverse map and the planar bending assume two bellows facing each other
+            let facing = ci[0] * ci[1] + si[0] * si[1];
+            check(
+                "mechanics.phi_deg",
+                facing,
+                facing < -(30f64.to_radians().cos()),
+                "two bellows must face each other across the axis (180° ± 30° apart)",
+            )?;
+        } else if n >= 3 {
+            // the bending map needs the bellows spread around the axis: the smaller
+            // eigenvalue of Σ u_i u_iᵀ (u_i = (cos φ_i, sin φ_i)) per bellow is 1/2 when they
+            // are evenly spaced and 0 when they are collinear
+            let (a, b, c) = (ci.dot(&ci), ci.dot(&si), si.dot(&si));
+            let spread = (0.5 * (a + c) - (0.25 * (a - c).powi(2) + b * b).sqrt()) / n as f64;
+            check(
+                "mechanics.phi_deg",
+                spread,
+                spread > 0.1,
+                "bellows must be spread around the axis",
+            )?;
+        }
+        pos_each("mechanics.a_eff", m.a_eff.as_slice())?;
+        pos_each("mechanics.k0", m.k0.as_slice())?;
+        pos_each("mechanics.e_knee_ext", m.e_knee_ext.as_slice())?;
+        pos_each("mechanics.es_ext", m.es_ext.as_slice())?;
+        pos_each("mechanics.e_knee_cmp", m.e_knee_cmp.as_slice())?;
+        pos_each("mechanics.es_cmp", m.es_cmp.as_slice())?;
+        pos_each("mechanics.ei", m.ei.as_slice())?;
         for (i, &x) in m.g.iter().enumerate() {
             nonneg(&format!("mechanics.g[{i}]"), x)?;
         }
-        pos3("mechanics.tau", &m.tau)?;
+        pos_each("mechanics.tau", &m.tau)?;
         check(
             "mechanics.alpha_h",
             m.alpha_h,
@@ -448,11 +594,11 @@ impl SimParams {
             q.p_supply > P_ATM + 241e3,
             "must exceed atmosphere + 241 kPa",
         )?;
-        pos3("pneumatics.v0", &q.v0)?;
+        pos_each("pneumatics.v0", q.v0.as_slice())?;
         pos("pneumatics.l_tube", q.l_tube)?;
         pos("pneumatics.d_tube", q.d_tube)?;
         nonneg("pneumatics.v_fit", q.v_fit)?;
-        pos3("pneumatics.c_max", &q.c_max)?;
+        pos_each("pneumatics.c_max", q.c_max.as_slice())?;
         for (i, &b) in q.b_crit.iter().enumerate() {
             check(
                 &format!("pneumatics.b_crit[{i}]"),
@@ -483,7 +629,7 @@ impl SimParams {
             )?;
         }
         nonneg("pressure_loop.sens_sigma", s.sens_sigma)?;
-        for i in 0..3 {
+        for i in 0..n {
             check(
                 &format!("pressure_loop.sens_off[{i}]"),
                 s.sens_off[i],
@@ -562,7 +708,7 @@ mod tests {
     fn units_scatter_within_tolerance() {
         // k0: 12 % global x 6 % per bellow, so log(k0/k0_nom) has sd sqrt(.12²+.06²) = 0.134
         let logs: Vec<f64> = (1..=400)
-            .flat_map(|n| SimParams::unit(n).mechanics.k0)
+            .flat_map(|n| SimParams::unit(n).mechanics.k0.as_slice().to_vec())
             .map(|k| (k / 1881.0).ln())
             .collect();
         let mean = logs.iter().sum::<f64>() / logs.len() as f64;
@@ -582,6 +728,54 @@ mod tests {
         let mut p = SimParams::default();
         p.mocap.drop = f64::NAN;
         assert_eq!(p.validate().unwrap_err().name, "mocap.drop");
+    }
+
+    #[test]
+    fn every_chamber_count_has_a_valid_nominal_with_evenly_spaced_bellows() {
+        for n in 1..=softctl_core::chambers::MAX_CHANNELS {
+            let c = Channels::new(n).unwrap();
+            let p = SimParams::nominal(c);
+            p.validate().unwrap_or_else(|e| panic!("n = {n}: {e}"));
+            assert_eq!(p.channels(), c);
+            assert_eq!(p.pneumatics.v0.len(), n);
+            for (i, &phi) in p.mechanics.phi_deg.iter().enumerate() {
+                assert!((phi - (90.0 + 360.0 * i as f64 / n as f64)).abs() < 1e-12);
+            }
+            let d: f64 = if n == 1 { 0.0 } else { 0.020 };
+            assert_eq!(p.mechanics.d.to_bits(), d.to_bits());
+        }
+        assert_eq!(SimParams::nominal(Channels::THREE), SimParams::default());
+        assert_eq!(
+            SimParams::default().mechanics.phi_deg.as_slice(),
+            &[90.0, 210.0, 330.0]
+        );
+    }
+
+    #[test]
+    fn chamber_counts_must_agree_and_suit_the_geometry() {
+        // a per-chamber field of another length than phi_deg
+        let mut p = SimParams::default();
+        p.pneumatics.c_max = PerChamber::from_slice(&[3.8e-9; 4]).unwrap();
+        let e = p.validate().unwrap_err();
+        assert_eq!((e.name.as_str(), e.value), ("pneumatics.c_max", 4.0));
+        // a single bellows off the axis
+        let mut p = SimParams::nominal(Channels::new(1).unwrap());
+        p.mechanics.d = 0.01;
+        assert_eq!(p.validate().unwrap_err().name, "mechanics.d");
+        // two bellows side by side instead of facing each other
+        let mut p = SimParams::nominal(Channels::new(2).unwrap());
+        p.mechanics.phi_deg[1] = 150.0;
+        assert_eq!(p.validate().unwrap_err().name, "mechanics.phi_deg");
+        // four bellows bunched on one line
+        let mut p = SimParams::nominal(Channels::new(4).unwrap());
+        p.mechanics.phi_deg = PerChamber::from_slice(&[0.0, 2.0, 180.0, 182.0]).unwrap();
+        assert_eq!(p.validate().unwrap_err().name, "mechanics.phi_deg");
+        // a six-bellows file reads back, and a three-bellows file is a list of three
+        let six = SimParams::unit_with_channels(4, Channels::new(6).unwrap());
+        let back: SimParams = serde_json::from_str(&serde_json::to_string(&six).unwrap()).unwrap();
+        assert_eq!(back, six);
+        let text = serde_json::to_string(&SimParams::default()).unwrap();
+        assert!(text.contains("\"phi_deg\":[90.0,210.0,330.0]"), "{text}");
     }
 
     #[test]

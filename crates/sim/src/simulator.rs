@@ -21,10 +21,10 @@ use nalgebra::{Matrix3, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
-use softctl_core::chambers::{Channels, Pressures};
+use softctl_core::chambers::{Channels, MAX_CHANNELS, Pressures};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
-use crate::dynamics::{Model, N_STATE, P, Q, State};
+use crate::dynamics::{Model, Q, State};
 use crate::mocap::{Exposure, FRAME_PERIOD, MocapRig};
 use crate::params::{InvalidParam, P_ATM, SimParams};
 
@@ -74,31 +74,34 @@ impl MarkerFrame {
     }
 }
 
-/// A fixed-length delay line of three-channel values.
+/// One value per chamber (the first n used), for the 1 kHz loop: no allocation per step.
+type PerChamberBuf = [f64; MAX_CHANNELS];
+
+/// A fixed-length delay line of per-chamber values, allocated once.
 #[derive(Debug, Clone)]
 struct DelayLine {
-    buf: Vec<[f64; 3]>,
+    buf: Vec<PerChamberBuf>,
     head: usize,
 }
 
 impl DelayLine {
-    fn new(delay: usize, fill: [f64; 3]) -> Self {
+    fn new(delay: usize, fill: PerChamberBuf) -> Self {
         Self {
             buf: vec![fill; delay + 1],
             head: 0,
         }
     }
-    fn push(&mut self, v: [f64; 3]) {
+    fn push(&mut self, v: PerChamberBuf) {
         self.head = (self.head + 1) % self.buf.len();
         self.buf[self.head] = v;
     }
     /// The value pushed `buf.len() − 1` pushes ago.
-    fn oldest(&self) -> [f64; 3] {
+    fn oldest(&self) -> PerChamberBuf {
         self.buf[(self.head + 1) % self.buf.len()]
     }
 }
 
-/// The simulated three-bellows actuator.
+/// The simulated n-bellows actuator (n from its [`SimParams`], three by default).
 ///
 /// ```
 /// use softctl_core::{Plant, PressureCommand};
@@ -110,19 +113,41 @@ impl DelayLine {
 /// for _ in 0..50 {
 ///     sim.step(cmd).unwrap();
 /// }
-/// assert!(sim.step(cmd).unwrap().pressure.x > 100.0);
+/// assert!(sim.step(cmd).unwrap().pressure[0] > 100.0);
+/// ```
+///
+/// Any chamber count from 1 to 8 ([`SimParams::nominal`], [`SimParams::unit_with_channels`]);
+/// a command must have as many pressures as the plant has chambers:
+///
+/// ```
+/// use softctl_core::chambers::Channels;
+/// use softctl_core::{Plant, PlantError, PressureCommand};
+/// use softctl_sim::{SimParams, Simulator};
+/// let five = Channels::new(5).unwrap();
+/// let mut sim = Simulator::new(SimParams::unit_with_channels(2, five), 1).unwrap();
+/// assert_eq!(sim.info().channels(), five);
+/// let m = sim.step(PressureCommand::saturate([0.0, 50.0, 100.0, 150.0, 200.0], 241.0)?)?;
+/// assert_eq!(m.pressure.len(), 5);
+/// let three = PressureCommand::saturate([100.0; 3], 241.0)?;
+/// assert!(matches!(
+///     sim.step(three),
+///     Err(PlantError::WrongChannels { expected: 5, found: 3 })
+/// ));
+/// # Ok::<(), PlantError>(())
 /// ```
 #[derive(Debug, Clone)]
 pub struct Simulator {
     params: SimParams,
     model: Model,
+    /// The chamber count n.
+    channels: Channels,
     x: State,
-    spool: [f64; 3],
-    integral: [f64; 3],
+    spool: PerChamberBuf,
+    integral: PerChamberBuf,
     spool_line: DelayLine,
     pressure_line: DelayLine,
     /// Sensor reading (Pa gauge) the inner PI uses at its next step.
-    reading: [f64; 3],
+    reading: PerChamberBuf,
     alpha_v: f64,
     rng: ChaCha8Rng,
     /// Inner steps taken, including the pre-roll.
@@ -140,7 +165,7 @@ pub struct Simulator {
     delivered: Option<Vector3<f64>>,
     delivered_truth: Vector3<f64>,
     delivered_markers: MarkerFrame,
-    wander: [f64; 3],
+    wander: PerChamberBuf,
     info: PlantInfo,
 }
 
@@ -204,32 +229,34 @@ impl Simulator {
             });
         }
         let model = Model::new(&params, H);
+        let channels = model.channels();
         let x = model.rest_state();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let rig = MocapRig::with_frame_period(&params.mocap, camera_period);
         let mut sim = Self {
             alpha_v: 1.0 - (-H / params.pneumatics.tau_v).exp(),
-            spool_line: DelayLine::new(model.n_delay, [0.0; 3]),
-            pressure_line: DelayLine::new(model.n_delay, [P_ATM; 3]),
-            reading: [0.0; 3],
+            spool_line: DelayLine::new(model.n_delay, [0.0; MAX_CHANNELS]),
+            pressure_line: DelayLine::new(model.n_delay, [P_ATM; MAX_CHANNELS]),
+            reading: [0.0; MAX_CHANNELS],
             latency_steps: (params.mocap.latency / H).round() as u64,
+            channels,
             x,
-            spool: [0.0; 3],
-            integral: [0.0; 3],
+            spool: [0.0; MAX_CHANNELS],
+            integral: [0.0; MAX_CHANNELS],
             k: 0,
             k0: 0,
             in_flight: VecDeque::new(),
             delivered: None,
             delivered_truth: Vector3::zeros(),
             delivered_markers: MarkerFrame::default(),
-            wander: [0.0; 3],
+            wander: [0.0; MAX_CHANNELS],
             info: PlantInfo {
                 dt: softctl_core::DT,
                 p_max: softctl_core::P_MAX_KPA,
                 initial: Measurement {
                     t: 0.0,
                     tip: None,
-                    pressure: Pressures::zeros(Channels::THREE),
+                    pressure: Pressures::zeros(channels),
                 },
                 description: String::new(),
             },
@@ -253,7 +280,7 @@ impl Simulator {
         sim.delivered_truth = truth;
         sim.delivered_markers = frame;
         for _ in 0..preroll_steps {
-            sim.step_inner([0.0; 3]);
+            sim.step_inner(&[0.0; MAX_CHANNELS]);
         }
         sim.deliver();
         sim.info.initial = sim.measurement();
@@ -272,23 +299,58 @@ impl Simulator {
         &self.params
     }
 
+    /// The chamber count n.
+    pub fn channels(&self) -> Channels {
+        self.channels
+    }
+
     /// Simulated time since t = 0, s.
     pub fn time(&self) -> f64 {
         (self.k as f64 - self.k0 as f64) * H
     }
 
-    /// True chamber pressures, kPa gauge.
+    /// True chamber pressures, kPa gauge, one per chamber.
+    pub fn chamber_pressures_kpa(&self) -> Pressures {
+        let p = self.model.p;
+        Pressures::from_fn(self.channels, |i| (self.x[p + i] - P_ATM) / 1e3)
+    }
+
+    /// The pressure sensors' current readings, kPa gauge, one per chamber.
+    pub fn sensor_readings_kpa(&self) -> Pressures {
+        Pressures::from_fn(self.channels, |i| self.reading[i] / 1e3)
+    }
+
+    /// [`Simulator::chamber_pressures_kpa`] of a three-chamber actuator, as a vector.
+    ///
+    /// # Panics
+    ///
+    /// If the actuator has another chamber count.
     pub fn chamber_pressure_kpa(&self) -> Vector3<f64> {
+        self.assert_three("chamber_pressure_kpa");
+        let p = self.model.p;
         Vector3::new(
-            self.x[P] - P_ATM,
-            self.x[P + 1] - P_ATM,
-            self.x[P + 2] - P_ATM,
+            self.x[p] - P_ATM,
+            self.x[p + 1] - P_ATM,
+            self.x[p + 2] - P_ATM,
         ) / 1e3
     }
 
-    /// The pressure sensors' current readings, kPa gauge.
+    /// [`Simulator::sensor_readings_kpa`] of a three-chamber actuator, as a vector.
+    ///
+    /// # Panics
+    ///
+    /// If the actuator has another chamber count.
     pub fn sensor_reading_kpa(&self) -> Vector3<f64> {
-        Vector3::from(self.reading) / 1e3
+        self.assert_three("sensor_reading_kpa");
+        Vector3::new(self.reading[0], self.reading[1], self.reading[2]) / 1e3
+    }
+
+    fn assert_three(&self, what: &str) {
+        assert!(
+            self.channels == Channels::THREE,
+            "Simulator::{what} is for three chambers; this one has {} (use the Pressures accessor)",
+            self.channels
+        );
     }
 
     /// Configuration q = (s in m, θx, θy in rad).
@@ -314,13 +376,26 @@ impl Simulator {
         self.rig.ideal(&p, &r) * 1e3
     }
 
-    /// One 1 kHz step of the inner loop with pressure set-point `p_ref` (kPa gauge per
+    /// One 1 kHz step of the inner loop with pressure set-point `p_ref` (kPa gauge, one per
     /// chamber); returns the sensor reading the PI used, kPa gauge. Camera frames due by
     /// the end of the step are delivered ([`Simulator::markers`]).
-    pub fn step_inner_kpa(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
-        let used = self.step_inner(p_ref.map(|p| p * 1e3)).map(|p| p / 1e3);
+    ///
+    /// # Panics
+    ///
+    /// If `p_ref` does not hold one value per chamber ([`Plant::step`] returns an error
+    /// instead).
+    pub fn step_inner_kpa(&mut self, p_ref: impl AsRef<[f64]>) -> Pressures {
+        let p_ref = p_ref.as_ref();
+        assert_eq!(
+            p_ref.len(),
+            self.channels.get(),
+            "a set-point of {} pressures for {} chambers",
+            p_ref.len(),
+            self.channels
+        );
+        let used = self.step_inner(&pa(p_ref));
         self.deliver();
-        used
+        Pressures::from_fn(self.channels, |i| used[i] / 1e3)
     }
 
     /// The raw markers of the latest delivered camera frame (docs/simulator.md §4): the one
@@ -339,10 +414,13 @@ impl Simulator {
         &self.delivered_markers
     }
 
-    fn step_inner(&mut self, p_ref: [f64; 3]) -> [f64; 3] {
+    /// One inner step at the set-point `p_ref`, Pa gauge (the first n used); returns the
+    /// reading the PI used, Pa gauge.
+    fn step_inner(&mut self, p_ref: &PerChamberBuf) -> PerChamberBuf {
         let loop_ = &self.params.pressure_loop;
+        let n = self.channels.get();
         let used = self.reading;
-        for i in 0..3 {
+        for i in 0..n {
             // PI on the sensor reading, with conditional-integration anti-windup
             let err = p_ref[i] - used[i];
             let u = loop_.kp * err + self.integral[i] + self.params.pneumatics.null_off[i];
@@ -358,9 +436,11 @@ impl Simulator {
         // spool → chamber transport delay of the tube
         self.spool_line.push(self.spool);
         let spool_at_chamber = self.spool_line.oldest();
-        self.x = self.model.rk4(&self.x, &spool_at_chamber, H);
-        self.pressure_line
-            .push([self.x[P], self.x[P + 1], self.x[P + 2]]);
+        self.x = self.model.rk4(&self.x, &spool_at_chamber[..n], H);
+        let p = self.model.p;
+        let mut chamber = [P_ATM; MAX_CHANNELS];
+        chamber[..n].copy_from_slice(&self.x[p..p + n]);
+        self.pressure_line.push(chamber);
         self.k += 1;
         if self.k.is_multiple_of(1000) {
             self.drift();
@@ -378,18 +458,20 @@ impl Simulator {
     }
 
     /// SDE5-like sensor at the valve end: `(1 + ε_g)(P(t − τ_d) − P_atm) + b_s + N(0, σ_p²)`.
-    fn sense(&self, rng: &mut ChaCha8Rng) -> [f64; 3] {
+    fn sense(&self, rng: &mut ChaCha8Rng) -> PerChamberBuf {
         let s = &self.params.pressure_loop;
         let delayed = self.pressure_line.oldest();
-        std::array::from_fn(|i| {
+        let mut out = [0.0; MAX_CHANNELS];
+        for (i, r) in out[..self.channels.get()].iter_mut().enumerate() {
             let noise = if s.sens_sigma > 0.0 {
                 let n: f64 = StandardNormal.sample(rng);
                 s.sens_sigma * n
             } else {
                 0.0
             };
-            s.sens_gain[i] * (delayed[i] - P_ATM) + s.sens_off[i] + noise
-        })
+            *r = s.sens_gain[i] * (delayed[i] - P_ATM) + s.sens_off[i] + noise;
+        }
+        out
     }
 
     /// The camera period, s ([`FRAME_PERIOD`] unless [`Simulator::with_camera_period`]).
@@ -432,17 +514,17 @@ impl Simulator {
         if d.a_age > 0.0 {
             let t = self.k as f64 * H;
             let f = 1.0 - d.a_age * (1.0 + t / d.t_age).ln();
-            for i in 0..3 {
+            for i in 0..self.channels.get() {
                 self.model.backbone[i].k0 = self.model.k0_nominal[i] * f;
             }
         }
         if d.wander_sigma > 0.0 {
             let a = (-1.0 / d.wander_tau).exp();
-            for i in 0..3 {
+            for i in 0..self.channels.get() {
                 let n: f64 = StandardNormal.sample(&mut self.rng);
                 self.wander[i] = a * self.wander[i] + (1.0 - a * a).sqrt() * d.wander_sigma * n;
+                self.model.e_off[i] = self.wander[i];
             }
-            self.model.e_off = self.wander;
         }
     }
 
@@ -450,9 +532,18 @@ impl Simulator {
         Measurement {
             t: self.time(),
             tip: self.delivered,
-            pressure: Pressures::from_fixed(&self.sensor_reading_kpa()),
+            pressure: self.sensor_readings_kpa(),
         }
     }
+}
+
+/// kPa → Pa, into a per-chamber buffer.
+fn pa(kpa: &[f64]) -> PerChamberBuf {
+    let mut out = [0.0; MAX_CHANNELS];
+    for (o, p) in out.iter_mut().zip(kpa) {
+        *o = p * 1e3;
+    }
+    out
 }
 
 fn sign(x: f64) -> i8 {
@@ -476,21 +567,30 @@ impl Plant for Simulator {
         Some(self.delivered_truth)
     }
 
+    /// Holds `command` for one period; [`PlantError::WrongChannels`] (and no step) for a
+    /// command of another chamber count.
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
-        let p_ref = command.kpa_array::<3>()?.map(|p| p * 1e3);
+        if command.channels() != self.channels {
+            return Err(PlantError::WrongChannels {
+                expected: self.channels.get(),
+                found: command.channels().get(),
+            });
+        }
+        let p_ref = pa(command.kpa());
         for _ in 0..STEPS_PER_SAMPLE {
-            self.step_inner(p_ref);
+            self.step_inner(&p_ref);
         }
         self.deliver();
         let p_max_abs = 2.0 * self.params.pneumatics.p_supply;
+        let (p, n_state) = (self.model.p, self.model.n_state);
         let sane = self.x.iter().all(|v| v.is_finite())
-            && (0..3).all(|i| self.x[P + i] > 0.0 && self.x[P + i] < p_max_abs)
+            && (0..self.channels.get()).all(|i| self.x[p + i] > 0.0 && self.x[p + i] < p_max_abs)
             && self.x[Q] > -self.params.mechanics.l0;
         if !sane {
             return Err(PlantError::Fault(format!(
                 "simulator diverged at t = {:.3} s (state {:?}); check the parameters",
                 self.time(),
-                &self.x[..N_STATE]
+                &self.x[..n_state]
             )));
         }
         Ok(self.measurement())

@@ -49,7 +49,7 @@ fn pressures_and_tip_match_the_prototype_over_four_seconds_of_steps() {
         // switches on multiples of 10 ms); keep the reading the PI used in the last one
         let mut used = [f64::NAN; 3];
         while sim.time() < row.t - 1e-9 {
-            used = sim.step_inner_kpa(row.p_ref);
+            used.copy_from_slice(sim.step_inner_kpa(row.p_ref).as_slice());
         }
         assert!(
             (sim.time() - row.t).abs() < 1e-9,

@@ -18,8 +18,8 @@ fn zero_pressure_leaves_the_actuator_at_its_rest_pose() {
     // so "zero pressure" is tested on the physics: ideal sensors and valves, any unit's body.
     for unit in [0, 1, 2, 3] {
         let mut params = SimParams::unit(unit).noiseless();
-        params.pressure_loop.sens_off = [0.0; 3];
-        params.pneumatics.null_off = [0.0; 3];
+        params.pressure_loop.sens_off.as_mut_slice().fill(0.0);
+        params.pneumatics.null_off.as_mut_slice().fill(0.0);
         let mut sim = Simulator::with_preroll(params, 0, 0.0).unwrap();
         hold(&mut sim, [0.0; 3], 3.0);
         let q = sim.configuration();

@@ -2,6 +2,9 @@
 //! built-in simulator's (no constant curvature, no bellows, no valve physics), so every
 //! feature of softctl can be tried on plants it was not written against (docs/zoo.md).
 //!
+//! Zoo plants have exactly three chambers (the built-in simulator has 1 to 8); a command of
+//! another count is refused with [`PlantError::WrongChannels`], never a panic.
+//!
 //! A zoo plant is a chain of simple, separately documented blocks, each at 1 kHz:
 //!
 //! ```text
@@ -228,6 +231,8 @@ impl Plant for ZooPlant {
         Some(self.truth)
     }
 
+    /// Holds `command` for one period; [`PlantError::WrongChannels`] for a command of other
+    /// than three chambers.
     fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         let p_max = self.params.p_max;
         let u = command.kpa_array::<3>()?.map(|p| p.clamp(0.0, p_max));
