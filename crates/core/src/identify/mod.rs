@@ -16,6 +16,7 @@
 pub mod csv;
 pub mod dataset;
 pub mod excitation;
+pub mod koopman;
 pub mod pipeline;
 pub mod residual;
 pub mod static_map;
