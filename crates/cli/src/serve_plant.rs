@@ -55,6 +55,7 @@ pub fn run(args: Args) -> Result<()> {
     let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
+        chambers: None,
         sim_params: args.sim_params.clone(),
         zoo_params: None,
         hello_timeout: 1.0,

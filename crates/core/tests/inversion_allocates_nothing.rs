@@ -9,7 +9,6 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use nalgebra::Matrix3;
 use nalgebra::Vector3;
 use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
 use softctl_core::control::feedback::{FeedbackMap, Gains};

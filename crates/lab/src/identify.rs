@@ -8,7 +8,7 @@ use nalgebra::Vector3;
 use serde_json::json;
 use softctl_core::analysis::tuning::{SelectError, default_settings, select_default};
 use softctl_core::identify::dataset::Dataset;
-use softctl_core::identify::{Identification, IdentifySettings, identify};
+use softctl_core::identify::{Identification, IdentifySettings, Structure, identify};
 use softctl_core::model::{LearnedModel, ModelFile, Provenance, RecordInfo};
 
 use crate::collect::meta_path;
@@ -57,6 +57,17 @@ pub struct IdentifySpec {
     /// Print one JSON summary on stdout instead of the table.
     #[cfg_attr(feature = "clap", arg(long))]
     pub json: bool,
+    /// The model structure: `paper` (static map + EDMDc residual, Kumar & Barth), `koopman`
+    /// (direct EDMDc on delay-embedded outputs and inputs with a polynomial lift, Bruder et
+    /// al.; it predicts, the controllers use the paper's parts), or `auto` (the one with
+    /// the lower cross-validated open-loop prediction error over held-out episodes).
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "paper"))]
+    pub structure: StructureArg,
+    /// Input range and unit of the pressure columns: the P_max the basis scales by
+    /// (default: the sidecar's `p_max`, else 241 kPa). Any unit works if it is used
+    /// throughout (Bruder et al.'s inputs are in [0, 7]).
+    #[cfg_attr(feature = "clap", arg(long, value_name = "P_MAX"))]
+    pub p_max: Option<f64>,
 }
 
 /// The command's defaults; a required option (a path, a trajectory) is empty and must be
@@ -73,6 +84,8 @@ impl Default for IdentifySpec {
             holdout: 0.2,
             folds: 5,
             json: false,
+            structure: StructureArg::Paper,
+            p_max: None,
         }
     }
 }
@@ -203,7 +216,7 @@ pub fn identify_file(
         lambda_edmd: args.edmd_lambda,
         holdout: args.holdout,
         folds: args.folds,
-        p_max: meta.p_max.unwrap_or(softctl_core::P_MAX_KPA),
+        p_max: args.p_max.or(meta.p_max).unwrap_or(softctl_core::P_MAX_KPA),
         ..IdentifySettings::default()
     };
     let rest = meta
@@ -220,7 +233,8 @@ pub fn identify_file(
         settings: (&settings).into(),
         softctl_version: env!("CARGO_PKG_VERSION").into(),
     };
-    let (id, model, no_default) = learn(&data, &settings, rest, provenance, observer)?;
+    let (id, mut model, no_default) = learn(&data, &settings, rest, provenance, observer)?;
+    with_structure(&mut model, &data, &settings, args.structure.into())?;
     // a fold without an equilibrium is no fold: its cross-validated RMSE would be the
     // smaller folds' under another name
     let n_eq = model.report.n_equilibria;
@@ -239,6 +253,61 @@ pub fn identify_file(
     }
     write_model(&args.out, &model)?;
     Ok((id, model))
+}
+
+/// `--structure` on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum StructureArg {
+    /// The paper's.
+    #[default]
+    Paper,
+    /// Bruder et al.'s Koopman model.
+    Koopman,
+    /// Chosen by cross-validation.
+    Auto,
+}
+
+impl From<StructureArg> for Structure {
+    fn from(s: StructureArg) -> Self {
+        match s {
+            StructureArg::Paper => Structure::Paper,
+            StructureArg::Koopman => Structure::Koopman,
+            StructureArg::Auto => Structure::Auto,
+        }
+    }
+}
+
+/// Adds the Koopman model to `model` when `structure` asks for it (for `auto`, when the
+/// cross-validation picks it; the selection is recorded in the report either way).
+pub fn with_structure(
+    model: &mut LearnedModel,
+    data: &Dataset,
+    settings: &IdentifySettings,
+    structure: Structure,
+) -> Result<()> {
+    use softctl_core::identify::koopman::{KoopmanSettings, fit_koopman};
+    use softctl_core::identify::{select_structure, within_episodes};
+    let koopman = KoopmanSettings::default();
+    let chosen = match structure {
+        Structure::Paper => return Ok(()),
+        Structure::Koopman => Structure::Koopman,
+        Structure::Auto => {
+            let sel = select_structure(data, settings, model.residual.history, &koopman)
+                .context("--structure auto")?;
+            let chosen = sel.chosen;
+            model.report.structure_selection = Some(sel);
+            chosen
+        }
+    };
+    if chosen == Structure::Koopman {
+        let all = within_episodes(data, 0..data.samples.len());
+        let k = fit_koopman(&data.samples, &all, data.layout.outputs, &koopman)
+            .with_context(|| format!("cannot identify a Koopman model from {}", data.name))?;
+        model.koopman = Some(k);
+        model.structure = Structure::Koopman;
+    }
+    Ok(())
 }
 
 /// The `--json` summary (docs/conventions.md, "Commands": `n_equilibria`, `static`, `rho_A`, `M`, and more).

@@ -25,6 +25,10 @@ pub struct PlantSpec {
     /// fabricated one within the tolerances of docs/simulator.md §5 (sim only).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub unit: u64,
+    /// Chamber count of the simulated actuator, 1 to 8, evenly spaced on the bellows circle
+    /// (docs/simulator.md §1; sim only; default 3, the paper's).
+    #[cfg_attr(feature = "clap", arg(long, value_name = "N"))]
+    pub chambers: Option<usize>,
     /// Simulator parameters as JSON (the layout `softctl characterize --dump-params` writes);
     /// overrides `--unit` (sim only).
     #[cfg_attr(feature = "clap", arg(long, value_name = "FILE.json"))]
@@ -50,6 +54,7 @@ impl Default for PlantSpec {
         Self {
             plant: "sim".into(),
             unit: 0,
+            chambers: None,
             sim_params: None,
             zoo_params: None,
             hello_timeout: 10.0,
@@ -109,8 +114,22 @@ pub fn sim_params(args: &PlantSpec) -> Result<SimParams> {
             serde_json::from_str::<SimParams>(&text)
                 .with_context(|| format!("{} is not a simulator parameter file", path.display()))?
         }
-        None => SimParams::unit(args.unit),
+        None => match args.chambers {
+            None => SimParams::unit(args.unit),
+            Some(n) => SimParams::unit_with_channels(
+                args.unit,
+                softctl_core::Channels::new(n).map_err(|e| anyhow::anyhow!("--chambers: {e}"))?,
+            ),
+        },
     };
+    if let Some(n) = args.chambers
+        && n != params.channels().get()
+    {
+        bail!(
+            "--chambers {n}, but the simulator parameters have {} chambers",
+            params.channels()
+        );
+    }
     params
         .validate()
         .with_context(|| "invalid simulator parameters".to_string())?;
@@ -246,6 +265,11 @@ pub fn open_unsupervised(
 ) -> Result<(Box<dyn Plant>, PlantRecord)> {
     if args.zoo_params.is_some() && !args.plant.starts_with("zoo:") {
         bail!("--zoo-params applies to --plant zoo:NAME only");
+    }
+    if args.chambers.is_some() && args.plant != "sim" {
+        bail!(
+            "--chambers applies to --plant sim only (another plant says how many chambers it has)"
+        );
     }
     if args.plant == "sim" {
         let params = sim_params(args)?;

@@ -202,6 +202,7 @@ pub fn plant(
             holdout: 0.2,
             folds: 5,
             json: false,
+            ..Default::default()
         },
         observer,
     )?;

@@ -121,7 +121,7 @@ fn predict_scores_a_record_the_model_never_saw() {
     identify::identify_file(&id, &Silent).unwrap();
     let spec = PredictSpec {
         model: model_path.clone(),
-        data: fresh.clone(),
+        data: vec![fresh.clone()],
         json: false,
     };
     let p = predict(&spec).unwrap();

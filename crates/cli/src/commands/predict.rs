@@ -16,13 +16,29 @@ pub fn run(args: PredictSpec) -> Result<()> {
             r.x, r.y, r.z, r.total
         )
     };
-    outln!(
-        "{}: {} rows, {} scored one step ahead (RMSE, mm)\n\n| prediction | x | y | z | total |\n|---|---:|---:|---:|---:|\n{}\n{}\n{}",
+    let mut out = format!(
+        "{}: {} rows, {}; the model predicts with the {:?} structure (RMSE, mm)\n\n| prediction | x | y | z | total |\n|---|---:|---:|---:|---:|\n{}\n{}\n{}",
         p.data,
         p.rows,
-        p.samples,
+        p.timing,
+        p.structure,
         row("static map alone", &p.static_only),
         row("one step ahead", &p.one_step),
         row("open loop", &p.open_loop)
-    )
+    );
+    out.push_str(
+        "\n\n| episode | rows | static map alone | paper, open loop | Koopman, open loop |\n|---|---:|---:|---:|---:|",
+    );
+    for e in &p.episodes {
+        out.push_str(&format!(
+            "\n| {} | {} | {:.2} | {:.2} | {} |",
+            e.episode,
+            e.rows,
+            e.static_only.total,
+            e.paper.open_loop.total,
+            e.koopman
+                .map_or("—".to_string(), |k| format!("{:.2}", k.open_loop.total))
+        ));
+    }
+    outln!("{out}")
 }

@@ -201,9 +201,18 @@ pub fn static_points(
     degree: usize,
     p_max: f64,
 ) -> (Vec<Equilibrium>, StaticSource) {
-    let parts = within_episodes(data, range);
+    static_points_on(data, &within_episodes(data, range), degree, p_max)
+}
+
+/// [`static_points`] on several stretches of the record (each within one episode).
+pub fn static_points_on(
+    data: &Dataset,
+    parts: &[Range<usize>],
+    degree: usize,
+    p_max: f64,
+) -> (Vec<Equilibrium>, StaticSource) {
     let mut eq = Vec::new();
-    for r in &parts {
+    for r in parts {
         for mut e in equilibria(&data.samples[r.clone()], data.dt) {
             e.first_row += r.start;
             eq.push(e);
@@ -246,7 +255,7 @@ pub fn static_points(
         })
     };
     let mut quasi = Vec::new();
-    for r in &parts {
+    for r in parts {
         for k in r.start + window..r.end {
             let moved = (data.samples[k].command - data.samples[k - window].command).amax();
             let steady = (k - window..k)
@@ -616,4 +625,120 @@ pub fn auto_history_max(dt: f64) -> usize {
 /// time scale on which a tracking loop's stability is decided.
 pub fn history_horizon(dt: f64) -> usize {
     ((0.5 / dt).round() as usize).max(2)
+}
+
+/// The model structure of an identification (docs/identification.md, "Two structures").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Structure {
+    /// The paper's: the static map W (eq. 1-5) plus the EDMDc residual model (eq. 7-11).
+    #[default]
+    Paper,
+    /// A direct EDMDc on delay-embedded outputs and inputs with a polynomial lift, after
+    /// Bruder et al. ([`crate::identify::koopman`]): it predicts; the controllers, the
+    /// stability analysis and the default gains still use the paper's parts of the model.
+    Koopman,
+    /// The one of the two with the lower cross-validated open-loop prediction error over
+    /// held-out episodes ([`select_structure`]).
+    Auto,
+}
+
+/// How [`select_structure`] chose: each structure's cross-validated open-loop RMSE.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StructureSelection {
+    /// The structure chosen (never `Auto`).
+    pub chosen: Structure,
+    /// Folds: held-out episodes (or, for one recording, contiguous blocks).
+    pub folds: usize,
+    /// Whether the folds are whole episodes.
+    pub by_episode: bool,
+    /// The paper structure's pooled open-loop RMSE on the held-out folds, mm (`None`: it
+    /// could not be fitted on every fold).
+    pub paper: Option<f64>,
+    /// The Koopman structure's, mm.
+    pub koopman: Option<f64>,
+}
+
+/// Chooses the structure by cross-validated open-loop prediction: the episodes are dealt
+/// round-robin into `min(E, 5)` folds (a record of one episode is cut into 5 contiguous
+/// blocks); each fold is predicted open loop (from its first measured state, with its
+/// commands only) by each structure fitted on the other folds, and the errors are pooled
+/// over all predicted samples. The lower wins; a tie goes to the paper's.
+pub fn select_structure(
+    data: &Dataset,
+    s: &IdentifySettings,
+    history: usize,
+    koopman: &crate::identify::koopman::KoopmanSettings,
+) -> Result<StructureSelection, IdentifyError> {
+    let e = data.episodes.len();
+    let (folds, by_episode): (Vec<Vec<Range<usize>>>, bool) = if e >= 2 {
+        let k = e.min(5);
+        let mut f = vec![Vec::new(); k];
+        for (i, ep) in data.episodes.iter().enumerate() {
+            f[i % k].push(ep.samples.clone());
+        }
+        (f, true)
+    } else {
+        let n = data.samples.len();
+        (
+            (0..5)
+                .map(|i| within_episodes(data, i * n / 5..(i + 1) * n / 5))
+                .collect(),
+            false,
+        )
+    };
+    let outputs = data.layout.outputs;
+    let (mut paper, mut koop) = ((0.0, 0usize, true), (0.0, 0usize, true));
+    for (i, test) in folds.iter().enumerate() {
+        let train: Vec<Range<usize>> = folds
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .flat_map(|(_, f)| f.iter().cloned())
+            .collect();
+        let paper_fit = (|| -> Result<PredictionErrors, IdentifyError> {
+            let (eq, _) = static_points_on(data, &train, s.degree, s.p_max);
+            let map = fit_static_map(&eq, s.degree, s.lambda_static, s.p_max, outputs)?;
+            let r = residuals(&data.samples, &map);
+            let model =
+                fit_residual_model_on(&data.samples, &r, &train, history, s.lambda_edmd, outputs)?;
+            Ok(crate::identify::residual::pooled_prediction_errors(
+                &data.samples,
+                &map,
+                &model,
+                test,
+            ))
+        })();
+        add(&mut paper, paper_fit.ok());
+        let koopman_fit =
+            crate::identify::koopman::fit_koopman(&data.samples, &train, outputs, koopman)
+                .ok()
+                .map(|m| m.prediction_errors(&data.samples, test));
+        add(&mut koop, koopman_fit);
+    }
+    let score = |(se, n, ok): (f64, usize, bool)| (ok && n > 0).then(|| (se / n as f64).sqrt());
+    let (paper, koopman) = (score(paper), score(koop));
+    let chosen = match (paper, koopman) {
+        (Some(p), Some(k)) if k < p => Structure::Koopman,
+        (None, Some(_)) => Structure::Koopman,
+        _ => Structure::Paper,
+    };
+    Ok(StructureSelection {
+        chosen,
+        folds: folds.len(),
+        by_episode,
+        paper,
+        koopman,
+    })
+}
+
+/// Adds a fold's open-loop errors to a pooled (Σ e², samples, every fold fitted) score.
+fn add(acc: &mut (f64, usize, bool), e: Option<PredictionErrors>) {
+    match e {
+        Some(e) if e.samples > 0 && e.open_loop.total.is_finite() => {
+            acc.0 += e.open_loop.total * e.open_loop.total * e.samples as f64;
+            acc.1 += e.samples;
+        }
+        _ => acc.2 = false,
+    }
 }

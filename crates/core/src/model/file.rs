@@ -195,6 +195,9 @@ pub struct FitReport {
     /// What the static map was fitted on (version 3; absent: the holds).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub static_source: Option<crate::identify::StaticSource>,
+    /// How `--structure auto` chose (version 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure_selection: Option<crate::identify::StructureSelection>,
 }
 
 /// Prediction errors on the held-out tail of the record.
@@ -416,6 +419,12 @@ pub struct ModelFile {
     /// The default MPC settings (version 2).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mpc: Option<MpcSection>,
+    /// The structure that predicts (version 3; absent: the paper's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub structure: Option<crate::identify::Structure>,
+    /// The Koopman model, for the Koopman structure (version 3).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub koopman: Option<crate::identify::koopman::KoopmanModel>,
     /// Fit quality.
     pub report: FitReport,
     /// Training provenance.
@@ -578,6 +587,9 @@ impl ModelFile {
             rest: Some([rest.x, rest.y, rest.z]),
             controller: model.controller.as_ref().map(ControllerSection::from),
             mpc: model.mpc.as_ref().map(MpcSection::from),
+            structure: (model.structure != crate::identify::Structure::Paper)
+                .then_some(model.structure),
+            koopman: model.koopman.clone(),
             report: model.report.clone(),
             provenance: model.provenance.clone(),
         }
@@ -651,6 +663,14 @@ impl ModelFile {
         }
         if let Some(r) = &self.rest {
             finite("rest", r)?;
+        }
+        if let Some(k) = &self.koopman {
+            finite("koopman.a", k.a.iter())?;
+            finite("koopman.b", k.b.iter())?;
+            finite(
+                "koopman.normalisation",
+                k.mu_y.iter().chain(&k.s_y).chain(&k.mu_u).chain(&k.s_u),
+            )?;
         }
         if let Some(c) = &self.controller {
             finite("controller.k_p", c.k_p.iter().flatten())?;
@@ -857,6 +877,29 @@ impl ModelFile {
             controller,
             mpc: self.mpc.as_ref().map(DefaultMpc::from),
             noise: self.report.noise,
+            structure: match (self.structure, &self.koopman) {
+                (Some(crate::identify::Structure::Auto), _) => {
+                    return Err(ModelError::BadValue {
+                        field: "structure",
+                        value: f64::NAN,
+                        reason: "must be `paper` or `koopman` (auto is resolved when identifying)",
+                    });
+                }
+                (Some(crate::identify::Structure::Koopman), None) => {
+                    return Err(ModelError::Missing { field: "koopman" });
+                }
+                (s, _) => s.unwrap_or_default(),
+            },
+            koopman: match &self.koopman {
+                Some(k) if k.channels != channels || k.outputs != outputs => {
+                    return Err(ModelError::Shape {
+                        field: "koopman",
+                        found: format!("{} chambers, {} outputs", k.channels, k.outputs),
+                        expected: format!("the file's {n} and {m}"),
+                    });
+                }
+                k => k.clone(),
+            },
             equilibria: sm
                 .equilibria
                 .iter()
@@ -960,6 +1003,7 @@ impl FitReport {
             history_selection: id.history_selection.as_ref().map(HistorySection::from),
             noise: id.noise,
             static_source: Some(id.static_source),
+            structure_selection: None,
         }
     }
 }

@@ -96,6 +96,11 @@ pub struct LearnedModel {
     pub noise: Option<f64>,
     /// The equilibria of the record, (pressure kPa, tip mm) (version 2; empty for version 1).
     pub equilibria: Vec<(crate::chambers::Pressures, Vector3<f64>)>,
+    /// The structure that predicts: the paper's, or the Koopman model beside it (version 3).
+    /// The controllers and the stability analysis use the paper's parts either way.
+    pub structure: crate::identify::Structure,
+    /// The Koopman model (version 3; `None` for the paper structure).
+    pub koopman: Option<crate::identify::koopman::KoopmanModel>,
     /// How well the model fits (Table I, ρ(A), held-out errors); read by people, not by
     /// the controller.
     pub report: FitReport,
@@ -138,6 +143,8 @@ impl Identification {
             controller: None,
             mpc: None,
             noise: self.noise,
+            structure: crate::identify::Structure::Paper,
+            koopman: None,
             report,
             provenance,
         }

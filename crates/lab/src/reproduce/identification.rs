@@ -66,6 +66,7 @@ fn identify_args(
         holdout: 0.2,
         folds: 5,
         json: false,
+        ..Default::default()
     }
 }
 
