@@ -88,6 +88,7 @@ fn model() -> LearnedModel {
         p_min: 0.0,
         p_max: 241.0,
         seed: 0,
+        ..StaircaseConfig::default()
     };
     let stairs = Staircase::new(&config, 0.02).unwrap();
     let mut sim = Simulator::new(SimParams::unit(0), 1).unwrap();

@@ -330,6 +330,14 @@ impl<const N: usize> From<SVector<f64, N>> for Pressures {
     }
 }
 
+impl<'a> IntoIterator for &'a Pressures {
+    type Item = &'a f64;
+    type IntoIter = std::slice::Iter<'a, f64>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.iter()
+    }
+}
+
 impl fmt::Debug for Pressures {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         self.as_slice().fmt(f)

@@ -157,6 +157,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         p_min: 0.0,
         p_max: args.p_max.unwrap_or(softctl_core::P_MAX_KPA),
         seed: args.seed,
+        channels: softctl_core::Channels::THREE,
     };
     // the settings are checked before the plant is opened (at the default period; the
     // staircase is built again at the plant's own period and range once it is up)
@@ -215,6 +216,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         );
     }
     config.p_max = args.p_max.unwrap_or(plant_p_max);
+    config.channels = plant.info().channels();
     let staircase = match Staircase::new(&config, dt) {
         Ok(s) => s,
         Err(e) => {

@@ -6,6 +6,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::chambers::{Channels, Pressures};
+
 /// Settings of a staircase excitation. Times in s, pressures in kPa gauge.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StaircaseConfig {
@@ -19,6 +21,13 @@ pub struct StaircaseConfig {
     pub p_max: f64,
     /// Seed of the level draw.
     pub seed: u64,
+    /// Chamber count: one level per chamber per hold (absent in a sidecar: 3).
+    #[serde(default = "three")]
+    pub channels: Channels,
+}
+
+fn three() -> Channels {
+    Channels::THREE
 }
 
 impl Default for StaircaseConfig {
@@ -29,6 +38,7 @@ impl Default for StaircaseConfig {
             p_min: 0.0,
             p_max: crate::P_MAX_KPA,
             seed: 0,
+            channels: Channels::THREE,
         }
     }
 }
@@ -108,15 +118,16 @@ impl StaircaseConfig {
 /// ```
 #[derive(Debug, Clone)]
 pub struct Staircase {
-    levels: Vec<[f64; 3]>,
+    levels: Vec<Pressures>,
     hold_samples: usize,
     samples: usize,
 }
 
 impl Staircase {
-    /// Draws the levels: `ceil(samples / hold_samples)` of them, each chamber independently
-    /// uniform in `[p_min, p_max]`, from a ChaCha8 stream seeded with `config.seed`
-    /// (portable: the same seed gives the same staircase on every machine).
+    /// Draws the levels: `ceil(samples / hold_samples)` of them, each of the
+    /// `config.channels` chambers independently uniform in `[p_min, p_max]` (chamber 1
+    /// first), from a ChaCha8 stream seeded with `config.seed` (portable: the same seed
+    /// gives the same staircase on every machine).
     pub fn new(config: &StaircaseConfig, dt: f64) -> Result<Self, ExcitationError> {
         config.validate(dt)?;
         let samples = (config.seconds / dt).round() as usize;
@@ -125,7 +136,9 @@ impl Staircase {
         let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
         let span = config.p_max - config.p_min;
         let levels = (0..n_levels)
-            .map(|_| [0; 3].map(|_| config.p_min + span * rng.random::<f64>()))
+            .map(|_| {
+                Pressures::from_fn(config.channels, |_| config.p_min + span * rng.random::<f64>())
+            })
             .collect();
         Ok(Self {
             levels,
@@ -150,12 +163,12 @@ impl Staircase {
     }
 
     /// The levels, one per hold, kPa.
-    pub fn levels(&self) -> &[[f64; 3]] {
+    pub fn levels(&self) -> &[Pressures] {
         &self.levels
     }
 
     /// The command applied from sample `k` to `k + 1`, kPa.
-    pub fn command(&self, k: usize) -> [f64; 3] {
+    pub fn command(&self, k: usize) -> Pressures {
         self.levels[(k / self.hold_samples).min(self.levels.len() - 1)]
     }
 }

@@ -507,8 +507,13 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
                 )
                 .ok(),
             }),
-            Err(StaticMapError::TooFewEquilibria { .. } | StaticMapError::BasisTooLarge { .. }) => {
-            }
+            // a row of Table I the data cannot support is left out; only the degree asked
+            // for must fit (it did, above)
+            Err(
+                StaticMapError::TooFewEquilibria { .. }
+                | StaticMapError::BasisTooLarge { .. }
+                | StaticMapError::RankDeficient { .. },
+            ) if d != s.degree => {}
             Err(e) => return Err(e.into()),
         }
     }

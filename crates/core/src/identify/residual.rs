@@ -145,7 +145,7 @@ fn snapshot_indices(
 ///
 /// `residuals` are those of [`residuals`]; `u_k` is the command of row k. Inputs and lifted
 /// states are normalised by the mean and the sample standard deviation (n − 1) of the Z₁
-/// and U snapshots; `G = Z̃₂ Ωᵀ (Ω Ωᵀ + λI)⁻¹` is solved by Cholesky on the (n_z + 3)-square
+/// and U snapshots; `G = Z̃₂ Ωᵀ (Ω Ωᵀ + λI)⁻¹` is solved by Cholesky on the (n_z + n)-square
 /// regularised normal matrix, which normalisation keeps well conditioned. Two passes over
 /// the data, no snapshot matrix is stored: memory is independent of the record length.
 pub fn fit_residual_model(

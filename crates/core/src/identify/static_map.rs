@@ -263,8 +263,9 @@ pub const MIN_HOLD: f64 = 1.0;
 /// A hold whose window has fewer than half of its samples valid is skipped rather than
 /// averaged over a few survivors.
 pub fn equilibria(samples: &[Sample], dt: f64) -> Vec<Equilibrium> {
-    let window = (EQUILIBRIUM_WINDOW / dt).round() as usize;
-    let min_len = (MIN_HOLD / dt).round() as usize;
+    // at least one sample each, whatever the period
+    let window = ((EQUILIBRIUM_WINDOW / dt).round() as usize).max(1);
+    let min_len = ((MIN_HOLD / dt).round() as usize).max(window);
     let mut out = Vec::new();
     let mut start = 0;
     while start < samples.len() {
