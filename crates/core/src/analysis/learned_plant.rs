@@ -32,6 +32,9 @@ use crate::runtime::plant::{Measurement, Plant, PlantError, PlantInfo, PressureC
 pub struct StaticError {
     u: Vec<Vector3<f64>>,
     r: Vec<Vector3<f64>>,
+    /// The scaled pressures of an actuator of other than three chambers (then `u` is empty
+    /// and there is no grid: [`StaticError::at_pressures`] smooths directly).
+    un: Vec<Pressures>,
     /// The smoother on a regular grid of [`STATIC_ERROR_GRID`]³ nodes over the scaled
     /// pressure cube; [`StaticError::at`] interpolates it trilinearly (the smoother is smooth
     /// at the bandwidth, so the grid, 0.1 apart, changes it by far less than its own error).
@@ -52,11 +55,16 @@ pub const STATIC_ERROR_BANDWIDTHS: [f64; 5] = [0.06, 0.09, 0.13, 0.18, 0.25];
 
 impl StaticError {
     /// The smoother of `equilibria` (pressure kPa, tip mm) for `model`'s map; `None`
-    /// without 10 equilibria, and for a model of other than three chambers (its grid is
-    /// over the cube of three pressures).
+    /// without 10 equilibria. For three chambers it is tabulated on a grid over the cube;
+    /// for any other n it is evaluated directly, with the bandwidths scaled by √(n/3)
+    /// (points of the same record lie farther apart in more dimensions).
     pub fn fit(model: &LearnedModel, equilibria: &[(Pressures, Vector3<f64>)]) -> Option<Self> {
-        if equilibria.len() < 10 || equilibria.iter().any(|e| e.0.len() != 3) {
+        let n = model.map.channels();
+        if equilibria.len() < 10 || equilibria.iter().any(|e| e.0.channels() != n) {
             return None;
+        }
+        if n.get() != 3 {
+            return Some(Self::fit_n(model, equilibria));
         }
         let u: Vec<Vector3<f64>> = equilibria
             .iter()
@@ -93,6 +101,7 @@ impl StaticError {
         let mut s = Self {
             u,
             r,
+            un: Vec::new(),
             grid: Vec::new(),
             bandwidth,
             loo_rmse,
@@ -108,9 +117,77 @@ impl StaticError {
         Some(s)
     }
 
-    /// `s(P)`, mm, at pressure `p` (kPa): the grid, interpolated trilinearly (outside the
-    /// cube, its face).
-    pub fn at(&self, p: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
+    /// [`fit`](Self::fit) for n ≠ 3: no grid.
+    fn fit_n(model: &LearnedModel, equilibria: &[(Pressures, Vector3<f64>)]) -> Self {
+        let n = model.map.channels().get();
+        let un: Vec<Pressures> = equilibria.iter().map(|e| e.0 / model.map.p_max).collect();
+        let r: Vec<Vector3<f64>> = equilibria
+            .iter()
+            .map(|(p, tip)| tip - model.map.predict(p))
+            .collect();
+        let scale = (n as f64 / 3.0).sqrt();
+        let loo = |h: f64| -> f64 {
+            let mut se = 0.0;
+            for i in 0..un.len() {
+                let (mut num, mut den) = (Vector3::zeros(), 0.0);
+                for j in (0..un.len()).filter(|&j| j != i) {
+                    let d = un[i] - un[j];
+                    let w = (-d.dot(&d) / (2.0 * h * h)).exp();
+                    num += w * r[j];
+                    den += w;
+                }
+                let fit = if den > 1e-300 {
+                    num / den
+                } else {
+                    Vector3::zeros()
+                };
+                se += (r[i] - fit).norm_squared();
+            }
+            (se / un.len() as f64).sqrt()
+        };
+        let (bandwidth, loo_rmse) = STATIC_ERROR_BANDWIDTHS
+            .iter()
+            .map(|&h| (h * scale, loo(h * scale)))
+            .fold(
+                (f64::NAN, f64::INFINITY),
+                |b, c| if c.1 < b.1 { c } else { b },
+            );
+        Self {
+            u: Vec::new(),
+            r,
+            un,
+            grid: Vec::new(),
+            bandwidth,
+            loo_rmse,
+        }
+    }
+
+    /// `s(P)`, mm, at pressure `p` (kPa) of any chamber count: [`at`](Self::at) for three
+    /// chambers; for another n the smoother itself at the scaled pressure, clamped into the
+    /// cube.
+    pub fn at_pressures(&self, p: &Pressures, p_max: f64) -> Vector3<f64> {
+        if self.un.is_empty() {
+            return self.at(&p.fixed::<3>(), p_max);
+        }
+        let u = (*p / p_max).map(|v| v.clamp(0.0, 1.0));
+        let h2 = 2.0 * self.bandwidth * self.bandwidth;
+        let (mut num, mut den) = (Vector3::zeros(), 0.0);
+        for (ui, ri) in self.un.iter().zip(&self.r) {
+            let d = u - *ui;
+            let w = (-d.dot(&d) / h2).exp();
+            num += w * ri;
+            den += w;
+        }
+        if den > 1e-300 {
+            num / den
+        } else {
+            Vector3::zeros()
+        }
+    }
+
+    /// `s(P)`, mm, at pressure `p` (kPa) of three chambers: the grid, interpolated
+    /// trilinearly (outside the cube, its face).
+    fn at(&self, p: &Vector3<f64>, p_max: f64) -> Vector3<f64> {
         let g = STATIC_ERROR_GRID;
         let n = (g - 1) as f64;
         let u = (p / p_max).map(|v| (v.clamp(0.0, 1.0)) * n);
@@ -223,11 +300,7 @@ impl LearnedPlant {
     /// error.
     fn equilibrium(model: &LearnedModel, s: Option<&StaticError>, p: &Pressures) -> Vector3<f64> {
         let f = model.map.predict(p);
-        match s {
-            // the smoother is over three pressures ([`StaticError::fit`])
-            Some(s) if p.len() == 3 => f + s.at(&p.fixed::<3>(), model.map.p_max),
-            _ => f,
-        }
+        s.map_or(f, |s| f + s.at_pressures(p, model.map.p_max))
     }
 
     /// One period: the newest residual against the command now applied, the model's

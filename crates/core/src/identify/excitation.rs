@@ -137,7 +137,9 @@ impl Staircase {
         let span = config.p_max - config.p_min;
         let levels = (0..n_levels)
             .map(|_| {
-                Pressures::from_fn(config.channels, |_| config.p_min + span * rng.random::<f64>())
+                Pressures::from_fn(config.channels, |_| {
+                    config.p_min + span * rng.random::<f64>()
+                })
             })
             .collect();
         Ok(Self {
