@@ -38,6 +38,11 @@ struct Report {
     control_step_ns: f64,
     /// One offline (multi-start) inversion, ns (median).
     inversion_offline_ns: f64,
+    /// The same control step for a simulated actuator of six chambers, ns.
+    control_step_n6_ns: f64,
+    /// Identification (as `identify_scaling`) of 100k samples of the six-chamber actuator,
+    /// ns.
+    identify_100k_n6_ns: f64,
     /// One MPC period (`--controller mpc`, default settings, N = 15), ns: the median over
     /// a 60 s closed-loop run on the default simulated unit (3000 periods, a 50 mm/s helix).
     mpc_step_ns: f64,
@@ -55,8 +60,17 @@ struct Report {
 
 /// A staircase record of `n` samples: a 500 s simulated record repeated end to end.
 fn record(n: usize) -> Result<Dataset> {
-    let stairs = Staircase::new(&StaircaseConfig::default(), 0.02)?;
-    let mut sim = Simulator::new(SimParams::default(), 0)?;
+    record_of(n, softctl_core::Channels::THREE)
+}
+
+/// [`record`] of a simulated actuator of `chambers` chambers.
+fn record_of(n: usize, chambers: softctl_core::Channels) -> Result<Dataset> {
+    let config = StaircaseConfig {
+        channels: chambers,
+        ..StaircaseConfig::default()
+    };
+    let stairs = Staircase::new(&config, 0.02)?;
+    let mut sim = Simulator::new(SimParams::unit_with_channels(0, chambers), 0)?;
     let mut m = sim.info().initial;
     let mut base = Vec::with_capacity(stairs.len());
     for k in 0..stairs.len() {
@@ -74,7 +88,10 @@ fn record(n: usize) -> Result<Dataset> {
         "bench",
         samples,
         0.02,
-        softctl_core::identify::dataset::Layout::PAPER,
+        softctl_core::identify::dataset::Layout::new(
+            chambers,
+            softctl_core::chambers::Outputs::SPATIAL,
+        ),
     ))
 }
 
@@ -305,6 +322,9 @@ pub fn run(args: Args) -> Result<()> {
         scaling.push((n, identify_ns(&record(n)?, runs)?));
     }
     let (control_step_ns, inversion_offline_ns) = control_ns(&record(25_000)?)?;
+    let six = softctl_core::Channels::new(6)?;
+    let (control_step_n6_ns, _) = control_ns(&record_of(25_000, six)?)?;
+    let identify_100k_n6_ns = identify_ns(&record_of(100_000, six)?, 5)?;
     let screen_10k_ns = screen_ns(&record(25_000)?)?;
     let mpc = mpc_ns(&record(25_000)?)?;
     let report = Report {
@@ -314,6 +334,8 @@ pub fn run(args: Args) -> Result<()> {
         mpc_step_cpu_max_ns: mpc.cpu_max,
         screen_10k_ns,
         control_step_ns,
+        control_step_n6_ns,
+        identify_100k_n6_ns,
         inversion_offline_ns,
         sim_realtime_factor: factor,
         sim_step_ns: 0.02 / factor * 1e9,
@@ -333,6 +355,11 @@ pub fn run(args: Args) -> Result<()> {
             "control step (GN inversion + feedback): {:.2} µs; offline inversion: {:.1} µs",
             report.control_step_ns / 1e3,
             report.inversion_offline_ns / 1e3
+        )?;
+        outln!(
+            "six chambers: control step {:.2} µs; identification of 100k samples {:.1} ms",
+            report.control_step_n6_ns / 1e3,
+            report.identify_100k_n6_ns / 1e6
         )?;
         outln!(
             "MPC period (N = 15, 60 s closed loop): median {:.2} ms, longest {:.2} ms (thread CPU: {:.2} / {:.2} ms)",

@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use softctl_core::identify::dataset::{DatasetWriter, Layout, Sample};
-use softctl_core::identify::excitation::{Staircase, StaircaseConfig};
+use softctl_core::identify::excitation::{
+    CommandSequence, Excitation, ExcitationKind, Staircase, StaircaseConfig,
+};
 use softctl_core::runtime::closed_loop::TripReason;
 use softctl_core::{Measurement, Plant, PlantError, PressureCommand};
 
@@ -22,6 +24,11 @@ pub struct CollectSpec {
     /// The plant and its supervisor (`--plant`, `--unit`, …).
     #[cfg_attr(feature = "clap", command(flatten))]
     pub plant: PlantSpec,
+    /// The excitation: `staircase` (the paper's holds), `ramps` (linear ramps between the
+    /// same random levels, no holds), `prbs` (each chamber at 0 or P_max, redrawn every
+    /// hold) or `chirp` (a sine sweep per chamber, phase-shifted).
+    #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "staircase"))]
+    pub excitation: ExcitationArg,
     /// Seed of the staircase levels (and of the simulator's measurement noise).
     #[cfg_attr(feature = "clap", arg(long, default_value_t = 0))]
     pub seed: u64,
@@ -51,10 +58,37 @@ pub struct CollectSpec {
 
 /// The command's defaults; a required option (a path, a trajectory) is empty and must be
 /// set (`CollectSpec { field: …, ..Default::default() }`).
+/// `--excitation` on the command line ([`ExcitationKind`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum ExcitationArg {
+    /// Holds (the paper's).
+    #[default]
+    Staircase,
+    /// Ramps between random levels.
+    Ramps,
+    /// A random binary sequence.
+    Prbs,
+    /// A sine sweep.
+    Chirp,
+}
+
+impl From<ExcitationArg> for ExcitationKind {
+    fn from(a: ExcitationArg) -> Self {
+        match a {
+            ExcitationArg::Staircase => ExcitationKind::Staircase,
+            ExcitationArg::Ramps => ExcitationKind::Ramps,
+            ExcitationArg::Prbs => ExcitationKind::Prbs,
+            ExcitationArg::Chirp => ExcitationKind::Chirp,
+        }
+    }
+}
+
 impl Default for CollectSpec {
     fn default() -> Self {
         Self {
             plant: PlantSpec::default(),
+            excitation: ExcitationArg::Staircase,
             seed: 0,
             seconds: 500.0,
             hold: 3.0,
@@ -95,16 +129,16 @@ pub struct Meta {
     /// The plant.
     pub plant: PlantRecord,
     /// The excitation.
-    pub excitation: Excitation,
+    pub excitation: ExcitationRecord,
     /// The softctl version that wrote the file.
     pub softctl_version: &'static str,
 }
 
 /// The excitation in the metadata.
 #[derive(Debug, Serialize)]
-pub struct Excitation {
-    /// Always "staircase".
-    pub kind: &'static str,
+pub struct ExcitationRecord {
+    /// `staircase`, `ramps`, `prbs` or `chirp`.
+    pub kind: ExcitationKind,
     /// The staircase settings.
     #[serde(flatten)]
     pub config: StaircaseConfig,
@@ -217,7 +251,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
     }
     config.p_max = args.p_max.unwrap_or(plant_p_max);
     config.channels = plant.info().channels();
-    let staircase = match Staircase::new(&config, dt) {
+    let staircase = match Excitation::new(args.excitation.into(), &config, dt) {
         Ok(s) => s,
         Err(e) => {
             let _ = plant.stop();
@@ -244,10 +278,10 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         trip: None,
         seed: args.seed,
         plant: plant_record,
-        excitation: Excitation {
-            kind: "staircase",
+        excitation: ExcitationRecord {
+            kind: staircase.kind(),
             config: config.clone(),
-            levels: staircase.levels().len(),
+            levels: staircase.staircase().levels().len(),
         },
         softctl_version: env!("CARGO_PKG_VERSION"),
     };
@@ -325,29 +359,29 @@ pub struct Interrupted {
 /// `sink`. The plant is left running: stopping it is the caller's.
 pub fn record(
     plant: &mut dyn Plant,
-    staircase: &Staircase,
+    staircase: &dyn CommandSequence,
     start: Measurement,
     p_max: f64,
     mut sink: impl FnMut(&Sample) -> Result<()>,
     progress: &dyn Progress,
 ) -> Recording {
-    progress.set_length(staircase.len() as u64);
-    let mut samples = Vec::with_capacity(staircase.len());
+    progress.set_length(staircase.samples() as u64);
+    let mut samples = Vec::with_capacity(staircase.samples());
     let mut measurement = start;
     let mut interrupted = None;
-    for k in 0..staircase.len() {
+    for k in 0..staircase.samples() {
         let stopped = |trip: TripReason| Interrupted {
             trip,
             error: anyhow::anyhow!(
                 "{trip} after {k} of {} samples, the plant vented",
-                staircase.len()
+                staircase.samples()
             ),
         };
         if let Some(reason) = crate::stop::pending() {
             interrupted = Some(stopped(reason));
             break;
         }
-        let command = match PressureCommand::saturate(staircase.command(k), p_max) {
+        let command = match PressureCommand::saturate(staircase.command_at(k), p_max) {
             Ok(c) => c,
             Err(e) => {
                 interrupted = Some(Interrupted {

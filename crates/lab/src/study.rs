@@ -187,6 +187,7 @@ pub fn plant(
             p_max: None,
             out: data.clone(),
             quiet: true,
+            ..Default::default()
         },
         &crate::observe::Silent,
     )?;

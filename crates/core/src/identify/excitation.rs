@@ -175,6 +175,134 @@ impl Staircase {
     }
 }
 
+/// A sequence of pressure commands, one per sample: what a collection applies.
+pub trait CommandSequence {
+    /// Number of samples.
+    fn samples(&self) -> usize;
+    /// The command applied from sample `k` to `k + 1`, kPa.
+    fn command_at(&self, k: usize) -> Pressures;
+}
+
+impl CommandSequence for Staircase {
+    fn samples(&self) -> usize {
+        self.len()
+    }
+    fn command_at(&self, k: usize) -> Pressures {
+        self.command(k)
+    }
+}
+
+impl CommandSequence for Excitation {
+    fn samples(&self) -> usize {
+        self.len()
+    }
+    fn command_at(&self, k: usize) -> Pressures {
+        self.command(k)
+    }
+}
+
+/// The excitations `collect` can apply (docs/identification.md, "Data without holds").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ExcitationKind {
+    /// The paper's: each chamber's level held for `hold` s (equilibria for the static map).
+    #[default]
+    Staircase,
+    /// Linear ramps between the staircase's levels, one every `hold` s, as Bruder et al.
+    /// recorded: no holds, the static map is fitted on quasi-static samples.
+    Ramps,
+    /// A random binary sequence: each chamber at `p_min` or `p_max`, redrawn every `hold` s
+    /// (the staircase's level above or below the middle of the range).
+    Prbs,
+    /// A linear sine sweep per chamber from 1/record to 1/(2 hold) Hz about the middle of
+    /// the range, chamber i phase-shifted by 2π i/n.
+    Chirp,
+}
+
+/// An excitation of any [`ExcitationKind`], sampled at the period it was built for. Its
+/// levels are those of the [`Staircase`] of the same settings, so one seed gives the same
+/// random draws whatever the kind.
+#[derive(Debug, Clone)]
+pub struct Excitation {
+    kind: ExcitationKind,
+    stairs: Staircase,
+    config: StaircaseConfig,
+    dt: f64,
+}
+
+impl Excitation {
+    /// The excitation `kind` with `config` at period `dt`.
+    pub fn new(
+        kind: ExcitationKind,
+        config: &StaircaseConfig,
+        dt: f64,
+    ) -> Result<Self, ExcitationError> {
+        Ok(Self {
+            kind,
+            stairs: Staircase::new(config, dt)?,
+            config: config.clone(),
+            dt,
+        })
+    }
+
+    /// The kind.
+    pub fn kind(&self) -> ExcitationKind {
+        self.kind
+    }
+
+    /// The staircase its levels come from.
+    pub fn staircase(&self) -> &Staircase {
+        &self.stairs
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.stairs.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.stairs.is_empty()
+    }
+
+    /// The command applied from sample `k` to `k + 1`, kPa, within `[p_min, p_max]`.
+    pub fn command(&self, k: usize) -> Pressures {
+        let c = &self.config;
+        match self.kind {
+            ExcitationKind::Staircase => self.stairs.command(k),
+            ExcitationKind::Ramps => {
+                let h = self.stairs.hold_samples();
+                let levels = self.stairs.levels();
+                let i = (k / h).min(levels.len() - 1);
+                let w = (k % h) as f64 / h as f64;
+                match levels.get(i + 1) {
+                    Some(next) => levels[i] + (*next - levels[i]) * w,
+                    None => levels[i],
+                }
+            }
+            ExcitationKind::Prbs => {
+                let mid = 0.5 * (c.p_min + c.p_max);
+                self.stairs
+                    .command(k)
+                    .map(|v| if v >= mid { c.p_max } else { c.p_min })
+            }
+            ExcitationKind::Chirp => {
+                let t = k as f64 * self.dt;
+                let (f0, f1) = (1.0 / c.seconds, 0.5 / c.hold);
+                // phase of a linear sweep: 2π (f0 t + (f1 − f0) t² / (2T))
+                let phase =
+                    std::f64::consts::TAU * (f0 * t + (f1 - f0) * t * t / (2.0 * c.seconds));
+                let (mid, amp) = (0.5 * (c.p_min + c.p_max), 0.5 * (c.p_max - c.p_min));
+                let n = c.channels.get() as f64;
+                Pressures::from_fn(c.channels, |i| {
+                    let shift = std::f64::consts::TAU * i as f64 / n;
+                    (mid + amp * (phase + shift).sin()).clamp(c.p_min, c.p_max)
+                })
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,5 +383,41 @@ mod tests {
             }),
             ExcitationError::BadRange { .. }
         ));
+    }
+
+    #[test]
+    fn every_kind_stays_in_range_and_ramps_join_the_levels() {
+        let cfg = StaircaseConfig {
+            seconds: 60.0,
+            hold: 2.0,
+            p_min: 10.0,
+            p_max: 200.0,
+            channels: Channels::new(4).unwrap(),
+            ..Default::default()
+        };
+        for kind in [
+            ExcitationKind::Staircase,
+            ExcitationKind::Ramps,
+            ExcitationKind::Prbs,
+            ExcitationKind::Chirp,
+        ] {
+            let e = Excitation::new(kind, &cfg, 0.02).unwrap();
+            for k in 0..e.len() {
+                let c = e.command(k);
+                assert_eq!(c.len(), 4);
+                assert!(c.iter().all(|v| (10.0..=200.0).contains(v)), "{kind:?} {k}");
+            }
+        }
+        let ramps = Excitation::new(ExcitationKind::Ramps, &cfg, 0.02).unwrap();
+        let levels = ramps.staircase().levels();
+        // at each hold boundary the ramp is at the level; halfway it is the mean of two
+        assert_eq!(ramps.command(100), levels[1]);
+        let half = ramps.command(150);
+        let mean = (levels[1] + levels[2]) * 0.5;
+        assert!((half - mean).amax() < 1e-9);
+        // no two consecutive samples are equal: no holds
+        assert!((1..ramps.len() - 100).all(|k| ramps.command(k) != ramps.command(k - 1)));
+        let prbs = Excitation::new(ExcitationKind::Prbs, &cfg, 0.02).unwrap();
+        assert!((0..prbs.len()).all(|k| prbs.command(k).iter().all(|v| *v == 10.0 || *v == 200.0)));
     }
 }

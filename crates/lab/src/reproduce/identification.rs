@@ -46,6 +46,7 @@ pub fn collect(ctx: &Ctx, bar: &dyn Progress) -> Result<Collected> {
             p_max: None,
             out: ctx.out.join("data").join("staircase.csv"),
             quiet: true,
+            ..Default::default()
         },
         bar,
     )
