@@ -4,22 +4,34 @@
 How it was made: written by hand from softctl's Rust code, which is the specification of the
 equations here (crates/core/src/identify/{dataset,static_map,pipeline,residual}.rs, branch
 `nchan`), re-expressed with whole-matrix numpy operations instead of softctl's streaming
-loops, so that crates/core/tests/paper_structure_matches_numpy.rs can check softctl's
+loops, so that crates/core/tests/paper_structure_matches_numpy.rs (records on the grid)
+and bruder_like_matches_numpy.rs (jittered records, resampled) can check softctl's
 `identify` and `pooled_prediction_errors` against it to 1e-6 relative. It shares no code
 with softctl. What it mirrors, step by step:
 
 1. Reading the record (dataset.rs, `Dataset::parse_csv`). Header `t[,episode],
    P1_cmd..Pn_cmd[,P1..Pn],x,y[,z]` in any order, further columns ignored; n from the
-   `P*_cmd` columns, m = 3 with a `z` column, else 2. Blank lines and a leading byte-order
-   mark are skipped, fields are trimmed. An empty tip (every coordinate) is a dropout.
-   Episodes are the blocks of rows with one `episode` label (the whole file without the
-   column); nothing spans two. The period is --dt (else the median row interval within
-   episodes). Rows a whole number k >= 2 of periods apart (within 1 % of a period) are a
-   gap: k - 1 samples are inserted with the previous row's command and no tip.
-   RESTRICTION: softctl resamples an episode whose intervals are not all whole numbers of
-   periods (a jittered log) onto the period's grid; this script does not, and refuses such
-   a record. It also does not repeat softctl's input checks (magnitudes, missed-sample
-   budget, rate changes) beyond what it needs.
+   `P*_cmd` columns, m = 3 with a `z` column, else 2; measured pressures when P1..Pn are
+   all there. Blank lines and a leading byte-order mark are skipped, fields are trimmed.
+   An empty tip (every coordinate) is a dropout, empty pressures (all) a sample without
+   them. Episodes are the blocks of rows with one `episode` label (the whole file without
+   the column); nothing spans two. The period is --dt, else the median row interval within
+   episodes (dataset.rs `median`: the mean of the middle two for an even count; 0.02 s
+   without an interval). Then per episode (`on_grid`: an interval is k = round(interval /
+   dt) >= 1 periods within 1 % of a period):
+   - all intervals on the grid: the rows as they are, an interval of k >= 2 periods a gap
+     of k - 1 samples with the previous row's command and pressures and no tip;
+   - else (a jittered log, e.g. Bruder et al.'s): `check_rate` (the median of every 25
+     intervals, windows moved by 5, within 20 % of dt, else refused), then `resample`
+     onto t0 + j dt from the episode's first row, count = floor(span / dt + 1e-9) + 1
+     samples: row a is the last with t_a <= t + 1e-9 dt; a grid time within 1e-9 dt of
+     t_a, or after the last row, is row a as it is; else the command is a's and tip and
+     pressures are interpolated linearly between a and the next row b when both have one
+     and t_b - t_a <= 2.5 dt, else missing (see `resample`).
+   The timing is counted as dataset.rs's `Timing` (intervals, median, min, max, share off
+   the grid, episodes resampled, samples missing: filled gaps plus grid samples that lost
+   their row a's tip), and more than 10 % missing samples is refused. The other input
+   checks of softctl (magnitudes, field-level errors) are not repeated.
 2. Equilibria (static_map.rs, `equilibria`): per episode, a hold is a maximal run of
    samples with the identical command (all n values equal); holds shorter than
    round(1 s / dt) samples are skipped; the equilibrium is the mean of the valid tips
@@ -63,15 +75,23 @@ no hold-out (the model is fitted on, and its errors measured over, the whole rec
 `identify` setting holdout = 0).
 
 Output (JSON on stdout): the arguments (`args`, with the period used), n, m, the sample
-count after gap filling, the episodes as [start, end) sample ranges, the dropouts (samples
-without a tip, the filled gaps included), `n_equilibria` and `static_source` (holds /
-quasi_static / all_samples), the basis `exponents`, W (q x m, row-major lists), the
-snapshot count, A, B, mu_z, mu_z_next, s_z, mu_u, s_u, M, rho_A, and `prediction_errors`
-({static_only, one_step, open_loop}: per-axis RMSE (m entries), total, samples compared).
+count after gap filling and resampling, the episodes as [start, end) sample ranges, the
+dropouts (samples without a tip, the filled gaps included), `n_equilibria` and
+`static_source` (holds / quasi_static / all_samples), the basis `exponents`, W (q x m,
+row-major lists), the snapshot count, A, B, mu_z, mu_z_next, s_z, mu_u, s_u, M, rho_A, and
+`prediction_errors` ({static_only, one_step, open_loop}: per-axis RMSE (m entries), total,
+samples compared). When an episode was resampled, also `timing` (as above) and `labels`.
+With --predict OTHER.csv, `prediction`: OTHER's period, timing, samples, episodes, labels
+and dropouts, and the fitted model's errors on it `pooled` over its episodes and
+`per_episode` (each alone), OTHER read at --predict-dt or its own median interval. With
+--record-only, only the record as read: dt, timing, episodes, labels, which were
+resampled, and every sample (t, command, pressure, tip; null when missing).
 
 Usage:
   python3 reference/paper_structure.py DATA.csv --p-max P --degree D --history H \\
-      [--lambda-static 1e-4] [--lambda-edmd 1e-4] [--dt DT] > out.json
+      [--lambda-static 1e-4] [--lambda-edmd 1e-4] [--dt DT] \\
+      [--predict OTHER.csv [--predict-dt DT]] > out.json
+  python3 reference/paper_structure.py DATA.csv --record-only [--dt DT] > record.json
 """
 import argparse
 import json
@@ -81,6 +101,10 @@ import sys
 import numpy as np
 
 PERIOD_TOLERANCE = 0.01
+RATE_WINDOW = 25
+RATE_TOLERANCE = 0.2
+MAX_INTERPOLATED_PERIODS = 2.5
+MAX_MISSED_FRACTION = 0.1
 MIN_HOLD_S = 1.0
 EQUILIBRIUM_WINDOW_S = 0.5
 QUASI_STATIC_RATE = 0.05
@@ -98,8 +122,80 @@ def rust_round(x):
 # 1. the record
 
 
+def median(values):
+    """dataset.rs `median`: the middle value, the mean of the middle two for an even count."""
+    v = sorted(values)
+    k = len(v) // 2
+    return v[k] if len(v) % 2 == 1 else 0.5 * (v[k - 1] + v[k])
+
+
+def on_grid(interval, dt):
+    """dataset.rs `on_grid`: a whole number >= 1 of periods, within PERIOD_TOLERANCE."""
+    periods = rust_round(interval / dt)
+    return periods >= 1 and abs(interval - periods * dt) <= PERIOD_TOLERANCE * dt
+
+
+def check_rate(label, times, period):
+    """dataset.rs `check_rate`: the median of every RATE_WINDOW intervals (windows moved by
+    ceil(w / 5), the last one ending at the last interval) within RATE_TOLERANCE of period."""
+    intervals = [b - a for a, b in zip(times, times[1:])]
+    w = min(RATE_WINDOW, len(intervals))
+    start = 0
+    while start + w <= len(intervals):
+        local = median(intervals[start:start + w]) if w > 0 else period
+        if abs(local - period) > RATE_TOLERANCE * period:
+            sys.exit(
+                f"episode {label!r}: rows {local} s apart at row {start + 1}, against {period} s "
+                "over the record: the rate changes within the episode"
+            )
+        if start + w == len(intervals):
+            break
+        start = min(start + -(-w // 5), len(intervals) - w)
+
+
+def lerp(x, y, w):
+    """x + (y - x) w, entry by entry, in nalgebra's order of operations."""
+    return [a + (b - a) * w for a, b in zip(x, y)]
+
+
+def resample(rows, dt):
+    """dataset.rs `resample`: the rows (t, command, pressure or None, tip or None) of a
+    jittered episode on the grid t0 + j dt, j < count = floor(span / dt + 1e-9) + 1.
+
+    Grid time t takes row a, the last row with t_a <= t + 1e-9 dt. If |t - t_a| <= 1e-9 dt
+    (the row is at the grid time) or a is the episode's last row, the sample is row a
+    (command, pressure and tip as they are). Else, with b the next row, the command is a's
+    (held until b) and the pressure and tip are a + (b - a)(t - t_a)/(t_b - t_a) when both
+    rows have one and t_b - t_a <= MAX_INTERPOLATED_PERIODS dt, else missing. Returns the
+    samples and how many lost a tip that row a had (Timing::missed)."""
+    t0 = rows[0][0]
+    span = rows[-1][0] - t0
+    count = math.floor(span / dt + 1e-9) + 1
+    out, missed, k = [], 0, 0
+    for j in range(count):
+        t = t0 + j * dt
+        while k + 1 < len(rows) and rows[k + 1][0] <= t + 1e-9 * dt:
+            k += 1
+        ta, cmd, pa, ya = rows[k]
+        if abs(t - ta) <= 1e-9 * dt or k + 1 == len(rows):
+            p, y = pa, ya
+        else:
+            tb, _, pb, yb = rows[k + 1]
+            gap = tb - ta
+            w = (t - ta) / gap
+            close = gap <= MAX_INTERPOLATED_PERIODS * dt
+            p = lerp(pa, pb, w) if close and pa is not None and pb is not None else None
+            y = lerp(ya, yb, w) if close and ya is not None and yb is not None else None
+        if y is None and ya is not None:
+            missed += 1
+        out.append((t, cmd, p, y))
+    return out, missed
+
+
 def read_record(path, dt=None):
-    """Commands (N x n), tips (N x m, NaN rows for a dropout), episodes [(start, end)], dt."""
+    """The record on the period's grid: commands (N x n), tips (N x m, NaN rows for a
+    dropout), episodes [(start, end)], dt, and what dataset.rs's `Timing` reports (with the
+    episode labels, which were resampled, and the measured pressures, N x n or None)."""
     with open(path, encoding="utf-8") as f:
         text = f.read()
     if text.startswith("\ufeff"):
@@ -116,8 +212,10 @@ def read_record(path, dt=None):
     tip_names = ["x", "y", "z"] if "z" in col else ["x", "y"]
     m = len(tip_names)
     ep_col = col.get("episode")
+    p_names = [f"P{i + 1}" for i in range(n)]
+    has_p = all(c in col for c in p_names)
 
-    rows = []  # (label, t, command, tip or None)
+    rows = []  # (label, t, command, tip or None, pressure or None)
     for l in lines[1:]:
         fields = [c.strip() for c in l.split(",")]
         if len(fields) != len(names):
@@ -130,7 +228,12 @@ def read_record(path, dt=None):
             tip = None
         else:
             tip = [float(v) for v in raw_tip]
-        rows.append((label, t, cmd, tip))
+        pressure = None
+        if has_p:
+            raw_p = [fields[col[c]] for c in p_names]
+            if not all(v == "" for v in raw_p):
+                pressure = [float(v) for v in raw_p]
+        rows.append((label, t, cmd, tip, pressure))
 
     # episodes: blocks of one label
     blocks = []
@@ -141,31 +244,77 @@ def read_record(path, dt=None):
             blocks.append([row[0], i, i + 1])
         else:
             blocks[-1][2] = i + 1
+    for label, a, b in blocks:
+        for i in range(a + 1, b):
+            if rows[i][1] <= rows[i - 1][1]:
+                sys.exit(f"episode {label!r}: t = {rows[i][1]} s does not increase")
 
+    intervals = [rows[i + 1][1] - rows[i][1] for _, a, b in blocks for i in range(a, b - 1)]
+    med = median(intervals) if intervals else None
+    given = dt is not None
     if dt is None:
-        intervals = [rows[i + 1][1] - rows[i][1] for _, a, b in blocks for i in range(a, b - 1)]
-        dt = float(np.median(intervals)) if intervals else 0.02
+        dt = med if med is not None else 0.02
 
-    commands, tips, episodes = [], [], []
+    commands, tips, pressures, episodes, resampled = [], [], [], [], []
+    times_out = []
+    missed = off = 0
     for label, a, b in blocks:
         start = len(commands)
-        for i in range(a, b):
-            _, t, cmd, tip = rows[i]
-            if i > a:
-                interval = t - rows[i - 1][1]
-                periods = rust_round(interval / dt)
-                if periods < 1 or abs(interval - periods * dt) > PERIOD_TOLERANCE * dt:
-                    sys.exit(
-                        f"episode {label!r}: rows {interval} s apart are no whole number of "
-                        f"{dt} s periods (jittered records are not supported by this reference)"
-                    )
-                for _ in range(periods - 1):  # a gap: the command held, no tip
-                    commands.append(rows[i - 1][2])
-                    tips.append([math.nan] * m)
-            commands.append(cmd)
-            tips.append(tip if tip is not None else [math.nan] * m)
+        times = [rows[i][1] for i in range(a, b)]
+        grid = [on_grid(y - x, dt) for x, y in zip(times, times[1:])]
+        off += grid.count(False)
+        regular = all(grid)
+        if regular:
+            for i in range(a, b):
+                _, t, cmd, tip, pressure = rows[i]
+                if i > a:
+                    periods = rust_round((t - rows[i - 1][1]) / dt)
+                    for j in range(1, periods):  # a gap: the command held, no tip
+                        missed += 1
+                        commands.append(rows[i - 1][2])
+                        tips.append([math.nan] * m)
+                        pressures.append(rows[i - 1][4])
+                        times_out.append(rows[i - 1][1] + j * dt)
+                commands.append(cmd)
+                tips.append(tip if tip is not None else [math.nan] * m)
+                pressures.append(pressure)
+                times_out.append(t)
+        else:
+            check_rate(label, times, dt)
+            grid_rows, lost = resample([(r[1], r[2], r[4], r[3]) for r in rows[a:b]], dt)
+            missed += lost
+            for t, cmd, pressure, tip in grid_rows:
+                times_out.append(t)
+                commands.append(cmd)
+                tips.append(tip if tip is not None else [math.nan] * m)
+                pressures.append(pressure)
         episodes.append((start, len(commands)))
-    return np.array(commands, dtype=float), np.array(tips, dtype=float), episodes, dt
+        resampled.append(not regular)
+    if missed > MAX_MISSED_FRACTION * len(commands):
+        sys.exit(f"{missed} of {len(commands)} samples missing: is the period right?")
+    timing = {
+        "dt": dt,
+        "given": given,
+        "intervals": len(intervals),
+        "median": med if med is not None else dt,
+        "min": min(intervals) if intervals else dt,
+        "max": max(intervals) if intervals else dt,
+        "off_period": off / max(len(intervals), 1),
+        "resampled": sum(resampled),
+        "missed": missed,
+    }
+    info = {
+        "labels": [label if label else path for label, _, _ in blocks],
+        "resampled": resampled,
+        "timing": timing,
+        "times": times_out,
+        "pressures": (
+            np.array([p if p is not None else [math.nan] * n for p in pressures], dtype=float)
+            if has_p
+            else None
+        ),
+    }
+    return np.array(commands, dtype=float), np.array(tips, dtype=float), episodes, dt, info
 
 
 # ---------------------------------------------------------------------------------------
@@ -363,20 +512,90 @@ def prediction_errors(commands, tips, episodes, W, ex, p_max, model, h):
 # ---------------------------------------------------------------------------------------
 
 
+def record_json(path, dt):
+    """The record as read_record leaves it: per sample t (the grid's), command, measured
+    pressure (null when missing or not in the record) and tip (null for a dropout)."""
+    commands, tips, episodes, dt, info = read_record(path, dt)
+    pressures = info["pressures"]
+    times = info["times"]
+
+    def vec(v):
+        return None if np.isnan(v[0]) else v.tolist()
+
+    return {
+        "generator": "reference/paper_structure.py --record-only",
+        "data": path,
+        "dt": dt,
+        "timing": info["timing"],
+        "episodes": [list(e) for e in episodes],
+        "labels": info["labels"],
+        "resampled": info["resampled"],
+        "samples": [
+            {
+                "t": times[k],
+                "command": commands[k].tolist(),
+                "pressure": vec(pressures[k]) if pressures is not None else None,
+                "tip": vec(tips[k]),
+            }
+            for k in range(len(commands))
+        ],
+    }
+
+
+def score_other(path, dt, W, ex, p_max, model, h, n, m):
+    """The fitted model's prediction errors on another record, pooled over its episodes and
+    episode by episode (residual.rs `pooled_prediction_errors` over all of its episodes'
+    sample ranges, and over each one alone)."""
+    commands, tips, episodes, dt, info = read_record(path, dt)
+    if commands.shape[1] != n or tips.shape[1] != m:
+        sys.exit(f"{path}: {commands.shape[1]} chambers and {tips.shape[1]} tip coordinates, "
+                 f"the model has {n} and {m}")
+    return {
+        "data": path,
+        "dt": dt,
+        "timing": info["timing"],
+        "samples": len(commands),
+        "episodes": [list(e) for e in episodes],
+        "labels": info["labels"],
+        "dropouts": int(np.isnan(tips[:, 0]).sum()),
+        "pooled": prediction_errors(commands, tips, episodes, W, ex, p_max, model, h),
+        "per_episode": [
+            prediction_errors(commands, tips, [e], W, ex, p_max, model, h) for e in episodes
+        ],
+    }
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("data")
-    ap.add_argument("--p-max", type=float, required=True)
-    ap.add_argument("--degree", type=int, required=True)
-    ap.add_argument("--history", type=int, required=True)
+    ap.add_argument("--p-max", type=float)
+    ap.add_argument("--degree", type=int)
+    ap.add_argument("--history", type=int)
     ap.add_argument("--lambda-static", type=float, default=1e-4)
     ap.add_argument("--lambda-edmd", type=float, default=1e-4)
     ap.add_argument("--dt", type=float, default=None)
+    ap.add_argument(
+        "--predict",
+        metavar="OTHER.csv",
+        help="also score the fitted model on this record (its own period), pooled and per episode",
+    )
+    ap.add_argument("--predict-dt", type=float, default=None, help="OTHER.csv's period")
+    ap.add_argument(
+        "--record-only",
+        action="store_true",
+        help="print the record as read (the samples on the grid and the timing) and stop",
+    )
     a = ap.parse_args()
+    if a.record_only:
+        json.dump(record_json(a.data, a.dt), sys.stdout, indent=1)
+        print()
+        return
+    if a.p_max is None or a.degree is None or a.history is None:
+        ap.error("--p-max, --degree and --history are required (except with --record-only)")
     if not 1 <= a.degree <= 6:
         sys.exit("degree must be 1 to 6")
 
-    commands, tips, episodes, dt = read_record(a.data, a.dt)
+    commands, tips, episodes, dt, info = read_record(a.data, a.dt)
     n, m = commands.shape[1], tips.shape[1]
     if any(e - s < a.history + 2 for s, e in episodes):
         sys.exit("an episode is shorter than t_r + 2 samples")
@@ -419,6 +638,11 @@ def main():
         "rho_A": float(np.max(np.abs(np.linalg.eigvals(model["A"])))),
         "prediction_errors": errors,
     }
+    if info["timing"]["resampled"] > 0:
+        out["timing"] = info["timing"]
+        out["labels"] = info["labels"]
+    if a.predict:
+        out["prediction"] = score_other(a.predict, a.predict_dt, W, ex, a.p_max, model, a.history, n, m)
     json.dump(out, sys.stdout, indent=1)
     print()
 
