@@ -207,6 +207,10 @@ pub fn identify_file(
         anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
     }
     let (data, bytes, meta) = read_dataset(&args.data)?;
+    let t = &data.timing;
+    if t.resampled > 0 || t.missed > 0 || !t.given {
+        observer.note(&format!("{}: {}", args.data.display(), t.summary()));
+    }
     // every field is set today; a setting added to the library keeps its default here
     #[allow(clippy::needless_update)]
     let settings = IdentifySettings {
