@@ -37,6 +37,10 @@ pub struct Basis {
     degree: usize,
     channels: Channels,
     exponents: Vec<[u8; MAX_CHANNELS]>,
+    /// Each monomial's variables with a non-zero exponent, `(variable, exponent)` in
+    /// variable order, and their count (at most the degree): the kernel multiplies only
+    /// those (a factor u⁰ = 1 changes no product).
+    factors: Vec<([(u8, u8); MAX_DEGREE], u8)>,
 }
 
 /// The highest degree of a static map.
@@ -56,10 +60,25 @@ impl Basis {
             deg.sort_by_key(|e| e.iter().filter(|&&x| x > 0).count());
             exponents.extend(deg);
         }
+        let factors = exponents
+            .iter()
+            .map(|e| {
+                let mut f = [(0u8, 0u8); MAX_DEGREE];
+                let mut k = 0;
+                for (v, &x) in e[..n].iter().enumerate() {
+                    if x > 0 {
+                        f[k] = (v as u8, x);
+                        k += 1;
+                    }
+                }
+                (f, k as u8)
+            })
+            .collect();
         Self {
             degree,
             channels,
             exponents,
+            factors,
         }
     }
 
@@ -372,30 +391,58 @@ impl StaticMap {
             }
         }
         let m = self.outputs();
+        let q = self.basis.len();
+        let w = self.w.as_slice(); // column-major: coefficient (r, a) at a·q + r
         let mut y = Vector3::zeros();
         let mut j = SMatrix::<f64, 3, N>::zeros();
-        for (r, e) in self.basis.exponents.iter().enumerate() {
-            // θ and ∂θ/∂u_v by prefix and suffix products of the n factors
-            let mut f = [0.0; N];
-            for v in 0..N {
-                f[v] = pw[v][e[v] as usize];
-            }
-            let mut prefix = [1.0; N];
-            for v in 1..N {
-                prefix[v] = prefix[v - 1] * f[v - 1];
-            }
-            let mut suffix = 1.0;
-            let mut d = [0.0; N];
-            for v in (0..N).rev() {
-                d[v] = prefix[v] * suffix * dpw[v][e[v] as usize];
-                suffix *= f[v];
-            }
-            let theta = suffix;
-            for a in 0..m {
-                let w = self.w[(r, a)];
-                y[a] += w * theta;
+        if N <= 3 {
+            // few variables: the dense product over all N, unrolled, is the fastest
+            for (r, e) in self.basis.exponents.iter().enumerate() {
+                // θ and ∂θ/∂u_v by prefix and suffix products of the N factors
+                let mut f = [0.0; N];
                 for v in 0..N {
-                    j[(a, v)] += w * d[v];
+                    f[v] = pw[v][e[v] as usize];
+                }
+                let mut prefix = [1.0; N];
+                for v in 1..N {
+                    prefix[v] = prefix[v - 1] * f[v - 1];
+                }
+                let mut suffix = 1.0;
+                let mut d = [0.0; N];
+                for v in (0..N).rev() {
+                    d[v] = prefix[v] * suffix * dpw[v][e[v] as usize];
+                    suffix *= f[v];
+                }
+                for a in 0..m {
+                    let w = w[a * q + r];
+                    y[a] += w * suffix;
+                    for v in 0..N {
+                        j[(a, v)] += w * d[v];
+                    }
+                }
+            }
+            return (y, j);
+        }
+        // more variables: only each monomial's non-zero exponents (at most the degree)
+        for (r, (factors, count)) in self.basis.factors.iter().enumerate() {
+            let factors = &factors[..*count as usize];
+            // θ = Π u_v^e over the factors, and ∂θ/∂u_v = e u_v^(e−1) Π_{others}
+            let mut theta = 1.0;
+            for &(v, e) in factors {
+                theta *= pw[v as usize][e as usize];
+            }
+            for a in 0..m {
+                y[a] += w[a * q + r] * theta;
+            }
+            for (i, &(v, e)) in factors.iter().enumerate() {
+                let mut d = dpw[v as usize][e as usize];
+                for (k, &(o, eo)) in factors.iter().enumerate() {
+                    if k != i {
+                        d *= pw[o as usize][eo as usize];
+                    }
+                }
+                for a in 0..m {
+                    j[(a, v as usize)] += w[a * q + r] * d;
                 }
             }
         }
@@ -884,5 +931,42 @@ mod tests {
         assert_relative_eq!(eq[0].tip.x, 137.0, epsilon = 1e-12);
         assert_eq!(eq[1].command, Vector3::repeat(30.0).into());
         assert_relative_eq!(eq[1].tip.x, 87.0, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn the_kernel_matches_finite_differences_and_predict_for_every_chamber_count() {
+        // n ≤ 3 takes the dense product, n > 3 the sparse one: both against a central
+        // difference of `predict`, and the value against `predict`, on a degree-3 map with
+        // every coefficient non-zero
+        fn check<const N: usize>() {
+            let ch = Channels::new(N).unwrap();
+            let basis = Basis::new(ch, 3);
+            let q = basis.len();
+            let w = DMatrix::from_fn(q, 3, |r, a| ((r * 7 + a * 3) % 11) as f64 - 4.5);
+            let map = StaticMap {
+                basis,
+                w,
+                p_max: 241.0,
+            };
+            let p = nalgebra::SVector::<f64, N>::from_fn(|i, _| 40.0 + 23.0 * i as f64);
+            let (y, ju) = map.predict_with_jacobian(&p);
+            assert!((y - map.predict(&p)).amax() < 1e-9 * y.amax().max(1.0));
+            let jp = ju / 241.0;
+            for v in 0..N {
+                let (mut up, mut dn) = (p, p);
+                up[v] += 1e-4;
+                dn[v] -= 1e-4;
+                let fd = (map.predict(&up) - map.predict(&dn)) / 2e-4;
+                for a in 0..3 {
+                    assert_relative_eq!(jp[(a, v)], fd[a], epsilon = 1e-6, max_relative = 1e-6);
+                }
+            }
+        }
+        check::<1>();
+        check::<2>();
+        check::<3>();
+        check::<4>();
+        check::<6>();
+        check::<8>();
     }
 }
