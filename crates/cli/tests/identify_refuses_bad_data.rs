@@ -522,3 +522,123 @@ fn model_file_missing_or_a_directory() {
     std::fs::create_dir(&sub).unwrap();
     inspect_refuses(&sub, &["cannot read"]);
 }
+
+// ---------------------------------------------------------------- datasets as labs have them
+
+/// Rows of a random-command record (no holds) for `episodes` episodes of `rows` rows,
+/// time restarting in each, with intervals from `interval(k)`.
+fn random_record(episodes: &[usize], interval: impl Fn(usize) -> f64) -> String {
+    let mut s = String::from("t,episode,P1_cmd,P2_cmd,P3_cmd,x,y\n");
+    let mut k = 0usize;
+    for (e, &rows) in episodes.iter().enumerate() {
+        let mut t = 0.0;
+        for _ in 0..rows {
+            let u = |i: usize| ((k * (7 + 2 * i) + 3 * i) % 241) as f64;
+            let x = 0.1 * u(0) - 0.05 * u(1) + 3.0 * ((k as f64) * 0.3).sin();
+            let y = 0.08 * u(2) - 0.02 * u(0) + 2.0 * ((k as f64) * 0.17).cos();
+            s.push_str(&format!(
+                "{t:.6},{e},{},{},{},{x:.4},{y:.4}\n",
+                u(0),
+                u(1),
+                u(2)
+            ));
+            t += interval(k);
+            k += 1;
+        }
+    }
+    s
+}
+
+#[test]
+fn layouts_that_are_no_dataset_are_refused_in_one_line() {
+    let dir = Scratch::new("identify_refuses_layouts");
+    let skip = write(&dir, "skip.csv", "t,P1_cmd,P3_cmd,x,y\n0,1,2,3,4\n");
+    identify_refuses(
+        &dir,
+        &skip,
+        &[],
+        &["line 1", "`P2_cmd` is missing", "`P3_cmd`"],
+    );
+    let one = write(&dir, "one.csv", "t,P1_cmd,P2_cmd,x\n0,1,2,3\n");
+    identify_refuses(&dir, &one, &[], &["line 1", "the tip has only `x`"]);
+}
+
+#[test]
+fn a_rate_that_changes_within_an_episode_is_refused() {
+    let dir = Scratch::new("identify_refuses_two_rates");
+    let text = random_record(&[400], |k| if k < 200 { 0.02 } else { 0.01 });
+    let data = write(&dir, "two.csv", text);
+    identify_refuses(
+        &dir,
+        &data,
+        &[],
+        &["0.01 s apart", "the rate changes within episode"],
+    );
+}
+
+#[test]
+fn an_episode_shorter_than_the_history_is_refused() {
+    let dir = Scratch::new("identify_refuses_short_episode");
+    let data = write(&dir, "short.csv", random_record(&[600, 5], |_| 0.02));
+    identify_refuses(
+        &dir,
+        &data,
+        &["--history", "10"],
+        &[
+            "episode `1` has 5 samples",
+            "fewer than the 12",
+            "history of 10",
+        ],
+    );
+}
+
+#[test]
+fn a_jittered_log_of_episodes_is_identified_and_its_jitter_reported() {
+    let dir = Scratch::new("identify_accepts_jitter");
+    // Bruder-like intervals around 0.083 s: every ninth off by up to ±35 %, one in 200 long
+    let jitter = |k: usize| {
+        if k % 200 == 199 {
+            0.182
+        } else if k % 9 == 4 {
+            0.083 * (1.0 + 0.35 * (k as f64).cos())
+        } else {
+            0.083
+        }
+    };
+    let data = write(&dir, "log.csv", random_record(&[700, 700, 700], jitter));
+    let model = dir.join("model.json");
+    let o = run([
+        "identify",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+        "--p-max",
+        "241",
+        "--history",
+        "1",
+    ]);
+    assert!(o.status.success(), "{}", show(&o));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("period 0.083 s") && stderr.contains("3 episode(s) resampled"),
+        "{stderr}"
+    );
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(file["outputs"], 2);
+    assert_eq!(file["report"]["static_source"], "all_samples");
+    // and predicted per episode
+    let o = run([
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", show(&o));
+    let p: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(p["episodes"].as_array().unwrap().len(), 4, "{p}");
+    assert!(p["open_loop"]["total"].as_f64().unwrap().is_finite());
+}

@@ -208,7 +208,7 @@ pub fn identify_file(
     }
     let (data, bytes, meta) = read_dataset(&args.data)?;
     let t = &data.timing;
-    if t.resampled > 0 || t.missed > 0 || !t.given {
+    if t.resampled > 0 || t.missed > 0 {
         observer.note(&format!("{}: {}", args.data.display(), t.summary()));
     }
     // every field is set today; a setting added to the library keeps its default here
