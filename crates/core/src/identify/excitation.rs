@@ -386,6 +386,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::float_cmp)] // the binary levels are the bounds themselves, exactly
     fn every_kind_stays_in_range_and_ramps_join_the_levels() {
         let cfg = StaircaseConfig {
             seconds: 60.0,
