@@ -19,6 +19,10 @@ pub struct Args {
     /// Seed of the measurement noise.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Chamber count of the simulated actuator, 1 to 8 (default 3): its hello says
+    /// `channels` and every pressure array has that many entries.
+    #[arg(long, value_name = "N")]
+    pub chambers: Option<usize>,
     /// Simulator parameters as JSON; overrides `--unit`.
     #[arg(long, value_name = "FILE.json")]
     pub sim_params: Option<std::path::PathBuf>,
@@ -55,7 +59,7 @@ pub fn run(args: Args) -> Result<()> {
     let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
-        chambers: None,
+        chambers: args.chambers,
         sim_params: args.sim_params.clone(),
         zoo_params: None,
         hello_timeout: 1.0,

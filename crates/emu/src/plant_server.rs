@@ -97,6 +97,18 @@ pub fn serve<P: Plant, R: BufRead, W: Write>(
         match expect_command(line_no, line)? {
             Message::Step(s) => {
                 let step = summary.steps + 1;
+                let channels = plant.info().channels().get();
+                if s.pressure_cmd_kpa.len() != channels {
+                    return Err(err(
+                        line,
+                        Problem::ChannelCount {
+                            field: "pressure_cmd_kpa",
+                            len: s.pressure_cmd_kpa.len(),
+                            channels,
+                        },
+                    )
+                    .into());
+                }
                 let command = PressureCommand::checked(s.pressure_cmd_kpa, plant.p_max())
                     .map_err(|e| err(line, command_problem(e)))?;
                 let m = plant
@@ -202,7 +214,7 @@ mod tests {
 
     fn step(p: [f64; 3]) -> String {
         Message::Step(Step {
-            pressure_cmd_kpa: p,
+            pressure_cmd_kpa: softctl_core::Pressures::three(p),
         })
         .to_line()
         .unwrap()
@@ -250,7 +262,7 @@ mod tests {
             } else {
                 assert_eq!(m.tip_mm, Some([0.0, 0.0, 150.0 + i as f64]));
             }
-            assert_eq!(m.pressure_kpa, [i as f64, 0.0, 5.0]);
+            assert_eq!(m.pressure_kpa.as_slice(), [i as f64, 0.0, 5.0]);
         }
     }
 

@@ -23,7 +23,9 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
+use softctl_core::{
+    Channels, Measurement, Plant, PlantError, PlantInfo, PressureCommand, Pressures,
+};
 
 use crate::protocol::{
     self, Hello, Message, Origin, Problem, ProtocolError, Step, expect_hello, expect_measurement,
@@ -278,6 +280,8 @@ struct Session {
     failed: Option<String>,
     /// After the first error: the vent has been handed to the writer.
     vented: bool,
+    /// The plant's chamber count (3 until its hello says otherwise): the vent's length.
+    channels: Channels,
     /// `stop` has run.
     finished: bool,
 }
@@ -341,6 +345,7 @@ impl Session {
             line_no: 0,
             failed: None,
             vented: false,
+            channels: Channels::THREE,
             finished: false,
         })
     }
@@ -368,7 +373,7 @@ impl Session {
             .unwrap_or_else(|e| e.into_inner())
             .is_none();
         let vent = Message::Step(Step {
-            pressure_cmd_kpa: [0.0; 3],
+            pressure_cmd_kpa: Pressures::zeros(self.channels),
         });
         if let (true, Some(tx), Ok(line)) = (input_open, self.to_plant.as_ref(), vent.to_line()) {
             self.vented = tx.send(line).is_ok();
@@ -528,13 +533,15 @@ pub struct ExecPlant {
 impl ExecPlant {
     /// Starts `sh -c command` and reads and checks its hello.
     ///
-    /// The hello must arrive within `config.hello_timeout`, announce `channels = 3` and a
+    /// The hello must arrive within `config.hello_timeout`, announce `channels` (1 to 8,
+    /// as many as its `pressure_kpa`) and a
     /// `dt` equal to `config.expected_dt` (within `config.dt_tolerance`). The plant's
     /// `p_max_kpa` is clamped to `config.p_max_limit`. On any error the process is stopped
     /// (then killed).
     pub fn spawn(command: &str, config: ExecConfig) -> Result<Self, PlantError> {
         let mut session = Session::start(command, config)?;
         let hello = Self::read_hello(&mut session).map_err(|e| session.fail(e))?;
+        session.channels = hello.pressure_kpa.channels();
         let config = &session.config;
         let info = PlantInfo {
             dt: hello.dt,
@@ -606,8 +613,14 @@ impl ExecPlant {
     fn exchange(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
         let step = self.steps + 1;
         let what = format!("before answering step {step}");
+        if command.channels() != self.info.channels() {
+            return Err(PlantError::WrongChannels {
+                expected: self.info.channels().get(),
+                found: command.channels().get(),
+            });
+        }
         let msg = Message::Step(Step {
-            pressure_cmd_kpa: command.kpa_array::<3>()?,
+            pressure_cmd_kpa: command.pressures(),
         });
         self.session.send(&msg, &what)?;
         let timeout = self.session.config.step_timeout;
@@ -621,9 +634,12 @@ impl ExecPlant {
                 },
                 e => e,
             })?;
-        let m = expect_measurement(line_no, &line, self.last_t, self.info.dt).map_err(|e| {
+        let in_step = |e: ProtocolError| {
             PlantError::protocol(e.with_context(format!(" (answer to step {step})")))
-        })?;
+        };
+        let m = expect_measurement(line_no, &line, self.last_t, self.info.dt).map_err(in_step)?;
+        m.check_channels(self.info.channels().get())
+            .map_err(|p| in_step(ProtocolError::new(Origin::PlantOutput, line_no, &line, p)))?;
         self.steps = step;
         self.last_t = m.t;
         Ok(m.to_measurement())

@@ -26,8 +26,9 @@ use serde_json::{Map, Value};
 use softctl_core::chambers::Pressures;
 use softctl_core::{Measurement, PlantInfo};
 
-/// Number of pressure channels (chambers) the protocol carries.
-pub const CHANNELS: u64 = 3;
+/// The most pressure channels (chambers) the protocol carries; a plant says how many it
+/// has in its hello (`channels`), and every pressure array then has that many entries.
+pub const MAX_CHANNELS: u64 = softctl_core::chambers::MAX_CHANNELS as u64;
 
 /// Longest excerpt of an offending line quoted in a [`ProtocolError`], in characters.
 pub const EXCERPT_CHARS: usize = 200;
@@ -40,15 +41,16 @@ pub struct Hello {
     pub dt: f64,
     /// Largest pressure the plant accepts, kPa gauge. Positive.
     pub p_max_kpa: f64,
-    /// Number of pressure channels; must be 3.
+    /// Number of pressure channels n, 1 to 8 (the paper's actuator: 3); `pressure_kpa`
+    /// and every later pressure array have n entries.
     pub channels: u64,
     /// Time of the initial measurement, s.
     pub t: f64,
     /// Initial tip position, mm, actuator frame; `None` (JSON `null`) if not measured.
     #[serde(deserialize_with = "present_or_null")]
     pub tip_mm: Option<[f64; 3]>,
-    /// Initial chamber pressures, kPa gauge.
-    pub pressure_kpa: [f64; 3],
+    /// Initial chamber pressures, kPa gauge (n).
+    pub pressure_kpa: Pressures,
     /// Optional human-readable name of the plant.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
@@ -58,8 +60,8 @@ pub struct Hello {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Step {
-    /// Commanded chamber pressures, kPa gauge.
-    pub pressure_cmd_kpa: [f64; 3],
+    /// Commanded chamber pressures, kPa gauge (n).
+    pub pressure_cmd_kpa: Pressures,
 }
 
 /// The plant's answer to a [`Step`]: the sample taken at the end of the held period.
@@ -71,8 +73,8 @@ pub struct MeasurementMsg {
     /// Tip position, mm, actuator frame; `None` (JSON `null`): no tip measurement this sample.
     #[serde(deserialize_with = "present_or_null")]
     pub tip_mm: Option<[f64; 3]>,
-    /// Measured chamber pressures, kPa gauge.
-    pub pressure_kpa: [f64; 3],
+    /// Measured chamber pressures, kPa gauge (n).
+    pub pressure_kpa: Pressures,
 }
 
 /// Any protocol message, as one JSON line with a `"type"` tag.
@@ -123,7 +125,7 @@ impl Message {
     pub fn check(&self) -> Result<(), Problem> {
         match self {
             Message::Hello(h) => h.check(),
-            Message::Step(s) => finite_array("pressure_cmd_kpa", &s.pressure_cmd_kpa),
+            Message::Step(s) => finite_array("pressure_cmd_kpa", s.pressure_cmd_kpa.as_slice()),
             Message::Measurement(m) => m.check(),
             Message::Stop => Ok(()),
         }
@@ -137,7 +139,7 @@ impl Hello {
         Hello {
             dt: info.dt,
             p_max_kpa: info.p_max,
-            channels: CHANNELS,
+            channels: m.pressure_kpa.len() as u64,
             t: m.t,
             tip_mm: m.tip_mm,
             pressure_kpa: m.pressure_kpa,
@@ -155,10 +157,18 @@ impl Hello {
         .to_measurement()
     }
 
-    /// Checks `channels = 3`, `dt > 0`, `p_max_kpa > 0` and that every number is finite.
+    /// Checks `channels` (1 to 8, and as many entries in `pressure_kpa`), `dt > 0`,
+    /// `p_max_kpa > 0` and that every number is finite.
     pub fn check(&self) -> Result<(), Problem> {
-        if self.channels != CHANNELS {
+        if !(1..=MAX_CHANNELS).contains(&self.channels) {
             return Err(Problem::Channels(self.channels));
+        }
+        if self.pressure_kpa.len() as u64 != self.channels {
+            return Err(Problem::ChannelCount {
+                field: "pressure_kpa",
+                len: self.pressure_kpa.len(),
+                channels: self.channels as usize,
+            });
         }
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(Problem::DtNotPositive(self.dt));
@@ -170,7 +180,7 @@ impl Hello {
         if let Some(tip) = &self.tip_mm {
             finite_array("tip_mm", tip)?;
         }
-        finite_array("pressure_kpa", &self.pressure_kpa)
+        finite_array("pressure_kpa", self.pressure_kpa.as_slice())
     }
 }
 
@@ -180,7 +190,7 @@ impl MeasurementMsg {
         MeasurementMsg {
             t: m.t,
             tip_mm: m.tip.map(|p| [p[0], p[1], p[2]]),
-            pressure_kpa: [m.pressure[0], m.pressure[1], m.pressure[2]],
+            pressure_kpa: m.pressure,
         }
     }
 
@@ -189,7 +199,7 @@ impl MeasurementMsg {
         Measurement {
             t: self.t,
             tip: self.tip_mm.map(Vector3::from),
-            pressure: Pressures::three(self.pressure_kpa),
+            pressure: self.pressure_kpa,
         }
     }
 
@@ -199,7 +209,20 @@ impl MeasurementMsg {
         if let Some(tip) = &self.tip_mm {
             finite_array("tip_mm", tip)?;
         }
-        finite_array("pressure_kpa", &self.pressure_kpa)
+        finite_array("pressure_kpa", self.pressure_kpa.as_slice())
+    }
+
+    /// Checks that the measurement has the plant's `channels` pressures.
+    pub fn check_channels(&self, channels: usize) -> Result<(), Problem> {
+        if self.pressure_kpa.len() == channels {
+            Ok(())
+        } else {
+            Err(Problem::ChannelCount {
+                field: "pressure_kpa",
+                len: self.pressure_kpa.len(),
+                channels,
+            })
+        }
     }
 }
 
@@ -215,7 +238,7 @@ fn finite(field: &'static str, index: Option<usize>, value: f64) -> Result<(), P
     }
 }
 
-fn finite_array(field: &'static str, a: &[f64; 3]) -> Result<(), Problem> {
+fn finite_array(field: &'static str, a: &[f64]) -> Result<(), Problem> {
     a.iter()
         .enumerate()
         .try_for_each(|(i, &v)| finite(field, Some(i), v))
@@ -252,12 +275,22 @@ pub enum Problem {
         /// What is wrong, e.g. ``missing field `tip_mm` ``.
         detail: String,
     },
-    /// An array field does not have 3 entries.
+    /// An array field with a number of entries no plant has (a tip of other than 3, a
+    /// pressure array of none or more than 8).
     WrongLength {
         /// The field.
         field: &'static str,
         /// Its number of entries.
         len: usize,
+    },
+    /// A pressure array with another number of entries than the plant's `channels`.
+    ChannelCount {
+        /// The field.
+        field: &'static str,
+        /// Its number of entries.
+        len: usize,
+        /// The plant's `channels`.
+        channels: usize,
     },
     /// A number is NaN or infinite.
     NonFinite {
@@ -331,7 +364,22 @@ impl fmt::Display for Problem {
             }
             Problem::Field { kind, detail } => write!(f, "{detail} in the {kind}"),
             Problem::WrongLength { field, len } => {
-                write!(f, "`{field}` has {len} entries, expected {CHANNELS}")
+                let expected = if *field == "tip_mm" {
+                    "3".to_string()
+                } else {
+                    format!("1 to {MAX_CHANNELS}")
+                };
+                write!(f, "`{field}` has {len} entries, expected {expected}")
+            }
+            Problem::ChannelCount {
+                field,
+                len,
+                channels,
+            } => {
+                write!(
+                    f,
+                    "`{field}` has {len} entries, but the plant has {channels} channels"
+                )
             }
             Problem::NonFinite {
                 field,
@@ -347,7 +395,7 @@ impl fmt::Display for Problem {
             } => {
                 write!(f, "non-finite value {value} in `{field}`")
             }
-            Problem::Channels(c) => write!(f, "`channels` is {c}, expected {CHANNELS}"),
+            Problem::Channels(c) => write!(f, "`channels` is {c}, expected 1 to {MAX_CHANNELS}"),
             Problem::DtNotPositive(dt) => write!(f, "`dt` is {dt}, must be positive"),
             Problem::DtMismatch {
                 got,
@@ -538,6 +586,14 @@ fn three(field: &'static str, a: Arr) -> Result<[f64; 3], Problem> {
     <[f64; 3]>::try_from(a).map_err(|_| Problem::WrongLength { field, len })
 }
 
+/// A pressure array of 1 to 8 entries (the plant's count is checked by the session).
+fn pressures(field: &'static str, a: Arr) -> Result<Pressures, Problem> {
+    Pressures::from_slice(&a).map_err(|_| Problem::WrongLength {
+        field,
+        len: a.len(),
+    })
+}
+
 fn fields<T: for<'de> Deserialize<'de>>(
     kind: &'static str,
     map: Map<String, Value>,
@@ -582,14 +638,14 @@ pub fn parse_line(line: &str) -> Result<Message, Problem> {
                 channels: r.channels,
                 t: r.t,
                 tip_mm: r.tip_mm.map(|a| three("tip_mm", a)).transpose()?,
-                pressure_kpa: three("pressure_kpa", r.pressure_kpa)?,
+                pressure_kpa: pressures("pressure_kpa", r.pressure_kpa)?,
                 name: r.name,
             })
         }
         "step" => {
             let r: RawStep = fields("step", map)?;
             Message::Step(Step {
-                pressure_cmd_kpa: three("pressure_cmd_kpa", r.pressure_cmd_kpa)?,
+                pressure_cmd_kpa: pressures("pressure_cmd_kpa", r.pressure_cmd_kpa)?,
             })
         }
         "measurement" => {
@@ -597,7 +653,7 @@ pub fn parse_line(line: &str) -> Result<Message, Problem> {
             Message::Measurement(MeasurementMsg {
                 t: r.t,
                 tip_mm: r.tip_mm.map(|a| three("tip_mm", a)).transpose()?,
-                pressure_kpa: three("pressure_kpa", r.pressure_kpa)?,
+                pressure_kpa: pressures("pressure_kpa", r.pressure_kpa)?,
             })
         }
         "stop" => {
@@ -721,9 +777,7 @@ mod tests {
         assert!(h.tip_mm.is_none());
         assert!(matches!(
             parse_line(r#"{"type":"step","pressure_cmd_kpa":[1,2,3]}"#).unwrap(),
-            Message::Step(Step {
-                pressure_cmd_kpa: [1.0, 2.0, 3.0]
-            })
+            Message::Step(Step { pressure_cmd_kpa }) if pressure_cmd_kpa.as_slice() == [1.0, 2.0, 3.0]
         ));
         let m = r#" {"type":"measurement","t":0.02,"tip_mm":null,"pressure_kpa":[1,2,3]} "#;
         assert!(matches!(parse_line(m).unwrap(), Message::Measurement(_)));
@@ -733,7 +787,7 @@ mod tests {
     #[test]
     fn serializes_to_the_documented_lines() {
         let step = Message::Step(Step {
-            pressure_cmd_kpa: [0.0, 120.5, 241.0],
+            pressure_cmd_kpa: Pressures::three([0.0, 120.5, 241.0]),
         });
         assert_eq!(
             step.to_line().unwrap(),
@@ -743,7 +797,7 @@ mod tests {
         let m = Message::Measurement(MeasurementMsg {
             t: 0.04,
             tip_mm: None,
-            pressure_kpa: [1.0, 2.0, 3.0],
+            pressure_kpa: Pressures::three([1.0, 2.0, 3.0]),
         });
         assert_eq!(
             m.to_line().unwrap(),
@@ -765,7 +819,7 @@ mod tests {
         let m = Message::Measurement(MeasurementMsg {
             t: 0.02,
             tip_mm: Some([0.0, f64::NAN, 0.0]),
-            pressure_kpa: [0.0; 3],
+            pressure_kpa: Pressures::zeros(softctl_core::Channels::THREE),
         });
         assert_eq!(
             m.to_line().unwrap_err().to_string(),

@@ -21,8 +21,7 @@ use softctl_core::reference::chain::ReferenceChain;
 use softctl_core::reference::obstacle::ObstacleConfig;
 use softctl_core::reference::trajectory::{Kind, Trajectory, TrajectoryConfig};
 use softctl_core::runtime::closed_loop::{
-    ClosedLoop, DivergenceGuard, Guard, LOG_HEADER, LogRow, LoopRow, RunError, RunSummary, Trip,
-    TripReason, obstacle_log_header,
+    ClosedLoop, DivergenceGuard, Guard, LogRow, LoopRow, RunError, RunSummary, Trip, TripReason,
 };
 
 use crate::gains::{self, Check, GainSource, GainSpec, GainsFile};
@@ -699,10 +698,11 @@ pub fn track_with_trips(
         args.realtime,
     );
     let with_obstacle = obstacle.is_some();
+    let channels = plant.info().channels();
     let header = if with_obstacle {
-        obstacle_log_header()
+        softctl_core::runtime::closed_loop::obstacle_log_header_for(channels)
     } else {
-        LOG_HEADER.to_string()
+        softctl_core::runtime::closed_loop::log_header(channels)
     };
     log.write_line(format!("{header}\n"))
         .with_context(|| format!("cannot write {}", log_path.display()))?;

@@ -198,6 +198,11 @@ pub fn obstacle_log_header() -> String {
     format!("{LOG_HEADER},{OBSTACLE_COLUMNS}")
 }
 
+/// [`obstacle_log_header`] for `n` chambers ([`log_header`] and the obstacle columns).
+pub fn obstacle_log_header_for(n: Channels) -> String {
+    format!("{},{OBSTACLE_COLUMNS}", log_header(n))
+}
+
 /// One period of the loop: the log row and every stage of the reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopRow {

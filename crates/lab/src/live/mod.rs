@@ -38,7 +38,7 @@ use softctl_core::reference::chain::SharedPoint;
 use softctl_core::reference::obstacle::ObstacleConfig;
 use softctl_core::reference::trajectory::{ReachableBand, Trajectory};
 use softctl_core::reference::workspace::HalfEllipsoid;
-use softctl_core::runtime::closed_loop::{TripReason, obstacle_log_header};
+use softctl_core::runtime::closed_loop::{TripReason, obstacle_log_header_for};
 
 pub use model::identify_on_simulator;
 
@@ -361,8 +361,11 @@ impl LiveSession {
             ),
             true,
         );
-        log.write_line(format!("{}\n", obstacle_log_header()))
-            .with_context(|| format!("cannot write {}", log_path.display()))?;
+        log.write_line(format!(
+            "{}\n",
+            obstacle_log_header_for(model.map.channels())
+        ))
+        .with_context(|| format!("cannot write {}", log_path.display()))?;
         let obstacle_config = ObstacleConfig {
             distance_from: spec.obstacle_distance.into(),
             ..ObstacleConfig::paper()
