@@ -18,7 +18,7 @@ fuzz_target!(|data: &[u8]| {
             assert!(!d.samples.is_empty());
             for s in &d.samples {
                 assert!(s.t.is_finite());
-                for p in s.command.iter().chain(s.pressure.iter()) {
+                for p in s.command.iter().chain(s.pressure.iter().flat_map(|p| p.iter())) {
                     assert!(p.abs() <= MAX_ABS_PRESSURE_KPA, "{p}");
                 }
                 if let Some(tip) = s.tip {

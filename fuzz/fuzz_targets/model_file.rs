@@ -7,7 +7,7 @@
 use libfuzzer_sys::fuzz_target;
 
 softctl_fuzz::limit_allocations!();
-use nalgebra::Vector3;
+use softctl_core::Pressures;
 use softctl_core::model::{LearnedModel, ModelError, ModelFile};
 
 fuzz_target!(|data: &[u8]| {
@@ -25,17 +25,18 @@ fuzz_target!(|data: &[u8]| {
         // to_model does not check the informational fields; nothing else to do
         return;
     }
+    let n = model.map.channels();
     for p in [
-        Vector3::zeros(),
-        Vector3::new(241.0, 0.0, 120.5),
-        Vector3::repeat(model.p_max.min(1e6)),
+        Pressures::zeros(n),
+        Pressures::from_fn(n, |i| [241.0, 0.0, 120.5][i % 3]),
+        Pressures::repeat(n, model.p_max.min(1e6)),
     ] {
-        let (y, j) = model.map.predict_with_jacobian(&p);
+        let (y, j) = (model.map.predict(&p), model.map.jacobian_dyn(&p));
         // a huge but finite W may overflow: only a finite W with sane magnitudes must give
         // finite values
         if model.map.w.iter().all(|w| w.abs() < 1e100) && model.map.p_max >= 1e-6 {
-            assert!(y.iter().all(|v| v.is_finite()), "{y} at {p}");
-            assert!(j.iter().all(|v| v.is_finite()), "{j} at {p}");
+            assert!(y.iter().all(|v| v.is_finite()), "{y} at {p:?}");
+            assert!(j.iter().all(|v| v.is_finite()), "{j} at {p:?}");
         }
     }
     let _ = model.residual.spectral_radius();
