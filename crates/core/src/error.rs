@@ -64,6 +64,9 @@ pub enum Error {
     /// The excitation's settings ([`crate::identify::excitation`]).
     #[error(transparent)]
     Excitation(#[from] ExcitationError),
+    /// The Koopman structure ([`crate::identify::koopman`]).
+    #[error(transparent)]
+    Koopman(#[from] crate::identify::koopman::KoopmanError),
     /// A model file that cannot be read or written ([`crate::model`]).
     #[error(transparent)]
     Model(#[from] ModelError),

@@ -27,7 +27,7 @@
 //!
 //! | block | errors |
 //! |---|---|
-//! | [`identify`] | [`IdentifyError`](identify::IdentifyError) (the pipeline, wrapping the three below), [`CsvError`](identify::csv::CsvError), [`DatasetError`](identify::dataset::DatasetError), [`StaticMapError`](identify::static_map::StaticMapError), [`ResidualError`](identify::residual::ResidualError), [`ExcitationError`](identify::excitation::ExcitationError) |
+//! | [`identify`] | [`IdentifyError`](identify::IdentifyError) (the pipeline, wrapping the three below), [`CsvError`](identify::csv::CsvError), [`DatasetError`](identify::dataset::DatasetError), [`StaticMapError`](identify::static_map::StaticMapError), [`ResidualError`](identify::residual::ResidualError), [`ExcitationError`](identify::excitation::ExcitationError), [`KoopmanError`](identify::koopman::KoopmanError) |
 //! | [`model`] | [`ModelError`](model::ModelError): a model file that does not read |
 //! | [`reference`](mod@reference) | [`TrajectoryError`](reference::trajectory::TrajectoryError), [`WorkspaceError`](reference::workspace::WorkspaceError), [`ObstacleError`](reference::obstacle::ObstacleError), [`UserMotionError`](reference::user_motion::UserMotionError), [`NonFinitePoint`](reference::chain::NonFinitePoint) |
 //! | [`control`] | [`ControllerError`](control::controller::ControllerError), [`InversionError`](control::inversion::InversionError), [`MpcError`](control::mpc::MpcError) |

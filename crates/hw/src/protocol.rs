@@ -855,7 +855,15 @@ mod tests {
         );
         assert_eq!(
             problem(&HELLO.replace("\"channels\":3", "\"channels\":2")),
-            "`channels` is 2, expected 3"
+            "`pressure_kpa` has 3 entries, but the plant has 2 channels"
+        );
+        assert_eq!(
+            problem(&HELLO.replace("\"channels\":3", "\"channels\":9")),
+            "`channels` is 9, expected 1 to 8"
+        );
+        assert_eq!(
+            problem(r#"{"type":"step","pressure_cmd_kpa":[]}"#),
+            "`pressure_cmd_kpa` has 0 entries, expected 1 to 8"
         );
         assert_eq!(
             problem(&HELLO.replace("0.02", "0")),

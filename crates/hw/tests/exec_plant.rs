@@ -186,7 +186,15 @@ fn hello_with_wrong_channels_dt_or_p_max() {
         &answers(&HELLO.replace(r#""channels":3"#, r#""channels":4"#), ""),
         config(),
     );
-    assert_contains(&e, &["line 1 (hello): `channels` is 4, expected 3"]);
+    assert_contains(
+        &e,
+        &["line 1 (hello): `pressure_kpa` has 3 entries, but the plant has 4 channels"],
+    );
+    let e = spawn_err(
+        &answers(&HELLO.replace(r#""channels":3"#, r#""channels":12"#), ""),
+        config(),
+    );
+    assert_contains(&e, &["line 1 (hello): `channels` is 12, expected 1 to 8"]);
     let e = spawn_err(
         &answers(&HELLO.replace(r#""dt":0.02"#, r#""dt":-0.02"#), ""),
         config(),
@@ -248,7 +256,7 @@ fn measurement_with_a_wrong_array_length() {
     assert_contains(
         &e,
         &[
-            "line 2 (answer to step 1): `pressure_kpa` has 2 entries, expected 3",
+            "line 2 (answer to step 1): `pressure_kpa` has 2 entries, but the plant has 3 channels",
             bad,
         ],
     );
