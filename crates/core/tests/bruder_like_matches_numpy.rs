@@ -39,6 +39,8 @@
 //! `cargo test -p softctl-core --test bruder_like_matches_numpy -- --nocapture` prints the
 //! measured largest relative differences and the validation errors.
 
+mod numpy_check;
+
 use std::ops::Range;
 
 use nalgebra::DMatrix;
@@ -48,10 +50,7 @@ use softctl_core::identify::residual::pooled_prediction_errors;
 use softctl_core::identify::static_map::Rmse;
 use softctl_core::identify::{IdentifySettings, identify, within_episodes};
 
-const TOL: f64 = 1e-6;
-
-/// Share of a quantity's largest reference entry below which entries are compared to it.
-const SCALE: f64 = 1e-3;
+use numpy_check::Check;
 
 const TRAIN: &str = include_str!("fixtures/bruder_like_train.csv");
 const VALIDATE: &str = include_str!("fixtures/bruder_like_validate.csv");
@@ -78,65 +77,7 @@ fn ranges(v: &Value) -> Vec<(usize, usize)> {
         .unwrap()
 }
 
-/// The comparisons: (quantity, largest relative difference) and the failures.
-#[derive(Default)]
-struct Check {
-    measured: Vec<(String, f64)>,
-    failures: Vec<String>,
-}
-
 impl Check {
-    /// Compares `got` with `want` entry by entry (same length), recording the largest
-    /// |a − b| / max(|b|, SCALE · max |b|).
-    fn values(&mut self, what: &str, got: &[f64], want: &[f64]) {
-        if got.len() != want.len() {
-            self.failures.push(format!(
-                "{what}: {} entries, the reference has {}",
-                got.len(),
-                want.len()
-            ));
-            return;
-        }
-        let largest = want.iter().fold(0.0f64, |a, b| a.max(b.abs()));
-        let floor = (SCALE * largest).max(f64::MIN_POSITIVE);
-        let mut worst = (0.0f64, 0usize);
-        for (i, (a, b)) in got.iter().zip(want).enumerate() {
-            let rel = (a - b).abs() / b.abs().max(floor);
-            if rel.is_nan() || rel > worst.0 {
-                worst = (if rel.is_nan() { f64::INFINITY } else { rel }, i);
-            }
-        }
-        if worst.0 > TOL {
-            let i = worst.1;
-            self.failures.push(format!(
-                "{what}[{i}]: softctl {:e}, reference {:e} (relative {:.2e})",
-                got[i], want[i], worst.0
-            ));
-        }
-        self.measured.push((what.to_owned(), worst.0));
-    }
-
-    fn matrix(&mut self, what: &str, got: &DMatrix<f64>, want: &DMatrix<f64>) {
-        if got.shape() != want.shape() {
-            self.failures.push(format!(
-                "{what}: shape {:?}, the reference's {:?}",
-                got.shape(),
-                want.shape()
-            ));
-            return;
-        }
-        // row-major on both sides, so an index names the same entry
-        let flat = |m: &DMatrix<f64>| m.transpose().iter().copied().collect::<Vec<_>>();
-        self.values(what, &flat(got), &flat(want));
-    }
-
-    fn equal<T: PartialEq + std::fmt::Debug>(&mut self, what: &str, got: T, want: T) {
-        if got != want {
-            self.failures
-                .push(format!("{what}: softctl {got:?}, reference {want:?}"));
-        }
-    }
-
     /// The same number from the same doubles: equal to 1e-12 relative.
     fn same(&mut self, what: &str, got: f64, want: f64) {
         if (got - want).abs() > 1e-12 * want.abs().max(1e-300) {
