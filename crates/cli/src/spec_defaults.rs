@@ -35,7 +35,7 @@ fn every_command_line_default_is_the_lab_default() {
     let Command::Identify(a) = parsed(&["identify", "--data", "d.csv", "--out", "m.json"]) else {
         panic!()
     };
-    let (data, out) = ("d.csv".into(), "m.json".into());
+    let (data, out) = (vec!["d.csv".into()], "m.json".into());
     same(
         a,
         identify::IdentifySpec {

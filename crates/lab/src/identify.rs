@@ -19,9 +19,12 @@ use crate::observe::Observer;
 #[derive(Debug, Clone)]
 #[cfg_attr(feature = "clap", derive(clap::Args))]
 pub struct IdentifySpec {
-    /// Staircase dataset CSV (docs/conventions.md layout).
-    #[cfg_attr(feature = "clap", arg(long))]
-    pub data: PathBuf,
+    /// Dataset CSV (docs/datasets.md): a staircase record, or any record of the
+    /// header-defined layout. Give `--data` again for more files: each file's episodes are
+    /// its own, all files must share the chamber count, the tip dimension and the period,
+    /// and the last episodes are held out as with one file.
+    #[cfg_attr(feature = "clap", arg(long, required = true))]
+    pub data: Vec<PathBuf>,
     /// Model file to write.
     #[cfg_attr(feature = "clap", arg(long))]
     pub out: PathBuf,
@@ -75,7 +78,7 @@ pub struct IdentifySpec {
 impl Default for IdentifySpec {
     fn default() -> Self {
         Self {
-            data: PathBuf::new(),
+            data: Vec::new(),
             out: PathBuf::new(),
             degree: 2,
             history: HistoryArg::Auto,
@@ -165,6 +168,55 @@ pub fn learn(
     Ok((id, model, no_default))
 }
 
+/// The files of `--data`, as provenance and messages name them (`a.csv + b.csv`).
+fn dataset_names(paths: &[PathBuf]) -> String {
+    let names: Vec<String> = paths.iter().map(|p| p.display().to_string()).collect();
+    names.join(" + ")
+}
+
+/// Reads every `--data` file and joins them ([`Dataset::concat`]: each file's episodes
+/// are its own). The hash is of the files' bytes in order (for one file, its own hash);
+/// the sidecars must agree on the pressure limit, and the first file's rest pose is used.
+/// A file's resampling or missed rows are noted as they are read.
+fn read_datasets(
+    paths: &[PathBuf],
+    observer: &dyn Observer,
+) -> Result<(Dataset, Vec<u8>, crate::model_io::DatasetMeta)> {
+    let Some(first) = paths.first() else {
+        anyhow::bail!("identify needs --data");
+    };
+    let mut parts = Vec::with_capacity(paths.len());
+    let mut bytes = Vec::new();
+    let mut meta: Option<crate::model_io::DatasetMeta> = None;
+    for path in paths {
+        let (d, b, m) = read_dataset(path)?;
+        let t = &d.timing;
+        if t.resampled > 0 || t.missed > 0 {
+            observer.note(&format!("{}: {}", path.display(), t.summary()));
+        }
+        if let (Some(first_meta), Some(p)) = (&meta, m.p_max)
+            && let Some(q) = first_meta.p_max
+            && (p - q).abs() > 1e-9 * q.abs().max(1.0)
+        {
+            anyhow::bail!(
+                "{} was recorded with p_max {p} kPa (its .meta.json), but {} with {q}: one model has one pressure range (give --p-max to set it)",
+                path.display(),
+                first.display()
+            );
+        }
+        match &mut meta {
+            None => meta = Some(m),
+            Some(first_meta) => {
+                first_meta.p_max = first_meta.p_max.or(m.p_max);
+            }
+        }
+        bytes.extend_from_slice(&b);
+        parts.push(d);
+    }
+    let data = Dataset::concat(parts)?;
+    Ok((data, bytes, meta.unwrap_or_default()))
+}
+
 /// Seed and plant from a dataset's sidecar, when it has one.
 fn provenance_from_meta(data: &Path) -> (Option<u64>, Option<String>) {
     let Ok(text) = std::fs::read_to_string(meta_path(data)) else {
@@ -206,11 +258,7 @@ pub fn identify_file(
     if !(2..=max).contains(&args.folds) {
         anyhow::bail!("--folds must be within 2 to {max}, got {}", args.folds);
     }
-    let (data, bytes, meta) = read_dataset(&args.data)?;
-    let t = &data.timing;
-    if t.resampled > 0 || t.missed > 0 {
-        observer.note(&format!("{}: {}", args.data.display(), t.summary()));
-    }
+    let (data, bytes, meta) = read_datasets(&args.data, observer)?;
     // every field is set today; a setting added to the library keeps its default here
     #[allow(clippy::needless_update)]
     let settings = IdentifySettings {
@@ -227,9 +275,12 @@ pub fn identify_file(
         .rest
         .or_else(|| data.samples.first().and_then(|s| s.tip))
         .unwrap_or_else(Vector3::zeros);
-    let (seed, plant) = provenance_from_meta(&args.data);
+    let (seed, plant) = match args.data.as_slice() {
+        [one] => provenance_from_meta(one),
+        _ => (None, None),
+    };
     let provenance = Provenance {
-        dataset: args.data.display().to_string(),
+        dataset: dataset_names(&args.data),
         dataset_sha256: sha256_hex(&bytes),
         rows: data.samples.len(),
         seed,
@@ -246,7 +297,7 @@ pub fn identify_file(
         anyhow::bail!(
             "--folds {} is more than the {n_eq} equilibria of {}: every fold needs one; nothing was written",
             args.folds,
-            args.data.display()
+            dataset_names(&args.data)
         );
     }
     if let Some(e) = no_default {
@@ -390,7 +441,8 @@ pub fn summary_table(file: &ModelFile) -> String {
     let m = &file.feedback_map_paper;
     let _ = writeln!(s, "Literal feedback map M = C S_z B S_u⁻¹ [mm/kPa]:");
     for row in m {
-        let _ = writeln!(s, "  [{:10.6} {:10.6} {:10.6}]", row[0], row[1], row[2]);
+        let cells: Vec<String> = row.iter().map(|v| format!("{v:10.6}")).collect();
+        let _ = writeln!(s, "  [{}]", cells.join(" "));
     }
     if let Some(h) = &r.holdout {
         let _ = writeln!(

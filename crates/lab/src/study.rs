@@ -194,7 +194,7 @@ pub fn plant(
     let model = dir.join("model.json");
     let (_, file) = crate::identify::identify_file(
         &crate::identify::IdentifySpec {
-            data,
+            data: vec![data],
             out: model.clone(),
             degree: 2,
             history: crate::identify::HistoryArg::Auto,

@@ -46,7 +46,7 @@ fn collect_identify_track_on_a_zoo_actuator() {
 
     let model_path = dir.join("model.json");
     let id = IdentifySpec {
-        data,
+        data: vec![data],
         out: model_path.clone(),
         ..IdentifySpec::default()
     };
@@ -114,7 +114,7 @@ fn predict_scores_a_record_the_model_never_saw() {
     let fresh = record(7, 120.0, "fresh.csv");
     let model_path = dir.join("model.json");
     let id = IdentifySpec {
-        data: train,
+        data: vec![train],
         out: model_path.clone(),
         ..IdentifySpec::default()
     };

@@ -20,16 +20,15 @@ pub fn run(args: StabilitySpec) -> Result<()> {
 /// ρ, the worst point, the gain margin and the largest eigenvalues of one gain set.
 fn single(s: &Single) -> Result<()> {
     let op = &s.operating_point;
+    let pressure: Vec<String> = op.pressure.iter().map(|p| format!("{p:.1}")).collect();
     outln!(
-        "ρ(A_aug) = {:.4} ({:?}) at tip ({:.1}, {:.1}, {:.1}) mm, P = ({:.1}, {:.1}, {:.1}) kPa",
+        "ρ(A_aug) = {:.4} ({:?}) at tip ({:.1}, {:.1}, {:.1}) mm, P = ({}) kPa",
         s.rho_a_aug,
         s.regime,
         op.tip[0],
         op.tip[1],
         op.tip[2],
-        op.pressure[0],
-        op.pressure[1],
-        op.pressure[2]
+        pressure.join(", ")
     )?;
     match s.gain_margin {
         Some(g) => outln!("gain margin: ×{g:.3} on both gains keeps ρ < 1")?,

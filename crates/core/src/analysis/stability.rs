@@ -21,7 +21,11 @@
 //! | `K_P, K_I` | task-space gains (the m × m block of the 3 × 3 gains) | m × m |
 //!
 //! n is the chamber count and m the tip's coordinate count (3 and 3 in the paper); a
-//! planar tip's loop has only its x and y error and integral.
+//! planar tip's loop has only its x and y error and integral. With fewer chambers than
+//! coordinates (n < m) the controller integrates only the error's reachable part
+//! `Π e = M M⁺ e`, and both formulations carry the integral in the r = rank M coordinates
+//! of M's range (`E = U ξ`): the unreachable directions would otherwise be modes at exactly
+//! 1 that no gain can move.
 //!
 //! `jacobian` formulation (the default; derivation in docs/stability.md), state
 //! (δz_k, δP_k, δE_{k+1}) about an equilibrium at pressure P*, with J = ∂f/∂P(P*) the
@@ -63,6 +67,30 @@ pub fn pinv_dyn(m: &DMatrix<f64>, alpha: f64) -> DMatrix<f64> {
     })
 }
 
+/// The integral's coordinates when there are fewer chambers than tip coordinates
+/// (n < m): the controller integrates only the reachable part `Π e`, `Π = M M⁺`
+/// ([`crate::control::controller`]), so the integral stays in the range of M and is
+/// written `E = U ξ` with U (m × r) an orthonormal basis of that range (r = rank M). The
+/// loop's integral state is then ξ, updated by `Uᵀ Π`: the unreachable directions carry no
+/// state at all (they would be modes at exactly 1 that no gain moves). Returns `(U, Uᵀ Π)`,
+/// or `None` when n ≥ m (the full integral, E = ξ).
+fn integral_basis(m_map: &DMatrix<f64>, alpha: f64) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
+    let (rows, n) = m_map.shape();
+    if n >= rows {
+        return None;
+    }
+    let svd = m_map.clone().svd(true, false);
+    let u = svd.u?;
+    let top = svd.singular_values.iter().copied().fold(0.0f64, f64::max);
+    let keep: Vec<usize> = (0..svd.singular_values.len())
+        .filter(|&i| svd.singular_values[i] > 1e-9 * top)
+        .collect();
+    let basis = DMatrix::from_fn(rows, keep.len(), |i, j| u[(i, keep[j])]);
+    let projector = m_map * pinv_dyn(m_map, alpha);
+    let update = basis.transpose() * projector;
+    Some((basis, update))
+}
+
 /// The m × m task-space block of the gains.
 fn gain_block(k: &Matrix3<f64>, m: usize) -> DMatrix<f64> {
     DMatrix::from_fn(m, m, |i, j| k[(i, j)])
@@ -78,20 +106,38 @@ pub fn augmented_matrix_paper(
 ) -> DMatrix<f64> {
     let nz = model.n_z();
     let (m, n) = (model.outputs(), model.channels());
-    let m_pinv = pinv_dyn(&model.feedback_map_paper(), alpha);
+    let m_paper = model.feedback_map_paper();
+    let m_pinv = pinv_dyn(&m_paper, alpha);
     let kp = &m_pinv * gain_block(&gains.k_p, m);
     let ki = &m_pinv * gain_block(&gains.k_i, m);
     // B S_u⁻¹ (n_z × n) and C S_z (m × n_z)
     let b_su = DMatrix::from_fn(nz, n, |i, j| model.b[(i, j)] / model.s_u[j]);
     let c_sz = DMatrix::from_fn(m, nz, |i, j| if i == j { model.s_z[j] } else { 0.0 });
-    let mut a = DMatrix::zeros(nz + m, nz + m);
     let top_left = &model.a - &b_su * &kp * &c_sz;
-    a.view_mut((0, 0), (nz, nz)).copy_from(&top_left);
-    a.view_mut((0, nz), (nz, m)).copy_from(&(&b_su * &ki));
-    a.view_mut((nz, 0), (m, nz)).copy_from(&(-dt * &c_sz));
-    a.view_mut((nz, nz), (m, m))
-        .copy_from(&DMatrix::identity(m, m));
-    a
+    match integral_basis(&m_paper, alpha) {
+        None => {
+            let mut a = DMatrix::zeros(nz + m, nz + m);
+            a.view_mut((0, 0), (nz, nz)).copy_from(&top_left);
+            a.view_mut((0, nz), (nz, m)).copy_from(&(&b_su * &ki));
+            a.view_mut((nz, 0), (m, nz)).copy_from(&(-dt * &c_sz));
+            a.view_mut((nz, nz), (m, m))
+                .copy_from(&DMatrix::identity(m, m));
+            a
+        }
+        // n < m: E = U ξ, ξ_{k+1} = ξ_k − dt Uᵀ Π C S_z z̃_k
+        Some((basis, update)) => {
+            let r = basis.ncols();
+            let mut a = DMatrix::zeros(nz + r, nz + r);
+            a.view_mut((0, 0), (nz, nz)).copy_from(&top_left);
+            a.view_mut((0, nz), (nz, r))
+                .copy_from(&(&b_su * &ki * &basis));
+            a.view_mut((nz, 0), (r, nz))
+                .copy_from(&(-dt * &update * &c_sz));
+            a.view_mut((nz, nz), (r, r))
+                .copy_from(&DMatrix::identity(r, r));
+            a
+        }
+    }
 }
 
 /// ρ(A_aug) of the `paper` formulation.
@@ -104,7 +150,8 @@ pub fn spectral_radius_paper(
     spectral_radius(&augmented_matrix_paper(model, gains, dt, alpha))
 }
 
-/// The default (`jacobian`) formulation's A_aug, size n_z + n + m, for the plant's
+/// The default (`jacobian`) formulation's A_aug, size n_z + n + r (r = m, or rank M when
+/// there are fewer chambers than coordinates: [`integral_basis`]), for the plant's
 /// static-map Jacobian `j` (m × n) at the operating pressure, the Jacobian `mj` the
 /// controller inverts (the same `j` with feedforward; the pressure-cube centre's in FB-only
 /// mode), gains `gains`, period `dt` (s) and Tikhonov α. State order (δz, δP, δE).
@@ -118,10 +165,14 @@ pub fn augmented_matrix_jacobian(
 ) -> DMatrix<f64> {
     let nz = model.n_z();
     let (m, nu) = (model.outputs(), model.channels());
-    let n = nz + nu + m;
     let m_pinv = pinv_dyn(mj, alpha);
     let kp = &m_pinv * gain_block(&gains.k_p, m);
-    let ki = &m_pinv * gain_block(&gains.k_i, m);
+    // n < m: the integral is E = U ξ and moves by Uᵀ Π (integral_basis); else U = I
+    let (basis, update) = integral_basis(mj, alpha)
+        .unwrap_or_else(|| (DMatrix::identity(m, m), DMatrix::identity(m, m)));
+    let r = basis.ncols();
+    let n = nz + nu + r;
+    let ki = &m_pinv * gain_block(&gains.k_i, m) * &basis;
     // δp_{k+1} = y_z δz + y_u δP: C A_p (m × n_z) and J + C B_p (m × n)
     let y_z = DMatrix::from_fn(m, nz, |i, c| model.s_z[i] * model.a[(i, c)] / model.s_z[c]);
     let y_u = DMatrix::from_fn(m, nu, |i, c| {
@@ -131,23 +182,23 @@ pub fn augmented_matrix_jacobian(
     let mut y = DMatrix::zeros(m, n);
     y.view_mut((0, 0), (m, nz)).copy_from(&y_z);
     y.view_mut((0, nz), (m, nu)).copy_from(&y_u);
-    // δP_{k+1} = −M⁺K_P δp_{k+1} + M⁺K_I δE_{k+1}
+    // δP_{k+1} = −M⁺K_P δp_{k+1} + M⁺K_I U δξ_{k+1}
     let mut u = -&kp * &y;
-    let mut ki_part = u.view_mut((0, nz + nu), (nu, m));
+    let mut ki_part = u.view_mut((0, nz + nu), (nu, r));
     ki_part += &ki;
-    // δE_{k+2} = δE_{k+1} − dt δp_{k+1}
-    let mut e = -dt * &y;
-    let mut e_part = e.view_mut((0, nz + nu), (m, m));
-    e_part += DMatrix::identity(m, m);
+    // δξ_{k+2} = δξ_{k+1} − dt Uᵀ Π δp_{k+1} (δE = δξ, Uᵀ Π = I when n ≥ m)
+    let mut e = -dt * &update * &y;
+    let mut e_part = e.view_mut((0, nz + nu), (r, r));
+    e_part += DMatrix::identity(r, r);
     // newest residual δp_{k+1} − J δP_{k+1}
-    let r = &y - j * &u;
+    let newest = &y - j * &u;
     let mut a = DMatrix::zeros(n, n);
-    a.view_mut((0, 0), (m, n)).copy_from(&r);
+    a.view_mut((0, 0), (m, n)).copy_from(&newest);
     for i in m..nz {
         a[(i, i - m)] = 1.0;
     }
     a.view_mut((nz, 0), (nu, n)).copy_from(&u);
-    a.view_mut((nz + nu, 0), (m, n)).copy_from(&e);
+    a.view_mut((nz + nu, 0), (r, n)).copy_from(&e);
     a
 }
 

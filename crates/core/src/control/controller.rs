@@ -224,6 +224,8 @@ pub struct Controller<S> {
     config: ControllerConfig,
     p_max: f64,
     map: StaticMap,
+    /// The literal M, padded to 3 × n (its z row zero for a planar tip).
+    paper_m: DMatrix<f64>,
     /// M⁺ of the literal M (n × 3; its z column zero for a planar tip).
     paper_pinv: DMatrix<f64>,
     solver: S,
@@ -307,14 +309,20 @@ impl<S: FeedforwardSolver> Controller<S> {
                 map_outputs: map.outputs(),
             });
         }
+        let paper_m = DMatrix::from_fn(3, n.get(), |i, j| {
+            if i < m_paper.nrows() {
+                m_paper[(i, j)]
+            } else {
+                0.0
+            }
+        });
         let paper_pinv = crate::with_channels!(n, N => {
-            let m = SMatrix::<f64, 3, N>::from_fn(|i, j| {
-                if i < m_paper.nrows() { m_paper[(i, j)] } else { 0.0 }
-            });
+            let m = SMatrix::<f64, 3, N>::from_fn(|i, j| paper_m[(i, j)]);
             let p = regularized_pinv(&m, config.alpha);
             DMatrix::from_fn(N, 3, |i, j| p[(i, j)])
         });
         Ok(Self {
+            paper_m,
             paper_pinv,
             pi: TaskSpacePi::new(gains, config.anti_windup),
             config: ControllerConfig {
@@ -373,11 +381,20 @@ impl<S: FeedforwardSolver> Controller<S> {
         &self.map
     }
 
-    /// M⁺ at linearisation point `p` (kPa): n × 3.
-    fn m_pinv<const N: usize>(&self, p: &SVector<f64, N>) -> SMatrix<f64, N, 3> {
+    /// M (3 × n) and M⁺ (n × 3) at linearisation point `p` (kPa).
+    fn m_and_pinv<const N: usize>(
+        &self,
+        p: &SVector<f64, N>,
+    ) -> (SMatrix<f64, 3, N>, SMatrix<f64, N, 3>) {
         match self.config.feedback_map {
-            FeedbackMap::Paper => SMatrix::from_fn(|i, j| self.paper_pinv[(i, j)]),
-            FeedbackMap::Jacobian => regularized_pinv(&self.map.jacobian(p), self.config.alpha),
+            FeedbackMap::Paper => (
+                SMatrix::from_fn(|i, j| self.paper_m[(i, j)]),
+                SMatrix::from_fn(|i, j| self.paper_pinv[(i, j)]),
+            ),
+            FeedbackMap::Jacobian => {
+                let m = self.map.jacobian(p);
+                (m, regularized_pinv(&m, self.config.alpha))
+            }
         }
     }
 
@@ -416,7 +433,7 @@ impl<S: FeedforwardSolver> Controller<S> {
         } else {
             SVector::repeat(0.5 * p_max)
         };
-        let m_pinv = self.m_pinv(&lin);
+        let (m, m_pinv) = self.m_and_pinv(&lin);
         let error = measurement.map(|p| reference - p);
         let p_fb: SVector<f64, N> = if self.config.mode.has_fb() {
             let correction = match &error {
@@ -436,7 +453,16 @@ impl<S: FeedforwardSolver> Controller<S> {
         if let (true, Some(e)) = (self.config.mode.has_fb(), &error)
             && e.iter().all(|v| v.is_finite())
         {
-            self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
+            if N < self.map.outputs() {
+                // fewer chambers than tip coordinates: the integral keeps only the error's
+                // reachable part `Π e = M M⁺ e` (docs/feedback.md, "Fewer chambers than
+                // coordinates"); the rest no pressure can remove, and would wind up forever
+                let reachable = m * (m_pinv * e);
+                self.pi
+                    .integrate(&reachable, dt, &unsaturated, &m_pinv, p_max);
+            } else {
+                self.pi.integrate(e, dt, &unsaturated, &m_pinv, p_max);
+            }
         }
         self.last_command = command.pressures();
         ControlOutput {

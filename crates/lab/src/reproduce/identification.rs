@@ -58,7 +58,7 @@ fn identify_args(
     out: std::path::PathBuf,
 ) -> identify::IdentifySpec {
     identify::IdentifySpec {
-        data: ctx.out.join("data").join("staircase.csv"),
+        data: vec![ctx.out.join("data").join("staircase.csv")],
         out,
         degree: 2,
         history,
