@@ -7,19 +7,26 @@
 //! linearised about the feedforward of the previewed references, and the EDMDc residual
 //! dynamics propagated from the measured residual history. Only the first command is sent.
 //!
+//! Any actuator softctl models: n = 1..=[`MAX_CHANNELS`](crate::chambers::MAX_CHANNELS)
+//! chambers and a tip of m = 2 (planar) or 3 coordinates. The period's kernels are written
+//! once over `const N = n` (entered through [`with_channels!`](crate::with_channels), as
+//! the PI's are), so n = 3 runs the same fixed-size arithmetic as before other n existed;
+//! tip-frame quantities stay 3-vectors (a planar model's z rows are zero and the z of its
+//! references and measurements is ignored), the stacked ones have m rows per period.
+//!
 //! | symbol | meaning | shape / unit |
 //! |---|---|---|
 //! | `N` | horizon (default 15 periods, 0.3 s at 50 Hz) | – |
-//! | `f(P)` | the static map `Wᵀ Θ(P/P_max)`, eq. (1) | 3, mm |
-//! | `P_FF,j` | feedforward of the reference one period after decision j, eq. (6): `f(P_FF,j) ≈ p_ref,k+j+1` | 3, kPa |
-//! | `J_j` | `∂f/∂P` at `P_FF,j` (analytic, [`StaticMap::predict_with_jacobian`]) | 3 × 3, mm/kPa |
-//! | `r_k` | residual `p_k − f(P_k)`, eq. (7), `P_k` the command sent after `p_k` was measured | 3, mm |
-//! | `F_l` | block l of `C S_z A S_z⁻¹`: the residual model in mm, eq. (9)-(10) | 3 × 3 |
-//! | `H` | `C S_z B S_u⁻¹` (the literal M of Section III-C) | 3 × 3, mm/kPa |
-//! | `c` | `C μ_z' − Σ F_l μ_z,l − H μ_u`: the model's intercept in mm | 3, mm |
-//! | `d̂` | disturbance: the persistent one-step prediction error | 3, mm |
-//! | `δ_j` | decision `P_{k+j} − P_FF,j` | 3, kPa |
-//! | `Γ` | sensitivity of the predicted measurements to δ (block lower triangular) | 3N × 3N, mm/kPa |
+//! | `f(P)` | the static map `Wᵀ Θ(P/P_max)`, eq. (1) | m, mm |
+//! | `P_FF,j` | feedforward of the reference one period after decision j, eq. (6): `f(P_FF,j) ≈ p_ref,k+j+1` | n, kPa |
+//! | `J_j` | `∂f/∂P` at `P_FF,j` (analytic, [`StaticMap::predict_with_jacobian`]) | m × n, mm/kPa |
+//! | `r_k` | residual `p_k − f(P_k)`, eq. (7), `P_k` the command sent after `p_k` was measured | m, mm |
+//! | `F_l` | block l of `C S_z A S_z⁻¹`: the residual model in mm, eq. (9)-(10) | m × m |
+//! | `H` | `C S_z B S_u⁻¹` (the literal M of Section III-C) | m × n, mm/kPa |
+//! | `c` | `C μ_z' − Σ F_l μ_z,l − H μ_u`: the model's intercept in mm | m, mm |
+//! | `d̂` | disturbance: the persistent one-step prediction error | m, mm |
+//! | `δ_j` | decision `P_{k+j} − P_FF,j` | n, kPa |
+//! | `Γ` | sensitivity of the predicted measurements to δ (block lower triangular) | mN × nN, mm/kPa |
 //! | `λ_ΔP`, `λ_FF` | input smoothing and feedforward weights, on `P/P_max` as in eq. (6) | mm² |
 //! | `r` | rate limit | kPa/s |
 //!
@@ -28,7 +35,7 @@
 //! command holds for many periods, so what it predicts is the next measurement's residual
 //! against the *current* command, `p_{k+1} − f(P_k)`; the history then restarts from the
 //! next command, `z_{k+1} = [p_{k+1} − f(P_{k+1}); z_k shifted]`. In millimetres, with the
-//! first three rows of eq. (9) only (the rest of the lifted state is the shift):
+//! first m rows of eq. (9) only (the rest of the lifted state is the shift):
 //!
 //! ```text
 //! p̂_{k+j+1} = f(P_{k+j}) + Σ_{l=0..t_r} F_l r̂_{k+j−l} + H P_{k+j} + c + d̂        (a)
@@ -73,7 +80,7 @@
 //! Condensed: with `ΔP = D δ + b` (D block-bidiagonal with I and −I; `b_0 = P_FF,0 − P_{k−1}`,
 //! `b_j = P_FF,j − P_FF,j−1`) it is the dense QP `min ½δᵀQδ + qᵀδ`,
 //! `Q = ΓᵀΓ + w_Δ DᵀD + w_F I`, `q = Γᵀ(p̄ − p_ref) + w_Δ Dᵀb` (`w = λ/P_max²`), with
-//! `12N` linear inequalities `[I; −I; D; −D] δ ≤ [P_max − P_FF; P_FF; r dt − b; r dt + b]`.
+//! `4nN` linear inequalities `[I; −I; D; −D] δ ≤ [P_max − P_FF; P_FF; r dt − b; r dt + b]`.
 //! It is always feasible (`P_{k+j} = P_{k−1}` satisfies everything, since the last command is
 //! within `[0, P_max]`).
 //!
@@ -94,7 +101,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT::NonnegativeConeT,
 };
-use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::chambers::{Channels, Pressures};
@@ -160,15 +167,20 @@ pub enum MpcError {
     /// error stays `Clone`.
     #[error("the QP solver refused the problem structure: {0}")]
     Setup(#[source] std::sync::Arc<clarabel::solver::SolverError>),
-    /// A model of another chamber count or tip dimension than the MPC takes in this
-    /// version (the PI takes any).
+    /// A static map and a residual model the MPC cannot plan with: a tip of other than 2
+    /// or 3 coordinates, or a map and a model that disagree on n or m (or a residual model
+    /// whose arrays disagree with each other, reported as 0 tip coordinates).
     #[error(
-        "the MPC takes a model of 3 chambers and a tip in space in this version; this one has {channels} chambers and {outputs} tip coordinates (the PI controller takes any)"
+        "the MPC needs a static map and a residual model of the same actuator with 2 or 3 tip coordinates; the map has {map_channels} chambers and {map_outputs} tip coordinates, the residual model {channels} chambers and {outputs} tip coordinates"
     )]
     Dimensions {
-        /// n.
+        /// The map's n.
+        map_channels: usize,
+        /// The map's m.
+        map_outputs: usize,
+        /// The residual model's n.
         channels: usize,
-        /// m.
+        /// The residual model's m (0: its arrays are inconsistent).
         outputs: usize,
     },
 }
@@ -237,33 +249,61 @@ pub struct MpcStats {
     pub last_solved: bool,
 }
 
-/// The residual model's first three rows in millimetres and kilopascals: what (a) needs.
+/// The residual model's first m rows in millimetres and kilopascals: what (a) needs, held
+/// in the tip frame (3 rows; a planar model's z row and column are zero, as a planar map's
+/// z row is).
 #[derive(Debug, Clone, PartialEq)]
 struct ResidualRows {
-    /// F_0 … F_{t_r}.
+    /// m, the tip coordinates the model has (2 or 3).
+    outputs: usize,
+    /// F_0 … F_{t_r} (m × m, zero-padded to 3 × 3).
     f: Vec<Matrix3<f64>>,
-    /// H = C S_z B S_u⁻¹.
-    h: Matrix3<f64>,
-    /// The intercept c.
+    /// H = C S_z B S_u⁻¹ (m × n, zero-padded to 3 × n).
+    h: DMatrix<f64>,
+    /// The intercept c (z = 0 when planar).
     c: Vector3<f64>,
 }
 
 impl ResidualRows {
+    /// The rows of `m`, whose shapes [`Mpc::new`] has checked (m ∈ {2, 3}, n the map's).
     fn of(m: &ResidualModel) -> Self {
+        let k = m.outputs();
         let nz = m.n_z();
         let f: Vec<Matrix3<f64>> = (0..=m.history)
-            .map(|l| Matrix3::from_fn(|i, j| m.s_z[i] * m.a[(i, 3 * l + j)] / m.s_z[3 * l + j]))
+            .map(|l| {
+                Matrix3::from_fn(|i, j| {
+                    if i < k && j < k {
+                        m.s_z[i] * m.a[(i, k * l + j)] / m.s_z[k * l + j]
+                    } else {
+                        0.0
+                    }
+                })
+            })
             .collect();
-        let h = Matrix3::from_fn(|i, j| m.s_z[i] * m.b[(i, j)] / m.s_u[j]);
-        let mut c = Vector3::new(m.mu_z_next[0], m.mu_z_next[1], m.mu_z_next[2])
-            - h * Vector3::new(m.mu_u[0], m.mu_u[1], m.mu_u[2]);
+        let h = DMatrix::from_fn(3, m.channels(), |i, j| {
+            if i < k {
+                m.s_z[i] * m.b[(i, j)] / m.s_u[j]
+            } else {
+                0.0
+            }
+        });
+        let channels = Channels::new(m.channels()).unwrap_or(Channels::THREE);
+        let h_mu = crate::with_channels!(channels, N => {
+            h.fixed_view::<3, N>(0, 0).into_owned() * SVector::<f64, N>::from_fn(|j, _| m.mu_u[j])
+        });
+        let mut c = Vector3::from_fn(|i, _| if i < k { m.mu_z_next[i] } else { 0.0 }) - h_mu;
         for col in 0..nz {
-            let (l, j) = (col / 3, col % 3);
-            for i in 0..3 {
+            let (l, j) = (col / k, col % k);
+            for i in 0..k {
                 c[i] -= f[l][(i, j)] * m.mu_z[col];
             }
         }
-        Self { f, h, c }
+        Self {
+            outputs: k,
+            f,
+            h,
+            c,
+        }
     }
 }
 
@@ -309,9 +349,9 @@ pub struct Mpc<S> {
     map: StaticMap,
     model: ResidualRows,
     solver: S,
-    /// The last command sent `P_{k−1}`, kPa.
-    pub last_command: Vector3<f64>,
-    /// The disturbance estimate d̂, mm.
+    /// The last command sent `P_{k−1}`, kPa (one per chamber of the map).
+    pub last_command: Pressures,
+    /// The disturbance estimate d̂, mm (z = 0 for a planar tip).
     pub disturbance: Vector3<f64>,
     /// Past residuals `r_{k−1}, …, r_{k−t_r}`, mm (from measurements and sent commands, or
     /// predictions where the tip was missing).
@@ -323,15 +363,16 @@ pub struct Mpc<S> {
     /// Feedforward cache: reference `p_ref,k+j+1` and `P_FF,j` for decision j; the first
     /// `ff_len` entries are valid.
     ff_ref: Vec<Vector3<f64>>,
-    ff_p: Vec<Vector3<f64>>,
+    ff_p: Vec<Pressures>,
     ff_len: usize,
-    /// f(P_FF,j), J_j.
+    /// f(P_FF,j), and J_j side by side (3 × nN: J_j in columns n·j…n·j+n−1).
     f_ff: Vec<Vector3<f64>>,
-    j_ff: Vec<Matrix3<f64>>,
+    j_ff: DMatrix<f64>,
     /// r̄_m along the free response.
     r_free: Vec<Vector3<f64>>,
-    /// p̄ − p_ref, stacked (3N).
+    /// p̄ − p_ref, stacked (mN).
     err_free: DVector<f64>,
+    /// Γ (mN × nN), Q (nN × nN), q (nN).
     gamma: DMatrix<f64>,
     hess: DMatrix<f64>,
     grad: DVector<f64>,
@@ -370,15 +411,16 @@ fn upper_pattern(n: usize) -> (Vec<usize>, Vec<usize>) {
     (colptr, rowval)
 }
 
-/// The constant constraint matrix `[I; −I; D; −D]` (12N × 3N) in CSC form.
-fn constraint_matrix(horizon: usize) -> CscMatrix<f64> {
-    let n = 3 * horizon;
+/// The constant constraint matrix `[I; −I; D; −D]` (4nN × nN) in CSC form, for `channels`
+/// chambers (n) over `horizon` (N) decisions.
+fn constraint_matrix(horizon: usize, channels: usize) -> CscMatrix<f64> {
+    let n = channels * horizon;
     let mut colptr = Vec::with_capacity(n + 1);
     let mut rowval = Vec::new();
     let mut nzval = Vec::new();
     colptr.push(0);
     for col in 0..n {
-        let last = col + 3 >= n; // the last decision has no successor in D
+        let last = col + channels >= n; // the last decision has no successor in D
         let mut push = |row: usize, v: f64| {
             rowval.push(row);
             nzval.push(v);
@@ -387,23 +429,53 @@ fn constraint_matrix(horizon: usize) -> CscMatrix<f64> {
         push(n + col, -1.0);
         push(2 * n + col, 1.0);
         if !last {
-            push(2 * n + col + 3, -1.0);
+            push(2 * n + col + channels, -1.0);
         }
         push(3 * n + col, -1.0);
         if !last {
-            push(3 * n + col + 3, 1.0);
+            push(3 * n + col + channels, 1.0);
         }
         colptr.push(rowval.len());
     }
     CscMatrix::new(4 * n, n, colptr, rowval, nzval)
 }
 
+/// Checks that `map` and `residual` describe one actuator the MPC can plan for: m ∈ {2, 3}
+/// tip coordinates and the same n in both, with every array of the residual model of its
+/// size (the fields are public, so a hand-built model may disagree with itself).
+fn check_dimensions(map: &StaticMap, residual: &ResidualModel) -> Result<(), MpcError> {
+    let (n, m) = (map.channels().get(), map.w.ncols());
+    let t = residual.history + 1;
+    let nz = residual.a.nrows();
+    let mr = nz / t;
+    let consistent = nz % t == 0
+        && residual.a.ncols() == nz
+        && residual.b.nrows() == nz
+        && [&residual.mu_z, &residual.mu_z_next, &residual.s_z]
+            .iter()
+            .all(|v| v.len() == nz)
+        && residual.mu_u.len() == residual.b.ncols()
+        && residual.s_u.len() == residual.b.ncols();
+    if (m == 2 || m == 3) && consistent && mr == m && residual.b.ncols() == n {
+        Ok(())
+    } else {
+        Err(MpcError::Dimensions {
+            map_channels: n,
+            map_outputs: m,
+            channels: residual.b.ncols(),
+            outputs: if consistent { mr } else { 0 },
+        })
+    }
+}
+
 impl<S: FeedforwardSolver> Mpc<S> {
     /// An MPC on the static map `map` and the residual model `residual` (both from the
-    /// same identification), with `solver` for the feedforward of eq. (6).
+    /// same identification: n = 1..=8 chambers, m = 2 or 3 tip coordinates), with `solver`
+    /// for the feedforward of eq. (6).
     ///
     /// Builds the QP structure once (this allocates; [`TrackingController::step`] then only
-    /// overwrites values). Errors: [`MpcError::BadSetting`], [`MpcError::Setup`].
+    /// overwrites values). Errors: [`MpcError::BadSetting`], [`MpcError::Dimensions`] (m = 1,
+    /// or a map and a model that do not agree), [`MpcError::Setup`].
     pub fn new(
         config: MpcConfig,
         map: StaticMap,
@@ -411,14 +483,10 @@ impl<S: FeedforwardSolver> Mpc<S> {
         solver: S,
     ) -> Result<Self, MpcError> {
         config.validate()?;
-        if map.channels().get() != 3 || map.outputs() != 3 || residual.outputs() != 3 {
-            return Err(MpcError::Dimensions {
-                channels: map.channels().get(),
-                outputs: map.outputs(),
-            });
-        }
+        check_dimensions(&map, residual)?;
+        let channels = map.channels();
         let horizon = config.horizon;
-        let n = 3 * horizon;
+        let (n, m) = (channels.get() * horizon, residual.outputs() * horizon);
         let model = ResidualRows::of(residual);
         let history = vec![Vector3::zeros(); residual.history];
         let mut mpc = Self {
@@ -426,19 +494,19 @@ impl<S: FeedforwardSolver> Mpc<S> {
             map,
             model,
             solver,
-            last_command: Vector3::zeros(),
+            last_command: Pressures::zeros(channels),
             disturbance: Vector3::zeros(),
             history,
             history_ready: false,
             predicted: None,
             ff_ref: vec![Vector3::zeros(); horizon],
-            ff_p: vec![Vector3::repeat(0.5 * config.p_max); horizon],
+            ff_p: vec![Pressures::repeat(channels, 0.5 * config.p_max); horizon],
             ff_len: 0,
             f_ff: vec![Vector3::zeros(); horizon],
-            j_ff: vec![Matrix3::zeros(); horizon],
+            j_ff: DMatrix::zeros(3, n),
             r_free: vec![Vector3::zeros(); horizon],
-            err_free: DVector::zeros(n),
-            gamma: DMatrix::zeros(n, n),
+            err_free: DVector::zeros(m),
+            gamma: DMatrix::zeros(m, n),
             hess: DMatrix::zeros(n, n),
             grad: DVector::zeros(n),
             p_values: vec![0.0; n * (n + 1) / 2],
@@ -458,7 +526,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
         mpc.assemble(&y, 0.02);
         let (colptr, rowval) = upper_pattern(n);
         let p = CscMatrix::new(n, n, colptr, rowval, mpc.p_values.clone());
-        let a = constraint_matrix(horizon);
+        let a = constraint_matrix(horizon, channels.get());
         let settings = DefaultSettings {
             verbose: false,
             presolve_enable: false,
@@ -494,13 +562,23 @@ impl<S: FeedforwardSolver> Mpc<S> {
     /// Clears the state: vented last command, no history, no disturbance, no cache.
     pub fn reset_state(&mut self) {
         self.solver.reset();
-        self.last_command = Vector3::zeros();
+        self.last_command = Pressures::zeros(self.map.channels());
         self.disturbance = Vector3::zeros();
         self.history.iter_mut().for_each(|r| *r = Vector3::zeros());
         self.history_ready = false;
         self.predicted = None;
         self.ff_len = 0;
         self.stats = MpcStats::default();
+    }
+
+    /// A tip-frame vector as the model sees it: a planar model's z is 0 (references and
+    /// measurements of a planar tip carry no z the model could predict).
+    fn project(&self, v: Vector3<f64>) -> Vector3<f64> {
+        if self.model.outputs == 2 {
+            Vector3::new(v.x, v.y, 0.0)
+        } else {
+            v
+        }
     }
 
     /// The feedforward of the references one to N periods ahead, reusing last period's
@@ -516,20 +594,24 @@ impl<S: FeedforwardSolver> Mpc<S> {
             self.ff_len -= 1;
         }
         let mut m = 0;
-        while m < self.ff_len && self.ff_ref[m] == preview(m + 1) {
+        while m < self.ff_len && self.ff_ref[m] == self.project(preview(m + 1)) {
             m += 1;
         }
         if m > 0 {
-            self.solver
-                .warm_start(&Pressures::from_fixed(&self.ff_p[m - 1]));
+            self.solver.warm_start(&self.ff_p[m - 1]);
         } else if let Some(p) = first_before {
-            self.solver.warm_start(&Pressures::from_fixed(&p));
+            self.solver.warm_start(&p);
         }
         let p_max = self.config.p_max;
+        let channels = self.map.channels();
         for j in m..horizon {
-            let r = preview(j + 1);
+            let r = self.project(preview(j + 1));
             self.ff_ref[j] = r;
-            self.ff_p[j] = self.solver.solve(&self.map, &r).fixed::<3>().map(|v| {
+            let p = self.solver.solve(&self.map, &r);
+            // a solver answers one pressure per chamber of the map; anything else, or a
+            // non-finite value, is read as vented
+            self.ff_p[j] = Pressures::from_fn(channels, |i| {
+                let v = if p.len() == channels.get() { p[i] } else { 0.0 };
                 if v.is_finite() {
                     v.clamp(0.0, p_max)
                 } else {
@@ -540,22 +622,35 @@ impl<S: FeedforwardSolver> Mpc<S> {
         self.ff_len = horizon;
     }
 
-    /// The free response p̄ (exact map at P_FF), Γ (c), and the QP's values, for the
-    /// current measurement (or its prediction) `y`.
+    /// [`assemble_n`](Self::assemble_n) at the map's n.
     fn assemble(&mut self, y: &Vector3<f64>, dt: f64) {
+        crate::with_channels!(self.map.channels(), N => self.assemble_n::<N>(y, dt))
+    }
+
+    /// The free response p̄ (exact map at P_FF), Γ (c), and the QP's values, for the
+    /// current measurement (or its prediction) `y`, with `N` the map's n: fixed-size blocks,
+    /// no allocation.
+    fn assemble_n<const N: usize>(&mut self, y: &Vector3<f64>, dt: f64) {
         let horizon = self.config.horizon;
-        let n = 3 * horizon;
+        let n = N * horizon;
+        let m = self.model.outputs;
         let t_r = self.model.f.len() - 1;
+        let h: SMatrix<f64, 3, N> = self.model.h.fixed_view::<3, N>(0, 0).into_owned();
         for j in 0..horizon {
-            let (f, j_u) = self.map.predict_with_jacobian(&self.ff_p[j]);
+            let (f, j_u) = self.map.predict_with_jacobian(&self.ff_p[j].fixed::<N>());
             self.f_ff[j] = f;
-            self.j_ff[j] = j_u / self.map.p_max;
+            self.j_ff
+                .fixed_view_mut::<3, N>(0, N * j)
+                .copy_from(&(j_u / self.map.p_max));
         }
+        let j_ff = |mpc: &Self, j: usize| -> SMatrix<f64, 3, N> {
+            mpc.j_ff.fixed_view::<3, N>(0, N * j).into_owned()
+        };
         // free response (a)-(b) at δ = 0
         self.r_free[0] = y - self.f_ff[0];
         for j in 0..horizon {
             let mut p =
-                self.f_ff[j] + self.model.h * self.ff_p[j] + self.model.c + self.disturbance;
+                self.f_ff[j] + h * self.ff_p[j].fixed::<N>() + self.model.c + self.disturbance;
             for (l, f_l) in self.model.f.iter().enumerate() {
                 let r = if j >= l {
                     self.r_free[j - l]
@@ -568,31 +663,40 @@ impl<S: FeedforwardSolver> Mpc<S> {
                 self.r_free[j + 1] = p - self.f_ff[j + 1];
             }
             let e = p - self.ff_ref[j];
-            self.err_free.fixed_rows_mut::<3>(3 * j).copy_from(&e);
+            for a in 0..m {
+                self.err_free[m * j + a] = e[a];
+            }
         }
-        // Γ by (c): block row j holds Γ_{j+1,·}
+        // Γ by (c): block row j (m rows) holds Γ_{j+1,·}, block column i (n columns) δ_i
         self.gamma.fill(0.0);
         for i in 0..horizon {
+            let j_i = j_ff(self, i);
             for j in i..horizon {
                 let mut blk = if j == i {
-                    self.j_ff[j] + self.model.h
+                    j_i + h
                 } else {
-                    Matrix3::zeros()
+                    SMatrix::<f64, 3, N>::zeros()
                 };
                 for l in 0..=t_r.min(j - i) {
                     let s = j - l; // ≥ i
                     let q = if s == i {
-                        -self.j_ff[i]
+                        -j_i
                     } else {
-                        self.gamma
-                            .fixed_view::<3, 3>(3 * (s - 1), 3 * i)
-                            .into_owned()
+                        SMatrix::<f64, 3, N>::from_fn(|a, b| {
+                            if a < m {
+                                self.gamma[(m * (s - 1) + a, N * i + b)]
+                            } else {
+                                0.0
+                            }
+                        })
                     };
                     blk += self.model.f[l] * q;
                 }
-                self.gamma
-                    .fixed_view_mut::<3, 3>(3 * j, 3 * i)
-                    .copy_from(&blk);
+                for a in 0..m {
+                    for b in 0..N {
+                        self.gamma[(m * j + a, N * i + b)] = blk[(a, b)];
+                    }
+                }
             }
         }
         // Q = ΓᵀΓ + w_Δ DᵀD + w_F I, q = Γᵀ(p̄ − p_ref) + w_Δ Dᵀ b
@@ -603,7 +707,7 @@ impl<S: FeedforwardSolver> Mpc<S> {
         );
         self.hess.gemm_tr(1.0, &self.gamma, &self.gamma, 0.0);
         self.gamma.tr_mul_to(&self.err_free, &mut self.grad);
-        let b = |j: usize, ch: usize, ff: &[Vector3<f64>], last: &Vector3<f64>| {
+        let b = |j: usize, ch: usize, ff: &[Pressures], last: &Pressures| {
             if j == 0 {
                 ff[0][ch] - last[ch]
             } else {
@@ -611,8 +715,8 @@ impl<S: FeedforwardSolver> Mpc<S> {
             }
         };
         for j in 0..horizon {
-            for ch in 0..3 {
-                let idx = 3 * j + ch;
+            for ch in 0..N {
+                let idx = N * j + ch;
                 let inner = j + 1 < horizon;
                 self.hess[(idx, idx)] += w_d * if inner { 2.0 } else { 1.0 } + w_f;
                 let bj = b(j, ch, &self.ff_p, &self.last_command);
@@ -623,8 +727,8 @@ impl<S: FeedforwardSolver> Mpc<S> {
                 };
                 self.grad[idx] += w_d * (bj - bnext);
                 if inner {
-                    self.hess[(idx, idx + 3)] -= w_d;
-                    self.hess[(idx + 3, idx)] -= w_d;
+                    self.hess[(idx, idx + N)] -= w_d;
+                    self.hess[(idx + N, idx)] -= w_d;
                 }
                 // bounds: δ ≤ P_max − P_FF, −δ ≤ P_FF, Dδ ≤ r dt − b, −Dδ ≤ r dt + b
                 let step = self.config.rate_limit * dt;
@@ -653,14 +757,14 @@ impl<S: FeedforwardSolver> Mpc<S> {
     }
 
     /// Solves the QP; `Some(δ_0)` if it ended solved or almost solved with a finite answer.
-    fn solve_qp(&mut self) -> Option<Vector3<f64>> {
+    fn solve_qp<const N: usize>(&mut self) -> Option<SVector<f64, N>> {
         let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
         if !(finite(&self.p_values) && finite(&self.q_values) && finite(&self.b_values)) {
             return None;
         }
         if self.unconstrained {
             let d = self.hess.clone().cholesky()?.solve(&(-&self.grad));
-            let d0 = Vector3::new(d[0], d[1], d[2]);
+            let d0 = SVector::<f64, N>::from_fn(|i, _| d[i]);
             return d0.iter().all(|v| v.is_finite()).then_some(d0);
         }
         let qp = self.qp.as_mut()?;
@@ -676,34 +780,31 @@ impl<S: FeedforwardSolver> Mpc<S> {
             sol.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
         );
-        let d0 = Vector3::new(sol.x[0], sol.x[1], sol.x[2]);
+        let d0 = SVector::<f64, N>::from_fn(|i, _| sol.x[i]);
         (ok && d0.iter().all(|v| v.is_finite())).then_some(d0)
     }
 
     /// One-step prediction (a) at j = 0 for the command `p` actually sent, with the current
     /// residual `r_now = y − f(p)`.
-    fn predict_next(
+    fn predict_next<const N: usize>(
         &self,
-        p: &Vector3<f64>,
+        p: &SVector<f64, N>,
         f_p: &Vector3<f64>,
         r_now: &Vector3<f64>,
     ) -> Vector3<f64> {
-        let mut next = f_p + self.model.h * p + self.model.c + self.disturbance;
+        let h: SMatrix<f64, 3, N> = self.model.h.fixed_view::<3, N>(0, 0).into_owned();
+        let mut next = f_p + h * p + self.model.c + self.disturbance;
         next += self.model.f[0] * r_now;
         for (f_l, r) in self.model.f[1..].iter().zip(&self.history) {
             next += f_l * r;
         }
         next
     }
-}
 
-impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
-    /// One period: `reference` is `preview(0)` (logged, not tracked: the first command acts
-    /// on the next measurement); `preview(m)` is the reference m periods ahead, mm, asked
-    /// for m = 1..=N; the measured tip (mm) or `None` on a dropout.
-    fn step(
+    /// [`TrackingController::step`] for `N` = the map's n chambers: fixed-size, no
+    /// allocation of softctl's own.
+    fn step_n<const N: usize>(
         &mut self,
-        _reference: &Vector3<f64>,
         preview: &dyn Fn(usize) -> Vector3<f64>,
         measurement: Option<&Vector3<f64>>,
         dt: f64,
@@ -711,26 +812,26 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
         let p_max = self.config.p_max;
         self.stats.steps += 1;
         self.update_feedforward(preview);
-        let p_ff = self.ff_p[0];
+        let p_ff: SVector<f64, N> = self.ff_p[0].fixed();
         let dt = if dt.is_finite() && dt > 0.0 {
             dt
         } else {
             crate::DT
         };
         let step = self.config.rate_limit * dt;
-        let last = self.last_command.map(|v| {
+        let last: SVector<f64, N> = self.last_command.fixed::<N>().map(|v| {
             if v.is_finite() {
                 v.clamp(0.0, p_max)
             } else {
                 0.0
             }
         });
-        self.last_command = last;
+        self.last_command = Pressures::from_fixed(&last);
         let lo = last.map(|v| (v - step).max(0.0));
         let hi = last.map(|v| (v + step).min(p_max));
         let measured = measurement
             .filter(|p| p.iter().all(|v| v.is_finite()))
-            .copied();
+            .map(|p| self.project(*p));
         if !self.history_ready
             && let Some(y) = measured
         {
@@ -759,8 +860,8 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
         };
         let mut solved = None;
         if let Some(y) = y {
-            self.assemble(&y, dt);
-            solved = self.solve_qp();
+            self.assemble_n::<N>(&y, dt);
+            solved = self.solve_qp::<N>();
         }
         self.stats.last_solved = solved.is_some();
         if solved.is_none() {
@@ -770,13 +871,13 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
         let cmd = if self.unconstrained {
             unclamped
         } else {
-            Vector3::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]))
+            SVector::<f64, N>::from_fn(|i, _| unclamped[i].clamp(lo[i], hi[i]))
         };
-        let command = PressureCommand::saturate([cmd.x, cmd.y, cmd.z], p_max)
-            .unwrap_or(PressureCommand::zero(Channels::THREE));
-        let sent = command.pressures().fixed::<3>();
+        let command = PressureCommand::saturate(cmd.as_slice(), p_max)
+            .unwrap_or(PressureCommand::zero(self.map.channels()));
+        let sent: SVector<f64, N> = command.pressures().fixed::<N>();
         let saturated =
-            solved.is_none() || (0..3).any(|i| sent[i] <= lo[i] + 1e-6 || sent[i] >= hi[i] - 1e-6);
+            solved.is_none() || (0..N).any(|i| sent[i] <= lo[i] + 1e-6 || sent[i] >= hi[i] - 1e-6);
         if let Some(y) = y {
             let f_sent = self.map.predict(&sent);
             let r_now = y - f_sent;
@@ -786,13 +887,31 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
                 self.history[0] = r_now;
             }
         }
-        self.last_command = sent;
+        self.last_command = Pressures::from_fixed(&sent);
         ControlOutput {
             p_ff: Pressures::from_fixed(&p_ff),
             p_fb: Pressures::from_fixed(&(sent - p_ff)),
             command,
             saturated,
         }
+    }
+}
+
+impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
+    /// One period: `reference` is `preview(0)` (logged, not tracked: the first command acts
+    /// on the next measurement); `preview(m)` is the reference m periods ahead, mm, asked
+    /// for m = 1..=N; the measured tip (mm) or `None` on a dropout. A planar model ignores
+    /// the z of both.
+    fn step(
+        &mut self,
+        _reference: &Vector3<f64>,
+        preview: &dyn Fn(usize) -> Vector3<f64>,
+        measurement: Option<&Vector3<f64>>,
+        dt: f64,
+    ) -> ControlOutput {
+        crate::with_channels!(self.map.channels(), N => {
+            self.step_n::<N>(preview, measurement, dt)
+        })
     }
 
     fn reset(&mut self) {
@@ -805,27 +924,30 @@ impl<S: FeedforwardSolver> TrackingController for Mpc<S> {
 }
 
 impl<S: FeedforwardSolver> crate::analysis::linearize::LoopState for Mpc<S> {
-    /// `P_{k−1}` (3), d̂ (3), the past residuals (3 t_r) and `p̂_{k|k−1}` (3): everything a
+    /// `P_{k−1}` (n), d̂ (m), the past residuals (m t_r) and `p̂_{k|k−1}` (m): everything a
     /// period reads besides the measurement and the (exogenous) feedforward.
     fn state(&self) -> Vec<f64> {
-        let mut x = Vec::with_capacity(9 + 3 * self.history.len());
+        let m = self.model.outputs;
+        let mut x = Vec::with_capacity(self.last_command.len() + m * (2 + self.history.len()));
         x.extend_from_slice(self.last_command.as_slice());
-        x.extend_from_slice(self.disturbance.as_slice());
+        x.extend_from_slice(&self.disturbance.as_slice()[..m]);
         for r in &self.history {
-            x.extend_from_slice(r.as_slice());
+            x.extend_from_slice(&r.as_slice()[..m]);
         }
-        x.extend_from_slice(self.predicted.unwrap_or(Vector3::zeros()).as_slice());
+        x.extend_from_slice(&self.predicted.unwrap_or(Vector3::zeros()).as_slice()[..m]);
         x
     }
 
     fn set_state(&mut self, x: &[f64]) {
-        let v = |i: usize| Vector3::new(x[i], x[i + 1], x[i + 2]);
-        self.last_command = v(0);
-        self.disturbance = v(3);
+        let m = self.model.outputs;
+        let n = self.last_command.len();
+        let v = |i: usize| Vector3::from_fn(|a, _| if a < m { x[i + a] } else { 0.0 });
+        self.last_command = Pressures::from_fn(self.map.channels(), |i| x[i]);
+        self.disturbance = v(n);
         for (l, r) in self.history.iter_mut().enumerate() {
-            *r = v(6 + 3 * l);
+            *r = v(n + m + m * l);
         }
-        self.predicted = Some(v(6 + 3 * self.history.len()));
+        self.predicted = Some(v(n + m + m * self.history.len()));
         self.history_ready = true;
     }
 }
@@ -871,7 +993,7 @@ mod tests {
         let z = DVector::from_fn(model.n_z(), |i, _| (i as f64 * 0.7).sin() * 5.0);
         let u = Vector3::new(30.0, 150.0, 90.0);
         let next = model.step(&z, &u);
-        let mut mine = rows.h * u + rows.c;
+        let mut mine = rows.h.fixed_view::<3, 3>(0, 0) * u + rows.c;
         for (l, f) in rows.f.iter().enumerate() {
             mine += f * Vector3::new(z[3 * l], z[3 * l + 1], z[3 * l + 2]);
         }
@@ -897,13 +1019,13 @@ mod tests {
         mpc.history_ready = true;
         mpc.history = vec![Vector3::new(1.0, -2.0, 0.5), Vector3::new(0.5, -1.0, 0.2)];
         mpc.disturbance = Vector3::new(0.3, 0.1, -0.2);
-        mpc.last_command = Vector3::new(80.0, 110.0, 70.0);
+        mpc.last_command = Pressures::three([80.0, 110.0, 70.0]);
         mpc.update_feedforward(&preview);
         let y = centre + Vector3::new(3.0, 1.0, -2.0);
         mpc.assemble(&y, 0.02);
         let gamma = mpc.gamma.clone();
         let base_ff = mpc.ff_p.clone();
-        let predict = |mpc: &mut Mpc<RealTimeInverter>, ff: &[Vector3<f64>]| {
+        let predict = |mpc: &mut Mpc<RealTimeInverter>, ff: &[Pressures]| {
             mpc.ff_p.copy_from_slice(ff);
             mpc.assemble(&y, 0.02);
             // err_free = p̄ − p_ref with p_ref fixed, so its differences are p̄'s
@@ -984,7 +1106,7 @@ mod tests {
         );
         assert_eq!(mpc.solver.solves, 29 + 6);
         assert_eq!(mpc.solver.warm.len(), warm_before + 1);
-        assert_eq!(mpc.solver.warm[warm_before], mpc.ff_p[3]);
+        assert_eq!(mpc.solver.warm[warm_before], mpc.ff_p[3].fixed::<3>());
     }
 
     #[test]
