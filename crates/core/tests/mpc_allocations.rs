@@ -5,7 +5,8 @@
 //! condensed Q and q, the bounds, the data updates) allocates nothing: every buffer is sized
 //! in `Mpc::new`. clarabel 0.11's `solve` makes one heap allocation per call; that count is
 //! measured and held here (a rise means a new allocation somewhere) rather than asserted to
-//! be zero, and `docs/mpc.md` reports it.
+//! be zero, and `docs/mpc.md` reports it. The same holds for six chambers (the n-chamber
+//! kernels are fixed-size, the stacks sized in `new`).
 //!
 //! The counter is global, so everything runs in one test function, kept short enough
 //! (debug build) that libtest's "running for over 60 seconds" notice, which allocates,
@@ -15,13 +16,13 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use nalgebra::Vector3;
+use nalgebra::{DMatrix, DVector, Vector3};
 use softctl_core::control::controller::TrackingController;
 use softctl_core::control::inversion::RealTimeInverter;
 use softctl_core::control::mpc::{Mpc, MpcConfig};
 use softctl_core::identify::dataset::Dataset;
-use softctl_core::identify::residual::{fit_residual_model, residuals};
-use softctl_core::identify::static_map::{equilibria, fit_static_map};
+use softctl_core::identify::residual::{ResidualModel, fit_residual_model, residuals};
+use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
 
 struct Counting;
 
@@ -126,4 +127,87 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
         println!("horizon {horizon}, without the solve: {counts:?}");
         assert!(counts.iter().all(|&c| c == 0));
     }
+
+    // six chambers (the example map of six bellows, a t_r = 2 residual model): no more
+    // than the three-chamber MPC, i.e. clarabel's one per solve and none of softctl's
+    let six = softctl_core::Channels::new(6).unwrap();
+    let map6 = StaticMap::example(six, 241.0);
+    let nz = 9;
+    let model6 = ResidualModel {
+        history: 2,
+        a: DMatrix::from_fn(nz, nz, |i, j| {
+            if i < 3 {
+                if j == i {
+                    0.6
+                } else if j == i + 3 {
+                    0.2
+                } else {
+                    0.0
+                }
+            } else if j + 3 == i {
+                1.0
+            } else {
+                0.0
+            }
+        }),
+        b: DMatrix::from_fn(nz, 6, |i, j| {
+            if i < 3 {
+                0.01 * ((i + j) as f64).cos()
+            } else {
+                0.0
+            }
+        }),
+        mu_z: DVector::zeros(nz),
+        mu_z_next: DVector::zeros(nz),
+        s_z: DVector::repeat(nz, 1.0),
+        mu_u: DVector::repeat(6, 100.0),
+        s_u: DVector::repeat(6, 50.0),
+        lambda: 0.0,
+        n_snapshots: 0,
+    };
+    let centre6 = map6.predict(&softctl_core::Pressures::repeat(six, 100.0));
+    let traj6 = |k: usize| {
+        let th = 0.05 * k as f64;
+        centre6 + Vector3::new(15.0 * th.cos(), 15.0 * th.sin(), 2.0 * th.sin())
+    };
+    let mut mpc = Mpc::new(
+        MpcConfig::default(),
+        map6.clone(),
+        &model6,
+        RealTimeInverter::default(),
+    )
+    .unwrap();
+    for k in 0..10 {
+        let y = traj6(k) + Vector3::new(0.5, -0.3, 0.2);
+        mpc.step(&traj6(k), &|j| traj6(k + j), Some(&y), 0.02);
+    }
+    let periods = 100;
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let mut checksum = 0.0;
+    for k in 10..10 + periods {
+        let y = (k % 17 != 3).then(|| traj6(k) + Vector3::new(0.5, -0.3, 0.2));
+        let out = mpc.step(&traj6(k), &|j| traj6(k + j), y.as_ref(), 0.02);
+        checksum += out.command.kpa()[5];
+    }
+    let per_period = (ALLOCATIONS.load(Ordering::SeqCst) - before) as f64 / periods as f64;
+    assert!(checksum.is_finite());
+    assert_eq!(mpc.stats.fallbacks, 0);
+    println!("six chambers, horizon 15: {per_period:.1} allocations per period (clarabel's solve)");
+    assert!(per_period <= 1.0, "{per_period} allocations per period");
+    let mut nothing = Mpc::new(
+        MpcConfig::default(),
+        map6,
+        &model6,
+        RealTimeInverter::default(),
+    )
+    .unwrap();
+    let nan = Vector3::new(f64::NAN, 0.0, 0.0);
+    let mut counts = Vec::with_capacity(30);
+    for k in 0..30 {
+        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        nothing.step(&traj6(k), &|_| nan, Some(&traj6(k)), 0.02);
+        counts.push(ALLOCATIONS.load(Ordering::SeqCst) - before);
+    }
+    println!("six chambers, without the solve: {counts:?}");
+    assert!(counts.iter().all(|&c| c == 0));
 }
