@@ -53,6 +53,11 @@ struct Report {
     mpc_step_cpu_ns: f64,
     /// Its longest thread CPU time per MPC period, ns (the computation alone).
     mpc_step_cpu_max_ns: f64,
+    /// The same MPC period for a simulated actuator of six chambers (unit 0, identified
+    /// from its own staircase), median wall time, ns.
+    mpc_step_n6_ns: f64,
+    /// Its median thread CPU time, ns.
+    mpc_step_n6_cpu_ns: f64,
     /// ρ(A_aug) of 10,000 random gain sets (default formulation, t_r = 2, one operating
     /// point), all cores, ns (median of 3).
     screen_10k_ns: f64,
@@ -151,7 +156,8 @@ fn control_ns(data: &Dataset) -> Result<(f64, f64)> {
 }
 
 /// Median and longest wall time of one MPC period over a 60 s closed loop on the default
-/// simulated unit, ns.
+/// simulated unit (or, for another chamber count than the data's three, unit 0 with the
+/// data's chambers), ns.
 fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
     use softctl_core::control::inversion::OfflineInverter;
     use softctl_core::control::mpc::{Mpc, MpcConfig};
@@ -165,7 +171,13 @@ fn mpc_ns(data: &Dataset) -> Result<MpcTiming> {
             ..IdentifySettings::default()
         },
     )?;
-    let mut sim = Simulator::new(SimParams::default(), 0)?;
+    let chambers = data.layout.channels;
+    let params = if chambers == softctl_core::Channels::THREE {
+        SimParams::default()
+    } else {
+        SimParams::unit_with_channels(0, chambers)
+    };
+    let mut sim = Simulator::new(params, 0)?;
     let traj = Trajectory::generate(
         Kind::Helix,
         &id.workspace,
@@ -327,11 +339,14 @@ pub fn run(args: Args) -> Result<()> {
     let identify_100k_n6_ns = identify_ns(&record_of(100_000, six)?, 5)?;
     let screen_10k_ns = screen_ns(&record(25_000)?)?;
     let mpc = mpc_ns(&record(25_000)?)?;
+    let mpc6 = mpc_ns(&record_of(25_000, six)?)?;
     let report = Report {
         mpc_step_ns: mpc.median,
         mpc_step_max_ns: mpc.max,
         mpc_step_cpu_ns: mpc.cpu_median,
         mpc_step_cpu_max_ns: mpc.cpu_max,
+        mpc_step_n6_ns: mpc6.median,
+        mpc_step_n6_cpu_ns: mpc6.cpu_median,
         screen_10k_ns,
         control_step_ns,
         control_step_n6_ns,
@@ -367,6 +382,11 @@ pub fn run(args: Args) -> Result<()> {
             report.mpc_step_max_ns / 1e6,
             report.mpc_step_cpu_ns / 1e6,
             report.mpc_step_cpu_max_ns / 1e6
+        )?;
+        outln!(
+            "six chambers: MPC period median {:.2} ms (thread CPU {:.2} ms)",
+            report.mpc_step_n6_ns / 1e6,
+            report.mpc_step_n6_cpu_ns / 1e6
         )?;
         outln!(
             "stability screening: ρ(A_aug) of 10,000 gain sets in {:.0} ms",
