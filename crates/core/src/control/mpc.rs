@@ -448,7 +448,7 @@ fn check_dimensions(map: &StaticMap, residual: &ResidualModel) -> Result<(), Mpc
     let t = residual.history + 1;
     let nz = residual.a.nrows();
     let mr = nz / t;
-    let consistent = nz % t == 0
+    let consistent = nz.is_multiple_of(t)
         && residual.a.ncols() == nz
         && residual.b.nrows() == nz
         && [&residual.mu_z, &residual.mu_z_next, &residual.s_z]
