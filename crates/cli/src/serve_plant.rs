@@ -65,6 +65,7 @@ pub fn run(args: Args) -> Result<()> {
         hello_timeout: 1.0,
         step_timeout: 1.0,
         rate_limit: None,
+        outputs: None,
     };
     let params = plant_spec::sim_params(&plant_args)?;
     let sim = Simulator::new(params, args.seed)?

@@ -214,6 +214,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         .open(&args.out)
         .with_context(cannot_write)?;
     let meta_file = meta_path(&args.out);
+    let outputs = args.plant.outputs()?;
     let (mut plant, plant_record) = match plant_spec::open(&args.plant, noise_seed(args.seed)) {
         Ok(opened) => opened,
         Err(e) => {
@@ -260,11 +261,8 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         }
     };
     file.set_len(0).with_context(cannot_write)?;
-    // the plants softctl drives measure a tip in space
-    let layout = Layout::new(
-        plant.info().channels(),
-        softctl_core::chambers::Outputs::SPATIAL,
-    );
+    // a tip in space, or its planar view (--outputs 2)
+    let layout = Layout::new(plant.info().channels(), outputs);
     let mut meta = Meta {
         format: "softctl-dataset",
         version: 1,

@@ -47,6 +47,30 @@ pub struct PlantSpec {
     /// staircase excitation is a step by design; set one on a real rig).
     #[cfg_attr(feature = "clap", arg(long, value_name = "KPA_PER_S"))]
     pub rate_limit: Option<f64>,
+    /// Tip coordinates the plant reports: 3, the tip in space, or 2, a planar view (x and y
+    /// as measured, z = 0: docs/conventions.md "Outputs"). Default: 3 for `collect`; the
+    /// model's for the commands that run one.
+    #[cfg_attr(feature = "clap", arg(long, value_name = "M"))]
+    pub outputs: Option<usize>,
+}
+
+impl PlantSpec {
+    /// The same plant viewed with `outputs` tip coordinates unless the options name some
+    /// (a command that runs a model of a planar tip views the plant as planar).
+    pub fn with_default_outputs(&self, outputs: usize) -> Self {
+        Self {
+            outputs: self.outputs.or(Some(outputs)),
+            ..self.clone()
+        }
+    }
+
+    /// The tip coordinates the plant is viewed with ([`PlantSpec::outputs`], default 3).
+    pub fn outputs(&self) -> Result<softctl_core::chambers::Outputs> {
+        let m = self.outputs.unwrap_or(3);
+        softctl_core::chambers::Outputs::new(m).map_err(|_| {
+            anyhow::anyhow!("--outputs {m}: a tip has 2 (x, y) or 3 (x, y, z) coordinates")
+        })
+    }
 }
 
 impl Default for PlantSpec {
@@ -60,6 +84,7 @@ impl Default for PlantSpec {
             hello_timeout: 10.0,
             step_timeout: 2.0,
             rate_limit: None,
+            outputs: None,
         }
     }
 }
@@ -258,11 +283,25 @@ pub fn open(args: &PlantSpec, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
     ))
 }
 
-/// Opens the plant itself, without the supervisor (for `serve-plant` and tests).
+/// Opens the plant itself, without the supervisor (for `serve-plant` and tests), in the
+/// view `--outputs` asks for.
 pub fn open_unsupervised(
     args: &PlantSpec,
     noise_seed: u64,
 ) -> Result<(Box<dyn Plant>, PlantRecord)> {
+    let outputs = args.outputs()?;
+    let (plant, record) = open_plant(args, noise_seed)?;
+    if outputs == softctl_core::chambers::Outputs::PLANAR {
+        return Ok((
+            Box::new(softctl_core::runtime::plant::PlanarView::new(plant)),
+            record,
+        ));
+    }
+    Ok((plant, record))
+}
+
+/// The plant of `args`, as it measures.
+fn open_plant(args: &PlantSpec, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantRecord)> {
     if args.zoo_params.is_some() && !args.plant.starts_with("zoo:") {
         bail!("--zoo-params applies to --plant zoo:NAME only");
     }

@@ -488,10 +488,13 @@ pub fn trajectory(
         ),
     };
     let rest = rest.unwrap_or(model.rest);
+    let outputs = softctl_core::chambers::Outputs::new(model.map.outputs())
+        .unwrap_or(softctl_core::chambers::Outputs::SPATIAL);
     let t = if kind == Kind::Circle {
-        Trajectory::circle(&model.workspace, rest, 0.1)?
+        Trajectory::circle_for(outputs, &model.workspace, rest, 0.1)?
     } else {
-        Trajectory::generate(
+        Trajectory::generate_for(
+            outputs,
             kind,
             &model.workspace,
             rest,
@@ -679,7 +682,17 @@ pub fn track_with_trips(
     } else {
         None
     };
-    let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
+    let m = model.map.outputs();
+    if let Some(o) = args.plant.outputs
+        && o != m
+    {
+        bail!(
+            "{} is a model of {m} tip coordinates, but --outputs {o} views the plant with {o}",
+            args.model.display()
+        );
+    }
+    // a model of a planar tip runs on the plant's planar view
+    let (mut plant, _) = plant_spec::open(&args.plant.with_default_outputs(m), args.seed)?;
     plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
         &args.trajectory,

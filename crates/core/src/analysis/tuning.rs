@@ -350,7 +350,9 @@ pub fn task(
     kind: Kind,
     speed: f64,
 ) -> Result<TuneTask, crate::reference::trajectory::TrajectoryError> {
-    let traj = Trajectory::generate(
+    let traj = Trajectory::generate_for(
+        crate::chambers::Outputs::new(model.map.outputs())
+            .unwrap_or(crate::chambers::Outputs::SPATIAL),
         kind,
         &model.workspace,
         model.rest,

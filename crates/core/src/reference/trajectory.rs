@@ -101,6 +101,7 @@
 //! pose and not checked against the workspace (the controller projects references onto the
 //! workspace).
 
+use crate::chambers::Outputs;
 use nalgebra::Vector3;
 
 use crate::identify::csv::{self, CsvError};
@@ -951,6 +952,59 @@ impl Trajectory {
         Self::generate(Kind::Circle, ws, rest, speed, config)
     }
 
+    /// [`circle`](Self::circle) for a tip of `outputs` coordinates (a planar tip's circle
+    /// lies in z = 0: [`generate_for`](Self::generate_for)).
+    pub fn circle_for(
+        outputs: Outputs,
+        ws: &HalfEllipsoid,
+        rest: Vector3<f64>,
+        frequency_hz: f64,
+    ) -> Result<Self, TrajectoryError> {
+        if outputs == Outputs::SPATIAL {
+            return Self::circle(ws, rest, frequency_hz);
+        }
+        if !(frequency_hz.is_finite() && frequency_hz > 0.0) {
+            return Err(TrajectoryError::BadFrequency {
+                value: frequency_hz,
+            });
+        }
+        let radius = HELIX_RADIUS_FRACTION * ws.semi_axes[0].min(ws.semi_axes[1]);
+        let speed = std::f64::consts::TAU * radius * frequency_hz;
+        Self::generate_for(
+            outputs,
+            Kind::Circle,
+            ws,
+            rest,
+            speed,
+            &TrajectoryConfig::default(),
+        )
+    }
+
+    /// [`generate`](Self::generate) for a tip of `outputs` coordinates. A planar tip
+    /// (m = 2, docs/conventions.md "Outputs") gets the same shapes in its plane: the same
+    /// sizes from the workspace ellipse, the same path speed, and z = 0 throughout (a helix
+    /// is then its circle, traversed as often as the helix turns; a lemniscate its figure
+    /// eight). The planar workspace ([`crate::reference::workspace::fit_planar_workspace`])
+    /// and the rest pose lie in z = 0. A planar tip has no staircase (its levels are
+    /// heights): [`TrajectoryError::DoesNotFit`].
+    pub fn generate_for(
+        outputs: Outputs,
+        kind: Kind,
+        ws: &HalfEllipsoid,
+        rest: Vector3<f64>,
+        speed_mm_s: f64,
+        config: &TrajectoryConfig,
+    ) -> Result<Self, TrajectoryError> {
+        Self::generate_in(
+            kind,
+            ws,
+            rest,
+            speed_mm_s,
+            config,
+            outputs == Outputs::PLANAR,
+        )
+    }
+
     /// Any generated shape at path speed `speed_mm_s` (for the circle too: its frequency is
     /// then `v / 2πR`) with the timing `config`. [`Kind::Path`] is
     /// [`TrajectoryError::NotGenerated`].
@@ -971,6 +1025,18 @@ impl Trajectory {
         speed_mm_s: f64,
         config: &TrajectoryConfig,
     ) -> Result<Self, TrajectoryError> {
+        Self::generate_in(kind, ws, rest, speed_mm_s, config, false)
+    }
+
+    /// [`generate`](Self::generate) in space, or in the plane z = 0 (`planar`).
+    fn generate_in(
+        kind: Kind,
+        ws: &HalfEllipsoid,
+        rest: Vector3<f64>,
+        speed_mm_s: f64,
+        config: &TrajectoryConfig,
+        planar: bool,
+    ) -> Result<Self, TrajectoryError> {
         if !(speed_mm_s.is_finite() && speed_mm_s > 0.0) {
             return Err(TrajectoryError::BadSpeed { value: speed_mm_s });
         }
@@ -980,8 +1046,29 @@ impl Trajectory {
         let a_min = band.min_semi_axis();
         let c_z = ws.semi_axes[2];
         let (x0, y0) = band.axis();
+        // the axial profile: fitted into the band in space; none in the plane (z stays the
+        // rest pose's, 0), where only the shape's width must fit
+        let fit_axial = |band: &ReachableBand,
+                         kind: Kind,
+                         planar_part: &dyn Fn(f64) -> (f64, f64),
+                         zeta: &dyn Fn(f64) -> f64,
+                         cap: f64|
+         -> Result<(f64, f64), TrajectoryError> {
+            if planar {
+                fit_width(band, kind, planar_part)?;
+                Ok((rest[2], 0.0))
+            } else {
+                fit_axial(band, kind, planar_part, zeta, cap)
+            }
+        };
         let (start, shape) = match kind {
             Kind::Path => return Err(TrajectoryError::NotGenerated),
+            Kind::Staircase if planar => {
+                return Err(TrajectoryError::DoesNotFit {
+                    kind,
+                    reason: "a planar tip has no staircase (its levels are heights)",
+                });
+            }
             Kind::Staircase => staircase_shape(&band, v, config)?,
             Kind::Helix => {
                 let radius = HELIX_RADIUS_FRACTION * a_min;
@@ -990,11 +1077,11 @@ impl Trajectory {
                 let (z_mid, z_amp) = fit_axial(
                     &band,
                     kind,
-                    |phi| {
+                    &|phi| {
                         let phi = 2.0 * phi * turns;
                         (x0 + radius * phi.cos(), y0 + radius * phi.sin())
                     },
-                    |phi| -phi.cos(),
+                    &|phi| -phi.cos(),
                     AXIAL_CAP_FRACTION * c_z,
                 )?;
                 let curve = Curve::Helix {
@@ -1011,8 +1098,8 @@ impl Trajectory {
                 let (z_mid, _) = fit_axial(
                     &band,
                     kind,
-                    |phi| (x0 + radius * phi.cos(), y0 + radius * phi.sin()),
-                    |_| 0.0,
+                    &|phi| (x0 + radius * phi.cos(), y0 + radius * phi.sin()),
+                    &|_| 0.0,
                     0.0,
                 )?;
                 let curve = Curve::Helix {
@@ -1029,8 +1116,8 @@ impl Trajectory {
                 let (z_mid, z_amp) = fit_axial(
                     &band,
                     kind,
-                    |phi| (x0 + a * phi.sin(), y0 + 0.5 * a * (2.0 * phi).sin()),
-                    |phi| (2.0 * phi).cos(),
+                    &|phi| (x0 + a * phi.sin(), y0 + 0.5 * a * (2.0 * phi).sin()),
+                    &|phi| (2.0 * phi).cos(),
                     AXIAL_CAP_FRACTION * c_z,
                 )?;
                 let curve = Curve::Lemniscate {
@@ -1257,6 +1344,27 @@ fn push_segment(segments: &mut Vec<Segment>, duration: f64, motion: Motion) {
 /// A shape as its start point and its timed motions.
 type Shape = (Vector3<f64>, Vec<(f64, Motion)>);
 
+/// A planar shape's width check: every point of `planar(φ)` within `RADIAL_FRACTION` of
+/// the band's axis (the test [`fit_axial`] makes first).
+fn fit_width(
+    band: &ReachableBand,
+    kind: Kind,
+    planar: &dyn Fn(f64) -> (f64, f64),
+) -> Result<(), TrajectoryError> {
+    let n = TABLE_INTERVALS;
+    for i in 0..n {
+        let phi = std::f64::consts::TAU * i as f64 / n as f64;
+        let (x, y) = planar(phi);
+        if band.radial(x, y) > RADIAL_FRACTION {
+            return Err(TrajectoryError::DoesNotFit {
+                kind,
+                reason: "wider than the band's radius",
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Mid height and axial amplitude `(z_m, A_z)` for a shape with horizontal track
 /// `planar(φ)` and axial profile `z = z_m + A_z ζ(φ)`, `ζ ∈ [−1, 1]`, `φ ∈ [0, 2π]`: the
 /// largest `A_z ≤ cap` keeping all of 4096 points `FIT_MARGIN` inside the band, centred in
@@ -1264,8 +1372,8 @@ type Shape = (Vector3<f64>, Vec<(f64, Motion)>);
 fn fit_axial(
     band: &ReachableBand,
     kind: Kind,
-    planar: impl Fn(f64) -> (f64, f64),
-    zeta: impl Fn(f64) -> f64,
+    planar: &dyn Fn(f64) -> (f64, f64),
+    zeta: &dyn Fn(f64) -> f64,
     cap: f64,
 ) -> Result<(f64, f64), TrajectoryError> {
     let n = TABLE_INTERVALS;
@@ -1419,6 +1527,84 @@ mod tests {
 
     fn rest() -> Vector3<f64> {
         v(0.0, 0.0, 202.0)
+    }
+
+    #[test]
+    fn a_planar_tip_gets_its_shapes_in_the_plane_at_the_path_speed() {
+        // a planar workspace as fit_planar_workspace makes it: an ellipse in z = 0
+        let ws = HalfEllipsoid::new(v(1.0, -2.0, 0.0), v(110.0, 100.0, 110.0)).unwrap();
+        let rest = v(0.5, -1.5, 0.0);
+        for (kind, speed) in [
+            (Kind::Helix, 10.0),
+            (Kind::Lemniscate, 100.0),
+            (Kind::Circle, 20.0),
+        ] {
+            let t = Trajectory::generate_for(
+                Outputs::PLANAR,
+                kind,
+                &ws,
+                rest,
+                speed,
+                &TrajectoryConfig::default(),
+            )
+            .unwrap();
+            let dt = 1e-3;
+            let (from, to) = (t.tracking_start() + 1.5, t.duration() - 1.5);
+            let mut k = from;
+            let (mut lo_x, mut hi_x) = (f64::INFINITY, f64::NEG_INFINITY);
+            while k < to {
+                let (a, b) = (t.position(k), t.position(k + dt));
+                assert!(a.z.abs() < 1e-12, "{kind} z = {} at {k}", a.z);
+                // the path speed is the plane's (no z motion to share it with)
+                let s = (b - a).norm() / dt;
+                assert!((s - speed).abs() < 1e-3 * speed, "{kind}: {s} mm/s at {k}");
+                lo_x = lo_x.min(a.x);
+                hi_x = hi_x.max(a.x);
+                k += 0.05;
+            }
+            // sized from the ellipse as in space: helix radius 0.4 a_min, lemniscate 0.5 a_min
+            let want = match kind {
+                Kind::Lemniscate => 2.0 * LEMNISCATE_FRACTION * 100.0,
+                _ => 2.0 * HELIX_RADIUS_FRACTION * 100.0,
+            };
+            assert!(
+                (hi_x - lo_x - want).abs() < 0.02 * want,
+                "{kind}: x spans {lo_x}..{hi_x}"
+            );
+            assert!(t.position(0.0).z.abs() < 1e-12);
+        }
+        let err = Trajectory::generate_for(
+            Outputs::PLANAR,
+            Kind::Staircase,
+            &ws,
+            rest,
+            10.0,
+            &TrajectoryConfig::default(),
+        )
+        .unwrap_err();
+        assert!(
+            err.to_string().contains("planar tip has no staircase"),
+            "{err}"
+        );
+        // the spatial dispatch is `generate` itself
+        let a = Trajectory::generate_for(
+            Outputs::SPATIAL,
+            Kind::Helix,
+            &sim_ws(),
+            super::tests::rest(),
+            10.0,
+            &TrajectoryConfig::default(),
+        )
+        .unwrap();
+        let b = Trajectory::generate(
+            Kind::Helix,
+            &sim_ws(),
+            super::tests::rest(),
+            10.0,
+            &TrajectoryConfig::default(),
+        )
+        .unwrap();
+        assert_eq!(a.position(17.3), b.position(17.3));
     }
 
     /// Every shape at the paper's speeds (and between), on both workspaces.

@@ -283,6 +283,54 @@ impl<P: Plant + ?Sized> Plant for Box<P> {
     }
 }
 
+/// A planar view of a plant (docs/conventions.md "Outputs"): the tip's x and y as the
+/// plant measures them, z = 0 (as a camera looking along the actuator's axis, or a
+/// planar robot). Everything else passes through. It is how a model of a planar tip
+/// (m = 2) is identified and run on a plant that measures a tip in space, such as the
+/// simulator (`--outputs 2`).
+#[derive(Debug)]
+pub struct PlanarView<P> {
+    plant: P,
+    info: PlantInfo,
+}
+
+impl<P: Plant> PlanarView<P> {
+    /// The planar view of `plant`.
+    pub fn new(plant: P) -> Self {
+        let mut info = plant.info().clone();
+        info.initial.tip = info.initial.tip.map(flatten);
+        info.description = format!("{} (planar view: x, y)", info.description);
+        Self { plant, info }
+    }
+
+    /// The plant behind the view.
+    pub fn into_inner(self) -> P {
+        self.plant
+    }
+}
+
+/// `(x, y, 0)`.
+fn flatten(p: Vector3<f64>) -> Vector3<f64> {
+    Vector3::new(p.x, p.y, 0.0)
+}
+
+impl<P: Plant> Plant for PlanarView<P> {
+    fn info(&self) -> &PlantInfo {
+        &self.info
+    }
+    fn step(&mut self, command: PressureCommand) -> Result<Measurement, PlantError> {
+        let mut m = self.plant.step(command)?;
+        m.tip = m.tip.map(flatten);
+        Ok(m)
+    }
+    fn stop(&mut self) -> Result<(), PlantError> {
+        self.plant.stop()
+    }
+    fn ground_truth(&self) -> Option<Vector3<f64>> {
+        self.plant.ground_truth().map(flatten)
+    }
+}
+
 #[cfg(test)]
 #[allow(clippy::float_cmp)] // exact results of a clamp
 mod tests {
