@@ -459,11 +459,17 @@ impl ReachableBand {
         (self.workspace.center[0], self.workspace.center[1])
     }
 
-    /// Normalised horizontal radius `ρ(x, y)` about the workspace axis (x, y in mm).
+    /// Normalised horizontal radius `ρ(x, y)` about the workspace axis (x, y in mm). A flat
+    /// workspace's thin direction ([`flat_axis`]) does not count: the shapes are sized by
+    /// the other, and their part along the thin one is projected away.
     pub fn radial(&self, x: f64, y: f64) -> f64 {
         let c = self.workspace.center;
         let s = self.workspace.semi_axes;
-        ((x - c[0]) / s[0]).hypot((y - c[1]) / s[1])
+        match flat_axis(&self.workspace) {
+            Some(0) => ((y - c[1]) / s[1]).abs(),
+            Some(_) => ((x - c[0]) / s[0]).abs(),
+            None => ((x - c[0]) / s[0]).hypot((y - c[1]) / s[1]),
+        }
     }
 
     /// The floor `z_f = p_rest,z + FLOOR_MARGIN`, mm.
@@ -490,9 +496,39 @@ impl ReachableBand {
             && p[2] <= self.ceiling(p[0], p[1]) + tol
     }
 
-    /// The smaller horizontal semi-axis `min(a, b)`, mm.
+    /// The smaller horizontal semi-axis `min(a, b)`, mm (of a flat workspace, the other).
     fn min_semi_axis(&self) -> f64 {
-        self.workspace.semi_axes[0].min(self.workspace.semi_axes[1])
+        shape_semi_axis(&self.workspace)
+    }
+}
+
+/// A horizontal semi-axis below this fraction of the other makes the workspace *flat*: an
+/// actuator that bends in one plane only (two chambers), whose reachable tips are a
+/// surface. Its shapes are sized by the other axis, and the reference's part along the
+/// thin one is projected onto the workspace like any unreachable reference.
+pub const FLAT_FRACTION: f64 = 0.1;
+
+/// The thin horizontal axis of a flat workspace (0 for x, 1 for y), if it is flat
+/// ([`FLAT_FRACTION`]).
+pub fn flat_axis(ws: &HalfEllipsoid) -> Option<usize> {
+    let (a, b) = (ws.semi_axes[0], ws.semi_axes[1]);
+    if a < FLAT_FRACTION * b {
+        Some(0)
+    } else if b < FLAT_FRACTION * a {
+        Some(1)
+    } else {
+        None
+    }
+}
+
+/// The horizontal semi-axis the shapes are sized by: `min(a, b)`, or of a flat workspace
+/// the wide one.
+fn shape_semi_axis(ws: &HalfEllipsoid) -> f64 {
+    let (a, b) = (ws.semi_axes[0], ws.semi_axes[1]);
+    if flat_axis(ws).is_some() {
+        a.max(b)
+    } else {
+        a.min(b)
     }
 }
 
@@ -947,7 +983,7 @@ impl Trajectory {
                 value: frequency_hz,
             });
         }
-        let radius = HELIX_RADIUS_FRACTION * ws.semi_axes[0].min(ws.semi_axes[1]);
+        let radius = HELIX_RADIUS_FRACTION * shape_semi_axis(ws);
         let speed = std::f64::consts::TAU * radius * frequency_hz;
         Self::generate(Kind::Circle, ws, rest, speed, config)
     }
@@ -968,7 +1004,7 @@ impl Trajectory {
                 value: frequency_hz,
             });
         }
-        let radius = HELIX_RADIUS_FRACTION * ws.semi_axes[0].min(ws.semi_axes[1]);
+        let radius = HELIX_RADIUS_FRACTION * shape_semi_axis(ws);
         let speed = std::f64::consts::TAU * radius * frequency_hz;
         Self::generate_for(
             outputs,
@@ -1605,6 +1641,38 @@ mod tests {
         )
         .unwrap();
         assert_eq!(a.position(17.3), b.position(17.3));
+    }
+
+    #[test]
+    fn a_flat_workspace_sizes_its_shapes_by_the_wide_axis() {
+        // two chambers bend in the y-z plane only: x is 1 % of y
+        let ws = HalfEllipsoid::new(v(0.0, -3.7, 194.0), v(0.87, 84.0, 46.0)).unwrap();
+        assert_eq!(flat_axis(&ws), Some(0));
+        let band = ReachableBand::new(&ws, v(0.0, 0.0, 202.0)).unwrap();
+        // the thin direction does not count in the radius
+        assert!((band.radial(30.0, 8.4 - 3.7) - 0.1).abs() < 1e-12);
+        let t = Trajectory::generate(
+            Kind::Helix,
+            &ws,
+            v(0.0, 0.0, 202.0),
+            10.0,
+            &TrajectoryConfig::default(),
+        )
+        .unwrap();
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        let mut k = t.tracking_start();
+        while k < t.duration() {
+            let p = t.position(k);
+            lo = lo.min(p.y);
+            hi = hi.max(p.y);
+            k += 0.05;
+        }
+        let want = 2.0 * HELIX_RADIUS_FRACTION * 84.0;
+        assert!((hi - lo - want).abs() < 0.02 * want, "y spans {lo}..{hi}");
+        // a round workspace is not flat, and keeps min(a, b)
+        assert_eq!(flat_axis(&sim_ws()), None);
+        let ws = HalfEllipsoid::new(v(0.0, 0.0, 173.0), v(84.0, 8.0, 46.0)).unwrap();
+        assert_eq!(flat_axis(&ws), Some(1));
     }
 
     /// Every shape at the paper's speeds (and between), on both workspaces.
