@@ -26,7 +26,7 @@ pub struct CollectSpec {
     pub plant: PlantSpec,
     /// The excitation: `staircase` (the paper's holds), `ramps` (linear ramps between the
     /// same random levels, no holds), `prbs` (each chamber at 0 or P_max, redrawn every
-    /// hold) or `chirp` (a sine sweep per chamber, phase-shifted).
+    /// hold) or `chirp` (a sine sweep per chamber, each at its own rate).
     #[cfg_attr(feature = "clap", arg(long, value_enum, default_value = "staircase"))]
     pub excitation: ExcitationArg,
     /// Seed of the staircase levels (and of the simulator's measurement noise).

@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::chambers::{Channels, Pressures};
+use crate::chambers::{Channels, MAX_CHANNELS, Pressures};
 
 /// Settings of a staircase excitation. Times in s, pressures in kPa gauge.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -219,6 +219,21 @@ pub enum ExcitationKind {
     Chirp,
 }
 
+/// The chirp's per-chamber sweep rates, relative to the first chamber's: √p / √2 for the
+/// first eight primes p. Square roots of distinct primes have no rational relation, so no
+/// sum or difference of two rates equals another's: every product of two chambers' sines
+/// (the degree-2 basis functions) has its own frequencies.
+pub const CHIRP_RATES: [f64; MAX_CHANNELS] = [
+    1.0,
+    1.224_744_871_391_589,
+    1.581_138_830_084_19,
+    1.870_828_693_386_971,
+    2.345_207_879_911_714,
+    2.549_509_756_796_392,
+    2.915_475_947_422_65,
+    3.082_207_001_484_488,
+];
+
 /// An excitation of any [`ExcitationKind`], sampled at the period it was built for. Its
 /// levels are those of the [`Staircase`] of the same settings, so one seed gives the same
 /// random draws whatever the kind.
@@ -294,9 +309,13 @@ impl Excitation {
                     std::f64::consts::TAU * (f0 * t + (f1 - f0) * t * t / (2.0 * c.seconds));
                 let (mid, amp) = (0.5 * (c.p_min + c.p_max), 0.5 * (c.p_max - c.p_min));
                 let n = c.channels.get() as f64;
+                // each chamber sweeps at its own rate (CHIRP_RATES), so the pressures fill
+                // the cube; one sweep phase-shifted per chamber put them all on one
+                // ellipse, a two-dimensional set no static map of degree 2 can be fitted on
                 Pressures::from_fn(c.channels, |i| {
+                    let rate = CHIRP_RATES[i];
                     let shift = std::f64::consts::TAU * i as f64 / n;
-                    (mid + amp * (phase + shift).sin()).clamp(c.p_min, c.p_max)
+                    (mid + amp * (rate * phase + shift).sin()).clamp(c.p_min, c.p_max)
                 })
             }
         }
@@ -420,5 +439,46 @@ mod tests {
         assert!((1..ramps.len() - 100).all(|k| ramps.command(k) != ramps.command(k - 1)));
         let prbs = Excitation::new(ExcitationKind::Prbs, &cfg, 0.02).unwrap();
         assert!((0..prbs.len()).all(|k| prbs.command(k).iter().all(|v| *v == 10.0 || *v == 200.0)));
+    }
+
+    #[test]
+    fn the_chirp_rates_are_square_roots_of_primes() {
+        for (r, p) in CHIRP_RATES
+            .iter()
+            .zip([2.0f64, 3.0, 5.0, 7.0, 11.0, 13.0, 17.0, 19.0])
+        {
+            assert!((r - (p / 2.0).sqrt()).abs() < 1e-14, "{r} vs √({p}/2)");
+        }
+    }
+
+    #[test]
+    fn a_chirp_spans_every_basis_function_of_a_degree_two_map() {
+        // the static map is fitted on Θ(u); a chirp whose pressures lie on one ellipse
+        // spans only 5 of the 10 degree-2 functions of three chambers (9 of 28 for six)
+        for n in [2, 3, 4, 6, 8] {
+            let cfg = StaircaseConfig {
+                seconds: 500.0,
+                hold: 2.0,
+                channels: Channels::new(n).unwrap(),
+                ..Default::default()
+            };
+            let e = Excitation::new(ExcitationKind::Chirp, &cfg, 0.02).unwrap();
+            let basis = crate::identify::static_map::Basis::new(cfg.channels, 2);
+            let rows: Vec<Vec<f64>> = (0..e.len())
+                .step_by(7)
+                .map(|k| {
+                    let u: Vec<f64> = e.command(k).iter().map(|p| p / cfg.p_max).collect();
+                    basis.eval(&u).iter().copied().collect::<Vec<f64>>()
+                })
+                .collect();
+            let theta = nalgebra::DMatrix::from_fn(rows.len(), basis.len(), |i, j| rows[i][j]);
+            let sv = theta.svd(false, false).singular_values;
+            let (hi, lo) = (sv.max(), sv.min());
+            assert!(
+                lo > 1e-3 * hi,
+                "{n} chambers: singular values {lo:.3e} .. {hi:.3e} of {} functions",
+                basis.len()
+            );
+        }
     }
 }
