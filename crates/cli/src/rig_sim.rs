@@ -135,7 +135,8 @@ fn log_line(r: &Received) -> String {
                 CommandMode::Reset => "RESET",
                 CommandMode::Query => "QUERY",
             };
-            let [p1, p2, p3] = c.setpoints;
+            // `Command::decode`: three channels
+            let (p1, p2, p3) = (c.setpoints[0], c.setpoints[1], c.setpoints[2]);
             format!(
                 "{t:.3},{},{mode},{p1},{p2},{p3},{},{},\n",
                 c.seq,

@@ -2,7 +2,8 @@
 //! simulator's pneumatics, with fault injection for tests.
 //!
 //! The first line on stdout is the bound address (`127.0.0.1:PORT`), so a test or a script
-//! that binds port 0 can read it; a one-line summary goes to stderr at the end.
+//! that binds port 0 can read it; a one-line summary goes to stderr at the end. `--chambers
+//! N` makes an n-channel box around an n-chamber simulator, like `serve-plant --chambers`.
 
 use std::io::Write;
 use std::net::SocketAddr;
@@ -27,6 +28,11 @@ pub struct Args {
     /// Seed of the measurement noise and of the injected faults.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Chamber count of the simulated actuator, 1 to 8 (default 3): the box's channels.
+    /// Three speak version 1 of the protocol, any other count version 2
+    /// (docs/valvebox.md).
+    #[arg(long, value_name = "N")]
+    pub chambers: Option<usize>,
     /// Simulator parameters as JSON; overrides `--unit`.
     #[arg(long, value_name = "FILE.json")]
     pub sim_params: Option<std::path::PathBuf>,
@@ -84,7 +90,7 @@ pub fn run(args: Args) -> Result<()> {
     let plant_args = PlantSpec {
         plant: "sim".into(),
         unit: args.unit,
-        chambers: None,
+        chambers: args.chambers,
         sim_params: args.sim_params.clone(),
         zoo_params: None,
         hello_timeout: 1.0,
@@ -132,7 +138,7 @@ pub fn run(args: Args) -> Result<()> {
     note!(
         "valvebox-sim: {} datagrams, {} invalid, {} answered, {} sent, {} watchdog trips; \
          injected: {} ignored, {} dropped, {} corrupted, {} duplicated, {} reordered; \
-         box time {:.3} s; vented",
+         box time {:.3} s; {} channels; vented",
         s.received,
         s.invalid,
         s.answered,
@@ -143,7 +149,8 @@ pub fn run(args: Args) -> Result<()> {
         s.injected.corrupted,
         s.injected.duplicated,
         s.injected.reordered,
-        s.box_time_us as f64 * 1e-6
+        s.box_time_us as f64 * 1e-6,
+        server.valvebox().channels()
     );
     Ok(())
 }

@@ -11,7 +11,12 @@
 //! | [`Observer`] | sees the box from the server's thread: every datagram and every advance of the clock (the rig emulator streams the simulator's markers and logs the set-points from here) |
 //!
 //! The physics is the simulator's, not a copy: the box holds a [`Simulator`] and advances it
-//! one inner step (1 ms) at a time with the set-points it applies. It reports the sensor
+//! one inner step (1 ms) at a time with the set-points it applies. The box has as many
+//! channels as the simulator has chambers (n = 1..=8, `SimParams::unit_with_channels`): three
+//! speak version 1 of the protocol, any other count version 2 (docs/valvebox.md). It applies
+//! commands of its own count only, except a VENT (an emergency stop from any tool), and
+//! answers every valid command, of any count, with a status of its own: so the first answer
+//! a controller gets tells it the box's count (its hello). It reports the sensor
 //! reading at the valve end (docs/simulator.md §3), which is what a real box measures; that
 //! reading lags the chamber by the tube's transport delay (τ63 of a 0 → 120 kPa step: 42 ms
 //! at the sensor, 37 ms in the chamber, docs/simulator.md).
@@ -30,9 +35,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use softctl_sim::Simulator;
 
+use softctl_core::chambers::{Channels, Pressures};
 use softctl_hw::valvebox::{
     BoxState, Command, CommandMode, Fault, MEASURED_MAX_KPA, MEASURED_MIN_KPA, P_MAX_KPA,
-    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, f32_at_most,
+    SeqVerdict, SequenceFilter, Status, WATCHDOG_US, WirePressures, f32_at_most,
 };
 
 use crate::Error;
@@ -129,7 +135,7 @@ impl BoxConfig {
 /// let mut vb = ValveBoxSim::new(sim, config).unwrap();
 /// let mut status = None;
 /// for k in 0..100u32 {
-///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 0.0] };
+///     let c = Command { seq: k, timestamp_us: u64::from(k) * 1000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 0.0].into() };
 ///     status = Some(vb.handle(&c.encode().unwrap()).unwrap());
 /// }
 /// let s = status.unwrap();
@@ -152,9 +158,11 @@ pub struct ValveBoxSim {
     last_applied_us: u64,
     /// Controller timestamp of the last applied command (stepped clocking).
     last_controller_us: Option<u64>,
+    /// The box's channel count (the simulator's chambers).
+    channels: Channels,
     /// What the inner loop tracks now, kPa gauge.
-    setpoint: [f64; 3],
-    applied: [f32; 3],
+    setpoint: Pressures,
+    applied: WirePressures,
     clamped: bool,
     box_seq: u32,
     watchdog_trips: u64,
@@ -165,6 +173,7 @@ impl ValveBoxSim {
     /// vented.
     pub fn new(sim: Simulator, config: BoxConfig) -> Result<Self, Error> {
         config.validate()?;
+        let channels = sim.channels();
         Ok(ValveBoxSim {
             sim,
             config,
@@ -176,8 +185,9 @@ impl ValveBoxSim {
             clock_us: 0,
             last_applied_us: 0,
             last_controller_us: None,
-            setpoint: [0.0; 3],
-            applied: [0.0; 3],
+            channels,
+            setpoint: Pressures::zeros(channels),
+            applied: WirePressures::zeros(channels),
             clamped: false,
             box_seq: 0,
             watchdog_trips: 0,
@@ -209,9 +219,15 @@ impl ValveBoxSim {
         self.watchdog_trips
     }
 
+    /// The box's channel count (the simulator's chambers): the count of every status it
+    /// sends and of every command it applies.
+    pub fn channels(&self) -> Channels {
+        self.channels
+    }
+
     /// The set-points applied now, kPa gauge (0 unless ARMED).
-    pub fn applied_kpa(&self) -> [f64; 3] {
-        self.applied.map(f64::from)
+    pub fn applied_kpa(&self) -> Pressures {
+        self.applied.to_kpa()
     }
 
     /// The simulator inside.
@@ -225,9 +241,8 @@ impl ValveBoxSim {
     }
 
     /// The sensor readings, kPa gauge.
-    pub fn measured_kpa(&self) -> [f64; 3] {
-        let r = self.sim.sensor_reading_kpa();
-        [r.x, r.y, r.z]
+    pub fn measured_kpa(&self) -> Pressures {
+        self.sim.sensor_readings_kpa()
     }
 
     /// Advances the box to time `t_us` (µs since boot) in whole inner steps, holding the
@@ -252,8 +267,8 @@ impl ValveBoxSim {
     }
 
     fn release(&mut self) {
-        self.setpoint = [0.0; 3];
-        self.applied = [0.0; 3];
+        self.setpoint = Pressures::zeros(self.channels);
+        self.applied = WirePressures::zeros(self.channels);
         self.clamped = false;
     }
 
@@ -304,8 +319,20 @@ impl ValveBoxSim {
     /// is applied only if its sequence number is newer than the last applied one; otherwise
     /// the status says STALE. An applied command feeds the watchdog; while a watchdog trip
     /// or a fault is latched, only RESET changes the state.
+    ///
+    /// A command for another channel count than the box's is not applied, nor recorded in
+    /// the numbering, but answered with the box's status, whose count tells the sender it
+    /// has the wrong box (a controller's hello); only a VENT of another count is applied, as
+    /// an old VENT is (it vents, the numbering is untouched). The status is always of the
+    /// box's own count.
     pub fn handle(&mut self, datagram: &[u8]) -> Result<Status, Error> {
-        let cmd = Command::decode(datagram)?;
+        let cmd = Command::decode_any(datagram)?;
+        if cmd.channels() != self.channels {
+            if cmd.mode == CommandMode::Vent {
+                self.vent_out_of_sequence();
+            }
+            return Ok(self.status(cmd.seq, false));
+        }
         let stale = match cmd.mode {
             CommandMode::Query => false,
             CommandMode::Vent if self.seq.judge(cmd.seq) != SeqVerdict::New => {
@@ -388,7 +415,7 @@ impl ValveBoxSim {
                 // below it, so that the reported `applied` never exceeds it
                 let p_max = f64::from(f32_at_most(self.config.p_max));
                 let mut clamped = false;
-                for i in 0..3 {
+                for i in 0..self.channels.get() {
                     let v = f64::from(cmd.setpoints[i]);
                     let c = v.clamp(0.0, p_max);
                     clamped |= c < v;
@@ -404,7 +431,9 @@ impl ValveBoxSim {
     fn status(&mut self, echo: u32, stale: bool) -> Status {
         let box_seq = self.box_seq;
         self.box_seq = self.box_seq.wrapping_add(1);
-        let measured = self.measured_kpa().map(|v| {
+        let reading = self.measured_kpa();
+        let measured = WirePressures::from_fn(self.channels, |i| {
+            let v = reading[i];
             if v.is_nan() {
                 0.0
             } else {
@@ -834,7 +863,7 @@ mod tests {
             seq,
             timestamp_us: t_ms * 1000,
             mode,
-            setpoints: p,
+            setpoints: p.into(),
         }
         .encode()
         .unwrap()
@@ -863,7 +892,10 @@ mod tests {
             .handle(&cmd(9, 1, CommandMode::Arm, [90.0, 0.0, 0.0]))
             .unwrap();
         assert!(s.stale);
-        assert_eq!((s.state, s.applied), (BoxState::Armed, [50.0, 0.0, 0.0]));
+        assert_eq!(
+            (s.state, s.applied),
+            (BoxState::Armed, [50.0, 0.0, 0.0].into())
+        );
         let s = vb
             .handle(&cmd(10, 2, CommandMode::Disarm, [0.0; 3]))
             .unwrap();
@@ -886,7 +918,7 @@ mod tests {
                 .handle(&cmd(old, 1, CommandMode::Vent, [0.0; 3]))
                 .unwrap();
             assert!(!s.stale, "seq {old}");
-            assert_eq!((s.state, s.applied), (BoxState::Vented, [0.0; 3]));
+            assert_eq!((s.state, s.applied), (BoxState::Vented, [0.0; 3].into()));
             assert_eq!(vb.time_us(), 0, "an old vent does not advance the clock");
             // the numbering is unchanged: 10 is still a duplicate, 11 is new
             assert!(

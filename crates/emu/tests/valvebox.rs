@@ -99,7 +99,7 @@ fn the_box_applies_only_newer_commands() {
             seq,
             timestamp_us: u64::from(seq) * 1000,
             mode,
-            setpoints: [40.0, 0.0, 0.0],
+            setpoints: [40.0, 0.0, 0.0].into(),
         };
         sock.send_to(&c.encode().unwrap(), srv.addr()).unwrap();
         let mut buf = [0u8; 128];
@@ -158,7 +158,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
         seq: link.next_seq().wrapping_add(1000),
         timestamp_us: 40_000,
         mode: CommandMode::Arm,
-        setpoints: [200.0, 200.0, 200.0],
+        setpoints: [200.0, 200.0, 200.0].into(),
     };
     spoofer
         .send_to(&spoof.encode().unwrap(), srv.addr())
@@ -166,7 +166,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     let mut buf = [0u8; 128];
     let n = spoofer.recv(&mut buf).unwrap();
     let s = Status::decode(&buf[..n]).unwrap();
-    assert_eq!((s.state, s.applied), (BoxState::Armed, [200.0; 3]));
+    assert_eq!((s.state, s.applied), (BoxState::Armed, [200.0; 3].into()));
     // the controller's next ARM is refused as stale: it stops and vents
     let s = link
         .exchange_at(CommandMode::Arm, kpa([50.0, 50.0, 50.0]), 60_000)
@@ -186,7 +186,7 @@ fn a_spoofed_arm_cannot_make_the_controllers_vent_stale() {
     // a monitor's query sees the box vented (the protocol has no authentication, so the
     // spoofer could arm it again: docs/valvebox.md, "Who may talk to the box")
     let q = link.query().unwrap();
-    assert_eq!((q.state, q.applied), (BoxState::Vented, [0.0; 3]));
+    assert_eq!((q.state, q.applied), (BoxState::Vented, [0.0; 3].into()));
     // a copy of an old VENT (reordered, duplicated) vents too: it can only make it safer
     let s = link
         .exchange_at(

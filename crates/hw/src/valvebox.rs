@@ -1,11 +1,17 @@
 //! The valve-box link: the binary UDP protocol between the controller and the box that
-//! drives the three proportional valves of the actuator, and [`ValveLink`], the
-//! controller's side of it. `docs/valvebox.md` is the same protocol written for the firmware
-//! side, with what the box must do.
+//! drives the n = 1..=8 proportional valves of the actuator (three on the paper's), and
+//! [`ValveLink`], the controller's side of it. `docs/valvebox.md` is the same protocol
+//! written for the firmware side, with what the box must do.
 //!
-//! One datagram each way per control step, little-endian, fixed length, CRC-32 last:
+//! One datagram each way per control step, little-endian, CRC-32 last. Two layouts, one per
+//! channel count, so that each count has exactly one encoding:
 //!
-//! **Command** (controller → box), [`COMMAND_LEN`] = 32 bytes:
+//! - **version 1**: three channels, fixed lengths (32 and 52 bytes): the original protocol,
+//!   unchanged byte for byte, so a box that speaks only it keeps working;
+//! - **version 2**: any other count n in 1..=8, carried in a `channels` byte of the header;
+//!   the lengths follow n ([`command_len`], [`status_len`]).
+//!
+//! **Command, version 1** (controller → box), [`COMMAND_LEN`] = 32 bytes:
 //!
 //! | offset | size | field | type | meaning |
 //! |---|---|---|---|---|
@@ -17,7 +23,17 @@
 //! | 16 | 12 | `setpoint[0..3]` | 3 × f32 | chamber set-points, kPa gauge, in [0, [`P_MAX_KPA`]] |
 //! | 28 | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..28 |
 //!
-//! **Status** (box → controller), [`STATUS_LEN`] = 52 bytes:
+//! **Command, version 2**, 24 + 4n bytes: bytes 0..16 as in version 1 (with `version` =
+//! [`VERSION_N`] = 2), then
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 16 | 1 | `channels` | u8 | n, in 1..=8 and not 3 |
+//! | 17 | 3 | `reserved` | bytes | 0 |
+//! | 20 | 4n | `setpoint[0..n]` | n × f32 | chamber set-points, kPa gauge, in [0, [`P_MAX_KPA`]] |
+//! | 20 + 4n | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..20 + 4n |
+//!
+//! **Status, version 1** (box → controller), [`STATUS_LEN`] = 52 bytes:
 //!
 //! | offset | size | field | type | meaning |
 //! |---|---|---|---|---|
@@ -33,6 +49,26 @@
 //! | 24 | 12 | `measured[0..3]` | 3 × f32 | measured chamber pressures, kPa gauge |
 //! | 36 | 12 | `applied[0..3]` | 3 × f32 | set-points the box is applying now, kPa gauge (0 unless ARMED) |
 //! | 48 | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..48 |
+//!
+//! **Status, version 2**, 28 + 8n bytes: as version 1 (with `version` = 2) up to byte 14,
+//! then
+//!
+//! | offset | size | field | type | meaning |
+//! |---|---|---|---|---|
+//! | 14 | 1 | `channels` | u8 | n, in 1..=8 and not 3 |
+//! | 15 | 1 | `reserved` | u8 | 0 |
+//! | 16 | 8 | `box_time` | u64 | as in version 1 |
+//! | 24 | 4n | `measured[0..n]` | n × f32 | measured chamber pressures, kPa gauge |
+//! | 24 + 4n | 4n | `applied[0..n]` | n × f32 | set-points applied now (0 unless ARMED) |
+//! | 24 + 8n | 4 | `crc` | u32 | CRC-32/ISO-HDLC of bytes 0..24 + 8n |
+//!
+//! **The channel count comes from the box.** A box answers every valid command, of any
+//! count, with a status of its own count, but applies only commands of its own count
+//! (and VENT, an emergency stop from any tool, of any count). So the first answer tells the
+//! controller the box's count: [`ValveLink::hello`] sends a version-1 QUERY, which every
+//! box answers, a version-1-only box included; a link accepts only statuses of its own
+//! count ([`LinkConfig::channels`]) and reports another as [`LinkError::BoxChannels`]. The
+//! rig plant refuses a box whose count is not the actuator's before anything is commanded.
 //!
 //! **Why f32 for pressures.** The box's microcontroller (a Cortex-M4F or M7 class part) has
 //! a single-precision FPU; f64 would be emulated in software there. f32 resolves 241 kPa to
@@ -53,29 +89,81 @@
 //! applies a command only if its `seq` is newer than the last applied (a [`SequenceFilter`]),
 //! and [`ValveLink`] accepts only the status whose `echo` is the command it is waiting for.
 //!
-//! Decoding is strict: the wrong length, magic or version, a CRC mismatch, unknown or
-//! conflicting flag bits, a NaN or out-of-range pressure, an unknown state or fault code, a
-//! non-zero reserved field — each is a [`WireError`] whose message is one line naming the
-//! field. Nothing panics, whatever the bytes.
+//! Decoding is strict: the wrong length, magic or version, a channel count outside 1..=8
+//! (or 3 in version 2, or not the one expected), a CRC mismatch, unknown or conflicting
+//! flag bits, a NaN or out-of-range pressure, an unknown state or fault code, a non-zero
+//! reserved field — each is a [`WireError`] whose message is one line naming the field.
+//! Lengths and counts from the wire are checked before any byte they locate is read:
+//! nothing panics, whatever the bytes. [`Command::decode`] and [`Status::decode`] take the
+//! three-channel datagrams of version 1 (as they always did); [`Command::decode_for`]
+//! expects a given count, [`Command::decode_any`] takes either layout.
 
 use std::fmt;
 use std::io;
 use std::net::{Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
+use std::ops::Deref;
 use std::time::{Duration, Instant};
 
 use softctl_core::PressureCommand;
-use softctl_core::chambers::Channels;
+use softctl_core::chambers::{Channels, ChannelsError, MAX_CHANNELS, Pressures};
 
-/// Protocol version this crate speaks, byte 2 of both datagrams.
+/// Protocol version of the three-channel datagrams, byte 2 of both: the original protocol.
 pub const VERSION: u8 = 1;
+/// Protocol version of the datagrams for any other channel count (1, 2, 4..=8), byte 2 of
+/// both; the count is in their `channels` byte.
+pub const VERSION_N: u8 = 2;
 /// First two bytes of a command datagram.
 pub const COMMAND_MAGIC: [u8; 2] = *b"VC";
 /// First two bytes of a status datagram.
 pub const STATUS_MAGIC: [u8; 2] = *b"VS";
-/// Length of a command datagram, bytes.
+/// Length of a (three-channel, version-1) command datagram, bytes.
 pub const COMMAND_LEN: usize = 32;
-/// Length of a status datagram, bytes.
+/// Length of a (three-channel, version-1) status datagram, bytes.
 pub const STATUS_LEN: usize = 52;
+/// Longest datagram of either kind: an eight-channel status, bytes.
+pub const MAX_DATAGRAM_LEN: usize = 28 + 8 * MAX_CHANNELS;
+/// Offset of a version-2 command's `channels` byte.
+const COMMAND_CHANNELS_AT: usize = 16;
+/// Offset of a version-2 status's `channels` byte.
+const STATUS_CHANNELS_AT: usize = 14;
+
+/// Length of a command datagram for `n` channels, bytes: 32 for three (version 1),
+/// 24 + 4n for any other count (version 2).
+///
+/// ```
+/// use softctl_core::Channels;
+/// use softctl_hw::valvebox::command_len;
+/// assert_eq!(command_len(Channels::THREE), 32);
+/// assert_eq!(command_len(Channels::new(8)?), 56);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn command_len(n: Channels) -> usize {
+    if n == Channels::THREE {
+        COMMAND_LEN
+    } else {
+        24 + 4 * n.get()
+    }
+}
+
+/// Length of a status datagram for `n` channels, bytes: 52 for three (version 1),
+/// 28 + 8n for any other count (version 2).
+pub fn status_len(n: Channels) -> usize {
+    if n == Channels::THREE {
+        STATUS_LEN
+    } else {
+        28 + 8 * n.get()
+    }
+}
+
+/// The protocol version of the datagrams for `n` channels: [`VERSION`] for three,
+/// [`VERSION_N`] for any other count.
+pub fn version_for(n: Channels) -> u8 {
+    if n == Channels::THREE {
+        VERSION
+    } else {
+        VERSION_N
+    }
+}
 /// Largest set-point the protocol carries, kPa gauge (the 0-241 kPa, 0-35 psi, of docs/conventions.md). A box
 /// may be configured with a lower limit and clamps to it.
 pub const P_MAX_KPA: f64 = softctl_core::P_MAX_KPA;
@@ -166,13 +254,87 @@ pub enum WireError {
         /// The magic of this kind of datagram.
         expected: [u8; 2],
     },
-    /// Another protocol version.
-    #[error("{kind} datagram: field `version` is {got}, this side speaks version {VERSION}")]
+    /// Not the protocol version the decoder expects (that of its channel count).
+    #[error("{kind} datagram: field `version` is {got}, this side speaks version {expected}")]
     Version {
         /// Which datagram.
         kind: Kind,
         /// The version found.
         got: u8,
+        /// The version expected.
+        expected: u8,
+    },
+    /// A version neither 1 nor 2 (a decoder that takes either).
+    #[error(
+        "{kind} datagram: field `version` is {got}, not 1 (three channels) or 2 (1 to 8 channels)"
+    )]
+    UnknownVersion {
+        /// Which datagram.
+        kind: Kind,
+        /// The version found.
+        got: u8,
+    },
+    /// A version-2 datagram too short to hold its `channels` byte.
+    #[error(
+        "{kind} datagram is {got} bytes, too short for a version-2 header with `channels` (at least {need})"
+    )]
+    TooShort {
+        /// Which datagram.
+        kind: Kind,
+        /// Its length, bytes.
+        got: usize,
+        /// The shortest version-2 datagram of this kind that holds `channels`, bytes.
+        need: usize,
+    },
+    /// A version-2 `channels` byte outside 1..=8.
+    #[error("{kind} datagram: field `channels` is {got}, not a count in 1..=8")]
+    ChannelCount {
+        /// Which datagram.
+        kind: Kind,
+        /// The byte.
+        got: u8,
+    },
+    /// A version-2 datagram for three channels: three channels travel as version 1 only, so
+    /// that each count has one encoding.
+    #[error(
+        "{kind} datagram: field `channels` is 3 in version 2; three channels travel as version 1"
+    )]
+    ThreeInVersion2 {
+        /// Which datagram.
+        kind: Kind,
+    },
+    /// A valid layout for another channel count than the one this side has.
+    #[error(
+        "{kind} datagram: fields `version` and `channels` say {got} channels, this side has {expected}"
+    )]
+    WrongChannels {
+        /// Which datagram.
+        kind: Kind,
+        /// The datagram's count.
+        got: usize,
+        /// This side's.
+        expected: usize,
+    },
+    /// A version-2 reserved byte that is not zero.
+    #[error("{kind} datagram: field `reserved` (byte {at}) is {value:#04x}, must be 0")]
+    ReservedByte {
+        /// Which datagram.
+        kind: Kind,
+        /// Its offset.
+        at: usize,
+        /// The byte.
+        value: u8,
+    },
+    /// A status whose `measured` and `applied` have different counts (encoding only: on
+    /// the wire one `channels` gives both).
+    #[error(
+        "status datagram: fields `measured` ({measured} values) and `applied` ({applied}) must have one count"
+    )]
+    StatusCounts {
+        /// Values in `measured`.
+        measured: usize,
+        /// Values in `applied`.
+        applied: usize,
     },
     /// The CRC does not match the bytes: corrupted in transit.
     #[error(
@@ -430,14 +592,178 @@ impl fmt::Display for Fault {
     }
 }
 
+/// n per-chamber values as they travel, f32 (set-points or pressures, kPa gauge), held on
+/// the stack; n = 1..=[`MAX_CHANNELS`]. Reads as a slice (`[f32]`); compares with an array
+/// of the same values.
+///
+/// ```
+/// use softctl_hw::valvebox::WirePressures;
+/// let w = WirePressures::from([1.0, 2.0, 3.0, 4.0]);
+/// assert_eq!(w.channels().get(), 4);
+/// assert_eq!(w[3], 4.0);
+/// assert_eq!(w, [1.0, 2.0, 3.0, 4.0]);
+/// ```
+#[derive(Clone, Copy)]
+pub struct WirePressures {
+    v: [f32; MAX_CHANNELS],
+    n: Channels,
+}
+
+impl WirePressures {
+    /// n zeros.
+    pub fn zeros(n: Channels) -> Self {
+        WirePressures {
+            v: [0.0; MAX_CHANNELS],
+            n,
+        }
+    }
+
+    /// The values of `values`, if there are 1 to [`MAX_CHANNELS`] of them.
+    pub fn from_slice(values: &[f32]) -> Result<Self, ChannelsError> {
+        let n = Channels::new(values.len())?;
+        let mut v = [0.0; MAX_CHANNELS];
+        v[..values.len()].copy_from_slice(values);
+        Ok(WirePressures { v, n })
+    }
+
+    /// `f(i)` for each chamber `i < n`.
+    pub fn from_fn(n: Channels, mut f: impl FnMut(usize) -> f32) -> Self {
+        let mut w = Self::zeros(n);
+        for (i, x) in w.v[..n.get()].iter_mut().enumerate() {
+            *x = f(i);
+        }
+        w
+    }
+
+    /// The chamber count n.
+    pub fn channels(&self) -> Channels {
+        self.n
+    }
+
+    /// The n values.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.v[..self.n.get()]
+    }
+
+    /// `f` of each value.
+    pub fn map(&self, mut f: impl FnMut(f32) -> f32) -> Self {
+        Self::from_fn(self.n, |i| f(self.v[i]))
+    }
+
+    /// The values as f64, kPa gauge.
+    pub fn to_kpa(&self) -> Pressures {
+        Pressures::from_fn(self.n, |i| f64::from(self.v[i]))
+    }
+}
+
+impl Deref for WirePressures {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        self.as_slice()
+    }
+}
+
+impl std::ops::DerefMut for WirePressures {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        let n = self.n.get();
+        &mut self.v[..n]
+    }
+}
+
+impl AsRef<[f32]> for WirePressures {
+    fn as_ref(&self) -> &[f32] {
+        self.as_slice()
+    }
+}
+
+impl fmt::Debug for WirePressures {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.as_slice().fmt(f)
+    }
+}
+
+impl PartialEq for WirePressures {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
+impl<const N: usize> PartialEq<[f32; N]> for WirePressures {
+    fn eq(&self, other: &[f32; N]) -> bool {
+        self.as_slice() == other.as_slice()
+    }
+}
+
+impl<const N: usize> From<[f32; N]> for WirePressures {
+    /// The values of an array of 1 to [`MAX_CHANNELS`] (checked when compiled).
+    fn from(values: [f32; N]) -> Self {
+        const { assert!(N >= 1 && N <= MAX_CHANNELS) };
+        let mut v = [0.0; MAX_CHANNELS];
+        v[..N].copy_from_slice(&values);
+        WirePressures {
+            v,
+            // within 1..=MAX_CHANNELS by the assertion above
+            n: Channels::new(N).unwrap_or(Channels::THREE),
+        }
+    }
+}
+
+/// One encoded datagram, on the stack; reads as its bytes (`[u8]`).
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Datagram {
+    b: [u8; MAX_DATAGRAM_LEN],
+    len: usize,
+}
+
+impl Datagram {
+    fn zeroed(len: usize) -> Self {
+        debug_assert!(len <= MAX_DATAGRAM_LEN);
+        Datagram {
+            b: [0; MAX_DATAGRAM_LEN],
+            len: len.min(MAX_DATAGRAM_LEN),
+        }
+    }
+
+    fn bytes_mut(&mut self) -> &mut [u8] {
+        &mut self.b[..self.len]
+    }
+}
+
+impl Deref for Datagram {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.b[..self.len]
+    }
+}
+
+impl AsRef<[u8]> for Datagram {
+    fn as_ref(&self) -> &[u8] {
+        self
+    }
+}
+
+impl fmt::Debug for Datagram {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Datagram(")?;
+        for b in self.iter() {
+            write!(f, "{b:02x}")?;
+        }
+        write!(f, ")")
+    }
+}
+
 /// A command datagram, controller → box.
 ///
 /// ```
 /// use softctl_hw::valvebox::{Command, CommandMode, COMMAND_LEN};
-/// let c = Command { seq: 7, timestamp_us: 1_000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 35.5] };
+/// let c = Command { seq: 7, timestamp_us: 1_000, mode: CommandMode::Arm, setpoints: [120.0, 0.0, 35.5].into() };
 /// let bytes = c.encode().unwrap();
-/// assert_eq!(bytes.len(), COMMAND_LEN);
+/// assert_eq!(bytes.len(), COMMAND_LEN); // three channels: version 1
 /// assert_eq!(Command::decode(&bytes).unwrap(), c);
+/// let four = Command { setpoints: [120.0, 0.0, 35.5, 8.0].into(), ..c };
+/// let bytes = four.encode().unwrap();
+/// assert_eq!((bytes.len(), bytes[2], bytes[16]), (40, 2, 4)); // version 2, 4 channels
+/// assert_eq!(Command::decode_any(&bytes).unwrap(), four);
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Command {
@@ -447,12 +773,12 @@ pub struct Command {
     pub timestamp_us: u64,
     /// What the box is asked to do.
     pub mode: CommandMode,
-    /// Chamber set-points, kPa gauge, each in [0, [`P_MAX_KPA`]]; applied only with
-    /// [`CommandMode::Arm`].
-    pub setpoints: [f32; 3],
+    /// Chamber set-points, kPa gauge, each in [0, [`P_MAX_KPA`]], one per channel (their
+    /// count is the datagram's); applied only with [`CommandMode::Arm`].
+    pub setpoints: WirePressures,
 }
 
-fn check_setpoints(p: &[f32; 3]) -> Result<(), WireError> {
+fn check_setpoints(p: &[f32]) -> Result<(), WireError> {
     match p
         .iter()
         .position(|&v| !(v.is_finite() && (0.0..=P_MAX_KPA).contains(&f64::from(v))))
@@ -465,10 +791,48 @@ fn check_setpoints(p: &[f32; 3]) -> Result<(), WireError> {
     }
 }
 
-/// Checks length, magic and version, then the CRC, in that order (another version may
-/// have another length, so its error names the version, not the length).
-fn check_frame(bytes: &[u8], kind: Kind, magic: [u8; 2], expected: usize) -> Result<(), WireError> {
+/// The channel counts a decoder takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Accept {
+    /// Exactly this count (and so its version).
+    Only(Channels),
+    /// Any count, in either version.
+    Any,
+}
+
+/// The layout of one kind of datagram.
+struct Layout {
+    kind: Kind,
+    magic: [u8; 2],
+    /// Offset of the version-2 `channels` byte.
+    channels_at: usize,
+    len: fn(Channels) -> usize,
+}
+
+const COMMAND_LAYOUT: Layout = Layout {
+    kind: Kind::Command,
+    magic: COMMAND_MAGIC,
+    channels_at: COMMAND_CHANNELS_AT,
+    len: command_len,
+};
+
+const STATUS_LAYOUT: Layout = Layout {
+    kind: Kind::Status,
+    magic: STATUS_MAGIC,
+    channels_at: STATUS_CHANNELS_AT,
+    len: status_len,
+};
+
+/// Checks length, magic, version and channel count, then the CRC, in that order (another
+/// version has another length, so its error names the version, not the length); returns
+/// the datagram's channel count. Every offset read is checked against the length first.
+fn check_frame(bytes: &[u8], layout: &Layout, accept: Accept) -> Result<Channels, WireError> {
+    let kind = layout.kind;
     if bytes.len() < 3 {
+        let expected = match accept {
+            Accept::Only(n) => (layout.len)(n),
+            Accept::Any => (layout.len)(Channels::THREE),
+        };
         return Err(WireError::Length {
             kind,
             got: bytes.len(),
@@ -476,19 +840,54 @@ fn check_frame(bytes: &[u8], kind: Kind, magic: [u8; 2], expected: usize) -> Res
         });
     }
     let got = [bytes[0], bytes[1]];
-    if got != magic {
+    if got != layout.magic {
         return Err(WireError::Magic {
             kind,
             got,
-            expected: magic,
+            expected: layout.magic,
         });
     }
-    if bytes[2] != VERSION {
-        return Err(WireError::Version {
-            kind,
-            got: bytes[2],
-        });
+    let version = bytes[2];
+    match accept {
+        Accept::Only(n) if version != version_for(n) => {
+            return Err(WireError::Version {
+                kind,
+                got: version,
+                expected: version_for(n),
+            });
+        }
+        Accept::Any if version != VERSION && version != VERSION_N => {
+            return Err(WireError::UnknownVersion { kind, got: version });
+        }
+        _ => {}
     }
+    let n = if version == VERSION {
+        Channels::THREE
+    } else {
+        let Some(&count) = bytes.get(layout.channels_at) else {
+            return Err(WireError::TooShort {
+                kind,
+                got: bytes.len(),
+                need: layout.channels_at + 1,
+            });
+        };
+        let n = Channels::new(usize::from(count))
+            .map_err(|_| WireError::ChannelCount { kind, got: count })?;
+        if n == Channels::THREE {
+            return Err(WireError::ThreeInVersion2 { kind });
+        }
+        if let Accept::Only(expected) = accept
+            && n != expected
+        {
+            return Err(WireError::WrongChannels {
+                kind,
+                got: n.get(),
+                expected: expected.get(),
+            });
+        }
+        n
+    };
+    let expected = (layout.len)(n);
     if bytes.len() != expected {
         return Err(WireError::Length {
             kind,
@@ -506,7 +905,23 @@ fn check_frame(bytes: &[u8], kind: Kind, magic: [u8; 2], expected: usize) -> Res
             computed,
         });
     }
-    Ok(())
+    Ok(n)
+}
+
+/// The reserved bytes `range` of a checked datagram are zero.
+fn check_reserved(
+    bytes: &[u8],
+    kind: Kind,
+    range: std::ops::Range<usize>,
+) -> Result<(), WireError> {
+    match range.clone().find(|&at| bytes[at] != 0) {
+        Some(at) => Err(WireError::ReservedByte {
+            kind,
+            at,
+            value: bytes[at],
+        }),
+        None => Ok(()),
+    }
 }
 
 // Readers for a slice whose length has been checked.
@@ -521,10 +936,10 @@ fn read_u64(b: &[u8], at: usize) -> u64 {
     a.copy_from_slice(&b[at..at + 8]);
     u64::from_le_bytes(a)
 }
-fn read_f32x3(b: &[u8], at: usize) -> [f32; 3] {
-    std::array::from_fn(|i| f32::from_bits(read_u32(b, at + 4 * i)))
+fn read_f32s(b: &[u8], at: usize, n: Channels) -> WirePressures {
+    WirePressures::from_fn(n, |i| f32::from_bits(read_u32(b, at + 4 * i)))
 }
-fn write_f32x3(b: &mut [u8], at: usize, v: &[f32; 3]) {
+fn write_f32s(b: &mut [u8], at: usize, v: &[f32]) {
     for (i, x) in v.iter().enumerate() {
         b[at + 4 * i..at + 4 * i + 4].copy_from_slice(&x.to_le_bytes());
     }
@@ -536,25 +951,62 @@ fn seal(b: &mut [u8]) {
 }
 
 impl Command {
-    /// The datagram; fails if a set-point is not a pressure in [0, [`P_MAX_KPA`]].
-    pub fn encode(&self) -> Result<[u8; COMMAND_LEN], WireError> {
+    /// The chamber count (that of the set-points).
+    pub fn channels(&self) -> Channels {
+        self.setpoints.channels()
+    }
+
+    /// The datagram: version 1 for three channels, version 2 for any other count; fails if
+    /// a set-point is not a pressure in [0, [`P_MAX_KPA`]].
+    pub fn encode(&self) -> Result<Datagram, WireError> {
         check_setpoints(&self.setpoints)?;
-        let mut b = [0u8; COMMAND_LEN];
+        let n = self.channels();
+        let mut d = Datagram::zeroed(command_len(n));
+        let b = d.bytes_mut();
         b[0..2].copy_from_slice(&COMMAND_MAGIC);
-        b[2] = VERSION;
+        b[2] = version_for(n);
         b[3] = self.mode.flags();
         b[4..8].copy_from_slice(&self.seq.to_le_bytes());
         b[8..16].copy_from_slice(&self.timestamp_us.to_le_bytes());
-        write_f32x3(&mut b, 16, &self.setpoints);
-        seal(&mut b);
-        Ok(b)
+        if n == Channels::THREE {
+            write_f32s(b, 16, &self.setpoints);
+        } else {
+            b[COMMAND_CHANNELS_AT] = n.get() as u8;
+            // 17..20 reserved, zero
+            write_f32s(b, 20, &self.setpoints);
+        }
+        seal(b);
+        Ok(d)
     }
 
-    /// Decodes and validates a datagram.
+    /// Decodes and validates a three-channel (version-1) datagram: the original protocol.
+    /// A datagram of another version is refused naming `version`.
     pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        check_frame(bytes, Kind::Command, COMMAND_MAGIC, COMMAND_LEN)?;
+        Self::decode_for(bytes, Channels::THREE)
+    }
+
+    /// Decodes and validates a datagram for `n` channels (version 1 for three, version 2
+    /// with `channels` = n otherwise); any other count is refused naming the field.
+    pub fn decode_for(bytes: &[u8], n: Channels) -> Result<Self, WireError> {
+        Self::decode_with(bytes, Accept::Only(n))
+    }
+
+    /// Decodes and validates a datagram for any channel count, in either version (a box
+    /// reading what any controller or tool sends).
+    pub fn decode_any(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::decode_with(bytes, Accept::Any)
+    }
+
+    fn decode_with(bytes: &[u8], accept: Accept) -> Result<Self, WireError> {
+        let n = check_frame(bytes, &COMMAND_LAYOUT, accept)?;
+        let at = if n == Channels::THREE {
+            16
+        } else {
+            check_reserved(bytes, Kind::Command, 17..20)?;
+            20
+        };
         let mode = CommandMode::from_flags(bytes[3])?;
-        let setpoints = read_f32x3(bytes, 16);
+        let setpoints = read_f32s(bytes, at, n);
         check_setpoints(&setpoints)?;
         Ok(Command {
             seq: read_u32(bytes, 4),
@@ -572,7 +1024,7 @@ impl Command {
 /// let s = Status {
 ///     echo: 7, box_seq: 3, box_time_us: 20_000, state: BoxState::Armed,
 ///     watchdog: false, stale: false, clamped: false, fault: Fault::None,
-///     measured: [118.5, 0.2, -0.4], applied: [120.0, 0.0, 0.0],
+///     measured: [118.5, 0.2, -0.4].into(), applied: [120.0, 0.0, 0.0].into(),
 /// };
 /// assert_eq!(Status::decode(&s.encode().unwrap()).unwrap(), s);
 /// ```
@@ -595,10 +1047,12 @@ pub struct Status {
     pub clamped: bool,
     /// Why the box is in FAULT ([`Fault::None`] in any other state).
     pub fault: Fault,
-    /// Measured chamber pressures, kPa gauge, in [[`MEASURED_MIN_KPA`], [`MEASURED_MAX_KPA`]].
-    pub measured: [f32; 3],
-    /// Set-points being applied, kPa gauge, in [0, [`P_MAX_KPA`]]; all 0 unless ARMED.
-    pub applied: [f32; 3],
+    /// Measured chamber pressures, kPa gauge, in [[`MEASURED_MIN_KPA`], [`MEASURED_MAX_KPA`]],
+    /// one per channel of the box.
+    pub measured: WirePressures,
+    /// Set-points being applied, kPa gauge, in [0, [`P_MAX_KPA`]]; all 0 unless ARMED. As
+    /// many as `measured`.
+    pub applied: WirePressures,
 }
 
 impl Status {
@@ -609,14 +1063,19 @@ impl Status {
         self.state == BoxState::Armed && !self.stale
     }
 
+    /// The box's channel count (that of `measured`).
+    pub fn channels(&self) -> Channels {
+        self.measured.channels()
+    }
+
     /// The measured pressures as f64, kPa gauge.
-    pub fn measured_kpa(&self) -> [f64; 3] {
-        self.measured.map(f64::from)
+    pub fn measured_kpa(&self) -> Pressures {
+        self.measured.to_kpa()
     }
 
     /// The applied set-points as f64, kPa gauge.
-    pub fn applied_kpa(&self) -> [f64; 3] {
-        self.applied.map(f64::from)
+    pub fn applied_kpa(&self) -> Pressures {
+        self.applied.to_kpa()
     }
 
     /// The status flags byte.
@@ -627,6 +1086,12 @@ impl Status {
     }
 
     fn check(&self) -> Result<(), WireError> {
+        if self.measured.channels() != self.applied.channels() {
+            return Err(WireError::StatusCounts {
+                measured: self.measured.len(),
+                applied: self.applied.len(),
+            });
+        }
         for (index, &value) in self.measured.iter().enumerate() {
             let v = f64::from(value);
             if !(value.is_finite() && (MEASURED_MIN_KPA..=MEASURED_MAX_KPA).contains(&v)) {
@@ -654,38 +1119,65 @@ impl Status {
         Ok(())
     }
 
-    /// The datagram; fails if a pressure is out of its range, `applied` is non-zero outside
-    /// ARMED, or `state` and `fault` disagree.
-    pub fn encode(&self) -> Result<[u8; STATUS_LEN], WireError> {
+    /// The datagram (version 1 for three channels, version 2 for any other count); fails
+    /// if a pressure is out of its range, `measured` and `applied` differ in count,
+    /// `applied` is non-zero outside ARMED, or `state` and `fault` disagree.
+    pub fn encode(&self) -> Result<Datagram, WireError> {
         self.check()?;
-        let mut b = [0u8; STATUS_LEN];
+        let n = self.channels();
+        let mut d = Datagram::zeroed(status_len(n));
+        let b = d.bytes_mut();
         b[0..2].copy_from_slice(&STATUS_MAGIC);
-        b[2] = VERSION;
+        b[2] = version_for(n);
         b[3] = self.state.code();
         b[4..8].copy_from_slice(&self.echo.to_le_bytes());
         b[8..12].copy_from_slice(&self.box_seq.to_le_bytes());
         b[12] = self.flags();
         b[13] = self.fault.code();
-        // 14..16 reserved, zero
+        // version 1: 14..16 reserved, zero; version 2: 14 channels, 15 reserved
+        if n != Channels::THREE {
+            b[STATUS_CHANNELS_AT] = n.get() as u8;
+        }
         b[16..24].copy_from_slice(&self.box_time_us.to_le_bytes());
-        write_f32x3(&mut b, 24, &self.measured);
-        write_f32x3(&mut b, 36, &self.applied);
-        seal(&mut b);
-        Ok(b)
+        write_f32s(b, 24, &self.measured);
+        write_f32s(b, 24 + 4 * n.get(), &self.applied);
+        seal(b);
+        Ok(d)
     }
 
-    /// Decodes and validates a datagram.
+    /// Decodes and validates a three-channel (version-1) datagram: the original protocol.
+    /// A datagram of another version is refused naming `version`.
     pub fn decode(bytes: &[u8]) -> Result<Self, WireError> {
-        check_frame(bytes, Kind::Status, STATUS_MAGIC, STATUS_LEN)?;
+        Self::decode_for(bytes, Channels::THREE)
+    }
+
+    /// Decodes and validates a status of a box with `n` channels; another count is refused
+    /// naming the field.
+    pub fn decode_for(bytes: &[u8], n: Channels) -> Result<Self, WireError> {
+        Self::decode_with(bytes, Accept::Only(n))
+    }
+
+    /// Decodes and validates a status of any channel count, in either version (the answer
+    /// to [`ValveLink::hello`], which tells the box's count).
+    pub fn decode_any(bytes: &[u8]) -> Result<Self, WireError> {
+        Self::decode_with(bytes, Accept::Any)
+    }
+
+    fn decode_with(bytes: &[u8], accept: Accept) -> Result<Self, WireError> {
+        let n = check_frame(bytes, &STATUS_LAYOUT, accept)?;
         let state = BoxState::from_code(bytes[3])?;
         let bits = bytes[12];
         if bits & !STATUS_FLAGS != 0 {
             return Err(WireError::UnknownStatusFlags { bits });
         }
         let fault = Fault::from_code(bytes[13])?;
-        let reserved = read_u16(bytes, 14);
-        if reserved != 0 {
-            return Err(WireError::Reserved { value: reserved });
+        if n == Channels::THREE {
+            let reserved = read_u16(bytes, 14);
+            if reserved != 0 {
+                return Err(WireError::Reserved { value: reserved });
+            }
+        } else {
+            check_reserved(bytes, Kind::Status, 15..16)?;
         }
         let s = Status {
             echo: read_u32(bytes, 4),
@@ -696,8 +1188,8 @@ impl Status {
             stale: bits & STATUS_STALE != 0,
             clamped: bits & STATUS_CLAMPED != 0,
             fault,
-            measured: read_f32x3(bytes, 24),
-            applied: read_f32x3(bytes, 36),
+            measured: read_f32s(bytes, 24, n),
+            applied: read_f32s(bytes, 24 + 4 * n.get(), n),
         };
         s.check()?;
         Ok(s)
@@ -804,24 +1296,24 @@ pub fn f32_at_most(x: f64) -> f32 {
     }
 }
 
-/// Set-points for the wire: `command` saturated to `[0, p_max]` and rounded to f32 without
-/// ever exceeding `p_max`.
+/// Set-points for the wire, one per chamber of `command`: each saturated to `[0, p_max]`
+/// and rounded to f32 without ever exceeding `p_max`. (The link refuses a command whose
+/// count is not the box's before it gets here.)
 ///
 /// ```
 /// use softctl_core::PressureCommand;
 /// use softctl_hw::valvebox::setpoints_to_wire;
-/// let c = PressureCommand::saturate([240.3, 300.0, 0.0], 241.0).unwrap();
+/// let c = PressureCommand::saturate([240.3, 300.0, 0.0, 17.0], 241.0).unwrap();
 /// let w = setpoints_to_wire(&c, 240.3);
+/// assert_eq!(w.len(), 4);
 /// assert!(w.iter().all(|&v| f64::from(v) <= 240.3));
 /// ```
-pub fn setpoints_to_wire(command: &PressureCommand, p_max: f64) -> [f32; 3] {
+pub fn setpoints_to_wire(command: &PressureCommand, p_max: f64) -> WirePressures {
     let limit = f32_at_most(p_max.clamp(0.0, P_MAX_KPA));
-    // the box has three channels: a command for another count is sent as the vent (the
-    // supervisor refuses it before it gets here)
-    command
-        .kpa_array::<3>()
-        .unwrap_or([0.0; 3])
-        .map(|v| (v.clamp(0.0, P_MAX_KPA) as f32).clamp(0.0, limit))
+    let p = command.kpa();
+    WirePressures::from_fn(command.channels(), |i| {
+        (p[i].clamp(0.0, P_MAX_KPA) as f32).clamp(0.0, limit)
+    })
 }
 
 /// How a [`ValveLink`] talks to its box.
@@ -834,6 +1326,10 @@ pub struct LinkConfig {
     pub p_max: f64,
     /// Sequence number of the first command. Default 0.
     pub first_seq: u32,
+    /// The box's channel count: every command carries this many set-points (version 1 for
+    /// three, version 2 otherwise) and only a status of this count is accepted. Default 3.
+    /// [`ValveLink::hello`] asks the box for its count.
+    pub channels: Channels,
 }
 
 impl Default for LinkConfig {
@@ -842,6 +1338,7 @@ impl Default for LinkConfig {
             reply_timeout: Duration::from_millis(20),
             p_max: P_MAX_KPA,
             first_seq: 0,
+            channels: Channels::THREE,
         }
     }
 }
@@ -919,6 +1416,32 @@ pub enum LinkError {
         /// The command's sequence number.
         seq: u32,
     },
+    /// A command for another chamber count than the link's (refused, nothing sent).
+    #[error(
+        "valve-box link to {addr}: a command for {found} chambers, but the box has {expected} channels"
+    )]
+    CommandChannels {
+        /// The box.
+        addr: SocketAddr,
+        /// The command's count.
+        found: usize,
+        /// The link's (the box's) count.
+        expected: usize,
+    },
+    /// The box answered, but for another channel count than the link's.
+    #[error(
+        "valve box {addr} answered command {seq} for {found} channels, but the link expects {expected}"
+    )]
+    BoxChannels {
+        /// The box.
+        addr: SocketAddr,
+        /// The command answered.
+        seq: u32,
+        /// The box's count.
+        found: usize,
+        /// The link's.
+        expected: usize,
+    },
     /// A command could not be encoded (a bug: the link saturates every set-point).
     #[error("valve-box link: {0}")]
     Wire(#[from] WireError),
@@ -947,6 +1470,7 @@ pub enum LinkError {
 /// use softctl_hw::valvebox::{LinkConfig, ValveLink};
 /// let mut link = ValveLink::connect("192.0.2.10:5005".parse().unwrap(), LinkConfig::default())?;
 /// link.reset()?;
+/// assert_eq!(link.hello()?.channels().get(), 3); // the box's count: this link's
 /// let status = link.set_pressures(PressureCommand::saturate([120.0, 0.0, 0.0], 241.0)?)?;
 /// println!("measured {:?} kPa, state {}", status.measured, status.state);
 /// link.vent()?;
@@ -967,6 +1491,16 @@ pub struct ValveLink {
 
 /// Largest datagram read; anything longer is truncated and then fails the length check.
 const RECV_BUF: usize = 2048;
+
+/// What [`ValveLink`] makes of one received datagram.
+enum Verdict {
+    /// The awaited status.
+    Answer(Status),
+    /// A valid status answering the awaited command, for another channel count.
+    OtherCount(Status),
+    /// Anything else: counted and dropped.
+    Dropped,
+}
 
 impl ValveLink {
     /// A link to the box at `addr`, from an ephemeral local port. Sends nothing.
@@ -1005,22 +1539,45 @@ impl ValveLink {
     /// number (docs/valvebox.md), so this works even after another sender's command
     /// overtook this link's numbering and made its ARMs stale.
     pub fn vent(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Vent, PressureCommand::zero(Channels::THREE))
+        self.exchange(
+            CommandMode::Vent,
+            PressureCommand::zero(self.config.channels),
+        )
     }
 
     /// Disarms the box (vented, state IDLE).
     pub fn disarm(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Disarm, PressureCommand::zero(Channels::THREE))
+        self.exchange(
+            CommandMode::Disarm,
+            PressureCommand::zero(self.config.channels),
+        )
     }
 
     /// Clears a latched watchdog trip or fault (state IDLE, or FAULT if the cause persists).
     pub fn reset(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Reset, PressureCommand::zero(Channels::THREE))
+        self.exchange(
+            CommandMode::Reset,
+            PressureCommand::zero(self.config.channels),
+        )
     }
 
     /// Asks for the status without changing anything (does not feed the box's watchdog).
     pub fn query(&mut self) -> Result<Status, LinkError> {
-        self.exchange(CommandMode::Query, PressureCommand::zero(Channels::THREE))
+        self.exchange(
+            CommandMode::Query,
+            PressureCommand::zero(self.config.channels),
+        )
+    }
+
+    /// Asks the box what it is, changing nothing: a version-1 QUERY, which every box
+    /// answers (docs/valvebox.md), a three-channel box with a version-1 status, any other
+    /// with a version-2 status. The answer's [`Status::channels`] is the box's count, to be
+    /// compared with the actuator's before anything is commanded; it may differ from the
+    /// link's (the link's other exchanges then fail with [`LinkError::BoxChannels`]).
+    pub fn hello(&mut self) -> Result<Status, LinkError> {
+        let t = u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX);
+        let probe = WirePressures::zeros(Channels::THREE);
+        self.send_and_wait(CommandMode::Query, probe, t, true)
     }
 
     /// One exchange stamped with the link's clock (µs since [`ValveLink::connect`]).
@@ -1034,12 +1591,34 @@ impl ValveLink {
     }
 
     /// One exchange with an explicit controller timestamp, µs (for a loop that keeps its
-    /// own clock, and for a stepped emulator, whose time follows these stamps).
+    /// own clock, and for a stepped emulator, whose time follows these stamps). A command
+    /// for another chamber count than the link's is refused before anything is sent
+    /// ([`LinkError::CommandChannels`]).
     pub fn exchange_at(
         &mut self,
         mode: CommandMode,
         command: PressureCommand,
         timestamp_us: u64,
+    ) -> Result<Status, LinkError> {
+        if command.channels() != self.config.channels {
+            return Err(LinkError::CommandChannels {
+                addr: self.addr,
+                found: command.channels().get(),
+                expected: self.config.channels.get(),
+            });
+        }
+        let setpoints = setpoints_to_wire(&command, self.config.p_max);
+        self.send_and_wait(mode, setpoints, timestamp_us, false)
+    }
+
+    /// Sends one command and waits for its status; `any_count` takes a status of any
+    /// channel count (the hello), otherwise only the link's.
+    fn send_and_wait(
+        &mut self,
+        mode: CommandMode,
+        setpoints: WirePressures,
+        timestamp_us: u64,
+        any_count: bool,
     ) -> Result<Status, LinkError> {
         let seq = self.next_seq;
         self.next_seq = seq.wrapping_add(1);
@@ -1047,7 +1626,7 @@ impl ValveLink {
             seq,
             timestamp_us,
             mode,
-            setpoints: setpoints_to_wire(&command, self.config.p_max),
+            setpoints,
         };
         let bytes = cmd.encode()?;
         let addr = self.addr;
@@ -1087,11 +1666,19 @@ impl ValveLink {
                 });
             }
             match self.socket.recv(&mut buf) {
-                Ok(n) => {
-                    if let Some(status) = self.classify(&buf[..n.min(RECV_BUF)], Some(seq)) {
-                        return Ok(status);
+                Ok(n) => match self.classify(&buf[..n.min(RECV_BUF)], Some(seq), any_count) {
+                    Verdict::Answer(status) => return Ok(status),
+                    Verdict::OtherCount(status) => {
+                        self.stats.lost += 1;
+                        return Err(LinkError::BoxChannels {
+                            addr,
+                            seq,
+                            found: status.channels().get(),
+                            expected: self.config.channels.get(),
+                        });
                     }
-                }
+                    Verdict::Dropped => {}
+                },
                 Err(e) => match e.kind() {
                     io::ErrorKind::WouldBlock
                     | io::ErrorKind::TimedOut
@@ -1113,21 +1700,35 @@ impl ValveLink {
         }
     }
 
-    /// Judges one received datagram; returns the status if it answers `awaited`.
-    fn classify(&mut self, bytes: &[u8], awaited: Option<u32>) -> Option<Status> {
-        let status = match Status::decode(bytes) {
+    /// Judges one received datagram: the status answering `awaited` (of the link's channel
+    /// count, or of any with `any_count`), the valid answer of a box with another count, or
+    /// neither (counted).
+    fn classify(&mut self, bytes: &[u8], awaited: Option<u32>, any_count: bool) -> Verdict {
+        let decoded = if any_count {
+            Status::decode_any(bytes)
+        } else {
+            Status::decode_for(bytes, self.config.channels)
+        };
+        let status = match decoded {
             Ok(s) => s,
             Err(e) => {
+                // a well-formed answer for another count is a mismatch, not corruption
+                if let Ok(s) = Status::decode_any(bytes)
+                    && awaited == Some(s.echo)
+                {
+                    self.last_error = Some(e);
+                    return Verdict::OtherCount(s);
+                }
                 self.stats.corrupt += 1;
                 self.last_error = Some(e);
-                return None;
+                return Verdict::Dropped;
             }
         };
         if awaited == Some(status.echo) {
             self.stats.answered += 1;
             self.last_answered = Some(status.echo);
             self.last_status = Some(status);
-            return Some(status);
+            return Verdict::Answer(status);
         }
         if self.last_answered == Some(status.echo) {
             self.stats.duplicate += 1;
@@ -1136,7 +1737,7 @@ impl ValveLink {
         } else {
             self.stats.unexpected += 1;
         }
-        None
+        Verdict::Dropped
     }
 
     /// Reads and counts every datagram already waiting, without blocking (a loop may call
@@ -1153,7 +1754,7 @@ impl ValveLink {
             match self.socket.recv(&mut buf) {
                 Ok(n) => {
                     n_read += 1;
-                    self.classify(&buf[..n.min(RECV_BUF)], None);
+                    self.classify(&buf[..n.min(RECV_BUF)], None, false);
                 }
                 Err(e) => match e.kind() {
                     io::ErrorKind::WouldBlock => break Ok(n_read),
@@ -1219,7 +1820,7 @@ mod tests {
             seq: 0x0403_0201,
             timestamp_us: 0x0c0b_0a09_0807_0605,
             mode: CommandMode::Vent,
-            setpoints: [1.0, 2.0, 0.0],
+            setpoints: [1.0, 2.0, 0.0].into(),
         };
         let b = c.encode().unwrap();
         assert_eq!(&b[0..4], &[b'V', b'C', 1, FLAG_VENT]);

@@ -270,6 +270,7 @@ fn a_link_sends_the_same_bytes_to_a_three_channel_box() {
             reply_timeout: Duration::from_secs(5),
             p_max: 240.3,
             first_seq: 41,
+            ..LinkConfig::default()
         },
     )
     .unwrap();

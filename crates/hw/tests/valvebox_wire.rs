@@ -26,8 +26,8 @@ fn sample_status() -> Status {
         stale: true,
         clamped: true,
         fault: Fault::None,
-        measured: [118.25, -3.5, 240.0],
-        applied: [120.0, 0.0, 241.0],
+        measured: [118.25, -3.5, 240.0].into(),
+        applied: [120.0, 0.0, 241.0].into(),
     }
 }
 
@@ -47,7 +47,7 @@ fn commands_and_statuses_round_trip() {
                 seq,
                 timestamp_us: t,
                 mode,
-                setpoints: [0.0, 120.5, 241.0],
+                setpoints: [0.0, 120.5, 241.0].into(),
             };
             let b = c.encode().unwrap();
             assert_eq!(b.len(), COMMAND_LEN);
@@ -67,7 +67,7 @@ fn commands_and_statuses_round_trip() {
             state,
             fault,
             watchdog,
-            applied: [0.0; 3],
+            applied: [0.0; 3].into(),
             ..sample_status()
         };
         let b = s.encode().unwrap();
@@ -88,7 +88,7 @@ fn encoding_matches_an_independent_implementation() {
         seq: 7,
         timestamp_us: 123_456,
         mode: CommandMode::Arm,
-        setpoints: [120.0, 0.5, 241.0],
+        setpoints: [120.0, 0.5, 241.0].into(),
     };
     assert_eq!(
         hex(&c.encode().unwrap()),
@@ -103,8 +103,8 @@ fn encoding_matches_an_independent_implementation() {
         stale: false,
         clamped: true,
         fault: Fault::None,
-        measured: [118.25, -1.5, 0.0],
-        applied: [120.0, 0.5, 200.0],
+        measured: [118.25, -1.5, 0.0].into(),
+        applied: [120.0, 0.5, 200.0].into(),
     };
     assert_eq!(
         hex(&s.encode().unwrap()),
@@ -119,7 +119,7 @@ fn every_single_byte_corruption_is_detected() {
         seq: 42,
         timestamp_us: 1_000_000,
         mode: CommandMode::Arm,
-        setpoints: [120.0, 60.0, 0.0],
+        setpoints: [120.0, 60.0, 0.0].into(),
     }
     .encode()
     .unwrap();
@@ -157,7 +157,7 @@ fn strict_decoding_names_the_field() {
         seq: 1,
         timestamp_us: 2,
         mode: CommandMode::Arm,
-        setpoints: [10.0, 20.0, 30.0],
+        setpoints: [10.0, 20.0, 30.0].into(),
     }
     .encode()
     .unwrap();
@@ -212,7 +212,7 @@ fn strict_decoding_names_the_field() {
     }
     // and nothing invalid can be encoded
     let bad = Command {
-        setpoints: [f32::NAN, 0.0, 0.0],
+        setpoints: [f32::NAN, 0.0, 0.0].into(),
         ..Command::decode(&good).unwrap()
     };
     assert!(bad.encode().is_err());
@@ -302,7 +302,7 @@ proptest! {
         p in proptest::array::uniform3(0.0f32..=241.0),
     ) {
         let mode = [CommandMode::Disarm, CommandMode::Arm, CommandMode::Vent, CommandMode::Reset, CommandMode::Query][mode];
-        let c = Command { seq, timestamp_us: t, mode, setpoints: p };
+        let c = Command { seq, timestamp_us: t, mode, setpoints: p.into() };
         prop_assert_eq!(Command::decode(&c.encode().unwrap()).unwrap(), c);
     }
 

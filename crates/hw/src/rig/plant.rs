@@ -152,6 +152,7 @@ impl RigPlant {
                 reply_timeout: secs(config.valvebox.reply_timeout),
                 p_max: config.p_max(),
                 first_seq: 0,
+                ..LinkConfig::default()
             },
         )
         .map_err(|source| RigError::Link { addr, source })?;
@@ -251,7 +252,7 @@ impl RigPlant {
                 initial: Measurement {
                     t: 0.0,
                     tip: None,
-                    pressure: Pressures::three(status.measured_kpa()),
+                    pressure: status.measured_kpa(),
                 },
                 description: format!(
                     "rig {file}: NatNet {server}, valve box {addr}, p_max {} kPa",
@@ -263,7 +264,7 @@ impl RigPlant {
             t0: 0.0,
             last_arrival: Instant::now(),
             frame_period,
-            pressure: Pressures::three(status.measured_kpa()),
+            pressure: status.measured_kpa(),
             handheld: None,
             state: State::Running { armed: false },
             stats: RigStats::default(),
@@ -673,7 +674,7 @@ impl Plant for RigPlant {
         }
         // 1. the set-point
         let status = self.arm(command)?;
-        self.pressure = Pressures::three(status.measured_kpa());
+        self.pressure = status.measured_kpa();
         // 2. the next new frame
         let deadline = Instant::now() + secs(self.config.natnet.frame_timeout);
         let frame = match self.next_new_frame(deadline) {
@@ -713,7 +714,7 @@ impl Plant for RigPlant {
         self.stats.dropouts += u64::from(tip.is_none());
         // 4. the pressures now
         match self.link.query() {
-            Ok(s) => self.pressure = Pressures::three(s.measured_kpa()),
+            Ok(s) => self.pressure = s.measured_kpa(),
             Err(LinkError::Timeout { .. }) => self.stats.query_lost += 1,
             Err(e) => return Err(self.fail(PlantError::disconnected_by("", e))),
         }
