@@ -5,7 +5,9 @@
 //! The first two lines on stdout are the bound addresses, `natnet IP:PORT` and
 //! `valvebox IP:PORT`; `--write-config FILE` writes the matching rig file before they are
 //! printed. A one-line summary goes to stderr at the end. `--rate` sets Motive's frame
-//! rate (50 Hz by default; 120 Hz is Motive's own default), and with it the rig file's `dt`.
+//! rate (50 Hz by default; 120 Hz is Motive's own default), and with it the rig file's `dt`;
+//! `--chambers N` the actuator's chamber count (3 by default), and with it the box's
+//! channels and the rig file's `channels`.
 
 use std::fs::File;
 use std::io::{LineWriter, Write};
@@ -16,6 +18,7 @@ use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use softctl_core::Channels;
 use softctl_emu::natnet_server::MulticastConfig;
 use softctl_emu::rig::{Received, RigSim, RigSimConfig, SetpointLog};
 use softctl_emu::valvebox::{BoxConfig, Faults};
@@ -55,6 +58,11 @@ pub struct Args {
     /// Seed of the measurement noise and of the injected faults.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Chamber count of the simulated actuator, 1 to 8 (default 3): the valve box's channels
+    /// (version 2 of its protocol for any count but three, docs/valvebox.md) and the written
+    /// rig file's `channels`.
+    #[arg(long, value_name = "N")]
+    pub chambers: Option<usize>,
     /// Simulator parameters as JSON; overrides `--unit`.
     #[arg(long, value_name = "FILE.json")]
     pub sim_params: Option<PathBuf>,
@@ -69,7 +77,8 @@ pub struct Args {
     #[arg(long, value_name = "FILE.toml")]
     pub write_config: Option<PathBuf>,
     /// Log every datagram the valve box receives, one CSV line each, flushed per line:
-    /// `box_time,seq,mode,P1,P2,P3,answered,applied,error`.
+    /// `box_time,seq,mode,P1,…,Pn,answered,applied,error` (n the box's channels; the
+    /// set-points of a command for another count are left empty).
     #[arg(long, value_name = "FILE.csv")]
     pub log_setpoints: Option<PathBuf>,
     /// Fault: stream no mocap frame exposed this many seconds after the valve box's first
@@ -123,9 +132,10 @@ fn version(s: &str) -> Result<Version> {
     })
 }
 
-/// One line of the set-point log.
-fn log_line(r: &Received) -> String {
+/// One line of the set-point log of a box with `n` channels: 6 + n fields.
+fn log_line(r: &Received, n: Channels) -> String {
     let t = r.box_time_us as f64 * 1e-6;
+    let empty = ",".repeat(n.get());
     match &r.command {
         Ok(c) => {
             let mode = match c.mode {
@@ -135,22 +145,29 @@ fn log_line(r: &Received) -> String {
                 CommandMode::Reset => "RESET",
                 CommandMode::Query => "QUERY",
             };
-            // `Command::decode`: three channels
-            let (p1, p2, p3) = (c.setpoints[0], c.setpoints[1], c.setpoints[2]);
+            let p: String = if c.channels() == n {
+                c.setpoints.iter().map(|p| format!("{p},")).collect()
+            } else {
+                // a command for another count (a hello QUERY): not the box's set-points
+                empty
+            };
             format!(
-                "{t:.3},{},{mode},{p1},{p2},{p3},{},{},\n",
+                "{t:.3},{},{mode},{p}{},{},\n",
                 c.seq,
                 u8::from(r.answered),
                 u8::from(r.applied)
             )
         }
-        // the reason may hold commas: keep the line at nine fields
-        Err(e) => format!(",,,,,,0,0,{}\n", e.to_string().replace(',', ";")),
+        // the reason may hold commas: keep the line at 6 + n fields
+        Err(e) => format!(",,,{empty}0,0,{}\n", e.to_string().replace(',', ";")),
     }
 }
 
-/// Header of the set-point log.
-pub const LOG_HEADER: &str = "box_time,seq,mode,P1,P2,P3,answered,applied,error";
+/// Header of the set-point log of a box with `n` channels.
+pub fn log_header(n: Channels) -> String {
+    let p: String = (1..=n.get()).map(|i| format!("P{i},")).collect();
+    format!("box_time,seq,mode,{p}answered,applied,error")
+}
 
 /// `softctl rig-sim`.
 pub fn run(args: Args) -> Result<()> {
@@ -180,9 +197,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     let params = plant_spec::sim_params(&PlantSpec {
         unit: args.unit,
+        chambers: args.chambers,
         sim_params: args.sim_params.clone(),
         ..PlantSpec::default()
     })?;
+    let channels = params.channels();
     if !(args.rate.is_finite() && (1.0..=500.0).contains(&args.rate)) {
         bail!("--rate must be in [1, 500] Hz, got {}", args.rate);
     }
@@ -226,12 +245,12 @@ pub fn run(args: Args) -> Result<()> {
             let mut w = LineWriter::new(
                 File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
             );
-            writeln!(w, "{LOG_HEADER}")
+            writeln!(w, "{}", log_header(channels))
                 .with_context(|| format!("cannot write {}", path.display()))?;
             let failed = Arc::clone(&log_error);
             let shown = path.display().to_string();
             Some(Box::new(move |r: &Received| {
-                if let Err(e) = w.write_all(log_line(r).as_bytes()) {
+                if let Err(e) = w.write_all(log_line(r, channels).as_bytes()) {
                     let mut f = failed.lock().unwrap_or_else(PoisonError::into_inner);
                     f.get_or_insert_with(|| format!("cannot write {shown}: {e}"));
                 }

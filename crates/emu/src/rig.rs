@@ -6,6 +6,10 @@
 //! | valve box | set-points in, measured pressures out, over the protocol of `docs/valvebox.md` | [`ValveBoxServer`] (the reference box on the simulator's 1 kHz pneumatics), real time |
 //! | motion capture | a NatNet stream of the simulator's own noisy markers at its camera rate (50 Hz, or e.g. 120 Hz: [`Simulator::with_camera_period`]), real packet layout | [`TestServer`] (NAT_CONNECT, MODELDEF, keep-alive, unicast or multicast) |
 //!
+//! The box has the simulator's chamber count (n = 1..=8: a simulator built from
+//! `SimParams::unit_with_channels`), and [`RigSim::rig_config`] writes it as the rig file's
+//! `channels`.
+//!
 //! The simulator runs once, inside the valve box: its inner loop advances with the wall
 //! clock, 1 ms at a time, holding the set-points the box applies. Every camera frame it
 //! delivers ([`Simulator::markers`]: exposed every camera period, 20 ms unless the simulator
@@ -37,6 +41,7 @@ use std::sync::mpsc::{self, Receiver, Sender};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use softctl_core::Channels;
 use softctl_sim::{MarkerFrame, Simulator};
 
 use softctl_hw::natnet::{
@@ -373,7 +378,7 @@ impl Observer for RigObserver {
         self.first_datagram
             .get_or_insert_with(|| valvebox.simulator().time());
         if let Some(log) = self.log.as_mut() {
-            let command = Command::decode(datagram);
+            let command = Command::decode_any(datagram);
             let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm)
                 && status.is_some_and(Status::is_applying);
             log(&Received {
@@ -415,6 +420,8 @@ pub struct RigSim {
     multicast: Option<MulticastConfig>,
     /// The simulator's camera period, s: the stream's frame period.
     frame_period: f64,
+    /// The simulator's chamber count: the box's channels.
+    channels: Channels,
     counts: Arc<Counts>,
     injected: Arc<Mutex<Injected>>,
 }
@@ -441,6 +448,7 @@ impl RigSim {
         config.validate()?;
         let r_marker = sim.params().mocap.r_marker * 1e3;
         let frame_period = sim.camera_period();
+        let channels = sim.channels();
         let mut server_info = ServerInfo::new("softctl rig-sim", config.natnet_version);
         server_info.application_version = Version::new(3, 1, 0, 0);
         let clock_hz = server_info.high_res_clock_frequency;
@@ -494,6 +502,7 @@ impl RigSim {
             valvebox: Some(server),
             multicast: config.multicast,
             frame_period,
+            channels,
             counts,
             injected,
         })
@@ -510,14 +519,20 @@ impl RigSim {
         self.valvebox_addr
     }
 
+    /// The box's channel count (the simulator's chambers).
+    pub fn channels(&self) -> Channels {
+        self.channels
+    }
+
     /// The period of the frames streamed, s (the simulator's camera period).
     pub fn frame_period(&self) -> f64 {
         self.frame_period
     }
 
     /// A rig file for this emulator, with the pressure limit `p_max` (kPa) and every other
-    /// setting at its default: `dt` the stream's frame period, the markers it streams (base
-    /// 1:1-1:3, tip 2:1-2:3), its addresses, unicast or its multicast group.
+    /// setting at its default: `dt` the stream's frame period, `channels` the box's, the
+    /// markers it streams (base 1:1-1:3, tip 2:1-2:3), its addresses, unicast or its
+    /// multicast group.
     pub fn rig_config(&self, p_max: f64) -> RigConfig {
         let ip = |a: SocketAddr| match a {
             SocketAddr::V4(v) => *v.ip(),
@@ -525,6 +540,7 @@ impl RigSim {
         };
         let mut c = RigConfig::new(ip(self.natnet_addr), self.valvebox_addr, p_max);
         c.dt = self.frame_period;
+        c.channels = self.channels;
         c.natnet.command_port = self.natnet_addr.port();
         if let Some(m) = &self.multicast {
             c.natnet.transport = TransportKind::Multicast;

@@ -2,6 +2,7 @@
 //!
 //! ```toml
 //! dt = 0.02                                  # s, the control period: 1/Motive's frame rate or a multiple (1/120 at 120 Hz)
+//! channels = 3                               # pressure channels of the actuator; the valve box must say the same
 //!
 //! [natnet]
 //! server = "192.168.0.106"                   # the Motive PC
@@ -25,6 +26,7 @@
 use std::net::{Ipv4Addr, SocketAddr};
 
 use serde::{Deserialize, Deserializer};
+use softctl_core::Channels;
 
 use super::RigError;
 use crate::natnet::{BaseSource, MarkerId, MeasureConfig, NatNetError, PointSource};
@@ -43,6 +45,13 @@ pub struct RigConfig {
     /// a model, a run) is at this period; the timeouts below are in seconds, whatever it is.
     #[serde(default = "default_dt")]
     pub dt: f64,
+    /// The actuator's pressure channels (chambers), 1 to 8. Default 3. The valve box tells
+    /// its own count when the plant starts (docs/valvebox.md); a box with another count is
+    /// refused before anything is commanded. The plant reports this count
+    /// ([`softctl_core::PlantInfo::channels`]), so a dataset, a model and a controller on
+    /// the rig follow it.
+    #[serde(default = "three")]
+    pub channels: Channels,
     /// Motion capture.
     pub natnet: NatNetConfig,
     /// The valve box.
@@ -162,6 +171,9 @@ pub struct Limits {
 
 fn default_dt() -> f64 {
     softctl_core::DT
+}
+fn three() -> Channels {
+    Channels::THREE
 }
 fn unspecified() -> Ipv4Addr {
     Ipv4Addr::UNSPECIFIED
@@ -474,7 +486,11 @@ impl RigConfig {
         };
         let mut out = String::new();
         out.push_str("# softctl rig file (docs/rig.md). Units: s, kPa, mm.\n");
-        out.push_str(&format!("dt = {:?}\n\n[natnet]\n", self.dt));
+        out.push_str(&format!("dt = {:?}\n", self.dt));
+        out.push_str(&format!(
+            "# pressure channels of the actuator; the valve box must have as many\nchannels = {}\n\n[natnet]\n",
+            self.channels
+        ));
         out.push_str(&format!("server = \"{}\"\n", n.server));
         out.push_str(&format!("local = \"{}\"\n", n.local));
         out.push_str(&format!(
@@ -548,6 +564,7 @@ impl RigConfig {
     pub fn new(server: Ipv4Addr, valvebox: SocketAddr, p_max: f64) -> RigConfig {
         RigConfig {
             dt: default_dt(),
+            channels: three(),
             natnet: NatNetConfig {
                 server,
                 local: unspecified(),
@@ -656,6 +673,7 @@ rate_limit = 400
         assert_eq!(c.valvebox.attempts, 3);
         assert_eq!(c.limits.rate_limit, Some(400.0));
         assert!((c.p_max() - 120.0).abs() < 1e-12);
+        assert_eq!(c.channels, Channels::THREE);
         let m = c.measure_config();
         assert!(m.validate().is_ok());
         assert_eq!(
@@ -667,6 +685,28 @@ rate_limit = 400
             ])
         );
         assert_eq!(RigConfig::from_toml(&c.to_toml(), "x").unwrap(), c);
+    }
+
+    #[test]
+    fn the_channel_count_is_read_checked_and_written_back() {
+        for n in [1, 4, 8] {
+            let text = GOOD.replace("dt = 0.02", &format!("dt = 0.02\nchannels = {n}"));
+            let c = RigConfig::from_toml(&text, "rig.toml").unwrap();
+            assert_eq!(c.channels.get(), n);
+            assert!(c.to_toml().contains(&format!("\nchannels = {n}\n")));
+            assert_eq!(RigConfig::from_toml(&c.to_toml(), "x").unwrap(), c);
+        }
+        for (bad, why) in [
+            ("0", "0 pressure channels: softctl handles 1 to 8"),
+            ("9", "9 pressure channels: softctl handles 1 to 8"),
+            ("-1", "channels: "),
+            ("\"four\"", "channels: invalid type"),
+        ] {
+            let e = err(&GOOD.replace("dt = 0.02", &format!("dt = 0.02\nchannels = {bad}")));
+            assert!(e.starts_with("rig.toml: channels: "), "{e}");
+            assert!(e.contains(why), "{e}");
+            assert!(!e.contains('\n'), "{e}");
+        }
     }
 
     #[test]

@@ -106,6 +106,20 @@ pub enum RigError {
         #[source]
         source: LinkError,
     },
+    /// The valve box has another channel count than the rig file's `channels`.
+    #[error(
+        "{file}: channels: {configured}, but the valve box {addr} has {found} pressure channels (nothing was commanded; set `channels = {found}` if that is the actuator)"
+    )]
+    Channels {
+        /// The rig file.
+        file: String,
+        /// The rig file's count.
+        configured: usize,
+        /// The box.
+        addr: SocketAddr,
+        /// The box's count (its hello).
+        found: usize,
+    },
     /// The valve box answered but cannot be used.
     #[error("valve box {addr}: {reason}")]
     Box {

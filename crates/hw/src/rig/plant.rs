@@ -2,6 +2,12 @@
 //!
 //! **Start-up** ([`RigPlant::open`]), in this order, each failure one line:
 //!
+//! 0. the valve box's channel count must be the rig file's `channels`, or the plant refuses
+//!    to start before anything is commanded. For a rig of another count than three, the
+//!    plant asks first (a QUERY, which changes nothing: [`ValveLink::hello`]). For three
+//!    channels the RESET below is the first datagram, as it always was: a three-channel box
+//!    applies it, a box of another count answers it, without applying it, with a status
+//!    of its own count, which is refused;
 //! 1. the valve box: RESET (clears a latch left by an earlier session, vents, IDLE; an IDLE
 //!    box runs no watchdog, so the plant may sit idle until its first step);
 //! 2. NatNet: connect, read the model definitions;
@@ -14,7 +20,9 @@
 //!
 //! **A step** ([`Plant::step`]):
 //!
-//! 1. ARM with the set-point (saturated to the limit, as every [`ValveLink`] command). An
+//! 1. ARM with the set-point (saturated to the limit, as every [`ValveLink`] command); a
+//!    command for another chamber count than the rig's fails the step
+//!    ([`PlantError::WrongChannels`]) and vents. An
 //!    unanswered command is sent again, up to `valvebox.attempts` times; then the step fails
 //!    with [`PlantError::Timeout`]. A box that reports FAULT, a tripped watchdog, a stale
 //!    sequence number or any state but ARMED fails it with [`PlantError::Fault`].
@@ -40,7 +48,7 @@ use std::net::{SocketAddr, SocketAddrV4};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector3;
-use softctl_core::chambers::Pressures;
+use softctl_core::chambers::{Channels, Pressures};
 use softctl_core::{Measurement, Plant, PlantError, PlantInfo, PressureCommand};
 
 use super::{RigConfig, RigError, TransportKind};
@@ -152,11 +160,25 @@ impl RigPlant {
                 reply_timeout: secs(config.valvebox.reply_timeout),
                 p_max: config.p_max(),
                 first_seq: 0,
-                ..LinkConfig::default()
+                channels: config.channels,
             },
         )
         .map_err(|source| RigError::Link { addr, source })?;
-        reset(&mut link, config.valvebox.attempts)?;
+        if config.channels != Channels::THREE {
+            hello(&mut link, config, file)?;
+        }
+        reset(&mut link, config.valvebox.attempts).map_err(|e| match e {
+            RigError::Link {
+                source: LinkError::BoxChannels { found, .. },
+                ..
+            } => RigError::Channels {
+                file: file.to_string(),
+                configured: config.channels.get(),
+                addr,
+                found,
+            },
+            e => e,
+        })?;
         // 2. NatNet
         let n = &config.natnet;
         let server = SocketAddr::V4(SocketAddrV4::new(n.server, n.command_port));
@@ -470,6 +492,35 @@ impl RigPlant {
     }
 }
 
+/// The box's hello (a QUERY, sent again while unanswered): its channel count must be the
+/// rig file's. Nothing but this QUERY has reached the box when it refuses.
+fn hello(link: &mut ValveLink, config: &RigConfig, file: &str) -> Result<Status, RigError> {
+    let addr = link.box_addr();
+    let mut last_err = None;
+    for _ in 0..config.valvebox.attempts {
+        match link.hello() {
+            Ok(s) if s.channels() == config.channels => return Ok(s),
+            Ok(s) => {
+                return Err(RigError::Channels {
+                    file: file.to_string(),
+                    configured: config.channels.get(),
+                    addr,
+                    found: s.channels().get(),
+                });
+            }
+            Err(e @ LinkError::Timeout { .. }) => last_err = Some(e),
+            Err(source) => return Err(RigError::Link { addr, source }),
+        }
+    }
+    Err(match last_err {
+        Some(source) => RigError::Link { addr, source },
+        None => RigError::Box {
+            addr,
+            reason: "no QUERY was sent (valvebox.attempts is 0)".into(),
+        },
+    })
+}
+
 /// RESET, sent again while unanswered; once more after a pause if refused as stale.
 fn reset(link: &mut ValveLink, attempts: u32) -> Result<Status, RigError> {
     let addr = link.box_addr();
@@ -664,6 +715,14 @@ impl Plant for RigPlant {
                     "the rig failed earlier: {why}"
                 )));
             }
+        }
+        if command.channels() != self.info.channels() {
+            // a controller for another actuator: nothing it says can be sent
+            let e = PlantError::WrongChannels {
+                expected: self.info.channels().get(),
+                found: command.channels().get(),
+            };
+            return Err(self.fail(e));
         }
         self.stats.steps += 1;
         // 0. frames that queued up while the caller was busy were exposed before this
