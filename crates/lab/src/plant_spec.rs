@@ -356,6 +356,23 @@ pub fn open_unsupervised(
     )
 }
 
+/// Refuses a model of another chamber count than the plant's (a rig's comes from its valve
+/// box), before any set-point is sent: nothing a controller built on it says fits.
+pub fn same_channels(
+    plant: &dyn Plant,
+    model: &softctl_core::model::LearnedModel,
+    path: &std::path::Path,
+) -> Result<()> {
+    let (a, b) = (plant.info().channels(), model.map.channels());
+    if a != b {
+        bail!(
+            "{} is a model of {b} chambers, but the plant has {a} pressure channels: identify a model from a record of this plant (nothing was sent to the plant)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
 /// Refuses a model identified at another period than the plant runs at: its residual
 /// model, its gains and its stability prediction are per period of *its* record.
 pub fn same_period(

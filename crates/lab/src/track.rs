@@ -680,6 +680,7 @@ pub fn track_with_trips(
         None
     };
     let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
+    plant_spec::same_channels(&*plant, &model, &args.model)?;
     plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
         &args.trajectory,

@@ -143,6 +143,7 @@ pub(super) fn run(c: Context) -> Thread {
     } = c;
     let _end_on_drop = EndOnDrop(end.clone());
     let mut plant = match plant_spec::open(&spec.plant, spec.seed).and_then(|(p, _)| {
+        plant_spec::same_channels(&*p, &model, std::path::Path::new("the model"))?;
         plant_spec::same_period(&*p, &model, std::path::Path::new("the model"))?;
         Ok(p)
     }) {
