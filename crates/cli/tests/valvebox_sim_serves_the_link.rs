@@ -164,3 +164,37 @@ fn refuses_bad_flags_with_one_line() {
         assert!(out.stdout.is_empty(), "{args:?}: {}", show(&out));
     }
 }
+
+#[test]
+fn serves_four_channels_with_chambers_4() {
+    let (child, addr) = spawn_box(&["--chambers", "4", "--stepped", "--duration", "3"]);
+    let four = softctl_core::Channels::new(4).unwrap();
+    let mut link = ValveLink::connect(
+        addr,
+        LinkConfig {
+            reply_timeout: Duration::from_millis(1000),
+            channels: four,
+            ..LinkConfig::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(link.hello().unwrap().channels(), four);
+    assert_eq!(link.reset().unwrap().state, BoxState::Idle);
+    let p = PressureCommand::saturate([0.0, 0.0, 0.0, 120.0], 241.0).unwrap();
+    let mut last = None;
+    for k in 0..=300u64 {
+        last = Some(link.exchange_at(CommandMode::Arm, p, k * 1000).unwrap());
+    }
+    let s = last.unwrap();
+    assert_eq!((s.state, s.channels()), (BoxState::Armed, four));
+    assert!(s.measured[3] > 90.0 && s.measured[0].abs() < 10.0, "{s:?}");
+    assert_eq!(link.vent().unwrap().state, BoxState::Vented);
+    let out = output_bounded(child, Duration::from_secs(10));
+    assert!(out.status.success(), "{}", show(&out));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("; 4 channels; vented"), "{stderr}");
+    // and a count softctl does not handle is refused with one line
+    let out = run(["valvebox-sim", "--chambers", "9", "--duration", "1"]);
+    assert!(!out.status.success());
+    assert_one_error_line(&String::from_utf8_lossy(&out.stderr), &["chambers", "9"]);
+}
