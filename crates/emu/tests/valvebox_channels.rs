@@ -106,8 +106,8 @@ fn an_n_channel_box_answers_with_the_n_chamber_simulators_pneumatics() {
             last = Some(s);
         }
         let last = last.unwrap();
-        for i in 0..n {
-            assert!(last.measured[i] > 0.5 * p[i] as f32, "n = {n}: {last:?}");
+        for (m, p) in last.measured.iter().zip(&p) {
+            assert!(*m > 0.5 * *p as f32, "n = {n}: {last:?}");
         }
         let s = l.vent().unwrap();
         assert_eq!(
