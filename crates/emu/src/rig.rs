@@ -201,7 +201,8 @@ pub struct Received {
     pub command: Result<Command, WireError>,
     /// Whether the box answered (false: invalid, or the box had gone deaf).
     pub answered: bool,
-    /// Whether the box applied it (ARMED afterwards and not stale; ARM only).
+    /// Whether the box applied it (an ARM of the box's channel count, ARMED afterwards and
+    /// not stale).
     pub applied: bool,
 }
 
@@ -379,7 +380,9 @@ impl Observer for RigObserver {
             .get_or_insert_with(|| valvebox.simulator().time());
         if let Some(log) = self.log.as_mut() {
             let command = Command::decode_any(datagram);
-            let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm)
+            // a command of another count is answered, never applied
+            let applied = matches!(&command, Ok(c) if c.mode == CommandMode::Arm
+                && c.channels() == valvebox.channels())
                 && status.is_some_and(Status::is_applying);
             log(&Received {
                 box_time_us: valvebox.time_us(),

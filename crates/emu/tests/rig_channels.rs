@@ -9,7 +9,7 @@ use softctl_core::{Channels, Plant, PlantError, PressureCommand};
 use softctl_emu::rig::{Received, RigSim, RigSimConfig};
 use softctl_hw::RigError;
 use softctl_hw::rig::{RigConfig, RigPlant};
-use softctl_hw::valvebox::CommandMode;
+use softctl_hw::valvebox::{Command, CommandMode, Status};
 use softctl_sim::{SimParams, Simulator};
 
 fn ch(n: usize) -> Channels {
@@ -81,6 +81,23 @@ fn a_four_chamber_rig_reports_and_steps_four_channels() {
     }
     let rest = info.initial.tip.unwrap();
     assert!((last.tip.unwrap() - rest).norm() > 5.0, "the tip moved");
+    // a three-channel ARM from another tool while the box is armed: answered (for four
+    // channels), not applied, and logged so
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(std::time::Duration::from_secs(1)))
+        .unwrap();
+    let stray = Command {
+        seq: 0xabcd_0000,
+        timestamp_us: 0,
+        mode: CommandMode::Arm,
+        setpoints: [200.0, 200.0, 200.0].into(),
+    };
+    sock.send_to(&stray.encode().unwrap(), rig.valvebox_addr())
+        .unwrap();
+    let mut buf = [0u8; 128];
+    let n = sock.recv(&mut buf).unwrap();
+    let answer = Status::decode_for(&buf[..n], ch(4)).unwrap();
+    assert_eq!(answer.applied.as_slice(), &[120.0, 0.0, 60.0, 90.0]);
     // a command for three chambers: refused, and the box vented
     let e = plant
         .step(PressureCommand::saturate([1.0, 2.0, 3.0], 241.0).unwrap())
@@ -109,9 +126,15 @@ fn a_four_chamber_rig_reports_and_steps_four_channels() {
         "the hello is a version-1 QUERY"
     );
     for r in log.iter().skip(1) {
-        assert_eq!(r.command.unwrap().channels(), ch(4));
+        let c = r.command.unwrap();
+        assert!(c.channels() == ch(4) || c.seq == 0xabcd_0000, "{r:?}");
     }
     assert_eq!(log.iter().filter(|r| r.applied).count(), 40);
+    let r = log
+        .iter()
+        .find(|r| r.command.is_ok_and(|c| c.seq == 0xabcd_0000))
+        .unwrap();
+    assert!(r.answered && !r.applied, "{r:?}");
 }
 
 #[test]

@@ -1370,8 +1370,9 @@ pub struct LinkStats {
     pub sent: u64,
     /// Commands answered by their status in time.
     pub answered: u64,
-    /// Commands whose status did not come in time ([`LinkError::Timeout`]) or that the
-    /// network refused ([`LinkError::Refused`]).
+    /// Commands whose status did not come in time ([`LinkError::Timeout`]), that the
+    /// network refused ([`LinkError::Refused`]), or that a box of another channel count
+    /// answered ([`LinkError::BoxChannels`]).
     pub lost: u64,
     /// Valid statuses answering an older command than the awaited one (a reply after its
     /// timeout, or reordered).
