@@ -693,6 +693,7 @@ pub fn track_with_trips(
     }
     // a model of a planar tip runs on the plant's planar view
     let (mut plant, _) = plant_spec::open(&args.plant.with_default_outputs(m), args.seed)?;
+    plant_spec::same_channels(&*plant, &model, &args.model)?;
     plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
         &args.trajectory,
