@@ -231,6 +231,28 @@ pub fn open(args: &PlantSpec, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
     // watch from before the plant starts, so a signal during its start-up is not lost
     let watch = crate::stop::Watch::new();
     let (plant, record) = open_unsupervised(args, noise_seed)?;
+    // a rig file's `limits.rate_limit` stands when the command line gives none
+    let file_rate = match &record {
+        PlantRecord::Rig { rate_limit, .. } => *rate_limit,
+        _ => None,
+    };
+    let plant = supervise_watched(plant, args.rate_limit.or(file_rate), watch)?;
+    Ok((plant, record))
+}
+
+/// Puts a plant opened by the caller (a plant written in Python, another embedding's own)
+/// behind the same safety supervisor and signals as [`open`] does: the period checked
+/// against [`PERIOD_RANGE`], pressure and rate limits (`rate_limit`, kPa/s), stale and lost
+/// measurements → hold, then vent; a session dropped without its stop is vented.
+pub fn supervise(plant: Box<dyn Plant>, rate_limit: Option<f64>) -> Result<Box<dyn Plant>> {
+    supervise_watched(plant, rate_limit, crate::stop::Watch::new())
+}
+
+fn supervise_watched(
+    plant: Box<dyn Plant>,
+    rate_limit: Option<f64>,
+    watch: crate::stop::Watch,
+) -> Result<Box<dyn Plant>> {
     let dt = plant.dt();
     if !PERIOD_RANGE.contains(&dt) {
         bail!(
@@ -239,23 +261,15 @@ pub fn open(args: &PlantSpec, noise_seed: u64) -> Result<(Box<dyn Plant>, PlantR
             PERIOD_RANGE.end()
         );
     }
-    // a rig file's `limits.rate_limit` stands when the command line gives none
-    let file_rate = match &record {
-        PlantRecord::Rig { rate_limit, .. } => *rate_limit,
-        _ => None,
-    };
     let config = SupervisorConfig {
-        rate_limit: args.rate_limit.or(file_rate),
+        rate_limit,
         ..SupervisorConfig::default()
     };
     let supervised = Supervised::new(plant, config)?;
-    Ok((
-        Box::new(Signalled {
-            inner: supervised,
-            _watch: watch,
-        }),
-        record,
-    ))
+    Ok(Box::new(Signalled {
+        inner: supervised,
+        _watch: watch,
+    }))
 }
 
 /// Opens the plant itself, without the supervisor (for `serve-plant` and tests).

@@ -31,6 +31,7 @@ use crate::plant_spec::{self, PlantSpec};
 use crate::plot::{Chart, Series, chart};
 use crate::realtime;
 use crate::runlog::LogWriter;
+use softctl_core::Plant;
 
 /// Controller modes on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -542,7 +543,28 @@ pub fn mpc_config(args: &MpcSpec, model: &LearnedModel, p_max: f64) -> Result<Mp
 /// safety trip is an error (after its log, summary and figures are written). Remarks (gains
 /// chosen now for a model file without them) go to `observer`.
 pub fn track(args: &TrackSpec, observer: &dyn Observer) -> Result<(Summary, Vec<LoopRow>)> {
-    let (s, rows) = track_with_trips(args, observer)?;
+    track_on(args, observer, &mut open_spec)
+}
+
+/// How a tracking run gets its plant: from the run's [`PlantSpec`] and noise seed, a plant
+/// already behind the safety supervisor ([`plant_spec::open`], or [`plant_spec::supervise`]
+/// around a plant of the caller's own).
+pub type PlantOpener<'a> = dyn FnMut(&PlantSpec, u64) -> Result<Box<dyn Plant>> + 'a;
+
+/// The plant of `--plant`, supervised ([`plant_spec::open`]).
+fn open_spec(spec: &PlantSpec, seed: u64) -> Result<Box<dyn Plant>> {
+    plant_spec::open(spec, seed).map(|(plant, _)| plant)
+}
+
+/// [`track`] on the plant `open` returns (called once, when the checks on the model have
+/// passed): for an embedding program whose plant is no `--plant` (a plant written in
+/// Python). The plant must come supervised ([`plant_spec::supervise`]).
+pub fn track_on(
+    args: &TrackSpec,
+    observer: &dyn Observer,
+    open: &mut PlantOpener<'_>,
+) -> Result<(Summary, Vec<LoopRow>)> {
+    let (s, rows) = track_with_trips_on(args, observer, open)?;
     if let Some(t) = &s.trip {
         let code = t["code"].as_str().unwrap_or("?");
         let by = if ["interrupted", "terminated", "hangup"].contains(&code) {
@@ -570,6 +592,15 @@ pub fn track(args: &TrackSpec, observer: &dyn Observer) -> Result<(Summary, Vec<
 pub fn track_with_trips(
     args: &TrackSpec,
     observer: &dyn Observer,
+) -> Result<(Summary, Vec<LoopRow>)> {
+    track_with_trips_on(args, observer, &mut open_spec)
+}
+
+/// [`track_with_trips`] on the plant `open` returns (see [`track_on`]).
+pub fn track_with_trips_on(
+    args: &TrackSpec,
+    observer: &dyn Observer,
+    open: &mut PlantOpener<'_>,
 ) -> Result<(Summary, Vec<LoopRow>)> {
     let model = read_model(&args.model)?;
     if let Some(d) = args.duration.filter(|d| !(d.is_finite() && *d > 0.0)) {
@@ -679,7 +710,7 @@ pub fn track_with_trips(
     } else {
         None
     };
-    let (mut plant, _) = plant_spec::open(&args.plant, args.seed)?;
+    let mut plant = open(&args.plant, args.seed)?;
     plant_spec::same_period(&*plant, &model, &args.model)?;
     let traj = trajectory(
         &args.trajectory,
