@@ -48,6 +48,10 @@ __all__ = [
 
 PathLike = Union[str, "os.PathLike[str]"]
 
+# every float read back as the double that was written (pandas 3 does so by default and
+# deprecates the option)
+_EXACT = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
+
 
 class SoftctlWarning(UserWarning):
     """A remark of softctl's (the warnings the ``softctl`` command prints)."""
@@ -80,7 +84,7 @@ def read_dataset(path: PathLike) -> pd.DataFrame:
         ``softctl identify`` of the file.
     """
     path = Path(path)
-    frame = pd.read_csv(path, float_precision="round_trip")
+    frame = pd.read_csv(path, **_EXACT)
     meta = _meta_path(path)
     if meta.exists():
         frame.attrs["softctl"] = json.loads(meta.read_text())
@@ -731,6 +735,6 @@ def track(
             rate_limit=rate_limit,
             raise_on_trip=raise_on_trip,
         )
-        log = pd.read_csv(folder / "log.csv", float_precision="round_trip")
+        log = pd.read_csv(folder / "log.csv", **_EXACT)
     _warn(notes)
     return log, json.loads(summary)

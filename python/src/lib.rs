@@ -36,7 +36,7 @@ use softctl_core::{Measurement, Plant};
 use softctl_lab::observe::{Observer, Progress, one_line};
 
 pyo3::create_exception!(
-    _softctl,
+    softctl,
     SoftctlError,
     PyException,
     "An error of softctl: the same one-line message the `softctl` command prints."
@@ -644,9 +644,11 @@ fn point(v: &Bound<'_, PyAny>, what: &str) -> PyResult<Vector3<f64>> {
 #[pymethods]
 impl PyController {
     /// The controller of `model`: its static map, its M, its pressure limit and its default
-    /// gains unless `kp`, `ki` are given.
+    /// gains unless `kp`, `ki` are given. The feedforward inversion defaults to the
+    /// real-time one (warm-started Gauss-Newton, a few µs a period; `offline`, the
+    /// multi-start solve `track` uses by default, costs tens of µs).
     #[staticmethod]
-    #[pyo3(signature = (model, *, kp=None, ki=None, mode="ff+fb", feedback_map="jacobian", inversion="offline", anti_windup=true, p_max=None))]
+    #[pyo3(signature = (model, *, kp=None, ki=None, mode="ff+fb", feedback_map="jacobian", inversion="realtime", anti_windup=true, p_max=None))]
     #[allow(clippy::too_many_arguments)]
     fn from_model(
         model: &Model,
