@@ -150,3 +150,12 @@ def test_the_supervisor_limits_a_python_plants_commands(model):
     assert np.all(plant.commands[-1] == 0.0)
     steps = np.abs(np.diff(np.array(plant.commands[:-1]), axis=0))
     assert steps.max() <= 100.0 * 0.02 + 1e-9
+
+
+def test_a_panic_in_the_library_is_an_exception(model, monkeypatch):
+    """track's test hook panics mid-run: the plant is vented and Python gets an error."""
+    monkeypatch.setenv("SOFTCTL_TEST_PANIC_AFTER_ROWS", "100")
+    plant = Wrapped()
+    with pytest.raises(softctl.SoftctlError, match="a panic"):
+        _run(model, plant)
+    assert np.all(plant.commands[-1] == 0.0)
