@@ -465,22 +465,25 @@ def identify(
 
 
 def collect(
-    plant: Union[str, "Simulator"] = "sim",
+    plant: Any = "sim",
     *,
     seconds: float = 500.0,
     hold: float = 3.0,
     excitation: str = "staircase",
     p_max: Optional[float] = None,
     seed: int = 0,
+    rate_limit: Optional[float] = None,
     out: Optional[PathLike] = None,
 ) -> pd.DataFrame:
     """Records an excitation on a plant (``softctl collect``, Section III-A).
 
     Parameters
     ----------
-    plant : Simulator or str
-        A :class:`Simulator`, or a ``--plant`` string (``sim``, ``zoo:NAME``,
-        ``exec:COMMAND``).
+    plant : Simulator, str or object
+        A :class:`Simulator`; a ``--plant`` string (``sim``, ``zoo:NAME``,
+        ``exec:COMMAND``); or a plant written in Python (any object with ``hello()`` and
+        ``step(pressures)``, docs/python.md), put behind the same safety supervisor as
+        every other plant and vented however the record ends.
     seconds : float
         Length of the record, s.
     hold : float
@@ -490,6 +493,9 @@ def collect(
         Highest level, kPa (default: the plant's limit).
     seed : int
         Seed of the levels (and of the noise) for a plant string; a Simulator's own.
+    rate_limit : float, optional
+        Safety supervisor: largest command change per chamber, kPa/s (default none: the
+        staircase is a step by design; set one on a real rig).
     out : str or os.PathLike, optional
         Keep the dataset CSV (and its ``.meta.json``) here.
 
@@ -500,13 +506,14 @@ def collect(
         sidecar in ``attrs["softctl"]``.
     """
     unit, chambers = 0, None
+    spec: Any = plant
     if isinstance(plant, Simulator):
         spec, unit, chambers, seed = "sim", plant.unit, plant.chambers, plant.seed
     elif isinstance(plant, str):
         spec = plant
-    else:
+    elif not (callable(getattr(plant, "hello", None)) and callable(getattr(plant, "step", None))):
         raise TypeError(
-            f"collect drives a Simulator or a --plant string, got {type(plant).__name__}"
+            f"plant must be a Simulator, a --plant string or an object with hello() and step(pressures), got {type(plant).__name__}"
         )
     with tempfile.TemporaryDirectory(prefix="softctl-") as scratch:
         path = Path(out) if out is not None else Path(scratch) / "data.csv"
@@ -520,6 +527,7 @@ def collect(
             hold=hold,
             excitation=excitation,
             p_max=p_max,
+            rate_limit=rate_limit,
         )
         return read_dataset(path)
 

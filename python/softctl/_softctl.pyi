@@ -161,7 +161,7 @@ def identify(
 def collect(
     out: str,
     *,
-    plant: str = "sim",
+    plant: Any = None,
     unit: int = 0,
     chambers: Optional[int] = None,
     seed: int = 0,
@@ -169,6 +169,7 @@ def collect(
     hold: float = 3.0,
     excitation: str = "staircase",
     p_max: Optional[float] = None,
+    rate_limit: Optional[float] = None,
 ) -> str: ...
 def track(
     model: Model,

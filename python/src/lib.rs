@@ -386,14 +386,15 @@ fn identify(
 }
 
 /// Collects a record on a plant (`softctl collect`) into the dataset CSV `out` and its
-/// sidecar; returns the sidecar's JSON.
+/// sidecar; returns the sidecar's JSON. `plant` is a `--plant` string or a Python object
+/// with `hello()` and `step(pressures)`, put behind the same supervisor.
 #[pyfunction]
-#[pyo3(signature = (out, *, plant="sim", unit=0, chambers=None, seed=0, seconds=500.0, hold=3.0, excitation="staircase", p_max=None))]
+#[pyo3(signature = (out, *, plant=None, unit=0, chambers=None, seed=0, seconds=500.0, hold=3.0, excitation="staircase", p_max=None, rate_limit=None))]
 #[allow(clippy::too_many_arguments)]
 fn collect(
     py: Python<'_>,
     out: PathBuf,
-    plant: &str,
+    plant: Option<&Bound<'_, PyAny>>,
     unit: u64,
     chambers: Option<usize>,
     seed: u64,
@@ -401,6 +402,7 @@ fn collect(
     hold: f64,
     excitation: &str,
     p_max: Option<f64>,
+    rate_limit: Option<f64>,
 ) -> PyResult<String> {
     use softctl_lab::collect::{CollectSpec, ExcitationArg};
     let excitation = match excitation {
@@ -414,11 +416,22 @@ fn collect(
             )));
         }
     };
+    // a plant string is a `--plant`; anything else is a plant written in Python
+    let (spec_plant, mut python_plant) = match plant {
+        None => ("sim".to_string(), None),
+        Some(p) => match p.extract::<String>() {
+            Ok(s) => (s, None),
+            Err(_) => ("python".to_string(), Some(p.clone().unbind())),
+        },
+    };
+    let interrupted = plant::Interrupted::default();
+    let flag = interrupted.clone();
     let spec = CollectSpec {
         plant: softctl_lab::plant_spec::PlantSpec {
-            plant: plant.to_string(),
+            plant: spec_plant,
             unit,
             chambers,
+            rate_limit,
             ..Default::default()
         },
         excitation,
@@ -429,10 +442,32 @@ fn collect(
         out,
         quiet: true,
     };
-    released(py, move || {
-        let c = softctl_lab::collect::collect(&spec, &softctl_lab::observe::Silent)?;
+    let result = released(py, move || {
+        let mut open =
+            |s: &softctl_lab::plant_spec::PlantSpec,
+             seed: u64|
+             -> anyhow::Result<(Box<dyn Plant>, softctl_lab::plant_spec::PlantRecord)> {
+                match python_plant.take() {
+                    Some(obj) => {
+                        let p = plant::PyPlant::open(obj, flag.clone())?;
+                        let description = p.info().description.clone();
+                        Ok((
+                            softctl_lab::plant_spec::supervise(Box::new(p), s.rate_limit)?,
+                            softctl_lab::plant_spec::PlantRecord::Embedded { description },
+                        ))
+                    }
+                    None => softctl_lab::plant_spec::open(s, seed),
+                }
+            };
+        let c = softctl_lab::collect::collect_on(&spec, &softctl_lab::observe::Silent, &mut open)?;
         Ok(serde_json::to_string(&c.meta)?)
-    })
+    });
+    if interrupted.get() {
+        return Err(PyKeyboardInterrupt::new_err(
+            "the Python plant was interrupted; softctl vented it and ended the record",
+        ));
+    }
+    result
 }
 
 /// Runs a tracking experiment (`softctl track`) on `plant`: a `--plant` string (`sim`,

@@ -159,3 +159,30 @@ def test_a_panic_in_the_library_is_an_exception(model, monkeypatch):
     with pytest.raises(softctl.SoftctlError, match="a panic"):
         _run(model, plant)
     assert np.all(plant.commands[-1] == 0.0)
+
+
+def test_a_python_plant_records_the_same_dataset_as_the_built_in_one():
+    """collect on the simulator as a Python plant writes exactly the simulator's record."""
+    native = softctl.collect(softctl.Simulator(seed=5), seconds=30, hold=2)
+    # collect draws the simulator's noise from seed ^ 0x6e6f69736521 (lab's collect::noise_seed)
+    plant = Wrapped(seed=5 ^ 0x6E6F_6973_6521)
+    data = softctl.collect(plant, seconds=30, hold=2, seed=5)
+    cmd = [c for c in native.columns if c.endswith("_cmd")]
+    assert list(data.columns) == list(native.columns)
+    assert np.array_equal(data[cmd].to_numpy(), native[cmd].to_numpy())
+    tip = ["x", "y", "z"]
+    assert np.array_equal(
+        data[tip].to_numpy(), native[tip].to_numpy(), equal_nan=True
+    )
+    # the sidecar says which plant it was; the plant was vented and stopped at the end
+    assert data.attrs["softctl"]["plant"]["kind"] == "embedded"
+    assert plant.stopped and np.all(plant.commands[-1] == 0.0)
+
+
+def test_a_python_plant_that_raises_during_a_record_is_vented():
+    plant = Failing(at=40, exc=RuntimeError("valve box lost"))
+    with pytest.raises(softctl.SoftctlError) as e:
+        softctl.collect(plant, seconds=30, hold=2)
+    assert "valve box lost" in str(e.value)
+    assert np.all(plant.commands[-1] == 0.0)
+    assert plant.stopped

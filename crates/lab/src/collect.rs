@@ -182,9 +182,39 @@ pub fn collect(args: &CollectSpec, observer: &dyn Observer) -> Result<Collected>
     collect_with(args, bar.as_ref())
 }
 
+/// How a collection gets its plant: from the run's [`PlantSpec`] and noise seed, a plant
+/// already behind the safety supervisor and what the sidecar records about it
+/// ([`plant_spec::open`], or [`plant_spec::supervise`] around a plant of the caller's own
+/// with [`PlantRecord::Embedded`](crate::plant_spec::PlantRecord::Embedded)).
+pub type PlantOpener<'a> = dyn FnMut(
+        &crate::plant_spec::PlantSpec,
+        u64,
+    ) -> Result<(Box<dyn Plant>, crate::plant_spec::PlantRecord)>
+    + 'a;
+
+/// [`collect`] on the plant `open` returns (called once, after the settings are checked):
+/// for an embedding program whose plant is no `--plant` (a plant written in Python).
+pub fn collect_on(
+    args: &CollectSpec,
+    observer: &dyn Observer,
+    open: &mut PlantOpener<'_>,
+) -> Result<Collected> {
+    let bar = observer.begin(&format!("collect {}", args.out.display()), 0);
+    collect_with_on(args, bar.as_ref(), open)
+}
+
 /// [`collect`] reporting progress on `bar` (its length is set to the number of samples,
 /// `args.quiet` is not consulted), for `reproduce`'s stage bar.
 pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected> {
+    collect_with_on(args, bar, &mut |spec, seed| plant_spec::open(spec, seed))
+}
+
+/// [`collect_with`] on the plant `open` returns (see [`collect_on`]).
+pub fn collect_with_on(
+    args: &CollectSpec,
+    bar: &dyn Progress,
+    open: &mut PlantOpener<'_>,
+) -> Result<Collected> {
     let mut config = StaircaseConfig {
         seconds: args.seconds,
         hold: args.hold,
@@ -215,7 +245,7 @@ pub fn collect_with(args: &CollectSpec, bar: &dyn Progress) -> Result<Collected>
         .with_context(cannot_write)?;
     let meta_file = meta_path(&args.out);
     let outputs = args.plant.outputs()?;
-    let (mut plant, plant_record) = match plant_spec::open(&args.plant, noise_seed(args.seed)) {
+    let (mut plant, plant_record) = match open(&args.plant, noise_seed(args.seed)) {
         Ok(opened) => opened,
         Err(e) => {
             drop(file);

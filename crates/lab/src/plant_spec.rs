@@ -116,6 +116,12 @@ pub enum PlantRecord {
         /// The command line.
         command: String,
     },
+    /// A plant handed in by the program that embeds softctl (a plant written in Python:
+    /// docs/python.md), as it describes itself.
+    Embedded {
+        /// The plant's own description (its `PlantInfo::description`).
+        description: String,
+    },
     /// A rig: NatNet motion capture and a valve box.
     Rig {
         /// The rig file as given.
