@@ -382,14 +382,18 @@ fn a_plant_error_ends_serve_with_one_line_and_the_log_says_so() {
     );
 }
 
-/// Runs `softctl args` with its stdout a pipe nobody reads (closed before it writes).
+/// Runs `softctl args` with its stdout a pipe nobody reads: the read end is closed before
+/// the process starts, so its first write fails whatever the scheduling (closing it after
+/// the spawn raced with a child that wrote its few lines into the pipe's buffer first and
+/// exited 0, on a loaded machine).
 fn with_closed_stdout(args: &[&str]) -> std::process::Output {
-    let mut child = softctl(args)
-        .stdout(Stdio::piped())
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let child = softctl(args)
+        .stdout(writer)
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    drop(child.stdout.take());
     output_bounded(child, Duration::from_secs(60))
 }
 
