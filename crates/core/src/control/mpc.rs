@@ -77,6 +77,11 @@
 //! s.t.   0 ≤ P_FF,j + δ_j ≤ P_max,   |P_{k+j} − P_{k+j−1}| ≤ r·dt   (per chamber)
 //! ```
 //!
+//! With more chambers than tip coordinates (n > m) the cost has one more term,
+//! `w_N Σ_j δ_jᵀ (I − J_j⁺ J_j) δ_j` with `w_N = w_Δ/N²`: the departure in J_j's null
+//! space moves no tip, and with λ_FF alone it would return in λ_ΔP/λ_FF periods (a mode at
+//! ρ ≈ 1); with w_N it returns within the horizon (docs/mpc.md, "Redundant chambers").
+//!
 //! Condensed: with `ΔP = D δ + b` (D block-bidiagonal with I and −I; `b_0 = P_FF,0 − P_{k−1}`,
 //! `b_j = P_FF,j − P_FF,j−1`) it is the dense QP `min ½δᵀQδ + qᵀδ`,
 //! `Q = ΓᵀΓ + w_Δ DᵀD + w_F I`, `q = Γᵀ(p̄ − p_ref) + w_Δ Dᵀb` (`w = λ/P_max²`), with
@@ -714,6 +719,23 @@ impl<S: FeedforwardSolver> Mpc<S> {
                 ff[j][ch] - ff[j - 1][ch]
             }
         };
+        // redundant chambers (n > m): the departure from the feedforward in J_j's null space
+        // moves no tip; w_F alone (λ_FF ≪ λ_ΔP) would return it on a time scale of
+        // λ_ΔP/λ_FF periods, a mode at ρ ≈ 1. It is weighted by w_N = w_Δ/N² so that it
+        // returns within the horizon (a discrete integrator under the weights w_N, w_Δ
+        // closes at 1 − √(w_N/w_Δ) = 1 − 1/N).
+        if N > m {
+            let w_n = w_d / (horizon * horizon) as f64;
+            for j in 0..horizon {
+                if let Some(null) = null_space_projector::<N>(&j_ff(self, j), m) {
+                    for a in 0..N {
+                        for b in 0..N {
+                            self.hess[(N * j + a, N * j + b)] += w_n * null[(a, b)];
+                        }
+                    }
+                }
+            }
+        }
         for j in 0..horizon {
             for ch in 0..N {
                 let idx = N * j + ch;
@@ -950,6 +972,27 @@ impl<S: FeedforwardSolver> crate::analysis::linearize::LoopState for Mpc<S> {
         self.predicted = Some(v(n + m + m * self.history.len()));
         self.history_ready = true;
     }
+}
+
+/// The orthogonal projector `I − J⁺J` onto the null space of the first `m` rows of `j`
+/// (3 × N, rows ≥ m zero): the pressure changes that move no tip coordinate, to first
+/// order. `None` when those rows are rank-deficient (no redundancy to resolve).
+fn null_space_projector<const N: usize>(
+    j: &SMatrix<f64, 3, N>,
+    m: usize,
+) -> Option<SMatrix<f64, N, N>> {
+    let mut gram: Matrix3<f64> = j * j.transpose();
+    for a in m..3 {
+        gram[(a, a)] = 1.0; // the unused rows of j are zero: J⁺ does not see them
+    }
+    let eig = gram.symmetric_eigenvalues();
+    // NaN fails the comparison too
+    if eig.min().partial_cmp(&(1e-9 * eig.max())) != Some(std::cmp::Ordering::Greater) {
+        return None;
+    }
+    let inv = gram.try_inverse()?;
+    let full = SMatrix::<f64, N, N>::identity() - j.transpose() * inv * j;
+    Some(full)
 }
 
 #[cfg(test)]
