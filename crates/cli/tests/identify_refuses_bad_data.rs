@@ -408,7 +408,7 @@ fn good_model_passes_inspect() {
     let dir = Scratch::new("inspect_good_model");
     let (model, value) = good_model(&dir);
     assert_eq!(value["format"], "softctl-model");
-    assert_eq!(value["version"], 3);
+    assert_eq!(value["version"], 4);
     let m = model.to_str().unwrap();
     let o = run(["inspect", "--model", m]);
     assert!(o.status.success(), "{}", show(&o));
@@ -445,15 +445,15 @@ fn model_of_another_version() {
     let dir = Scratch::new("inspect_version");
     let (model, _) = good_model(&dir);
     let text = std::fs::read_to_string(&model).unwrap();
-    assert!(text.contains("\"version\": 3,"), "{text}");
-    let v4 = write(
+    assert!(text.contains("\"version\": 4,"), "{text}");
+    let v5 = write(
         &dir,
-        "v4.json",
-        text.replacen("\"version\": 3,", "\"version\": 4,", 1),
+        "v5.json",
+        text.replacen("\"version\": 4,", "\"version\": 5,", 1),
     );
     inspect_refuses(
-        &v4,
-        &["version 4 is not supported", "reads versions 1 to 3"],
+        &v5,
+        &["version 5 is not supported", "reads versions 1 to 4"],
     );
 }
 
@@ -463,7 +463,7 @@ fn model_version_not_a_number() {
     let (_, mut value) = good_model(&dir);
     value["version"] = serde_json::json!(1.5);
     let f = write_json(&dir, "v15.json", &value);
-    inspect_refuses(&f, &["version", "1.5", "reads versions 1 to 3"]);
+    inspect_refuses(&f, &["version", "1.5", "reads versions 1 to 4"]);
     value.as_object_mut().unwrap().remove("version");
     let f = write_json(&dir, "nov.json", &value);
     inspect_refuses(&f, &["no `version` field"]);

@@ -195,13 +195,18 @@ pub fn check(
     let points: Vec<(LoopPoint<'_>, Vector3<f64>)> =
         operating_pressures(model, std::slice::from_ref(task))
             .into_iter()
-            .map(|(tip, p)| {
-                let mut point = LoopPoint::at_pressure(model, formulation, &p);
-                if fb_only {
-                    // FB only inverts the Jacobian at the centre of the pressure cube
-                    point.m = centre.clone();
-                }
-                (point, tip)
+            .flat_map(|(tip, p)| {
+                let centre = &centre;
+                // every fit of the dynamics the model has (the whole record's, the transients')
+                LoopPoint::at_pressure_each(model, formulation, &p)
+                    .into_iter()
+                    .map(move |mut point| {
+                        if fb_only {
+                            // FB only inverts the Jacobian at the centre of the pressure cube
+                            point.m = centre.clone();
+                        }
+                        (point, tip)
+                    })
             })
             .collect();
     let mut worst = (f64::NEG_INFINITY, [0.0; 3], 0usize);

@@ -389,7 +389,26 @@ pub fn summary_json(file: &ModelFile, model_path: &Path) -> serde_json::Value {
         "channels": file.channels,
         "outputs": file.outputs,
         "static_source": r.static_source,
+        "transient": transient_summary(file).map(|(t, rho)| json!({
+            "settling_s": t.settling.seconds,
+            "settling_periods": t.settling.periods,
+            "steps": t.settling.steps,
+            "n_snapshots": t.residual.n_snapshots,
+            "rho_A": rho,
+        })),
     })
+}
+
+/// The file's transient fit and its ρ(A), if it has one.
+fn transient_summary(
+    file: &ModelFile,
+) -> Option<(&softctl_core::model::TransientSection, Option<f64>)> {
+    let t = file.transient.as_ref()?;
+    let n = t.residual.a.len();
+    let a = nalgebra::DMatrix::from_fn(n, n, |i, j| {
+        t.residual.a[i].get(j).copied().unwrap_or(f64::NAN)
+    });
+    Some((t, softctl_core::linalg::spectral_radius(&a).ok()))
 }
 
 /// The human-readable report.
@@ -438,6 +457,16 @@ pub fn summary_table(file: &ModelFile) -> String {
         }
     }
     let _ = writeln!(s, "\nResidual model: ρ(A) = {:.4} (paper 0.9540)", r.rho_a);
+    if let Some((t, rho)) = transient_summary(file) {
+        let _ = writeln!(
+            s,
+            "Transient fit, the gain checks' second opinion (docs/stability.md): the {} snapshot pairs within {:.2} s of a command change (the record's settling time, median of {} steps), ρ(A) = {}",
+            t.residual.n_snapshots,
+            t.settling.seconds,
+            t.settling.steps,
+            rho.map_or("n/a".into(), |r| format!("{r:.4}"))
+        );
+    }
     let m = &file.feedback_map_paper;
     let _ = writeln!(s, "Literal feedback map M = C S_z B S_u⁻¹ [mm/kPa]:");
     for row in m {

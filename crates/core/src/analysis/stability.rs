@@ -255,6 +255,28 @@ impl<'a> LoopPoint<'a> {
         }
     }
 
+    /// [`at_pressure`](Self::at_pressure) with each fit of the residual dynamics the model
+    /// has: the whole record's (eq. 9-11) and, when there is one, the transients'
+    /// ([`crate::identify::transient`]). A set of gains must keep its margins on both
+    /// (docs/stability.md, "Two fits of the dynamics").
+    pub fn at_pressure_each(
+        model: &'a LearnedModel,
+        formulation: FeedbackMap,
+        p: &crate::chambers::Pressures,
+    ) -> Vec<Self> {
+        let whole = Self::at_pressure(model, formulation, p);
+        let mut out = Vec::with_capacity(2);
+        if let Some(t) = &model.transient {
+            // the paper formulation's M is the whole record's literal map either way
+            out.push(Self {
+                model: &t.residual,
+                ..whole.clone()
+            });
+        }
+        out.insert(0, whole);
+        out
+    }
+
     /// A_aug for `gains`.
     pub fn matrix(&self, gains: &Gains) -> DMatrix<f64> {
         match self.formulation {

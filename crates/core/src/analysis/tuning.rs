@@ -399,13 +399,14 @@ pub fn operating_pressures(
         .collect()
 }
 
-/// The loops at [`operating_pressures`] (the default formulation's M = J(P_FF)): a
-/// tracking loop must be locally stable everywhere on its path.
+/// The loops at [`operating_pressures`] (the default formulation's M = J(P_FF)), each
+/// with every fit of the residual dynamics the model has ([`LoopPoint::at_pressure_each`]):
+/// a tracking loop must be locally stable everywhere on its path, on both fits.
 pub fn operating_points<'a>(model: &'a LearnedModel, tasks: &[TuneTask]) -> Vec<LoopPoint<'a>> {
     operating_pressures(model, tasks)
         .iter()
-        .map(|(_, p)| {
-            LoopPoint::at_pressure(model, crate::control::feedback::FeedbackMap::Jacobian, p)
+        .flat_map(|(_, p)| {
+            LoopPoint::at_pressure_each(model, crate::control::feedback::FeedbackMap::Jacobian, p)
         })
         .collect()
 }
@@ -540,7 +541,7 @@ pub fn select_default(
         gain_margin,
         predicted_rmse: result.per_task,
         rule: format!(
-            "{} on {} ({} candidates, diagonal K_P in [{}, {}], K_I in [{}, {}] 1/s, measurement noise {:.2} mm) with ρ(A_aug) ≤ {} and ρ(×{} gains) < 1 at 12 points on the paths",
+            "{} on {} ({} candidates, diagonal K_P in [{}, {}], K_I in [{}, {}] 1/s, measurement noise {:.2} mm) with ρ(A_aug) ≤ {} and ρ(×{} gains) < 1 at 12 points on the paths{}",
             match settings.objective {
                 Objective::Rms => "least RMS of the model-predicted RMSEs",
                 Objective::WorstRatio => {
@@ -559,7 +560,14 @@ pub fn select_default(
             settings.ki_grid.1,
             settings.noise,
             settings.margin,
-            settings.gain_margin
+            settings.gain_margin,
+            match &model.transient {
+                Some(t) => format!(
+                    ", on both fits of the dynamics (the whole record's and the transients', {:.2} s after each command change)",
+                    t.settling.seconds
+                ),
+                None => String::new(),
+            }
         ),
     })
 }

@@ -13,6 +13,7 @@
 //! | [`static_map`] | eq. (1)-(5): the polynomial basis Θ(P) and the ridge fit of W |
 //! | [`residual`] | eq. (7)-(11): residuals, delay embedding, EDMDc, the literal M |
 //! | [`koopman`] | the second structure: direct EDMDc on delay-embedded outputs and inputs with a polynomial lift (Bruder et al.) |
+//! | [`transient`] | beyond the paper: the settling time of the record's steps and the residual dynamics fitted on the transients only, a second opinion for the stability analysis |
 //! | [`pipeline`] | the steps end to end, with the history and the structure chosen by cross-validation and held-out errors |
 
 pub mod csv;
@@ -22,5 +23,6 @@ pub mod koopman;
 pub mod pipeline;
 pub mod residual;
 pub mod static_map;
+pub mod transient;
 
 pub use pipeline::*;

@@ -154,6 +154,9 @@ pub struct Identification {
     pub history_selection: Option<HistorySelection>,
     /// RMS of the tip measurement noise, mm ([`measurement_noise`]).
     pub noise: Option<f64>,
+    /// The residual dynamics fitted on the transients only, the stability analysis' second
+    /// opinion (`None` for a record without steps between holds).
+    pub transient: Option<crate::identify::transient::TransientFit>,
 }
 
 /// Where the static map's equilibria came from (item 3 of the identification: a record
@@ -544,6 +547,20 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
     }
     let parts = within_episodes(data, all.clone());
     let residual = fit_residual_model_on(samples, &r, &parts, history, s.lambda_edmd, outputs)?;
+    let transient = crate::identify::transient::settling_time(data).and_then(|settling| {
+        let since = crate::identify::transient::since_change(data);
+        crate::identify::residual::fit_residual_model_where(
+            samples,
+            &r,
+            &parts,
+            history,
+            s.lambda_edmd,
+            outputs,
+            &|k| since[k] < settling.periods,
+        )
+        .ok()
+        .map(|residual| crate::identify::transient::TransientFit { settling, residual })
+    });
     let workspace = fit_workspace(&eq, outputs)?;
     // held-out prediction: refit everything on the head of the record, test on its tail
     let split = holdout_split(data, s.holdout);
@@ -590,6 +607,7 @@ pub fn identify(data: &Dataset, s: &IdentifySettings) -> Result<Identification, 
         holdout_rows,
         history_selection,
         noise: measurement_noise(samples, data.dt),
+        transient,
     })
 }
 

@@ -170,6 +170,29 @@ pub fn fit_residual_model_on(
     lambda: f64,
     outputs: Outputs,
 ) -> Result<ResidualModel, ResidualError> {
+    fit_residual_model_where(
+        samples,
+        residuals,
+        ranges,
+        history,
+        lambda,
+        outputs,
+        &|_| true,
+    )
+}
+
+/// [`fit_residual_model_on`] on the snapshot pairs (z_k, z_{k+1}) whose row k passes
+/// `keep` only (the transient fit of [`crate::identify::pipeline`] keeps the rows within
+/// the settling time of a command change).
+pub fn fit_residual_model_where(
+    samples: &[Sample],
+    residuals: &[Option<Vector3<f64>>],
+    ranges: &[std::ops::Range<usize>],
+    history: usize,
+    lambda: f64,
+    outputs: Outputs,
+    keep: &dyn Fn(usize) -> bool,
+) -> Result<ResidualModel, ResidualError> {
     if history > MAX_HISTORY {
         return Err(ResidualError::BadHistory(history));
     }
@@ -193,6 +216,7 @@ pub fn fit_residual_model_on(
         ranges
             .iter()
             .flat_map(|r| snapshot_indices(&runs, history, r.clone()))
+            .filter(|&k| keep(k))
     };
     for k in pairs() {
         delay_state(residuals, k, history, &mut x[..nz]);

@@ -30,7 +30,10 @@ pub const MODEL_FORMAT: &str = "softctl-model";
 ///
 /// Version 3 adds the chamber count `channels` and the tip's coordinate count `outputs`
 /// (absent: 3 and 3, as every earlier file was); the shapes of the sections follow them.
-pub const MODEL_VERSION: u32 = 3;
+/// Version 4 adds the optional `transient` section (the residual dynamics fitted on the
+/// record's transients, [`crate::identify::transient`]); an earlier file has none, and its
+/// gains are checked on its one fit.
+pub const MODEL_VERSION: u32 = 4;
 /// The oldest version this build reads.
 pub const OLDEST_MODEL_VERSION: u32 = 1;
 
@@ -166,6 +169,139 @@ pub struct ResidualSection {
     pub mu_u: Vec<f64>,
     /// Diagonal of S_u, n, kPa.
     pub s_u: Vec<f64>,
+}
+
+/// The transient fit (version 4): the residual model of eq. (7)-(11) fitted on the
+/// snapshots within the settling time of a command change.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransientSection {
+    /// The settling time that chose the snapshots.
+    pub settling: crate::identify::transient::Settling,
+    /// The residual model fitted on them (the layout of `residual`).
+    pub residual: ResidualSection,
+}
+
+/// The field names a residual section is reported under.
+struct ResidualFields {
+    history: &'static str,
+    lambda: &'static str,
+    a: &'static str,
+    b: &'static str,
+    mu_z: &'static str,
+    mu_z_next: &'static str,
+    s_z: &'static str,
+    mu_u: &'static str,
+    s_u: &'static str,
+}
+
+const RESIDUAL: ResidualFields = ResidualFields {
+    history: "residual.history",
+    lambda: "residual.lambda",
+    a: "residual.a",
+    b: "residual.b",
+    mu_z: "residual.mu_z",
+    mu_z_next: "residual.mu_z_next",
+    s_z: "residual.s_z",
+    mu_u: "residual.mu_u",
+    s_u: "residual.s_u",
+};
+
+const TRANSIENT: ResidualFields = ResidualFields {
+    history: "transient.residual.history",
+    lambda: "transient.residual.lambda",
+    a: "transient.residual.a",
+    b: "transient.residual.b",
+    mu_z: "transient.residual.mu_z",
+    mu_z_next: "transient.residual.mu_z_next",
+    s_z: "transient.residual.s_z",
+    mu_u: "transient.residual.mu_u",
+    s_u: "transient.residual.s_u",
+};
+
+impl From<&ResidualModel> for ResidualSection {
+    fn from(res: &ResidualModel) -> Self {
+        let nz = res.n_z();
+        Self {
+            history: res.history,
+            lambda: res.lambda,
+            n_snapshots: res.n_snapshots,
+            a: (0..nz)
+                .map(|i| (0..nz).map(|j| res.a[(i, j)]).collect())
+                .collect(),
+            b: (0..res.b.nrows())
+                .map(|i| (0..res.b.ncols()).map(|j| res.b[(i, j)]).collect())
+                .collect(),
+            mu_z: res.mu_z.iter().copied().collect(),
+            mu_z_next: res.mu_z_next.iter().copied().collect(),
+            s_z: res.s_z.iter().copied().collect(),
+            mu_u: res.mu_u.iter().copied().collect(),
+            s_u: res.s_u.iter().copied().collect(),
+        }
+    }
+}
+
+impl ResidualSection {
+    /// Every number finite, naming the first field that is not.
+    fn check_finite(&self, f: &ResidualFields) -> Result<(), ModelError> {
+        finite(f.lambda, [&self.lambda])?;
+        finite(f.a, self.a.iter().flatten())?;
+        finite(f.b, self.b.iter().flatten())?;
+        finite(f.mu_z, &self.mu_z)?;
+        finite(f.mu_z_next, &self.mu_z_next)?;
+        finite(f.s_z, &self.s_z)?;
+        finite(f.mu_u, &self.mu_u)?;
+        finite(f.s_u, &self.s_u)
+    }
+
+    /// Checks every shape and value for `n` chambers and `m` tip coordinates and builds
+    /// the residual model.
+    fn to_model(
+        &self,
+        f: &ResidualFields,
+        n: usize,
+        m: usize,
+    ) -> Result<ResidualModel, ModelError> {
+        let r = self;
+        if r.history > crate::identify::residual::MAX_HISTORY {
+            return Err(ModelError::BadValue {
+                field: f.history,
+                value: r.history as f64,
+                reason: "must be 0 to 24",
+            });
+        }
+        let nz = m * (r.history + 1);
+        shape(f.a, r.a.len(), nz, "rows")?;
+        for row in &r.a {
+            shape(f.a, row.len(), nz, "columns")?;
+        }
+        finite(f.a, r.a.iter().flatten())?;
+        shape(f.b, r.b.len(), nz, "rows")?;
+        for row in &r.b {
+            shape(f.b, row.len(), n, "columns")?;
+        }
+        finite(f.b, r.b.iter().flatten())?;
+        shape(f.mu_u, r.mu_u.len(), n, "entries")?;
+        shape(f.s_u, r.s_u.len(), n, "entries")?;
+        shape(f.mu_z, r.mu_z.len(), nz, "entries")?;
+        shape(f.mu_z_next, r.mu_z_next.len(), nz, "entries")?;
+        shape(f.s_z, r.s_z.len(), nz, "entries")?;
+        finite(f.mu_z, r.mu_z.iter().chain(&r.mu_z_next).chain(&r.mu_u))?;
+        positive(f.s_z, r.s_z.iter())?;
+        positive(f.s_u, r.s_u.iter())?;
+        Ok(ResidualModel {
+            history: r.history,
+            a: DMatrix::from_fn(nz, nz, |i, j| r.a[i][j]),
+            b: DMatrix::from_fn(nz, n, |i, j| r.b[i][j]),
+            mu_z: DVector::from_vec(r.mu_z.clone()),
+            mu_z_next: DVector::from_vec(r.mu_z_next.clone()),
+            s_z: DVector::from_vec(r.s_z.clone()),
+            mu_u: DVector::from_vec(r.mu_u.clone()),
+            s_u: DVector::from_vec(r.s_u.clone()),
+            lambda: r.lambda,
+            n_snapshots: r.n_snapshots,
+        })
+    }
 }
 
 /// How well the model fits (for the reader; the controller does not use it).
@@ -425,6 +561,10 @@ pub struct ModelFile {
     /// The Koopman model, for the Koopman structure (version 3).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub koopman: Option<crate::identify::koopman::KoopmanModel>,
+    /// The residual dynamics fitted on the record's transients (version 4; absent for a
+    /// record without steps between holds): the stability analysis' second opinion.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transient: Option<TransientSection>,
     /// Fit quality.
     pub report: FitReport,
     /// Training provenance.
@@ -533,7 +673,6 @@ impl ModelFile {
     pub fn from_model(model: &LearnedModel) -> Self {
         let map = &model.map;
         let res = &model.residual;
-        let nz = res.n_z();
         let rest = model.rest;
         let (n, m) = (map.channels().get(), map.outputs());
         let rows = |a: &DMatrix<f64>| -> Vec<Vec<f64>> {
@@ -565,20 +704,7 @@ impl ModelFile {
                     .map(|(p, x)| p.iter().chain(&x.as_slice()[..m]).copied().collect())
                     .collect(),
             },
-            residual: ResidualSection {
-                history: res.history,
-                lambda: res.lambda,
-                n_snapshots: res.n_snapshots,
-                a: (0..nz)
-                    .map(|i| (0..nz).map(|j| res.a[(i, j)]).collect())
-                    .collect(),
-                b: rows(&res.b),
-                mu_z: res.mu_z.iter().copied().collect(),
-                mu_z_next: res.mu_z_next.iter().copied().collect(),
-                s_z: res.s_z.iter().copied().collect(),
-                mu_u: res.mu_u.iter().copied().collect(),
-                s_u: res.s_u.iter().copied().collect(),
-            },
+            residual: ResidualSection::from(res),
             feedback_map_paper: rows(&res.feedback_map_paper()),
             workspace: WorkspaceSection {
                 center: model.workspace.center,
@@ -590,6 +716,10 @@ impl ModelFile {
             structure: (model.structure != crate::identify::Structure::Paper)
                 .then_some(model.structure),
             koopman: model.koopman.clone(),
+            transient: model.transient.as_ref().map(|t| TransientSection {
+                settling: t.settling,
+                residual: ResidualSection::from(&t.residual),
+            }),
             report: model.report.clone(),
             provenance: model.provenance.clone(),
         }
@@ -617,15 +747,11 @@ impl ModelFile {
         finite("static_map.lambda", [&sm.lambda])?;
         finite("static_map.w", sm.w.iter().flatten())?;
         finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
-        let r = &self.residual;
-        finite("residual.lambda", [&r.lambda])?;
-        finite("residual.a", r.a.iter().flatten())?;
-        finite("residual.b", r.b.iter().flatten())?;
-        finite("residual.mu_z", &r.mu_z)?;
-        finite("residual.mu_z_next", &r.mu_z_next)?;
-        finite("residual.s_z", &r.s_z)?;
-        finite("residual.mu_u", &r.mu_u)?;
-        finite("residual.s_u", &r.s_u)?;
+        self.residual.check_finite(&RESIDUAL)?;
+        if let Some(t) = &self.transient {
+            finite("transient.settling.seconds", [&t.settling.seconds])?;
+            t.residual.check_finite(&TRANSIENT)?;
+        }
         finite(
             "feedback_map_paper",
             self.feedback_map_paper.iter().flatten(),
@@ -769,36 +895,24 @@ impl ModelFile {
             shape("static_map.equilibria", row.len(), n + m, "columns")?;
         }
         finite("static_map.equilibria", sm.equilibria.iter().flatten())?;
-        let r = &self.residual;
-        if r.history > crate::identify::residual::MAX_HISTORY {
-            return Err(ModelError::BadValue {
-                field: "residual.history",
-                value: r.history as f64,
-                reason: "must be 0 to 24",
-            });
-        }
-        let nz = m * (r.history + 1);
-        shape("residual.a", r.a.len(), nz, "rows")?;
-        for row in &r.a {
-            shape("residual.a", row.len(), nz, "columns")?;
-        }
-        finite("residual.a", r.a.iter().flatten())?;
-        shape("residual.b", r.b.len(), nz, "rows")?;
-        for row in &r.b {
-            shape("residual.b", row.len(), n, "columns")?;
-        }
-        finite("residual.b", r.b.iter().flatten())?;
-        shape("residual.mu_u", r.mu_u.len(), n, "entries")?;
-        shape("residual.s_u", r.s_u.len(), n, "entries")?;
-        shape("residual.mu_z", r.mu_z.len(), nz, "entries")?;
-        shape("residual.mu_z_next", r.mu_z_next.len(), nz, "entries")?;
-        shape("residual.s_z", r.s_z.len(), nz, "entries")?;
-        finite(
-            "residual.mu_z",
-            r.mu_z.iter().chain(&r.mu_z_next).chain(&r.mu_u),
-        )?;
-        positive("residual.s_z", r.s_z.iter())?;
-        positive("residual.s_u", r.s_u.iter())?;
+        let residual = self.residual.to_model(&RESIDUAL, n, m)?;
+        let transient = match &self.transient {
+            Some(t) => {
+                if t.residual.history != self.residual.history {
+                    return Err(ModelError::Shape {
+                        field: "transient.residual.history",
+                        found: t.residual.history.to_string(),
+                        expected: format!("the residual's {}", self.residual.history),
+                    });
+                }
+                positive("transient.settling.seconds", [&t.settling.seconds])?;
+                Some(crate::identify::transient::TransientFit {
+                    settling: t.settling,
+                    residual: t.residual.to_model(&TRANSIENT, n, m)?,
+                })
+            }
+            None => None,
+        };
         shape(
             "feedback_map_paper",
             self.feedback_map_paper.len(),
@@ -858,18 +972,8 @@ impl ModelFile {
         }
         Ok(LearnedModel {
             map,
-            residual: ResidualModel {
-                history: r.history,
-                a: DMatrix::from_fn(nz, nz, |i, j| r.a[i][j]),
-                b: DMatrix::from_fn(nz, n, |i, j| r.b[i][j]),
-                mu_z: DVector::from_vec(r.mu_z.clone()),
-                mu_z_next: DVector::from_vec(r.mu_z_next.clone()),
-                s_z: DVector::from_vec(r.s_z.clone()),
-                mu_u: DVector::from_vec(r.mu_u.clone()),
-                s_u: DVector::from_vec(r.s_u.clone()),
-                lambda: r.lambda,
-                n_snapshots: r.n_snapshots,
-            },
+            residual,
+            transient,
             workspace: ws,
             dt: self.dt,
             p_max: self.p_max,
@@ -1073,6 +1177,52 @@ mod tests {
     }
 
     #[test]
+    fn the_transient_fit_round_trips_and_is_checked_under_its_own_names() {
+        let mut file = small();
+        file.version = MODEL_VERSION;
+        file.rest = Some([0.0, 0.0, 190.0]);
+        let mut residual = file.residual.clone();
+        residual.a[0][0] = 0.7; // a fit of its own
+        file.transient = Some(TransientSection {
+            settling: crate::identify::transient::Settling {
+                periods: 25,
+                seconds: 0.5,
+                steps: 80,
+            },
+            residual,
+        });
+        let model = file.to_model().unwrap();
+        let t = model.transient.as_ref().expect("read");
+        assert_eq!(t.settling.periods, 25);
+        assert!((t.residual.a[(0, 0)] - 0.7).abs() < 1e-15);
+        assert!((model.residual.a[(0, 0)] - 0.5).abs() < 1e-15);
+        // written back: the same section, the same text
+        let again = ModelFile::from_model(&model);
+        assert_eq!(again.transient, file.transient);
+        let text = again.to_json().unwrap();
+        assert_eq!(
+            ModelFile::from_json(&text).unwrap().to_json().unwrap(),
+            text
+        );
+        // its errors name its own fields
+        let mut bad = file.clone();
+        bad.transient.as_mut().unwrap().residual.b[1].pop();
+        let e = bad.to_model().unwrap_err().to_string();
+        assert!(e.contains("transient.residual.b"), "{e}");
+        let mut bad = file.clone();
+        bad.transient.as_mut().unwrap().residual.s_u[0] = f64::NAN;
+        let e = bad.check_finite().unwrap_err().to_string();
+        assert!(e.contains("transient.residual.s_u"), "{e}");
+        let mut bad = file.clone();
+        bad.transient.as_mut().unwrap().residual.history = 1;
+        let e = bad.to_model().unwrap_err().to_string();
+        assert!(e.contains("transient.residual.history"), "{e}");
+        // a file without one reads without one
+        file.transient = None;
+        assert!(file.to_model().unwrap().transient.is_none());
+    }
+
+    #[test]
     fn header_check_names_format_and_version() {
         assert!(check_header(Some("softctl-model"), Some(1)).is_ok());
         assert!(matches!(
@@ -1083,7 +1233,7 @@ mod tests {
             check_header(Some("softctl-model"), Some(7))
                 .unwrap_err()
                 .to_string(),
-            "model file version 7 is not supported (this softctl reads versions 1 to 3); re-run `softctl identify`"
+            "model file version 7 is not supported (this softctl reads versions 1 to 4); re-run `softctl identify`"
         );
         assert!(matches!(
             check_header(None, None),
@@ -1093,7 +1243,7 @@ mod tests {
             check_header(Some("softctl-model"), None)
                 .unwrap_err()
                 .to_string(),
-            "model file has no usable version (no `version` field; this softctl reads versions 1 to 3); re-run `softctl identify`"
+            "model file has no usable version (no `version` field; this softctl reads versions 1 to 4); re-run `softctl identify`"
         );
     }
 }

@@ -79,6 +79,10 @@ pub struct LearnedModel {
     pub map: StaticMap,
     /// Residual model (eq. 7-11).
     pub residual: ResidualModel,
+    /// The residual dynamics fitted on the record's transients only (version 4; `None`
+    /// for a record without steps between holds, or a file of an earlier version): the
+    /// stability analysis checks gains on both fits (docs/stability.md).
+    pub transient: Option<crate::identify::transient::TransientFit>,
     /// Workspace (Fig. 2).
     pub workspace: HalfEllipsoid,
     /// Sample period, s.
@@ -136,6 +140,7 @@ impl Identification {
             equilibria: self.equilibria.iter().map(|e| (e.command, e.tip)).collect(),
             map: self.map,
             residual: self.residual,
+            transient: self.transient,
             workspace: self.workspace,
             dt: record.dt,
             p_max: record.p_max,
