@@ -473,6 +473,7 @@ def collect(
     p_max: Optional[float] = None,
     seed: int = 0,
     rate_limit: Optional[float] = None,
+    outputs: int = 3,
     out: Optional[PathLike] = None,
 ) -> pd.DataFrame:
     """Records an excitation on a plant (``softctl collect``, Section III-A).
@@ -496,13 +497,16 @@ def collect(
     rate_limit : float, optional
         Safety supervisor: largest command change per chamber, kPa/s (default none: the
         staircase is a step by design; set one on a real rig).
+    outputs : {3, 2}
+        Tip coordinates recorded: 3, or 2 for the plant's planar view (x and y as
+        measured, ``--outputs 2``; a plant written in Python too).
     out : str or os.PathLike, optional
         Keep the dataset CSV (and its ``.meta.json``) here.
 
     Returns
     -------
     pandas.DataFrame
-        The dataset (docs/datasets.md): ``t, P1_cmd..Pn_cmd, P1..Pn, x, y, z``; the
+        The dataset (docs/datasets.md): ``t, P1_cmd..Pn_cmd, P1..Pn, x, y[, z]``; the
         sidecar in ``attrs["softctl"]``.
     """
     unit, chambers = 0, None
@@ -528,6 +532,7 @@ def collect(
             excitation=excitation,
             p_max=p_max,
             rate_limit=rate_limit,
+            outputs=outputs,
         )
         return read_dataset(path)
 

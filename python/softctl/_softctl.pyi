@@ -170,6 +170,7 @@ def collect(
     excitation: str = "staircase",
     p_max: Optional[float] = None,
     rate_limit: Optional[float] = None,
+    outputs: int = 3,
 ) -> str: ...
 def track(
     model: Model,

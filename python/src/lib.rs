@@ -389,7 +389,7 @@ fn identify(
 /// sidecar; returns the sidecar's JSON. `plant` is a `--plant` string or a Python object
 /// with `hello()` and `step(pressures)`, put behind the same supervisor.
 #[pyfunction]
-#[pyo3(signature = (out, *, plant=None, unit=0, chambers=None, seed=0, seconds=500.0, hold=3.0, excitation="staircase", p_max=None, rate_limit=None))]
+#[pyo3(signature = (out, *, plant=None, unit=0, chambers=None, seed=0, seconds=500.0, hold=3.0, excitation="staircase", p_max=None, rate_limit=None, outputs=3))]
 #[allow(clippy::too_many_arguments)]
 fn collect(
     py: Python<'_>,
@@ -403,6 +403,7 @@ fn collect(
     excitation: &str,
     p_max: Option<f64>,
     rate_limit: Option<f64>,
+    outputs: usize,
 ) -> PyResult<String> {
     use softctl_lab::collect::{CollectSpec, ExcitationArg};
     let excitation = match excitation {
@@ -432,6 +433,7 @@ fn collect(
             unit,
             chambers,
             rate_limit,
+            outputs: Some(outputs),
             ..Default::default()
         },
         excitation,
@@ -451,8 +453,9 @@ fn collect(
                     Some(obj) => {
                         let p = plant::PyPlant::open(obj, flag.clone())?;
                         let description = p.info().description.clone();
+                        let viewed = softctl_lab::plant_spec::view(Box::new(p), s)?;
                         Ok((
-                            softctl_lab::plant_spec::supervise(Box::new(p), s.rate_limit)?,
+                            softctl_lab::plant_spec::supervise(viewed, s.rate_limit)?,
                             softctl_lab::plant_spec::PlantRecord::Embedded { description },
                         ))
                     }
@@ -558,7 +561,8 @@ fn track(
                 match python_plant.take() {
                     Some(obj) => {
                         let p = plant::PyPlant::open(obj, flag.clone())?;
-                        softctl_lab::plant_spec::supervise(Box::new(p), s.rate_limit)
+                        let viewed = softctl_lab::plant_spec::view(Box::new(p), s)?;
+                        softctl_lab::plant_spec::supervise(viewed, s.rate_limit)
                     }
                     None => softctl_lab::plant_spec::open(s, seed).map(|(p, _)| p),
                 }

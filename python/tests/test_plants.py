@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -186,3 +188,23 @@ def test_a_python_plant_that_raises_during_a_record_is_vented():
     assert "valve box lost" in str(e.value)
     assert np.all(plant.commands[-1] == 0.0)
     assert plant.stopped
+
+
+def test_a_python_plant_is_viewed_planar_for_a_planar_record_and_model():
+    """outputs=2 gives a Python plant the planar view, as ``--outputs 2`` gives any plant:
+    the record has x, y as measured and no z; a planar model then tracks on it."""
+    native = softctl.collect(softctl.Simulator(seed=5), seconds=60, hold=2, outputs=2)
+    plant = Wrapped(seed=5 ^ 0x6E6F_6973_6521)
+    data = softctl.collect(plant, seconds=60, hold=2, seed=5, outputs=2)
+    assert "z" not in data.columns and list(data.columns) == list(native.columns)
+    assert np.array_equal(
+        data[["x", "y"]].to_numpy(), native[["x", "y"]].to_numpy(), equal_nan=True
+    )
+    model = softctl.identify(data, holdout=0.0)
+    assert json.loads(model.to_json())["outputs"] == 2
+    # the Python plant reports its z (about 200 mm); the planar view drops it
+    log, summary = softctl.track(model, Wrapped(seed=1), "circle")
+    assert np.all(log["z"].dropna() == 0.0)
+    assert summary["rmse_mm"] < 5.0
+    with pytest.raises(softctl.SoftctlError, match="outputs"):
+        softctl.collect(Wrapped(), seconds=10, hold=2, outputs=4)

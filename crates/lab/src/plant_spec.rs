@@ -309,15 +309,21 @@ pub fn open_unsupervised(
     args: &PlantSpec,
     noise_seed: u64,
 ) -> Result<(Box<dyn Plant>, PlantRecord)> {
-    let outputs = args.outputs()?;
+    args.outputs()?;
     let (plant, record) = open_plant(args, noise_seed)?;
-    if outputs == softctl_core::chambers::Outputs::PLANAR {
-        return Ok((
-            Box::new(softctl_core::runtime::plant::PlanarView::new(plant)),
-            record,
-        ));
-    }
-    Ok((plant, record))
+    Ok((view(plant, args)?, record))
+}
+
+/// `plant` in the view `--outputs` asks for: itself, or its planar view for 2 (any plant,
+/// a plant written in Python too; docs/conventions.md "Outputs").
+pub fn view(plant: Box<dyn Plant>, args: &PlantSpec) -> Result<Box<dyn Plant>> {
+    Ok(
+        if args.outputs()? == softctl_core::chambers::Outputs::PLANAR {
+            Box::new(softctl_core::runtime::plant::PlanarView::new(plant))
+        } else {
+            plant
+        },
+    )
 }
 
 /// The plant of `args`, as it measures.
