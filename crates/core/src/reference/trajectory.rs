@@ -419,7 +419,13 @@ impl ReachableBand {
         if !rest.iter().all(|v| v.is_finite()) {
             return Err(bad("not finite"));
         }
-        if !workspace.contains(&rest) {
+        // across a flat workspace the equilibria's spread is their averaged noise, and a
+        // measured rest pose is noisier: only its other coordinates must be inside
+        let mut probe = rest;
+        if let Some(thin) = flat_axis(workspace) {
+            probe[thin] = workspace.center[thin];
+        }
+        if !workspace.contains(&probe) {
             return Err(bad("outside the workspace half-ellipsoid"));
         }
         let band = Self {
@@ -2011,6 +2017,25 @@ mod tests {
             Trajectory::generate(Kind::Path, &ws, rest(), 10.0, &TrajectoryConfig::default()),
             Err(TrajectoryError::NotGenerated)
         );
+    }
+
+    #[test]
+    fn a_flat_workspace_takes_a_rest_pose_off_its_plane_but_not_outside_it() {
+        // a two-chamber dome: 0.4 mm thick in x, the rest pose measured 0.45 mm off its plane
+        let ws = HalfEllipsoid::new(v(0.0, -1.6, 194.2), v(0.4, 81.0, 43.0)).unwrap();
+        let rest = v(-0.45, 0.4, 202.1);
+        assert!(!ws.contains(&rest));
+        let band = ReachableBand::new(&ws, rest).unwrap();
+        assert_eq!(band.floor(), rest[2] + FLOOR_MARGIN);
+        Trajectory::helix(&ws, rest, 10.0).unwrap();
+        // along the wide axis or in z it is still refused
+        for r in [v(0.0, 0.4, 240.0), v(0.0, 90.0, 195.0)] {
+            let err = ReachableBand::new(&ws, r).err().unwrap();
+            assert!(
+                matches!(err, TrajectoryError::BadRest { reason, .. } if reason == "outside the workspace half-ellipsoid"),
+                "{err}"
+            );
+        }
     }
 
     #[test]

@@ -352,8 +352,102 @@ pub fn fit_half_ellipsoid(points: &[Vector3<f64>]) -> Result<HalfEllipsoid, Work
         return Err(WorkspaceError::NotFinite { index });
     }
     let provisional = range_ellipsoid(points)?;
+    if let Some(thin) = crate::reference::trajectory::flat_axis(&provisional) {
+        return fit_flat(points, provisional, thin);
+    }
     let first = quadric_fit(&select_boundary(points, &provisional)?, &provisional)?;
     quadric_fit(&select_boundary(points, &first)?, &first)
+}
+
+/// [`fit_half_ellipsoid`] of a flat cloud: one horizontal range under
+/// [`FLAT_FRACTION`](crate::reference::trajectory::FLAT_FRACTION) of the other, as the
+/// tips of an actuator that bends in one plane (two chambers). Across the thin axis the
+/// envelope is noise, and the 3-D quadric's coefficient along it is not determined (it
+/// came out negative on simulated units 1 and 2). The half-ellipse of the wide axis and z
+/// is fitted instead, by steps 2-4 in that plane (the outermost point of each of
+/// `ELEVATION_BINS · AZIMUTH_BINS / 2` angle bins of the upper half-plane, then the
+/// quadric `B u_w² + C u_z² + E u_w = 1`), and the thin semi-axis is the points' half
+/// range along it (at least 1e-3 of the wide one), centred on its middle.
+fn fit_flat(
+    points: &[Vector3<f64>],
+    provisional: HalfEllipsoid,
+    thin: usize,
+) -> Result<HalfEllipsoid, WorkspaceError> {
+    let wide = 1 - thin;
+    let mut e = provisional;
+    for _ in 0..2 {
+        let bins = ELEVATION_BINS * AZIMUTH_BINS / 2;
+        let mut best: Vec<Option<(f64, [f64; 2])>> = vec![None; bins];
+        for p in points {
+            let u = e.normalized(p);
+            let v = [u[wide], u[2]];
+            let r = v[0].hypot(v[1]);
+            if r.is_nan() || r <= 0.0 {
+                continue;
+            }
+            let angle = v[1].max(0.0).atan2(v[0]); // [0, π]
+            let bin = ((angle / std::f64::consts::PI * bins as f64) as usize).min(bins - 1);
+            if best[bin].is_none_or(|(rb, _)| r > rb) {
+                best[bin] = Some((r, v));
+            }
+        }
+        let boundary: Vec<[f64; 2]> = best.into_iter().flatten().map(|(_, v)| v).collect();
+        if boundary.len() < MIN_FIT_POINTS {
+            return Err(WorkspaceError::Degenerate {
+                reason: "the points cover too few directions of the upper half-plane",
+            });
+        }
+        let design = DMatrix::from_fn(boundary.len(), 3, |r, col| {
+            let v = boundary[r];
+            match col {
+                0 => v[0] * v[0],
+                1 => v[1] * v[1],
+                _ => v[0],
+            }
+        });
+        let svd = design.svd(true, true);
+        let (sv_max, sv_min) = (svd.singular_values.max(), svd.singular_values.min());
+        if sv_min.is_nan() || sv_min <= 1e-10 * sv_max {
+            return Err(WorkspaceError::Degenerate {
+                reason: "the envelope points do not determine the half-ellipse",
+            });
+        }
+        let q = svd
+            .solve(&DVector::from_element(boundary.len(), 1.0), 0.0)
+            .map_err(|_| WorkspaceError::Degenerate {
+                reason: "the half-ellipse least-squares problem could not be solved",
+            })?;
+        if !(q[0] > 0.0 && q[1] > 0.0) {
+            return Err(WorkspaceError::Degenerate {
+                reason: "the fitted quadric is not an ellipse (a squared coefficient is not positive)",
+            });
+        }
+        let g = 1.0 + q[2] * q[2] / (4.0 * q[0]);
+        let (centre_u, semi_w, semi_z) =
+            (-q[2] / (2.0 * q[0]), (g / q[0]).sqrt(), (g / q[1]).sqrt());
+        if !([semi_w, semi_z].iter().all(|v| (1e-3..=1e3).contains(v)) && centre_u.abs() <= 1e3) {
+            return Err(WorkspaceError::Degenerate {
+                reason: "the fitted ellipse is out of scale with the points",
+            });
+        }
+        let (c0, s0) = (Vector3::from(e.center), Vector3::from(e.semi_axes));
+        let mut center = c0;
+        let mut semi = s0;
+        center[wide] = c0[wide] + s0[wide] * centre_u;
+        semi[wide] = s0[wide] * semi_w;
+        semi[2] = s0[2] * semi_z;
+        let (lo, hi) = points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p[thin]), hi.max(p[thin]))
+            });
+        center[thin] = 0.5 * (lo + hi);
+        semi[thin] = (0.5 * (hi - lo)).max(1e-3 * semi[wide]);
+        e = HalfEllipsoid::new(center, semi).map_err(|_| WorkspaceError::Degenerate {
+            reason: "the fitted ellipse is not finite",
+        })?;
+    }
+    Ok(e)
 }
 
 /// The workspace of a planar tip (m = 2, docs/conventions.md "Outputs"): the smallest
@@ -609,6 +703,54 @@ mod tests {
         let (dc, ds) = fit_errors(&fit, &truth);
         eprintln!("dome-only fit: max centre error {dc:.3e} mm, max semi-axis error {ds:.3e} mm");
         assert!(dc < 1e-6 && ds < 1e-6, "centre error {dc}, axis error {ds}");
+    }
+
+    /// `n` points on the half-ellipse of `e` in its y-z plane, each displaced across it (x)
+    /// by a uniform draw in ±`thick`, as the equilibria of an actuator bending in one plane.
+    fn flat_cloud(e: &HalfEllipsoid, n: usize, thick: f64, seed: u64) -> Vec<Vector3<f64>> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let c = Vector3::from(e.center);
+        (0..n)
+            .map(|i| {
+                let a = std::f64::consts::PI * (i as f64 + 0.5) / n as f64;
+                let x = thick * (2.0 * rng.random::<f64>() - 1.0);
+                c + v(x, e.semi_axes[1] * a.cos(), e.semi_axes[2] * a.sin())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_flat_cloud_is_fitted_in_its_plane() {
+        // the dome of a two-chamber actuator: 81 × 43 mm in y-z, 0.4 mm across in x. The
+        // 3-D quadric's x coefficient is noise there (on simulated units 1 and 2 it came out
+        // negative, "not an ellipsoid"); the flat fit is exact on the half-ellipse's points
+        let truth = HalfEllipsoid::new(v(0.3, -1.6, 194.2), v(1.0, 81.0, 43.0)).unwrap();
+        for seed in 0..5 {
+            let mut pts = flat_cloud(&truth, 200, 0.4, seed);
+            pts.push(Vector3::from(truth.center) + v(0.0, 81.0, 0.0)); // a rim point in the base
+            let fit = fit_half_ellipsoid(&pts).unwrap();
+            assert_relative_eq!(fit.center[1], -1.6, epsilon = 1e-6);
+            assert_relative_eq!(fit.center[2], 194.2, epsilon = 1e-6);
+            assert_relative_eq!(fit.semi_axes[1], 81.0, epsilon = 1e-6);
+            assert_relative_eq!(fit.semi_axes[2], 43.0, epsilon = 1e-6);
+            // across: the middle and the half range of the points' x
+            let (lo, hi) = pts
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), p| {
+                    (l.min(p[0]), h.max(p[0]))
+                });
+            assert_relative_eq!(fit.center[0], 0.5 * (lo + hi), epsilon = 1e-12);
+            assert_relative_eq!(fit.semi_axes[0], 0.5 * (hi - lo), epsilon = 1e-12);
+            assert_eq!(crate::reference::trajectory::flat_axis(&fit), Some(0));
+        }
+        // flat along y instead: the same with the axes swapped
+        let swapped: Vec<_> = flat_cloud(&truth, 200, 0.4, 9)
+            .into_iter()
+            .map(|p| v(p[1], p[0], p[2]))
+            .collect();
+        let fit = fit_half_ellipsoid(&swapped).unwrap();
+        assert_eq!(crate::reference::trajectory::flat_axis(&fit), Some(1));
+        assert!((fit.semi_axes[0] - 81.0).abs() < 0.5, "{fit:?}");
     }
 
     #[test]
