@@ -2026,7 +2026,7 @@ mod tests {
         let rest = v(-0.45, 0.4, 202.1);
         assert!(!ws.contains(&rest));
         let band = ReachableBand::new(&ws, rest).unwrap();
-        assert_eq!(band.floor(), rest[2] + FLOOR_MARGIN);
+        assert!((band.floor() - (rest[2] + FLOOR_MARGIN)).abs() < 1e-12);
         Trajectory::helix(&ws, rest, 10.0).unwrap();
         // along the wide axis or in z it is still refused
         for r in [v(0.0, 0.4, 240.0), v(0.0, 90.0, 195.0)] {
