@@ -202,9 +202,13 @@ def test_a_python_plant_is_viewed_planar_for_a_planar_record_and_model():
     )
     model = softctl.identify(data, holdout=0.0)
     assert json.loads(model.to_json())["outputs"] == 2
-    # the Python plant reports its z (about 200 mm); the planar view drops it
+    # the Python plant reports its z (about 200 mm); the planar view drops it, and the
+    # run is exactly the built-in plant's, which gets the same view
+    native_log, native_summary = softctl.track(model, softctl.Simulator(seed=1), "circle")
     log, summary = softctl.track(model, Wrapped(seed=1), "circle")
     assert np.all(log["z"].dropna() == 0.0)
-    assert summary["rmse_mm"] < 5.0
+    assert summary["rmse_mm"] == native_summary["rmse_mm"]
+    cmd = [c for c in log.columns if c.endswith("_cmd")]
+    assert np.array_equal(log[cmd].to_numpy(), native_log[cmd].to_numpy())
     with pytest.raises(softctl.SoftctlError, match="outputs"):
         softctl.collect(Wrapped(), seconds=10, hold=2, outputs=4)
