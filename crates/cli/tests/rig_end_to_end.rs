@@ -312,7 +312,10 @@ fn rig_fault_emulator_killed_mid_run() {
     let _serial = serial();
     let dir = Scratch::new("rig-killed");
     let model = model(&dir);
-    let sim = RigSim::start(&dir, "60", &["--die-after", "4"]);
+    // the emulator dies 8 s after it starts: after track's start-up (loading the model,
+    // refining its gains on both fits, a few seconds on a loaded machine) and before the
+    // 10 s run ends
+    let sim = RigSim::start(&dir, "60", &["--die-after", "8"]);
     let run = dir.join("run");
     let out = track(&model, &sim.plant(), &run, "10");
     let line = assert_error_names(&out, &["valve box", "natnet"]);
