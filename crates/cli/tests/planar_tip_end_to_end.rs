@@ -7,11 +7,7 @@ mod common;
 
 use common::{Scratch, assert_no_panic, assert_one_error_line, run, show};
 
-fn ok(args: &[&str]) -> std::process::Output {
-    let o = run(args);
-    assert!(o.status.success(), "{args:?}: {}", show(&o));
-    o
-}
+use common::run_ok as ok;
 
 #[test]
 fn a_planar_tip_is_collected_identified_and_tracked() {

@@ -21,11 +21,7 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
-fn ok(args: &[&str]) -> Output {
-    let out = common::run(args);
-    assert!(out.status.success(), "{args:?}: {}", common::show(&out));
-    out
-}
+use common::run_ok as ok;
 
 /// `softctl track` of a 10 mm/s helix for 12 s on `--plant` and `plant`'s other words.
 fn track(model: &Path, plant: &[&str], out: &Path) -> Output {

@@ -6,13 +6,9 @@
 
 mod common;
 
-use common::{Scratch, run, show};
+use common::Scratch;
 
-fn ok(args: &[&str]) -> std::process::Output {
-    let o = run(args);
-    assert!(o.status.success(), "{args:?}: {}", show(&o));
-    o
-}
+use common::run_ok as ok;
 
 #[test]
 fn two_chambers_are_identified_with_default_gains_and_track_the_reachable_helix() {

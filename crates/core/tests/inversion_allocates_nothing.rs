@@ -6,9 +6,6 @@
 //! allocator must implement the unsafe trait `GlobalAlloc` (it only forwards to `System`).
 #![allow(unsafe_code)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use nalgebra::Vector3;
 use softctl_core::control::controller::{Controller, ControllerConfig, FeedforwardSolver};
 use softctl_core::control::feedback::{FeedbackMap, Gains};
@@ -16,32 +13,8 @@ use softctl_core::control::inversion::{Inverter, RealTimeInverter};
 use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::static_map::{equilibria, fit_static_map};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// the only unsafe code of the test: forwarding to the system allocator
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting_alloc;
+use counting_alloc::allocations;
 
 #[test]
 fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
@@ -71,7 +44,7 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
         .collect();
     let nan = Vector3::new(f64::NAN, 0.0, 0.0);
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut checksum = 0.0;
     for p_ref in &references {
         checksum += gn.step(&map, p_ref).unwrap().cost;
@@ -81,7 +54,7 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
     checksum += FeedforwardSolver::solve(&mut gn, &map, &references[1])[0];
     let error = gn.step(&map, &nan).is_err();
     checksum += FeedforwardSolver::solve(&mut gn, &map, &nan)[0];
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+    let after = allocations();
 
     assert!(error && checksum.is_finite());
     assert_eq!(
@@ -109,13 +82,13 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
         );
         let mut controller =
             Controller::new(config, map.clone(), m_paper, RealTimeInverter::default()).unwrap();
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         let mut checksum = 0.0;
         for (k, r) in references.iter().enumerate() {
             let measured = (k % 17 != 3).then(|| r + Vector3::new(0.5, -0.3, 0.2));
             checksum += controller.control(r, measured.as_ref(), 0.02).command.kpa()[0];
         }
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
+        let after = allocations();
         assert!(checksum.is_finite());
         assert_eq!(
             after - before,
@@ -148,14 +121,14 @@ fn real_time_inversion_and_control_step_allocate_nothing_per_call() {
                 let mut controller =
                     Controller::new(config, map.clone(), m_paper, RealTimeInverter::default())
                         .unwrap();
-                let before = ALLOCATIONS.load(Ordering::SeqCst);
+                let before = allocations();
                 let mut checksum = 0.0;
                 for (k, r) in references.iter().enumerate() {
                     let measured = (k % 17 != 3).then(|| r + Vector3::new(0.5, -0.3, 0.2));
                     let out = controller.control(r, measured.as_ref(), 0.02);
                     checksum += out.command.kpa().iter().sum::<f64>();
                 }
-                let after = ALLOCATIONS.load(Ordering::SeqCst);
+                let after = allocations();
                 assert!(checksum.is_finite());
                 assert_eq!(
                     after - before,

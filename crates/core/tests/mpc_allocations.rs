@@ -13,9 +13,6 @@
 //! never fires inside a counted stretch.
 #![allow(unsafe_code)]
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use nalgebra::{DMatrix, DVector, Vector3};
 use softctl_core::control::controller::TrackingController;
 use softctl_core::control::inversion::RealTimeInverter;
@@ -24,32 +21,8 @@ use softctl_core::identify::dataset::Dataset;
 use softctl_core::identify::residual::{ResidualModel, fit_residual_model, residuals};
 use softctl_core::identify::static_map::{StaticMap, equilibria, fit_static_map};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// the only unsafe code of the test: forwarding to the system allocator
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded unchanged to the system allocator
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+mod counting_alloc;
+use counting_alloc::allocations;
 
 #[test]
 fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
@@ -90,7 +63,7 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
             mpc.step(&traj(k), &|j| traj(k + j), Some(&y), 0.02);
         }
         let periods = 100;
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         let mut checksum = 0.0;
         for k in 10..10 + periods {
             let y = (k % 17 != 3).then(|| traj(k) + Vector3::new(0.5, -0.3, 0.2));
@@ -99,7 +72,7 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
                 .command
                 .kpa()[0];
         }
-        let per_period = (ALLOCATIONS.load(Ordering::SeqCst) - before) as f64 / periods as f64;
+        let per_period = (allocations() - before) as f64 / periods as f64;
         assert!(checksum.is_finite());
         assert_eq!(mpc.stats.fallbacks, 0);
         println!("horizon {horizon}: {per_period:.1} allocations per period (clarabel's solve)");
@@ -120,9 +93,9 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
         let nan = Vector3::new(f64::NAN, 0.0, 0.0);
         let mut counts = Vec::with_capacity(30);
         for k in 0..30 {
-            let before = ALLOCATIONS.load(Ordering::SeqCst);
+            let before = allocations();
             nothing.step(&traj(k), &|_| nan, Some(&traj(k)), 0.02);
-            counts.push(ALLOCATIONS.load(Ordering::SeqCst) - before);
+            counts.push(allocations() - before);
         }
         println!("horizon {horizon}, without the solve: {counts:?}");
         assert!(counts.iter().all(|&c| c == 0));
@@ -182,14 +155,14 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
         mpc.step(&traj6(k), &|j| traj6(k + j), Some(&y), 0.02);
     }
     let periods = 100;
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut checksum = 0.0;
     for k in 10..10 + periods {
         let y = (k % 17 != 3).then(|| traj6(k) + Vector3::new(0.5, -0.3, 0.2));
         let out = mpc.step(&traj6(k), &|j| traj6(k + j), y.as_ref(), 0.02);
         checksum += out.command.kpa()[5];
     }
-    let per_period = (ALLOCATIONS.load(Ordering::SeqCst) - before) as f64 / periods as f64;
+    let per_period = (allocations() - before) as f64 / periods as f64;
     assert!(checksum.is_finite());
     assert_eq!(mpc.stats.fallbacks, 0);
     println!("six chambers, horizon 15: {per_period:.1} allocations per period (clarabel's solve)");
@@ -204,9 +177,9 @@ fn allocations_per_mpc_period_are_clarabels_only_and_bounded() {
     let nan = Vector3::new(f64::NAN, 0.0, 0.0);
     let mut counts = Vec::with_capacity(30);
     for k in 0..30 {
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        let before = allocations();
         nothing.step(&traj6(k), &|_| nan, Some(&traj6(k)), 0.02);
-        counts.push(ALLOCATIONS.load(Ordering::SeqCst) - before);
+        counts.push(allocations() - before);
     }
     println!("six chambers, without the solve: {counts:?}");
     assert!(counts.iter().all(|&c| c == 0));

@@ -58,6 +58,14 @@ where
     softctl(args).output().expect("cannot run softctl")
 }
 
+/// Runs `softctl args…` to completion and asserts that it succeeded (showing its output
+/// if not).
+pub fn run_ok(args: &[&str]) -> Output {
+    let out = run(args);
+    assert!(out.status.success(), "{args:?}: {}", show(&out));
+    out
+}
+
 /// `s` quoted for `sh`.
 pub fn sh_quote(s: &str) -> String {
     format!("'{}'", s.replace('\'', r"'\''"))
