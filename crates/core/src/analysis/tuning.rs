@@ -194,8 +194,14 @@ pub fn tune(
             rho = rho.max(r);
             stable &= crate::analysis::stability::Regime::classify(r, slow, band)
                 == crate::analysis::stability::Regime::Stable;
-            if stable {
-                rho_scaled = rho_scaled.max(p.rho(&scaled)?);
+            if !stable {
+                // inadmissible: the other points cannot change that (the ρ reported for
+                // the best and the start sets is recomputed over every point below)
+                break;
+            }
+            rho_scaled = rho_scaled.max(p.rho(&scaled)?);
+            if rho_scaled >= 1.0 {
+                break;
             }
         }
         let per = if stable && rho_scaled < 1.0 {
@@ -327,6 +333,14 @@ pub fn tune(
             }
         }
     }
+    // the worst ρ over every point, for the two sets reported (a candidate's evaluation
+    // stops at its first inadmissible point)
+    let worst = |g: &Gains| -> Result<f64, EigenError> {
+        points.iter().try_fold(0.0f64, |w, p| Ok(w.max(p.rho(g)?)))
+    };
+    best.rho = worst(&best.gains)?;
+    let mut start_score = start_score;
+    start_score.rho = worst(start)?;
     let per = per_task(
         model,
         static_error.as_ref(),
